@@ -1,0 +1,21 @@
+"""quadhzd: hybrid zero dynamics (HZD) planning and control for quadruped robots.
+
+Layers (imports go one way only)::
+
+    robot  ->  hybrid  ->  opt  ->  stability  ->  cli
+    (Pinocchio + CasADi)   (domains, maps)  (collocation NLP)  (Poincare, BMI)
+"""
+
+__version__ = "0.1.0"
+
+from .errors import QuadhzdError  # noqa: E402
+
+__all__ = ["__version__", "QuadhzdError", "load_robot"]
+
+
+def __getattr__(name):  # lazy: `import quadhzd` stays cheap
+    if name == "load_robot":
+        from .robot import load_robot
+
+        return load_robot
+    raise AttributeError(name)

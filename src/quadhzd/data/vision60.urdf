@@ -1,0 +1,1 @@
+../../../models/vision60.urdf

@@ -1,0 +1,19 @@
+"""User-facing errors.
+
+Every error that a user can cause by bad input (a file, a field, an option) is raised as a
+:class:`QuadhzdError` (or a subclass) whose message is one line naming the file, field or option
+and what was expected.  The CLI prints it on stderr and exits with code 2; library users can
+catch it.  ``QuadhzdError`` subclasses ``ValueError`` so that ``except ValueError`` also works.
+"""
+
+
+class QuadhzdError(ValueError):
+    """A one-line, user-facing error (bad input, unsupported model, malformed file)."""
+
+
+class RobotModelError(QuadhzdError):
+    """The robot description cannot be loaded or used (missing file, bad URDF, unknown feet)."""
+
+
+class GaitFileError(QuadhzdError):
+    """A gait file is missing, malformed, or of an unsupported version."""
