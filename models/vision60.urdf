@@ -34,8 +34,9 @@
        solid cylinder radius r, length L, axis along x:
          Ixx = m r^2 / 2,  Iyy = Izz = m (3 r^2 + L^2)/12
      body  box 0.88 x 0.25 x 0.19, 12 kg      -> same as the public file (already exact)
-     hip   box 0.195 x 0.17 x 0.1, 2.75 kg    -> Iyy 0.0110057292 (public 0.0100573,
-                                                 a digit slip of 0.0110057)
+     hip   box 0.195 x 0.17 x 0.1, 2.75 kg    -> Iyy 0.0110057292 (the public 0.0100573
+                                                 does not match its own box; it looks
+                                                 like a mis-typed 0.0110057)
      upper box 0.25 x 0.044 x 0.06, 0.625 kg  -> Ixx 0.000288333333, Iyy 0.00344270833,
                                                  Izz 0.00335604167 (public 0.0003125 /
                                                  0.0040625 / 0.0040625 do not match this box)

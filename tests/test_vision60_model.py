@@ -214,6 +214,27 @@ def test_standing_pose_puts_all_feet_on_the_ground_below_the_hips(model):
     assert abs(com[0]) < 0.02 and abs(com[1]) < 1e-9
 
 
+def test_stated_standing_angles_are_the_exact_ik_solution_to_4_decimals(model):
+    """Newton solve for foot z = 0 and foot x = hip-pitch x; compare with the header."""
+    data = model.createData()
+    hip_id = model.getJointId("FL_hip_pitch")
+    foot_id = model.getFrameId("FL_foot")
+    cols = [model.joints[model.getJointId(n)].idx_v for n in ("FL_hip_pitch", "FL_knee")]
+    x = np.array([0.787, 1.527])
+    for _ in range(50):
+        q = standing_configuration(model, *x)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        foot = data.oMf[foot_id].translation
+        residual = np.array([foot[0] - data.oMi[hip_id].translation[0], foot[2]])
+        if np.linalg.norm(residual) < 1e-13:
+            break
+        jac = pin.getFrameJacobian(model, data, foot_id, pin.LOCAL_WORLD_ALIGNED)
+        x = x - np.linalg.solve(jac[[0, 2]][:, cols], residual)
+    assert np.linalg.norm(residual) < 1e-12
+    np.testing.assert_allclose(standing_angles_from_header(), np.round(x, 4), atol=1e-9)
+
+
 def test_standing_check_rejects_nearby_wrong_angles(model):
     """The stance check really discriminates: nearby wrong angles leave the feet off z = 0."""
     hip_pitch, knee = standing_angles_from_header()
