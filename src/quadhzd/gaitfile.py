@@ -1,0 +1,614 @@
+"""The gait result file: a versioned ``.npz`` that any tool can read with numpy alone.
+
+A :class:`Gait` holds one designed periodic gait (one *half* cycle; the second half is the
+left/right mirror of the first) and owns :meth:`Gait.save` / :meth:`Gait.load`.
+
+Reading a gait file without quadhzd::
+
+    import json, numpy as np
+    with np.load("trot.npz", allow_pickle=False) as f:
+        t, q, u = f["t"], f["q"], f["u"]
+        meta = json.loads(str(f["meta_json"]))
+
+Format, version 1
+-----------------
+An uncompressed ``.npz`` archive (``numpy.savez``) with no object arrays, so
+``np.load(path, allow_pickle=False)`` reads it.  ``K`` is the number of rows (time samples),
+``V`` the number of domains of the half cycle, ``M`` the Bezier degree, ``F`` the number of
+feet (4).  Each domain's block of rows includes both of its endpoints, so the rows at a domain
+boundary appear twice; at an impact the two rows differ in ``dq`` (pre- and post-impact
+velocity), at a lift-off they are equal.
+
+=================  ===============  ==========================================================
+field              dtype, shape     meaning
+=================  ===============  ==========================================================
+``format_version`` int, ()          ``1``
+``robot``          str, ()          robot name, e.g. ``"vision60"``
+``urdf_sha256``    str, ()          sha256 (hex) of the URDF the gait was designed on
+``gait``           str, ()          gait name, e.g. ``"trot"``
+``t``              float, (K,)      time [s], non-decreasing
+``q``              float, (K, 18)   x, y, z [m], yaw, pitch, roll [rad], 12 joints [rad]
+``dq``             float, (K, 18)   time derivative of ``q``
+``ddq``            float, (K, 18)   second time derivative of ``q``
+``u``              float, (K, 12)   joint torques [N m] in ``meta["actuated"]`` order
+``domain``         int, (K,)        index into ``meta["domains"]`` of the row's domain
+``lam``            float, (K, 3F)   contact forces [N], foot-major in ``meta["feet"]`` order,
+                                    (fx, fy, fz) in the world frame; zeros for swing feet
+``alpha``          float, (V, 12,   Bezier coefficients of the desired actuated-joint outputs
+                   M+1)             of each domain: ``B(tau)`` with ``tau = (t - t0_v)/T_v``
+                                    (see :mod:`quadhzd.bezier`)
+``epsilon``        float, ()        output-dynamics gain of ``y'' = -2 eps y' - eps^2 y``
+``meta_json``      str, ()          JSON object, keys below
+=================  ===============  ==========================================================
+
+``meta_json`` keys (all required; extra keys are allowed and kept):
+
+- ``q_names``: 18 names of the columns of ``q``; ``actuated``: 12 joint names (the columns
+  of ``u`` and the rows of ``alpha[v]``).  Actuated joint ``j`` is the column of ``q`` named
+  ``actuated[j]`` (if the names do not match, column ``6 + j``).
+- ``feet``: foot names, e.g. ``["FL", "FR", "RL", "RR"]``.
+- ``joint_groups``: ``{"hip_roll": [...], "hip_pitch": [...], "knee": [...]}`` lists of
+  actuated indices; entry ``i`` of each list is the joint of foot ``feet[i]`` (an optional
+  ``joint_feet`` key, 12 foot names, overrides this convention).
+- ``domains``: list of ``{"name", "stance": [feet], "t0", "duration", "actuated": [12 bools]}``.
+- ``edges``: list of ``{"source", "target", "kind": "impact"|"liftoff", "feet": [...],
+  "relabel": bool}``; ``source``/``target`` are domain indices.
+- ``relabel``: the left/right mirror ``{"q_perm": [18 ints], "q_sign": [18 floats],
+  "u_perm": [12], "u_sign": [12], "foot_perm": [F]}``: ``q_mirrored = q_sign * q[q_perm]``
+  (same for ``dq``, ``ddq``), ``u_mirrored = u_sign * u[u_perm]``, and the mirrored force on
+  foot ``i`` is the force on foot ``foot_perm[i]`` with ``fy`` negated.  The mirror is an
+  involution (applying it twice is the identity).
+- ``speed`` (target mean forward speed, m/s), ``mean_speed`` (achieved), ``step_period``
+  (duration of the half cycle, ``t[-1] - t[0]``), ``mu`` (friction coefficient),
+  ``solver`` (``{"status", "success", "iterations", "wall_time", "cost", ...}``),
+  ``transcription``, ``quadhzd_version``, ``created`` (ISO 8601 UTC).
+- optional: ``effort_limit`` (N m, a number or 12 numbers; plots default to 50).
+
+Any other array in the archive is an *extra* (e.g. ``xi``, ``H0``, ``eig_before``,
+``eig_after``, ``bmi_log_json``): numeric (complex allowed), boolean or string arrays of any
+shape, kept in :attr:`Gait.extras` and written back unchanged.
+
+The full cycle is the half cycle followed by its mirror, shifted by ``step_period`` in time
+and by the half cycle's forward displacement ``q[-1, 0] - q[0, 0]`` in ``x``
+(:meth:`Gait.full_cycle`).
+"""
+
+import datetime
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .bezier import bezier, bezier_time
+from .errors import GaitFileError
+
+FORMAT_VERSION = 1
+NQ = 18
+NU = 12
+
+_SCALARS = {"format_version": "int", "robot": "str", "urdf_sha256": "str", "gait": "str",
+            "epsilon": "float", "meta_json": "str"}
+_ARRAYS = ("t", "q", "dq", "ddq", "u", "domain", "lam", "alpha")
+REQUIRED_FIELDS = tuple(_SCALARS) + _ARRAYS
+REQUIRED_META = ("q_names", "actuated", "feet", "joint_groups", "domains", "edges", "relabel",
+                 "speed", "mean_speed", "step_period", "mu", "solver", "transcription",
+                 "quadhzd_version", "created")
+_EXTRA_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _fail(src, msg):
+    raise GaitFileError(f"{src}: {msg}")
+
+
+def _real_array(src, name, value, kinds="biuf"):
+    arr = np.asarray(value)
+    if arr.dtype.kind not in kinds:
+        _fail(src, f"field '{name}' has dtype {arr.dtype}, expected a real number array")
+    return arr
+
+
+def _check_shape(src, name, arr, expected, label):
+    if arr.shape != expected:
+        _fail(src, f"field '{name}' has shape {arr.shape}, expected {label}")
+
+
+def _check_extra(src, name, value):
+    if not _EXTRA_NAME.match(name) or name in REQUIRED_FIELDS:
+        _fail(src, f"extra field name '{name}' is not allowed (identifier, not a required field)")
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biufcUS":
+        _fail(src, f"field '{name}' has dtype {arr.dtype} (object/structured arrays not allowed)")
+    return arr
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"{type(obj).__name__} is not JSON serializable")
+
+
+def _is_perm(values, n):
+    try:
+        ints = [int(v) for v in values]
+    except (TypeError, ValueError):
+        return False
+    return len(ints) == n and sorted(ints) == list(range(n)) and all(
+        float(v) == int(v) for v in values)
+
+
+def _check_meta(src, meta, n_feet, n_domains):
+    """Validate the meta dict's structure; raise a one-line GaitFileError on the first problem."""
+    if not isinstance(meta, dict):
+        _fail(src, "field 'meta_json' is not a JSON object")
+    for key in REQUIRED_META:
+        if key not in meta:
+            _fail(src, f"field 'meta_json' lacks key '{key}'")
+
+    def names(key, n):
+        val = meta[key]
+        if not isinstance(val, list) or len(val) != n or not all(isinstance(s, str) for s in val):
+            _fail(src, f"meta '{key}' must be a list of {n} strings")
+
+    names("q_names", NQ)
+    names("actuated", NU)
+    names("feet", n_feet)
+    feet = meta["feet"]
+    groups = meta["joint_groups"]
+    if not isinstance(groups, dict):
+        _fail(src, "meta 'joint_groups' must be an object of index lists")
+    for gname, idx in groups.items():
+        if not isinstance(idx, list) or not all(
+                isinstance(i, int) and not isinstance(i, bool) and 0 <= i < NU for i in idx):
+            _fail(src, f"meta 'joint_groups.{gname}' must list actuated indices 0..{NU - 1}")
+    if "joint_feet" in meta:
+        jf = meta["joint_feet"]
+        if not isinstance(jf, list) or len(jf) != NU or not all(f in feet for f in jf):
+            _fail(src, f"meta 'joint_feet' must list {NU} names from meta 'feet'")
+    doms = meta["domains"]
+    if not isinstance(doms, list) or len(doms) != n_domains:
+        _fail(src, f"meta 'domains' must be a list of {n_domains} domains (alpha has V={n_domains})")
+    for v, d in enumerate(doms):
+        where = f"meta 'domains[{v}]'"
+        if not isinstance(d, dict):
+            _fail(src, f"{where} must be an object")
+        for key in ("name", "stance", "t0", "duration", "actuated"):
+            if key not in d:
+                _fail(src, f"{where} lacks key '{key}'")
+        if not isinstance(d["stance"], list) or not all(f in feet for f in d["stance"]):
+            _fail(src, f"{where}.stance must list names from meta 'feet' {feet}")
+        if not isinstance(d["duration"], (int, float)) or not d["duration"] > 0:
+            _fail(src, f"{where}.duration must be a positive number")
+        if not isinstance(d["t0"], (int, float)):
+            _fail(src, f"{where}.t0 must be a number")
+        act = d["actuated"]
+        if not isinstance(act, list) or len(act) != NU or not all(isinstance(a, bool) for a in act):
+            _fail(src, f"{where}.actuated must be a list of {NU} booleans")
+    if not isinstance(meta["edges"], list):
+        _fail(src, "meta 'edges' must be a list")
+    for e, edge in enumerate(meta["edges"]):
+        where = f"meta 'edges[{e}]'"
+        if not isinstance(edge, dict) or not all(
+                k in edge for k in ("source", "target", "kind", "feet", "relabel")):
+            _fail(src, f"{where} must have keys source, target, kind, feet, relabel")
+        for end in ("source", "target"):
+            i = edge[end]
+            if not isinstance(i, int) or isinstance(i, bool) or not 0 <= i < n_domains:
+                _fail(src, f"{where}.{end} must be a domain index 0..{n_domains - 1}")
+        if edge["kind"] not in ("impact", "liftoff"):
+            _fail(src, f"{where}.kind is {edge['kind']!r}, expected 'impact' or 'liftoff'")
+        if not isinstance(edge["feet"], list) or not all(f in feet for f in edge["feet"]):
+            _fail(src, f"{where}.feet must list names from meta 'feet'")
+        if not isinstance(edge["relabel"], bool):
+            _fail(src, f"{where}.relabel must be true or false")
+    rel = meta["relabel"]
+    if not isinstance(rel, dict):
+        _fail(src, "meta 'relabel' must be an object")
+    for perm, sign, n in (("q_perm", "q_sign", NQ), ("u_perm", "u_sign", NU),
+                          ("foot_perm", None, n_feet)):
+        if perm not in rel or not _is_perm(rel[perm], n):
+            _fail(src, f"meta 'relabel.{perm}' must be a permutation of 0..{n - 1}")
+        p = np.asarray(rel[perm], dtype=int)
+        if sign is None:
+            if not np.array_equal(p[p], np.arange(n)):
+                _fail(src, f"meta 'relabel.{perm}' is not an involution")
+            continue
+        s = rel.get(sign)
+        if not isinstance(s, list) or len(s) != n or not all(
+                isinstance(x, (int, float)) and x in (-1, 1) for x in s):
+            _fail(src, f"meta 'relabel.{sign}' must be a list of {n} signs (+1/-1)")
+        s = np.asarray(s, dtype=float)
+        if not (np.array_equal(p[p], np.arange(n)) and np.all(s * s[p] == 1)):
+            _fail(src, f"meta 'relabel.{perm}'/'{sign}' is not an involution")
+    for key in ("speed", "mean_speed", "step_period", "mu"):
+        if not isinstance(meta[key], (int, float)) or isinstance(meta[key], bool):
+            _fail(src, f"meta '{key}' must be a number")
+    if not isinstance(meta["solver"], dict) or not {"status", "success"} <= set(meta["solver"]):
+        _fail(src, "meta 'solver' must be an object with at least 'status' and 'success'")
+    for key in ("transcription", "quadhzd_version", "created"):
+        if not isinstance(meta[key], str):
+            _fail(src, f"meta '{key}' must be a string")
+
+
+class Gait:
+    """One designed half cycle of a periodic HZD gait (see the module docstring for the format).
+
+    Build it from arrays and a ``meta`` dict; ``step_period``, ``mean_speed``, ``created`` and
+    ``quadhzd_version`` are filled in when missing.  The arrays and meta are validated exactly as
+    on :meth:`load`, raising :class:`~quadhzd.errors.GaitFileError`.
+    """
+
+    def __init__(self, *, robot, gait, t, q, dq, ddq, u, domain, lam, alpha, epsilon, meta,
+                 urdf_sha256="", extras=None, _source="<Gait>"):
+        src = _source
+        self.robot = str(robot)
+        self.urdf_sha256 = str(urdf_sha256)
+        self.gait = str(gait)
+        self.t = _real_array(src, "t", t).astype(float)
+        if self.t.ndim != 1 or self.t.size < 2:
+            _fail(src, f"field 't' has shape {self.t.shape}, expected (K,) with K >= 2")
+        k = self.t.size
+        if not np.all(np.isfinite(self.t)) or np.any(np.diff(self.t) < 0):
+            _fail(src, "field 't' must be finite and non-decreasing")
+        for name, val, ncol in (("q", q, NQ), ("dq", dq, NQ), ("ddq", ddq, NQ), ("u", u, NU)):
+            arr = _real_array(src, name, val).astype(float)
+            _check_shape(src, name, arr, (k, ncol), f"(K={k}, {ncol})")
+            setattr(self, name, arr)
+        dom = _real_array(src, "domain", domain, "biu")
+        _check_shape(src, "domain", dom, (k,), f"(K={k},)")
+        self.domain = dom.astype(np.int64)
+        lam = _real_array(src, "lam", lam).astype(float)
+        if lam.ndim != 2 or lam.shape[0] != k or lam.shape[1] % 3 or lam.shape[1] == 0:
+            _fail(src, f"field 'lam' has shape {lam.shape}, expected (K={k}, 3*feet)")
+        self.lam = lam
+        alpha = _real_array(src, "alpha", alpha).astype(float)
+        if alpha.ndim != 3 or alpha.shape[0] < 1 or alpha.shape[1] != NU or alpha.shape[2] < 1:
+            _fail(src, f"field 'alpha' has shape {alpha.shape}, expected (V, {NU}, M+1)")
+        self.alpha = alpha
+        eps = _real_array(src, "epsilon", epsilon)
+        if eps.shape != ():
+            _fail(src, f"field 'epsilon' has shape {eps.shape}, expected a scalar")
+        self.epsilon = float(eps)
+        n_dom = alpha.shape[0]
+        if self.domain.min() < 0 or self.domain.max() >= n_dom:
+            _fail(src, f"field 'domain' has indices outside 0..{n_dom - 1}")
+        try:  # normalise to plain JSON types so that a saved-and-loaded meta compares equal
+            meta = json.loads(json.dumps(dict(meta), default=_json_default))
+        except (TypeError, ValueError) as exc:
+            _fail(src, f"field 'meta_json' cannot be written as JSON ({exc})")
+        meta.setdefault("step_period", float(self.t[-1] - self.t[0]))
+        if "mean_speed" not in meta:
+            span = float(self.t[-1] - self.t[0])
+            meta["mean_speed"] = float(self.q[-1, 0] - self.q[0, 0]) / span if span > 0 else 0.0
+        meta.setdefault("created", datetime.datetime.now(datetime.timezone.utc)
+                        .isoformat(timespec="seconds"))
+        if "quadhzd_version" not in meta:
+            from . import __version__
+
+            meta["quadhzd_version"] = __version__
+        _check_meta(src, meta, self.lam.shape[1] // 3, n_dom)
+        self.meta = meta
+        self.extras = {}
+        for name, val in (extras or {}).items():
+            self.extras[name] = _check_extra(src, name, val)
+
+    # ------------------------------------------------------------------ file I/O
+    def _fields(self):
+        fields = {
+            "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
+            "robot": np.array(self.robot), "urdf_sha256": np.array(self.urdf_sha256),
+            "gait": np.array(self.gait), "t": self.t, "q": self.q, "dq": self.dq,
+            "ddq": self.ddq, "u": self.u, "domain": self.domain, "lam": self.lam,
+            "alpha": self.alpha, "epsilon": np.array(self.epsilon, dtype=float),
+            "meta_json": np.array(json.dumps(self.meta, sort_keys=True)),
+        }
+        fields.update(self.extras)
+        return fields
+
+    def save(self, path):
+        """Write the gait to ``path`` atomically (temporary file in the same folder, then
+        ``os.replace``); returns the path.  On any error the previous file is left intact."""
+        path = Path(path)
+        fields = self._fields()
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, allow_pickle=False, **fields)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path):
+        """Read and validate a gait file; raise a one-line GaitFileError on any problem."""
+        src = str(path)
+        path = Path(path)
+        if not path.is_file():
+            _fail(src, "no such file")
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+        if magic == b"\x93NUMPY":
+            _fail(src, "is a single .npy array, not an .npz gait file")
+        if not magic.startswith(b"PK"):
+            _fail(src, "is not an .npz archive (no zip header)")
+        try:
+            archive = np.load(path, allow_pickle=False)
+        except Exception as exc:  # truncated (no central directory) or corrupt zip
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            _fail(src, f"truncated or corrupt .npz archive ({type(exc).__name__}: {first})")
+        if not isinstance(archive, np.lib.npyio.NpzFile):
+            _fail(src, "is a single .npy array, not an .npz gait file")
+        with archive:
+            data = {}
+            for name in archive.files:
+                try:
+                    data[name] = archive[name]
+                except ValueError as exc:
+                    if "pickle" in str(exc) or "Object arrays" in str(exc):
+                        _fail(src, f"field '{name}' is an object array (not allowed)")
+                    _fail(src, f"field '{name}' cannot be read ({str(exc).splitlines()[0]})")
+                except Exception as exc:  # BadZipFile, zlib/CRC errors, EOFError, OSError
+                    _fail(src, f"field '{name}' cannot be read ({type(exc).__name__}; "
+                               "truncated or corrupt file?)")
+        if "format_version" not in data:
+            _fail(src, "field 'format_version' is missing (not a quadhzd gait file?)")
+        ver = data["format_version"]
+        if ver.shape != () or ver.dtype.kind not in "iu":
+            _fail(src, f"field 'format_version' must be an integer scalar, got {ver.dtype} {ver.shape}")
+        if int(ver) != FORMAT_VERSION:
+            _fail(src, f"format_version {int(ver)} is not supported (this quadhzd reads "
+                       f"{FORMAT_VERSION})")
+        for name in REQUIRED_FIELDS:
+            if name not in data:
+                _fail(src, f"field '{name}' is missing")
+        for name, kind in _SCALARS.items():
+            arr = data[name]
+            ok = {"int": "iu", "str": "U", "float": "iuf"}[kind]
+            if arr.shape != () or arr.dtype.kind not in ok:
+                _fail(src, f"field '{name}' must be a {kind} scalar, got {arr.dtype} {arr.shape}")
+        try:
+            meta = json.loads(str(data["meta_json"]))
+        except json.JSONDecodeError as exc:
+            _fail(src, f"field 'meta_json' is not valid JSON ({exc.msg} at char {exc.pos})")
+        extras = {n: a for n, a in data.items() if n not in REQUIRED_FIELDS}
+        return cls(robot=str(data["robot"]), gait=str(data["gait"]),
+                   urdf_sha256=str(data["urdf_sha256"]), t=data["t"], q=data["q"],
+                   dq=data["dq"], ddq=data["ddq"], u=data["u"], domain=data["domain"],
+                   lam=data["lam"], alpha=data["alpha"], epsilon=data["epsilon"], meta=meta,
+                   extras=extras, _source=src)
+
+    # ------------------------------------------------------------------ convenience
+    @property
+    def feet(self):
+        return list(self.meta["feet"])
+
+    @property
+    def step_period(self):
+        return float(self.meta["step_period"])
+
+    @property
+    def success(self):
+        return bool(self.meta["solver"].get("success", False))
+
+    def stance(self):
+        """(K, F) bool: which feet stand in each row (from the row's domain)."""
+        feet = self.feet
+        table = np.array([[f in d["stance"] for f in feet] for d in self.meta["domains"]])
+        return table[self.domain]
+
+    def actuated_q_columns(self):
+        """Column of ``q`` holding each actuated joint (by name, else ``6 + j``)."""
+        names = self.meta["q_names"]
+        act = self.meta["actuated"]
+        if all(a in names for a in act):
+            return [names.index(a) for a in act]
+        return list(range(6, 6 + NU))
+
+    def mirror_q(self, q):
+        """Left/right mirror of configurations (or velocities) ``q`` (..., 18)."""
+        rel = self.meta["relabel"]
+        return np.asarray(rel["q_sign"], float) * np.asarray(q)[..., rel["q_perm"]]
+
+    def mirror_u(self, u):
+        rel = self.meta["relabel"]
+        return np.asarray(rel["u_sign"], float) * np.asarray(u)[..., rel["u_perm"]]
+
+    def mirror_lam(self, lam):
+        """Mirrored contact forces: foot ``i`` gets foot ``foot_perm[i]``'s force, fy negated."""
+        lam = np.asarray(lam)
+        nf = lam.shape[-1] // 3
+        f = lam.reshape(lam.shape[:-1] + (nf, 3))[..., self.meta["relabel"]["foot_perm"], :]
+        return (f * np.array([1.0, -1.0, 1.0])).reshape(lam.shape)
+
+    def mirror_stance(self, stance):
+        return np.asarray(stance)[..., self.meta["relabel"]["foot_perm"]]
+
+    def full_cycle(self, n_half=2):
+        """(t, q, dq, u, lam, domain) for ``n_half`` half cycles, ``n_half * K`` rows.
+
+        Odd halves are the mirror of the designed half; half ``h`` is shifted by
+        ``h * step_period`` in time and ``h * (q[-1, 0] - q[0, 0])`` in x.  ``domain`` is the
+        designed domain index of each row (see :meth:`full_cycle_stance` for stance feet).
+        """
+        if int(n_half) < 1:
+            raise ValueError(f"n_half must be >= 1, got {n_half}")
+        dx = self.q[-1, 0] - self.q[0, 0]
+        ts, qs, dqs, us, lams = [], [], [], [], []
+        for h in range(int(n_half)):
+            if h % 2:
+                q, dq = self.mirror_q(self.q), self.mirror_q(self.dq)
+                u, lam = self.mirror_u(self.u), self.mirror_lam(self.lam)
+            else:
+                q, dq, u, lam = self.q.copy(), self.dq.copy(), self.u.copy(), self.lam.copy()
+            q[:, 0] += h * dx
+            ts.append(self.t + h * self.step_period)
+            qs.append(q)
+            dqs.append(dq)
+            us.append(u)
+            lams.append(lam)
+        return (np.concatenate(ts), np.concatenate(qs), np.concatenate(dqs), np.concatenate(us),
+                np.concatenate(lams), np.tile(self.domain, int(n_half)))
+
+    def full_cycle_stance(self, n_half=2):
+        """(n_half*K, F) bool stance feet of :meth:`full_cycle` rows (mirrored in odd halves)."""
+        st = self.stance()
+        return np.concatenate([self.mirror_stance(st) if h % 2 else st for h in range(n_half)])
+
+    def desired_outputs(self, t_local, domain_index, derivatives=False):
+        """Desired actuated-joint outputs B_v at local time ``t_local`` (from the domain start).
+
+        Returns (12,) for a scalar time or (n, 12) for an array; with ``derivatives=True`` the
+        tuple (B, dB/dt, d2B/dt2).
+        """
+        v = int(domain_index)
+        if not 0 <= v < self.alpha.shape[0]:
+            raise IndexError(f"domain_index {v} outside 0..{self.alpha.shape[0] - 1}")
+        t_local = np.asarray(t_local, dtype=float)
+        tt = t_local[..., None] if t_local.ndim else t_local
+        duration = float(self.meta["domains"][v]["duration"])
+        if derivatives:
+            return bezier_time(self.alpha[v], tt, duration)
+        return bezier(self.alpha[v], tt / duration)
+
+    def summary(self):
+        """Readable multi-line summary (``quadhzd info FILE``)."""
+        m = self.meta
+        sol = m["solver"]
+        lines = [f"gait {self.gait!r} on robot {self.robot!r} (urdf sha256 "
+                 f"{self.urdf_sha256[:12] or '-'}), format {FORMAT_VERSION}, "
+                 f"quadhzd {m['quadhzd_version']}, created {m['created']}"]
+        lines.append(f"half cycle: {len(m['domains'])} domains, step period "
+                     f"{self.step_period:.4g} s, {self.t.size} rows, Bezier degree "
+                     f"{self.alpha.shape[2] - 1}, epsilon {self.epsilon:g}")
+        for v, d in enumerate(m["domains"]):
+            lines.append(f"  D{v} {d['name']:<12} stance {'+'.join(d['stance']) or 'none':<12} "
+                         f"t0 {d['t0']:.4g} s  duration {d['duration']:.4g} s")
+        for e in m["edges"]:
+            lines.append(f"  edge D{e['source']} -> D{e['target']}: {e['kind']} "
+                         f"{'+'.join(e['feet'])}{' (relabel)' if e['relabel'] else ''}")
+        lines.append(f"speed: target {m['speed']:.4g} m/s, mean {m['mean_speed']:.4g} m/s; "
+                     f"mu {m['mu']:g}; transcription {m['transcription']}")
+        fmt = (lambda key, f: f"{sol[key]:{f}}" if isinstance(sol.get(key), (int, float))
+               else str(sol.get(key, "-")))
+        lines.append(f"solver: status {sol['status']}, success {bool(sol['success'])}, "
+                     f"iterations {fmt('iterations', 'd')}, wall time {fmt('wall_time', '.3g')} s,"
+                     f" cost {fmt('cost', '.6g')}")
+        groups = m["joint_groups"]
+        if groups:
+            parts = [f"{g.replace('_', ' ')} {np.abs(self.u[:, idx]).max():.3g}"
+                     for g, idx in groups.items() if idx]
+            lines.append("max |u| [N m]: " + ", ".join(parts))
+        fn, ratio = self.normal_force_and_friction_ratio()
+        if np.any(np.isfinite(fn)):
+            lines.append(f"contact: min normal force {np.nanmin(fn):.4g} N, max |f_t|/f_n "
+                         f"{np.nanmax(ratio):.3g} (mu {m['mu']:g})")
+        else:
+            lines.append("contact: no stance rows")
+        if self.extras:
+            desc = [f"{n} {a.dtype}{list(a.shape)}" for n, a in sorted(self.extras.items())]
+            lines.append("extras: " + ", ".join(desc))
+        else:
+            lines.append("extras: none")
+        return "\n".join(lines)
+
+    def normal_force_and_friction_ratio(self, lam=None, stance=None):
+        """(K, F) normal force f_n and |f_t| / f_n, NaN where the foot swings (or f_n <= 0 for
+        the ratio).  Defaults to the designed half cycle."""
+        lam = self.lam if lam is None else lam
+        stance = self.stance() if stance is None else stance
+        f = lam.reshape(lam.shape[0], -1, 3)
+        fn = np.where(stance, f[:, :, 2], np.nan)
+        ft = np.hypot(f[:, :, 0], f[:, :, 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(stance & (f[:, :, 2] > 0), ft / f[:, :, 2], np.nan)
+        return fn, ratio
+
+    def __repr__(self):
+        return (f"Gait({self.gait!r}, robot={self.robot!r}, K={self.t.size}, "
+                f"V={self.alpha.shape[0]}, step_period={self.step_period:.4g})")
+
+
+def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
+    """A small synthetic 2-domain trot (sinusoidal joints) with every field of the format.
+
+    It is *not* a dynamically consistent gait: it exists so tests, examples and plots can run
+    without a solver.  Domain 0 stands on FL+RR; the FR+RL impact starts domain 1 (all four
+    feet); the FL+RR lift-off with relabeling closes the half cycle.
+    """
+    from .bezier import fit_bezier
+
+    feet = ["FL", "FR", "RL", "RR"]
+    groups = ["hip_roll", "hip_pitch", "knee"]
+    actuated = [f"{f}_{g}" for f in feet for g in groups]
+    half = step_period / 2
+    t = np.concatenate([np.linspace(0.0, half, n_per_domain),
+                        np.linspace(half, step_period, n_per_domain)])
+    domain = np.repeat([0, 1], n_per_domain)
+    w = np.pi / step_period
+    phase = {"FL": 0.0, "FR": np.pi, "RL": np.pi, "RR": 0.0}
+    side = {"FL": 1.0, "FR": -1.0, "RL": 1.0, "RR": -1.0}
+    centre = {"hip_roll": 0.05, "hip_pitch": 0.8, "knee": 1.6}
+    amp = {"hip_roll": 0.03, "hip_pitch": 0.25, "knee": 0.3}
+
+    def state(tt):
+        cols = [speed * tt, 0.01 * np.sin(w * tt), 0.45 + 0.01 * np.cos(2 * w * tt),
+                0 * tt, 0.02 * np.sin(2 * w * tt), 0.02 * np.sin(w * tt)]
+        for f in feet:
+            for g in groups:
+                val = centre[g] + amp[g] * np.sin(w * tt + phase[f])
+                cols.append(side[f] * val if g == "hip_roll" else val)
+        return np.stack(cols, axis=-1)
+
+    h = 1e-5
+    q = state(t)
+    dq = (state(t + h) - state(t - h)) / (2 * h)
+    ddq = (state(t + h) - 2 * q + state(t - h)) / h**2
+    dq[n_per_domain, 6:] *= 0.9  # the impact row: post-impact joint velocities jump
+    u = np.stack([(8.0 if j % 3 == 0 else 25.0) * np.sin(w * t + j) for j in range(NU)], axis=1)
+    stance_sets = [["FL", "RR"], feet]
+    lam = np.zeros((t.size, 3 * len(feet)))
+    for k, v in enumerate(domain):
+        st = stance_sets[v]
+        for i, f in enumerate(feet):
+            if f in st:
+                fz = 26.3 * 9.81 / len(st) * (1 + 0.2 * np.sin(2 * w * t[k] + i))
+                lam[k, 3 * i:3 * i + 3] = [0.1 * fz * np.cos(w * t[k]), 0.05 * side[f] * fz, fz]
+    alpha = np.stack([fit_bezier((t[domain == v] - t[domain == v][0]) / half,
+                                 q[domain == v][:, 6:], degree) for v in (0, 1)])
+    swap = [1, 0, 3, 2]
+    q_perm = list(range(6)) + [6 + 3 * swap[i // 3] + i % 3 for i in range(NU)]
+    u_perm = [3 * swap[i // 3] + i % 3 for i in range(NU)]
+    u_sign = [-1.0 if i % 3 == 0 else 1.0 for i in range(NU)]
+    meta = {
+        "q_names": ["x", "y", "z", "yaw", "pitch", "roll"] + actuated,
+        "actuated": actuated, "feet": feet,
+        "joint_groups": {g: [3 * i + n for i in range(4)] for n, g in enumerate(groups)},
+        "domains": [{"name": "diag", "stance": stance_sets[0], "t0": 0.0, "duration": half,
+                     "actuated": [True] * NU},
+                    {"name": "quad", "stance": stance_sets[1], "t0": half, "duration": half,
+                     "actuated": [not (g == "hip_pitch" and f in ("RL", "RR"))
+                                  for f in feet for g in groups]}],
+        "edges": [{"source": 0, "target": 1, "kind": "impact", "feet": ["FR", "RL"],
+                   "relabel": False},
+                  {"source": 1, "target": 0, "kind": "liftoff", "feet": ["FL", "RR"],
+                   "relabel": True}],
+        "relabel": {"q_perm": q_perm,
+                    "q_sign": [1.0, -1.0, 1.0, -1.0, 1.0, -1.0] + u_sign,
+                    "u_perm": u_perm, "u_sign": u_sign, "foot_perm": swap},
+        "speed": speed, "mu": 0.6, "transcription": "synthetic",
+        "solver": {"status": "synthetic", "success": True, "iterations": 0, "wall_time": 0.0,
+                   "cost": float(np.sum(u**2))},
+    }
+    return Gait(robot="vision60", gait="trot", urdf_sha256="0" * 64, t=t, q=q, dq=dq, ddq=ddq,
+                u=u, domain=domain, lam=lam, alpha=alpha, epsilon=10.0, meta=meta)

@@ -1,0 +1,299 @@
+"""The gait result file: exact round trip, one-line errors, atomic save, full-cycle mirror."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from quadhzd.errors import GaitFileError
+from quadhzd.gaitfile import FORMAT_VERSION, REQUIRED_FIELDS, Gait, example_gait
+
+ARRAYS = ("t", "q", "dq", "ddq", "u", "domain", "lam", "alpha")
+
+
+@pytest.fixture
+def gait():
+    g = example_gait()
+    g.extras["xi"] = np.linspace(0.0, 1.0, 7)
+    g.extras["H0"] = np.eye(12, 18)
+    g.extras["eig_after"] = np.array([0.8877, -0.1507 + 0.8661j, -0.1507 - 0.8661j])
+    g.extras["bmi_log_json"] = np.array(json.dumps([{"iter": 1, "rho": 1.1}]))
+    return g
+
+
+def _raw(path):
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def _write_raw(path, fields):
+    np.savez(path, **fields)
+
+
+def _assert_one_line(exc, *needles):
+    msg = str(exc.value)
+    assert "\n" not in msg, msg
+    for n in needles:
+        assert n in msg, msg
+
+
+def test_round_trip_exact(tmp_path, gait):
+    path = gait.save(tmp_path / "trot.npz")
+    back = Gait.load(path)
+    for name in ARRAYS:
+        a, b = getattr(gait, name), getattr(back, name)
+        assert a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_array_equal(a, b)
+    assert (back.robot, back.gait, back.urdf_sha256, back.epsilon) == (
+        gait.robot, gait.gait, gait.urdf_sha256, gait.epsilon)
+    assert back.meta == gait.meta
+    assert set(back.extras) == set(gait.extras)
+    for name, arr in gait.extras.items():
+        assert back.extras[name].dtype == arr.dtype
+        np.testing.assert_array_equal(back.extras[name], arr)
+    # saving the loaded gait again gives the same arrays
+    again = _raw(back.save(tmp_path / "again.npz"))
+    first = _raw(path)
+    assert set(again) == set(first)
+    for k in first:
+        np.testing.assert_array_equal(again[k], first[k])
+
+
+def test_numpy_alone_reads_the_documented_fields(tmp_path, gait):
+    raw = _raw(gait.save(tmp_path / "g.npz"))
+    assert set(REQUIRED_FIELDS) <= set(raw)
+    assert int(raw["format_version"]) == FORMAT_VERSION == 1
+    assert raw["robot"].shape == () and str(raw["robot"]) == "vision60"
+    k = raw["t"].shape[0]
+    assert raw["q"].shape == (k, 18) and raw["u"].shape == (k, 12) and raw["lam"].shape == (k, 12)
+    meta = json.loads(str(raw["meta_json"]))
+    assert len(meta["domains"]) == raw["alpha"].shape[0]
+    assert meta["step_period"] == pytest.approx(raw["t"][-1] - raw["t"][0])
+    assert {"speed", "mean_speed", "mu", "solver", "created", "quadhzd_version"} <= set(meta)
+
+
+def test_missing_file_and_not_npz(tmp_path):
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "nope.npz")
+    _assert_one_line(exc, "nope.npz", "no such file")
+    txt = tmp_path / "text.npz"
+    txt.write_text("hello, not a zip\n")
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(txt)
+    _assert_one_line(exc, "text.npz")
+    npy = tmp_path / "arr.npz"
+    with open(npy, "wb") as fh:
+        np.save(fh, np.zeros(3))
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(npy)
+    _assert_one_line(exc, "arr.npz", ".npy")
+
+
+@pytest.mark.parametrize("keep", [0.3, 0.6, 0.95])
+def test_truncated_file(tmp_path, gait, keep):
+    path = gait.save(tmp_path / "g.npz")
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(path)
+    _assert_one_line(exc, "g.npz")
+
+
+def test_corrupt_member(tmp_path, gait):
+    path = gait.save(tmp_path / "g.npz")
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo("q.npy")
+    # flip bytes inside q's data: the zip CRC check fails when the member is read
+    start = info.header_offset + 30 + len(info.filename) + 200
+    data[start:start + 16] = bytes(16)
+    path.write_bytes(bytes(data))
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(path)
+    _assert_one_line(exc, "g.npz", "'q'")
+
+
+@pytest.mark.parametrize("field", REQUIRED_FIELDS)
+def test_missing_field(tmp_path, gait, field):
+    raw = _raw(gait.save(tmp_path / "g.npz"))
+    del raw[field]
+    _write_raw(tmp_path / "bad.npz", raw)
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "bad.npz")
+    _assert_one_line(exc, "bad.npz", f"'{field}'")
+
+
+@pytest.mark.parametrize("field, shape, expected", [
+    ("u", (22, 11), "expected (K=22, 12)"),
+    ("q", (22, 17), "expected (K=22, 18)"),
+    ("dq", (21, 18), "expected (K=22, 18)"),
+    ("domain", (20,), "expected (K=22,)"),
+    ("lam", (22, 13), "expected (K=22, 3*feet)"),
+    ("alpha", (2, 11, 6), "expected (V, 12, M+1)"),
+])
+def test_wrong_shape(tmp_path, gait, field, shape, expected):
+    raw = _raw(gait.save(tmp_path / "g.npz"))
+    raw[field] = np.zeros(shape, dtype=raw[field].dtype)
+    _write_raw(tmp_path / "bad.npz", raw)
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "bad.npz")
+    _assert_one_line(exc, "bad.npz", f"field '{field}' has shape {shape}", expected)
+
+
+def test_bad_version(tmp_path, gait):
+    raw = _raw(gait.save(tmp_path / "g.npz"))
+    raw["format_version"] = np.array(7)
+    _write_raw(tmp_path / "v7.npz", raw)
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "v7.npz")
+    assert str(exc.value) == (f"{tmp_path / 'v7.npz'}: format_version 7 is not supported "
+                              "(this quadhzd reads 1)")
+
+
+def test_object_array_rejected(tmp_path, gait):
+    raw = _raw(gait.save(tmp_path / "g.npz"))
+    raw["junk"] = np.array([{"a": 1}, None], dtype=object)
+    np.savez(tmp_path / "obj.npz", allow_pickle=True, **raw)
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "obj.npz")
+    _assert_one_line(exc, "obj.npz", "'junk'", "object")
+    # and a Gait refuses to carry one
+    gait.extras.clear()
+    with pytest.raises(GaitFileError) as exc:
+        Gait(**_kwargs(gait), extras={"junk": np.array([None], dtype=object)})
+    _assert_one_line(exc, "'junk'")
+
+
+def _kwargs(g):
+    return dict(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
+                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
+                meta=g.meta)
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda m: m.pop("relabel"), "'relabel'"),
+    (lambda m: m["relabel"].update(q_perm=list(range(17)) + [0]), "q_perm"),
+    (lambda m: m["relabel"].update(foot_perm=[1, 2, 3, 0]), "foot_perm"),
+    (lambda m: m["domains"].pop(), "domains"),
+    (lambda m: m["domains"][0].update(stance=["XX"]), "domains[0]"),
+    (lambda m: m["edges"][0].update(kind="bounce"), "edges[0]"),
+    (lambda m: m["edges"][1].update(target=5), "edges[1]"),
+    (lambda m: m.update(actuated=["a"] * 11), "actuated"),
+])
+def test_bad_meta(tmp_path, gait, mutate, needle):
+    raw = _raw(gait.save(tmp_path / "g.npz"))
+    meta = json.loads(str(raw["meta_json"]))
+    mutate(meta)
+    raw["meta_json"] = np.array(json.dumps(meta))
+    _write_raw(tmp_path / "bad.npz", raw)
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "bad.npz")
+    _assert_one_line(exc, "bad.npz", needle)
+
+
+def test_meta_not_json_and_domain_out_of_range(tmp_path, gait):
+    raw = _raw(gait.save(tmp_path / "g.npz"))
+    bad = dict(raw, meta_json=np.array("{not json"))
+    _write_raw(tmp_path / "j.npz", bad)
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "j.npz")
+    _assert_one_line(exc, "j.npz", "'meta_json'", "JSON")
+    dom = raw["domain"].copy()
+    dom[3] = 2
+    _write_raw(tmp_path / "d.npz", dict(raw, domain=dom))
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "d.npz")
+    _assert_one_line(exc, "d.npz", "'domain'")
+    t = raw["t"].copy()
+    t[5] = -1.0
+    _write_raw(tmp_path / "t.npz", dict(raw, t=t))
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "t.npz")
+    _assert_one_line(exc, "t.npz", "'t'", "non-decreasing")
+
+
+def test_save_is_atomic(tmp_path, gait, monkeypatch):
+    path = gait.save(tmp_path / "trot.npz")
+    before = path.read_bytes()
+    changed = example_gait(speed=0.9)
+
+    real_savez = np.savez
+
+    def broken_savez(file, *args, **kwargs):
+        # write part of an archive, then die mid-way
+        file.write(b"PK\x03\x04 half an archive")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(np, "savez", broken_savez)
+    with pytest.raises(RuntimeError, match="disk full"):
+        changed.save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trot.npz"]
+    monkeypatch.setattr(np, "savez", real_savez)
+    changed.save(path)
+    assert Gait.load(path).meta["speed"] == 0.9
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trot.npz"]
+
+
+def test_full_cycle_mirror_and_time(gait):
+    k = gait.t.size
+    rel = gait.meta["relabel"]
+    p, s = np.asarray(rel["q_perm"]), np.asarray(rel["q_sign"])
+    np.testing.assert_array_equal(p[p], np.arange(18))
+    np.testing.assert_array_equal(s * s[p], np.ones(18))
+    np.testing.assert_array_equal(gait.mirror_q(gait.mirror_q(gait.q)), gait.q)
+    np.testing.assert_array_equal(gait.mirror_u(gait.mirror_u(gait.u)), gait.u)
+    np.testing.assert_array_equal(gait.mirror_lam(gait.mirror_lam(gait.lam)), gait.lam)
+
+    t, q, dq, u, lam, dom = gait.full_cycle(n_half=3)
+    assert t.shape == (3 * k,) and q.shape == (3 * k, 18) and lam.shape == (3 * k, 12)
+    assert np.all(np.diff(t) >= 0)
+    for h in (1, 2):  # boundary rows coincide in time: continuous
+        assert t[h * k] == pytest.approx(t[h * k - 1])
+    assert t[-1] - t[0] == pytest.approx(3 * gait.step_period)
+    dx = gait.q[-1, 0] - gait.q[0, 0]
+    # second half is the mirror, shifted in time and x
+    np.testing.assert_allclose(q[k:2 * k, 1:], gait.mirror_q(gait.q)[:, 1:])
+    np.testing.assert_allclose(q[k:2 * k, 0], gait.q[:, 0] + dx)
+    np.testing.assert_allclose(u[k:2 * k], gait.mirror_u(gait.u))
+    # third half: mirror applied twice is the original, shifted by two half cycles
+    np.testing.assert_allclose(q[2 * k:, 1:], gait.q[:, 1:])
+    np.testing.assert_allclose(q[2 * k:, 0], gait.q[:, 0] + 2 * dx)
+    np.testing.assert_allclose(dq[2 * k:], gait.dq)
+    np.testing.assert_allclose(lam[2 * k:], gait.lam)
+    np.testing.assert_array_equal(dom, np.tile(gait.domain, 3))
+    # x is continuous across the half-cycle seam (the example's x is linear in time)
+    assert q[k, 0] == pytest.approx(q[k - 1, 0])
+    # stance in the mirrored half: FL+RR becomes FR+RL
+    st = gait.full_cycle_stance(2)
+    assert list(st[k]) == [False, True, True, False] and list(st[0]) == [True, False, False, True]
+
+
+def test_mirrored_forces_negate_fy(gait):
+    m = gait.mirror_lam(gait.lam).reshape(-1, 4, 3)
+    f = gait.lam.reshape(-1, 4, 3)
+    np.testing.assert_array_equal(m[:, 0], f[:, 1] * [1, -1, 1])  # FL <- FR
+    np.testing.assert_array_equal(m[:, 3], f[:, 2] * [1, -1, 1])  # RR <- RL
+
+
+def test_desired_outputs_follow_bezier(gait):
+    d0 = gait.domain == 0
+    tl = gait.t[d0] - gait.meta["domains"][0]["t0"]
+    y = gait.desired_outputs(tl, 0)
+    assert y.shape == (tl.size, 12)
+    np.testing.assert_allclose(y, gait.q[d0][:, 6:], atol=1e-4)  # fitted to the joints
+    y0, dy0, ddy0 = gait.desired_outputs(0.0, 1, derivatives=True)
+    assert y0.shape == dy0.shape == ddy0.shape == (12,)
+    np.testing.assert_allclose(y0, gait.alpha[1][:, 0])
+    with pytest.raises(IndexError):
+        gait.desired_outputs(0.0, 2)
+
+
+def test_summary_and_success(gait):
+    text = gait.summary()
+    for needle in ("trot", "vision60", "diag", "FL+RR", "step period 0.3", "hip roll",
+                   "knee", "min normal force", "|f_t|/f_n", "xi", "eig_after", "status"):
+        assert needle in text, needle
+    assert gait.success is True
+    assert len(text.splitlines()) >= 8
