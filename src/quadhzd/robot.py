@@ -51,7 +51,7 @@ BUILTINS = {
     for s in [
         RobotSpec("vision60", "Ghost Robotics Vision 60 (2018 public model, point feet, 26.3 kg)",
                   "quadhzd:vision60.urdf", {leg: f"{leg}_foot" for leg in LEGS},
-                  (0.0, 0.787, 1.527), 0.40),
+                  (0.0, 0.7893, 1.5275), 0.40),
         RobotSpec("go1", "Unitree Go1 (example-robot-data)", "erd:go1_description/urdf/go1.urdf",
                   {leg: f"{leg}_foot" for leg in LEGS}, (0.0, 0.8, -1.6), 0.27),
         RobotSpec("go2", "Unitree Go2 (example-robot-data)", "erd:go2_description/urdf/go2.urdf",
