@@ -1,0 +1,39 @@
+"""Robot-independent stability core: hybrid flows, Poincare Jacobians, iterative BMI.
+
+Only numpy / scipy / cvxpy are used here (no Pinocchio, no CasADi, no other quadhzd module);
+robot-specific Poincare maps are built on top by passing callables (e.g. CasADi Functions).
+
+- :mod:`.hybrid_flow`: :class:`Phase`, :func:`flow`, :func:`return_map`,
+  :func:`jacobian_variational`, :func:`jacobian_fd`, :func:`sensitivity`, :func:`linearize`,
+  :func:`fixed_point`.
+- :mod:`.bmi`: :func:`lmi_step`, :func:`lyapunov_matrix`, :func:`stabilize`.
+"""
+
+from .hybrid_flow import (  # noqa: F401
+    FlowResult,
+    GuardNotReachedError,
+    HybridFlowError,
+    Linearization,
+    Phase,
+    PhaseFlow,
+    fixed_point,
+    flow,
+    jacobian_fd,
+    jacobian_variational,
+    linearize,
+    return_map,
+    sensitivity,
+)
+
+try:  # cvxpy is a hard dependency of the package, but keep the flow usable without it
+    from .bmi import (  # noqa: F401
+        LMIStepResult,
+        StabilizeResult,
+        certified_rate,
+        lmi_step,
+        lyapunov_matrix,
+        spectral_radius,
+        stabilize,
+    )
+except ImportError:  # pragma: no cover
+    pass

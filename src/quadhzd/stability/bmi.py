@@ -1,0 +1,334 @@
+"""Iterative BMI stabilization of a fixed point: shrink the spectral radius of ``A(xi)``.
+
+Linear model
+------------
+At the current parameters ``xi_k`` (true Jacobian ``A_k``, sensitivities ``dA_l``)
+``A(xi_k + S Delta) ~ M(Delta) = A_k + sum_l Delta_l S_l dA_l`` where ``S = diag(scale)``
+normalizes the parameters (the trust region and regularization live in ``Delta`` units) and
+a boolean ``mask`` fixes structural zeros (``Delta_l = 0`` where ``mask[l]`` is False).
+
+The BMI and its convex steps
+----------------------------
+``rho(M) < r  <=>  exists P > 0 : M^T P M < r^2 P  <=>  [[r^2 P, M^T P], [P M, P]] > 0``,
+bilinear in ``(P, Delta)``.  We alternate two convex steps:
+
+* **LMI step** (:func:`lmi_step`, ``P`` fixed): with ``W = P^(1/2)`` and
+  ``N(Delta) = W M(Delta) W^-1`` (congruence of the LMI above with ``diag(W^-1, W^-1)``),
+  ``M^T P M <= s^2 P  <=>  ||N(Delta)||_2 <= s  <=>  [[s I, N^T], [N, s I]] >= 0``.  We solve
+
+      min  s + mu ||Delta||^2   (or max(s, r) + mu ||Delta||^2 if a goal rate r is given)
+      s.t. [[s I, N(Delta)^T], [N(Delta), s I]] >= 0,  ||Delta||_2 <= radius,
+
+  with cvxpy + Clarabel (SCS as fallback).  ``s`` is a certified rate:
+  ``rho(M(Delta)) <= ||W M(Delta) W^-1||_2 <= s``.  The returned ``rate_cert`` is recomputed
+  exactly from the returned ``Delta`` and ``P`` (not the solver's ``s``), so it is a rigorous
+  upper bound on ``rho(M(Delta))`` regardless of solver tolerances.  (``s^2`` is the ``t`` of
+  the form ``[[t P, M^T P], [P M, P]] >= 0``; the ``s``-form is better scaled.)
+* **P step** (:func:`lyapunov_matrix`): ``P`` solves the discrete Lyapunov equation
+  ``(M/rbar)^T P (M/rbar) - P + I = 0`` with ``rbar = (1 + margin) rho(M)``, so
+  ``M^T P M = rbar^2 (P - I) < rbar^2 P``: the current ``Delta`` stays feasible with
+  ``s < rbar`` in the next LMI step (near-monotone alternation).  Small ``margin`` gives a tight
+  but ill-conditioned ``P`` (small steps); large ``margin`` the opposite.
+
+Trust region (:func:`stabilize`)
+--------------------------------
+Each outer iteration builds the model at ``xi_k``, alternates P/LMI steps on it (cheap) to get
+``Delta`` inside ``||Delta|| <= delta_k``, evaluates the **true** ``rho(A(xi_k + S Delta))``
+(expensive) and accepts only if it decreased.  With ``ratio = actual / predicted`` reduction:
+accepted and ``ratio > 0.75`` on the boundary -> ``delta *= 2``; ``ratio < 0.25`` ->
+``delta *= 0.5``; rejected -> ``delta = 0.5 ||Delta||``.  Stops when ``rho < target``, after
+``max_iter`` outer iterations, when the model predicts no decrease (stationary point of the
+linearization, e.g. all sensitivities zero), or when the trust region collapses.
+
+``evaluate`` should return the Jacobian with structurally neutral directions removed (see
+STABILITY_MATH.md: clock / horizontal position eigenvalues), since ``rho`` is taken over all
+eigenvalues of what it returns.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.linalg as sla
+
+try:
+    import cvxpy as cp
+except ImportError as exc:  # pragma: no cover
+    raise ImportError("quadhzd.stability.bmi needs cvxpy (pip install cvxpy clarabel scs)") from exc
+
+__all__ = [
+    "spectral_radius",
+    "certified_rate",
+    "lyapunov_matrix",
+    "lmi_step",
+    "LMIStepResult",
+    "stabilize",
+    "StabilizeResult",
+]
+
+_OK = ("optimal", "optimal_inaccurate")
+
+
+def spectral_radius(A) -> float:
+    """Largest eigenvalue modulus of a square matrix (``inf`` if it has non-finite entries)."""
+    A = np.asarray(A, dtype=float)
+    if not np.all(np.isfinite(A)):
+        return float("inf")
+    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+
+
+def _sqrtm_spd(P):
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    if w.min() <= 0:
+        raise ValueError(f"P must be positive definite (min eigenvalue {w.min():.3e})")
+    return (V * np.sqrt(w)) @ V.T, (V / np.sqrt(w)) @ V.T
+
+
+def certified_rate(M, P) -> float:
+    """``||P^(1/2) M P^(-1/2)||_2``: the smallest ``s`` with ``M^T P M <= s^2 P`` (>= rho(M))."""
+    W, Wi = _sqrtm_spd(np.asarray(P, dtype=float))
+    return float(np.linalg.norm(W @ np.asarray(M, dtype=float) @ Wi, 2))
+
+
+def lyapunov_matrix(M, margin=0.05, floor=1e-3):
+    """P step: ``P`` with ``(M/rbar)^T P (M/rbar) - P + I = 0``, ``rbar = max((1+margin) rho, floor)``.
+
+    Returns ``(P, rbar)``, ``P`` normalized to unit largest eigenvalue; ``certified_rate(M, P)
+    < rbar``.
+    """
+    M = np.asarray(M, dtype=float)
+    rbar = max((1.0 + margin) * spectral_radius(M), floor)
+    P = sla.solve_discrete_lyapunov((M / rbar).T, np.eye(M.shape[0]))
+    P = 0.5 * (P + P.T)
+    return P / np.max(np.linalg.eigvalsh(P)), rbar
+
+
+@dataclass
+class LMIStepResult:
+    delta: np.ndarray  # full length p (zeros where masked)
+    rate_solver: float  # s from the solver
+    rate_cert: float  # ||W M(delta) W^-1||_2 recomputed exactly (>= rho_model)
+    rho_model: float  # rho(M(delta))
+    status: str
+    solver: str
+    solve_time: float
+
+
+def _model(A, dA, delta):
+    return A + np.tensordot(delta, dA, axes=1) if len(dA) else A.copy()
+
+
+def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="CLARABEL",
+             verbose=False) -> LMIStepResult:
+    """Fixed-P LMI step on ``M(Delta) = A + sum_l Delta_l dA[l]`` (see module docstring).
+
+    ``dA``: sequence / array ``(p, n, n)``; ``radius``: bound on ``||Delta||_2``; ``r``: goal
+    rate (do not push the certified rate below ``r``; the regularization then picks the
+    smallest such step); ``mask``: bool ``(p,)``, True where ``Delta_l`` may change.
+    Clarabel is tried first, then SCS if it fails.  On total failure ``delta = 0``.
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    dA = np.asarray(dA, dtype=float).reshape(-1, n, n)
+    p = dA.shape[0]
+    mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool)
+    free = np.flatnonzero(mask)
+    W, Wi = _sqrtm_spd(np.asarray(P, dtype=float))
+    N0 = W @ A @ Wi
+    t0 = time.perf_counter()
+    delta = np.zeros(p)
+    status, used, s_val = "no_free_parameters", "none", float(np.linalg.norm(N0, 2))
+    if free.size:
+        Nl = np.einsum("ij,ljk,km->lim", W, dA[free], Wi)  # (q, n, n)
+        d = cp.Variable(free.size)
+        s = cp.Variable()
+        N = N0 + cp.reshape(Nl.reshape(free.size, -1).T @ d, (n, n), order="C")
+        I = np.eye(n)
+        blk = cp.bmat([[s * I, N.T], [N, s * I]])
+        cons = [0.5 * (blk + blk.T) >> 0, cp.norm(d, 2) <= radius]
+        obj = (s if r is None else cp.maximum(s, r)) + mu * cp.sum_squares(d)
+        prob = cp.Problem(cp.Minimize(obj), cons)
+        order = [solver] + [x for x in ("CLARABEL", "SCS") if x != solver]
+        for name in order:
+            try:
+                prob.solve(solver=name, verbose=verbose)
+            except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
+                status, used = f"error: {exc}".splitlines()[0][:120], name
+                continue
+            status, used = str(prob.status), name
+            if prob.status in _OK and d.value is not None:
+                delta[free] = d.value
+                # enforce the trust region exactly (solver tolerance)
+                nd = np.linalg.norm(delta)
+                if nd > radius:
+                    delta *= radius / nd
+                s_val = float(s.value)
+                break
+    M = _model(A, dA, delta)
+    return LMIStepResult(delta=delta, rate_solver=s_val, rate_cert=certified_rate(M, P),
+                         rho_model=spectral_radius(M), status=status, solver=used,
+                         solve_time=time.perf_counter() - t0)
+
+
+def _model_descent(A, dA, radius, r_goal, mu, mask, solver, inner_iter, margin):
+    """Alternate P and LMI steps on the linear model; return the best step found.
+
+    When the fixed-P step does not lower ``rho(M)`` (the certificate gap of ``P`` exceeds the
+    available decrease), the P step is retried with a tighter Lyapunov margin
+    (``margin / 5``, ``margin / 25``) before giving up.
+    """
+    p = dA.shape[0]
+    best = np.zeros(p)
+    best_rho = spectral_radius(A)
+    best_cert = best_rho
+    margins = (margin, margin / 5.0, margin / 25.0)
+    steps = []
+    for _ in range(max(1, inner_iter)):
+        improved = False
+        M = _model(A, dA, best)
+        for mg in margins:
+            P, _ = lyapunov_matrix(M, mg)
+            st = lmi_step(A, dA, P, radius, r=r_goal, mu=mu, mask=mask, solver=solver)
+            steps.append(st)
+            if st.status in _OK and st.rho_model < best_rho - 1e-9 * max(1.0, best_rho):
+                best, best_rho, best_cert = st.delta, st.rho_model, st.rate_cert
+                improved = True
+                break
+        if not improved or (r_goal is not None and best_rho <= r_goal):
+            break
+    return best, best_rho, best_cert, steps
+
+
+@dataclass
+class StabilizeResult:
+    xi: np.ndarray
+    rho: float
+    success: bool
+    message: str
+    rho_history: list  # true rho of the initial and every accepted iterate
+    A_final: np.ndarray
+    dA_final: np.ndarray | None
+    eig_initial: np.ndarray
+    eig_final: np.ndarray
+    log: list = field(default_factory=list)  # one dict per outer iteration
+    n_evaluations: int = 0
+    iterations: int = 0
+
+
+def _fmt(e):
+    return (f"[bmi] it {e['iter']:2d}  rho {e['rho']:.5f}  pred {e['rho_pred']:.5f}  "
+            f"true {e['rho_true']:.5f}  |step| {e['step_norm']:.3e}  radius {e['radius']:.3e}  "
+            f"{'accepted' if e['accepted'] else 'rejected'}  ({e['wall_time']:.2f} s)")
+
+
+def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log=print,
+              scale=None, mask=None, evaluate_jacobian: Callable | None = None, mu=1e-5,
+              inner_iter=5, margin=0.05, goal_factor=0.95, radius_min=1e-8, radius_max=1e3,
+              solver="CLARABEL") -> StabilizeResult:
+    """Trust-region iterative BMI: find ``xi`` with ``rho(A(xi)) < target``.
+
+    ``evaluate(xi) -> (A, dA)`` returns the true Jacobian and its sensitivities ``(p, n, n)``.
+    ``evaluate_jacobian(xi) -> A`` (optional, cheaper) is used for trial points; ``evaluate``
+    is then called only at accepted points.  ``scale`` (p,) normalizes parameters:
+    ``xi = xi_k + scale * Delta``, and ``radius0`` / ``radius_max`` are in ``Delta`` units.
+    ``mask`` (p,) bool marks the parameters that may change.  The LMI step aims at the rate
+    ``goal_factor * target`` (smallest step that the model says suffices).  ``log`` is a
+    callable receiving one line per iteration (``None`` = silent); the same information is
+    stored as dicts in ``result.log`` with keys iter, rho, rho_pred, rho_cert, rho_true,
+    step_norm, radius, ratio, accepted, solver_status, solve_time, eval_time, wall_time.
+    """
+    xi = np.array(xi0, dtype=float).reshape(-1)
+    p = xi.size
+    scale = np.ones(p) if scale is None else np.broadcast_to(np.asarray(scale, float), (p,))
+    mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool).reshape(p)
+    say = log if log is not None else (lambda _m: None)
+
+    def full(x):
+        A_, dA_ = evaluate(x)
+        A_ = np.asarray(A_, float)
+        return A_, np.asarray(dA_, float).reshape(p, *A_.shape)
+
+    A, dA = full(xi)
+    n_eval = 1
+    rho = spectral_radius(A)
+    eig0 = np.linalg.eigvals(A)
+    hist, entries = [rho], []
+    radius = float(radius0)
+    r_goal = goal_factor * target if goal_factor is not None else None
+    message, it = "", 0
+    say(f"[bmi] start: rho = {rho:.6f}, target {target}, {int(mask.sum())}/{p} free parameters")
+    while True:
+        if rho < target:
+            message = f"rho = {rho:.6f} < target {target} after {it} iteration(s)"
+            break
+        if it >= max_iter:
+            message = (f"max_iter = {max_iter} reached; best rho = {rho:.6f} "
+                       f"(target {target} not met)")
+            break
+        it += 1
+        t_start = time.perf_counter()
+        dAs = dA * scale[:, None, None]
+        delta, rho_pred, rho_cert, steps = _model_descent(
+            A, dAs, radius, r_goal, mu, mask, solver, inner_iter, margin)
+        step_norm = float(np.linalg.norm(delta))
+        pred_red = rho - rho_pred
+        entry = dict(iter=it, rho=rho, rho_pred=rho_pred, rho_cert=rho_cert,
+                     rho_true=float("nan"), step_norm=step_norm, radius=radius,
+                     ratio=float("nan"), accepted=False,
+                     solver_status=steps[-1].status if steps else "none",
+                     solve_time=sum(s.solve_time for s in steps), eval_time=0.0,
+                     wall_time=0.0, n_lmi=len(steps), error=None)
+        if pred_red <= 1e-10 * max(1.0, rho) or step_norm == 0.0:
+            entry["wall_time"] = time.perf_counter() - t_start
+            entries.append(entry)
+            say(_fmt(entry))
+            message = (f"the linear model predicts no decrease of rho within trust radius "
+                       f"{radius:.3g} (stationary point: the sensitivities cannot reduce "
+                       f"rho; LMI status {entry['solver_status']}); best rho = {rho:.6f}, "
+                       f"target {target} not met")
+            break
+        xi_t = xi + scale * delta
+        t_eval = time.perf_counter()
+        dA_t = None
+        try:
+            if evaluate_jacobian is not None:
+                A_t = np.asarray(evaluate_jacobian(xi_t), float)
+            else:
+                A_t, dA_t = full(xi_t)
+            n_eval += 1
+            rho_t = spectral_radius(A_t)
+        except Exception as exc:  # a failed trial is a rejected step, not a crash
+            n_eval += 1
+            rho_t, entry["error"] = float("inf"), f"{type(exc).__name__}: {exc}"
+        entry["eval_time"] = time.perf_counter() - t_eval
+        ratio = (rho - rho_t) / pred_red
+        accepted = rho_t < rho
+        entry.update(rho_true=rho_t, ratio=ratio, accepted=accepted)
+        if accepted:
+            if dA_t is None:
+                A_t, dA_t = full(xi_t)
+                n_eval += 1
+            xi, A, dA, rho = xi_t, A_t, dA_t, rho_t
+            hist.append(rho)
+            if ratio > 0.75 and step_norm > 0.9 * radius:
+                radius = min(2.0 * radius, radius_max)
+            elif ratio < 0.25:
+                radius *= 0.5
+        else:
+            radius = 0.5 * min(radius, step_norm)
+        entry["wall_time"] = time.perf_counter() - t_start
+        entries.append(entry)
+        say(_fmt(entry) + (f"  [{entry['error']}]" if entry["error"] else ""))
+        if radius < radius_min:
+            message = (f"trust region collapsed (radius {radius:.2e} < {radius_min:.0e}); "
+                       f"best rho = {rho:.6f}, target {target} not met")
+            break
+    success = rho < target
+    say(f"[bmi] {'success' if success else 'FAILED'}: {message}")
+    return StabilizeResult(xi=xi, rho=rho, success=success, message=message, rho_history=hist,
+                           A_final=A, dA_final=dA, eig_initial=eig0,
+                           eig_final=np.linalg.eigvals(A), log=entries, n_evaluations=n_eval,
+                           iterations=it)

@@ -1,0 +1,150 @@
+"""Tests of the iterative BMI stabilizer (fixed-P LMI step, P step, trust region)."""
+
+import numpy as np
+import pytest
+
+from quadhzd.stability.bmi import (
+    certified_rate,
+    lmi_step,
+    lyapunov_matrix,
+    spectral_radius,
+    stabilize,
+)
+
+LOG_KEYS = {"iter", "rho", "rho_pred", "rho_cert", "rho_true", "step_norm", "radius", "ratio",
+            "accepted", "solver_status", "solve_time", "eval_time", "wall_time"}
+
+
+def synthetic(seed=0, n=8, p=6, dnorm=3.0, quad=0.1, cubic=0.0):
+    """A(xi) = A0 + sum xi_j A_j + quad * sum xi_j^2 Q_j (+ cubic * sum xi_j^3 C_j), with
+    A0 built so that the known xi* (||xi*|| = dnorm) gives rho(A0 + sum xi*_j A_j) = 0.4."""
+    rng = np.random.default_rng(seed)
+    S = rng.standard_normal((n, n))
+    S *= 0.4 / spectral_radius(S)
+    Aj = rng.standard_normal((p, n, n)) / np.sqrt(n)
+    xs = rng.standard_normal(p)
+    xs *= dnorm / np.linalg.norm(xs)
+    A0 = S - np.tensordot(xs, Aj, axes=1)
+    Q = rng.standard_normal((p, n, n)) / np.sqrt(n)
+    C = rng.standard_normal((p, n, n)) / np.sqrt(n)
+
+    def A_of(xi):
+        return (A0 + np.tensordot(xi, Aj, axes=1) + quad * np.tensordot(xi**2, Q, axes=1)
+                + cubic * np.tensordot(xi**3, C, axes=1))
+
+    def evaluate(xi):
+        dA = Aj + 2 * quad * xi[:, None, None] * Q + 3 * cubic * (xi**2)[:, None, None] * C
+        return A_of(xi), dA
+
+    return A0, Aj, xs, A_of, evaluate
+
+
+def test_lyapunov_matrix_certifies_rbar():
+    A0, *_ = synthetic()
+    P, rbar = lyapunov_matrix(A0, margin=0.05)
+    assert np.all(np.linalg.eigvalsh(P) > 0)
+    assert abs(rbar - 1.05 * spectral_radius(A0)) < 1e-12
+    c = certified_rate(A0, P)
+    assert spectral_radius(A0) <= c < rbar
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lmi_step_certified_rate_bounds_model_rho(seed):
+    A0, Aj, xs, *_ = synthetic(seed)
+    P, _ = lyapunov_matrix(A0, 0.1)
+    radius = 0.7
+    st = lmi_step(A0, Aj, P, radius)
+    assert st.status in ("optimal", "optimal_inaccurate")
+    M = A0 + np.tensordot(st.delta, Aj, axes=1)
+    assert np.linalg.norm(st.delta) <= radius * (1 + 1e-9)
+    assert abs(st.rho_model - spectral_radius(M)) < 1e-12
+    # the certified rate bounds the model's spectral radius, and it is what the solver found
+    assert st.rho_model <= st.rate_cert + 1e-12
+    assert st.rate_cert <= st.rate_solver + 1e-6
+    # it is the sqrt(t) of the LMI [[t P, M^T P], [P M, P]] >= 0 of the notes
+    t = st.rate_cert**2 * (1 + 1e-9)
+    L = np.block([[t * P, M.T @ P], [P @ M, P]])
+    assert np.linalg.eigvalsh(0.5 * (L + L.T)).min() > -1e-9
+    # and it improved on Delta = 0
+    assert st.rate_cert < certified_rate(A0, P) - 1e-3
+    assert st.solve_time > 0
+
+
+def test_lmi_step_mask_and_scs_fallback_solver():
+    A0, Aj, *_ = synthetic(1)
+    P, _ = lyapunov_matrix(A0, 0.1)
+    mask = np.array([True, False, True, False, True, True])
+    st = lmi_step(A0, Aj, P, 0.5, mask=mask)
+    assert np.all(st.delta[~mask] == 0.0) and np.linalg.norm(st.delta) > 0
+    st2 = lmi_step(A0, Aj, P, 0.5, mask=mask, solver="SCS")
+    assert st2.solver == "SCS"
+    assert abs(st2.rate_cert - st.rate_cert) < 1e-3
+    assert st2.rho_model <= st2.rate_cert + 1e-12
+
+
+def test_stabilize_reaches_target_on_nonlinear_synthetic():
+    A0, Aj, xs, A_of, evaluate = synthetic(0)
+    assert spectral_radius(A0) > 1.0
+    assert spectral_radius(A0 + np.tensordot(xs, Aj, axes=1)) < 0.5
+    lines = []
+    res = stabilize(evaluate, np.zeros(Aj.shape[0]), target=0.9, max_iter=20, radius0=0.3,
+                    log=lines.append)
+    assert res.success, res.message
+    assert res.rho < 0.9 and abs(res.rho - spectral_radius(A_of(res.xi))) < 1e-12
+    assert res.iterations <= 20 and "target" in res.message
+    assert np.all(np.diff(res.rho_history) < 0)  # only decreasing steps are accepted
+    assert abs(res.rho_history[0] - spectral_radius(A0)) < 1e-12
+    assert np.max(np.abs(res.eig_initial)) > 1 and np.max(np.abs(res.eig_final)) < 0.9
+    np.testing.assert_allclose(res.A_final, A_of(res.xi))
+    assert len(res.log) == res.iterations
+    for e in res.log:
+        assert LOG_KEYS <= set(e)
+        assert e["accepted"] == (e["rho_true"] < e["rho"])
+    assert len(lines) == len(res.log) + 2  # start line, one per iteration, summary
+
+
+def test_stabilize_rejects_bad_steps_and_shrinks_radius():
+    # a strong cubic term makes the linear model poor far from xi_k: big steps get rejected
+    A0, Aj, xs, A_of, evaluate = synthetic(2, cubic=0.6)
+    res = stabilize(evaluate, np.zeros(Aj.shape[0]), target=0.9, max_iter=6, radius0=3.0,
+                    log=None)
+    rejected = [e for e in res.log if not e["accepted"]]
+    assert rejected, "expected at least one rejected step"
+    for e in rejected:
+        nxt = res.log[e["iter"]] if e["iter"] < len(res.log) else None
+        if nxt is not None:
+            assert nxt["radius"] < e["radius"]
+    assert np.all(np.diff(res.rho_history) < 0)
+    assert res.rho < spectral_radius(A0)
+
+
+def test_stabilize_with_mask_and_scale():
+    A0, Aj, xs, A_of, evaluate = synthetic(1)
+    p = Aj.shape[0]
+    mask = np.ones(p, bool)
+    mask[0] = False
+    xi0 = np.zeros(p)
+    xi0[0] = 0.123
+    calls = []
+
+    def jac_only(xi):
+        calls.append(1)
+        return A_of(xi)
+
+    res = stabilize(evaluate, xi0, target=0.95, radius0=0.2, scale=2.0, mask=mask,
+                    evaluate_jacobian=jac_only, log=None)
+    assert res.xi[0] == 0.123  # structural zero: never changed
+    assert res.rho < spectral_radius(A0)
+    assert len(calls) == len(res.log) - sum(np.isnan(e["rho_true"]) for e in res.log)
+
+
+def test_stabilize_unstabilizable_reports_failure():
+    A0, Aj, *_ = synthetic(0)
+    evaluate = lambda xi: (A0, np.zeros_like(Aj))  # noqa: E731
+    res = stabilize(evaluate, np.zeros(Aj.shape[0]), target=0.9, log=None)
+    assert not res.success
+    assert res.rho == pytest.approx(spectral_radius(A0))
+    assert "no decrease" in res.message and "not met" in res.message
+    assert f"{spectral_radius(A0):.6f}" in res.message  # reports the best rho
+    assert res.log and LOG_KEYS <= set(res.log[0])
+    np.testing.assert_array_equal(res.xi, 0.0)
