@@ -1,0 +1,169 @@
+"""Time-based virtual constraints and the controllers of the paper (eq. 5, 6, 10).
+
+Outputs per domain v: ``y = H0_v q - b_v(s)`` with ``s`` the time since the domain began, the
+desired ``b_v(s) = B_v(tau)``, ``tau = s / T_v`` a Bezier polynomial with coefficients alpha_v
+(the paper's time-based virtual constraints), or any other desired signal (the stability layer
+uses ``b_v(s) = H0_v(xi) q*(s)`` along an orbit).  By default H0_v selects the joints whose motors
+act in domain v, so the decoupling matrix is square.
+
+* :class:`IOController` — input-output linearization: u is chosen so that
+  ``ydd = -2 eps yd - eps^2 y``.  With the constrained dynamics this is one linear system in
+  (qdd, lam, u_active), solved exactly (least squares if a domain has more outputs than free
+  degrees of freedom, e.g. four feet down).
+* :class:`PDController` — ``u = -Kp (q_a - B) - Kd (dq_a - dB)`` (eq. 10), for hardware-like runs.
+* :class:`ZeroTorque` — u = 0 (passive tests).
+
+Every controller offers ``closed_loop(v, s, q, dq) -> (qdd, lam, u)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bezier import bezier_time
+from .hybrid import actuation_matrix, constrained_dynamics
+
+
+@dataclass
+class BezierOutputs:
+    """Desired actuated-joint trajectories: alpha (V, 12, M+1) and durations (V,)."""
+
+    alpha: np.ndarray
+    durations: np.ndarray
+
+    def __post_init__(self):
+        self.alpha = np.asarray(self.alpha, dtype=float)
+        self.durations = np.asarray(self.durations, dtype=float)
+        if self.alpha.ndim != 3 or self.alpha.shape[1] != 12:
+            raise ValueError(f"alpha: expected shape (domains, 12, degree+1), got {self.alpha.shape}")
+        if self.durations.shape != (self.alpha.shape[0],):
+            raise ValueError(f"durations: expected {self.alpha.shape[0]} values (one per domain), "
+                             f"got shape {self.durations.shape}")
+        if np.any(self.durations <= 0):
+            raise ValueError("durations: every domain duration must be > 0")
+
+    def desired(self, v, s):
+        """(b, db/ds, d2b/ds2) of all 12 joints in domain v at local time s."""
+        return bezier_time(self.alpha[v], s, self.durations[v])
+
+
+class _Base:
+    def __init__(self, robot, cycle, outputs=None):
+        self.robot, self.cycle = robot, cycle
+        self.outputs = outputs
+        self.masks = [d.motor_mask() for d in cycle.domains]
+        if outputs is not None and len(outputs.durations) != len(cycle.domains):
+            raise ValueError(f"outputs: {len(outputs.durations)} domains of Bezier coefficients for a "
+                             f"cycle of {len(cycle.domains)} domains")
+
+    @property
+    def durations(self):
+        return None if self.outputs is None else self.outputs.durations
+
+
+class ZeroTorque(_Base):
+    def __init__(self, robot, cycle, durations=None):
+        super().__init__(robot, cycle)
+        self._durations = None if durations is None else np.asarray(durations, float)
+
+    @property
+    def durations(self):
+        return self._durations
+
+    def closed_loop(self, v, s, q, dq):
+        u = np.zeros(12)
+        qdd, lam = constrained_dynamics(self.robot, self.cycle.domains[v], q, dq, u)
+        return qdd, lam, u
+
+
+class PDController(_Base):
+    """u_a = -Kp (q_a - B(tau)) - Kd (dq_a - dB/dt) on the motors of the domain (eq. 10)."""
+
+    def __init__(self, robot, cycle, outputs, kp, kd, u_ff=None, clip=True):
+        super().__init__(robot, cycle, outputs)
+        self.kp = np.broadcast_to(np.asarray(kp, float), (12,)).copy()
+        self.kd = np.broadcast_to(np.asarray(kd, float), (12,)).copy()
+        self.u_ff = u_ff  # optional callable (v, s) -> (12,) feed-forward torque
+        self.clip = clip
+
+    def torque(self, v, s, q, dq):
+        b, bd, _ = self.outputs.desired(v, s)
+        qa, dqa = q[self.robot.actuated], dq[self.robot.actuated]
+        u = -self.kp * (qa - b) - self.kd * (dqa - bd)
+        if self.u_ff is not None:
+            u = u + self.u_ff(v, s)
+        u = u * self.masks[v]
+        if self.clip:
+            u = np.clip(u, -self.robot.effort_limit, self.robot.effort_limit)
+        return u
+
+    def closed_loop(self, v, s, q, dq):
+        u = self.torque(v, s, q, dq)
+        qdd, lam = constrained_dynamics(self.robot, self.cycle.domains[v], q, dq, u)
+        return qdd, lam, u
+
+
+class IOController(_Base):
+    """Input-output linearizing controller (eq. 6) so that ydd = -2 eps yd - eps^2 y.
+
+    ``H0`` is an optional list of output matrices per domain (m_v x nq, m_v = active motors);
+    ``desired`` an optional callable (v, s) -> (b, db, ddb) of length m_v replacing the Bezier
+    outputs (used by the stability layer).
+    """
+
+    def __init__(self, robot, cycle, outputs, epsilon, H0=None, desired=None):
+        super().__init__(robot, cycle, outputs)
+        self.epsilon = float(epsilon)
+        if self.epsilon <= 0:
+            raise ValueError(f"epsilon: must be > 0, got {epsilon}")
+        n = robot.nq
+        self.H0 = []
+        for v, mask in enumerate(self.masks):
+            default = np.eye(n)[robot.actuated[mask]]
+            h0 = default if H0 is None else np.asarray(H0[v], dtype=float)
+            if h0.shape != default.shape:
+                raise ValueError(f"H0[{v}]: expected shape {default.shape} (active motors x nq), "
+                                 f"got {h0.shape}")
+            self.H0.append(h0)
+        self._desired = desired
+
+    def desired(self, v, s):
+        if self._desired is not None:
+            return self._desired(v, s)
+        b, bd, bdd = self.outputs.desired(v, s)
+        m = self.masks[v]
+        return b[m], bd[m], bdd[m]
+
+    def outputs_at(self, v, s, q, dq):
+        """(y, dy) of domain v."""
+        b, bd, _ = self.desired(v, s)
+        return self.H0[v] @ q - b, self.H0[v] @ dq - bd
+
+    def closed_loop(self, v, s, q, dq):
+        robot, domain = self.robot, self.cycle.domains[v]
+        n = robot.nq
+        legs = list(domain.stance)
+        d, h = robot.mass_matrix(q), robot.bias(q, dq)
+        j = robot.foot_jacobians(q, legs)
+        drift = robot.foot_drift(q, dq, legs)
+        mask = self.masks[v]
+        bv = actuation_matrix(robot, domain)[:, mask]
+        h0 = self.H0[v]
+        b, bd, bdd = self.desired(v, s)
+        y, yd = h0 @ q - b, h0 @ dq - bd
+        eps = self.epsilon
+        k, m = j.shape[0], bv.shape[1]
+        a = np.zeros((n + k + m, n + k + m))
+        a[:n, :n], a[:n, n:n + k], a[:n, n + k:] = d, -j.T, -bv
+        a[n:n + k, :n] = j
+        a[n + k:, :n] = h0
+        rhs = np.concatenate([-h, -drift, bdd - 2 * eps * yd - eps**2 * y])
+        try:
+            sol = np.linalg.solve(a, rhs)
+        except np.linalg.LinAlgError:
+            sol = np.linalg.lstsq(a, rhs, rcond=None)[0]
+        u = np.zeros(12)
+        u[mask] = sol[n + k:]
+        return sol[:n], sol[n:n + k], u

@@ -1,0 +1,366 @@
+"""The hybrid model of quadrupedal locomotion (paper Section II) as data plus maps.
+
+A gait is a directed cycle of :class:`Domain` s (which feet stand, which motors act) joined by
+:class:`Edge` s (lift-off, impact, or both at once, optionally followed by the left/right
+relabeling).  Built-in cycles are *half cycles*: the relabeling at the last edge completes them
+(the paper's m x 2 notation).  Everything here is immutable data; the maps are functions of a
+:class:`quadhzd.robot.Robot`.
+
+Defining another contact sequence is a few lines, e.g. a pace (lateral pairs, with flight)::
+
+    pace = GaitCycle("pace", (
+        Domain("D1", ("FL", "RL")),
+        Domain("F1", (), ),
+    ), (
+        Edge("D1", "F1", lift=("FL", "RL")),
+        Edge("F1", "D1", strike=("FR", "RR"), relabel=True),
+    ), allow_flight=True)
+
+Constrained dynamics (eq. 3-4): with the stance-foot Jacobian J_v (3 rows per stance foot),
+``D qdd + H = B_v u + J_v^T lam`` and ``J_v qdd + Jdot_v dq = 0``; the KKT system gives qdd and
+lam, so ``xdot = f_v(x) + g_v(x) u``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .robot import LEGS
+
+_MIRROR = {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"}
+_DIAGONAL = {"FL": "RR", "RR": "FL", "FR": "RL", "RL": "FR"}
+
+
+def mirror_feet(feet):
+    return tuple(sorted((_MIRROR[f] for f in feet), key=LEGS.index))
+
+
+def _check_feet(feet, where):
+    for f in feet:
+        if f not in LEGS:
+            raise ValueError(f"{where}: unknown foot '{f}' (expected one of {', '.join(LEGS)})")
+    if len(set(feet)) != len(feet):
+        raise ValueError(f"{where}: a foot is listed twice in {tuple(feet)}")
+    return tuple(sorted(feet, key=LEGS.index))
+
+
+def default_motors(stance):
+    """The paper's actuation: which motors are OFF, as a set of (leg, joint-kind) pairs.
+
+    Two feet: the rear standing leg's hip pitch is off.  Three feet: the hip pitches of the
+    diagonal standing pair and the hip roll of the third standing leg are off.  Otherwise all on.
+    """
+    stance = tuple(stance)
+    off = set()
+    if len(stance) == 2:
+        rear = [f for f in stance if f.startswith("R")]
+        if len(rear) == 1:
+            off.add((rear[0], "hip_pitch"))
+        elif len(rear) == 2:  # both rear feet (a bound): the rear legs' hip pitch of the right one
+            off.add(("RR", "hip_pitch"))
+        else:  # both front feet
+            off.add(("FR", "hip_pitch"))
+    elif len(stance) == 3:
+        pair = [f for f in stance if _DIAGONAL[f] in stance]
+        third = [f for f in stance if f not in pair]
+        off.update((f, "hip_pitch") for f in pair)
+        off.update((f, "hip_roll") for f in third)
+    return off
+
+
+@dataclass(frozen=True)
+class Domain:
+    """A continuous domain: the stance feet and (optionally) the motor mask.
+
+    ``motors`` is a tuple of 12 booleans in actuated-joint order (FL hip roll, FL hip pitch,
+    FL knee, FR ..., RL ..., RR ...), ``None`` for the paper's default (:func:`default_motors`).
+    """
+
+    name: str
+    stance: tuple
+    motors: tuple | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "stance", _check_feet(tuple(self.stance), f"domain {self.name}: stance"))
+        if self.motors is not None:
+            if len(self.motors) != 12:
+                raise ValueError(f"domain {self.name}: motors must have 12 entries, got {len(self.motors)}")
+            object.__setattr__(self, "motors", tuple(bool(m) for m in self.motors))
+
+    @property
+    def swing(self):
+        return tuple(f for f in LEGS if f not in self.stance)
+
+    def motor_mask(self) -> np.ndarray:
+        if self.motors is not None:
+            return np.array(self.motors, dtype=bool)
+        off = default_motors(self.stance)
+        kinds = ("hip_roll", "hip_pitch", "knee")
+        return np.array([(leg, k) not in off for leg in LEGS for k in kinds], dtype=bool)
+
+    def mirrored(self, name=None):
+        motors = None
+        if self.motors is not None:
+            m = np.array(self.motors).reshape(4, 3)
+            m = m[[LEGS.index(_MIRROR[leg]) for leg in LEGS]]
+            motors = tuple(m.ravel())
+        return Domain(name or self.name + "'", mirror_feet(self.stance), motors)
+
+
+@dataclass(frozen=True)
+class Edge:
+    """A transition: feet that lift (identity map) and feet that strike (plastic impact).
+
+    ``relabel`` applies the left/right relabeling after the map (the end of a half cycle); the
+    physical target is then the mirror of ``target``.  The guard is the striking foot's height
+    reaching 0 moving down, or, for a pure lift-off, the lifting foot's normal force reaching 0.
+    """
+
+    source: str
+    target: str
+    strike: tuple = ()
+    lift: tuple = ()
+    relabel: bool = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "strike", _check_feet(tuple(self.strike), f"edge {self.source}->{self.target}: strike"))
+        object.__setattr__(self, "lift", _check_feet(tuple(self.lift), f"edge {self.source}->{self.target}: lift"))
+
+    @property
+    def kind(self):
+        if self.strike and self.lift:
+            return "impact+liftoff"
+        return "impact" if self.strike else "liftoff"
+
+
+@dataclass(frozen=True)
+class GaitCycle:
+    """A directed cycle of domains joined by edges (checked on construction)."""
+
+    name: str
+    domains: tuple
+    edges: tuple
+    allow_flight: bool = False
+    _index: dict = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "domains", tuple(self.domains))
+        object.__setattr__(self, "edges", tuple(self.edges))
+        object.__setattr__(self, "_index", {d.name: i for i, d in enumerate(self.domains)})
+        _validate_cycle(self)
+
+    def domain(self, name) -> Domain:
+        return self.domains[self._index[name]]
+
+    def index(self, name) -> int:
+        return self._index[name]
+
+    def edge_from(self, name) -> Edge:
+        return next(e for e in self.edges if e.source == name)
+
+    def physical_target(self, edge) -> Domain:
+        target = self.domain(edge.target)
+        return target.mirrored() if edge.relabel else target
+
+    @property
+    def relabels(self) -> bool:
+        return any(e.relabel for e in self.edges)
+
+    def as_dict(self):
+        return {
+            "name": self.name,
+            "domains": [{"name": d.name, "stance": list(d.stance),
+                         "actuated": d.motor_mask().tolist()} for d in self.domains],
+            "edges": [{"source": e.source, "target": e.target, "kind": e.kind,
+                       "strike": list(e.strike), "lift": list(e.lift), "relabel": e.relabel,
+                       "feet": list(e.strike) + list(e.lift)} for e in self.edges],
+        }
+
+
+def _validate_cycle(cycle: GaitCycle):
+    names = [d.name for d in cycle.domains]
+    if not names:
+        raise ValueError(f"cycle {cycle.name}: has no domains")
+    if len(set(names)) != len(names):
+        raise ValueError(f"cycle {cycle.name}: duplicate domain names {names}")
+    if not cycle.allow_flight:
+        for d in cycle.domains:
+            if not d.stance:
+                raise ValueError(f"cycle {cycle.name}: domain {d.name} has no stance feet "
+                                 "(this gait needs support; pass allow_flight=True for flight phases)")
+    elif not any(d.stance for d in cycle.domains):
+        raise ValueError(f"cycle {cycle.name}: no domain has a stance foot")
+    index = {n: i for i, n in enumerate(names)}
+    out = {}
+    for e in cycle.edges:
+        for end in (e.source, e.target):
+            if end not in index:
+                raise ValueError(f"cycle {cycle.name}: edge {e.source}->{e.target} names unknown domain {end}")
+        if e.source in out:
+            raise ValueError(f"cycle {cycle.name}: domain {e.source} has two outgoing edges")
+        out[e.source] = e
+    for n in names:
+        if n not in out:
+            raise ValueError(f"cycle {cycle.name}: domain {n} has no outgoing edge")
+    # one closed cycle through every domain
+    seen, cur = [], names[0]
+    while cur not in seen:
+        seen.append(cur)
+        cur = out[cur].target
+    if cur != names[0] or len(seen) != len(names):
+        missing = [n for n in names if n not in seen]
+        raise ValueError(f"cycle {cycle.name}: not one closed cycle (domain {missing[0] if missing else cur} "
+                         "is not on the cycle through " + names[0] + ")")
+    # contact bookkeeping of every edge
+    for e in cycle.edges:
+        src = cycle.domain(e.source)
+        tgt = cycle.domain(e.target)
+        phys = tgt.mirrored() if e.relabel else tgt
+        for f in e.lift:
+            if f not in src.stance:
+                raise ValueError(f"cycle {cycle.name}: edge {e.source}->{e.target} lifts {f}, "
+                                 f"which is not a stance foot of {e.source}")
+        for f in e.strike:
+            if f in src.stance:
+                raise ValueError(f"cycle {cycle.name}: edge {e.source}->{e.target} strikes {f}, "
+                                 f"which already stands in {e.source}")
+        after = tuple(sorted(set(src.stance) - set(e.lift) | set(e.strike), key=LEGS.index))
+        if after != phys.stance:
+            raise ValueError(f"cycle {cycle.name}: edge {e.source}->{e.target} leaves feet {after} on the "
+                             f"ground, but {'the mirror of ' if e.relabel else ''}{e.target} stands on "
+                             f"{tgt.stance}")
+        if not e.strike and not e.lift and not e.relabel:
+            raise ValueError(f"cycle {cycle.name}: edge {e.source}->{e.target} changes no contact")
+
+
+def walk() -> GaitCycle:
+    """Walk 2x2: triple support only; swing FL, then RR (lateral sequence), then mirror."""
+    return GaitCycle("walk", (Domain("D1", ("FR", "RL", "RR")), Domain("D2", ("FL", "FR", "RL"))),
+                     (Edge("D1", "D2", strike=("FL",), lift=("RR",)),
+                      Edge("D2", "D1", strike=("RR",), lift=("FR",), relabel=True)))
+
+
+def amble() -> GaitCycle:
+    """Amble 2x2: a lateral pair then a diagonal pair (duty factor 0.5), then mirror."""
+    return GaitCycle("amble", (Domain("D1", ("FL", "RL")), Domain("D2", ("FL", "RR"))),
+                     (Edge("D1", "D2", strike=("RR",), lift=("RL",)),
+                      Edge("D2", "D1", strike=("FR",), lift=("FL",), relabel=True)))
+
+
+def trot() -> GaitCycle:
+    """Trot 4x2: {FL,RR} -> FR strikes -> FL lifts -> RL strikes -> RR lifts (mirrored start)."""
+    return GaitCycle("trot", (Domain("D1", ("FL", "RR")), Domain("D2", ("FL", "FR", "RR")),
+                              Domain("D3", ("FR", "RR")), Domain("D4", ("FR", "RL", "RR"))),
+                     (Edge("D1", "D2", strike=("FR",)), Edge("D2", "D3", lift=("FL",)),
+                      Edge("D3", "D4", strike=("RL",)), Edge("D4", "D1", lift=("RR",), relabel=True)))
+
+
+def standing() -> GaitCycle:
+    """Four feet on the ground, one domain, no transition but the relabeling (for tests)."""
+    return GaitCycle("stand", (Domain("D1", LEGS),), (Edge("D1", "D1", relabel=True),))
+
+
+GAITS = {"walk": walk, "amble": amble, "trot": trot}
+
+
+def builtin_cycle(name) -> GaitCycle:
+    if name not in GAITS:
+        raise ValueError(f"gait: unknown gait '{name}' (expected one of {', '.join(GAITS)})")
+    return GAITS[name]()
+
+
+# --------------------------------------------------------------------------- maps and dynamics
+def stance_rows(stance) -> np.ndarray:
+    """Row indices of the stance feet in the stacked 12-row foot quantities."""
+    return np.array([3 * LEGS.index(f) + k for f in stance for k in range(3)], dtype=int)
+
+
+def actuation_matrix(robot, domain) -> np.ndarray:
+    """B_v (nq x 12): columns of motors that are off are zero."""
+    return robot.B * domain.motor_mask()[None, :]
+
+
+def constrained_dynamics(robot, domain, q, dq, u):
+    """Numeric KKT solve (eq. 3): returns (qdd, lam) with lam stacked per stance foot (world)."""
+    rows = list(domain.stance)
+    d = robot.mass_matrix(q)
+    h = robot.bias(q, dq)
+    j = robot.foot_jacobians(q, rows)
+    k = j.shape[0]
+    rhs = np.concatenate([actuation_matrix(robot, domain) @ u - h, -robot.foot_drift(q, dq, rows)])
+    kkt = np.block([[d, -j.T], [j, np.zeros((k, k))]])
+    sol = np.linalg.solve(kkt, rhs)
+    return sol[: robot.nq], sol[robot.nq:]
+
+
+def control_affine(robot, domain, q, dq):
+    """(f_v, g_v) with xdot = f_v(x) + g_v(x) u (eq. 4), numerically."""
+    n = robot.nq
+    qdd0, _ = constrained_dynamics(robot, domain, q, dq, np.zeros(12))
+    d = robot.mass_matrix(q)
+    j = robot.foot_jacobians(q, list(domain.stance))
+    k = j.shape[0]
+    kkt = np.block([[d, -j.T], [j, np.zeros((k, k))]])
+    rhs = np.vstack([actuation_matrix(robot, domain), np.zeros((k, 12))])
+    gq = np.linalg.solve(kkt, rhs)[:n]
+    return np.concatenate([dq, qdd0]), np.vstack([np.zeros((n, 12)), gq])
+
+
+def dynamics_function(robot, domain) -> ca.Function:
+    """CasADi Function ``f_<domain>(q, dq, u) -> (qdd, lam)`` solving the KKT system (MX)."""
+    n = robot.nq
+    f = robot.functions
+    q, dq, u = ca.MX.sym("q", n), ca.MX.sym("dq", n), ca.MX.sym("u", 12)
+    rows = stance_rows(domain.stance)
+    d = f["mass_matrix"](q)
+    h = f["bias"](q, dq)
+    k = len(rows)
+    bv = ca.DM(actuation_matrix(robot, domain))
+    if k:
+        j = f["foot_jacobian"](q)[rows.tolist(), :]
+        drift = f["foot_drift"](q, dq)[rows.tolist()]
+        kkt = ca.vertcat(ca.horzcat(d, -j.T), ca.horzcat(j, ca.MX.zeros(k, k)))
+        sol = ca.solve(kkt, ca.vertcat(ca.mtimes(bv, u) - h, -drift))
+        qdd, lam = sol[:n], sol[n:]
+    else:
+        qdd, lam = ca.solve(d, ca.mtimes(bv, u) - h), ca.MX.zeros(0)
+    return ca.Function(f"dynamics_{domain.name}", [q, dq, u], [qdd, lam], ["q", "dq", "u"], ["qdd", "lam"])
+
+
+def impact_map(robot, q, dq_minus, stance_after):
+    """Plastic impact onto the feet ``stance_after`` (eq. 8): (dq+, impulse)."""
+    return robot.impact(q, dq_minus, list(stance_after))
+
+
+def apply_edge(robot, cycle, edge, x):
+    """The reset map of an edge on x = (q, dq): identity, impact, then relabeling if asked.
+
+    Returns (x+, impulse) with impulse stacked per foot of the physical target domain.
+    """
+    n = robot.nq
+    q, dq = x[:n].copy(), x[n:].copy()
+    impulse = np.zeros(0)
+    phys = cycle.physical_target(edge)
+    if edge.strike:
+        dq, impulse = impact_map(robot, q, dq, phys.stance)
+    out = np.concatenate([q, dq])
+    if edge.relabel:
+        out = robot.mirror.x(out)
+    return out, impulse
+
+
+def mirror_cycle(cycle) -> GaitCycle:
+    """The same cycle with left and right exchanged (domains keep their names)."""
+    domains = tuple(d.mirrored(d.name) for d in cycle.domains)
+    edges = tuple(Edge(e.source, e.target, mirror_feet(e.strike), mirror_feet(e.lift), e.relabel)
+                  for e in cycle.edges)
+    return GaitCycle(cycle.name + "_mirrored", domains, edges, cycle.allow_flight)
+
+
+def mirror_alpha(robot, alpha):
+    """Bezier coefficients (V, 12, M+1) of the mirrored outputs."""
+    m = robot.mirror
+    return m.u_sign[None, :, None] * np.asarray(alpha)[:, m.u_perm, :]
