@@ -191,8 +191,6 @@ def _validate_cycle(cycle: GaitCycle):
             if not d.stance:
                 raise ValueError(f"cycle {cycle.name}: domain {d.name} has no stance feet "
                                  "(this gait needs support; pass allow_flight=True for flight phases)")
-    elif not any(d.stance for d in cycle.domains):
-        raise ValueError(f"cycle {cycle.name}: no domain has a stance foot")
     index = {n: i for i, n in enumerate(names)}
     out = {}
     for e in cycle.edges:
@@ -232,8 +230,6 @@ def _validate_cycle(cycle: GaitCycle):
             raise ValueError(f"cycle {cycle.name}: edge {e.source}->{e.target} leaves feet {after} on the "
                              f"ground, but {'the mirror of ' if e.relabel else ''}{e.target} stands on "
                              f"{tgt.stance}")
-        if not e.strike and not e.lift and not e.relabel:
-            raise ValueError(f"cycle {cycle.name}: edge {e.source}->{e.target} changes no contact")
 
 
 def walk() -> GaitCycle:
