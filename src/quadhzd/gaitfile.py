@@ -304,7 +304,7 @@ class Gait:
             "gait": np.array(self.gait), "t": self.t, "q": self.q, "dq": self.dq,
             "ddq": self.ddq, "u": self.u, "domain": self.domain, "lam": self.lam,
             "alpha": self.alpha, "epsilon": np.array(self.epsilon, dtype=float),
-            "meta_json": np.array(json.dumps(self.meta, sort_keys=True)),
+            "meta_json": np.array(json.dumps(self.meta)),  # key order kept
         }
         fields.update(self.extras)
         return fields
@@ -558,11 +558,11 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
     w = np.pi / step_period
     phase = {"FL": 0.0, "FR": np.pi, "RL": np.pi, "RR": 0.0}
     side = {"FL": 1.0, "FR": -1.0, "RL": 1.0, "RR": -1.0}
-    centre = {"hip_roll": 0.05, "hip_pitch": 0.8, "knee": 1.6}
+    centre = {"hip_roll": 0.05, "hip_pitch": 0.787, "knee": 1.527}  # Vision 60 at 0.40 m
     amp = {"hip_roll": 0.03, "hip_pitch": 0.25, "knee": 0.3}
 
     def state(tt):
-        cols = [speed * tt, 0.01 * np.sin(w * tt), 0.45 + 0.01 * np.cos(2 * w * tt),
+        cols = [speed * tt, 0.01 * np.sin(w * tt), 0.40 + 0.01 * np.cos(2 * w * tt),
                 0 * tt, 0.02 * np.sin(2 * w * tt), 0.02 * np.sin(w * tt)]
         for f in feet:
             for g in groups:
@@ -591,7 +591,8 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
     u_perm = [3 * swap[i // 3] + i % 3 for i in range(NU)]
     u_sign = [-1.0 if i % 3 == 0 else 1.0 for i in range(NU)]
     meta = {
-        "q_names": ["x", "y", "z", "yaw", "pitch", "roll"] + actuated,
+        "q_names": ["base_x", "base_y", "base_z", "base_yaw", "base_pitch", "base_roll"]
+        + actuated,
         "actuated": actuated, "feet": feet,
         "joint_groups": {g: [3 * i + n for i in range(4)] for n, g in enumerate(groups)},
         "domains": [{"name": "diag", "stance": stance_sets[0], "t0": 0.0, "duration": half,
