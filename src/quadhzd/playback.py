@@ -1,0 +1,682 @@
+"""Play a designed gait back in MuJoCo under the paper's time-based PD law (Section IV, eq. 10).
+
+::
+
+    from quadhzd.playback import playback
+    res = playback(gait, robot, seconds=20.0, log_csv="run.csv", plot_png="run.png")
+    print(res.summary())
+
+The simulated robot is built from the same URDF as the Pinocchio model (:func:`build_mjcf`):
+a free joint on the root body, one torque motor per actuated joint (limited to
+``robot.effort_limit``), and one contact sphere per foot against a ground plane of friction
+``mu``.  All other geometry is stripped (it never collides), and the plane sits at
+``z = -foot_radius`` so that a foot *frame* at ``z = 0`` (the point-foot model) is exactly a
+sphere resting on the ground: the coordinates map one to one, no height offset.
+
+Coordinates (:class:`MjcfLayout`): our ``q = (x, y, z, yaw, pitch, roll, joints)`` with
+``R = Rz(yaw) Ry(pitch) Rx(roll)`` and ``dq = d/dt q``; MuJoCo's free joint has
+``qpos = (position, quaternion w x y z)`` and ``qvel = (world linear velocity, body-frame
+angular velocity)``.  ``omega_body = E(pitch, roll) (yaw', pitch', roll')`` with
+``E = [[-sp, 0, 1], [sr cp, cr, 0], [cr cp, -sr, 0]]``; both directions are exact.
+
+Control (:func:`playback`): ``u = clip(-Kp (q_a - B(t)) - Kd (dq_a - dB(t)) [+ u_ff(t)])``.
+The desired outputs follow the gait's *time*: domain ``v`` of half cycle ``h`` is active for
+``t`` in ``[h T + s_v, h T + s_v + T_v)`` (``T_v`` the domain durations, ``s_v`` their partial
+sums, ``T`` the half period), with phase ``tau = (t - h T - s_v) / T_v``; odd halves use the
+relabeled (mirrored) outputs of the designed half, and the cycle repeats with period ``2 T``.
+No state-based event detection: MuJoCo decides the contacts, the controller only the time.
+
+Choices (one for every gait and robot, never tuned per gait):
+
+* **Desired trajectory**: the Bezier outputs ``alpha`` when they reproduce the gait's own
+  joint rows to within ``BEZIER_TOL`` rad in every domain (``desired="auto"``); otherwise a
+  cubic Hermite interpolation of the gait's ``q``/``dq`` rows (exact at the nodes, ``dB``
+  equal to the designed ``dq`` there).  ``desired="bezier"`` / ``"rows"`` forces one.
+* **Gains** (:func:`default_gains`): ``Kp = m g h / (2 delta)`` with ``delta = 0.1`` rad:
+  half the robot's weight carried at the standing height ``h`` deflects a joint by 0.1 rad
+  under PD alone (Vision 60: 516 N m/rad); ``Kd = 2 sqrt(Kp I_hp)``: a critically damped
+  swing leg, ``I_hp`` the hip-pitch diagonal of the mass matrix at the standing pose
+  (Vision 60: 8.4 N m s/rad).  The same scalars act on all 12 joints in every domain (the
+  domains' "actuated" flags concern the IO controller's redundancy, not the hardware PD).
+* **Feed-forward**: off by default, which is the paper's eq. 10 as run on the robot (the
+  torque comparison with the paper's 7.73 / 9.46 / 16.17 N m is meaningful for that law).
+  ``feedforward=True`` adds the gait's designed torques ``u(t)`` (mirrored in odd halves).
+* **Fall**: body height below ``FALL_HEIGHT`` x the standing height, or |roll| or |pitch|
+  above ``FALL_TILT``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from math import comb
+from pathlib import Path
+
+import numpy as np
+
+from .errors import QuadhzdError, RobotModelError
+
+PAPER_MEAN_TORQUE = {"hip_roll": 7.73, "hip_pitch": 9.46, "knee": 16.17}  # N m, amble, Sec. IV
+GROUPS = ("hip_roll", "hip_pitch", "knee")
+BEZIER_TOL = 0.02  # rad: max |B_v(tau_k) - q_a,k| over the rows for "auto" to use the Bezier
+FALL_HEIGHT = 0.4  # fraction of the standing height
+FALL_TILT = np.deg2rad(60.0)
+GAIN_DEFLECTION = 0.1  # rad, delta in Kp = m g h / (2 delta)
+G = 9.81
+DEFAULT_FOOT_RADIUS = 0.02
+CONTACT_SOLREF = (0.002, 1.0)  # contact time constant [s], damping ratio (see build_mjcf)
+
+
+def _mujoco():
+    try:
+        import mujoco
+    except ImportError:
+        raise QuadhzdError("MuJoCo playback needs the 'mujoco' package: "
+                           "pip install quadhzd[mujoco]") from None
+    return mujoco
+
+
+# ============================================================================ MJCF model
+def _foot_link_names(robot):
+    return {leg: robot.model.frames[robot.foot_frames[leg]].name for leg in robot.legs}
+
+
+def _strip_urdf(robot):
+    """URDF text without visuals/collisions, with MuJoCo compiler options; foot sphere radius."""
+    root = ET.fromstring(robot.urdf_path.read_text())
+    feet = set(_foot_link_names(robot).values())
+    radius = None
+    for link in root.iter("link"):
+        if link.get("name") in feet:
+            for sph in link.findall("collision/geometry/sphere"):
+                radius = float(sph.get("radius"))
+        for tag in ("visual", "collision"):
+            for e in link.findall(tag):
+                link.remove(e)
+    for m in root.findall("mujoco"):
+        root.remove(m)
+    mj = ET.SubElement(root, "mujoco")
+    ET.SubElement(mj, "compiler", {"discardvisual": "true", "fusestatic": "false",
+                                   "inertiafromgeom": "false", "balanceinertia": "true"})
+    return ET.tostring(root, encoding="unicode"), radius
+
+
+def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF):
+    """The :class:`mujoco.MjSpec` of :func:`build_mjcf` (before compilation)."""
+    mujoco = _mujoco()
+    text, urdf_radius = _strip_urdf(robot)
+    radius = float(foot_radius or urdf_radius or DEFAULT_FOOT_RADIUS)
+    try:
+        spec = mujoco.MjSpec.from_string(text)
+    except Exception as exc:
+        raise RobotModelError(f"{robot.urdf_path}: MuJoCo cannot read this URDF "
+                              f"({str(exc).strip().splitlines()[0]})") from None
+    roots = []
+    b = spec.worldbody.first_body()
+    while b is not None:
+        roots.append(b)
+        b = spec.worldbody.next_body(b)
+    if len(roots) != 1:
+        raise RobotModelError(f"{robot.urdf_path}: expected one root link, MuJoCo found {len(roots)}")
+    root = roots[0]
+    root.add_freejoint(name="root")
+    spec.option.timestep = float(timestep)
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    friction = [float(mu), 0.005, 0.0001]
+    spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
+                            pos=[0, 0, -radius], friction=friction, contype=0, conaffinity=1,
+                            condim=3, solref=list(solref))
+    for leg, link in _foot_link_names(robot).items():
+        body = spec.body(link)
+        if body is None:
+            raise RobotModelError(f"{robot.urdf_path}: foot link '{link}' is not a MuJoCo body")
+        body.add_geom(name=f"{leg}_foot_contact", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                      size=[radius, 0, 0], friction=friction, contype=1, conaffinity=0,
+                      condim=3, mass=0.0, solref=list(solref))
+        body.add_site(name=f"{leg}_foot_site")
+    for j, name in enumerate(robot.actuated_names):
+        lim = float(robot.effort_limit[j])
+        spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                          gear=[1, 0, 0, 0, 0, 0], ctrllimited=True, ctrlrange=[-lim, lim],
+                          forcelimited=True, forcerange=[-lim, lim])
+    return spec
+
+
+def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF):
+    """A compiled :class:`mujoco.MjModel` of ``robot`` (see the module docstring).
+
+    ``mu`` is the ground friction (foot and plane geoms both carry it), ``timestep`` the
+    physics step [s] and ``foot_radius`` the contact-sphere radius (default: the URDF's foot
+    collision sphere, else 0.02 m).  Contacts: ``condim 3`` (point contact with friction, no
+    torsional/rolling friction), elliptic (Coulomb) friction cone, ``solref`` time constant
+    2 ms, damping ratio 1 (``CONTACT_SOLREF``; MuJoCo's default 20 ms lets a standing
+    Vision 60 sink 3 cm into the ground, 2 ms = 4 steps of 0.5 ms keeps it under 1 mm) and
+    MuJoCo's default ``solimp (0.9, 0.95, 0.001)``; actuator ``i`` drives
+    ``robot.actuated_names[i]``.
+    """
+    spec = build_spec(robot, mu, timestep, foot_radius, solref)
+    try:
+        return spec.compile()
+    except Exception as exc:
+        raise RobotModelError(f"{robot.urdf_path}: MuJoCo cannot compile the model "
+                              f"({str(exc).strip().splitlines()[0]})") from None
+
+
+# ============================================================================ coordinates
+def euler_rate_matrix(pitch, roll):
+    """E with omega_body = E (yaw', pitch', roll') for R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    sp, cp, sr, cr = np.sin(pitch), np.cos(pitch), np.sin(roll), np.cos(roll)
+    return np.array([[-sp, 0.0, 1.0], [sr * cp, cr, 0.0], [cr * cp, -sr, 0.0]])
+
+
+def euler_to_quat(yaw, pitch, roll):
+    """Quaternion (w, x, y, z) of Rz(yaw) Ry(pitch) Rx(roll)."""
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    return np.array([cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr,
+                     cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr])
+
+
+def quat_to_euler(quat):
+    """(yaw, pitch, roll) of a quaternion (w, x, y, z); yaw, roll in (-pi, pi]."""
+    w, x, y, z = np.asarray(quat, float) / np.linalg.norm(quat)
+    r00, r10 = 1 - 2 * (y * y + z * z), 2 * (x * y + w * z)
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return (np.arctan2(r10, r00), np.arcsin(np.clip(-r20, -1.0, 1.0)), np.arctan2(r21, r22))
+
+
+@dataclass(frozen=True)
+class MjcfLayout:
+    """Where our coordinates live in a MuJoCo model: free joint and actuated-joint addresses."""
+
+    free_qpos: int = 0
+    free_dof: int = 0
+    joint_qpos: np.ndarray = field(default_factory=lambda: np.arange(7, 19))
+    joint_dof: np.ndarray = field(default_factory=lambda: np.arange(6, 18))
+    nq: int = 19
+    nv: int = 18
+
+    @classmethod
+    def of(cls, model, robot):
+        """The layout of ``model`` (from :func:`build_mjcf`), joints matched by name."""
+        mujoco = _mujoco()
+        free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        if len(free) != 1:
+            raise RobotModelError(f"{robot.name}: MuJoCo model has {len(free)} free joints, expected 1")
+        ids = []
+        for name in robot.actuated_names:
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if jid < 0:
+                raise RobotModelError(f"{robot.name}: joint '{name}' missing from the MuJoCo model")
+            ids.append(jid)
+        return cls(int(model.jnt_qposadr[free[0]]), int(model.jnt_dofadr[free[0]]),
+                   np.array([model.jnt_qposadr[j] for j in ids]),
+                   np.array([model.jnt_dofadr[j] for j in ids]), int(model.nq), int(model.nv))
+
+    def to_mujoco(self, q, dq):
+        """(qpos, qvel) of our (q, dq)."""
+        q, dq = np.asarray(q, float), np.asarray(dq, float)
+        qpos, qvel = np.zeros(self.nq), np.zeros(self.nv)
+        a, b = self.free_qpos, self.free_dof
+        yaw, pitch, roll = q[3:6]
+        qpos[a:a + 3] = q[:3]
+        qpos[a + 3:a + 7] = euler_to_quat(yaw, pitch, roll)
+        qpos[self.joint_qpos] = q[6:]
+        qvel[b:b + 3] = dq[:3]
+        qvel[b + 3:b + 6] = euler_rate_matrix(pitch, roll) @ dq[3:6]
+        qvel[self.joint_dof] = dq[6:]
+        return qpos, qvel
+
+    def from_mujoco(self, qpos, qvel, yaw_ref=None):
+        """Our (q, dq) of MuJoCo's (qpos, qvel); ``yaw_ref`` picks the yaw branch nearest it."""
+        qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
+        a, b = self.free_qpos, self.free_dof
+        n = 6 + len(self.joint_qpos)
+        q, dq = np.zeros(n), np.zeros(n)
+        yaw, pitch, roll = quat_to_euler(qpos[a + 3:a + 7])
+        if yaw_ref is not None:
+            yaw += 2 * np.pi * np.round((yaw_ref - yaw) / (2 * np.pi))
+        q[:3] = qpos[a:a + 3]
+        q[3:6] = yaw, pitch, roll
+        q[6:] = qpos[self.joint_qpos]
+        dq[:3] = qvel[b:b + 3]
+        dq[3:6] = np.linalg.solve(euler_rate_matrix(pitch, roll), qvel[b + 3:b + 6])
+        dq[6:] = qvel[self.joint_dof]
+        return q, dq
+
+
+def to_mujoco(q, dq, layout=None):
+    """(qpos, qvel) of our (q, dq); ``layout`` defaults to free joint first, joints in q order."""
+    return (layout or MjcfLayout()).to_mujoco(q, dq)
+
+
+def from_mujoco(qpos, qvel, layout=None, yaw_ref=None):
+    """Our (q, dq) of MuJoCo's (qpos, qvel) (inverse of :func:`to_mujoco`)."""
+    return (layout or MjcfLayout()).from_mujoco(qpos, qvel, yaw_ref)
+
+
+# ============================================================================ gains
+def default_gains(robot):
+    """(Kp, Kd) used for every gait: Kp = m g h / (2 delta), Kd = 2 sqrt(Kp I_hp).
+
+    ``delta = GAIN_DEFLECTION`` rad, ``h`` the standing height and ``I_hp`` the mean
+    hip-pitch diagonal entry of the mass matrix at the standing pose (swing-leg inertia).
+    """
+    kp = robot.mass * G * robot.standing_height / (2.0 * GAIN_DEFLECTION)
+    diag = np.diag(robot.mass_matrix(robot.q_nominal))
+    hp = np.asarray(robot.joint_groups["hip_pitch"]) + 6
+    inertia = float(np.mean(diag[hp]))
+    return float(kp), float(2.0 * np.sqrt(kp * inertia))
+
+
+# ============================================================================ reference
+def _bezier_basis(tau, degree, order=0):
+    """(N, degree+1) Bezier basis values (or ``order``-th tau-derivatives) at phases ``tau``.
+
+    Row ``i`` times the coefficients ``alpha[:, k]`` gives ``d^order B / dtau^order``.
+    """
+    tau = np.atleast_1d(np.asarray(tau, float))[:, None]
+    n = degree - order
+    if n < 0:
+        return np.zeros((tau.shape[0], degree + 1))
+    k = np.arange(n + 1)
+    b = np.array([comb(n, i) for i in k]) * tau**k * (1 - tau) ** (n - k)
+    zero = np.zeros((tau.shape[0], 1))
+    for _ in range(order):  # d/dtau sum c_k b_k^(n) = n sum (c_{k+1} - c_k) b_k^(n-1)
+        b = np.hstack([zero, b]) - np.hstack([b, zero])
+    return b * float(np.prod(np.arange(degree, degree - order, -1)))
+
+
+def _hermite(s, h, q0, q1, v0, v1):
+    """Cubic Hermite value and time derivative at normalized times ``s`` (N, 1), step ``h``."""
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+    safe = np.where(h > 0, h, 1.0)
+    val = h00 * q0 + h10 * h * v0 + h01 * q1 + h11 * h * v1
+    der = np.where(h > 0, (d00 * q0 + d01 * q1) / safe + d10 * v0 + d11 * v1, v0)
+    return np.where(h > 0, val, q0), der
+
+
+class Reference:
+    """Time-based desired outputs of a gait, in the robot's actuated-joint order.
+
+    ``at(t) -> (qd, dqd, u_ff, half, domain)`` for simulation time ``t >= 0`` (``t = 0`` is the
+    gait's first row); see the module docstring for the domain switching and the choice
+    between Bezier outputs and row interpolation (``source``, ``bezier_error``).
+    """
+
+    def __init__(self, gait, robot, desired="auto"):
+        meta = gait.meta
+        self.durations = np.array([float(d["duration"]) for d in meta["domains"]])
+        self.starts = np.concatenate([[0.0], np.cumsum(self.durations)[:-1]])
+        self.half_period = float(self.durations.sum())
+        names = list(meta.get("actuated", robot.actuated_names))
+        q_names = list(meta.get("q_names", robot.q_names))
+        if sorted(names) == sorted(robot.actuated_names):
+            order = np.array([names.index(n) for n in robot.actuated_names])
+        else:
+            order = np.arange(len(robot.actuated_names))
+        cols = ([q_names.index(a) for a in names] if all(a in q_names for a in names)
+                else list(range(6, 6 + len(names))))
+        self.order = order  # robot joint j is gait actuated index order[j]
+        self.cols = np.asarray(cols)[order]  # q column of robot joint j
+        rel = meta["relabel"]
+        q_perm, q_sign = np.asarray(rel["q_perm"]), np.asarray(rel["q_sign"], float)
+        col_to_j = {int(c): j for j, c in enumerate(self.cols)}
+        self.mirror_perm = np.array([col_to_j[int(q_perm[c])] for c in self.cols])
+        self.mirror_sign = q_sign[self.cols]
+        u_perm, u_sign = np.asarray(rel["u_perm"]), np.asarray(rel["u_sign"], float)
+        inv = np.argsort(order)
+        self.u_mirror_perm = inv[u_perm[order]]
+        self.u_mirror_sign = u_sign[order]
+        self.alpha = np.asarray(gait.alpha, float)[:, order, :]
+        self.t, self.q = np.asarray(gait.t, float), np.asarray(gait.q, float)
+        self.dq, self.u = np.asarray(gait.dq, float), np.asarray(gait.u, float)[:, order]
+        self.domain = np.asarray(gait.domain)
+        self.rows = [np.flatnonzero(self.domain == v) for v in range(len(self.durations))]
+        for v, r in enumerate(self.rows):
+            if r.size < 2:
+                raise QuadhzdError(f"gait domain {v}: needs at least 2 rows, has {r.size}")
+        self.bezier_error = self._bezier_error()
+        if desired not in ("auto", "bezier", "rows"):
+            raise QuadhzdError(f"desired must be 'auto', 'bezier' or 'rows', got {desired!r}")
+        if desired == "auto":
+            desired = "bezier" if self.bezier_error <= BEZIER_TOL else "rows"
+        self.source = desired
+
+    def _bezier_error(self):
+        if not np.any(self.alpha):
+            return float("inf")
+        worst = 0.0
+        for v, r in enumerate(self.rows):
+            tau = np.clip((self.t[r] - self.t[r[0]]) / self.durations[v], 0.0, 1.0)
+            basis = _bezier_basis(tau, self.alpha.shape[2] - 1)
+            worst = max(worst, float(np.abs(basis @ self.alpha[v].T - self.q[r][:, self.cols]).max()))
+        return worst
+
+    def _half(self, th):
+        """Designed-half (qd, dqd, u_ff, domain) at times ``th`` (N,) in [0, half_period]."""
+        n, nj = th.size, len(self.cols)
+        vs = np.clip(np.searchsorted(self.starts, th, side="right") - 1, 0, len(self.durations) - 1)
+        qd, dqd, uff = np.zeros((n, nj)), np.zeros((n, nj)), np.zeros((n, nj))
+        for v, r in enumerate(self.rows):
+            sel = np.flatnonzero(vs == v)
+            if not sel.size:
+                continue
+            tl = np.clip(th[sel] - self.starts[v], 0.0, self.durations[v])
+            tr = self.t[r] - self.t[r[0]]
+            # segment k with tr[k] <= tl < tr[k+1]; duplicated rows give zero-length segments
+            k = np.clip(np.searchsorted(tr, tl, side="right") - 1, 0, r.size - 2)
+            i0, i1 = r[k], r[k + 1]
+            h = (tr[k + 1] - tr[k])[:, None]
+            s = np.where(h > 0, (tl[:, None] - tr[k][:, None]) / np.where(h > 0, h, 1.0), 0.0)
+            uff[sel] = (1 - s) * self.u[i0] + s * self.u[i1]
+            if self.source == "bezier":
+                tau, deg = tl / self.durations[v], self.alpha.shape[2] - 1
+                qd[sel] = _bezier_basis(tau, deg) @ self.alpha[v].T
+                dqd[sel] = _bezier_basis(tau, deg, 1) @ self.alpha[v].T / self.durations[v]
+            else:
+                c = self.cols
+                qd[sel], dqd[sel] = _hermite(s, h, self.q[i0][:, c], self.q[i1][:, c],
+                                             self.dq[i0][:, c], self.dq[i1][:, c])
+        return qd, dqd, uff, vs
+
+    def sample(self, t):
+        """(qd, dqd, u_ff, half, domain) at simulation times ``t`` (N,): arrays (N, 12), (N,)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        tc = np.mod(t, 2.0 * self.half_period)
+        half = (tc >= self.half_period).astype(int)
+        qd, dqd, uff, vs = self._half(np.minimum(tc - half * self.half_period, self.half_period))
+        m = half == 1
+        qd[m] = self.mirror_sign * qd[m][:, self.mirror_perm]
+        dqd[m] = self.mirror_sign * dqd[m][:, self.mirror_perm]
+        uff[m] = self.u_mirror_sign * uff[m][:, self.u_mirror_perm]
+        return qd, dqd, uff, half, vs
+
+    def at(self, t):
+        """(qd, dqd, u_ff, half, domain) at one time ``t``."""
+        qd, dqd, uff, half, vs = self.sample([t])
+        return qd[0], dqd[0], uff[0], int(half[0]), int(vs[0])
+
+
+# ============================================================================ result
+@dataclass
+class PlaybackResult:
+    """What :func:`playback` measured.  Times in s, lengths in m, angles in rad, torques N m.
+
+    Speeds, drifts and torque statistics cover the simulated interval ``[0, t_end]``
+    (``t_end`` the fall time when the robot fell).  ``forward`` is the gait's initial heading;
+    drifts "per meter" divide by the forward distance (NaN when it is below 5 cm).  Logged
+    arrays (``t``, ``q``, ``dq``, ``u``) are sampled at ``log_rate`` Hz, yaw unwrapped.
+    """
+
+    gait_name: str
+    robot_name: str
+    seconds: float
+    survived: bool
+    fall_time: float | None
+    fall_reason: str
+    t_end: float
+    mean_speed: float
+    designed_speed: float
+    distance: float
+    lateral_drift: float
+    lateral_drift_per_m: float
+    yaw_drift: float
+    yaw_drift_per_m: float
+    mean_abs_torque: dict
+    max_abs_torque: dict
+    max_abs_torque_all: float
+    saturation_fraction: float
+    tracking_rms: float
+    kp: float
+    kd: float
+    feedforward: bool
+    desired_source: str
+    bezier_error: float
+    timestep: float
+    mu: float
+    t: np.ndarray = field(repr=False)
+    q: np.ndarray = field(repr=False)
+    dq: np.ndarray = field(repr=False)
+    u: np.ndarray = field(repr=False)
+    q_names: list = field(repr=False, default_factory=list)
+    actuated_names: list = field(repr=False, default_factory=list)
+    joint_groups: dict = field(repr=False, default_factory=dict)
+
+    def summary(self):
+        """A readable table, with the paper's Section IV torques for comparison."""
+        head = (f"playback of gait '{self.gait_name}' on {self.robot_name}: MuJoCo, dt "
+                f"{self.timestep * 1e3:.2g} ms, mu {self.mu:g}, Kp {self.kp:.4g}, Kd {self.kd:.4g}, "
+                f"feed-forward {'on' if self.feedforward else 'off'}, desired from "
+                f"{self.desired_source} (Bezier fit error {self.bezier_error:.2g} rad)")
+        if self.survived:
+            status = f"survived     {self.t_end:.2f} s of {self.seconds:.2f} s"
+        else:
+            status = f"FELL         at t = {self.fall_time:.3f} s ({self.fall_reason})"
+        ratio = (f" ({100 * self.mean_speed / self.designed_speed:.0f} %)"
+                 if abs(self.designed_speed) > 1e-9 else "")
+
+        def per_m(x, unit, scale=1.0):
+            return "n/a (no travel)" if not np.isfinite(x) else f"{x * scale:+.3g} {unit}"
+
+        lines = [head, status,
+                 f"speed        {self.mean_speed:+.3f} m/s forward (designed "
+                 f"{self.designed_speed:.3f} m/s){ratio}, distance {self.distance:+.3f} m",
+                 f"drift        lateral {self.lateral_drift:+.3f} m = "
+                 f"{per_m(self.lateral_drift_per_m, 'm/m')}; yaw "
+                 f"{np.rad2deg(self.yaw_drift):+.2f} deg = {per_m(self.yaw_drift_per_m, 'deg/m', 180 / np.pi)}",
+                 f"tracking     RMS joint error {self.tracking_rms:.3g} rad; torque at the limit "
+                 f"{100 * self.saturation_fraction:.1f} % of samples",
+                 "",
+                 f"{'|torque| [N m]':<24}{'hip roll':>10}{'hip pitch':>11}{'knee':>9}",
+                 f"{'mean, this run':<24}" + "".join(
+                     f"{self.mean_abs_torque.get(g, float('nan')):{w}.2f}" for g, w in zip(GROUPS, (10, 11, 9))),
+                 f"{'mean, paper (amble)':<24}" + "".join(
+                     f"{PAPER_MEAN_TORQUE[g]:{w}.2f}" for g, w in zip(GROUPS, (10, 11, 9))),
+                 f"{'max, this run':<24}" + "".join(
+                     f"{self.max_abs_torque.get(g, float('nan')):{w}.2f}" for g, w in zip(GROUPS, (10, 11, 9))),
+                 f"max |torque| over all joints {self.max_abs_torque_all:.2f} N m"]
+        return "\n".join(lines)
+
+    def write_csv(self, path):
+        """Write the log (t, q, dq, u columns) to ``path`` atomically; returns the path."""
+        header = (["t"] + list(self.q_names) + [f"d_{n}" for n in self.q_names]
+                  + [f"u_{n}" for n in self.actuated_names])
+        rows = np.column_stack([self.t, self.q, self.dq, self.u])
+
+        def write(fh):
+            w = csv.writer(fh)
+            w.writerow(header)
+            for r in rows:
+                w.writerow([f"{x:.9g}" for x in r])
+
+        return _atomic(path, write, "w")
+
+    def plot(self, path):
+        """PNG of body x/y/z, roll/pitch/yaw and torques by joint group; atomic; returns path."""
+        from matplotlib.figure import Figure  # no pyplot: no GUI backend, no global state
+
+        fig = Figure(figsize=(10, 9), constrained_layout=True)
+        axes = fig.subplots(3, 1, sharex=True)
+        for k, name in enumerate("xyz"):
+            axes[0].plot(self.t, self.q[:, k], label=name)
+        axes[0].set_ylabel("body position [m]")
+        for k, name in zip((5, 4, 3), ("roll", "pitch", "yaw")):
+            axes[1].plot(self.t, np.rad2deg(self.q[:, k]), label=name)
+        axes[1].set_ylabel("body angles [deg]")
+        for g, idx in self.joint_groups.items():
+            axes[2].plot(self.t, np.abs(self.u[:, idx]).mean(axis=1),
+                         label=f"{g.replace('_', ' ')} (paper {PAPER_MEAN_TORQUE.get(g, float('nan')):.2f})")
+        axes[2].set_ylabel("mean |torque| of group [N m]")
+        axes[2].set_xlabel("t [s]")
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+        if not self.survived:
+            for ax in axes:
+                ax.axvline(self.fall_time, color="r", ls="--")
+        status = "survived" if self.survived else f"fell at {self.fall_time:.2f} s"
+        axes[0].set_title(f"{self.robot_name} / {self.gait_name}: {status}, "
+                          f"{self.mean_speed:.3f} m/s (designed {self.designed_speed:.3f})")
+        return _atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=90), "wb")
+
+
+def _atomic(path, writer, mode):
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, mode, **({"newline": ""} if "b" not in mode else {})) as fh:
+            writer(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+# ============================================================================ playback
+def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
+             plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
+             log_rate=200.0, torque_scale=1.0):
+    """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 10).
+
+    ``gait`` is a :class:`quadhzd.gaitfile.Gait` (or any object with its ``t, q, dq, u,
+    domain, alpha, meta`` fields); the simulation starts at its first row ``(q[0], dq[0])``.
+    ``kp``/``kd`` default to :func:`default_gains`; ``feedforward`` adds the designed torques;
+    ``desired`` picks the reference ("auto", "bezier", "rows"); ``mu`` defaults to the
+    gait's ``meta["mu"]`` (else 0.6); ``torque_scale`` multiplies the commanded torque
+    before clipping (1; 0 gives a limp robot, for tests).  Writes the log to ``log_csv`` and
+    the plot to ``plot_png`` when given.  Returns a :class:`PlaybackResult`.
+    """
+    if engine != "mujoco":
+        raise QuadhzdError(f"engine must be 'mujoco', got {engine!r}")
+    if not seconds > 0:
+        raise QuadhzdError(f"seconds must be positive, got {seconds}")
+    mujoco = _mujoco()
+    meta = gait.meta
+    mu = float(meta.get("mu", 0.6) if mu is None else mu)
+    ref = Reference(gait, robot, desired)
+    kp0, kd0 = default_gains(robot)
+    kp = kp0 if kp is None else float(kp)
+    kd = kd0 if kd is None else float(kd)
+    model = build_mjcf(robot, mu=mu, timestep=timestep)
+    data = mujoco.MjData(model)
+    lay = MjcfLayout.of(model, robot)
+    q0, dq0 = np.asarray(gait.q[0], float), np.asarray(gait.dq[0], float)
+    data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, dq0)
+    mujoco.mj_forward(model, data)
+
+    lim = np.asarray(robot.effort_limit, float)
+    jq, jv, fq = lay.joint_qpos, lay.joint_dof, lay.free_qpos
+    n_steps = int(round(seconds / timestep))
+    log_every = max(1, int(round(1.0 / (log_rate * timestep))))
+    h_min = FALL_HEIGHT * robot.standing_height
+    sin_tilt = math.sin(FALL_TILT)
+    stats = {"sum": np.zeros(len(lim)), "max": np.zeros(len(lim)), "sq": 0.0, "sat": 0, "n": 0}
+    logs = {"t": [], "qpos": [], "qvel": [], "u": []}
+    fall_time, fall_reason = None, ""
+    chunk = 4096
+    for c0 in range(0, n_steps + 1, chunk):
+        times = np.arange(c0, min(c0 + chunk, n_steps + 1)) * timestep
+        qd, dqd, uff, _, _ = ref.sample(times)
+        qp, qv, us = np.zeros((times.size, model.nq)), np.zeros((times.size, model.nv)), np.zeros((times.size, len(lim)))
+        ff = uff if feedforward else np.zeros_like(uff)
+        done = times.size
+        for i in range(times.size):
+            qpos, qvel = data.qpos, data.qvel
+            w, x, y, z = qpos[fq + 3], qpos[fq + 4], qpos[fq + 5], qpos[fq + 6]
+            r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+            roll = math.atan2(r21, r22)
+            if qpos[fq + 2] < h_min or abs(r20) > sin_tilt or abs(roll) > FALL_TILT:
+                fall_time = float(times[i])
+                pitch = math.degrees(math.asin(max(-1.0, min(1.0, -r20))))
+                fall_reason = (f"body height {qpos[fq + 2]:.3f} m < {h_min:.3f} m"
+                               if qpos[fq + 2] < h_min else
+                               f"tilt: roll {math.degrees(roll):+.0f} deg, pitch {pitch:+.0f} deg")
+            u = -kp * (qpos[jq] - qd[i]) - kd * (qvel[jv] - dqd[i]) + ff[i]
+            u = np.minimum(np.maximum(torque_scale * u, -lim), lim)
+            qp[i], qv[i], us[i] = qpos, qvel, u
+            if fall_time is not None or c0 + i == n_steps:
+                done = i + 1
+                break
+            data.ctrl[:] = u
+            mujoco.mj_step(model, data)
+        # statistics over the applied torques (the last sample is not applied)
+        n_app = done if (fall_time is None and c0 + done - 1 < n_steps) else done - 1
+        ua = np.abs(us[:n_app])
+        stats["sum"] += ua.sum(axis=0)
+        if n_app:
+            np.maximum(stats["max"], ua.max(axis=0), out=stats["max"])
+        stats["sat"] += int(np.count_nonzero(ua >= lim * (1 - 1e-9)))
+        stats["sq"] += float(np.sum((qp[:n_app][:, jq] - qd[:n_app]) ** 2))
+        stats["n"] += n_app
+        keep = [i for i in range(done) if (c0 + i) % log_every == 0 or i == done - 1]
+        logs["t"].append(times[keep])
+        logs["qpos"].append(qp[keep])
+        logs["qvel"].append(qv[keep])
+        logs["u"].append(us[keep])
+        if fall_time is not None:
+            break
+
+    lt = np.concatenate(logs["t"])
+    qs, dqs = [], []
+    yaw_prev = float(q0[3])
+    for qpos, qvel in zip(np.concatenate(logs["qpos"]), np.concatenate(logs["qvel"])):
+        q, dq = lay.from_mujoco(qpos, qvel, yaw_ref=yaw_prev)
+        yaw_prev = q[3]
+        qs.append(q)
+        dqs.append(dq)
+    uniq = np.concatenate([[True], np.diff(lt) > 0])  # a chunk's last row may repeat
+    arr = {"t": lt[uniq], "q": np.array(qs)[uniq], "dq": np.array(dqs)[uniq],
+           "u": np.concatenate(logs["u"])[uniq]}
+    sum_abs, max_abs, n_done = stats["sum"], stats["max"], stats["n"]
+    n_sat, sq_err = stats["sat"], stats["sq"]
+    t_end = float(arr["t"][-1])
+    qs = arr["q"]
+    yaw0 = q0[3]
+    fwd = np.array([np.cos(yaw0), np.sin(yaw0)])
+    disp = qs[-1, :2] - qs[0, :2]
+    distance = float(disp @ fwd)
+    lateral = float(disp @ np.array([-fwd[1], fwd[0]]))
+    yaw_drift = float(qs[-1, 3] - qs[0, 3])
+    per_m = (lambda x: x / distance) if abs(distance) >= 0.05 else (lambda x: float("nan"))
+    n = max(n_done, 1)
+    mean_u, groups = sum_abs / n, robot.joint_groups
+    if "speed" in meta:
+        designed = float(meta["speed"])
+    elif "mean_speed" in meta:
+        designed = float(meta["mean_speed"])
+    else:
+        designed = float((gait.q[-1, 0] - gait.q[0, 0]) / max(gait.t[-1] - gait.t[0], 1e-12))
+    result = PlaybackResult(
+        gait_name=str(getattr(gait, "gait", "gait")), robot_name=robot.name,
+        seconds=float(seconds), survived=fall_time is None, fall_time=fall_time,
+        fall_reason=fall_reason, t_end=float(t_end),
+        mean_speed=distance / t_end if t_end > 0 else 0.0, designed_speed=designed,
+        distance=distance, lateral_drift=lateral, lateral_drift_per_m=per_m(lateral),
+        yaw_drift=yaw_drift, yaw_drift_per_m=per_m(yaw_drift),
+        mean_abs_torque={g: float(mean_u[idx].mean()) for g, idx in groups.items() if idx},
+        max_abs_torque={g: float(max_abs[idx].max()) for g, idx in groups.items() if idx},
+        max_abs_torque_all=float(max_abs.max()),
+        saturation_fraction=n_sat / (n * len(lim)),
+        tracking_rms=float(np.sqrt(sq_err / (n * len(lim)))),
+        kp=kp, kd=kd, feedforward=bool(feedforward), desired_source=ref.source,
+        bezier_error=ref.bezier_error, timestep=float(timestep), mu=mu,
+        t=arr["t"], q=qs, dq=arr["dq"], u=arr["u"], q_names=list(robot.q_names),
+        actuated_names=list(robot.actuated_names),
+        joint_groups={g: list(idx) for g, idx in groups.items()})
+    if log_csv is not None:
+        result.write_csv(log_csv)
+    if plot_png is not None:
+        result.plot(plot_png)
+    return result

@@ -1,0 +1,267 @@
+"""MuJoCo playback: model equivalence with Pinocchio, exact coordinate maps, PD law reports."""
+
+import builtins
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadhzd.bezier import bezier, bezier_dtau
+from quadhzd.errors import QuadhzdError
+from quadhzd.gaitfile import Gait
+from quadhzd.robot import load_robot
+
+mujoco = pytest.importorskip("mujoco")
+from quadhzd import playback as pb  # noqa: E402
+
+GAITS = Path(__file__).resolve().parents[1] / "gaits"
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("vision60")
+
+
+@pytest.fixture(scope="module")
+def model(robot):
+    return pb.build_mjcf(robot)
+
+
+def standing_gait(robot, n_domains=2, duration=0.25, feedforward=True):
+    """A synthetic gait: all four feet down, holding q_nominal, static torques (min-norm)."""
+    q0 = robot.q_nominal
+    k = 2 * n_domains
+    h = robot.bias(q0, np.zeros(robot.nq))
+    jac = robot.foot_jacobians(q0)
+    sol = np.linalg.lstsq(np.hstack([robot.B, jac.T]), h, rcond=None)[0]
+    u = sol[:12] if feedforward else np.zeros(12)
+    meta = {
+        "q_names": robot.q_names, "actuated": robot.actuated_names, "feet": list(robot.legs),
+        "joint_groups": robot.joint_groups,
+        "domains": [{"name": f"stand{v}", "stance": list(robot.legs), "t0": v * duration,
+                     "duration": duration, "actuated": [True] * 12} for v in range(n_domains)],
+        "edges": [{"source": v, "target": (v + 1) % n_domains, "kind": "liftoff", "feet": [],
+                   "relabel": v == n_domains - 1} for v in range(n_domains)],
+        "relabel": robot.mirror.as_dict(), "speed": 0.0, "mu": 0.6,
+        "solver": {"status": "synthetic", "success": True}, "transcription": "none",
+    }
+    return Gait(robot="vision60", gait="stand", urdf_sha256=robot.urdf_sha256,
+                t=np.concatenate([[v * duration, (v + 1) * duration] for v in range(n_domains)]),
+                q=np.tile(q0, (k, 1)), dq=np.zeros((k, 18)), ddq=np.zeros((k, 18)),
+                u=np.tile(u, (k, 1)), domain=np.repeat(np.arange(n_domains), 2),
+                lam=np.tile(sol[12:], (k, 1)), alpha=np.tile(q0[6:, None], (n_domains, 1, 5)),
+                epsilon=10.0, meta=meta)
+
+
+def swaying_gait(robot, duration=0.4, n=21):
+    """A synthetic one-domain gait whose joints move (a Bezier of degree 4), rows consistent."""
+    rng = np.random.default_rng(3)
+    alpha = robot.q_nominal[6:, None] + 0.05 * rng.normal(size=(12, 5))
+    t = np.linspace(0.0, duration, n)
+    q = np.tile(robot.q_nominal, (n, 1))
+    dq = np.zeros((n, 18))
+    q[:, 6:] = np.array([bezier(alpha, x / duration) for x in t])
+    dq[:, 6:] = np.array([bezier_dtau(alpha, x / duration) / duration for x in t])
+    g = standing_gait(robot, 1, duration)
+    return Gait(robot="vision60", gait="sway", t=t, q=q, dq=dq, ddq=np.zeros((n, 18)),
+                u=np.zeros((n, 12)), domain=np.zeros(n, int), lam=np.zeros((n, 12)),
+                alpha=alpha[None], epsilon=10.0, meta=g.meta)
+
+
+# ------------------------------------------------------------------ model equivalence
+def test_mjcf_mass_joints_actuators_match_pinocchio(robot, model):
+    assert model.body_mass.sum() == pytest.approx(robot.mass, abs=1e-12)
+    names = [model.joint(i).name for i in range(model.njnt)]
+    assert model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
+    assert names[1:] == robot.actuated_names
+    assert [model.actuator(i).name for i in range(model.nu)] == robot.actuated_names
+    for i in range(model.nu):
+        assert model.actuator_trnid[i, 0] == i + 1
+        np.testing.assert_allclose(model.actuator_forcerange[i], [-50.0, 50.0])
+        np.testing.assert_allclose(model.actuator_ctrlrange[i], [-50.0, 50.0])
+    assert model.opt.timestep == 0.0005
+
+
+def test_only_foot_spheres_touch_the_ground(robot, model):
+    colliding = [i for i in range(model.ngeom) if model.geom_contype[i] or model.geom_conaffinity[i]]
+    names = sorted(model.geom(i).name for i in colliding)
+    assert names == sorted(["ground"] + [f"{leg}_foot_contact" for leg in robot.legs])
+    for leg in robot.legs:
+        g = model.geom(f"{leg}_foot_contact")
+        assert model.body(g.bodyid[0]).name == f"{leg}_foot"
+        assert g.friction[0] == pytest.approx(0.6)
+    assert model.geom("ground").pos[2] == pytest.approx(-0.02)  # sphere bottom at frame z=0
+
+
+def test_mass_matrix_matches_pinocchio(robot, model):
+    data = mujoco.MjData(model)
+    lay = pb.MjcfLayout.of(model, robot)
+    rng = np.random.default_rng(1)
+    q = robot.q_nominal + 0.3 * rng.normal(size=18)
+    data.qpos[:], data.qvel[:] = lay.to_mujoco(q, np.zeros(18))
+    mujoco.mj_forward(model, data)
+    m_mj = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, m_mj)
+    # joint-joint block is coordinate independent of the base parametrisation
+    np.testing.assert_allclose(m_mj[6:, 6:], robot.mass_matrix(q)[6:, 6:], atol=1e-12)
+
+
+# ------------------------------------------------------------------ coordinate maps
+def test_q_mapping_round_trip_and_foot_positions(robot, model):
+    data = mujoco.MjData(model)
+    lay = pb.MjcfLayout.of(model, robot)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = robot.q_nominal + 0.4 * rng.normal(size=18)
+        q[3:6] = rng.uniform([-3.0, -1.4, -3.0], [3.0, 1.4, 3.0])
+        dq = rng.normal(size=18)
+        qpos, qvel = pb.to_mujoco(q, dq)  # default layout equals this model's
+        q2, dq2 = pb.from_mujoco(qpos, qvel)
+        np.testing.assert_allclose(q2, q, atol=1e-12)
+        np.testing.assert_allclose(dq2, dq, atol=1e-12)
+        qp2, qv2 = lay.to_mujoco(q2, dq2)
+        np.testing.assert_allclose(qp2, qpos, atol=1e-12)
+        data.qpos[:], data.qvel[:] = qpos, qvel
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        feet = np.array([data.body(f"{leg}_foot").xpos for leg in robot.legs])
+        sites = np.array([data.site(f"{leg}_foot_site").xpos for leg in robot.legs])
+        np.testing.assert_allclose(feet, robot.foot_positions(q), atol=1e-9)
+        np.testing.assert_allclose(sites, feet, atol=1e-12)
+        # velocities: MuJoCo foot Jacobian times qvel equals Pinocchio's J dq
+        jac = np.zeros((3, model.nv))
+        mujoco.mj_jacBody(model, data, jac, None, model.body("FL_foot").id)
+        np.testing.assert_allclose(jac @ qvel, robot.foot_jacobians(q, ["FL"]) @ dq, atol=1e-9)
+
+
+def test_yaw_branch_follows_reference():
+    q = np.zeros(18)
+    q[3] = 3.0 + 2 * np.pi
+    qpos, qvel = pb.to_mujoco(q, np.zeros(18))
+    assert pb.from_mujoco(qpos, qvel)[0][3] == pytest.approx(3.0)
+    assert pb.from_mujoco(qpos, qvel, yaw_ref=8.0)[0][3] == pytest.approx(3.0 + 2 * np.pi)
+
+
+# ------------------------------------------------------------------ reference
+def test_reference_bezier_basis_matches_bezier_module():
+    rng = np.random.default_rng(2)
+    alpha = rng.normal(size=(3, 6))
+    for tau in (0.0, 0.3, 1.0):
+        for order in (0, 1, 2):
+            got = pb._bezier_basis(tau, 5, order) @ alpha.T
+            np.testing.assert_allclose(got[0], bezier_dtau(alpha, tau, order) if order
+                                       else bezier(alpha, tau), atol=1e-12)
+
+
+def test_reference_bezier_rows_and_mirror(robot):
+    gait = swaying_gait(robot)
+    ref_b = pb.Reference(gait, robot)
+    ref_r = pb.Reference(gait, robot, desired="rows")
+    assert ref_b.source == "bezier" and ref_b.bezier_error < 1e-12
+    t = np.linspace(0.0, 0.4, 57)
+    qb, dqb, _, half, _ = ref_b.sample(t)
+    qr, dqr, _, _, _ = ref_r.sample(t)
+    assert not half[:-1].any()
+    np.testing.assert_allclose(qr, qb, atol=2e-4)  # Hermite of exact rows vs the polynomial
+    np.testing.assert_allclose(dqr, dqb, atol=5e-3)
+    # second half: the mirror (relabel) of the first half's outputs, shifted by T
+    qm, dqm, _, half2, _ = ref_b.sample(t[:-1] + 0.4)
+    assert half2.all()
+    m = robot.mirror
+    full = np.zeros((t.size - 1, 18))
+    full[:, 6:] = qb[:-1]
+    np.testing.assert_allclose(qm, m.q(full)[:, 6:], atol=1e-12)
+    # periodic with the full cycle 2T
+    np.testing.assert_allclose(ref_b.sample(t + 0.8)[0], qb, atol=1e-12)
+    # inconsistent alpha -> rows
+    bad = swaying_gait(robot)
+    bad.alpha[:] += 0.1
+    assert pb.Reference(bad, robot).source == "rows"
+
+
+# ------------------------------------------------------------------ playback
+def test_standing_gait_survives_2s(robot):
+    gait = standing_gait(robot)
+    res = pb.playback(gait, robot, seconds=2.0)
+    assert res.survived and res.fall_time is None
+    assert res.t_end == pytest.approx(2.0)
+    assert abs(res.q[-1, 2] - robot.standing_height) < 0.01
+    assert np.abs(res.q[:, 3:6]).max() < np.deg2rad(3)
+    assert res.max_abs_torque_all <= 50.0
+    assert res.desired_source == "bezier"
+    assert res.kp == pytest.approx(pb.default_gains(robot)[0])
+    ff = pb.playback(gait, robot, seconds=2.0, feedforward=True)
+    assert ff.survived
+    assert ff.tracking_rms < res.tracking_rms  # feed-forward removes the PD's static error
+    for r in (res, ff):
+        assert r.mean_abs_torque["knee"] == pytest.approx(11.4, abs=1.5)  # static knee load
+
+
+def test_limp_robot_is_reported_as_a_fall(robot):
+    res = pb.playback(standing_gait(robot), robot, seconds=2.0, kp=0.0, kd=0.0,
+                      torque_scale=0.0)
+    assert not res.survived
+    assert 0.05 < res.fall_time < 1.0
+    assert res.t_end == pytest.approx(res.fall_time)
+    assert "height" in res.fall_reason
+    assert res.max_abs_torque_all == 0.0
+    assert "FELL" in res.summary()
+
+
+def test_result_fields_csv_and_png(robot, tmp_path):
+    csv_path, png_path = tmp_path / "log.csv", tmp_path / "run.png"
+    res = pb.playback(standing_gait(robot), robot, seconds=0.5, log_csv=csv_path,
+                      plot_png=png_path)
+    for name in ("survived", "fall_time", "mean_speed", "designed_speed", "lateral_drift_per_m",
+                 "yaw_drift_per_m", "mean_abs_torque", "max_abs_torque", "max_abs_torque_all"):
+        assert hasattr(res, name)
+    assert set(res.mean_abs_torque) == {"hip_roll", "hip_pitch", "knee"}
+    assert np.isnan(res.lateral_drift_per_m)  # no travel
+    text = res.summary()
+    for s in ("7.73", "9.46", "16.17", "survived", "hip pitch"):
+        assert s in text
+    with open(csv_path) as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:2] == ["t", "base_x"] and len(rows[0]) == 1 + 18 + 18 + 12
+    assert len(rows) - 1 == res.t.size and res.t.size == 101  # 200 Hz over 0.5 s
+    assert png_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_bad_arguments_raise_quadhzd_error(robot):
+    with pytest.raises(QuadhzdError, match="engine"):
+        pb.playback(standing_gait(robot), robot, seconds=0.1, engine="bullet")
+    with pytest.raises(QuadhzdError, match="desired"):
+        pb.playback(standing_gait(robot), robot, seconds=0.1, desired="spline")
+
+
+def test_missing_mujoco_gives_install_hint(robot, monkeypatch):
+    real_import = builtins.__import__
+
+    def fake_import(name, *args, **kwargs):
+        if name == "mujoco" or name.startswith("mujoco."):
+            raise ImportError("No module named 'mujoco'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", fake_import)
+    with pytest.raises(QuadhzdError, match=r"pip install quadhzd\[mujoco\]") as info:
+        pb.playback(standing_gait(robot), robot, seconds=0.1)
+    assert "\n" not in str(info.value)
+    with pytest.raises(QuadhzdError, match="mujoco"):
+        pb.build_mjcf(robot)
+
+
+SHIPPED = sorted(GAITS.glob("vision60_*.npz")) if GAITS.is_dir() else []
+
+
+@pytest.mark.skipif(not SHIPPED, reason="no optimized gait under gaits/ yet")
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_shipped_gait_plays_2s(robot, path):
+    gait = Gait.load(path)
+    res = pb.playback(gait, robot, seconds=2.0)
+    assert res.t_end > 0 and np.isfinite(res.mean_speed)
+    assert res.designed_speed == pytest.approx(gait.meta["speed"])
+    assert set(res.mean_abs_torque) == {"hip_roll", "hip_pitch", "knee"}
+    assert res.max_abs_torque_all <= 50.0 + 1e-9
+    assert res.survived, res.summary()
