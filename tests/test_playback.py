@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.bezier import bezier, bezier_dtau
-from quadhzd.errors import QuadhzdError
+from quadhzd.bezier import bezier, bezier_dtau, fit_bezier
+from quadhzd.errors import QuadhzdError, RobotModelError
 from quadhzd.gaitfile import Gait
 from quadhzd.robot import load_robot
 
@@ -67,6 +67,28 @@ def swaying_gait(robot, duration=0.4, n=21):
     return Gait(robot="vision60", gait="sway", t=t, q=q, dq=dq, ddq=np.zeros((n, 18)),
                 u=np.zeros((n, 12)), domain=np.zeros(n, int), lam=np.zeros((n, 12)),
                 alpha=alpha[None], epsilon=10.0, meta=g.meta)
+
+
+def trot_in_place_gait(robot, duration=0.2, n=21):
+    """A synthetic one-domain half cycle: FL+RR stand, FR+RL lift (hip pitch/knee bump).
+
+    Its mirror lifts FL+RR, so playing the full cycle is a trot in place; no optimization,
+    no designed torques.
+    """
+    t = np.linspace(0.0, duration, n)
+    bump, dbump = np.sin(np.pi * t / duration), np.pi / duration * np.cos(np.pi * t / duration)
+    q, dq = np.tile(robot.q_nominal, (n, 1)), np.zeros((n, 18))
+    for leg in ("FR", "RL"):
+        _, hp, kn = robot.leg_joints[leg]
+        q[:, hp] += 0.25 * bump
+        q[:, kn] -= 0.5 * bump
+        dq[:, hp], dq[:, kn] = 0.25 * dbump, -0.5 * dbump
+    meta = dict(standing_gait(robot, 1, duration).meta)
+    meta["domains"] = [{"name": "trot", "stance": ["FL", "RR"], "t0": 0.0, "duration": duration,
+                        "actuated": [True] * 12}]
+    return Gait(robot="vision60", gait="trot_in_place", t=t, q=q, dq=dq, ddq=np.zeros((n, 18)),
+                u=np.zeros((n, 12)), domain=np.zeros(n, int), lam=np.zeros((n, 12)),
+                alpha=fit_bezier(t / duration, q[:, 6:], 6)[None], epsilon=10.0, meta=meta)
 
 
 # ------------------------------------------------------------------ model equivalence
@@ -135,6 +157,27 @@ def test_q_mapping_round_trip_and_foot_positions(robot, model):
         np.testing.assert_allclose(jac @ qvel, robot.foot_jacobians(q, ["FL"]) @ dq, atol=1e-9)
 
 
+def test_layout_matches_joints_by_name_when_mujoco_orders_them_differently():
+    try:
+        a1 = load_robot("a1")  # MuJoCo orders A1's legs FR, FL, RR, RL; Pinocchio FL, FR, ...
+    except RobotModelError as exc:
+        pytest.skip(str(exc))
+    m = pb.build_mjcf(a1)
+    lay = pb.MjcfLayout.of(m, a1)
+    assert list(lay.joint_qpos) != list(range(7, 19))
+    assert m.body_mass.sum() == pytest.approx(a1.mass, abs=1e-9)
+    data = mujoco.MjData(m)
+    q = a1.q_nominal + 0.3 * np.random.default_rng(5).normal(size=18)
+    data.qpos[:], data.qvel[:] = lay.to_mujoco(q, np.zeros(18))
+    mujoco.mj_kinematics(m, data)
+    feet = [data.body(a1.model.frames[a1.foot_frames[leg]].name).xpos for leg in a1.legs]
+    np.testing.assert_allclose(feet, a1.foot_positions(q), atol=1e-9)
+    np.testing.assert_allclose(lay.from_mujoco(data.qpos, data.qvel)[0], q, atol=1e-12)
+    for j, name in enumerate(a1.actuated_names):
+        assert m.actuator(j).name == name
+        assert m.joint(m.actuator_trnid[j, 0]).name == name
+
+
 def test_yaw_branch_follows_reference():
     q = np.zeros(18)
     q[3] = 3.0 + 2 * np.pi
@@ -196,6 +239,21 @@ def test_standing_gait_survives_2s(robot):
     assert ff.tracking_rms < res.tracking_rms  # feed-forward removes the PD's static error
     for r in (res, ff):
         assert r.mean_abs_torque["knee"] == pytest.approx(11.4, abs=1.5)  # static knee load
+
+
+def test_trot_in_place_alternates_diagonals_and_survives(robot):
+    gait = trot_in_place_gait(robot)
+    res = pb.playback(gait, robot, seconds=2.0)
+    assert res.survived, res.summary()
+    assert res.desired_source == "bezier" and res.bezier_error < 1e-3
+    i1, i2 = np.argmin(abs(res.t - 1.3)), np.argmin(abs(res.t - 1.5))  # mid 1st / 2nd half
+    z1, z2 = robot.foot_positions(res.q[i1])[:, 2], robot.foot_positions(res.q[i2])[:, 2]
+    legs = list(robot.legs)
+    swing1 = {legs[i] for i in np.flatnonzero(z1 > 0.05)}
+    swing2 = {legs[i] for i in np.flatnonzero(z2 > 0.05)}
+    assert swing1 == {"FR", "RL"} and swing2 == {"FL", "RR"}
+    assert np.abs(res.q[:, 4:6]).max() < np.deg2rad(10)
+    assert 0.0 < res.max_abs_torque_all <= 50.0
 
 
 def test_limp_robot_is_reported_as_a_fall(robot):

@@ -475,14 +475,14 @@ class PlaybackResult:
                  f"tracking     RMS joint error {self.tracking_rms:.3g} rad; torque at the limit "
                  f"{100 * self.saturation_fraction:.1f} % of samples",
                  "",
-                 f"{'|torque| [N m]':<24}{'hip roll':>10}{'hip pitch':>11}{'knee':>9}",
-                 f"{'mean, this run':<24}" + "".join(
-                     f"{self.mean_abs_torque.get(g, float('nan')):{w}.2f}" for g, w in zip(GROUPS, (10, 11, 9))),
-                 f"{'mean, paper (amble)':<24}" + "".join(
-                     f"{PAPER_MEAN_TORQUE[g]:{w}.2f}" for g, w in zip(GROUPS, (10, 11, 9))),
-                 f"{'max, this run':<24}" + "".join(
-                     f"{self.max_abs_torque.get(g, float('nan')):{w}.2f}" for g, w in zip(GROUPS, (10, 11, 9))),
-                 f"max |torque| over all joints {self.max_abs_torque_all:.2f} N m"]
+                 f"{'|torque| [N m]':<24}{'hip roll':>10}{'hip pitch':>11}{'knee':>9}"]
+        for label, vals in (("mean, this run", self.mean_abs_torque),
+                            ("mean, paper (amble)", PAPER_MEAN_TORQUE),
+                            ("max, this run", self.max_abs_torque)):
+            lines.append(f"{label:<24}" + "".join(f"{vals.get(g, float('nan')):{w}.2f}"
+                                                  for g, w in zip(GROUPS, (10, 11, 9))))
+        lines += [f"max |torque| over all joints {self.max_abs_torque_all:.2f} N m",
+                  "paper (Sec. IV): Vision 60 ambled at 0.3 m/s for 20 s under this PD law"]
         return "\n".join(lines)
 
     def write_csv(self, path):
@@ -564,6 +564,10 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         raise QuadhzdError(f"seconds must be positive, got {seconds}")
     mujoco = _mujoco()
     meta = gait.meta
+    name = str(getattr(gait, "robot", robot.name))
+    if name != robot.name or np.shape(gait.q)[1:] != (robot.nq,):
+        raise QuadhzdError(f"gait was designed for robot '{name}' with {np.shape(gait.q)[1:]} "
+                           f"coordinates, not for '{robot.name}' ({robot.nq})")
     mu = float(meta.get("mu", 0.6) if mu is None else mu)
     ref = Reference(gait, robot, desired)
     kp0, kd0 = default_gains(robot)
