@@ -129,6 +129,32 @@ def test_mass_matrix_matches_pinocchio(robot, model):
     np.testing.assert_allclose(m_mj[6:, 6:], robot.mass_matrix(q)[6:, 6:], atol=1e-12)
 
 
+def test_forward_dynamics_match_pinocchio_in_flight(robot, model):
+    """Airborne (no contact, joints inside their limits): MuJoCo qacc = D^-1 (B u - H)."""
+    data = mujoco.MjData(model)
+    lay = pb.MjcfLayout.of(model, robot)
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        q = robot.q_nominal.copy()
+        q[2] = 2.0
+        q[3:6] = rng.uniform(-0.5, 0.5, 3)
+        q[6:] += rng.uniform(-0.2, 0.2, 12)
+        dq, u = rng.normal(size=18), rng.uniform(-20, 20, 12)
+        data.qpos[:], data.qvel[:] = lay.to_mujoco(q, dq)
+        data.ctrl[:] = u
+        mujoco.mj_forward(model, data)
+        assert data.ncon == 0 and data.nefc == 0
+        ddq = np.linalg.solve(robot.mass_matrix(q), robot.B @ u - robot.bias(q, dq))
+        np.testing.assert_allclose(data.qacc[6:], ddq[6:], atol=1e-9)
+        np.testing.assert_allclose(data.qacc[:3], ddq[:3], atol=1e-9)
+        # body angular acceleration: d/dt (E(pitch, roll) e') = E e'' + E' e'
+        e, ed, h = q[3:6], dq[3:6], 1e-6
+        e_dot = (pb.euler_rate_matrix(e[1] + h * ed[1], e[2] + h * ed[2])
+                 - pb.euler_rate_matrix(e[1] - h * ed[1], e[2] - h * ed[2])) / (2 * h)
+        np.testing.assert_allclose(data.qacc[3:6], pb.euler_rate_matrix(e[1], e[2]) @ ddq[3:6]
+                                   + e_dot @ ed, atol=1e-7)
+
+
 # ------------------------------------------------------------------ coordinate maps
 def test_q_mapping_round_trip_and_foot_positions(robot, model):
     data = mujoco.MjData(model)

@@ -512,8 +512,12 @@ class PlaybackResult:
             axes[1].plot(self.t, np.rad2deg(self.q[:, k]), label=name)
         axes[1].set_ylabel("body angles [deg]")
         for g, idx in self.joint_groups.items():
-            axes[2].plot(self.t, np.abs(self.u[:, idx]).mean(axis=1),
-                         label=f"{g.replace('_', ' ')} (paper {PAPER_MEAN_TORQUE.get(g, float('nan')):.2f})")
+            line, = axes[2].plot(self.t, np.abs(self.u[:, idx]).mean(axis=1), lw=0.8,
+                                 label=f"{g.replace('_', ' ')} (run mean "
+                                       f"{self.mean_abs_torque.get(g, float('nan')):.2f})")
+            if g in PAPER_MEAN_TORQUE:
+                axes[2].axhline(PAPER_MEAN_TORQUE[g], color=line.get_color(), ls="--", lw=1.2,
+                                label=f"paper {g.replace('_', ' ')} {PAPER_MEAN_TORQUE[g]:.2f}")
         axes[2].set_ylabel("mean |torque| of group [N m]")
         axes[2].set_xlabel("t [s]")
         for ax in axes:
@@ -560,8 +564,9 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     """
     if engine != "mujoco":
         raise QuadhzdError(f"engine must be 'mujoco', got {engine!r}")
-    if not seconds > 0:
-        raise QuadhzdError(f"seconds must be positive, got {seconds}")
+    for key, val in (("seconds", seconds), ("timestep", timestep), ("log_rate", log_rate)):
+        if not val > 0:
+            raise QuadhzdError(f"{key} must be positive, got {val}")
     mujoco = _mujoco()
     meta = gait.meta
     name = str(getattr(gait, "robot", robot.name))
@@ -593,7 +598,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     for c0 in range(0, n_steps + 1, chunk):
         times = np.arange(c0, min(c0 + chunk, n_steps + 1)) * timestep
         qd, dqd, uff, _, _ = ref.sample(times)
-        qp, qv, us = np.zeros((times.size, model.nq)), np.zeros((times.size, model.nv)), np.zeros((times.size, len(lim)))
+        qp, qv = np.zeros((times.size, model.nq)), np.zeros((times.size, model.nv))
+        us = np.zeros((times.size, len(lim)))
         ff = uff if feedforward else np.zeros_like(uff)
         done = times.size
         for i in range(times.size):
@@ -624,7 +630,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         stats["sat"] += int(np.count_nonzero(ua >= lim * (1 - 1e-9)))
         stats["sq"] += float(np.sum((qp[:n_app][:, jq] - qd[:n_app]) ** 2))
         stats["n"] += n_app
-        keep = [i for i in range(done) if (c0 + i) % log_every == 0 or i == done - 1]
+        last = done - 1 if (fall_time is not None or c0 + done - 1 == n_steps) else -1
+        keep = [i for i in range(done) if (c0 + i) % log_every == 0 or i == last]
         logs["t"].append(times[keep])
         logs["qpos"].append(qp[keep])
         logs["qvel"].append(qv[keep])
