@@ -2,47 +2,42 @@
 
 ::
 
-    from quadhzd.playback import playback
-    res = playback(gait, robot, seconds=20.0, log_csv="run.csv", plot_png="run.png")
+    res = playback(Gait.load("trot.npz"), load_robot("vision60"), seconds=20.0,
+                   log_csv="run.csv", plot_png="run.png")
     print(res.summary())
 
-The simulated robot is built from the same URDF as the Pinocchio model (:func:`build_mjcf`):
-a free joint on the root body, one torque motor per actuated joint (limited to
-``robot.effort_limit``), and one contact sphere per foot against a ground plane of friction
-``mu``.  All other geometry is stripped (it never collides), and the plane sits at
-``z = -foot_radius`` so that a foot *frame* at ``z = 0`` (the point-foot model) is exactly a
-sphere resting on the ground: the coordinates map one to one, no height offset.
+The simulated robot (:func:`build_mjcf`) comes from the same URDF as the Pinocchio model: a
+free joint on the root body, one torque motor per actuated joint (limited to
+``robot.effort_limit``), one contact sphere per foot and a ground plane of friction ``mu``;
+all other geometry is stripped.  The plane sits at ``z = -foot_radius``, so a foot *frame* at
+``z = 0`` (the point-foot model) is a sphere resting on the ground: no height offset.
 
-Coordinates (:class:`MjcfLayout`): our ``q = (x, y, z, yaw, pitch, roll, joints)`` with
-``R = Rz(yaw) Ry(pitch) Rx(roll)`` and ``dq = d/dt q``; MuJoCo's free joint has
-``qpos = (position, quaternion w x y z)`` and ``qvel = (world linear velocity, body-frame
-angular velocity)``.  ``omega_body = E(pitch, roll) (yaw', pitch', roll')`` with
-``E = [[-sp, 0, 1], [sr cp, cr, 0], [cr cp, -sr, 0]]``; both directions are exact.
+Coordinates (:class:`MjcfLayout`, exact both ways): our ``q = (x, y, z, yaw, pitch, roll,
+joints)``, ``R = Rz(yaw) Ry(pitch) Rx(roll)``, ``dq = d/dt q``; MuJoCo's free joint has
+``qpos = (position, quaternion w x y z)``, ``qvel = (world linear velocity, body angular
+velocity)`` and ``omega_body = E(pitch, roll) (yaw', pitch', roll')`` (:func:`euler_rate_matrix`).
 
-Control (:func:`playback`): ``u = clip(-Kp (q_a - B(t)) - Kd (dq_a - dB(t)) [+ u_ff(t)])``.
-The desired outputs follow the gait's *time*: domain ``v`` of half cycle ``h`` is active for
-``t`` in ``[h T + s_v, h T + s_v + T_v)`` (``T_v`` the domain durations, ``s_v`` their partial
-sums, ``T`` the half period), with phase ``tau = (t - h T - s_v) / T_v``; odd halves use the
-relabeled (mirrored) outputs of the designed half, and the cycle repeats with period ``2 T``.
-No state-based event detection: MuJoCo decides the contacts, the controller only the time.
+Control: ``u = clip(-Kp (q_a - B(t)) - Kd (dq_a - dB(t)) [+ u_ff(t)])``, switched by *time*:
+domain ``v`` of half cycle ``h`` is active on ``[h T + s_v, h T + s_v + T_v)`` (``T_v`` the
+domain durations, ``s_v`` their partial sums, ``T`` the half period) with phase
+``tau = (t - h T - s_v) / T_v``; odd halves use the relabeled (mirrored) outputs of the
+designed half, and the cycle repeats with period ``2 T``.  MuJoCo decides the contacts.
 
-Choices (one for every gait and robot, never tuned per gait):
+Choices, one for every gait and robot (never tuned per gait):
 
-* **Desired trajectory**: the Bezier outputs ``alpha`` when they reproduce the gait's own
-  joint rows to within ``BEZIER_TOL`` rad in every domain (``desired="auto"``); otherwise a
-  cubic Hermite interpolation of the gait's ``q``/``dq`` rows (exact at the nodes, ``dB``
-  equal to the designed ``dq`` there).  ``desired="bezier"`` / ``"rows"`` forces one.
-* **Gains** (:func:`default_gains`): ``Kp = m g h / (2 delta)`` with ``delta = 0.1`` rad:
-  half the robot's weight carried at the standing height ``h`` deflects a joint by 0.1 rad
-  under PD alone (Vision 60: 516 N m/rad); ``Kd = 2 sqrt(Kp I_hp)``: a critically damped
-  swing leg, ``I_hp`` the hip-pitch diagonal of the mass matrix at the standing pose
-  (Vision 60: 8.4 N m s/rad).  The same scalars act on all 12 joints in every domain (the
-  domains' "actuated" flags concern the IO controller's redundancy, not the hardware PD).
-* **Feed-forward**: off by default, which is the paper's eq. 10 as run on the robot (the
-  torque comparison with the paper's 7.73 / 9.46 / 16.17 N m is meaningful for that law).
-  ``feedforward=True`` adds the gait's designed torques ``u(t)`` (mirrored in odd halves).
-* **Fall**: body height below ``FALL_HEIGHT`` x the standing height, or |roll| or |pitch|
-  above ``FALL_TILT``.
+* **Desired trajectory**: the Bezier outputs ``alpha`` when they reproduce the gait's joint
+  rows to within ``BEZIER_TOL`` rad in every domain (``desired="auto"``), else a cubic
+  Hermite interpolation of the ``q``/``dq`` rows (exact at the nodes).
+* **Gains** (:func:`default_gains`): ``Kp = m g h / (2 delta)``, ``delta = 0.1`` rad (half
+  the weight at the standing height ``h`` deflects a joint by 0.1 rad under PD alone;
+  Vision 60: 516 N m/rad) and ``Kd = 2 sqrt(Kp I_hp)`` (critically damped swing leg, ``I_hp``
+  the hip-pitch diagonal of the mass matrix at the standing pose; Vision 60: 8.4 N m s/rad),
+  on all 12 joints in every domain (the domains' "actuated" flags resolve the IO
+  controller's redundancy; the robot's PD drives every motor).
+* **Feed-forward**: off by default: eq. 10 as run on the robot, so that the torques compare
+  with the paper's 7.73 / 9.46 / 16.17 N m.  ``feedforward=True`` adds the designed ``u(t)``.
+* **Fall**: body height below ``FALL_HEIGHT`` x standing height, or |roll| or |pitch| above
+  ``FALL_TILT``.
 """
 
 from __future__ import annotations
@@ -306,8 +301,8 @@ def _hermite(s, h, q0, q1, v0, v1):
 class Reference:
     """Time-based desired outputs of a gait, in the robot's actuated-joint order.
 
-    ``at(t) -> (qd, dqd, u_ff, half, domain)`` for simulation time ``t >= 0`` (``t = 0`` is the
-    gait's first row); see the module docstring for the domain switching and the choice
+    ``sample(t) -> (qd, dqd, u_ff, half, domain)`` at simulation times ``t >= 0`` (``t = 0`` is
+    the gait's first row); see the module docstring for the domain switching and the choice
     between Bezier outputs and row interpolation (``source``, ``bezier_error``).
     """
 
@@ -398,11 +393,6 @@ class Reference:
         dqd[m] = self.mirror_sign * dqd[m][:, self.mirror_perm]
         uff[m] = self.u_mirror_sign * uff[m][:, self.u_mirror_perm]
         return qd, dqd, uff, half, vs
-
-    def at(self, t):
-        """(qd, dqd, u_ff, half, domain) at one time ``t``."""
-        qd, dqd, uff, half, vs = self.sample([t])
-        return qd[0], dqd[0], uff[0], int(half[0]), int(vs[0])
 
 
 # ============================================================================ result
@@ -549,6 +539,18 @@ def _atomic(path, writer, mode):
 
 
 # ============================================================================ playback
+def _fallen(qpos, fq, h_min, sin_tilt):
+    """'' while upright, else why the robot counts as fallen (scalar math: called every step)."""
+    w, x, y, z = qpos[fq + 3], qpos[fq + 4], qpos[fq + 5], qpos[fq + 6]
+    r20, roll = 2 * (x * z - w * y), math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+    if qpos[fq + 2] < h_min:
+        return f"body height {qpos[fq + 2]:.3f} m < {h_min:.3f} m"
+    if abs(r20) > sin_tilt or abs(roll) > FALL_TILT:
+        pitch = math.degrees(math.asin(max(-1.0, min(1.0, -r20))))
+        return f"tilt: roll {math.degrees(roll):+.0f} deg, pitch {pitch:+.0f} deg"
+    return ""
+
+
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
              log_rate=200.0, torque_scale=1.0):
@@ -576,116 +578,85 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     mu = float(meta.get("mu", 0.6) if mu is None else mu)
     ref = Reference(gait, robot, desired)
     kp0, kd0 = default_gains(robot)
-    kp = kp0 if kp is None else float(kp)
-    kd = kd0 if kd is None else float(kd)
+    kp, kd = (kp0 if kp is None else float(kp)), (kd0 if kd is None else float(kd))
     model = build_mjcf(robot, mu=mu, timestep=timestep)
     data = mujoco.MjData(model)
     lay = MjcfLayout.of(model, robot)
-    q0, dq0 = np.asarray(gait.q[0], float), np.asarray(gait.dq[0], float)
-    data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, dq0)
+    q0 = np.asarray(gait.q[0], float)
+    data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, gait.dq[0])
     mujoco.mj_forward(model, data)
 
     lim = np.asarray(robot.effort_limit, float)
     jq, jv, fq = lay.joint_qpos, lay.joint_dof, lay.free_qpos
     n_steps = int(round(seconds / timestep))
     log_every = max(1, int(round(1.0 / (log_rate * timestep))))
-    h_min = FALL_HEIGHT * robot.standing_height
-    sin_tilt = math.sin(FALL_TILT)
-    stats = {"sum": np.zeros(len(lim)), "max": np.zeros(len(lim)), "sq": 0.0, "sat": 0, "n": 0}
-    logs = {"t": [], "qpos": [], "qvel": [], "u": []}
+    h_min, sin_tilt = FALL_HEIGHT * robot.standing_height, math.sin(FALL_TILT)
+    applied, errors, logs = [], [], []  # per chunk: |u| applied, joint errors, logged rows
     fall_time, fall_reason = None, ""
-    chunk = 4096
-    for c0 in range(0, n_steps + 1, chunk):
-        times = np.arange(c0, min(c0 + chunk, n_steps + 1)) * timestep
+    for c0 in range(0, n_steps + 1, 4096):  # the reference is sampled chunk by chunk
+        times = np.arange(c0, min(c0 + 4096, n_steps + 1)) * timestep
         qd, dqd, uff, _, _ = ref.sample(times)
+        ff = uff if feedforward else np.zeros_like(uff)
         qp, qv = np.zeros((times.size, model.nq)), np.zeros((times.size, model.nv))
         us = np.zeros((times.size, len(lim)))
-        ff = uff if feedforward else np.zeros_like(uff)
-        done = times.size
+        done, stop = times.size, False
         for i in range(times.size):
             qpos, qvel = data.qpos, data.qvel
-            w, x, y, z = qpos[fq + 3], qpos[fq + 4], qpos[fq + 5], qpos[fq + 6]
-            r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-            roll = math.atan2(r21, r22)
-            if qpos[fq + 2] < h_min or abs(r20) > sin_tilt or abs(roll) > FALL_TILT:
-                fall_time = float(times[i])
-                pitch = math.degrees(math.asin(max(-1.0, min(1.0, -r20))))
-                fall_reason = (f"body height {qpos[fq + 2]:.3f} m < {h_min:.3f} m"
-                               if qpos[fq + 2] < h_min else
-                               f"tilt: roll {math.degrees(roll):+.0f} deg, pitch {pitch:+.0f} deg")
+            fall_reason = _fallen(qpos, fq, h_min, sin_tilt)
             u = -kp * (qpos[jq] - qd[i]) - kd * (qvel[jv] - dqd[i]) + ff[i]
-            u = np.minimum(np.maximum(torque_scale * u, -lim), lim)
-            qp[i], qv[i], us[i] = qpos, qvel, u
-            if fall_time is not None or c0 + i == n_steps:
-                done = i + 1
+            qp[i], qv[i] = qpos, qvel
+            us[i] = u = np.minimum(np.maximum(torque_scale * u, -lim), lim)
+            if fall_reason or c0 + i == n_steps:  # record the final state, apply nothing
+                fall_time = float(times[i]) if fall_reason else None
+                done, stop = i + 1, True
                 break
             data.ctrl[:] = u
             mujoco.mj_step(model, data)
-        # statistics over the applied torques (the last sample is not applied)
-        n_app = done if (fall_time is None and c0 + done - 1 < n_steps) else done - 1
-        ua = np.abs(us[:n_app])
-        stats["sum"] += ua.sum(axis=0)
-        if n_app:
-            np.maximum(stats["max"], ua.max(axis=0), out=stats["max"])
-        stats["sat"] += int(np.count_nonzero(ua >= lim * (1 - 1e-9)))
-        stats["sq"] += float(np.sum((qp[:n_app][:, jq] - qd[:n_app]) ** 2))
-        stats["n"] += n_app
-        last = done - 1 if (fall_time is not None or c0 + done - 1 == n_steps) else -1
-        keep = [i for i in range(done) if (c0 + i) % log_every == 0 or i == last]
-        logs["t"].append(times[keep])
-        logs["qpos"].append(qp[keep])
-        logs["qvel"].append(qv[keep])
-        logs["u"].append(us[keep])
-        if fall_time is not None:
+        n_app = done - 1 if stop else done
+        applied.append(np.abs(us[:n_app]))
+        errors.append(qp[:n_app][:, jq] - qd[:n_app])
+        keep = [i for i in range(done) if (c0 + i) % log_every == 0 or (stop and i == done - 1)]
+        logs.append((times[keep], qp[keep], qv[keep], us[keep]))
+        if stop:
             break
 
-    lt = np.concatenate(logs["t"])
-    qs, dqs = [], []
-    yaw_prev = float(q0[3])
-    for qpos, qvel in zip(np.concatenate(logs["qpos"]), np.concatenate(logs["qvel"])):
+    ua, err = np.concatenate(applied), np.concatenate(errors)
+    yaw_prev, qs, dqs = float(q0[3]), [], []
+    for qpos, qvel in zip(np.concatenate([x[1] for x in logs]), np.concatenate([x[2] for x in logs])):
         q, dq = lay.from_mujoco(qpos, qvel, yaw_ref=yaw_prev)
         yaw_prev = q[3]
         qs.append(q)
         dqs.append(dq)
-    uniq = np.concatenate([[True], np.diff(lt) > 0])  # a chunk's last row may repeat
-    arr = {"t": lt[uniq], "q": np.array(qs)[uniq], "dq": np.array(dqs)[uniq],
-           "u": np.concatenate(logs["u"])[uniq]}
-    sum_abs, max_abs, n_done = stats["sum"], stats["max"], stats["n"]
-    n_sat, sq_err = stats["sat"], stats["sq"]
-    t_end = float(arr["t"][-1])
-    qs = arr["q"]
-    yaw0 = q0[3]
-    fwd = np.array([np.cos(yaw0), np.sin(yaw0)])
+    lt, qs = np.concatenate([x[0] for x in logs]), np.array(qs)
+    t_end = float(lt[-1])
+    fwd = np.array([np.cos(q0[3]), np.sin(q0[3])])
     disp = qs[-1, :2] - qs[0, :2]
-    distance = float(disp @ fwd)
-    lateral = float(disp @ np.array([-fwd[1], fwd[0]]))
+    distance, lateral = float(disp @ fwd), float(disp @ np.array([-fwd[1], fwd[0]]))
     yaw_drift = float(qs[-1, 3] - qs[0, 3])
     per_m = (lambda x: x / distance) if abs(distance) >= 0.05 else (lambda x: float("nan"))
-    n = max(n_done, 1)
-    mean_u, groups = sum_abs / n, robot.joint_groups
-    if "speed" in meta:
-        designed = float(meta["speed"])
-    elif "mean_speed" in meta:
-        designed = float(meta["mean_speed"])
+    if "speed" in meta or "mean_speed" in meta:
+        designed = float(meta.get("speed", meta.get("mean_speed")))
     else:
         designed = float((gait.q[-1, 0] - gait.q[0, 0]) / max(gait.t[-1] - gait.t[0], 1e-12))
+    groups = {g: list(idx) for g, idx in robot.joint_groups.items() if idx}
+    empty = ua.size == 0
     result = PlaybackResult(
         gait_name=str(getattr(gait, "gait", "gait")), robot_name=robot.name,
         seconds=float(seconds), survived=fall_time is None, fall_time=fall_time,
-        fall_reason=fall_reason, t_end=float(t_end),
+        fall_reason=fall_reason, t_end=t_end,
         mean_speed=distance / t_end if t_end > 0 else 0.0, designed_speed=designed,
         distance=distance, lateral_drift=lateral, lateral_drift_per_m=per_m(lateral),
         yaw_drift=yaw_drift, yaw_drift_per_m=per_m(yaw_drift),
-        mean_abs_torque={g: float(mean_u[idx].mean()) for g, idx in groups.items() if idx},
-        max_abs_torque={g: float(max_abs[idx].max()) for g, idx in groups.items() if idx},
-        max_abs_torque_all=float(max_abs.max()),
-        saturation_fraction=n_sat / (n * len(lim)),
-        tracking_rms=float(np.sqrt(sq_err / (n * len(lim)))),
+        mean_abs_torque={g: 0.0 if empty else float(ua[:, i].mean()) for g, i in groups.items()},
+        max_abs_torque={g: 0.0 if empty else float(ua[:, i].max()) for g, i in groups.items()},
+        max_abs_torque_all=0.0 if empty else float(ua.max()),
+        saturation_fraction=0.0 if empty else float(np.mean(ua >= lim * (1 - 1e-9))),
+        tracking_rms=0.0 if empty else float(np.sqrt(np.mean(err**2))),
         kp=kp, kd=kd, feedforward=bool(feedforward), desired_source=ref.source,
         bezier_error=ref.bezier_error, timestep=float(timestep), mu=mu,
-        t=arr["t"], q=qs, dq=arr["dq"], u=arr["u"], q_names=list(robot.q_names),
-        actuated_names=list(robot.actuated_names),
-        joint_groups={g: list(idx) for g, idx in groups.items()})
+        t=lt, q=qs, dq=np.array(dqs), u=np.concatenate([x[3] for x in logs]),
+        q_names=list(robot.q_names), actuated_names=list(robot.actuated_names),
+        joint_groups=groups)
     if log_csv is not None:
         result.write_csv(log_csv)
     if plot_png is not None:
