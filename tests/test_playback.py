@@ -12,8 +12,13 @@ from quadhzd.errors import QuadhzdError, RobotModelError
 from quadhzd.gaitfile import Gait
 from quadhzd.robot import load_robot
 
-mujoco = pytest.importorskip("mujoco")
-from quadhzd import playback as pb  # noqa: E402
+from quadhzd import playback as pb  # imports without MuJoCo (it is loaded lazily)
+
+try:
+    import mujoco
+except ImportError:  # the install-hint test still runs
+    mujoco = None
+needs_mujoco = pytest.mark.skipif(mujoco is None, reason="mujoco not installed")
 
 GAITS = Path(__file__).resolve().parents[1] / "gaits"
 
@@ -92,6 +97,7 @@ def trot_in_place_gait(robot, duration=0.2, n=21):
 
 
 # ------------------------------------------------------------------ model equivalence
+@needs_mujoco
 def test_mjcf_mass_joints_actuators_match_pinocchio(robot, model):
     assert model.body_mass.sum() == pytest.approx(robot.mass, abs=1e-12)
     names = [model.joint(i).name for i in range(model.njnt)]
@@ -105,6 +111,7 @@ def test_mjcf_mass_joints_actuators_match_pinocchio(robot, model):
     assert model.opt.timestep == 0.0005
 
 
+@needs_mujoco
 def test_only_foot_spheres_touch_the_ground(robot, model):
     colliding = [i for i in range(model.ngeom) if model.geom_contype[i] or model.geom_conaffinity[i]]
     names = sorted(model.geom(i).name for i in colliding)
@@ -116,6 +123,7 @@ def test_only_foot_spheres_touch_the_ground(robot, model):
     assert model.geom("ground").pos[2] == pytest.approx(-0.02)  # sphere bottom at frame z=0
 
 
+@needs_mujoco
 def test_mass_matrix_matches_pinocchio(robot, model):
     data = mujoco.MjData(model)
     lay = pb.MjcfLayout.of(model, robot)
@@ -129,6 +137,7 @@ def test_mass_matrix_matches_pinocchio(robot, model):
     np.testing.assert_allclose(m_mj[6:, 6:], robot.mass_matrix(q)[6:, 6:], atol=1e-12)
 
 
+@needs_mujoco
 def test_forward_dynamics_match_pinocchio_in_flight(robot, model):
     """Airborne (no contact, joints inside their limits): MuJoCo qacc = D^-1 (B u - H)."""
     data = mujoco.MjData(model)
@@ -156,6 +165,7 @@ def test_forward_dynamics_match_pinocchio_in_flight(robot, model):
 
 
 # ------------------------------------------------------------------ coordinate maps
+@needs_mujoco
 def test_q_mapping_round_trip_and_foot_positions(robot, model):
     data = mujoco.MjData(model)
     lay = pb.MjcfLayout.of(model, robot)
@@ -183,6 +193,7 @@ def test_q_mapping_round_trip_and_foot_positions(robot, model):
         np.testing.assert_allclose(jac @ qvel, robot.foot_jacobians(q, ["FL"]) @ dq, atol=1e-9)
 
 
+@needs_mujoco
 def test_layout_matches_joints_by_name_when_mujoco_orders_them_differently():
     try:
         a1 = load_robot("a1")  # MuJoCo orders A1's legs FR, FL, RR, RL; Pinocchio FL, FR, ...
@@ -250,6 +261,7 @@ def test_reference_bezier_rows_and_mirror(robot):
 
 
 # ------------------------------------------------------------------ playback
+@needs_mujoco
 def test_standing_gait_survives_2s(robot):
     gait = standing_gait(robot)
     res = pb.playback(gait, robot, seconds=2.0)
@@ -267,6 +279,7 @@ def test_standing_gait_survives_2s(robot):
         assert r.mean_abs_torque["knee"] == pytest.approx(11.4, abs=1.5)  # static knee load
 
 
+@needs_mujoco
 def test_trot_in_place_alternates_diagonals_and_survives(robot):
     gait = trot_in_place_gait(robot)
     res = pb.playback(gait, robot, seconds=2.0)
@@ -282,6 +295,7 @@ def test_trot_in_place_alternates_diagonals_and_survives(robot):
     assert 0.0 < res.max_abs_torque_all <= 50.0
 
 
+@needs_mujoco
 def test_limp_robot_is_reported_as_a_fall(robot):
     res = pb.playback(standing_gait(robot), robot, seconds=2.0, kp=0.0, kd=0.0,
                       torque_scale=0.0)
@@ -293,6 +307,7 @@ def test_limp_robot_is_reported_as_a_fall(robot):
     assert "FELL" in res.summary()
 
 
+@needs_mujoco
 def test_result_fields_csv_and_png(robot, tmp_path):
     csv_path, png_path = tmp_path / "log.csv", tmp_path / "run.png"
     res = pb.playback(standing_gait(robot), robot, seconds=0.5, log_csv=csv_path,
@@ -313,6 +328,7 @@ def test_result_fields_csv_and_png(robot, tmp_path):
     assert not list(tmp_path.glob(".*.tmp"))
 
 
+@needs_mujoco
 def test_bad_arguments_raise_quadhzd_error(robot):
     with pytest.raises(QuadhzdError, match="engine"):
         pb.playback(standing_gait(robot), robot, seconds=0.1, engine="bullet")
@@ -339,6 +355,7 @@ def test_missing_mujoco_gives_install_hint(robot, monkeypatch):
 SHIPPED = sorted(GAITS.glob("vision60_*.npz")) if GAITS.is_dir() else []
 
 
+@needs_mujoco
 @pytest.mark.skipif(not SHIPPED, reason="no optimized gait under gaits/ yet")
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_shipped_gait_plays_2s(robot, path):
