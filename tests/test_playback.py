@@ -20,7 +20,8 @@ except ImportError:  # the install-hint test still runs
     mujoco = None
 needs_mujoco = pytest.mark.skipif(mujoco is None, reason="mujoco not installed")
 
-GAITS = Path(__file__).resolve().parents[1] / "gaits"
+ROOT = Path(__file__).resolve().parents[1]
+GAIT_DIRS = (ROOT / "gaits", ROOT / "src" / "quadhzd" / "data" / "gaits")
 
 
 @pytest.fixture(scope="module")
@@ -352,12 +353,12 @@ def test_missing_mujoco_gives_install_hint(robot, monkeypatch):
         pb.build_mjcf(robot)
 
 
-SHIPPED = sorted(GAITS.glob("vision60_*.npz")) if GAITS.is_dir() else []
+SHIPPED = sorted(p for d in GAIT_DIRS if d.is_dir() for p in d.glob("vision60_*.npz"))
 
 
 @needs_mujoco
 @pytest.mark.skipif(not SHIPPED, reason="no optimized gait under gaits/ yet")
-@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+@pytest.mark.parametrize("path", SHIPPED, ids=[f"{p.parent.name}/{p.stem}" for p in SHIPPED])
 def test_shipped_gait_plays_2s(robot, path):
     gait = Gait.load(path)
     res = pb.playback(gait, robot, seconds=2.0)

@@ -371,6 +371,7 @@ class Reference:
             i0, i1 = r[k], r[k + 1]
             h = (tr[k + 1] - tr[k])[:, None]
             s = np.where(h > 0, (tl[:, None] - tr[k][:, None]) / np.where(h > 0, h, 1.0), 0.0)
+            s = np.clip(s, 0.0, 1.0)  # rows spanning less than T_v: hold the last row
             uff[sel] = (1 - s) * self.u[i0] + s * self.u[i1]
             if self.source == "bezier":
                 tau, deg = tl / self.durations[v], self.alpha.shape[2] - 1
