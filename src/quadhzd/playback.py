@@ -462,7 +462,8 @@ class PlaybackResult:
                  f"{self.designed_speed:.3f} m/s){ratio}, distance {self.distance:+.3f} m",
                  f"drift        lateral {self.lateral_drift:+.3f} m = "
                  f"{per_m(self.lateral_drift_per_m, 'm/m')}; yaw "
-                 f"{np.rad2deg(self.yaw_drift):+.2f} deg = {per_m(self.yaw_drift_per_m, 'deg/m', 180 / np.pi)}",
+                 f"{np.rad2deg(self.yaw_drift):+.2f} deg = "
+                 f"{per_m(self.yaw_drift_per_m, 'deg/m', 180 / np.pi)}",
                  f"tracking     RMS joint error {self.tracking_rms:.3g} rad; torque at the limit "
                  f"{100 * self.saturation_fraction:.1f} % of samples",
                  "",
@@ -623,7 +624,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
 
     ua, err = np.concatenate(applied), np.concatenate(errors)
     yaw_prev, qs, dqs = float(q0[3]), [], []
-    for qpos, qvel in zip(np.concatenate([x[1] for x in logs]), np.concatenate([x[2] for x in logs])):
+    log_qpos, log_qvel = np.concatenate([x[1] for x in logs]), np.concatenate([x[2] for x in logs])
+    for qpos, qvel in zip(log_qpos, log_qvel):
         q, dq = lay.from_mujoco(qpos, qvel, yaw_ref=yaw_prev)
         yaw_prev = q[3]
         qs.append(q)
