@@ -180,6 +180,8 @@ def _kwargs(g):
     (lambda m: m["edges"][0].update(kind="bounce"), "edges[0]"),
     (lambda m: m["edges"][1].update(target=5), "edges[1]"),
     (lambda m: m.update(actuated=["a"] * 11), "actuated"),
+    (lambda m: m.update(step_period=0.5), "step_period"),
+    (lambda m: m["solver"].pop("success"), "solver"),
 ])
 def test_bad_meta(tmp_path, gait, mutate, needle):
     raw = _raw(gait.save(tmp_path / "g.npz"))

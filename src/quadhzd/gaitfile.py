@@ -291,6 +291,10 @@ class Gait:
 
             meta["quadhzd_version"] = __version__
         _check_meta(src, meta, self.lam.shape[1] // 3, n_dom)
+        span = float(self.t[-1] - self.t[0])
+        if abs(meta["step_period"] - span) > 1e-9 * max(1.0, abs(float(self.t[-1]))):
+            _fail(src, f"meta 'step_period' {meta['step_period']:g} differs from t[-1] - t[0] "
+                       f"= {span:g}")
         self.meta = meta
         self.extras = {}
         for name, val in (extras or {}).items():
