@@ -14,8 +14,8 @@ marked with a prime (D1').
   :func:`body_states` (height, roll, pitch, forward speed);
 - :func:`save_all` writes them all with predictable names, atomically.
 
-Legs keep one colour everywhere (left legs warm, right legs cool, as in the paper's Fig. 4):
-see :data:`LEG_COLORS`.
+Legs keep one colour everywhere (left legs warm, right legs cool, as in the paper's Fig. 4;
+rear legs dashed): see :data:`LEG_COLORS` and :data:`LEG_STYLES`.
 """
 
 import os
@@ -29,6 +29,7 @@ from matplotlib.lines import Line2D
 from .errors import QuadhzdError
 
 LEG_COLORS = {"FL": "#ff7f0e", "RL": "#8c564b", "FR": "#1f77b4", "RR": "#17becf"}
+LEG_STYLES = {"FL": "-", "FR": "-", "RL": "--", "RR": "--"}  # rear legs dashed: trots overlap
 DESIGNED_COLOR = "#d62728"  # paper: designed orbit in red
 SIMULATED_COLOR = "#17becf"  # paper: experiment / simulation in cyan
 GROUP_LABELS = {"hip_roll": "hip roll", "hip_pitch": "hip pitch", "knee": "knee"}
@@ -45,6 +46,10 @@ def leg_color(foot, feet=None):
         return LEG_COLORS[foot]
     i = list(feet).index(foot) if feet and foot in feet else 0
     return _FALLBACK[i % len(_FALLBACK)]
+
+
+def leg_style(foot):
+    return LEG_STYLES.get(foot, "-")
 
 
 def joint_info(gait):
@@ -271,7 +276,7 @@ def _per_joint_figure(gait, cyc, values, what, unit, limits=None):
         for j in idx:
             foot = infos[j]["foot"]
             ax.plot(cyc["t"], values[:, j], color=leg_color(foot, feet) if foot else None,
-                    lw=1.3, label=foot or infos[j]["name"])
+                    ls=leg_style(foot), lw=1.3, label=foot or infos[j]["name"])
         if limits is not None:
             lim = float(np.max(limits[idx]))
             ax.axhline(lim, color="k", lw=0.8, ls="-.", label=f"\u00b1limit ({lim:g} {unit})")
@@ -326,8 +331,9 @@ def contact_forces(gait, n_half=2):
     feet = gait.meta["feet"]
     ax_n, ax_r = axes[0, 0], axes[1, 0]
     for i, foot in enumerate(feet):
-        ax_n.plot(cyc["t"], fn[:, i], color=leg_color(foot, feet), lw=1.3, label=foot)
-        ax_r.plot(cyc["t"], ratio[:, i] / mu, color=leg_color(foot, feet), lw=1.3, label=foot)
+        style = {"color": leg_color(foot, feet), "ls": leg_style(foot), "lw": 1.3, "label": foot}
+        ax_n.plot(cyc["t"], fn[:, i], **style)
+        ax_r.plot(cyc["t"], ratio[:, i] / mu, **style)
     ax_n.axhline(0.0, color="k", lw=0.6)
     ax_r.axhline(1.0, color="k", lw=0.8, ls="-.", label=f"friction cone ($\\mu$ = {mu:g})")
     _mark_domains(ax_n, gait, cyc)
