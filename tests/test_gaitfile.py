@@ -299,3 +299,21 @@ def test_summary_and_success(gait):
         assert needle in text, needle
     assert gait.success is True
     assert len(text.splitlines()) >= 8
+
+
+def test_meta_is_strict_json_and_numpy_values_are_accepted(tmp_path):
+    g = example_gait()
+    meta = dict(g.meta, solver=dict(g.meta["solver"], cost=float("inf"),
+                                    wall_time=np.float64(1.5), iterations=np.int64(3)),
+                options={"range": (0.7, 1.4), "grid": np.arange(3)})
+    g2 = Gait(robot=g.robot, gait=g.gait, t=g.t, q=g.q, dq=g.dq, ddq=g.ddq, u=g.u,
+              domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon, meta=meta)
+    raw = _raw(g2.save(tmp_path / "g.npz"))
+    text = str(raw["meta_json"])
+    assert "Infinity" not in text and "NaN" not in text
+    back = json.loads(text)
+    assert back["solver"]["cost"] is None and back["solver"]["iterations"] == 3
+    assert back["options"] == {"range": [0.7, 1.4], "grid": [0, 1, 2]}
+    assert list(back) == list(g2.meta)  # key order kept
+    assert Gait.load(tmp_path / "g.npz").meta == g2.meta
+    assert "cost None" in g2.summary()

@@ -103,14 +103,14 @@ def animate(gait, robot, path, half_cycles=4, fps=25, dpi=80, follow=True, size=
         (m,) = ax.plot([0], [0], [0], ls="none", marker="^" if left else "v", ms=8,
                        color=leg_color(f, feet), mec="k", mew=0.6)
         markers.append(m)
-    title = ax.set_title("", fontsize=9)
+    title = fig.text(0.5, 0.97, "", ha="center", va="top", fontsize=9)
     ax.set_xlabel("x [m]", fontsize=8)
     ax.set_ylabel("y [m]", fontsize=8)
     ax.set_zlabel("z [m]", fontsize=8)
     ax.tick_params(labelsize=6)
     ax.view_init(elev=18, azim=-60)
     span_x = 2 * half_x if follow else x_hi - x_lo
-    ax.set_box_aspect((span_x, y_hi - y_lo, z_hi), zoom=1.35 if follow else 1.0)
+    ax.set_box_aspect((span_x, y_hi - y_lo, z_hi), zoom=1.2 if follow else 1.0)
     handles = [Line2D([], [], ls="none", marker="^" if f.upper().endswith("L") else "v",
                       color=leg_color(f, feet), mec="k", label=f"{f} contact") for f in feet]
     fig.legend(handles=handles, loc="lower center", ncols=len(feet), fontsize=7, frameon=False)

@@ -63,6 +63,8 @@ field              dtype, shape     meaning
   ``solver`` (``{"status", "success", "iterations", "wall_time", "cost", ...}``),
   ``transcription``, ``quadhzd_version``, ``created`` (ISO 8601 UTC).
 - optional: ``effort_limit`` (N m, a number or 12 numbers; plots default to 50).
+- the JSON is strict (no NaN/Infinity: non-finite numbers are stored as ``null``); key order is
+  kept as written.
 
 Any other array in the archive is an *extra* (e.g. ``xi``, ``H0``, ``eig_before``,
 ``eig_after``, ``bmi_log_json``): numeric (complex allowed), boolean or string arrays of any
@@ -130,6 +132,17 @@ def _json_default(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     raise TypeError(f"{type(obj).__name__} is not JSON serializable")
+
+
+def _finite_json(obj):
+    """Strict JSON: non-finite floats (inf, nan) become null."""
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite_json(v) for v in obj]
+    return obj
 
 
 def _is_perm(values, n):
@@ -277,7 +290,7 @@ class Gait:
         if self.domain.min() < 0 or self.domain.max() >= n_dom:
             _fail(src, f"field 'domain' has indices outside 0..{n_dom - 1}")
         try:  # normalise to plain JSON types so that a saved-and-loaded meta compares equal
-            meta = json.loads(json.dumps(dict(meta), default=_json_default))
+            meta = _finite_json(json.loads(json.dumps(dict(meta), default=_json_default)))
         except (TypeError, ValueError) as exc:
             _fail(src, f"field 'meta_json' cannot be written as JSON ({exc})")
         meta.setdefault("step_period", float(self.t[-1] - self.t[0]))
@@ -308,7 +321,7 @@ class Gait:
             "gait": np.array(self.gait), "t": self.t, "q": self.q, "dq": self.dq,
             "ddq": self.ddq, "u": self.u, "domain": self.domain, "lam": self.lam,
             "alpha": self.alpha, "epsilon": np.array(self.epsilon, dtype=float),
-            "meta_json": np.array(json.dumps(self.meta)),  # key order kept
+            "meta_json": np.array(json.dumps(self.meta, allow_nan=False)),  # key order kept
         }
         fields.update(self.extras)
         return fields
