@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from .errors import QuadhzdError
 
@@ -192,7 +193,7 @@ def phase_portraits(gait, n_half=2):
     figs = {}
     for info in joint_info(gait):
         c = info["q_col"]
-        fig = Figure(figsize=(4.2, 3.6), layout="constrained")
+        fig = Figure(figsize=(5.4, 3.6), layout="constrained")
         ax = fig.add_subplot()
         for s, e, v, h in cyc["blocks"]:
             ax.plot(q[s:e, c], dq[s:e, c], color=_DOMAIN_COLORS[v % len(_DOMAIN_COLORS)],
@@ -213,7 +214,9 @@ def phase_portraits(gait, n_half=2):
         ax.set_ylabel(f"{info['label']} rate $\\dot q$ [rad/s]")
         ax.set_title(f"{gait.gait}: {info['label']}", fontsize=10)
         ax.grid(True, lw=0.3, alpha=0.5)
-        ax.legend(fontsize=7, loc="best", framealpha=0.8)
+        ax.xaxis.set_major_locator(MaxNLocator(6))
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False,
+                  borderaxespad=0.0)
         figs[f"phase_{info['stem']}"] = fig
     return figs
 
