@@ -184,7 +184,8 @@ def _check_meta(src, meta, n_feet, n_domains):
             _fail(src, f"meta 'joint_feet' must list {NU} names from meta 'feet'")
     doms = meta["domains"]
     if not isinstance(doms, list) or len(doms) != n_domains:
-        _fail(src, f"meta 'domains' must be a list of {n_domains} domains (alpha has V={n_domains})")
+        _fail(src, f"meta 'domains' must be a list of {n_domains} domains (alpha has "
+                   f"V={n_domains})")
     for v, d in enumerate(doms):
         where = f"meta 'domains[{v}]'"
         if not isinstance(d, dict):
@@ -382,7 +383,8 @@ class Gait:
             _fail(src, "field 'format_version' is missing (not a quadhzd gait file?)")
         ver = data["format_version"]
         if ver.shape != () or ver.dtype.kind not in "iu":
-            _fail(src, f"field 'format_version' must be an integer scalar, got {ver.dtype} {ver.shape}")
+            _fail(src, f"field 'format_version' must be an integer scalar, got {ver.dtype} "
+                       f"{ver.shape}")
         if int(ver) != FORMAT_VERSION:
             _fail(src, f"format_version {int(ver)} is not supported (this quadhzd reads "
                        f"{FORMAT_VERSION})")
@@ -460,22 +462,16 @@ class Gait:
         """
         if int(n_half) < 1:
             raise ValueError(f"n_half must be >= 1, got {n_half}")
+        n_half = int(n_half)
         dx = self.q[-1, 0] - self.q[0, 0]
-        ts, qs, dqs, us, lams = [], [], [], [], []
-        for h in range(int(n_half)):
-            if h % 2:
-                q, dq = self.mirror_q(self.q), self.mirror_q(self.dq)
-                u, lam = self.mirror_u(self.u), self.mirror_lam(self.lam)
-            else:
-                q, dq, u, lam = self.q.copy(), self.dq.copy(), self.u.copy(), self.lam.copy()
-            q[:, 0] += h * dx
-            ts.append(self.t + h * self.step_period)
-            qs.append(q)
-            dqs.append(dq)
-            us.append(u)
-            lams.append(lam)
-        return (np.concatenate(ts), np.concatenate(qs), np.concatenate(dqs), np.concatenate(us),
-                np.concatenate(lams), np.tile(self.domain, int(n_half)))
+        mirrored = (self.mirror_q(self.q), self.mirror_q(self.dq), self.mirror_u(self.u),
+                    self.mirror_lam(self.lam))
+        halves = [mirrored if h % 2 else (self.q, self.dq, self.u, self.lam) for h in range(n_half)]
+        q, dq, u, lam = (np.concatenate(arrs) for arrs in zip(*halves))  # concatenate copies
+        shift = np.repeat(np.arange(n_half), self.t.size)
+        q[:, 0] += shift * dx
+        t = np.tile(self.t, n_half) + shift * self.step_period
+        return t, q, dq, u, lam, np.tile(self.domain, n_half)
 
     def full_cycle_stance(self, n_half=2):
         """(n_half*K, F) bool stance feet of :meth:`full_cycle` rows (mirrored in odd halves)."""
