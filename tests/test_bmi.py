@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from quadhzd.stability.bmi import (
+    ccp_step,
     certified_rate,
     lmi_step,
     lyapunov_matrix,
@@ -82,13 +83,31 @@ def test_lmi_step_mask_and_scs_fallback_solver():
     assert st2.rho_model <= st2.rate_cert + 1e-12
 
 
-def test_stabilize_reaches_target_on_nonlinear_synthetic():
+def test_ccp_step_is_monotone_and_certified():
+    A0, Aj, xs, *_ = synthetic(3)
+    P, _ = lyapunov_matrix(A0, 0.05)
+    c0 = certified_rate(A0, P)
+    st = ccp_step(A0, Aj, P, 0.5, r_goal=0.5, bisect=5)
+    assert st.status in ("optimal", "optimal_inaccurate") and st.n_solves >= 1
+    assert np.all(np.linalg.eigvalsh(st.P) > 0)
+    M = A0 + np.tensordot(st.delta, Aj, axes=1)
+    assert abs(st.rate_cert - certified_rate(M, st.P)) < 1e-12
+    assert st.rho_model <= st.rate_cert + 1e-12
+    assert st.rate_cert < c0 - 1e-2  # strictly better certificate than (P, Delta = 0)
+    assert np.linalg.norm(st.delta) <= 0.5 * (1 + 1e-9)
+    # a second step from the new (P, Delta) does not get worse (monotone)
+    st2 = ccp_step(A0, Aj, st.P, 0.5, r_goal=0.5, delta0=st.delta, bisect=5)
+    assert st2.rate_cert <= st.rate_cert + 1e-12
+
+
+@pytest.mark.parametrize("method", ["ccp", "lyapunov"])
+def test_stabilize_reaches_target_on_nonlinear_synthetic(method):
     A0, Aj, xs, A_of, evaluate = synthetic(0)
     assert spectral_radius(A0) > 1.0
     assert spectral_radius(A0 + np.tensordot(xs, Aj, axes=1)) < 0.5
     lines = []
     res = stabilize(evaluate, np.zeros(Aj.shape[0]), target=0.9, max_iter=20, radius0=0.3,
-                    log=lines.append)
+                    log=lines.append, method=method)
     assert res.success, res.message
     assert res.rho < 0.9 and abs(res.rho - spectral_radius(A_of(res.xi))) < 1e-12
     assert res.iterations <= 20 and "target" in res.message
@@ -107,7 +126,7 @@ def test_stabilize_rejects_bad_steps_and_shrinks_radius():
     # a strong cubic term makes the linear model poor far from xi_k: big steps get rejected
     A0, Aj, xs, A_of, evaluate = synthetic(2, cubic=0.6)
     res = stabilize(evaluate, np.zeros(Aj.shape[0]), target=0.9, max_iter=6, radius0=3.0,
-                    log=None)
+                    log=None, method="lyapunov")
     rejected = [e for e in res.log if not e["accepted"]]
     assert rejected, "expected at least one rejected step"
     for e in rejected:
@@ -132,7 +151,7 @@ def test_stabilize_with_mask_and_scale():
         return A_of(xi)
 
     res = stabilize(evaluate, xi0, target=0.95, radius0=0.2, scale=2.0, mask=mask,
-                    evaluate_jacobian=jac_only, log=None)
+                    evaluate_jacobian=jac_only, log=None, method="lyapunov")
     assert res.xi[0] == 0.123  # structural zero: never changed
     assert res.rho < spectral_radius(A0)
     assert len(calls) == len(res.log) - sum(np.isnan(e["rho_true"]) for e in res.log)

@@ -6,7 +6,8 @@ robot-specific Poincare maps are built on top by passing callables (e.g. CasADi 
 - :mod:`.hybrid_flow`: :class:`Phase`, :func:`flow`, :func:`return_map`,
   :func:`jacobian_variational`, :func:`jacobian_fd`, :func:`sensitivity`, :func:`linearize`,
   :func:`fixed_point`.
-- :mod:`.bmi`: :func:`lmi_step`, :func:`lyapunov_matrix`, :func:`stabilize`.
+- :mod:`.bmi`: :func:`lmi_step`, :func:`ccp_step`, :func:`lyapunov_matrix`,
+  :func:`stabilize`.
 """
 
 from .hybrid_flow import (  # noqa: F401
@@ -27,8 +28,10 @@ from .hybrid_flow import (  # noqa: F401
 
 try:  # cvxpy is a hard dependency of the package, but keep the flow usable without it
     from .bmi import (  # noqa: F401
+        CCPStepResult,
         LMIStepResult,
         StabilizeResult,
+        ccp_step,
         certified_rate,
         lmi_step,
         lyapunov_matrix,

@@ -10,7 +10,7 @@ a boolean ``mask`` fixes structural zeros (``Delta_l = 0`` where ``mask[l]`` is 
 The BMI and its convex steps
 ----------------------------
 ``rho(M) < r  <=>  exists P > 0 : M^T P M < r^2 P  <=>  [[r^2 P, M^T P], [P M, P]] > 0``,
-bilinear in ``(P, Delta)``.  We alternate two convex steps:
+bilinear in ``(P, Delta)``.  We use three convex steps:
 
 * **LMI step** (:func:`lmi_step`, ``P`` fixed): with ``W = P^(1/2)`` and
   ``N(Delta) = W M(Delta) W^-1`` (congruence of the LMI above with ``diag(W^-1, W^-1)``),
@@ -19,7 +19,7 @@ bilinear in ``(P, Delta)``.  We alternate two convex steps:
       min  s + mu ||Delta||^2   (or max(s, r) + mu ||Delta||^2 if a goal rate r is given)
       s.t. [[s I, N(Delta)^T], [N(Delta), s I]] >= 0,  ||Delta||_2 <= radius,
 
-  with cvxpy + Clarabel (SCS as fallback).  ``s`` is a certified rate:
+  with cvxpy (Clarabel / SCS, see Solvers).  ``s`` is a certified rate:
   ``rho(M(Delta)) <= ||W M(Delta) W^-1||_2 <= s``.  The returned ``rate_cert`` is recomputed
   exactly from the returned ``Delta`` and ``P`` (not the solver's ``s``), so it is a rigorous
   upper bound on ``rho(M(Delta))`` regardless of solver tolerances.  (``s^2`` is the ``t`` of
@@ -29,6 +29,16 @@ bilinear in ``(P, Delta)``.  We alternate two convex steps:
   ``M^T P M = rbar^2 (P - I) < rbar^2 P``: the current ``Delta`` stays feasible with
   ``s < rbar`` in the next LMI step (near-monotone alternation).  Small ``margin`` gives a tight
   but ill-conditioned ``P`` (small steps); large ``margin`` the opposite.
+* **Convex-concave step** (:func:`ccp_step`, the default refinement in :func:`stabilize`):
+  joint in ``(P, Delta)`` using ``P^-1 >= 2 P_k^-1 - P_k^-1 P P_k^-1``, with bisection on the
+  rate; monotone in the certified rate.  On synthetic problems it reaches rates the fixed-P
+  alternation stalls above (the alternation crawls once several eigenvalues share the
+  spectral radius), at the price of ~``bisect + 1`` SDPs per step.
+
+Solvers: ``solver="auto"`` (default) uses Clarabel for ``n <= 20`` and SCS above (25x faster
+at ``n = 36``, ``p = 100``); the other one is the fallback when the first errors out or
+returns an inaccurate / unknown status.  All reported certified rates are recomputed exactly
+in numpy from the returned ``Delta`` and ``P``, so solver tolerances never enter them.
 
 Trust region (:func:`stabilize`)
 --------------------------------
@@ -48,6 +58,7 @@ eigenvalues of what it returns.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -65,6 +76,8 @@ __all__ = [
     "lyapunov_matrix",
     "lmi_step",
     "LMIStepResult",
+    "ccp_step",
+    "CCPStepResult",
     "stabilize",
     "StabilizeResult",
 ]
@@ -121,14 +134,52 @@ def _model(A, dA, delta):
     return A + np.tensordot(delta, dA, axes=1) if len(dA) else A.copy()
 
 
-def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="CLARABEL",
+AUTO_SCS_ABOVE = 20  # solver="auto": Clarabel for n <= 20, SCS (first-order) above
+
+
+def _pick(solver, n):
+    """Resolve ``solver="auto"``: interior-point Clarabel forms a dense KKT block of size
+    ~(2n)^2/2 for the 2n x 2n LMI (about 20 s per solve at n = 36, p = 100), SCS solves the
+    same problem in about 1 s; certificates are recomputed exactly, so SCS's lower accuracy
+    does not affect what is certified."""
+    if solver.upper() == "AUTO":
+        return "CLARABEL" if n <= AUTO_SCS_ABOVE else "SCS"
+    return solver.upper()
+
+
+def _solve(prob, solver, verbose=False):
+    """Solve with ``solver`` first, then the other of Clarabel / SCS; return (status, name)."""
+    status, used = "not_solved", solver
+    for name in [solver] + [x for x in ("CLARABEL", "SCS") if x != solver]:
+        try:
+            with warnings.catch_warnings():  # "solution may be inaccurate": status says so
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=name, verbose=verbose)
+        except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
+            status, used = f"error: {exc}".splitlines()[0][:120], name
+            continue
+        status, used = str(prob.status), name
+        if prob.status in _OK or prob.status == "infeasible":  # a certified answer
+            break
+    return status, used
+
+
+def _clip(d, radius):
+    """Enforce the trust region exactly (solvers satisfy it only to tolerance)."""
+    d = np.asarray(d, dtype=float).copy()
+    nd = np.linalg.norm(d)
+    return d * (radius / nd) if nd > radius else d
+
+
+def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="auto",
              verbose=False) -> LMIStepResult:
     """Fixed-P LMI step on ``M(Delta) = A + sum_l Delta_l dA[l]`` (see module docstring).
 
     ``dA``: sequence / array ``(p, n, n)``; ``radius``: bound on ``||Delta||_2``; ``r``: goal
     rate (do not push the certified rate below ``r``; the regularization then picks the
     smallest such step); ``mask``: bool ``(p,)``, True where ``Delta_l`` may change.
-    Clarabel is tried first, then SCS if it fails.  On total failure ``delta = 0``.
+    ``solver``: "auto" (see module docstring), "CLARABEL" or "SCS"; the other is the fallback.
+    On total failure ``delta = 0``.
     """
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
@@ -136,6 +187,7 @@ def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="CLARABEL",
     p = dA.shape[0]
     mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool)
     free = np.flatnonzero(mask)
+    solver = _pick(solver, n)
     W, Wi = _sqrtm_spd(np.asarray(P, dtype=float))
     N0 = W @ A @ Wi
     t0 = time.perf_counter()
@@ -151,34 +203,114 @@ def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="CLARABEL",
         cons = [0.5 * (blk + blk.T) >> 0, cp.norm(d, 2) <= radius]
         obj = (s if r is None else cp.maximum(s, r)) + mu * cp.sum_squares(d)
         prob = cp.Problem(cp.Minimize(obj), cons)
-        order = [solver] + [x for x in ("CLARABEL", "SCS") if x != solver]
-        for name in order:
-            try:
-                prob.solve(solver=name, verbose=verbose)
-            except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
-                status, used = f"error: {exc}".splitlines()[0][:120], name
-                continue
-            status, used = str(prob.status), name
-            if prob.status in _OK and d.value is not None:
-                delta[free] = d.value
-                # enforce the trust region exactly (solver tolerance)
-                nd = np.linalg.norm(delta)
-                if nd > radius:
-                    delta *= radius / nd
-                s_val = float(s.value)
-                break
+        status, used = _solve(prob, solver, verbose)
+        if status in _OK and d.value is not None:
+            delta[free] = _clip(d.value, radius)
+            s_val = float(s.value)
     M = _model(A, dA, delta)
     return LMIStepResult(delta=delta, rate_solver=s_val, rate_cert=certified_rate(M, P),
                          rho_model=spectral_radius(M), status=status, solver=used,
                          solve_time=time.perf_counter() - t0)
 
 
-def _model_descent(A, dA, radius, r_goal, mu, mask, solver, inner_iter, margin):
-    """Alternate P and LMI steps on the linear model; return the best step found.
+@dataclass
+class CCPStepResult:
+    delta: np.ndarray  # full length p (zeros where masked)
+    P: np.ndarray  # new Lyapunov matrix (unit largest eigenvalue)
+    r: float  # the rate the LMI was feasible for
+    rate_cert: float  # certified_rate(M(delta), P) recomputed exactly (<= ~r)
+    rho_model: float
+    status: str
+    solver: str
+    solve_time: float
+    n_solves: int
 
-    When the fixed-P step does not lower ``rho(M)`` (the certificate gap of ``P`` exceeds the
-    available decrease), the P step is retried with a tighter Lyapunov margin
-    (``margin / 5``, ``margin / 25``) before giving up.
+
+def ccp_step(A, dA, P, radius, r_goal=0.0, delta0=None, mask=None, bisect=7, mu=1e-5,
+             solver="auto", verbose=False) -> CCPStepResult:
+    """Convex-concave step, joint in ``(P, Delta)``, with bisection on the rate ``r``.
+
+    ``M^T P M < r^2 P  <=>  [[r^2 P, M^T], [M, P^-1]] > 0`` and, for ``P, P_k > 0``,
+    ``P^-1 >= 2 P_k^-1 - P_k^-1 P P_k^-1`` (convexity of the inverse), so
+    ``[[r^2 P, M(Delta)^T], [M(Delta), 2 P_k^-1 - P_k^-1 P P_k^-1]] >= 0`` is a conservative
+    LMI in ``(P, Delta)``.  With ``P = W X W`` (``W = P_k^(1/2)``) and ``N = W M W^-1`` it reads
+    ``[[r^2 X, N^T], [N, 2 I - X]] >= 0``: ``(X, Delta) = (I, delta0)`` is feasible for
+    ``r = certified_rate(M(delta0), P_k)``, so the step is monotone in the certified rate.
+    For each trial ``r`` we maximize the margin ``lam - mu ||Delta||^2`` subject to
+    ``LMI >= lam I``, ``X >= lam I``, ``lam <= 1``, ``||Delta|| <= radius`` (always feasible, so
+    no infeasibility detection is needed); ``r`` is feasible when ``lam > 0``.  ``r`` is bisected
+    between ``r_goal`` and the current certificate.
+    Cost: ``bisect + 1`` SDPs with ``n (n + 1) / 2 + p`` unknowns.
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    dA = np.asarray(dA, dtype=float).reshape(-1, n, n)
+    p = dA.shape[0]
+    mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool)
+    free = np.flatnonzero(mask)
+    d_prev = np.zeros(p) if delta0 is None else np.asarray(delta0, float).copy()
+    solver = _pick(solver, n)
+    W, Wi = _sqrtm_spd(np.asarray(P, dtype=float))
+    hi = certified_rate(_model(A, dA, d_prev), P)
+    t0 = time.perf_counter()
+    best = (d_prev, np.asarray(P, float), hi)
+    status, used, n_solves = "no_improvement", "none", 0
+    if free.size:
+        N0 = W @ A @ Wi
+        Nl = np.einsum("ij,ljk,km->lim", W, dA[free], Wi).reshape(free.size, -1).T
+        d = cp.Variable(free.size)
+        X = cp.Variable((n, n), symmetric=True)
+        lam = cp.Variable()
+        r2 = cp.Parameter(nonneg=True)
+        N = N0 + cp.reshape(Nl @ d, (n, n), order="C")
+        I, I2 = np.eye(n), np.eye(2 * n)
+        blk = cp.bmat([[r2 * X, N.T], [N, 2 * I - X]])
+        cons = [0.5 * (blk + blk.T) - lam * I2 >> 0, X - lam * I >> 0,
+                cp.norm(d, 2) <= radius, lam <= 1.0]
+        prob = cp.Problem(cp.Maximize(lam - mu * cp.sum_squares(d)), cons)
+        lo = max(float(r_goal), 0.0)
+        trial = lo
+        for _ in range(bisect + 1):
+            if hi - lo <= 1e-4 * hi:
+                break
+            r2.value = trial**2
+            st, used = _solve(prob, solver, verbose)
+            n_solves += 1
+            ok = st in _OK and lam.value is not None and float(lam.value) > 1e-7
+            if ok:
+                delta = np.zeros(p)
+                delta[free] = _clip(d.value, radius)
+                Pn = W @ (0.5 * (X.value + X.value.T)) @ W
+                w = np.linalg.eigvalsh(Pn)
+                ok = w.min() > 1e-12 * w.max()
+                if ok:
+                    Pn /= w.max()
+                    c = certified_rate(_model(A, dA, delta), Pn)
+                    ok = c < best[2]
+            if ok:
+                best, status = (delta, Pn, c), st
+                hi = min(trial, c) if trial > lo else c
+                if trial <= lo:
+                    break
+            else:
+                lo = trial
+            trial = 0.5 * (lo + hi)
+    delta, Pn, c = best
+    return CCPStepResult(delta=delta, P=Pn, r=c, rate_cert=c,
+                         rho_model=spectral_radius(_model(A, dA, delta)), status=status,
+                         solver=used, solve_time=time.perf_counter() - t0, n_solves=n_solves)
+
+
+def _model_descent(A, dA, radius, r_goal, mu, mask, solver, inner_iter, margin, method,
+                   bisect=6):
+    """Minimize ``rho(M(Delta))`` over the trust region on the linear model (cheap steps).
+
+    ``method="lyapunov"``: alternate fixed-P LMI steps and Lyapunov P steps; when a step does
+    not lower ``rho(M)`` (the certificate gap of ``P`` exceeds the available decrease) the P
+    step is retried with tighter margins (``margin / 5``, ``margin / 25``).
+    ``method="ccp"``: the same first step, then convex-concave (P, Delta) steps
+    (:func:`ccp_step`), each monotone in the certified rate.  Returns
+    ``(delta, rho_model, rate_cert, steps)`` for the step with the smallest model rho.
     """
     p = dA.shape[0]
     best = np.zeros(p)
@@ -186,7 +318,11 @@ def _model_descent(A, dA, radius, r_goal, mu, mask, solver, inner_iter, margin):
     best_cert = best_rho
     margins = (margin, margin / 5.0, margin / 25.0)
     steps = []
-    for _ in range(max(1, inner_iter)):
+
+    def done():
+        return r_goal is not None and best_rho <= r_goal
+
+    for _ in range(max(1, inner_iter if method == "lyapunov" else 1)):
         improved = False
         M = _model(A, dA, best)
         for mg in margins:
@@ -197,8 +333,25 @@ def _model_descent(A, dA, radius, r_goal, mu, mask, solver, inner_iter, margin):
                 best, best_rho, best_cert = st.delta, st.rho_model, st.rate_cert
                 improved = True
                 break
-        if not improved or (r_goal is not None and best_rho <= r_goal):
+        if not improved or done():
             break
+    if method == "ccp" and not done():
+        P, _ = lyapunov_matrix(_model(A, dA, best), margin)
+        delta = best
+        cert = certified_rate(_model(A, dA, delta), P)
+        for _ in range(max(1, inner_iter)):
+            st = ccp_step(A, dA, P, radius, r_goal=r_goal or 0.0, delta0=delta, mask=mask,
+                          mu=mu, solver=solver, bisect=bisect)
+            steps.append(st)
+            if st.rate_cert >= cert * (1 - 1e-4):
+                break
+            delta, P, cert = st.delta, st.P, st.rate_cert
+            if st.rho_model < best_rho:
+                best, best_rho, best_cert = st.delta, st.rho_model, st.rate_cert
+            if done():
+                break
+    elif method not in ("lyapunov", "ccp"):
+        raise ValueError(f"method must be 'lyapunov' or 'ccp', got {method!r}")
     return best, best_rho, best_cert, steps
 
 
@@ -227,7 +380,7 @@ def _fmt(e):
 def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log=print,
               scale=None, mask=None, evaluate_jacobian: Callable | None = None, mu=1e-5,
               inner_iter=5, margin=0.05, goal_factor=0.95, radius_min=1e-8, radius_max=1e3,
-              solver="CLARABEL") -> StabilizeResult:
+              solver="auto", method="ccp", bisect=6) -> StabilizeResult:
     """Trust-region iterative BMI: find ``xi`` with ``rho(A(xi)) < target``.
 
     ``evaluate(xi) -> (A, dA)`` returns the true Jacobian and its sensitivities ``(p, n, n)``.
@@ -235,7 +388,10 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
     is then called only at accepted points.  ``scale`` (p,) normalizes parameters:
     ``xi = xi_k + scale * Delta``, and ``radius0`` / ``radius_max`` are in ``Delta`` units.
     ``mask`` (p,) bool marks the parameters that may change.  The LMI step aims at the rate
-    ``goal_factor * target`` (smallest step that the model says suffices).  ``log`` is a
+    ``goal_factor * target`` (smallest step that the model says suffices).  ``method``:
+    "ccp" (fixed-P warm start then up to ``inner_iter`` convex-concave steps) or "lyapunov"
+    (up to ``inner_iter`` fixed-P / Lyapunov alternations, cheaper, weaker); ``bisect`` is
+    the number of bisections on the rate per convex-concave step.  ``log`` is a
     callable receiving one line per iteration (``None`` = silent); the same information is
     stored as dicts in ``result.log`` with keys iter, rho, rho_pred, rho_cert, rho_true,
     step_norm, radius, ratio, accepted, solver_status, solve_time, eval_time, wall_time.
@@ -272,7 +428,7 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
         t_start = time.perf_counter()
         dAs = dA * scale[:, None, None]
         delta, rho_pred, rho_cert, steps = _model_descent(
-            A, dAs, radius, r_goal, mu, mask, solver, inner_iter, margin)
+            A, dAs, radius, r_goal, mu, mask, solver, inner_iter, margin, method, bisect)
         step_norm = float(np.linalg.norm(delta))
         pred_red = rho - rho_pred
         entry = dict(iter=it, rho=rho, rho_pred=rho_pred, rho_cert=rho_cert,
