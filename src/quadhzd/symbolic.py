@@ -140,9 +140,15 @@ class TreeKinematics:
         rot, pos = self.joint_pose(world, frame.parentJoint)
         return pos + ca.mtimes(rot, ca.DM(frame.placement.translation))
 
-    def rnea(self, q, dq, ddq, gravity):
-        """Joint torques tau = D(q) ddq + H(q, dq) (Pinocchio's RNEA, any gravity vector)."""
-        local, _ = self.placements(q)
+    def rnea(self, q, dq, ddq, gravity, point_forces=None):
+        """Joint torques tau = D(q) ddq + H(q, dq) - J^T f (Pinocchio's RNEA, any gravity vector).
+
+        ``point_forces`` optionally maps Pinocchio frames to world-frame forces f applied at the
+        frame origins; then also returns the classical (world) accelerations of those points,
+        J ddq + Jdot dq, from the same forward pass: ``(tau, [acc per frame])``.
+        """
+        point_forces = point_forces or []
+        local, world = self.placements(q)
         n = len(self.chain)
         vel, acc, force = [None] * n, [None] * n, [None] * n
         zero = ca.SX.zeros(3)
@@ -181,6 +187,20 @@ class TreeKinematics:
                 force[i] = [f_lin, f_ang]
             else:
                 force[i] = [ca.SX.zeros(3), ca.SX.zeros(3)]
+        accels = []
+        for frame, f_world in point_forces:
+            i = self.last_of_joint[frame.parentJoint]
+            rot_w = world[i][0]
+            c = ca.DM(frame.placement.translation)
+            v_lin, v_ang = vel[i]
+            a_lin, a_ang = acc[i]
+            v_p = v_lin + ca.cross(v_ang, c)
+            a_p = a_lin + ca.cross(a_ang, c) + ca.cross(v_ang, v_p)
+            accels.append(ca.mtimes(rot_w, a_p) + ca.DM(gravity))  # remove the gravity offset
+            if f_world is not None:
+                f_loc = ca.mtimes(rot_w.T, f_world)
+                force[i][0] = force[i][0] - f_loc
+                force[i][1] = force[i][1] - ca.cross(c, f_loc)
         tau = [None] * n
         for i in reversed(range(n)):
             ej = self.chain[i]
@@ -195,6 +215,8 @@ class TreeKinematics:
         out = [None] * n
         for i, ej in enumerate(self.chain):
             out[ej.iq] = tau[i]
+        if point_forces:
+            return ca.vertcat(*out), accels
         return ca.vertcat(*out)
 
     def center_of_mass(self, world):
@@ -231,7 +253,12 @@ def build_functions(model, foot_frames, base_joint, gravity):
     total_mass = sum(model.inertias[j].mass for j in range(1, model.njoints))
     kinetic = 0.5 * ca.dot(dq, ca.mtimes(mass_matrix, dq))
     potential = -total_mass * ca.dot(ca.DM(gravity), com)
+    forces = ca.SX.sym("f_feet", 3 * len(foot_frames))
+    tau_c, acc_c = tree.rnea(q, dq, ddq, gravity, [(model.frames[fr], forces[3 * i:3 * i + 3])
+                                                   for i, fr in enumerate(foot_frames)])
     f = {
+        "contact_dynamics": ca.Function("contact_dynamics", [q, dq, ddq, forces], [tau_c, ca.vertcat(*acc_c)],
+                                        ["q", "dq", "ddq", "f_feet"], ["tau_net", "acc_feet"]),
         "mass_matrix": ca.Function("mass_matrix", [q], [mass_matrix], ["q"], ["D"]),
         "bias": ca.Function("bias", [q, dq], [bias], ["q", "dq"], ["H"]),
         "inverse_dynamics": ca.Function("inverse_dynamics", [q, dq, ddq], [tau],

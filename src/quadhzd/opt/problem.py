@@ -1,0 +1,446 @@
+"""The HZD gait NLP (paper eq. 11) over the domains of a half cycle, with named blocks.
+
+Decision variables per domain v (P_v collocation points): q, dq, ddq (nq each), the torques of
+the motors that act in v, the stance-foot forces lam (3 per stance foot), the Bezier
+coefficients alpha_v of the active outputs (one copy per domain, closed loop only) and the
+duration T_v (fixed or bounded); plus one impulse per impact edge.
+
+Constraints (each block has a stable id ``<gait>/<domain>/<what>``):
+
+* C1 ``dynamics``: D qdd + H - B_v u - J_v^T lam = 0 and J_v qdd + Jdot_v dq = 0 at every point
+  (written with the recursive Newton-Euler function, D qdd + H = rnea(q, dq, qdd));
+  ``defects``: the transcription's integration defects of x = (q, dq);
+  ``outputs`` (closed loop): ydd + 2 eps yd + eps^2 y = 0 at every point, ``outputs_start``:
+  y = yd = 0 at the domain start, with y = q_a - B_v(tau), so the trajectory solves the closed
+  loop of the IO controller exactly (up to discretization).
+* C2 ``continuity``/``impact``: lift-off identity; plastic impact D (dq+ - dq-) = J^T Lambda,
+  J dq+ = 0 on the target's stance feet; ``periodic``: the first state equals the relabeled
+  last state, except the forward position, which advances by speed * (half period): the target
+  mean forward speed.
+* C3 ``friction``: |lam_x|, |lam_y| <= mu/sqrt(2) lam_z (inner pyramid); lam_z >= 0, torque,
+  joint, state bounds are variable bounds; ``clearance``: swing feet above the ground at every
+  point; ``apex``: each swing foot at least ``clearance`` high at mid-swing; ``guard``: the
+  striking foot at the ground, moving down, at the domain end; ``liftoff``: the lifting foot's
+  normal force is 0 at the domain end.
+
+Stance-foot positions are pinned once, at the strike (the guard), and kept by the
+acceleration-level constraint plus the impact's J dq+ = 0 — position constraints at every point
+would be nearly redundant with the defects (see notes/MEASURED.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..bezier import _basis
+from ..hybrid import mirror_feet, stance_rows
+from ..robot import LEGS
+from .seed import seed_trajectory
+from .transcription import get_transcription
+
+DEFAULTS = {
+    #         durations per domain [s]          speed [m/s]
+    "walk": ((0.30, 0.30), 0.20),
+    "amble": ((0.20, 0.20), 0.30),
+    "trot": ((0.15, 0.05, 0.15, 0.05), 0.40),
+}
+
+
+@dataclass
+class OptOptions:
+    """Tuning of the gait NLP.  Every field has a default that works for the built-in gaits."""
+
+    speed: float | None = None  # target mean forward speed [m/s]; None: the gait's default
+    durations: tuple | None = None  # nominal duration per domain [s]; None: the gait's default
+    duration_range: tuple | None = (0.7, 1.4)  # bounds as factors of the nominal; None: fixed
+    nodes: int | tuple = 8  # collocation intervals per domain
+    transcription: str = "hermite_simpson"
+    mu: float = 0.6  # friction coefficient (inner pyramid mu/sqrt(2))
+    clearance: float = 0.05  # swing-foot apex height [m]
+    torque_limit: float | None = None  # |u| bound [N m]; None: the robot's effort limit
+    epsilon: float = 10.0  # output dynamics ydd = -2 eps yd - eps^2 y
+    degree: int = 5  # Bezier degree
+    closed_loop: bool = True  # include the output dynamics (the HZD problem)
+    open_loop_first: bool = True  # the paper's heuristic: an open-loop solve warm starts it
+    output_form: str = "exact"  # "exact": actuated joints = Bezier; "dynamics": ydd = -2 eps yd - eps^2 y
+    seed: str = "sketch"
+    height_range: tuple = (0.7, 1.2)  # body height bounds as factors of the standing height
+    max_tilt: float = 0.35  # |roll|, |pitch|, |yaw| bounds [rad]
+    strike_speed: float = 0.02  # the striking foot moves down at least this fast [m/s]
+    max_iter: int = 1500
+    tol: float = 1e-6
+    ipopt: dict = field(default_factory=dict)  # extra Ipopt options
+
+    def validate(self):
+        if self.speed is not None and self.speed < 0:
+            raise ValueError(f"speed: must be >= 0 m/s, got {self.speed}")
+        if self.mu <= 0:
+            raise ValueError(f"mu: must be > 0, got {self.mu}")
+        if self.epsilon <= 0:
+            raise ValueError(f"epsilon: must be > 0, got {self.epsilon}")
+        if self.clearance <= 0:
+            raise ValueError(f"clearance: the swing-foot apex height must be > 0 m, got {self.clearance}")
+        if self.degree < 3:
+            raise ValueError(f"degree: the Bezier degree must be >= 3, got {self.degree}")
+        n = self.nodes if isinstance(self.nodes, int) else min(self.nodes)
+        if n < 2:
+            raise ValueError(f"nodes: need at least 2 intervals per domain, got {self.nodes}")
+        if self.output_form not in ("exact", "dynamics"):
+            raise ValueError(f"output_form: expected 'exact' or 'dynamics', got '{self.output_form}'")
+        if self.seed not in ("sketch", "stand"):
+            raise ValueError(f"seed: expected 'sketch' or 'stand', got '{self.seed}'")
+        get_transcription(self.transcription)
+
+
+class _Builder:
+    """Collects variables and constraints with names, bounds, initial values and scales."""
+
+    def __init__(self):
+        self.syms, self.x0, self.lbx, self.ubx, self.scale = [], [], [], [], []
+        self.xblocks = []  # (name, start, stop)
+        self.g, self.lbg, self.ubg, self.gblocks = [], [], [], []
+        self.nx = 0
+        self.ng = 0
+
+    def var(self, name, shape, lb, ub, init, scale=1.0):
+        rows, cols = shape
+        n = rows * cols
+        sym = ca.MX.sym(name, n)
+
+        def full(value):
+            value = np.asarray(value, float)
+            if value.ndim == 1 and value.size == rows and cols > 1:
+                value = value[:, None]
+            return np.broadcast_to(value, (rows, cols)).ravel(order="F")
+
+        sc = full(scale)
+        self.syms.append(sym)
+        self.x0.append(full(init) / sc)
+        self.lbx.append(full(lb) / sc)
+        self.ubx.append(full(ub) / sc)
+        self.scale.append(sc)
+        self.xblocks.append((name, self.nx, self.nx + n))
+        self.nx += n
+        return ca.reshape(sym * ca.DM(sc), rows, cols)
+
+    def con(self, name, expr, lb=0.0, ub=0.0):
+        expr = ca.vec(expr)
+        n = expr.shape[0]
+        if n == 0:
+            return
+        self.g.append(expr)
+        self.lbg.append(np.broadcast_to(np.asarray(lb, float), (n,)).copy())
+        self.ubg.append(np.broadcast_to(np.asarray(ub, float), (n,)).copy())
+        self.gblocks.append((name, self.ng, self.ng + n))
+        self.ng += n
+
+
+def bezier_matrices(taus, degree):
+    """(P, M+1) bases of B, dB/dtau, d2B/dtau2 at the given phases."""
+    taus = np.asarray(taus, float)
+    b0 = np.stack(_basis(taus, degree), axis=1)
+    b1 = degree * (np.stack(_basis(taus, degree - 1), axis=1) @ _diff_matrix(degree))
+    b2 = degree * (degree - 1) * (np.stack(_basis(taus, degree - 2), axis=1)
+                                  @ _diff_matrix(degree - 1) @ _diff_matrix(degree))
+    return b0, b1, b2
+
+
+def _diff_matrix(degree):
+    """(M, M+1) matrix D with (alpha_{k+1} - alpha_k) = D alpha."""
+    d = np.zeros((degree, degree + 1))
+    for k in range(degree):
+        d[k, k], d[k, k + 1] = -1.0, 1.0
+    return d
+
+
+def swing_apex_points(cycle, durations, taus_per_domain):
+    """(domain index, point index, foot) at the middle of every swing window of the half cycle."""
+    half = float(np.sum(durations))
+    seq, t = [], 0.0
+    for mirrored in (False, True):
+        for v, (d, dur) in enumerate(zip(cycle.domains, durations)):
+            stance = mirror_feet(d.stance) if mirrored else d.stance
+            seq.append((t, t + dur, set(stance), v, mirrored))
+            t += dur
+    period = 2 * half
+    t0s = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
+    out = set()
+    for leg in LEGS:
+        ivs = []  # swing intervals over two periods
+        for k in (0, 1):
+            for a, b, st, _, _ in seq:
+                if leg not in st:
+                    a, b = a + k * period, b + k * period
+                    if ivs and abs(ivs[-1][1] - a) < 1e-12:
+                        ivs[-1] = (ivs[-1][0], b)
+                    else:
+                        ivs.append((a, b))
+        for a, b in ivs:
+            mid = 0.5 * (a + b) % period
+            for s0, s1, _, v, mirrored in seq:
+                if s0 - 1e-12 <= mid <= s1 + 1e-12:
+                    taus = np.asarray(taus_per_domain[v])
+                    k_pt = int(np.argmin(np.abs(t0s[v] + taus * durations[v] - (mid - (half if mirrored else 0.0)))))
+                    foot = mirror_feet((leg,))[0] if mirrored else leg
+                    out.add((v, k_pt, foot))
+                    break
+    return sorted(out)
+
+
+class GaitProblem:
+    """The NLP for one robot, one cycle and one set of options (built on construction)."""
+
+    def __init__(self, robot, cycle, options: OptOptions | None = None, warm=None):
+        self.robot, self.cycle = robot, cycle
+        opt = options or OptOptions()
+        opt.validate()
+        self.options = opt
+        name = cycle.name
+        dur_default, speed_default = DEFAULTS.get(name, ((0.2,) * len(cycle.domains), 0.3))
+        self.durations0 = np.asarray(opt.durations if opt.durations is not None else dur_default, float)
+        if self.durations0.shape != (len(cycle.domains),):
+            raise ValueError(f"durations: expected {len(cycle.domains)} values (one per domain), "
+                             f"got {len(self.durations0)}")
+        self.speed = float(opt.speed if opt.speed is not None else speed_default)
+        nodes = opt.nodes
+        self.nodes = [int(nodes)] * len(cycle.domains) if isinstance(nodes, (int, np.integer)) else list(nodes)
+        if len(self.nodes) != len(cycle.domains):
+            raise ValueError(f"nodes: expected one count per domain ({len(cycle.domains)}), got {len(self.nodes)}")
+        self.tr = get_transcription(opt.transcription)
+        self.taus = [self.tr.taus(n) for n in self.nodes]
+        self.weights = [self.tr.weights(n) for n in self.nodes]
+        self.torque_limit = (robot.effort_limit if opt.torque_limit is None
+                             else np.full(12, float(opt.torque_limit)))
+        self._build(warm)
+
+    # ------------------------------------------------------------------ per-point functions
+    def _point_functions(self, domain):
+        robot, f = self.robot, self.robot.functions
+        n = robot.nq
+        rows = stance_rows(domain.stance).tolist()
+        mask = domain.motor_mask()
+        q, dq, ddq = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("ddq", n)
+        u = ca.SX.sym("u", int(mask.sum()))
+        lam = ca.SX.sym("lam", len(rows))
+        forces = ca.SX.zeros(12)
+        for i, row in enumerate(rows):
+            forces[row] = lam[i]
+        tau_net, acc = f["contact_dynamics"](q, dq, ddq, forces)
+        bu = ca.SX.zeros(n)
+        act = robot.actuated[mask]
+        for i, iq in enumerate(act):
+            bu[int(iq)] = u[i]
+        res = tau_net - bu
+        acc = acc[rows] if rows else ca.SX.zeros(0)
+        dyn = ca.Function(f"dyn_{domain.name}", [q, dq, ddq, u, lam], [ca.vertcat(res, acc)],
+                          ["q", "dq", "ddq", "u", "lam"], ["residual"])
+        return dyn
+
+    def _feet_functions(self):
+        f = self.robot.functions
+        q = ca.SX.sym("q", self.robot.nq)
+        return ca.Function("feet_z", [q], [f["foot_positions"](q)[2::3]], ["q"], ["z"])
+
+    def _foot_vz(self, q, dq):
+        return ca.mtimes(self.robot.functions["foot_jacobian"](q), dq)[2::3]
+
+    # ------------------------------------------------------------------ assembly
+    def _build(self, warm):
+        robot, cycle, opt = self.robot, self.cycle, self.options
+        n = robot.nq
+        b = _Builder()
+        self.b = b
+        gname = cycle.name
+        mg = robot.mass * 9.81
+        lo_q, hi_q = robot.q_lower.copy(), robot.q_upper.copy()
+        h = robot.standing_height
+        lo_q[2], hi_q[2] = opt.height_range[0] * h, opt.height_range[1] * h
+        lo_q[3:6], hi_q[3:6] = -opt.max_tilt, opt.max_tilt
+        lo_q[0], hi_q[0] = -10.0, 10.0
+        lo_q[1], hi_q[1] = -1.0, 1.0
+        vel = np.minimum(robot.velocity_limit, 1e3)
+        vel[:3], vel[3:6] = 3.0, 5.0
+        seed = warm if warm is not None else seed_trajectory(
+            robot, cycle, self.durations0, self.speed, opt.clearance, self.taus, opt.seed)
+        feet_fun = self._feet_functions()
+        self.feet_fun = feet_fun
+        self.vars = []
+        cost = 0
+        for v, domain in enumerate(cycle.domains):
+            P = len(self.taus[v])
+            mask = domain.motor_mask()
+            m = int(mask.sum())
+            k = 3 * len(domain.stance)
+            s = seed[v]
+            pre = f"{gname}/{domain.name}"
+            if opt.duration_range is None:
+                T = ca.DM(self.durations0[v])
+            else:
+                lo, hi = opt.duration_range
+                init = s.get("T", self.durations0[v])
+                T = b.var(f"{pre}/T", (1, 1), lo * self.durations0[v], hi * self.durations0[v], init, scale=0.1)
+            act = robot.actuated[mask].tolist()
+            exact = opt.closed_loop and opt.output_form == "exact"
+            free = [i for i in range(n) if not (exact and i in act)]
+            alpha = None
+            if opt.closed_loop:
+                a_init = s.get("alpha")
+                if a_init is None:
+                    from ..bezier import fit_bezier
+
+                    a_init = fit_bezier(self.taus[v], s["q"][:, robot.actuated], opt.degree)
+                alpha = b.var(f"{pre}/alpha", (m, opt.degree + 1), -2 * np.pi, 2 * np.pi, a_init[mask])
+                b0, b1, b2 = bezier_matrices(self.taus[v], opt.degree)
+                bq = ca.mtimes(alpha, b0.T)
+                bdq = ca.mtimes(alpha, b1.T) / T
+                bddq = ca.mtimes(alpha, b2.T) / T**2
+            Qf = b.var(f"{pre}/q", (len(free), P), lo_q[free], hi_q[free], s["q"][:, free].T)
+            DQf = b.var(f"{pre}/dq", (len(free), P), -vel[free], vel[free], s["dq"][:, free].T)
+            DDQf = b.var(f"{pre}/ddq", (len(free), P), -500.0, 500.0,
+                         np.clip(s["ddq"][:, free].T, -400, 400), scale=10.0)
+            if exact:
+                # the actuated joints ARE the Bezier outputs: y = 0 identically (exact closed loop)
+                sf = ca.DM(np.eye(n)[:, free])
+                sa = ca.DM(np.eye(n)[:, act])
+                Q = ca.mtimes(sf, Qf) + ca.mtimes(sa, bq)
+                DQ = ca.mtimes(sf, DQf) + ca.mtimes(sa, bdq)
+                DDQ = ca.mtimes(sf, DDQf) + ca.mtimes(sa, bddq)
+                lim_lo, lim_hi = lo_q[act], hi_q[act]
+                fin = np.isfinite(lim_lo) & np.isfinite(lim_hi) & (lim_hi - lim_lo < 100)
+                if fin.any():
+                    rows = np.flatnonzero(fin).tolist()
+                    b.con(f"{pre}/joint_limits", bq[rows, :], np.tile(lim_lo[fin], P), np.tile(lim_hi[fin], P))
+                b.con(f"{pre}/joint_velocity", bdq / ca.DM(vel[act]), -1.0, 1.0)
+            else:
+                Q, DQ, DDQ = Qf, DQf, DDQf
+            U = b.var(f"{pre}/u", (m, P), -self.torque_limit[mask], self.torque_limit[mask],
+                      s["u"][:, mask].T, scale=10.0)
+            lam_lb = np.tile([-np.inf, -np.inf, 0.0], len(domain.stance))
+            lam_init = s["lam"].T if s["lam"].size else np.zeros((0, P))
+            L = b.var(f"{pre}/lam", (k, P), lam_lb, np.inf, lam_init, scale=mg / 4)
+            self.vars.append({"q": Q, "dq": DQ, "ddq": DDQ, "u": U, "lam": L, "T": T, "alpha": alpha})
+            # C1 dynamics at every point
+            dyn = self._point_functions(domain).map(P)
+            b.con(f"{pre}/dynamics", dyn(Q, DQ, DDQ, U, L) / (mg / 10))
+            b.con(f"{pre}/defects", self.tr.defects(ca.vertcat(Qf, DQf), ca.vertcat(DQf, DDQf), T))
+            if opt.closed_loop and not exact:  # the paper's literal form: output dynamics
+                y = Q[act, :] - bq
+                yd = DQ[act, :] - bdq
+                ydd = DDQ[act, :] - bddq
+                eps = opt.epsilon
+                b.con(f"{pre}/outputs", (ydd + 2 * eps * yd + eps**2 * y) / eps**2)
+                b.con(f"{pre}/outputs_start", ca.vertcat(y[:, 0], yd[:, 0] / eps))
+            # C3 friction pyramid (inner), per stance foot and point
+            if k:
+                mu = opt.mu / np.sqrt(2.0)
+                rows = []
+                for i in range(len(domain.stance)):
+                    lx, ly, lz = L[3 * i, :], L[3 * i + 1, :], L[3 * i + 2, :]
+                    rows += [lx - mu * lz, -lx - mu * lz, ly - mu * lz, -ly - mu * lz]
+                b.con(f"{pre}/friction", ca.vertcat(*rows) / (mg / 4), -np.inf, 0.0)
+            # cost: integral of |u|^2 (the transcription's quadrature)
+            w = ca.DM(self.weights[v]).T
+            cost = cost + T * ca.sum2(w * ca.sum1(U**2))
+        # swing clearance and guards, edges
+        for v, domain in enumerate(cycle.domains):
+            V = self.vars[v]
+            P = len(self.taus[v])
+            pre = f"{gname}/{domain.name}"
+            edge = cycle.edge_from(domain.name)
+            incoming = next(e for e in cycle.edges if e.target == domain.name)
+            just_lifted = set(incoming.lift)
+            if incoming.relabel:
+                just_lifted = set(mirror_feet(incoming.lift))
+            z = feet_fun.map(P)(V["q"])
+            rows = []
+            for leg in domain.swing:
+                i = LEGS.index(leg)
+                pts = list(range(P))
+                if leg in just_lifted:
+                    pts = pts[1:]
+                if leg in edge.strike:
+                    pts = pts[:-1]
+                if pts:
+                    rows.append(z[i, pts].T)
+            if rows:
+                b.con(f"{pre}/clearance", ca.vertcat(*rows), 0.0, np.inf)
+            for leg in edge.strike:
+                i = LEGS.index(leg)
+                vz = self._foot_vz(V["q"][:, P - 1], V["dq"][:, P - 1])
+                b.con(f"{pre}/guard", ca.vertcat(z[i, P - 1], vz[i]), [0.0, -np.inf], [0.0, -opt.strike_speed])
+            if edge.lift and not edge.strike:
+                idx = [3 * domain.stance.index(leg) + 2 for leg in edge.lift]
+                b.con(f"{pre}/liftoff", V["lam"][idx, P - 1] / (mg / 4))
+        apex = swing_apex_points(cycle, self.durations0, self.taus)
+        for v, k_pt, foot in apex:
+            V = self.vars[v]
+            z = feet_fun(V["q"][:, k_pt])
+            b.con(f"{gname}/{cycle.domains[v].name}/apex_{foot}", z[LEGS.index(foot)], opt.clearance, np.inf)
+        self._edges(b, mg)
+        t_half = sum(V["T"] for V in self.vars)
+        self.t_half = t_half
+        b.con(f"{gname}/start", self.vars[0]["q"][0, 0])  # x0 = 0 (translation invariance)
+        self.cost_expr = cost
+        self.x = ca.vertcat(*b.syms)
+        self.g = ca.vertcat(*b.g)
+        self.f = cost / (mg**2 * 1e-2)
+
+    def _edges(self, b, mg):
+        robot, cycle = self.robot, self.cycle
+        f = robot.functions
+        n = robot.nq
+        mir = robot.mirror
+        perm, sign = mir.q_perm.tolist(), ca.DM(mir.q_sign)
+        for v, domain in enumerate(cycle.domains):
+            edge = cycle.edge_from(domain.name)
+            w = cycle.index(edge.target)
+            pre = f"{cycle.name}/{domain.name}->{edge.target}"
+            src, dst = self.vars[v], self.vars[w]
+            q_end, dq_end = src["q"][:, -1], src["dq"][:, -1]
+            q_next, dq_next = dst["q"][:, 0], dst["dq"][:, 0]
+            if edge.relabel:  # physical post-edge state = R(next start) (R is an involution)
+                q_phys = sign * q_next[perm]
+                dq_phys = sign * dq_next[perm]
+                shift = ca.vertcat(self.speed * sum(V["T"] for V in self.vars), ca.DM.zeros(n - 1))
+                b.con(f"{pre}/periodic", q_end - q_phys - shift)
+            else:
+                q_phys, dq_phys = q_next, dq_next
+                b.con(f"{pre}/continuity_q", q_end - q_phys)
+            if edge.strike:
+                target = cycle.physical_target(edge)
+                rows = stance_rows(target.stance).tolist()
+                lam_imp = b.var(f"{pre}/impulse", (len(rows), 1), -np.inf, np.inf, 0.0, scale=1.0)
+                jac = f["foot_jacobian"](q_end)[rows, :]
+                zero = ca.DM.zeros(n)
+                d_dv = f["inverse_dynamics"](q_end, zero, dq_phys - dq_end) - f["inverse_dynamics"](q_end, zero, zero)
+                b.con(f"{pre}/impact", ca.vertcat(d_dv - ca.mtimes(jac.T, lam_imp), ca.mtimes(jac, dq_phys)))
+                if edge.lift:  # the lifting foot leaves the ground moving up
+                    vz = ca.mtimes(f["foot_jacobian"](q_end), dq_phys)[2::3]
+                    b.con(f"{pre}/lift_velocity", ca.vertcat(*[vz[LEGS.index(l)] for l in edge.lift]), 0.0, np.inf)
+            else:
+                name = "periodic_dq" if edge.relabel else "continuity_dq"
+                b.con(f"{pre}/{name}", dq_end - dq_phys)
+
+    # ------------------------------------------------------------------ evaluation helpers
+    def bounds(self):
+        b = self.b
+        return (np.concatenate(b.x0), np.concatenate(b.lbx), np.concatenate(b.ubx),
+                np.concatenate(b.lbg), np.concatenate(b.ubg))
+
+    def unscale(self, x):
+        return np.asarray(x).ravel() * np.concatenate(self.b.scale)
+
+    def block_violations(self, g):
+        """[(name, max violation, index of the worst row within the block)] sorted, worst first."""
+        g = np.asarray(g).ravel()
+        lbg, ubg = np.concatenate(self.b.lbg), np.concatenate(self.b.ubg)
+        viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+        out = []
+        for name, a, z in self.b.gblocks:
+            seg = viol[a:z]
+            i = int(np.argmax(seg))
+            out.append((name, float(seg[i]), i))
+        return sorted(out, key=lambda r: -r[1])

@@ -1,0 +1,143 @@
+"""Built-in initial guesses, so that no gait needs a user-supplied one.
+
+* ``"stand"`` — every point at the nominal standing pose, the body moving forward at the target
+  speed, the weight shared by the stance feet, torques by least squares.
+* ``"sketch"`` (default) — a kinematic footfall sketch: the body moves at the target speed at the
+  nominal height; each stance foot is planted under its hip at mid-stance; each swing foot
+  travels to its next footfall on a smooth arc of the clearance height; joint angles by leg
+  inverse kinematics; velocities and accelerations by central differences; contact forces and
+  torques by least squares on the dynamics.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..hybrid import mirror_feet
+from ..robot import LEGS
+
+
+def _stance_intervals(cycle, durations, periods=(-1, 0, 1, 2)):
+    """Per physical foot: merged stance intervals (t0, t1) over several full cycles."""
+    half = float(np.sum(durations))
+    seq, t = [], 0.0
+    for mirrored in (False, True):
+        for d, dur in zip(cycle.domains, durations):
+            stance = mirror_feet(d.stance) if mirrored else d.stance
+            seq.append((t, t + dur, set(stance)))
+            t += dur
+    period = 2 * half
+    out = {}
+    for leg in LEGS:
+        ivs = []
+        for k in periods:
+            for t0, t1, st in seq:
+                if leg in st:
+                    a, b = t0 + k * period, t1 + k * period
+                    if ivs and abs(ivs[-1][1] - a) < 1e-12:
+                        ivs[-1] = (ivs[-1][0], b)
+                    else:
+                        ivs.append((a, b))
+        out[leg] = ivs
+    return out, period
+
+
+def foot_targets(robot, cycle, durations, speed, clearance, t):
+    """World positions (4, 3) of the feet at time t of the sketch (and the stance set)."""
+    ivs, _ = _stance_intervals(cycle, durations)
+    pos = np.zeros((4, 3))
+    offsets = robot.foot_positions(robot.q_nominal) - robot.q_nominal[:3]
+    for i, leg in enumerate(LEGS):
+        lst = ivs[leg]
+        if not lst:
+            pos[i] = offsets[i] + [speed * t, 0, robot.q_nominal[2]]
+            pos[i, 2] = clearance
+            continue
+        base = offsets[i] + [0.0, 0.0, robot.q_nominal[2]]
+
+        def planted(iv):
+            mid = 0.5 * (iv[0] + iv[1])
+            return base + [speed * mid, 0.0, 0.0]
+
+        inside = [iv for iv in lst if iv[0] - 1e-12 <= t <= iv[1] + 1e-12]
+        if inside:
+            pos[i] = planted(inside[0])
+            pos[i, 2] = 0.0
+            continue
+        before = max((iv for iv in lst if iv[1] < t), key=lambda iv: iv[1])
+        after = min((iv for iv in lst if iv[0] > t), key=lambda iv: iv[0])
+        sigma = (t - before[1]) / (after[0] - before[1])
+        smooth = sigma - np.sin(2 * np.pi * sigma) / (2 * np.pi)  # zero velocity at both ends
+        p0, p1 = planted(before), planted(after)
+        pos[i] = p0 + (p1 - p0) * smooth
+        pos[i, 2] = 16.0 * clearance * sigma**2 * (1 - sigma) ** 2
+    return pos
+
+
+def sketch_configuration(robot, cycle, durations, speed, clearance, t, q_guess=None):
+    q = robot.q_nominal.copy() if q_guess is None else np.array(q_guess, float)
+    q[:6] = robot.q_nominal[:6]
+    q[0] = speed * t
+    targets = foot_targets(robot, cycle, durations, speed, clearance, t)
+    for i, leg in enumerate(LEGS):
+        q = robot.leg_ik(q, leg, targets[i])
+    return q
+
+
+def least_squares_inputs(robot, domain, q, dq, ddq):
+    """Torques of the active motors and stance forces that best explain (q, dq, ddq)."""
+    legs = list(domain.stance)
+    mask = domain.motor_mask()
+    tau = robot.functions["inverse_dynamics"](q, dq, ddq)
+    tau = np.array(tau, dtype=float).ravel()
+    j = robot.foot_jacobians(q, legs)
+    bv = robot.B[:, mask]
+    a = np.hstack([bv, j.T])
+    k = len(legs)
+    # weight the forces lightly so the weight is carried by them, not by torques
+    sol = np.linalg.lstsq(a, tau, rcond=None)[0]
+    u = np.zeros(12)
+    u[mask] = sol[: mask.sum()]
+    lam = sol[mask.sum():]
+    if k:
+        lam = lam.reshape(k, 3)
+        lam[:, 2] = np.maximum(lam[:, 2], 1.0)
+        lam = lam.ravel()
+    return u, lam
+
+
+def seed_trajectory(robot, cycle, durations, speed, clearance, taus_per_domain, kind="sketch"):
+    """Initial guess per domain: dict with arrays q, dq, ddq (P, nq), u (P, 12), lam (P, 3k)."""
+    if kind not in ("sketch", "stand"):
+        raise ValueError(f"seed: unknown seed '{kind}' (expected 'sketch' or 'stand')")
+    durations = np.asarray(durations, float)
+    t0s = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
+    out = []
+    q_prev = robot.q_nominal.copy()
+    delta = 1e-3
+    for v, domain in enumerate(cycle.domains):
+        times = t0s[v] + np.asarray(taus_per_domain[v]) * durations[v]
+        qs, dqs, ddqs, us, lams = [], [], [], [], []
+        for t in times:
+            if kind == "stand":
+                q = robot.q_nominal.copy()
+                q[0] = speed * t
+                dq = np.zeros(robot.nq)
+                dq[0] = speed
+                ddq = np.zeros(robot.nq)
+            else:
+                q = sketch_configuration(robot, cycle, durations, speed, clearance, t, q_prev)
+                qp = sketch_configuration(robot, cycle, durations, speed, clearance, t + delta, q)
+                qm = sketch_configuration(robot, cycle, durations, speed, clearance, t - delta, q)
+                dq = (qp - qm) / (2 * delta)
+                ddq = (qp - 2 * q + qm) / delta**2
+                q_prev = q
+            u, lam = least_squares_inputs(robot, domain, q, dq, ddq)
+            qs.append(q)
+            dqs.append(dq)
+            ddqs.append(ddq)
+            us.append(u)
+            lams.append(lam)
+        out.append({"q": np.array(qs), "dq": np.array(dqs), "ddq": np.array(ddqs), "u": np.array(us),
+                    "lam": np.array(lams).reshape(len(times), -1), "t": times})
+    return out

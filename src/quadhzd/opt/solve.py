@@ -1,0 +1,269 @@
+"""Solve strategy for the gait NLP and conversion of the solution into a :class:`Gait`.
+
+The paper's heuristic: an open-loop problem (no output dynamics) from the built-in seed warm
+starts the closed-loop (HZD) problem, whose Bezier coefficients are first fitted to the
+open-loop joint trajectories.  Ipopt (MUMPS) through CasADi, exact Hessians.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+
+from ..bezier import fit_bezier
+from ..gaitfile import Gait
+from ..hybrid import builtin_cycle
+from ..robot import LEGS
+from .problem import GaitProblem, OptOptions
+
+
+class _Progress(ca.Callback):
+    """Ipopt iteration callback: iteration, objective, constraint violation, elapsed time."""
+
+    def __init__(self, problem, label, printer, t0):
+        ca.Callback.__init__(self)
+        self.nx, self.ng = problem.x.shape[0], problem.g.shape[0]
+        _, _, _, self.lbg, self.ubg = problem.bounds()
+        self.printer, self.label, self.t0 = printer, label, t0
+        self.iteration = 0
+        self.construct("progress_" + label.replace("-", "_"), {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+        viol = float(np.max(np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0), initial=0.0))
+        f = float(arg[ca.nlpsol_out().index("f")])
+        if self.printer is not None:
+            self.printer(f"  {self.label:<11} iter {self.iteration:4d}  objective {f:11.5e}  "
+                         f"violation {viol:9.2e}  {time.perf_counter() - self.t0:7.1f} s")
+        self.iteration += 1
+        return [0]
+
+
+@dataclass
+class SolveStats:
+    label: str
+    status: str
+    success: bool
+    iterations: int
+    wall_time: float
+    t_function: float
+    t_ipopt: float
+    cost: float
+    n_variables: int
+    n_constraints: int
+    worst: list = field(default_factory=list)
+
+    def as_dict(self):
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def _ipopt_options(options, problem, callback, timing):
+    opts = {
+        "ipopt.max_iter": options.max_iter,
+        "ipopt.tol": options.tol,
+        "ipopt.constr_viol_tol": 1e-6,
+        "ipopt.acceptable_tol": 1e-4,
+        "ipopt.acceptable_iter": 10,
+        "ipopt.mu_strategy": "adaptive",
+        "ipopt.linear_solver": "mumps",
+        "ipopt.mumps_pivot_order": 5,  # METIS: the fastest ordering measured on these KKT systems
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "print_time": False,
+        "expand": True,
+    }
+    if timing:
+        opts["ipopt.print_timing_statistics"] = "yes"
+        opts["ipopt.print_level"] = 5
+    if callback is not None:
+        opts["iteration_callback"] = callback
+    opts.update({k if k.startswith("ipopt.") or k in ("expand", "jit") else f"ipopt.{k}": v
+                 for k, v in options.ipopt.items()})
+    return opts
+
+
+def solve_problem(problem, label="solve", printer=print, timing=False):
+    """Run Ipopt on a :class:`GaitProblem`; returns (x (unscaled), g, SolveStats)."""
+    t0 = time.perf_counter()
+    callback = _Progress(problem, label, printer, t0) if printer is not None else None
+    solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", {"x": problem.x, "f": problem.f, "g": problem.g},
+                       _ipopt_options(problem.options, problem, callback, timing))
+    x0, lbx, ubx, lbg, ubg = problem.bounds()
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    stats = solver.stats()
+    wall = time.perf_counter() - t0
+    t_fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))
+    g = np.array(sol["g"]).ravel()
+    worst = [b for b in problem.block_violations(g) if b[1] > 0][:8]
+    result = SolveStats(label, stats.get("return_status", "unknown"), bool(stats.get("success", False)),
+                        int(stats.get("iter_count", 0)), wall, t_fun,
+                        float(stats.get("t_wall_total", wall)) - t_fun, float(sol["f"]) * 0 + _cost(problem, sol),
+                        problem.x.shape[0], problem.g.shape[0], worst)
+    return problem.unscale(sol["x"]), g, result
+
+
+def _cost(problem, sol):
+    fun = ca.Function("cost", [problem.x], [problem.cost_expr])
+    return float(fun(sol["x"]))
+
+
+def _value(problem, expr, x_scaled):
+    return np.array(ca.Function("v", [problem.x], [expr])(x_scaled))
+
+
+def extract(problem, x):
+    """Per-domain arrays (q, dq, ddq, u, lam, T, alpha, t) from an unscaled solution vector."""
+    scale = np.concatenate(problem.b.scale)
+    xs = x / scale
+    robot, opt = problem.robot, problem.options
+    out = []
+    t0 = 0.0
+    for v, domain in enumerate(problem.cycle.domains):
+        V = problem.vars[v]
+        mask = domain.motor_mask()
+        q = _value(problem, V["q"], xs).T
+        dq = _value(problem, V["dq"], xs).T
+        ddq = _value(problem, V["ddq"], xs).T
+        u = np.zeros((q.shape[0], 12))
+        u[:, mask] = _value(problem, V["u"], xs).T
+        lam = np.zeros((q.shape[0], 12))
+        lv = _value(problem, V["lam"], xs).T
+        for i, leg in enumerate(domain.stance):
+            j = LEGS.index(leg)
+            lam[:, 3 * j:3 * j + 3] = lv[:, 3 * i:3 * i + 3]
+        T = float(_value(problem, V["T"], xs).ravel()[0])
+        alpha = fit_bezier(problem.taus[v], q[:, robot.actuated], opt.degree)
+        if V["alpha"] is not None:
+            alpha[mask] = _value(problem, V["alpha"], xs)
+        out.append({"q": q, "dq": dq, "ddq": ddq, "u": u, "lam": lam, "T": T, "alpha": alpha,
+                    "t": t0 + problem.taus[v] * T, "lam_stance": lv})
+        t0 += T
+    return out
+
+
+def _warm_from(problem, parts):
+    warm = []
+    for v, domain in enumerate(problem.cycle.domains):
+        p = parts[v]
+        warm.append({"q": p["q"], "dq": p["dq"], "ddq": p["ddq"], "u": p["u"], "lam": p["lam_stance"],
+                     "T": p["T"], "alpha": p["alpha"]})
+    return warm
+
+
+def to_gait(problem, parts, stats, robot_name=None):
+    robot, cycle, opt = problem.robot, problem.cycle, problem.options
+    t = np.concatenate([p["t"] for p in parts])
+    cat = lambda key: np.concatenate([p[key] for p in parts])
+    domain = np.concatenate([np.full(len(p["t"]), v) for v, p in enumerate(parts)])
+    q = cat("q")
+    lam = cat("lam")
+    meta_cycle = cycle.as_dict()
+    domains = []
+    for v, (d, p) in enumerate(zip(meta_cycle["domains"], parts)):
+        domains.append({**d, "t0": float(p["t"][0]), "duration": p["T"], "nodes": problem.nodes[v]})
+    edges = [{**e, "source": cycle.index(e["source"]), "target": cycle.index(e["target"]),
+              "source_name": e["source"], "target_name": e["target"],
+              "kind": "impact" if e["strike"] else "liftoff"} for e in meta_cycle["edges"]]
+    normal = lam[:, 2::3]
+    tang = np.hypot(lam[:, 0::3], lam[:, 1::3])
+    stance = normal > 1e-9
+    ratio = np.where(stance, tang / np.maximum(normal, 1e-9), 0.0)
+    u = cat("u")
+    groups = robot.joint_groups
+    meta = {
+        "q_names": robot.q_names, "actuated": robot.actuated_names, "feet": list(LEGS),
+        "joint_groups": groups, "domains": domains, "edges": edges,
+        "relabel": robot.mirror.as_dict(), "speed": problem.speed,
+        "mean_speed": float((q[-1, 0] - q[0, 0]) / (t[-1] - t[0])),
+        "step_period": float(t[-1] - t[0]), "mu": opt.mu, "transcription": problem.tr.name,
+        "effort_limit": problem.torque_limit.tolist(),
+        "options": {"nodes": problem.nodes, "clearance": opt.clearance, "degree": opt.degree,
+                    "closed_loop": opt.closed_loop, "seed": opt.seed,
+                    "duration_range": opt.duration_range, "strike_speed": opt.strike_speed},
+        "solver": {**stats[-1].as_dict(), "stages": [s.as_dict() for s in stats],
+                   "wall_time": float(sum(s.wall_time for s in stats)),
+                   "iterations": int(sum(s.iterations for s in stats))},
+        "summary": {"max_abs_u": {g: float(np.abs(u[:, idx]).max()) for g, idx in groups.items()},
+                    "min_normal_force": float(normal[stance].min()) if stance.any() else 0.0,
+                    "max_friction_ratio": float(ratio.max())},
+    }
+    return Gait(robot=robot_name or robot.name, gait=cycle.name, urdf_sha256=robot.urdf_sha256, t=t,
+                q=q, dq=cat("dq"), ddq=cat("ddq"), u=u, domain=domain, lam=lam,
+                alpha=np.stack([p["alpha"] for p in parts]), epsilon=opt.epsilon, meta=meta)
+
+
+@dataclass
+class OptimizationResult:
+    gait: Gait
+    success: bool
+    stats: list
+    worst: list
+
+    @property
+    def status(self):
+        return self.stats[-1].status
+
+
+def optimize(robot, gait="trot", options: OptOptions | None = None, printer=print, timing=False,
+             cycle=None) -> OptimizationResult:
+    """Optimize a periodic HZD gait: open loop from the built-in seed, then closed loop."""
+    options = options or OptOptions()
+    options.validate()
+    cycle = cycle or builtin_cycle(gait)
+    stats = []
+    say = printer or (lambda *_: None)
+    if options.closed_loop and not options.open_loop_first:
+        problem = GaitProblem(robot, cycle, options)
+        say(f"quadhzd: {robot.name} {cycle.name}: closed-loop stage, {problem.x.shape[0]} variables, "
+            f"{problem.g.shape[0]} constraints")
+        x, g, st = solve_problem(problem, "closed-loop", printer, timing)
+        stats.append(st)
+        parts = extract(problem, x)
+        final_problem = problem
+        stats.insert(0, st)  # keep the (open, closed) shape of the stage list
+    else:
+        open_opts = replace(options, closed_loop=False)
+        problem = GaitProblem(robot, cycle, open_opts)
+        say(f"quadhzd: {robot.name} {cycle.name}: open-loop stage, {problem.x.shape[0]} variables, "
+            f"{problem.g.shape[0]} constraints")
+        x, g, st = solve_problem(problem, "open-loop", printer, timing)
+        stats.append(st)
+        parts = extract(problem, x)
+        final_problem = problem
+        if options.closed_loop and st.success:
+            problem = GaitProblem(robot, cycle, options, warm=_warm_from(problem, parts))
+            say(f"quadhzd: {robot.name} {cycle.name}: closed-loop stage, {problem.x.shape[0]} variables, "
+                f"{problem.g.shape[0]} constraints")
+            x, g, st = solve_problem(problem, "closed-loop", printer, timing)
+            stats.append(st)
+            parts = extract(problem, x)
+            final_problem = problem
+    success = st.success and (not options.closed_loop or len(stats) == 2)
+    gait_obj = to_gait(final_problem, parts, stats)
+    gait_obj.meta["solver"]["success"] = bool(success)
+    return OptimizationResult(gait_obj, success, stats, st.worst)
