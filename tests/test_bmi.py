@@ -122,6 +122,16 @@ def test_stabilize_reaches_target_on_nonlinear_synthetic(method):
     assert len(lines) == len(res.log) + 2  # start line, one per iteration, summary
 
 
+def test_stabilize_ccp_on_harder_synthetic():
+    # 10 states, 10 parameters, strong quadratic terms: the fixed-P alternation alone stalls
+    # near rho ~ 0.93 here (20 iterations); the convex-concave refinement gets below 0.9
+    A0, Aj, xs, A_of, evaluate = synthetic(2, n=10, p=10, dnorm=4.0, quad=0.2)
+    assert spectral_radius(A0) > 4
+    res = stabilize(evaluate, np.zeros(10), target=0.9, max_iter=20, radius0=0.3, log=None)
+    assert res.success and res.rho < 0.9, res.message
+    assert np.all(np.diff(res.rho_history) < 0)
+
+
 def test_stabilize_rejects_bad_steps_and_shrinks_radius():
     # a strong cubic term makes the linear model poor far from xi_k: big steps get rejected
     A0, Aj, xs, A_of, evaluate = synthetic(2, cubic=0.6)

@@ -245,3 +245,22 @@ def test_guard_negative_at_start_and_bad_phase_spec():
         return_map(ball(), [-0.1, 1.0])
     with pytest.raises(ValueError, match="exactly one"):
         Phase(name="x", f=None, dfdx=None, reset=None, dreset=None)
+
+
+# ------------------------------------------------- end to end: flow sensitivities -> BMI step
+def test_stabilize_hybrid_cycle_end_to_end():
+    from quadhzd.stability import make_evaluate, stabilize
+
+    xi0 = np.array([2.0, -2.0, 2.0, -2.0, 2.0])
+    _, xs = invariant_cycle(xi0)
+    evaluate, evaluate_jacobian = make_evaluate(lambda xi: invariant_cycle(xi)[0], xs)
+    A, dA = evaluate(xi0)
+    assert dA.shape == (N_XI, 3, 3)
+    rho0 = np.max(np.abs(np.linalg.eigvals(A)))
+    assert rho0 > 0.8
+    res = stabilize(evaluate, xi0, target=0.3, radius0=0.5, log=None,
+                    evaluate_jacobian=evaluate_jacobian)
+    assert res.success, res.message
+    # the new controller keeps the same periodic orbit and is certified faster
+    np.testing.assert_allclose(return_map(invariant_cycle(res.xi)[0], xs), xs, atol=1e-9)
+    assert rel_err(res.A_final, jacobian_fd(invariant_cycle(res.xi)[0], xs)) < 1e-6

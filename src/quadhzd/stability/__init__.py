@@ -5,7 +5,7 @@ robot-specific Poincare maps are built on top by passing callables (e.g. CasADi 
 
 - :mod:`.hybrid_flow`: :class:`Phase`, :func:`flow`, :func:`return_map`,
   :func:`jacobian_variational`, :func:`jacobian_fd`, :func:`sensitivity`, :func:`linearize`,
-  :func:`fixed_point`.
+  :func:`fixed_point`, :func:`jacobian_at`, :func:`make_evaluate`.
 - :mod:`.bmi`: :func:`lmi_step`, :func:`ccp_step`, :func:`lyapunov_matrix`,
   :func:`stabilize`.
 """
@@ -20,8 +20,10 @@ from .hybrid_flow import (  # noqa: F401
     fixed_point,
     flow,
     jacobian_fd,
+    jacobian_at,
     jacobian_variational,
     linearize,
+    make_evaluate,
     return_map,
     sensitivity,
 )

@@ -76,6 +76,8 @@ __all__ = [
     "jacobian_variational",
     "jacobian_fd",
     "sensitivity",
+    "jacobian_at",
+    "make_evaluate",
     "fixed_point",
 ]
 
@@ -424,6 +426,32 @@ def jacobian_fd(phases: Sequence[Phase], x0, h=None, rtol=1e-12, atol=1e-12,
         xm = return_map(phases, x0 - e, rtol=rtol, atol=atol, method=method)
         A[:, i] = (xp - xm) / (2 * hi)
     return A
+
+
+def jacobian_at(phases_factory: Callable[[np.ndarray], Sequence[Phase]], x0, xi,
+                sensitivities=True, **kw):
+    """``(A, dA)`` at parameters ``xi`` for cycles built by ``phases_factory(xi)``.
+
+    ``x0`` is the fixed point, which must not depend on xi (check it with :func:`return_map`
+    or :func:`fixed_point`).  ``dA`` is None when ``sensitivities=False``.  ``kw`` go to
+    :func:`linearize` (rtol, atol, method, reintegrate_state).
+    """
+    lin = linearize(phases_factory(np.asarray(xi, dtype=float)), x0,
+                    sensitivities=sensitivities, **kw)
+    return lin.A, lin.dA
+
+
+def make_evaluate(phases_factory: Callable[[np.ndarray], Sequence[Phase]], x0, **kw):
+    """Callables for :func:`quadhzd.stability.bmi.stabilize`: ``evaluate(xi) -> (A, dA)`` and
+    ``evaluate_jacobian(xi) -> A`` (no sensitivities: cheaper for trial points)."""
+
+    def evaluate(xi):
+        return jacobian_at(phases_factory, x0, xi, sensitivities=True, **kw)
+
+    def evaluate_jacobian(xi):
+        return jacobian_at(phases_factory, x0, xi, sensitivities=False, **kw)[0]
+
+    return evaluate, evaluate_jacobian
 
 
 @dataclass
