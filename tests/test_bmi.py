@@ -177,3 +177,20 @@ def test_stabilize_unstabilizable_reports_failure():
     assert f"{spectral_radius(A0):.6f}" in res.message  # reports the best rho
     assert res.log and LOG_KEYS <= set(res.log[0])
     np.testing.assert_array_equal(res.xi, 0.0)
+
+
+def test_failed_trial_evaluation_is_a_rejected_step():
+    A0, Aj, xs, A_of, evaluate = synthetic(0)
+
+    def fragile(xi):
+        if np.linalg.norm(xi) > 0.5:
+            raise RuntimeError("simulation diverged")
+        return evaluate(xi)
+
+    res = stabilize(fragile, np.zeros(Aj.shape[0]), target=0.9, max_iter=4, radius0=2.0,
+                    log=None, method="lyapunov")
+    first = res.log[0]
+    assert not first["accepted"] and "simulation diverged" in first["error"]
+    assert res.log[1]["radius"] < first["radius"]
+    assert any(e["accepted"] for e in res.log) and res.rho < spectral_radius(A0)
+    assert not res.success and "not met" in res.message

@@ -107,7 +107,7 @@ def certified_rate(M, P) -> float:
 
 
 def lyapunov_matrix(M, margin=0.05, floor=1e-3):
-    """P step: ``P`` with ``(M/rbar)^T P (M/rbar) - P + I = 0``, ``rbar = max((1+margin) rho, floor)``.
+    """P step: ``(M/rbar)^T P (M/rbar) - P + I = 0``, ``rbar = max((1 + margin) rho, floor)``.
 
     Returns ``(P, rbar)``, ``P`` normalized to unit largest eigenvalue; ``certified_rate(M, P)
     < rbar``.
@@ -442,8 +442,9 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
             entries.append(entry)
             say(_fmt(entry))
             message = (f"the linear model predicts no decrease of rho within trust radius "
-                       f"{radius:.3g} (stationary point: the sensitivities cannot reduce "
-                       f"rho; LMI status {entry['solver_status']}); best rho = {rho:.6f}, "
+                       f"{radius:.3g}: no LMI/BMI step lowers rho of A + sum Delta_l dA_l "
+                       f"(sensitivities zero or too weak, or a local minimum of the BMI; "
+                       f"LMI status {entry['solver_status']}); best rho = {rho:.6f}, "
                        f"target {target} not met")
             break
         xi_t = xi + scale * delta
@@ -463,10 +464,14 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
         ratio = (rho - rho_t) / pred_red
         accepted = rho_t < rho
         entry.update(rho_true=rho_t, ratio=ratio, accepted=accepted)
-        if accepted:
-            if dA_t is None:
+        if accepted and dA_t is None:
+            try:
                 A_t, dA_t = full(xi_t)
-                n_eval += 1
+            except Exception as exc:  # sensitivities failed there: reject the step
+                accepted, entry["error"] = False, f"{type(exc).__name__}: {exc}"
+                entry["accepted"] = False
+            n_eval += 1
+        if accepted:
             xi, A, dA, rho = xi_t, A_t, dA_t, rho_t
             hist.append(rho)
             if ratio > 0.75 and step_norm > 0.9 * radius:
