@@ -63,6 +63,13 @@ def test_ball_jacobian_matches_closed_form_and_fd(x0, min_time):
     A_bad = jacobian_variational(phases, x0, saltation=False)
     np.testing.assert_allclose(A_bad, [[1.0, T_cf], [0.0, -E_REST]], atol=1e-8)
     assert rel_err(A_bad, A_fd) > 0.5
+    # state-triggered last phase with dg/ds = 0: structural eigenvalue 0 (Pi f- = 0)
+    assert np.min(np.abs(np.linalg.eigvals(A))) < 1e-10
+    # guard gradient by finite differences when dguard_dx is not given
+    from dataclasses import replace
+
+    no_grad = [replace(phases[0], dguard_dx=None)]
+    assert rel_err(jacobian_variational(no_grad, x0), A_cf) < 1e-8
 
 
 # ------------------------------------- (b) time- + state-triggered, non-autonomous, dg/ds != 0

@@ -34,6 +34,14 @@ apply here.  The formula above is checked against finite differences in
 ``tests/test_stability_core.py`` (including a non-autonomous phase after a state-triggered
 transition, where the ``f+`` version would be wrong).
 
+Structural eigenvalues of this section
+--------------------------------------
+No clock state is needed: every phase restarts its own clock.  If the last phase is
+state-triggered with ``dg/ds = 0``, ``Pi_N f- = 0`` so ``A`` has an exact eigenvalue 0 (the
+image of ``P`` lies in ``Delta_N(guard)``); with ``dg/ds != 0`` (time-varying guards) ``Pi`` is
+invertible and no such eigenvalue appears.  States that do not return (horizontal position,
+unregulated yaw) give eigenvalue 1 and must be removed by the caller before BMI design.
+
 Sensitivity to controller parameters xi
 ---------------------------------------
 If xi changes the feedback only off the orbit, the orbit, event times, ``f-``, guards, resets
@@ -99,8 +107,11 @@ class Phase:
     ``[min_time, max_time]``) must be given.  ``g`` must be positive at ``s = min_time``
     (zero is tolerated; negative raises).  ``dguard_dx`` defaults to central finite
     differences of ``guard``, ``dguard_ds`` to 0.  ``dJdxi(s, x)`` returns the ``(p, n, n)``
-    derivative of ``dfdx`` w.r.t. the controller parameters (all phases of a cycle must use
-    the same ``p``; ``None`` means this phase does not depend on xi).
+    derivative of ``dfdx`` w.r.t. the controller parameters, or the same blocks stacked
+    vertically as ``(p * n, n)`` (reshaped in C order; a CasADi ``vertcat`` of the ``p``
+    blocks works); all phases of a cycle must use the same ``p``; ``None`` means this phase
+    does not depend on xi.  Any return type accepted by ``np.asarray`` works (CasADi DM too):
+    vectors are flattened, ``f`` may return an ``(n, 1)`` column.
     """
 
     name: str
