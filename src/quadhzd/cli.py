@@ -47,7 +47,81 @@ def cmd_robot_info(args):
     return 0
 
 
-COMMANDS = {}
+def cmd_optimize(args):
+    from pathlib import Path
+
+    from .opt import OptOptions, optimize, summary_lines
+    from .robot import load_robot
+
+    if args.speed is not None and args.speed < 0:
+        raise QuadhzdError(f"--speed: must be >= 0 m/s, got {args.speed}")
+    if args.mu is not None and args.mu <= 0:
+        raise QuadhzdError(f"--mu: must be > 0, got {args.mu}")
+    if args.nodes is not None and args.nodes < 2:
+        raise QuadhzdError(f"--nodes: need at least 2 intervals per domain, got {args.nodes}")
+    robot = load_robot(args.robot)
+    kw = {k: getattr(args, k) for k in ("speed", "nodes", "mu", "transcription", "clearance", "max_iter")
+          if getattr(args, k) is not None}
+    if args.fixed_durations:
+        kw["duration_range"] = None
+    if args.direct:
+        kw["open_loop_first"] = False
+    try:
+        options = OptOptions(**kw)
+        options.validate()
+    except ValueError as exc:
+        raise QuadhzdError(f"--{str(exc).split(':')[0].replace('_', '-')}: {str(exc).split(': ', 1)[-1]}") from None
+    out = Path(args.output or f"gaits/{robot.name}_{args.gait}.npz")
+    printer = None if args.quiet else print
+    result = optimize(robot, args.gait, options, printer=printer)
+    for line in summary_lines(result):
+        print(line)
+    if result.success:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        result.gait.save(out)
+        print(f"wrote        {out}")
+        return 0
+    if args.save_failed:
+        failed = Path(args.save_failed)
+        failed.parent.mkdir(parents=True, exist_ok=True)
+        result.gait.save(failed)
+        print(f"wrote the last iterate (marked failed) to {failed}")
+    print("quadhzd: optimization failed; no gait file written", file=sys.stderr)
+    return 1
+
+
+def cmd_info(args):
+    from .gaitfile import Gait
+
+    print(Gait.load(args.file).summary())
+    return 0
+
+
+def _register_opt(sub):
+    from .hybrid import GAITS
+
+    p = sub.add_parser("optimize", help="optimize a periodic HZD gait (walk, amble, trot)")
+    p.add_argument("--gait", default="trot", choices=sorted(GAITS), help="gait (default trot)")
+    p.add_argument("--robot", default="vision60", help="built-in robot or URDF path (default vision60)")
+    p.add_argument("--speed", type=float, help="target mean forward speed [m/s] (default per gait)")
+    p.add_argument("--nodes", type=int, help="collocation intervals per domain (default 8)")
+    p.add_argument("--mu", type=float, help="friction coefficient (default 0.6)")
+    p.add_argument("--clearance", type=float, help="swing-foot apex height [m] (default 0.05)")
+    p.add_argument("--transcription", choices=["hermite_simpson", "trapezoidal"])
+    p.add_argument("--max-iter", dest="max_iter", type=int, help="Ipopt iterations per stage")
+    p.add_argument("--fixed-durations", action="store_true", help="keep the domain durations fixed")
+    p.add_argument("--direct", action="store_true",
+                   help="solve the closed-loop problem directly (skip the open-loop warm start)")
+    p.add_argument("-o", "--output", help="gait file to write (default gaits/<robot>_<gait>.npz)")
+    p.add_argument("--save-failed", metavar="FILE", help="on failure, write the last iterate here (marked failed)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no per-iteration progress")
+    p.set_defaults(func=cmd_optimize)
+    p = sub.add_parser("info", help="print a readable summary of a gait file")
+    p.add_argument("file")
+    p.set_defaults(func=cmd_info)
+
+
+COMMANDS = {"opt": _register_opt}
 
 
 def build_parser():

@@ -41,6 +41,7 @@ class Trajectory:
     status: str = "completed"
     reason: str = ""
     mirror: object = None
+    x_final: np.ndarray | None = None  # state after the last reset map (None if the run stopped)
 
     @property
     def ok(self):
@@ -54,7 +55,7 @@ class Trajectory:
         odd = self.half_cycle % 2 == 1
         x[odd], u[odd], lam[odd] = self.mirror.x(x[odd]), self.mirror.u(u[odd]), self.mirror.forces(lam[odd])
         return Trajectory(self.t, x, u, lam, self.domain, self.half_cycle, self.events, self.status,
-                          self.reason, None)
+                          self.reason, None, None)
 
 
 class _Stop(Exception):
@@ -105,12 +106,16 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
         events.append(guard)
         labels.append(("guard", leg))
     lifting = set(edge.lift)
+    weight = robot.mass * 9.81
     for i, leg in enumerate(stance):
         if leg in lifting and switching == "state":
             continue
+        # a foot designed to unload at the end of the domain may dip slightly below zero before a
+        # time-triggered switch; other stance feet get the strict tolerance
+        tol = 0.02 * weight if leg in lifting else force_tol
 
-        def neg_force(s, x, i=i):
-            return evaluate(s, x)[1][3 * i + 2] + force_tol
+        def neg_force(s, x, i=i, tol=tol):
+            return evaluate(s, x)[1][3 * i + 2] + tol
         neg_force.terminal, neg_force.direction = True, -1
         events.append(neg_force)
         labels.append(("negative_force", leg))
@@ -207,4 +212,5 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
         if edge.relabel or (not relabels and v == start_domain):
             half += 1
     return Trajectory(np.array(ts), np.array(xs), np.array(us), np.array(lams), np.array(doms),
-                      np.array(halves), log, status, reason, robot.mirror)
+                      np.array(halves), log, status, reason, robot.mirror,
+                      x if status == "completed" else None)

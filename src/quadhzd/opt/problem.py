@@ -156,8 +156,14 @@ def _diff_matrix(degree):
     return d
 
 
-def swing_apex_points(cycle, durations, taus_per_domain):
-    """(domain index, point index, foot) at the middle of every swing window of the half cycle."""
+def swing_phases(cycle, durations, taus_per_domain):
+    """Swing phase sigma in [0, 1] (0 at lift-off, 1 at strike) of every swing foot at every point.
+
+    Returns {(domain index, point index, foot): (sigma, window)}.  Windows are found on the full
+    cycle (the half cycle and its mirror), so a swing that crosses the relabeling is handled;
+    ``window`` identifies a swing up to the mirror symmetry (a swing of FL that continues as FR
+    after the relabeling is one window).
+    """
     half = float(np.sum(durations))
     seq, t = [], 0.0
     for mirrored in (False, True):
@@ -167,10 +173,10 @@ def swing_apex_points(cycle, durations, taus_per_domain):
             t += dur
     period = 2 * half
     t0s = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
-    out = set()
+    windows = {}
     for leg in LEGS:
-        ivs = []  # swing intervals over two periods
-        for k in (0, 1):
+        ivs = []  # swing intervals over three periods
+        for k in (-1, 0, 1):
             for a, b, st, _, _ in seq:
                 if leg not in st:
                     a, b = a + k * period, b + k * period
@@ -178,16 +184,20 @@ def swing_apex_points(cycle, durations, taus_per_domain):
                         ivs[-1] = (ivs[-1][0], b)
                     else:
                         ivs.append((a, b))
-        for a, b in ivs:
-            mid = 0.5 * (a + b) % period
-            for s0, s1, _, v, mirrored in seq:
-                if s0 - 1e-12 <= mid <= s1 + 1e-12:
-                    taus = np.asarray(taus_per_domain[v])
-                    k_pt = int(np.argmin(np.abs(t0s[v] + taus * durations[v] - (mid - (half if mirrored else 0.0)))))
-                    foot = mirror_feet((leg,))[0] if mirrored else leg
-                    out.add((v, k_pt, foot))
-                    break
-    return sorted(out)
+        windows[leg] = ivs
+    out = {}
+    for v, d in enumerate(cycle.domains):
+        for k_pt, tau in enumerate(taus_per_domain[v]):
+            t = t0s[v] + tau * durations[v]
+            for foot in d.swing:
+                leg = foot  # first half: physical labels are the cycle's labels
+                for a, b in windows[leg]:
+                    if a - 1e-12 <= t <= b + 1e-12 and b - a > 1e-12:
+                        pair = tuple(sorted({foot, mirror_feet((foot,))[0]}))
+                        window = (pair, round(a % half, 9))
+                        out[(v, k_pt, foot)] = (float(np.clip((t - a) / (b - a), 0.0, 1.0)), window)
+                        break
+    return out
 
 
 class GaitProblem:
@@ -345,28 +355,24 @@ class GaitProblem:
             w = ca.DM(self.weights[v]).T
             cost = cost + T * ca.sum2(w * ca.sum1(U**2))
         # swing clearance and guards, edges
+        phases = swing_phases(cycle, self.durations0, self.taus)
         for v, domain in enumerate(cycle.domains):
             V = self.vars[v]
             P = len(self.taus[v])
             pre = f"{gname}/{domain.name}"
             edge = cycle.edge_from(domain.name)
-            incoming = next(e for e in cycle.edges if e.target == domain.name)
-            just_lifted = set(incoming.lift)
-            if incoming.relabel:
-                just_lifted = set(mirror_feet(incoming.lift))
             z = feet_fun.map(P)(V["q"])
-            rows = []
+            rows, lows = [], []
             for leg in domain.swing:
                 i = LEGS.index(leg)
-                pts = list(range(P))
-                if leg in just_lifted:
-                    pts = pts[1:]
-                if leg in edge.strike:
-                    pts = pts[:-1]
-                if pts:
-                    rows.append(z[i, pts].T)
+                for k_pt in range(P):
+                    sigma = phases.get((v, k_pt, leg), (None, None))[0]
+                    if sigma is None or sigma <= 1e-9 or sigma >= 1 - 1e-9:
+                        continue  # the lift-off and strike points are pinned elsewhere
+                    rows.append(z[i, k_pt])
+                    lows.append(0.5 * opt.clearance * np.sin(np.pi * sigma))
             if rows:
-                b.con(f"{pre}/clearance", ca.vertcat(*rows), 0.0, np.inf)
+                b.con(f"{pre}/clearance", ca.vertcat(*rows), np.array(lows), np.inf)
             for leg in edge.strike:
                 i = LEGS.index(leg)
                 vz = self._foot_vz(V["q"][:, P - 1], V["dq"][:, P - 1])
@@ -374,8 +380,14 @@ class GaitProblem:
             if edge.lift and not edge.strike:
                 idx = [3 * domain.stance.index(leg) + 2 for leg in edge.lift]
                 b.con(f"{pre}/liftoff", V["lam"][idx, P - 1] / (mg / 4))
-        apex = swing_apex_points(cycle, self.durations0, self.taus)
-        for v, k_pt, foot in apex:
+        # apex: each swing window's point nearest mid-swing is at least `clearance` high
+        best = {}
+        for (v, k_pt, foot), (sigma, window) in phases.items():
+            cand = (abs(sigma - 0.5), v, k_pt, foot)
+            if window not in best or cand < best[window]:
+                best[window] = cand
+        best = {(v, k_pt, foot): None for _, v, k_pt, foot in best.values()}
+        for (v, k_pt, foot) in sorted(best):
             V = self.vars[v]
             z = feet_fun(V["q"][:, k_pt])
             b.con(f"{gname}/{cycle.domains[v].name}/apex_{foot}", z[LEGS.index(foot)], opt.clearance, np.inf)
