@@ -297,9 +297,24 @@ def test_trot_in_place_alternates_diagonals_and_survives(robot):
 
 
 @needs_mujoco
+def test_pd_does_not_chatter_even_with_high_damping(robot):
+    """The PD's damping is integrated implicitly: no period-2 torque oscillation at 0.5 ms.
+
+    Measured: the same PD applied explicitly (semi-implicit Euler) swings between +-50 N m on
+    the swing legs at kd = 16 (p99 of |second difference of u| = 199 N m against 1.1 here):
+    dt kd lambda_max(M^-1) > 2 with lambda_max ~ 290 /(kg m^2) at the standing pose.
+    """
+    gait = trot_in_place_gait(robot)
+    for kd in (None, 16.0):
+        res = pb.playback(gait, robot, seconds=1.0, kd=kd, log_rate=2000.0)
+        assert res.survived
+        second_diff = np.abs(res.u[2:] - 2 * res.u[1:-1] + res.u[:-2])
+        assert np.percentile(second_diff, 99) < 5.0
+
+
+@needs_mujoco
 def test_limp_robot_is_reported_as_a_fall(robot):
-    res = pb.playback(standing_gait(robot), robot, seconds=2.0, kp=0.0, kd=0.0,
-                      torque_scale=0.0)
+    res = pb.playback(standing_gait(robot), robot, seconds=2.0, kp=0.0, kd=0.0)
     assert not res.survived
     assert 0.05 < res.fall_time < 1.0
     assert res.t_end == pytest.approx(res.fall_time)
@@ -314,10 +329,12 @@ def test_result_fields_csv_and_png(robot, tmp_path):
     res = pb.playback(standing_gait(robot), robot, seconds=0.5, log_csv=csv_path,
                       plot_png=png_path)
     for name in ("survived", "fall_time", "mean_speed", "designed_speed", "lateral_drift_per_m",
-                 "yaw_drift_per_m", "mean_abs_torque", "max_abs_torque", "max_abs_torque_all"):
+                 "yaw_drift_per_m", "mean_abs_torque", "max_abs_torque", "max_abs_torque_all",
+                 "saturation_fraction", "joint_limit_fraction", "tracking_rms"):
         assert hasattr(res, name)
     assert set(res.mean_abs_torque) == {"hip_roll", "hip_pitch", "knee"}
     assert np.isnan(res.lateral_drift_per_m)  # no travel
+    assert res.joint_limit_fraction == 0.0 and res.saturation_fraction == 0.0
     text = res.summary()
     for s in ("7.73", "9.46", "16.17", "survived", "hip pitch"):
         assert s in text

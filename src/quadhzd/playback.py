@@ -100,7 +100,8 @@ def _strip_urdf(robot):
     return ET.tostring(root, encoding="unicode"), radius
 
 
-def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF):
+def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF,
+               pd_gains=None):
     """The :class:`mujoco.MjSpec` of :func:`build_mjcf` (before compilation)."""
     mujoco = _mujoco()
     text, urdf_radius = _strip_urdf(robot)
@@ -121,7 +122,8 @@ def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
     root.add_freejoint(name="root")
     spec.option.timestep = float(timestep)
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    spec.option.integrator = (mujoco.mjtIntegrator.mjINT_EULER if pd_gains is None
+                              else mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
     friction = [float(mu), 0.005, 0.0001]
     spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
                             pos=[0, 0, -radius], friction=friction, contype=0, conaffinity=1,
@@ -136,13 +138,21 @@ def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
         body.add_site(name=f"{leg}_foot_site")
     for j, name in enumerate(robot.actuated_names):
         lim = float(robot.effort_limit[j])
-        spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                          gear=[1, 0, 0, 0, 0, 0], ctrllimited=True, ctrlrange=[-lim, lim],
-                          forcelimited=True, forcerange=[-lim, lim])
+        act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                                gear=[1, 0, 0, 0, 0, 0], forcelimited=True,
+                                forcerange=[-lim, lim])
+        if pd_gains is None:  # torque motor: ctrl = u
+            act.ctrllimited, act.ctrlrange = True, [-lim, lim]
+        else:  # force = ctrl - kp q - kd dq with ctrl = kp q_d + kd dq_d + u_ff
+            kp, kd = pd_gains
+            act.ctrllimited = False
+            act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+            act.biasprm = [0.0, -float(kp), -float(kd)] + [0.0] * 7
     return spec
 
 
-def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF):
+def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF,
+               pd_gains=None):
     """A compiled :class:`mujoco.MjModel` of ``robot`` (see the module docstring).
 
     ``mu`` is the ground friction (foot and plane geoms both carry it), ``timestep`` the
@@ -151,10 +161,15 @@ def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
     torsional/rolling friction), elliptic (Coulomb) friction cone, ``solref`` time constant
     2 ms, damping ratio 1 (``CONTACT_SOLREF``; MuJoCo's default 20 ms lets a standing
     Vision 60 sink 3 cm into the ground, 2 ms = 4 steps of 0.5 ms keeps it under 1 mm) and
-    MuJoCo's default ``solimp (0.9, 0.95, 0.001)``; actuator ``i`` drives
-    ``robot.actuated_names[i]``.
+    MuJoCo's default ``solimp (0.9, 0.95, 0.001)``.  Actuator ``i`` drives
+    ``robot.actuated_names[i]``: a torque motor (``ctrl = u``, semi-implicit Euler), or with
+    ``pd_gains=(kp, kd)`` the joint PD itself, ``u = ctrl - kp q - kd dq`` (``ctrl = kp q_d +
+    kd dq_d + u_ff``), integrated by ``implicitfast`` so that the damping is implicit.  Both
+    clip the torque at the effort limit.  (An explicit PD at 0.5 ms chatters: a straight
+    swing leg of Vision 60 has joint-space inverse inertia up to ~570 /(kg m^2), and
+    ``dt kd lambda_max`` > 2 for kd = 8.4.)
     """
-    spec = build_spec(robot, mu, timestep, foot_radius, solref)
+    spec = build_spec(robot, mu, timestep, foot_radius, solref, pd_gains)
     try:
         return spec.compile()
     except Exception as exc:
@@ -425,6 +440,7 @@ class PlaybackResult:
     max_abs_torque: dict
     max_abs_torque_all: float
     saturation_fraction: float
+    joint_limit_fraction: float
     tracking_rms: float
     kp: float
     kd: float
@@ -465,7 +481,8 @@ class PlaybackResult:
                  f"{np.rad2deg(self.yaw_drift):+.2f} deg = "
                  f"{per_m(self.yaw_drift_per_m, 'deg/m', 180 / np.pi)}",
                  f"tracking     RMS joint error {self.tracking_rms:.3g} rad; torque at the limit "
-                 f"{100 * self.saturation_fraction:.1f} % of samples",
+                 f"{100 * self.saturation_fraction:.1f} %, joint within 1 mrad of its range end "
+                 f"{100 * self.joint_limit_fraction:.1f} % of joint samples",
                  "",
                  f"{'|torque| [N m]':<24}{'hip roll':>10}{'hip pitch':>11}{'knee':>9}"]
         for label, vals in (("mean, this run", self.mean_abs_torque),
@@ -555,16 +572,17 @@ def _fallen(qpos, fq, h_min, sin_tilt):
 
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
-             log_rate=200.0, torque_scale=1.0):
+             log_rate=200.0):
     """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 10).
 
     ``gait`` is a :class:`quadhzd.gaitfile.Gait` (or any object with its ``t, q, dq, u,
     domain, alpha, meta`` fields); the simulation starts at its first row ``(q[0], dq[0])``.
     ``kp``/``kd`` default to :func:`default_gains`; ``feedforward`` adds the designed torques;
     ``desired`` picks the reference ("auto", "bezier", "rows"); ``mu`` defaults to the
-    gait's ``meta["mu"]`` (else 0.6); ``torque_scale`` multiplies the commanded torque
-    before clipping (1; 0 gives a limp robot, for tests).  Writes the log to ``log_csv`` and
-    the plot to ``plot_png`` when given.  Returns a :class:`PlaybackResult`.
+    gait's ``meta["mu"]`` (else 0.6).  The PD runs inside MuJoCo's actuators (see
+    :func:`build_mjcf`), i.e. continuous-time eq. 10 with an implicit damping term; ``u`` is
+    the applied (clipped) actuator torque.  Writes the log to ``log_csv`` and the plot to
+    ``plot_png`` when given.  Returns a :class:`PlaybackResult`.
     """
     if engine != "mujoco":
         raise QuadhzdError(f"engine must be 'mujoco', got {engine!r}")
@@ -581,7 +599,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     ref = Reference(gait, robot, desired)
     kp0, kd0 = default_gains(robot)
     kp, kd = (kp0 if kp is None else float(kp)), (kd0 if kd is None else float(kd))
-    model = build_mjcf(robot, mu=mu, timestep=timestep)
+    model = build_mjcf(robot, mu=mu, timestep=timestep, pd_gains=(kp, kd))
     data = mujoco.MjData(model)
     lay = MjcfLayout.of(model, robot)
     q0 = np.asarray(gait.q[0], float)
@@ -598,22 +616,22 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     for c0 in range(0, n_steps + 1, 4096):  # the reference is sampled chunk by chunk
         times = np.arange(c0, min(c0 + 4096, n_steps + 1)) * timestep
         qd, dqd, uff, _, _ = ref.sample(times)
-        ff = uff if feedforward else np.zeros_like(uff)
+        ctrl = kp * qd + kd * dqd + (uff if feedforward else 0.0)
         qp, qv = np.zeros((times.size, model.nq)), np.zeros((times.size, model.nv))
         us = np.zeros((times.size, len(lim)))
         done, stop = times.size, False
         for i in range(times.size):
             qpos, qvel = data.qpos, data.qvel
             fall_reason = _fallen(qpos, fq, h_min, sin_tilt)
-            u = -kp * (qpos[jq] - qd[i]) - kd * (qvel[jv] - dqd[i]) + ff[i]
             qp[i], qv[i] = qpos, qvel
-            us[i] = u = np.minimum(np.maximum(torque_scale * u, -lim), lim)
             if fall_reason or c0 + i == n_steps:  # record the final state, apply nothing
                 fall_time = float(times[i]) if fall_reason else None
+                us[i] = np.clip(ctrl[i] - kp * qpos[jq] - kd * qvel[jv], -lim, lim)
                 done, stop = i + 1, True
                 break
-            data.ctrl[:] = u
+            data.ctrl[:] = ctrl[i]
             mujoco.mj_step(model, data)
+            us[i] = data.actuator_force  # computed from the state at the start of the step
         n_app = done - 1 if stop else done
         applied.append(np.abs(us[:n_app]))
         errors.append(qp[:n_app][:, jq] - qd[:n_app])
@@ -642,6 +660,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     else:
         designed = float((gait.q[-1, 0] - gait.q[0, 0]) / max(gait.t[-1] - gait.t[0], 1e-12))
     groups = {g: list(idx) for g, idx in robot.joint_groups.items() if idx}
+    lo, hi = robot.model.lowerPositionLimit[6:], robot.model.upperPositionLimit[6:]
+    near = (qs[:, 6:] < lo + 1e-3) | (qs[:, 6:] > hi - 1e-3)  # MuJoCo enforces URDF ranges
     empty = ua.size == 0
     result = PlaybackResult(
         gait_name=str(getattr(gait, "gait", "gait")), robot_name=robot.name,
@@ -654,6 +674,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         max_abs_torque={g: 0.0 if empty else float(ua[:, i].max()) for g, i in groups.items()},
         max_abs_torque_all=0.0 if empty else float(ua.max()),
         saturation_fraction=0.0 if empty else float(np.mean(ua >= lim * (1 - 1e-9))),
+        joint_limit_fraction=float(near.mean()),
         tracking_rms=0.0 if empty else float(np.sqrt(np.mean(err**2))),
         kp=kp, kd=kd, feedforward=bool(feedforward), desired_source=ref.source,
         bezier_error=ref.bezier_error, timestep=float(timestep), mu=mu,
