@@ -370,12 +370,12 @@ def test_missing_mujoco_gives_install_hint(robot, monkeypatch):
         pb.build_mjcf(robot)
 
 
-SHIPPED = sorted(p for d in GAIT_DIRS if d.is_dir() for p in d.glob("vision60_*.npz"))
+SHIPPED = sorted({p.resolve() for d in GAIT_DIRS if d.is_dir() for p in d.glob("vision60_*.npz")})
 
 
 @needs_mujoco
 @pytest.mark.skipif(not SHIPPED, reason="no optimized gait under gaits/ yet")
-@pytest.mark.parametrize("path", SHIPPED, ids=[f"{p.parent.name}/{p.stem}" for p in SHIPPED])
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_shipped_gait_plays_2s(robot, path):
     gait = Gait.load(path)
     res = pb.playback(gait, robot, seconds=2.0)
