@@ -21,7 +21,9 @@ Control: ``u = clip(-Kp (q_a - B(t)) - Kd (dq_a - dB(t)) [+ u_ff(t)])``, switche
 domain ``v`` of half cycle ``h`` is active on ``[h T + s_v, h T + s_v + T_v)`` (``T_v`` the
 domain durations, ``s_v`` their partial sums, ``T`` the half period) with phase
 ``tau = (t - h T - s_v) / T_v``; odd halves use the relabeled (mirrored) outputs of the
-designed half, and the cycle repeats with period ``2 T``.  MuJoCo decides the contacts.
+designed half, and the cycle repeats with period ``2 T``.  MuJoCo decides the contacts.  The
+PD runs inside MuJoCo's actuators with the ``implicitfast`` integrator (damping implicit; an
+explicit PD at 0.5 ms chatters on straight swing legs, see :func:`build_mjcf`).
 
 Choices, one for every gait and robot (never tuned per gait):
 
@@ -35,7 +37,8 @@ Choices, one for every gait and robot (never tuned per gait):
   on all 12 joints in every domain (the domains' "actuated" flags resolve the IO
   controller's redundancy; the robot's PD drives every motor).
 * **Feed-forward**: off by default: eq. 10 as run on the robot, so that the torques compare
-  with the paper's 7.73 / 9.46 / 16.17 N m.  ``feedforward=True`` adds the designed ``u(t)``.
+  with the paper's 7.73 / 9.46 / 16.17 N m.  ``feedforward=True`` adds the designed ``u(t)``
+  (it removes the PD's static error: standing RMS joint error 0.014 -> 0.0008 rad).
 * **Fall**: body height below ``FALL_HEIGHT`` x standing height, or |roll| or |pitch| above
   ``FALL_TILT``.
 """
@@ -111,15 +114,10 @@ def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
     except Exception as exc:
         raise RobotModelError(f"{robot.urdf_path}: MuJoCo cannot read this URDF "
                               f"({str(exc).strip().splitlines()[0]})") from None
-    roots = []
-    b = spec.worldbody.first_body()
-    while b is not None:
-        roots.append(b)
-        b = spec.worldbody.next_body(b)
+    roots = list(spec.worldbody.bodies)  # direct children of the world
     if len(roots) != 1:
         raise RobotModelError(f"{robot.urdf_path}: expected one root link, MuJoCo found {len(roots)}")
-    root = roots[0]
-    root.add_freejoint(name="root")
+    roots[0].add_freejoint(name="root")
     spec.option.timestep = float(timestep)
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.integrator = (mujoco.mjtIntegrator.mjINT_EULER if pd_gains is None
