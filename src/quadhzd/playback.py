@@ -45,7 +45,6 @@ Choices, one for every gait and robot (never tuned per gait):
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import tempfile
@@ -494,17 +493,11 @@ class PlaybackResult:
 
     def write_csv(self, path):
         """Write the log (t, q, dq, u columns) to ``path`` atomically; returns the path."""
-        header = (["t"] + list(self.q_names) + [f"d_{n}" for n in self.q_names]
-                  + [f"u_{n}" for n in self.actuated_names])
+        header = ",".join(["t"] + list(self.q_names) + [f"d_{n}" for n in self.q_names]
+                          + [f"u_{n}" for n in self.actuated_names])
         rows = np.column_stack([self.t, self.q, self.dq, self.u])
-
-        def write(fh):
-            w = csv.writer(fh)
-            w.writerow(header)
-            for r in rows:
-                w.writerow([f"{x:.9g}" for x in r])
-
-        return _atomic(path, write, "w")
+        return _atomic(path, lambda fh: np.savetxt(fh, rows, fmt="%.9g", delimiter=",",
+                                                   header=header, comments=""), "w")
 
     def plot(self, path):
         """PNG of body x/y/z, roll/pitch/yaw and torques by joint group; atomic; returns path."""
@@ -530,8 +523,7 @@ class PlaybackResult:
         for ax in axes:
             ax.grid(True, alpha=0.3)
             ax.legend(loc="upper right", fontsize=8)
-        if not self.survived:
-            for ax in axes:
+            if not self.survived:
                 ax.axvline(self.fall_time, color="r", ls="--")
         status = "survived" if self.survived else f"fell at {self.fall_time:.2f} s"
         axes[0].set_title(f"{self.robot_name} / {self.gait_name}: {status}, "
