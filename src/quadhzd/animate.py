@@ -7,8 +7,6 @@ provides both.  Standing feet get a contact marker (triangle for left legs, inve
 for right legs, as in the paper's Fig. 4), coloured per leg as in :mod:`quadhzd.plots`.
 """
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,7 @@ from matplotlib.lines import Line2D
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
 from .errors import QuadhzdError
+from .fileio import atomic_write
 from .plots import leg_color
 
 
@@ -131,19 +130,12 @@ def animate(gait, robot, path, half_cycles=4, fps=25, dpi=80, follow=True, size=
         ax.set_zlim(0.0, z_hi)
         title.set_text(f"{gait.robot} {gait.gait}   t = {ts[n]:.2f} s   {names[n]}")
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.gif", dir=path.parent)
-    os.close(fd)
-    try:
+    def write(tmp):
         writer = PillowWriter(fps=fps)
         with writer.saving(fig, tmp, dpi):
             for n in range(len(ts)):
                 draw(n)
                 writer.grab_frame()
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+
+    atomic_write(path, write, suffix=".tmp.gif", by_name=True)
     return path

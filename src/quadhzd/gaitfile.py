@@ -77,15 +77,15 @@ and by the half cycle's forward displacement ``q[-1, 0] - q[0, 0]`` in ``x``
 
 import datetime
 import json
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+
 from .bezier import bezier, bezier_time
 from .errors import GaitFileError
+from .fileio import atomic_write
 
 FORMAT_VERSION = 1
 NQ = 18
@@ -332,19 +332,7 @@ class Gait:
         ``os.replace``); returns the path.  On any error the previous file is left intact."""
         path = Path(path)
         fields = self._fields()
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, allow_pickle=False, **fields)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        atomic_write(path, lambda fh: np.savez(fh, allow_pickle=False, **fields))
         return path
 
     @classmethod

@@ -46,16 +46,14 @@ Choices, one for every gait and robot (never tuned per gait):
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from math import comb
-from pathlib import Path
 
 import numpy as np
 
 from .errors import QuadhzdError, RobotModelError
+from .fileio import atomic_write
 
 PAPER_MEAN_TORQUE = {"hip_roll": 7.73, "hip_pitch": 9.46, "knee": 16.17}  # N m, amble, Sec. IV
 GROUPS = ("hip_roll", "hip_pitch", "knee")
@@ -532,19 +530,7 @@ class PlaybackResult:
 
 
 def _atomic(path, writer, mode):
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, mode, **({"newline": ""} if "b" not in mode else {})) as fh:
-            writer(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return path
+    return atomic_write(path, writer, mode)
 
 
 # ============================================================================ playback

@@ -18,8 +18,6 @@ Legs keep one colour everywhere (left legs warm, right legs cool, as in the pape
 rear legs dashed): see :data:`LEG_COLORS` and :data:`LEG_STYLES`.
 """
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +26,7 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
 from .errors import QuadhzdError
+from .fileio import atomic_write
 
 LEG_COLORS = {"FL": "#ff7f0e", "RL": "#8c564b", "FR": "#1f77b4", "RR": "#17becf"}
 LEG_STYLES = {"FL": "-", "FR": "-", "RL": "--", "RR": "--"}  # rear legs dashed: trots overlap
@@ -428,17 +427,7 @@ def save_figure(fig, path, fmt=None, dpi=150):
     """Save ``fig`` atomically (temporary file in the same folder, then ``os.replace``)."""
     path = Path(path)
     fmt = fmt or path.suffix.lstrip(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format=fmt, dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi))
     return path
 
 

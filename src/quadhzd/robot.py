@@ -285,6 +285,26 @@ class Robot:
         sol = np.linalg.solve(kkt, np.concatenate([d @ dq_minus, np.zeros(k)]))
         return sol[: self.nq], sol[self.nq:]
 
+    def leg_ik(self, q, leg, target, iters=50, tol=1e-10) -> np.ndarray:
+        """q with the joints of ``leg`` moved so that its foot reaches ``target`` (world frame).
+
+        Damped Newton iterations on that leg's joints from ``q``; the base is held fixed.  Returns
+        the new configuration (the best reached if the target is out of reach).
+        """
+        q = np.array(q, dtype=float)
+        idx = self.leg_joints[leg]
+        fid = self.foot_frames[leg]
+        for _ in range(iters):
+            pin.framesForwardKinematics(self.model, self._data, q)
+            err = np.asarray(target, float) - self._data.oMf[fid].translation
+            if np.abs(err).max() < tol:
+                break
+            pin.computeJointJacobians(self.model, self._data, q)
+            jac = pin.getFrameJacobian(self.model, self._data, fid, pin.LOCAL_WORLD_ALIGNED)[:3, idx]
+            step = jac.T @ np.linalg.solve(jac @ jac.T + 1e-8 * np.eye(3), err)
+            q[idx] += np.clip(step, -0.3, 0.3)
+        return q
+
     def segments(self, q) -> np.ndarray:
         """(S, 2, 3) line segments for drawing: body outline, then each leg down to its foot."""
         q = np.asarray(q, float)

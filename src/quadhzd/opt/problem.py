@@ -112,7 +112,7 @@ class _Builder:
 
         def full(value):
             value = np.asarray(value, float)
-            if value.ndim == 1 and value.size == rows and cols > 1:
+            if value.ndim == 1 and value.size == rows:
                 value = value[:, None]
             return np.broadcast_to(value, (rows, cols)).ravel(order="F")
 
@@ -275,6 +275,7 @@ class GaitProblem:
         vel[:3], vel[3:6] = 3.0, 5.0
         seed = warm if warm is not None else seed_trajectory(
             robot, cycle, self.durations0, self.speed, opt.clearance, self.taus, opt.seed)
+        self._seed = seed
         feet_fun = self._feet_functions()
         self.feet_fun = feet_fun
         self.vars = []
@@ -424,7 +425,9 @@ class GaitProblem:
             if edge.strike:
                 target = cycle.physical_target(edge)
                 rows = stance_rows(target.stance).tolist()
-                lam_imp = b.var(f"{pre}/impulse", (len(rows), 1), -np.inf, np.inf, 0.0, scale=1.0)
+                seed_src = self._seed[v]
+                _, imp0 = robot.impact(seed_src["q"][-1], seed_src["dq"][-1], target.stance)
+                lam_imp = b.var(f"{pre}/impulse", (len(rows), 1), -np.inf, np.inf, imp0, scale=1.0)
                 jac = f["foot_jacobian"](q_end)[rows, :]
                 zero = ca.DM.zeros(n)
                 d_dv = f["inverse_dynamics"](q_end, zero, dq_phys - dq_end) - f["inverse_dynamics"](q_end, zero, zero)

@@ -107,12 +107,24 @@ def _ipopt_options(options, problem, callback, timing):
     return opts
 
 
-def solve_problem(problem, label="solve", printer=print, timing=False):
-    """Run Ipopt on a :class:`GaitProblem`; returns (x (unscaled), g, SolveStats)."""
+WARM_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.warm_start_init_point": "yes",
+                "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
+                "ipopt.bound_push": 1e-6}
+
+
+def solve_problem(problem, label="solve", printer=print, timing=False, warm=False):
+    """Run Ipopt on a :class:`GaitProblem`; returns (x (unscaled), g, SolveStats).
+
+    ``warm``: the initial point is a solution of a nearby problem: start with a small barrier
+    parameter and do not push it away from its bounds.
+    """
     t0 = time.perf_counter()
     callback = _Progress(problem, label, printer, t0) if printer is not None else None
+    opts = _ipopt_options(problem.options, problem, callback, timing)
+    if warm:
+        opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in problem.options.ipopt})
     solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", {"x": problem.x, "f": problem.f, "g": problem.g},
-                       _ipopt_options(problem.options, problem, callback, timing))
+                       opts)
     x0, lbx, ubx, lbg, ubg = problem.bounds()
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     stats = solver.stats()
@@ -230,22 +242,32 @@ class OptimizationResult:
 
 
 def optimize(robot, gait="trot", options: OptOptions | None = None, printer=print, timing=False,
-             cycle=None) -> OptimizationResult:
-    """Optimize a periodic HZD gait: open loop from the built-in seed, then closed loop."""
+             cycle=None, warm=None) -> OptimizationResult:
+    """Optimize a periodic HZD gait: open loop from the built-in seed, then closed loop.
+
+    ``warm`` (a :class:`Gait`) replaces the built-in seed and skips the open-loop stage.
+    """
     options = options or OptOptions()
     options.validate()
     cycle = cycle or builtin_cycle(gait)
     stats = []
     say = printer or (lambda *_: None)
-    if options.closed_loop and not options.open_loop_first:
-        problem = GaitProblem(robot, cycle, options)
+    if warm is not None or (options.closed_loop and not options.open_loop_first):
+        seed = None
+        if warm is not None:
+            from .transcription import get_transcription
+
+            tr = get_transcription(options.transcription)
+            nodes = [options.nodes] * len(cycle.domains) if isinstance(options.nodes, int) else options.nodes
+            seed = warm_start_from_gait(warm, cycle, [tr.taus(n) for n in nodes])
+        problem = GaitProblem(robot, cycle, options, warm=seed)
         say(f"quadhzd: {robot.name} {cycle.name}: closed-loop stage, {problem.x.shape[0]} variables, "
             f"{problem.g.shape[0]} constraints")
-        x, g, st = solve_problem(problem, "closed-loop", printer, timing)
+        x, g, st = solve_problem(problem, "closed-loop" if options.closed_loop else "open-loop", printer, timing,
+                                 warm=warm is not None)
         stats.append(st)
         parts = extract(problem, x)
         final_problem = problem
-        stats.insert(0, st)  # keep the (open, closed) shape of the stage list
     else:
         open_opts = replace(options, closed_loop=False)
         problem = GaitProblem(robot, cycle, open_opts)
@@ -263,7 +285,33 @@ def optimize(robot, gait="trot", options: OptOptions | None = None, printer=prin
             stats.append(st)
             parts = extract(problem, x)
             final_problem = problem
-    success = st.success and (not options.closed_loop or len(stats) == 2)
+    success = st.success and (final_problem.options.closed_loop == options.closed_loop)
     gait_obj = to_gait(final_problem, parts, stats)
     gait_obj.meta["solver"]["success"] = bool(success)
     return OptimizationResult(gait_obj, success, stats, st.worst)
+
+
+def warm_start_from_gait(gait, cycle, taus):
+    """Per-domain initial guess interpolated from a gait file onto other collocation points.
+
+    Lets a solution seed a finer grid or another transcription (e.g. Hermite-Simpson ->
+    trapezoidal), so that both solve from the same basin.
+    """
+    warm = []
+    for v, domain in enumerate(cycle.domains):
+        rows = np.flatnonzero(gait.domain == v)
+        t = gait.t[rows]
+        dur = float(gait.meta["domains"][v]["duration"])
+        tau = (t - t[0]) / dur
+        keep = np.concatenate([[True], np.diff(tau) > 1e-12])
+        tau, rows = tau[keep], rows[keep]
+
+        def interp(a, tau=tau, rows=rows):
+            return np.stack([np.interp(taus[v], tau, a[rows, j]) for j in range(a.shape[1])], axis=1)
+
+        lam = interp(gait.lam)
+        stance = np.concatenate([lam[:, 3 * LEGS.index(f):3 * LEGS.index(f) + 3] for f in domain.stance], axis=1) \
+            if domain.stance else np.zeros((len(taus[v]), 0))
+        warm.append({"q": interp(gait.q), "dq": interp(gait.dq), "ddq": interp(gait.ddq), "u": interp(gait.u),
+                     "lam": stance, "T": dur, "alpha": gait.alpha[v]})
+    return warm

@@ -1,0 +1,153 @@
+"""Gait optimization (issue 4), fast settings: a Vision 60 amble at few collocation points.
+
+The solution is re-checked with Pinocchio's numerics (not the CasADi code that the NLP uses),
+re-simulated with the IO controller, solved again with the trapezoidal transcription, and
+round-tripped through the gait file.
+"""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from quadhzd.bezier import bezier
+from quadhzd.control import BezierOutputs, IOController
+from quadhzd.gaitfile import Gait
+from quadhzd.hybrid import builtin_cycle
+from quadhzd.opt import OptOptions, optimize
+from quadhzd.opt.problem import GaitProblem, swing_phases
+from quadhzd.opt.verify import check_gait
+from quadhzd.robot import load_robot
+from quadhzd.sim import simulate
+
+NODES = 4
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("vision60")
+
+
+@pytest.fixture(scope="module")
+def amble(robot):
+    res = optimize(robot, "amble", OptOptions(nodes=NODES, duration_range=None), printer=None)
+    assert res.success, (res.status, res.worst)
+    return res
+
+
+def test_reduced_amble_converges_from_the_builtin_seed(amble):
+    labels = [s.label for s in amble.stats]
+    assert labels == ["open-loop", "closed-loop"]  # the paper's heuristic
+    assert all(s.status == "Solve_Succeeded" for s in amble.stats)
+    g = amble.gait
+    assert g.success and g.meta["solver"]["iterations"] > 0
+    assert abs(g.meta["mean_speed"] - 0.3) < 1e-6
+
+
+def test_solution_satisfies_the_physics_in_pinocchio_numerics(robot, amble):
+    res = check_gait(robot, amble.gait)
+    assert res["dynamics"] < 1e-4  # N m, Ipopt's tolerance on scaled rows
+    assert res["contact_acc"] < 1e-5
+    assert res["stance_height"] < 2e-3 and res["stance_velocity"] < 2e-2  # discretization drift
+    assert res["friction"] < 1e-5 and res["unilateral"] < 1e-6 and res["torque"] < 1e-6
+    assert res["swing_height"] < 2e-3  # only at lift-off points, which carry the stance drift
+    assert res["impact"] < 1e-6 and res["periodic"] < 1e-6
+
+
+def test_actuated_joints_follow_the_bezier_outputs_exactly(robot, amble):
+    g = amble.gait
+    for v, d in enumerate(g.meta["domains"]):
+        rows = np.flatnonzero(g.domain == v)
+        mask = np.array(d["actuated"])
+        tau = (g.t[rows] - d["t0"]) / d["duration"]
+        for k, tk in zip(rows, tau):
+            np.testing.assert_allclose(bezier(g.alpha[v], tk)[mask], g.q[k, 6:][mask], atol=1e-9)
+
+
+def test_resimulation_with_the_io_controller_reproduces_the_gait(robot, amble):
+    g = amble.gait
+    cycle = builtin_cycle("amble")
+    ctl = IOController(robot, cycle, BezierOutputs(g.alpha, [d["duration"] for d in g.meta["domains"]]), g.epsilon)
+    tr = simulate(robot, cycle, ctl, np.concatenate([g.q[0], g.dq[0]]), steps=1, switching="time")
+    assert tr.ok, tr.reason
+    designed = np.concatenate([g.q, g.dq], axis=1)
+    err = max(np.abs(np.interp(g.t, tr.t, tr.x[:, k]) - designed[:, k]).max() for k in range(18))
+    assert err < 1e-2  # rad / m: the collocation error at 4 intervals per domain
+
+
+def test_hermite_simpson_and_trapezoidal_agree_within_discretization_error(robot, amble):
+    trap = optimize(robot, "amble", OptOptions(nodes=2 * NODES, transcription="trapezoidal", duration_range=None),
+                    printer=None, warm=amble.gait)
+    assert trap.success, trap.worst
+    a, b = amble.gait, trap.gait
+    assert b.meta["transcription"] == "trapezoidal"
+    # same objective within a few percent (second- vs fourth-order quadrature and dynamics)
+    assert abs(a.meta["solver"]["cost"] - b.meta["solver"]["cost"]) < 0.05 * a.meta["solver"]["cost"]
+    diff = np.array([np.interp(a.t, b.t, b.q[:, k]) - a.q[:, k] for k in range(18)])
+    assert np.abs(diff[2]).max() < 0.01  # body height [m]
+    assert np.abs(diff[4:6]).max() < 0.03  # body pitch and roll [rad]
+    # the light swing legs are weakly determined by the torque cost: compare them on average
+    assert np.sqrt((diff[6:] ** 2).mean()) < 0.15
+
+
+def test_gait_file_round_trips(amble, tmp_path):
+    path = tmp_path / "amble.npz"
+    amble.gait.save(path)
+    back = Gait.load(path)
+    for key in ("t", "q", "dq", "ddq", "u", "lam", "alpha", "domain"):
+        np.testing.assert_array_equal(getattr(back, key), getattr(amble.gait, key))
+    assert back.meta == amble.gait.meta and back.gait == "amble" and back.robot == "vision60"
+    assert len(back.urdf_sha256) == 64
+
+
+def test_named_blocks_and_swing_windows(robot):
+    p = GaitProblem(robot, builtin_cycle("trot"), OptOptions(nodes=3))
+    names = {name for name, _, _ in p.b.gblocks}
+    for block in ("trot/D1/dynamics", "trot/D2/friction", "trot/D1/guard", "trot/D2/liftoff",
+                  "trot/D1->D2/impact", "trot/D4->D1/periodic", "trot/D3/clearance"):
+        assert block in names
+    phases = swing_phases(builtin_cycle("trot"), [0.15, 0.05, 0.15, 0.05], p.taus)
+    # FR swings from the FL lift-off mirrored (D3, D4) into D1 and strikes at the end of D1
+    assert phases[(0, len(p.taus[0]) - 1, "FR")][0] == pytest.approx(1.0)
+    assert phases[(2, 0, "FL")][0] == pytest.approx(0.0)
+    assert phases[(0, 0, "FR")][1] == phases[(2, 0, "FL")][1]  # one window up to the mirror
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "quadhzd.cli", *args], capture_output=True, text=True)
+
+
+def test_failed_solve_exits_1_names_blocks_and_writes_no_success_file(tmp_path):
+    out, failed = tmp_path / "g.npz", tmp_path / "failed.npz"
+    res = run_cli("optimize", "--gait", "amble", "--nodes", "3", "--max-iter", "3", "-q", "-o", str(out),
+                  "--save-failed", str(failed))
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "largest constraint violations" in res.stdout and "amble/D" in res.stdout
+    assert not out.exists()
+    g = Gait.load(failed)
+    assert g.meta["solver"]["success"] is False and not g.success
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--gait", "gallop"], "invalid choice: 'gallop'"),
+    (["--speed", "-1"], "--speed: must be >= 0"),
+    (["--mu", "0"], "--mu: must be > 0"),
+    (["--robot", "nosuchrobot"], "unknown robot 'nosuchrobot'"),
+    (["--nodes", "1"], "--nodes: need at least 2"),
+])
+def test_bad_options_exit_2_with_one_line(args, message):
+    res = run_cli("optimize", *args)
+    assert res.returncode == 2 and message in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_info_prints_summary_and_rejects_bad_files(amble, tmp_path):
+    path = tmp_path / "a.npz"
+    amble.gait.save(path)
+    res = run_cli("info", str(path))
+    assert res.returncode == 0 and "amble" in res.stdout and "max |u|" in res.stdout
+    bad = tmp_path / "bad.npz"
+    bad.write_text("not a gait")
+    res = run_cli("info", str(bad))
+    assert res.returncode == 2 and str(bad) in res.stderr and "Traceback" not in res.stderr
