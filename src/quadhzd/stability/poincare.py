@@ -1,0 +1,647 @@
+"""Poincare map of the closed-loop robot (time-based IO controller) on top of :mod:`.hybrid_flow`.
+
+Closed-loop vector field (:class:`ClosedLoopField`)
+---------------------------------------------------
+In domain ``v`` the IO-linearizing controller of :class:`quadhzd.control.IOController` solves
+the KKT system ``K z = r`` with ``z = (qdd, lam, u_a)``::
+
+    K = [[D, -J^T, -B_a], [J, 0, 0], [H0, 0, 0]],
+    r = [-H, -Jdot dq, bdd - 2 eps (H0 dq - bd) - eps^2 (H0 q - b)]
+
+(``b, bd, bdd`` the desired outputs at the phase-local time ``s``).  Write it as a residual
+``R(x, z) = 0`` with ``R_dyn = [D qdd + H - J^T lam - B_a u; J qdd + Jdot dq]`` (CasADi
+``contact_dynamics`` of the robot) and ``R_out = H0 qdd - bdd + 2 eps (H0 dq - bd) +
+eps^2 (H0 q - b)``.  ``K = dR/dz``, so by the implicit function theorem
+
+    dz/dx = -K^-1 G,   G = dR/dx = [d R_dyn/dx (CasADi SX, at the solved z); H0 [eps^2 I, 2 eps I]]
+
+and ``f = (dq, qdd)``, ``df/dx = [[0, I], [dqdd/dx]]``.  One Pinocchio evaluation (D, H, J,
+Jdot dq), one LU of ``K`` and one SX evaluation of ``d R_dyn / dx`` per call (about 0.4 ms);
+:func:`casadi_field` builds the same field as one CasADi MX Function (``ca.solve`` of the KKT
+system, derivatives by AD) for reference and timing.
+
+Controller parameters xi (:class:`XiStructure`)
+-----------------------------------------------
+Outputs ``y = H0_v(xi) (q - q*(s))`` with ``q*(s)`` the recorded closed-loop orbit of domain ``v``
+(:class:`Orbit`) and ``H0_v(xi) = H0_v + sum_j xi_j E_j``.  ``H0_v`` selects the motors active
+in ``v``; each ``E_j`` is one entry ``(row r, column c)``: structure ``"body+leg"`` (default) lets
+each active joint output mix in the body pitch and roll and the other two joints of its leg
+(4 parameters per output), ``"body"`` only pitch and roll.  The orbit solves ``y = 0`` for
+every xi, so the fixed point, period and event times do not depend on xi.  On the orbit
+(``w = qdd - ddq* + 2 eps (dq - dq*) + eps^2 (q - q*) = 0``) the derivative of ``df/dx`` w.r.t.
+``xi_j`` is ``d(dqdd/dx)/dxi_j = -K^-1[:, out_r] (dqdd/dx + [eps^2 I, 2 eps I])[c, :]`` (rank one);
+the terms dropped off the orbit are proportional to ``w`` (and are never needed: the
+sensitivity is evaluated along the orbit).
+
+Phases, guards, section
+-----------------------
+One :class:`~quadhzd.stability.hybrid_flow.Phase` per domain of the half cycle, each with its
+own clock ``s`` (the time-based outputs restart at each domain, as in the simulator).
+
+* An edge that strikes a foot ends at the striking foot's height reaching 0 moving down
+  (first striking foot, as in :mod:`quadhzd.sim`), searched after ``min_time = 0.05 T_v``.
+* A pure lift-off ends (``liftoff="force"``, default, like ``simulate(switching="state")``) at
+  the lifting foot's normal force reaching 0 moving down (``dg/ds`` by central differences in
+  ``s``, since the force depends on ``s`` through the desired outputs), or
+  (``liftoff="time"``) at the nominal domain duration (no event-time correction).
+* Resets are the edge maps: identity (lift-off) or plastic impact onto the physical target
+  stance, ``[[D, -J^T], [J, 0]] [dq+; Lambda] = [D dq-; 0]`` (Jacobian by CasADi AD of the MX
+  ``solve``); the last edge then relabels left/right.
+
+**Section**: just after the relabeling that ends the half cycle, followed by the
+*normalization* ``N`` that removes the planar symmetry group (translation in x, y and rotation
+about the vertical): ``N`` translates the base to x = y = 0 and rotates the whole robot about
+the world z axis to yaw = 0 (rotating (dx, dy) with it; z, pitch, roll, the joints and all the
+other rates are invariant with the Z-Y-X Euler angles).  The dynamics, the ground and every
+output (joints, plus pitch and roll with xi) are invariant under that group, so
+
+* without ``N`` the half-cycle map ``P`` has the structural eigenvalues ``+1`` (x translation:
+  ``A e_x = e_x``), ``-1`` (y translation, ``y -> -y`` by the relabeling: ``A e_y = -e_y``) and
+  ``-1`` (yaw rotation, ``yaw -> -yaw``: ``A v(x*) = -v(P(x*))`` with ``v`` the generator
+  ``(-y, x, 0, 1, 0.., -dy, dx, 0..)``); x has no fixed point at all (the robot walks);
+* with ``N`` those three directions are mapped to exactly 0 (``P(x) in {x = y = yaw = 0}``) and
+  the *reduced* Jacobian on the slice, ``A_red = A[keep, keep]`` with ``keep`` = all 36
+  coordinates but x, y, yaw (33), carries every other eigenvalue (``A`` is block triangular).
+
+Reported spectra, and the BMI design, use ``A_red``.  No clock state is needed (phase-local
+clocks; the paper's augmented ``x_a = (x, t)`` would add an exact 0).  If the last phase is
+state-triggered with ``dg/ds = 0`` (a strike, e.g. the amble) ``A_red`` has one more exact 0
+(``Pi f- = 0``); the force lift-off of the trot has ``dg/ds != 0`` and no such zero.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicSpline
+
+from ..hybrid import actuation_matrix, builtin_cycle, stance_rows
+from ..robot import LEGS
+from . import hybrid_flow as hf
+
+__all__ = [
+    "ClosedLoopField", "casadi_field", "XiStructure", "Orbit", "RobotPoincare",
+    "KEEP", "DROPPED", "normalize_state",
+]
+
+IX, IY, IYAW = 0, 1, 3
+DROPPED = (IX, IY, IYAW)  # q indices removed by the symmetry reduction
+KEEP = np.array([i for i in range(36) if i not in DROPPED])  # for nq = 18
+
+
+def _keep(nq):
+    return np.array([i for i in range(2 * nq) if i not in DROPPED])
+
+
+# --------------------------------------------------------------------------- vector field
+class ClosedLoopField:
+    """Closed-loop field of the IO controller, its Jacobian and its xi-sensitivity (see module
+    docstring).  ``eval(v, x, H0, b, bd, bdd, jac)`` -> dict with f, J, qdd, lam, u (+ Kinv_out
+    and C for :meth:`dJ_dxi`)."""
+
+    def __init__(self, robot, cycle, epsilon):
+        self.robot, self.cycle, self.eps = robot, cycle, float(epsilon)
+        n = self.n = robot.nq
+        F = robot.functions
+        q, dq, qdd = (ca.SX.sym(s, n) for s in ("q", "dq", "qdd"))
+        self.masks, self.Ba, self.legs, self._grad = [], [], [], []
+        for d in cycle.domains:
+            rows = stance_rows(d.stance).tolist()
+            lam = ca.SX.sym("lam", len(rows))
+            ff = ca.SX.zeros(12)
+            for i, rr in enumerate(rows):
+                ff[rr] = lam[i]
+            tau, acc = F["contact_dynamics"](q, dq, qdd, ff)
+            R = ca.vertcat(tau, acc[rows]) if rows else tau
+            G = ca.jacobian(R, ca.vertcat(q, dq))
+            self._grad.append(ca.Function(f"dR_{d.name}", [q, dq, qdd, lam], [G]))
+            mask = d.motor_mask()
+            self.masks.append(mask)
+            self.Ba.append(actuation_matrix(robot, d)[:, mask])
+            self.legs.append(list(d.stance))
+        self.n_calls = 0
+
+    def default_H0(self, v):
+        return np.eye(self.n)[self.robot.actuated[self.masks[v]]]
+
+    def eval(self, v, x, H0, b, bd, bdd, jac=True):
+        self.n_calls += 1
+        n, eps, rb = self.n, self.eps, self.robot
+        x = np.asarray(x, float).reshape(-1)
+        q, dq = x[:n], x[n:]
+        legs = self.legs[v]
+        D, H = rb.mass_matrix(q), rb.bias(q, dq)
+        J = rb.foot_jacobians(q, legs)
+        drift = rb.foot_drift(q, dq, legs)
+        Ba = self.Ba[v]
+        k, m = J.shape[0], Ba.shape[1]
+        N = n + k + m
+        K = np.zeros((N, N))
+        K[:n, :n], K[:n, n:n + k], K[:n, n + k:] = D, -J.T, -Ba
+        K[n:n + k, :n] = J
+        K[n + k:, :n] = H0
+        rhs = np.concatenate([-H, -drift, bdd - 2 * eps * (H0 @ dq - bd) - eps**2 * (H0 @ q - b)])
+        lu = sla.lu_factor(K, check_finite=False)
+        z = sla.lu_solve(lu, rhs, check_finite=False)
+        qdd, lam = z[:n], z[n:n + k]
+        out = dict(f=np.concatenate([dq, qdd]), qdd=qdd, lam=lam, u=z[n + k:], k=k, m=m)
+        if jac:
+            Gd = np.asarray(self._grad[v](q, dq, qdd, lam))
+            Go = H0 @ np.hstack([eps**2 * np.eye(n), 2 * eps * np.eye(n)])
+            dz = -sla.lu_solve(lu, np.vstack([Gd, Go]), check_finite=False)
+            Jcl = np.zeros((2 * n, 2 * n))
+            Jcl[:n, n:] = np.eye(n)
+            Jcl[n:] = dz[:n]
+            out.update(J=Jcl, dz=dz, lu=lu)
+        return out
+
+    def dJ_dxi(self, v, ev, rows, cols):
+        """``(p, 2n, 2n)`` derivative of ``df/dx`` w.r.t. single-entry parameters ``(rows[j],
+        cols[j])`` of ``H0_v``, from an :meth:`eval` result ``ev`` (with ``jac=True``) on the
+        orbit."""
+        n, eps = self.n, self.eps
+        k, m = ev["k"], ev["m"]
+        N = n + k + m
+        E = np.zeros((N, m))
+        E[n + k:] = np.eye(m)
+        Kinv_out = sla.lu_solve(ev["lu"], E, check_finite=False)[:n]  # (n, m)
+        C = ev["dz"][:n] + np.hstack([eps**2 * np.eye(n), 2 * eps * np.eye(n)])  # (n, 2n)
+        out = np.zeros((len(rows), 2 * n, 2 * n))
+        out[:, n:, :] = -Kinv_out[:, rows].T[:, :, None] * C[cols][:, None, :]
+        return out
+
+
+def casadi_field(robot, cycle, v, epsilon):
+    """One CasADi MX Function ``(x, H0, b, bd, bdd) -> (f, df/dx, lam)`` of domain ``v``:
+    ``ca.solve`` of the KKT system, Jacobian by AD (reference implementation and timing)."""
+    n = robot.nq
+    F = robot.functions
+    d = cycle.domains[v]
+    mask = d.motor_mask()
+    m = int(mask.sum())
+    rows = stance_rows(d.stance).tolist()
+    k = len(rows)
+    x = ca.MX.sym("x", 2 * n)
+    H0 = ca.MX.sym("H0", m, n)
+    b, bd, bdd = ca.MX.sym("b", m), ca.MX.sym("bd", m), ca.MX.sym("bdd", m)
+    q, dq = x[:n], x[n:]
+    D, H = F["mass_matrix"](q), F["bias"](q, dq)
+    J = F["foot_jacobian"](q)[rows, :]
+    drift = F["foot_drift"](q, dq)[rows]
+    Ba = ca.DM(actuation_matrix(robot, d)[:, mask])
+    eps = float(epsilon)
+    K = ca.vertcat(ca.horzcat(D, -J.T, -Ba), ca.horzcat(J, ca.MX(k, k + m)),
+                   ca.horzcat(H0, ca.MX(m, k + m)))
+    rhs = ca.vertcat(-H, -drift, bdd - 2 * eps * (H0 @ dq - bd) - eps**2 * (H0 @ q - b))
+    z = ca.solve(K, rhs)
+    f = ca.vertcat(dq, z[:n])
+    return ca.Function(f"closed_loop_{d.name}", [x, H0, b, bd, bdd],
+                       [f, ca.jacobian(f, x), z[n:n + k]], ["x", "H0", "b", "bd", "bdd"],
+                       ["f", "dfdx", "lam"])
+
+
+# --------------------------------------------------------------------------- xi structure
+@dataclass
+class XiStructure:
+    """Parameters ``xi_j`` = entry ``(row[j], col[j])`` of ``H0_{domain[j]}(xi)`` (row = index
+    among the active outputs of that domain, col = q index)."""
+
+    domain: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    joint: np.ndarray  # actuated index (0..11) of the output the entry belongs to
+    kind: str
+
+    @property
+    def size(self):
+        return int(self.domain.size)
+
+    @classmethod
+    def build(cls, robot, cycle, kind="body+leg"):
+        if kind not in ("body", "body+leg"):
+            raise ValueError(f"structure: expected 'body' or 'body+leg', got {kind!r}")
+        dom, row, col, jnt = [], [], [], []
+        leg_of = {}
+        for leg in LEGS:
+            for iq in robot.leg_joints[leg]:
+                leg_of[int(iq)] = leg
+        for v, d in enumerate(cycle.domains):
+            act = robot.actuated[d.motor_mask()]
+            for r, iq in enumerate(act):
+                cols = [4, 5]  # body pitch, roll
+                if kind == "body+leg":
+                    cols += [int(j) for j in robot.leg_joints[leg_of[int(iq)]] if j != iq]
+                for c in cols:
+                    dom.append(v), row.append(r), col.append(c), jnt.append(int(iq) - 6)
+        return cls(np.array(dom), np.array(row), np.array(col), np.array(jnt), kind)
+
+    def H0(self, field_: ClosedLoopField, xi):
+        xi = np.zeros(self.size) if xi is None else np.asarray(xi, float).reshape(-1)
+        if xi.size != self.size:
+            raise ValueError(f"xi: expected {self.size} values, got {xi.size}")
+        out = [field_.default_H0(v) for v in range(len(field_.masks))]
+        for j in range(self.size):
+            out[self.domain[j]][self.row[j], self.col[j]] += xi[j]
+        return out
+
+    def as_array(self):
+        """(p, 3) ints: domain, actuated joint index (0..11), q column."""
+        return np.stack([self.domain, self.joint, self.col], axis=1).astype(np.int64)
+
+
+# --------------------------------------------------------------------------- normalization
+def _normalizer(nq):
+    x = ca.SX.sym("x", 2 * nq)
+    y = ca.SX(x)
+    psi = x[IYAW]
+    c, s = ca.cos(psi), ca.sin(psi)
+    y[IX], y[IY], y[IYAW] = 0, 0, 0
+    vx, vy = x[nq + IX], x[nq + IY]
+    y[nq + IX] = c * vx + s * vy
+    y[nq + IY] = -s * vx + c * vy
+    return ca.Function("normalize", [x], [y, ca.jacobian(y, x)])
+
+
+_NORM = {}
+
+
+def normalize_state(x):
+    """``N(x)``: translate to x = y = 0 and rotate about world z to yaw = 0 (see module doc)."""
+    x = np.asarray(x, float).reshape(-1)
+    nq = x.size // 2
+    if nq not in _NORM:
+        _NORM[nq] = _normalizer(nq)
+    return np.asarray(_NORM[nq](x)[0]).reshape(-1)
+
+
+def _normalize_jac(x):
+    nq = x.size // 2
+    if nq not in _NORM:
+        _NORM[nq] = _normalizer(nq)
+    return np.asarray(_NORM[nq](x)[1])
+
+
+# --------------------------------------------------------------------------- orbit
+@dataclass
+class Orbit:
+    """The closed-loop orbit per phase: ``x*(s)`` (dense, extended past the event by the same
+    nominal field) and ``ddq*(s)`` (cubic spline of the field on a fine grid)."""
+
+    s_end: list
+    xs: list  # callables s -> x*(s) (2n,)
+    ddq: list  # CubicSpline s -> ddq*(s) (n,)
+    x0: np.ndarray
+
+    def state(self, k, s):
+        return np.asarray(self.xs[k](s), float).reshape(-1)
+
+    def desired(self, k, s, H0):
+        n = H0.shape[1]
+        x = self.state(k, s)
+        return H0 @ x[:n], H0 @ x[n:], H0 @ self.ddq[k](s)
+
+    def sample(self, num=200):
+        """(t, q, dq, ddq, phase) rows over the half cycle (global time from 0)."""
+        ts, qs, dqs, dds, ks = [], [], [], [], []
+        t0 = 0.0
+        for k, T in enumerate(self.s_end):
+            s = np.linspace(0.0, T, num)
+            X = np.array([self.state(k, si) for si in s])
+            n = X.shape[1] // 2
+            ts.append(t0 + s), qs.append(X[:, :n]), dqs.append(X[:, n:])
+            dds.append(self.ddq[k](s)), ks.append(np.full(num, k))
+            t0 += T
+        return (np.concatenate(ts), np.concatenate(qs), np.concatenate(dqs),
+                np.concatenate(dds), np.concatenate(ks))
+
+
+# --------------------------------------------------------------------------- the map
+class RobotPoincare:
+    """Phases of the robot's half cycle for :mod:`.hybrid_flow` (see module docstring).
+
+    ``alpha`` (V, 12, M+1) and ``durations`` (V,) define the nominal (Bezier) controller;
+    after :meth:`set_orbit` the xi-parameterized controller ``y = H0(xi)(q - q*(s))`` is
+    available through :meth:`phases` with ``xi`` given.
+    """
+
+    def __init__(self, robot, cycle, alpha, durations, epsilon, liftoff="force",
+                 structure="body+leg", min_time_frac=0.05, max_time_factor=3.0,
+                 normalize=True):
+        if liftoff not in ("force", "time"):
+            raise ValueError(f"liftoff: expected 'force' or 'time', got {liftoff!r}")
+        self.robot, self.cycle = robot, cycle
+        self.alpha, self.durations = np.asarray(alpha, float), np.asarray(durations, float)
+        self.eps = float(epsilon)
+        self.liftoff = liftoff
+        self.normalize = bool(normalize)
+        self.field = ClosedLoopField(robot, cycle, epsilon)
+        self.xi_structure = XiStructure.build(robot, cycle, structure)
+        self.min_time_frac, self.max_time_factor = min_time_frac, max_time_factor
+        self.n = robot.nq
+        self.keep = _keep(self.n)
+        self.orbit: Orbit | None = None
+        self._impact_jac = {}
+
+    @classmethod
+    def from_gait(cls, gait, robot=None, epsilon=None, **kw):
+        from ..errors import GaitFileError
+        from ..robot import load_robot
+
+        robot = robot or load_robot(gait.robot)
+        try:
+            cycle = builtin_cycle(gait.gait)
+        except ValueError:
+            raise GaitFileError(f"gait '{gait.gait}': not a built-in contact sequence") from None
+        stances = [sorted(d["stance"]) for d in gait.meta["domains"]]
+        if stances != [sorted(d.stance) for d in cycle.domains]:
+            raise GaitFileError(f"gait '{gait.gait}': its domains' stance feet {stances} do not "
+                                f"match the built-in cycle")
+        durations = np.array([d["duration"] for d in gait.meta["domains"]], float)
+        eps = gait.epsilon if epsilon is None else float(epsilon)
+        return cls(robot, cycle, gait.alpha, durations, eps, **kw)
+
+    # ---------------------------------------------------------------- controllers
+    def _bezier_desired(self, v):
+        from ..bezier import bezier_time
+
+        a, T, mask = self.alpha[v], self.durations[v], self.field.masks[v]
+
+        def des(s):
+            b, bd, bdd = bezier_time(a, s, T)
+            return b[mask], bd[mask], bdd[mask]
+        return des
+
+    def _evaluator(self, v, xi):
+        """(s, x, jac) -> eval dict, cached on the last few points."""
+        fld = self.field
+        if xi is None:
+            H0 = fld.default_H0(v)
+            des = self._bezier_desired(v)
+        else:
+            if self.orbit is None:
+                raise RuntimeError("set_orbit() first: the xi-controller tracks the orbit")
+            H0 = self.xi_structure.H0(fld, xi)[v]
+            orb = self.orbit
+            des = lambda s: orb.desired(v, s, H0)  # noqa: E731
+        cache = {}
+
+        def ev(s, x, jac=True):
+            key = (float(s), np.asarray(x, float).tobytes())
+            hit = cache.get(key)
+            if hit is not None and (not jac or "J" in hit):
+                return hit
+            if len(cache) > 8:
+                cache.clear()
+            b, bd, bdd = des(s)
+            out = fld.eval(v, x, H0, b, bd, bdd, jac=jac)
+            cache[key] = out
+            return out
+        return ev
+
+    # ---------------------------------------------------------------- resets
+    def _impact_fun(self, legs):
+        key = tuple(legs)
+        if key not in self._impact_jac:
+            n = self.n
+            F = self.robot.functions
+            x = ca.MX.sym("x", 2 * n)
+            q, dq = x[:n], x[n:]
+            rows = stance_rows(legs).tolist()
+            D = F["mass_matrix"](q)
+            J = F["foot_jacobian"](q)[rows, :]
+            k = len(rows)
+            K = ca.vertcat(ca.horzcat(D, -J.T), ca.horzcat(J, ca.MX(k, k)))
+            sol = ca.solve(K, ca.vertcat(D @ dq, ca.MX(k, 1)))
+            xp = ca.vertcat(q, sol[:n])
+            self._impact_jac[key] = ca.Function("impact", [x], [xp, ca.jacobian(xp, x)])
+        return self._impact_jac[key]
+
+    def _reset(self, edge, last):
+        rb, n = self.robot, self.n
+        phys = self.cycle.physical_target(edge)
+        perm = np.concatenate([rb.mirror.q_perm, rb.mirror.q_perm + n])
+        sign = np.concatenate([rb.mirror.q_sign, rb.mirror.q_sign])
+        Mir = np.zeros((2 * n, 2 * n))
+        Mir[np.arange(2 * n), perm] = sign
+
+        def reset(x):
+            x = np.asarray(x, float).reshape(-1)
+            if edge.strike:
+                dqp, _ = rb.impact(x[:n], x[n:], list(phys.stance))
+                x = np.concatenate([x[:n], dqp])
+            if edge.relabel:
+                x = sign * x[perm]
+            return normalize_state(x) if last else x
+
+        def dreset(x):
+            x = np.asarray(x, float).reshape(-1)
+            Dm = np.eye(2 * n)
+            if edge.strike:
+                fx, jx = self._impact_fun(list(phys.stance))(x)
+                Dm, x = np.asarray(jx), np.asarray(fx).reshape(-1)
+            if edge.relabel:
+                Dm, x = Mir @ Dm, sign * x[perm]
+            if last:
+                Dm = _normalize_jac(x) @ Dm
+            return Dm
+        return reset, dreset
+
+    # ---------------------------------------------------------------- phases
+    def phases(self, xi=None, with_dJ=True):
+        """Phases of the half cycle: nominal Bezier controller (``xi=None``) or the orbit
+        controller with parameters ``xi`` (then ``dJdxi`` w.r.t. all ``xi`` if ``with_dJ``)."""
+        cyc, rb, n = self.cycle, self.robot, self.n
+        st = self.xi_structure
+        out = []
+        V = len(cyc.domains)
+        for v, d in enumerate(cyc.domains):
+            edge = cyc.edge_from(d.name)
+            ev = self._evaluator(v, xi)
+            reset, dreset = self._reset(edge, last=(v == V - 1 and self.normalize))
+            T = float(self.durations[v])
+            kw = dict(name=d.name,
+                      f=lambda s, x, ev=ev: ev(s, x, jac=False)["f"],
+                      dfdx=lambda s, x, ev=ev: ev(s, x)["J"],
+                      reset=reset, dreset=dreset)
+            if edge.strike:
+                leg = edge.strike[0]
+                li = LEGS.index(leg)
+                kw.update(guard=lambda s, x, li=li: float(rb.foot_positions(x[:n])[li, 2]),
+                          dguard_dx=lambda s, x, leg=leg: np.concatenate(
+                              [rb.foot_jacobians(x[:n], [leg])[2], np.zeros(n)]),
+                          min_time=self.min_time_frac * T, max_time=self.max_time_factor * T)
+            elif self.liftoff == "force":
+                i = list(d.stance).index(edge.lift[0])
+                row = 3 * i + 2
+                h = 1e-4 * T
+
+                def g(s, x, ev=ev, row=row):
+                    return float(ev(s, x, jac=False)["lam"][row])
+                kw.update(guard=g,
+                          dguard_dx=lambda s, x, ev=ev, row=row: ev(s, x)["dz"][n + row],
+                          dguard_ds=lambda s, x, g=g, h=h: (g(s + h, x) - g(s - h, x)) / (2 * h),
+                          min_time=self.min_time_frac * T, max_time=self.max_time_factor * T)
+            else:
+                kw.update(duration=T)
+            if xi is not None and with_dJ:
+                sel = np.flatnonzero(st.domain == v)
+                rows, cols = st.row[sel], st.col[sel]
+                p = st.size
+
+                def dJ(s, x, ev=ev, v=v, sel=sel, rows=rows, cols=cols, p=p):
+                    full = np.zeros((p, 2 * n, 2 * n))
+                    full[sel] = self.field.dJ_dxi(v, ev(s, x), rows, cols)
+                    return full
+                kw["dJdxi"] = dJ
+            out.append(hf.Phase(**kw))
+        return out
+
+    # ---------------------------------------------------------------- orbit
+    def set_orbit(self, x_star, rtol=1e-12, atol=1e-12, extend=0.5, grid=400):
+        """Record the nominal closed-loop orbit through the fixed point ``x_star``."""
+        phases = self.phases(None)
+        res = hf.flow(phases, x_star, rtol=rtol, atol=atol)
+        xs, dds, s_end = [], [], []
+        for v, (ph, pf) in enumerate(zip(phases, res.phases)):
+            T = pf.s_end * (1 + extend)
+            sol = solve_ivp(lambda s, x, ph=ph: ph.f(s, x), (0.0, T), pf.x_start,
+                            method="DOP853", rtol=rtol, atol=atol, dense_output=True)
+            s = np.linspace(0.0, T, grid)
+            dd = np.array([ph.f(si, sol.sol(si))[self.n:] for si in s])
+            xs.append(sol.sol), dds.append(CubicSpline(s, dd, axis=0)), s_end.append(pf.s_end)
+        self.orbit = Orbit(s_end, xs, dds, np.array(x_star, float))
+        return self.orbit
+
+    # ---------------------------------------------------------------- reduced quantities
+    def reduce(self, A):
+        A = np.asarray(A)
+        k = self.keep
+        return A[..., k[:, None], k[None, :]]
+
+    def eval_xi(self, x_star, xi, sensitivities=True, rtol=1e-10, atol=1e-10, per_domain=True):
+        """``(A_red, dA_red)`` at parameters xi along the fixed orbit (``dA_red`` None if not
+        asked).  ``per_domain``: integrate each domain's Psi only for its own parameters."""
+        phases = self.phases(xi, with_dJ=not per_domain)
+        if not sensitivities:
+            lin = hf.linearize(phases, x_star, rtol=rtol, atol=atol)
+            return self.reduce(lin.A), None
+        if not per_domain:
+            lin = hf.linearize(phases, x_star, sensitivities=True, rtol=rtol, atol=atol)
+            return self.reduce(lin.A), self.reduce(lin.dA)
+        lin = hf.linearize(phases, x_star, rtol=rtol, atol=atol)
+        dA = self._sensitivity(phases, lin, xi, rtol, atol)
+        return self.reduce(lin.A), self.reduce(dA)
+
+    def _sensitivity(self, phases, lin, xi, rtol, atol, method="DOP853"):
+        """dA/dxi by the product rule with per-domain Psi (see hybrid_flow docstring)."""
+        n2 = 2 * self.n
+        st = self.xi_structure
+        Ms = [D @ P @ F for D, P, F in zip(lin.DDelta, lin.Pi, lin.Phi)]
+        N = len(Ms)
+        right = [np.eye(n2)]
+        for M in Ms:
+            right.append(M @ right[-1])
+        left = [None] * N
+        acc = np.eye(n2)
+        for k in range(N - 1, -1, -1):
+            left[k] = acc
+            acc = acc @ Ms[k]
+        dA = np.zeros((st.size, n2, n2))
+        for k, (ph, pf) in enumerate(zip(phases, lin.orbit.phases)):
+            sel = np.flatnonzero(st.domain == k)
+            if not sel.size:
+                continue
+            ev = self._evaluator(k, xi)
+            rows, cols = st.row[sel], st.col[sel]
+            from dataclasses import replace
+
+            phk = replace(ph, dJdxi=lambda s, x, ev=ev, k=k, rows=rows, cols=cols:
+                          self.field.dJ_dxi(k, ev(s, x), rows, cols))
+            _, Psi = hf._variational(phk, pf, n2, True, sel.size, method, rtol, atol, False)
+            dM = np.matmul(lin.DDelta[k] @ lin.Pi[k], Psi)
+            if self._xi_guard(k):
+                dM = dM + np.matmul(lin.DDelta[k] @ self._dPi(k, ph, pf, xi, sel), lin.Phi[k])
+            dA[sel] = np.matmul(np.matmul(left[k], dM), right[k])
+        return dA
+
+    def _xi_guard(self, k):
+        d = self.cycle.domains[k]
+        return self.liftoff == "force" and not self.cycle.edge_from(d.name).strike
+
+    def _dPi(self, k, ph, pf, xi, sel):
+        """d Pi_k / d xi_j for the force lift-off guard ``g = lam_z(s, x; xi)``, whose gradient
+        (and ``dg/ds``) depend on xi even on the orbit: with ``den = grad_g . f- + g_s``,
+        ``dPi = -f- dgrad^T / den + f- grad^T d(den) / den^2``."""
+        n = self.n
+        st = self.xi_structure
+        ev = self._evaluator(k, xi)
+        d = self.cycle.domains[k]
+        row = 3 * list(d.stance).index(self.cycle.edge_from(d.name).lift[0]) + 2
+        s, xm = pf.s_end, pf.x_minus
+        e = ev(s, xm)
+        fm = e["f"]
+        grad = e["dz"][n + row]
+        gs = float(ph.dguard_ds(s, xm))
+        den = float(grad @ fm) + gs
+        rows, cols = st.row[sel], st.col[sel]
+        kk, m = e["k"], e["m"]
+
+        def kinv_out(ev_):
+            E = np.zeros((n + kk + m, m))
+            E[n + kk:] = np.eye(m)
+            return sla.lu_solve(ev_["lu"], E, check_finite=False)
+
+        Ko = kinv_out(e)
+        C = e["dz"][:n] + np.hstack([self.eps**2 * np.eye(n), 2 * self.eps * np.eye(n)])
+        dgrad = -Ko[n + row, rows][:, None] * C[cols]  # (p_k, 2n)
+
+        def dlam(s_):  # d lam_row / d xi_j at (s_, xm): -Kinv[n+row, out_r] w_c
+            e_ = ev(s_, xm)
+            x_ = self.orbit.state(k, s_)
+            w = (e_["qdd"] - self.orbit.ddq[k](s_) + 2 * self.eps * (xm[n:] - x_[n:])
+                 + self.eps**2 * (xm[:n] - x_[:n]))
+            return -kinv_out(e_)[n + row, rows] * w[cols]
+
+        h = 1e-4 * float(self.durations[k])
+        dgs = (dlam(s + h) - dlam(s - h)) / (2 * h)
+        dden = dgrad @ fm + dgs
+        out = -fm[None, :, None] * dgrad[:, None, :] / den
+        out += (np.outer(fm, grad)[None] * (dden / den**2)[:, None, None])
+        return out
+
+
+def structural_generators(x, nq=18):
+    """Generators of the symmetry group at ``x``: x translation, y translation, yaw rotation
+    (about the world z axis through the origin)."""
+    n2 = 2 * nq
+    ex, ey, vpsi = np.zeros(n2), np.zeros(n2), np.zeros(n2)
+    ex[IX], ey[IY] = 1.0, 1.0
+    vpsi[IX], vpsi[IY], vpsi[IYAW] = -x[IY], x[IX], 1.0
+    vpsi[nq + IX], vpsi[nq + IY] = -x[nq + IY], x[nq + IX]
+    return ex, ey, vpsi
+
+
+@dataclass
+class Timer:
+    times: dict = field(default_factory=dict)
+
+    def __call__(self, name):
+        timer = self
+
+        class _Ctx:
+            def __enter__(self):
+                self.t = time.perf_counter()
+
+            def __exit__(self, *a):
+                timer.times[name] = timer.times.get(name, 0.0) + time.perf_counter() - self.t
+        return _Ctx()
+
+
+def _finite(x):
+    return bool(np.all(np.isfinite(x))) and not math.isnan(float(np.sum(x)))
