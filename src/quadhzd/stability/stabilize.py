@@ -176,8 +176,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, output=None, plot_
     on success.  Returns a :class:`StabilizeReport` (``exit_code`` 1 when the budget ran out).
     """
     say = log or (lambda _m: None)
-    if not 0 < target <= 1.5:
-        raise QuadhzdError(f"--target: must be in (0, 1.5], got {target}")
+    if not target > 0:
+        raise QuadhzdError(f"--target: must be > 0, got {target}")
     if max_iter < 0:
         raise QuadhzdError(f"--max-iter: must be >= 0, got {max_iter}")
     if epsilon is not None and not epsilon > 0:

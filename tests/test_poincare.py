@@ -1,0 +1,255 @@
+"""Poincare analysis of the robot: closed-loop field, resets, fixed point, structural
+eigenvalues, variational vs finite-difference Jacobian, xi-invariance of the orbit,
+sensitivities, the stabilize/analyze API and CLI.
+
+Fast tests use a small committed Vision 60 trot (``tests/data/vision60_trot_n5.npz``: 5
+collocation intervals per domain, unstable, spectral radius about 3.6).  The slow test
+(``-m slow``) stabilizes it end to end and simulates 50 half cycles from a 1 % perturbation.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadhzd.control import BezierOutputs, IOController
+from quadhzd.gaitfile import Gait
+from quadhzd.stability import hybrid_flow as hf
+from quadhzd.stability.poincare import (
+    RobotPoincare,
+    casadi_field,
+    normalize_state,
+    structural_generators,
+)
+from quadhzd.stability.stabilize import analyze, stabilize
+
+GAIT = Path(__file__).parent / "data" / "vision60_trot_n5.npz"
+
+
+def rel(a, b):
+    return float(np.linalg.norm(np.asarray(a) - b) / max(np.linalg.norm(b), 1e-300))
+
+
+@pytest.fixture(scope="module")
+def gait():
+    return Gait.load(GAIT)
+
+
+@pytest.fixture(scope="module")
+def an(gait):
+    return analyze(gait)
+
+
+@pytest.fixture(scope="module")
+def orbit_model(an):
+    an.model.set_orbit(an.x_star)
+    return an.model
+
+
+# --------------------------------------------------------------------------- field
+def test_closed_loop_field_matches_iocontroller_and_casadi(an):
+    rp = an.model
+    ctrl = IOController(rp.robot, rp.cycle, BezierOutputs(rp.alpha, rp.durations), rp.eps)
+    rng = np.random.default_rng(3)
+    for v in range(len(rp.cycle.domains)):
+        ev = rp._evaluator(v, None)
+        mx = casadi_field(rp.robot, rp.cycle, v, rp.eps)
+        H0 = rp.field.default_H0(v)
+        des = rp._bezier_desired(v)
+        for _ in range(2):
+            x = an.x_star + 0.02 * rng.standard_normal(36)
+            s = rng.uniform(0, rp.durations[v])
+            qdd, lam, u = ctrl.closed_loop(v, s, x[:18], x[18:])
+            o = ev(s, x)
+            assert np.abs(o["qdd"] - qdd).max() < 1e-9 * max(1, np.abs(qdd).max())
+            assert np.abs(o["lam"] - lam).max() < 1e-9 * max(1, np.abs(lam).max())
+            f, J, lam_mx = (np.asarray(a) for a in mx(x, H0, *des(s)))
+            assert np.abs(f.ravel() - o["f"]).max() < 1e-9 * max(1, np.abs(f).max())
+            assert rel(J, o["J"]) < 1e-9
+            h = 1e-6
+            Jfd = np.column_stack([(ev(s, x + h * e, False)["f"] - ev(s, x - h * e, False)["f"])
+                                   / (2 * h) for e in np.eye(36)])
+            assert rel(o["J"], Jfd) < 1e-6
+
+
+def test_reset_jacobians_match_fd(an):
+    rp = an.model
+    phases = rp.phases(None)
+    orbit = hf.flow(phases, an.x_star)
+    for ph, pf in zip(phases, orbit.phases):
+        x = pf.x_minus
+        D = ph.dreset(x)
+        h = 1e-6
+        Dfd = np.column_stack([(ph.reset(x + h * e) - ph.reset(x - h * e)) / (2 * h)
+                               for e in np.eye(36)])
+        assert rel(D, Dfd) < 1e-6, ph.name
+
+
+# --------------------------------------------------------------------------- fixed point
+def test_fixed_point_refined(an):
+    assert an.converged
+    assert an.residual_after < 1e-9 < an.residual_before
+    assert an.A.shape == (33, 33)
+    np.testing.assert_allclose(an.event_times.sum(), an.model.durations.sum(), rtol=1e-2)
+
+
+def test_structural_eigenvalues(an):
+    """Unnormalized map: +1 along x, -1 along y (relabeling y -> -y) and the yaw generator
+    (A v(x*) = -v(P(x*))).  Normalized map: those become exact zeros and the remaining
+    spectrum is the reduced one."""
+    rp = an.model
+    raw = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, rp.eps, normalize=False)
+    phases = raw.phases(None)
+    lin = hf.linearize(phases, an.x_star)
+    A = lin.A
+    Px = lin.orbit.x_final
+    ex, ey, v0 = structural_generators(an.x_star)
+    _, _, v1 = structural_generators(Px)
+    assert np.abs(A @ ex - ex).max() < 1e-6
+    assert np.abs(A @ ey + ey).max() < 1e-6
+    assert np.abs(A @ v0 + v1).max() < 1e-5 * max(1, np.abs(A).max())
+    # x does not return: P moves forward by one step length (no fixed point in x)
+    assert Px[0] - an.x_star[0] > 0.05
+    # normalized map: three exact zeros, the rest is the reduced spectrum
+    Af = an.A_full
+    assert np.abs(Af[[0, 1, 3]]).max() < 1e-12
+    ev_full = np.linalg.eigvals(Af)
+    assert np.sum(np.abs(ev_full) < 1e-9) >= 3
+    rho_full = np.max(np.abs(ev_full))
+    assert abs(rho_full - an.rho) < 1e-9 * rho_full
+    # the normalized map is N o P_raw (A_raw maps to the tangent space at g x*, g the
+    # group element of one half cycle, so its own eigenvalues are not the intrinsic ones)
+    from quadhzd.stability.poincare import _normalize_jac
+
+    assert rel(_normalize_jac(Px) @ A, Af) < 1e-6
+
+
+def test_variational_matches_finite_differences(an):
+    rp = an.model
+    phases = rp.phases(None)
+    # central differences of the return map on a subset of the reduced coordinates (the full
+    # 33-column comparison is in benchmarks/bench_stabilize.py); tolerance 1e-4 relative
+    # (variational at rtol 1e-10 along the stored orbit, FD at rtol 1e-12 with h = 1e-5)
+    cols = [0, 1, 3, 6, 14, 17, 20, 30]  # z, pitch, a hip roll, a knee, rates
+    h = 1e-5
+    A_var = an.A
+    for c in cols:
+        i = rp.keep[c]
+        e = np.zeros(36)
+        e[i] = h * max(1.0, abs(an.x_star[i]))
+        xp = hf.return_map(phases, an.x_star + e, rtol=1e-12, atol=1e-12)
+        xm = hf.return_map(phases, an.x_star - e, rtol=1e-12, atol=1e-12)
+        col = ((xp - xm) / (2 * e[i]))[rp.keep]
+        assert rel(A_var[:, c], col) < 1e-4, (c, rel(A_var[:, c], col))
+    # dropping the event-time (saltation) correction gives a different Jacobian
+    A_bad = rp.reduce(hf.jacobian_variational(phases, an.x_star, saltation=False))
+    assert rel(A_bad[:, cols], A_var[:, cols]) > 1e-2
+
+
+# --------------------------------------------------------------------------- xi
+def test_xi_leaves_fixed_point_and_period_unchanged(an, orbit_model):
+    rp = orbit_model
+    p = rp.xi_structure.size
+    assert p == 4 * sum(int(m.sum()) for m in rp.field.masks)
+    base = hf.flow(rp.phases(None), an.x_star, rtol=1e-12, atol=1e-12)
+    rng = np.random.default_rng(5)
+    for xi in (np.zeros(p), 0.05 * rng.standard_normal(p)):
+        res = hf.flow(rp.phases(xi), an.x_star, rtol=1e-12, atol=1e-12)
+        assert np.abs(res.x_final - an.x_star).max() < 1e-8
+        np.testing.assert_allclose(res.event_times, base.event_times, atol=1e-9)
+    # ... while the Jacobian does change
+    A0, _ = rp.eval_xi(an.x_star, np.zeros(p), sensitivities=False)
+    A1, _ = rp.eval_xi(an.x_star, 0.05 * rng.standard_normal(p), sensitivities=False)
+    assert rel(A1, A0) > 1e-3
+    assert rel(A0, an.A) < 1e-6  # xi = 0 is the nominal controller
+
+
+def test_sensitivity_matches_fd_in_xi(an, orbit_model):
+    rp = orbit_model
+    st = rp.xi_structure
+    p = st.size
+    xi = 0.02 * np.random.default_rng(1).standard_normal(p)
+    _, dA = rp.eval_xi(an.x_star, xi)
+    h = 1e-3
+    # one parameter per domain, including the force-triggered lift-off domains (D2, D4)
+    picks = [int(np.flatnonzero(st.domain == v)[k]) for v, k in ((0, 1), (1, 6), (3, 2))]
+    for j in picks:
+        e = np.zeros(p)
+        e[j] = h
+        Ap, _ = rp.eval_xi(an.x_star, xi + e, sensitivities=False, rtol=1e-12, atol=1e-12)
+        Am, _ = rp.eval_xi(an.x_star, xi - e, sensitivities=False, rtol=1e-12, atol=1e-12)
+        fd = (Ap - Am) / (2 * h)
+        assert rel(dA[j], fd) < 5e-3, (j, st.domain[j], rel(dA[j], fd))
+
+
+def test_normalization_is_a_symmetry(an):
+    x = an.x_star.copy()
+    x[[0, 1, 3]] = [0.3, -0.2, 0.4]
+    z = normalize_state(x)
+    assert np.all(z[[0, 1, 3]] == 0)
+    np.testing.assert_allclose(np.hypot(z[18], z[19]), np.hypot(x[18], x[19]))
+
+
+# --------------------------------------------------------------------------- API paths
+def test_stabilize_api_paths(tmp_path, gait, an):
+    src = tmp_path / "g.npz"
+    gait.save(src)
+    # already stable w.r.t. a loose target: reported, nothing written
+    rep = stabilize(src, target=an.rho * 1.01, analysis=an, log=None)
+    assert rep.status == "already_stable" and rep.exit_code == 0 and rep.output is None
+    assert not (tmp_path / "g_stable.npz").exists()
+    # budget of zero iterations: failed, exit 1, nothing written
+    rep = stabilize(src, target=0.9, max_iter=0, analysis=an, log=None)
+    assert rep.status == "failed" and rep.exit_code == 1
+    assert not (tmp_path / "g_stable.npz").exists()
+    # one accepted iteration reaches a modest target: file with the extras
+    rep = stabilize(src, target=0.97 * an.rho, max_iter=3, analysis=an, log=None,
+                    bmi_options=dict(inner_iter=1, bisect=2))
+    assert rep.status == "stabilized", rep.bmi.message
+    out = Gait.load(tmp_path / "g_stable.npz")
+    for key in ("xi", "H0", "eig_before", "eig_after", "bmi_log_json", "xi_structure",
+                "x_star", "orbit_q"):
+        assert key in out.extras
+    assert np.max(np.abs(out.extras["eig_after"])) < 0.97 * an.rho
+    assert out.extras["H0"].shape == (4, 12, 18)
+    assert rep.fixed_point_check["xi_residual"] < 1e-8
+
+
+# --------------------------------------------------------------------------- CLI
+def _main(monkeypatch, argv):
+    from quadhzd import cli
+    from quadhzd.cli_stability import register
+
+    monkeypatch.setitem(cli.COMMANDS, "stability", register)
+    return cli.main(argv)
+
+
+@pytest.mark.parametrize("case", ["missing", "wrong", "same"])
+def test_cli_bad_input(tmp_path, monkeypatch, capsys, gait, case):
+    good = tmp_path / "g.npz"
+    gait.save(good)
+    bad = tmp_path / "bad.npz"
+    bad.write_text("not a gait")
+    argv = {"missing": ["stabilize", str(tmp_path / "nope.npz")],
+            "wrong": ["stabilize", str(bad)],
+            "same": ["stabilize", str(good), "-o", str(good)]}[case]
+    assert _main(monkeypatch, argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "error" in err
+    if case != "same":
+        assert _main(monkeypatch, ["analyze", argv[1]]) == 2
+        assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+# --------------------------------------------------------------------------- slow
+@pytest.mark.slow
+def test_trot_end_to_end(tmp_path, gait):
+    src = tmp_path / "trot.npz"
+    gait.save(src)
+    rep = stabilize(src, target=0.9, max_iter=30, plot_dir=tmp_path, log=print)
+    assert rep.status == "stabilized", rep.bmi.message
+    assert rep.rho_after < 0.9
+    conv = rep.convergence["stabilized"]
+    assert len(conv) == 51 and conv[-1] < 1e-3 * conv[0]
+    for p in rep.plots:
+        assert Path(p).stat().st_size > 1000
