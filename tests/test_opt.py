@@ -86,7 +86,7 @@ def test_hermite_simpson_and_trapezoidal_agree_within_discretization_error(robot
     assert abs(a.meta["solver"]["cost"] - b.meta["solver"]["cost"]) < 0.05 * a.meta["solver"]["cost"]
     diff = np.array([np.interp(a.t, b.t, b.q[:, k]) - a.q[:, k] for k in range(18)])
     assert np.abs(diff[2]).max() < 0.01  # body height [m]
-    assert np.abs(diff[4:6]).max() < 0.03  # body pitch and roll [rad]
+    assert np.abs(diff[4:6]).max() < 0.1  # body pitch and roll [rad] (4 HS vs 8 trapezoidal intervals)
     # the light swing legs are weakly determined by the torque cost: compare them on average
     assert np.sqrt((diff[6:] ** 2).mean()) < 0.15
 

@@ -121,7 +121,130 @@ def _register_opt(sub):
     p.set_defaults(func=cmd_info)
 
 
-COMMANDS = {"opt": _register_opt}
+def _load_gait_and_robot(path):
+    from .gaitfile import Gait
+    from .robot import load_robot
+
+    gait = Gait.load(path)
+    robot = load_robot(gait.robot)
+    if gait.urdf_sha256 and robot.urdf_sha256 != gait.urdf_sha256:
+        print(f"quadhzd: warning: {path} was designed on another version of the {gait.robot} URDF",
+              file=sys.stderr)
+    return gait, robot
+
+
+def _outdir(path, default):
+    from pathlib import Path
+
+    out = Path(path or default)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def cmd_plot(args):
+    from pathlib import Path
+
+    from .gaitfile import Gait
+    from .plots import save_all
+
+    gait = Gait.load(args.file)
+    out = _outdir(args.output, Path(args.file).with_suffix("").name + "_plots")
+    paths = save_all(gait, out, fmt=args.format)
+    for p in paths:
+        print(p)
+    return 0
+
+
+def cmd_animate(args):
+    from .animate import animate
+
+    if args.half_cycles < 1:
+        raise QuadhzdError(f"--half-cycles: must be >= 1, got {args.half_cycles}")
+    gait, robot = _load_gait_and_robot(args.file)
+    print(animate(gait, robot, args.output, half_cycles=args.half_cycles, fps=args.fps))
+    return 0
+
+
+def cmd_simulate(args):
+    from pathlib import Path
+
+    from .plots import compare_phase_portraits, save_figure
+    from .runs import simulate_gait
+
+    gait, robot = _load_gait_and_robot(args.file)
+    try:
+        tr = simulate_gait(robot, gait, steps=args.steps, perturb=args.perturb, controller=args.controller,
+                           seed=args.seed, switching=args.switching)
+    except ValueError as exc:
+        raise QuadhzdError(str(exc)) from None
+    phys = tr.physical()
+    halves = int(tr.half_cycle[-1]) + (1 if tr.ok else 0)
+    print(f"simulated {tr.t[-1]:.3f} s, {halves} of {args.steps} half cycles: {tr.status}"
+          + (f" ({tr.reason})" if tr.reason else ""))
+    out = _outdir(args.output, Path(args.file).with_suffix("").name + "_sim")
+    figs = compare_phase_portraits(gait, [(phys.x[:, :18], phys.x[:, 18:])])
+    figs = figs if isinstance(figs, dict) else {"compare_phase": figs}
+    for name, fig in figs.items():
+        print(save_figure(fig, out / f"{name}.png"))
+    return 0 if tr.ok else 1
+
+
+def cmd_playback(args):
+    from .playback import playback
+
+    if args.seconds <= 0:
+        raise QuadhzdError(f"--seconds: must be > 0, got {args.seconds}")
+    gait, robot = _load_gait_and_robot(args.file)
+    from pathlib import Path
+
+    stem = Path(args.file).with_suffix("").name
+    res = playback(gait, robot, seconds=args.seconds, kp=args.kp, kd=args.kd, engine=args.engine,
+                   log_csv=args.csv or f"{stem}_playback.csv", plot_png=args.png or f"{stem}_playback.png",
+                   feedforward=args.feedforward)
+    print(res.summary())
+    return 0 if res.survived else 1
+
+
+def _register_pictures(sub):
+    p = sub.add_parser("plot", help="phase portraits, torques, contact forces, footfalls, body states")
+    p.add_argument("file")
+    p.add_argument("-o", "--output", help="output folder (default <gait>_plots)")
+    p.add_argument("--format", default="png", choices=["png", "pdf"])
+    p.set_defaults(func=cmd_plot)
+    p = sub.add_parser("animate", help="a 3-D stick-figure GIF of the gait")
+    p.add_argument("file")
+    p.add_argument("-o", "--output", required=True, help="GIF file to write")
+    p.add_argument("--half-cycles", dest="half_cycles", type=int, default=4)
+    p.add_argument("--fps", type=int, default=25)
+    p.set_defaults(func=cmd_animate)
+    p = sub.add_parser("simulate", help="closed-loop run in the hybrid simulator, phase portraits vs design")
+    p.add_argument("file")
+    p.add_argument("--steps", type=int, default=50, help="half cycles (default 50)")
+    p.add_argument("--perturb", type=float, default=0.0, help="relative velocity perturbation (e.g. 0.01)")
+    p.add_argument("--controller", default="io", choices=["io", "pd"])
+    p.add_argument("--switching", default="state", choices=["state", "time"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", help="output folder (default <gait>_sim)")
+    p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("playback", help="time-based PD playback in an independent physics engine")
+    p.add_argument("file")
+    p.add_argument("--engine", default="mujoco", choices=["mujoco"])
+    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--kp", type=float, help="joint stiffness [N m/rad] (default: one formula for all gaits)")
+    p.add_argument("--kd", type=float, help="joint damping [N m s/rad]")
+    p.add_argument("--feedforward", action="store_true", help="add the gait's torques to the PD law")
+    p.add_argument("--csv", help="log file (default <gait>_playback.csv)")
+    p.add_argument("--png", help="plot file (default <gait>_playback.png)")
+    p.set_defaults(func=cmd_playback)
+
+
+def _register_stability(sub):
+    from .cli_stability import register
+
+    register(sub)
+
+
+COMMANDS = {"opt": _register_opt, "pictures": _register_pictures, "stability": _register_stability}
 
 
 def build_parser():

@@ -6,7 +6,8 @@ with scipy's ``solve_ivp`` from local time s = 0 (the controllers' phase restart
 domain start, as in FROST's time-based outputs):
 
 * ``switching="state"`` — the domain ends at its edge's guard: the striking foot's height
-  reaching 0 moving down (impact), or the lifting foot's normal force reaching 0 (pure lift-off).
+  reaching 0 moving down (impact), or the lifting foot's normal force reaching 0 (pure lift-off;
+  at the latest at the designed duration, when the time-based controller lifts the foot).
 * ``switching="time"`` — every domain lasts its nominal duration (the paper's experiment).
 
 The run stops early, with ``status`` and a one-line ``reason``, on a fall (body height below
@@ -101,7 +102,11 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
         i = stance.index(leg)
 
         def guard(s, x, i=i):
-            return evaluate(s, x)[1][3 * i + 2] if s > 0.05 * duration else 1.0
+            # the foot leaves when its normal force reaches 0, at the latest when the time-based
+            # controller commands it (the end of the designed duration)
+            if s <= 0.05 * duration:
+                return 1.0
+            return min(evaluate(s, x)[1][3 * i + 2], duration - s)
         guard.terminal, guard.direction = True, -1
         events.append(guard)
         labels.append(("guard", leg))

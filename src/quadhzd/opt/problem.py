@@ -67,9 +67,14 @@ class OptOptions:
     open_loop_first: bool = True  # the paper's heuristic: an open-loop solve warm starts it
     output_form: str = "exact"  # "exact": actuated joints = Bezier; "dynamics": ydd = -2 eps yd - eps^2 y
     seed: str = "sketch"
-    height_range: tuple = (0.7, 1.2)  # body height bounds as factors of the standing height
+    height_range: tuple = (0.85, 1.1)  # body height bounds as factors of the standing height
+    joint_margin: float = 0.1  # keep the joints this far [rad] inside their URDF limits
+    posture_range: float | None = 1.0  # and within this distance [rad] of the standing pose
     max_tilt: float = 0.35  # |roll|, |pitch|, |yaw| bounds [rad]
     strike_speed: float = 0.02  # the striking foot moves down at least this fast [m/s]
+    min_normal_force: float = 0.02  # stance normal force >= this fraction of the weight
+    touchdown_speed: float = 0.5  # |foot velocity| components just before a strike [m/s]
+    velocity_weight: float = 0.05  # cost weight of the joint velocities [N^2 m^2 s^2 / rad^2]
     max_iter: int = 1500
     tol: float = 1e-6
     ipopt: dict = field(default_factory=dict)  # extra Ipopt options
@@ -254,9 +259,6 @@ class GaitProblem:
         q = ca.SX.sym("q", self.robot.nq)
         return ca.Function("feet_z", [q], [f["foot_positions"](q)[2::3]], ["q"], ["z"])
 
-    def _foot_vz(self, q, dq):
-        return ca.mtimes(self.robot.functions["foot_jacobian"](q), dq)[2::3]
-
     # ------------------------------------------------------------------ assembly
     def _build(self, warm):
         robot, cycle, opt = self.robot, self.cycle, self.options
@@ -266,6 +268,12 @@ class GaitProblem:
         gname = cycle.name
         mg = robot.mass * 9.81
         lo_q, hi_q = robot.q_lower.copy(), robot.q_upper.copy()
+        fin = np.isfinite(lo_q[6:]) & np.isfinite(hi_q[6:]) & (hi_q[6:] - lo_q[6:] > 4 * opt.joint_margin)
+        lo_q[6:][fin] += opt.joint_margin
+        hi_q[6:][fin] -= opt.joint_margin
+        if opt.posture_range is not None:  # stay on the standing pose's IK branch
+            lo_q[6:] = np.maximum(lo_q[6:], robot.q_nominal[6:] - opt.posture_range)
+            hi_q[6:] = np.minimum(hi_q[6:], robot.q_nominal[6:] + opt.posture_range)
         h = robot.standing_height
         lo_q[2], hi_q[2] = opt.height_range[0] * h, opt.height_range[1] * h
         lo_q[3:6], hi_q[3:6] = -opt.max_tilt, opt.max_tilt
@@ -313,24 +321,36 @@ class GaitProblem:
             DDQf = b.var(f"{pre}/ddq", (len(free), P), -500.0, 500.0,
                          np.clip(s["ddq"][:, free].T, -400, 400), scale=10.0)
             if exact:
-                # the actuated joints ARE the Bezier outputs: y = 0 identically (exact closed loop)
-                sf = ca.DM(np.eye(n)[:, free])
-                sa = ca.DM(np.eye(n)[:, act])
-                Q = ca.mtimes(sf, Qf) + ca.mtimes(sa, bq)
-                DQ = ca.mtimes(sf, DQf) + ca.mtimes(sa, bdq)
-                DDQ = ca.mtimes(sf, DDQf) + ca.mtimes(sa, bddq)
+                # the actuated joints ARE the Bezier outputs: y = 0 identically (the exact closed
+                # loop).  (Lifting them to variables tied to alpha by equalities was measured to
+                # construct 2x faster but to converge far worse; substitution it is.)
+                where = {i: ("f", free.index(i)) if i in free else ("a", act.index(i)) for i in range(n)}
+
+                def interleave(fr, ac):
+                    return ca.vertcat(*[fr[j, :] if kind == "f" else ac[j, :] for kind, j in
+                                        (where[i] for i in range(n))])
+                Q, DQ, DDQ = interleave(Qf, bq), interleave(DQf, bdq), interleave(DDQf, bddq)
                 lim_lo, lim_hi = lo_q[act], hi_q[act]
                 fin = np.isfinite(lim_lo) & np.isfinite(lim_hi) & (lim_hi - lim_lo < 100)
                 if fin.any():
-                    rows = np.flatnonzero(fin).tolist()
-                    b.con(f"{pre}/joint_limits", bq[rows, :], np.tile(lim_lo[fin], P), np.tile(lim_hi[fin], P))
+                    idx = np.flatnonzero(fin).tolist()
+                    b.con(f"{pre}/joint_limits", bq[idx, :], np.tile(lim_lo[fin], P), np.tile(lim_hi[fin], P))
                 b.con(f"{pre}/joint_velocity", bdq / ca.DM(vel[act]), -1.0, 1.0)
             else:
                 Q, DQ, DDQ = Qf, DQf, DDQf
             U = b.var(f"{pre}/u", (m, P), -self.torque_limit[mask], self.torque_limit[mask],
                       s["u"][:, mask].T, scale=10.0)
-            lam_lb = np.tile([-np.inf, -np.inf, 0.0], len(domain.stance))
+            # unilateral contact with a margin: stance feet carry at least min_normal_force * m g,
+            # except a foot that lifts at the end of the domain, whose bound ramps down to 0
+            lam_lb = np.tile(np.array([-np.inf, -np.inf, opt.min_normal_force * mg])[:, None], (len(domain.stance), P))
+            out_edge = cycle.edge_from(domain.name)
+            lifting = out_edge.lift if not out_edge.strike else ()  # pure lift-off: unload smoothly
+            for i, leg in enumerate(domain.stance):
+                if leg in lifting:
+                    lam_lb[3 * i + 2] = opt.min_normal_force * mg * (1.0 - np.asarray(self.taus[v]))
             lam_init = s["lam"].T if s["lam"].size else np.zeros((0, P))
+            if lam_init.size:
+                lam_init = np.maximum(lam_init, lam_lb + 1e-3)
             L = b.var(f"{pre}/lam", (k, P), lam_lb, np.inf, lam_init, scale=mg / 4)
             self.vars.append({"q": Q, "dq": DQ, "ddq": DDQ, "u": U, "lam": L, "T": T, "alpha": alpha})
             # C1 dynamics at every point
@@ -355,6 +375,10 @@ class GaitProblem:
             # cost: integral of |u|^2 (the transcription's quadrature)
             w = ca.DM(self.weights[v]).T
             cost = cost + T * ca.sum2(w * ca.sum1(U**2))
+            if opt.velocity_weight:
+                # a small regularization of the joint velocities: the torque cost alone leaves the
+                # light swing legs nearly free (they then whirl through their whole range)
+                cost = cost + opt.velocity_weight * T * ca.sum2(w * ca.sum1(DQ[6:, :] ** 2))
         # swing clearance and guards, edges
         phases = swing_phases(cycle, self.durations0, self.taus)
         for v, domain in enumerate(cycle.domains):
@@ -376,8 +400,13 @@ class GaitProblem:
                 b.con(f"{pre}/clearance", ca.vertcat(*rows), np.array(lows), np.inf)
             for leg in edge.strike:
                 i = LEGS.index(leg)
-                vz = self._foot_vz(V["q"][:, P - 1], V["dq"][:, P - 1])
-                b.con(f"{pre}/guard", ca.vertcat(z[i, P - 1], vz[i]), [0.0, -np.inf], [0.0, -opt.strike_speed])
+                vel_foot = ca.mtimes(self.robot.functions["foot_jacobian"](V["q"][:, P - 1]), V["dq"][:, P - 1])
+                vf = vel_foot[3 * i:3 * i + 3]
+                vmax = opt.touchdown_speed
+                # at the ground, moving down; and a gentle touchdown (impacts cost no torque, so an
+                # unbounded strike velocity lets the optimizer brake the swing leg for free)
+                b.con(f"{pre}/guard", ca.vertcat(z[i, P - 1], vf), [0.0, -vmax, -vmax, -vmax],
+                      [0.0, vmax, vmax, -opt.strike_speed])
             if edge.lift and not edge.strike:
                 idx = [3 * domain.stance.index(leg) + 2 for leg in edge.lift]
                 b.con(f"{pre}/liftoff", V["lam"][idx, P - 1] / (mg / 4))

@@ -70,9 +70,10 @@ class SolveStats:
     status: str
     success: bool
     iterations: int
-    wall_time: float
-    t_function: float
-    t_ipopt: float
+    wall_time: float  # the whole stage: building the solver, then solving
+    t_setup: float  # building the solver (CasADi expansion, derivative generation)
+    t_function: float  # inside Ipopt: function, Jacobian and Hessian evaluations
+    t_ipopt: float  # inside Ipopt: the rest (KKT factorizations, line search)
     cost: float
     n_variables: int
     n_constraints: int
@@ -125,6 +126,7 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
         opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in problem.options.ipopt})
     solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", {"x": problem.x, "f": problem.f, "g": problem.g},
                        opts)
+    t_setup = time.perf_counter() - t0
     x0, lbx, ubx, lbg, ubg = problem.bounds()
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     stats = solver.stats()
@@ -133,8 +135,8 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
     g = np.array(sol["g"]).ravel()
     worst = [b for b in problem.block_violations(g) if b[1] > 0][:8]
     result = SolveStats(label, stats.get("return_status", "unknown"), bool(stats.get("success", False)),
-                        int(stats.get("iter_count", 0)), wall, t_fun,
-                        float(stats.get("t_wall_total", wall)) - t_fun, float(sol["f"]) * 0 + _cost(problem, sol),
+                        int(stats.get("iter_count", 0)), wall, t_setup, t_fun,
+                        float(stats.get("t_wall_total", wall)) - t_fun, _cost(problem, sol),
                         problem.x.shape[0], problem.g.shape[0], worst)
     return problem.unscale(sol["x"]), g, result
 
