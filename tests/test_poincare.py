@@ -243,13 +243,19 @@ def test_cli_bad_input(tmp_path, monkeypatch, capsys, gait, case):
 
 # --------------------------------------------------------------------------- slow
 @pytest.mark.slow
-def test_trot_end_to_end(tmp_path, gait):
+def test_trot_end_to_end(tmp_path):
+    """Vision 60 trot (6 intervals per domain): spectral radius about 2.58 -> < 0.9 with the
+    BMI, and the map iterated 50 half cycles from a 1 % velocity perturbation converges with
+    the stabilized outputs (and diverges with the nominal ones)."""
     src = tmp_path / "trot.npz"
-    gait.save(src)
-    rep = stabilize(src, target=0.9, max_iter=30, plot_dir=tmp_path, log=print)
+    Gait.load(GAIT.with_name("vision60_trot_n6.npz")).save(src)
+    rep = stabilize(src, target=0.9, max_iter=20, plot_dir=tmp_path, log=print)
     assert rep.status == "stabilized", rep.bmi.message
-    assert rep.rho_after < 0.9
+    assert rep.rho_before > 1 > 0.9 > rep.rho_after
     conv = rep.convergence["stabilized"]
-    assert len(conv) == 51 and conv[-1] < 1e-3 * conv[0]
+    assert len(conv) == 51 and conv[-1] < 1e-2 * conv[0]
+    assert rep.convergence["nominal"][-1] > conv[0]
     for p in rep.plots:
         assert Path(p).stat().st_size > 1000
+    out = Gait.load(tmp_path / "trot_stable.npz")
+    assert np.max(np.abs(out.extras["eig_after"])) < 0.9

@@ -111,8 +111,17 @@ def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=Fal
     times["fixed_point"] = time.perf_counter() - t
     say(f"[analyze] fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in {fp.iterations} "
         f"Newton iteration(s) ({times['fixed_point']:.1f} s)")
+    if not fp.converged:
+        say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
     t = time.perf_counter()
-    lin = hf.linearize(phases, fp.x, rtol=rtol, atol=rtol)
+    try:
+        lin = hf.linearize(phases, fp.x, rtol=rtol, atol=rtol)
+    except hf.HybridFlowError:  # e.g. a near-grazing event missed at the looser tolerance
+        try:
+            lin = hf.linearize(phases, fp.x, rtol=1e-12, atol=1e-12)
+        except hf.HybridFlowError as exc:
+            raise QuadhzdError(f"gait '{gait.gait}': the Jacobian at the fixed point cannot be "
+                               f"computed ({exc})") from None
     times["jacobian_variational"] = time.perf_counter() - t
     A = rp.reduce(lin.A)
     eig = np.linalg.eigvals(A)
@@ -295,15 +304,18 @@ def _stable_gait(g, rp, an, res, rep):
 
 
 # --------------------------------------------------------------------------- convergence
-def perturbed_state(rp, x_star, size=0.01, seed=0):
-    """``x*`` perturbed by ``size`` (relative, floor 0.05 per coordinate, random signs), with the
-    stance feet of the first domain put back on their positions (leg IK) and their velocities
+def perturbed_state(rp, x_star, size=0.01, seed=0, mode="velocity"):
+    """``x*`` perturbed by ``size`` relative to each coordinate (random signs): the velocities
+    only (``mode="velocity"``, default) or the whole state (``"state"``); then the stance feet
+    of the first domain are put back on their positions (leg IK) and their velocities
     projected to zero, so the perturbation is physical."""
     rng = np.random.default_rng(seed)
     n, rb = rp.n, rp.robot
     x = np.array(x_star, float)
-    d = size * np.maximum(np.abs(x), 0.05) * rng.choice([-1.0, 1.0], x.size)
+    d = size * np.abs(x) * rng.choice([-1.0, 1.0], x.size)
     d[[0, 1, 3]] = 0.0
+    if mode == "velocity":
+        d[:n] = 0.0
     xp = x + d
     legs = list(rp.cycle.domains[0].stance)
     feet = rb.foot_positions(x[:n])
@@ -315,16 +327,59 @@ def perturbed_state(rp, x_star, size=0.01, seed=0):
     return np.concatenate([q, dq])
 
 
-def convergence_runs(g, rp, x_star, xi, n_steps=50, size=0.01, seed=0, log=None):
-    """Simulate ``n_steps`` half cycles (``quadhzd.sim.simulate``, state-triggered switching)
-    from a perturbed fixed point with the nominal (Bezier) and the xi controller.  Returns
-    ``{label: (trajectory, errors)}`` with ``errors[h]`` = reduced distance to ``x*`` at the
-    start of half cycle ``h``."""
+def _map_run(rp, phases, x0, n_steps, x_star):
+    """Iterate the half-cycle map itself (the hybrid model of the analysis: same guards,
+    resets and section) and keep samples of every phase (physical labels)."""
+    keep, n = rp.keep, rp.n
+    x, errs, qs, dqs = np.array(x0, float), [], [], []
+    status, reason = "completed", ""
+    for h in range(n_steps + 1):
+        errs.append(float(np.linalg.norm((x - x_star)[keep])))
+        if h == n_steps:
+            break
+        try:
+            fr = hf.flow(phases, x, rtol=1e-9, atol=1e-9)
+        except hf.HybridFlowError as exc:
+            status, reason = "stopped", str(exc)
+            break
+        for pf in fr.phases:
+            _, X = pf.sample(25)
+            X = X.T
+            if h % 2:
+                X = rp.robot.mirror.x(X)
+            qs.append(X[:, :n]), dqs.append(X[:, n:])
+        x = fr.x_final
+        if not np.all(np.isfinite(x)) or errs[-1] > 1e3:
+            status, reason = "diverged", "state diverged"
+            break
+    q = np.concatenate(qs) if qs else np.zeros((0, n))
+    dq = np.concatenate(dqs) if dqs else np.zeros((0, n))
+    return dict(q=q, dq=dq, status=status, reason=reason), np.array(errs)
+
+
+def convergence_runs(g, rp, x_star, xi, n_steps=50, size=0.01, seed=0, log=None,
+                     engine="map"):
+    """``n_steps`` half cycles from a perturbed fixed point with the nominal (Bezier) and the
+    xi controller.  ``engine="map"`` (default) iterates the analysed hybrid model (the
+    Poincare map's phases, guards and resets); ``engine="sim"`` uses
+    ``quadhzd.sim.simulate(switching="state")`` (whose lift-off fires at the force zero *or at
+    the latest at the designed duration*, a non-smooth rule the smooth map does not model).
+    Returns ``{label: (run, errors)}``, ``run`` a dict with physical-label ``q``, ``dq``,
+    ``status``, ``reason``; ``errors[h]`` = reduced distance to ``x*`` at section ``h``."""
+    say = log or (lambda _m: None)
+    x0 = perturbed_state(rp, x_star, size, seed)
+    out = {}
+    if engine == "map":
+        for label, ph in (("nominal", rp.phases(None)),
+                          ("stabilized", rp.phases(np.asarray(xi, float), with_dJ=False))):
+            run, errs = _map_run(rp, ph, x0, n_steps, x_star)
+            out[label] = (run, errs)
+            say(f"[map] {label}: {run['status']} {run['reason']}; error at the section "
+                f"{errs[0]:.3e} -> {errs[-1]:.3e} after {len(errs) - 1} half cycles")
+        return out
     from ..control import BezierOutputs, IOController
     from ..sim import simulate
 
-    say = log or (lambda _m: None)
-    x0 = perturbed_state(rp, x_star, size, seed)
     outs = BezierOutputs(rp.alpha, rp.durations)
     H0s = rp.xi_structure.H0(rp.field, xi)
     orb = rp.orbit
@@ -334,7 +389,6 @@ def convergence_runs(g, rp, x_star, xi, n_steps=50, size=0.01, seed=0, log=None)
     ctrls = {"nominal": IOController(rp.robot, rp.cycle, outs, rp.eps),
              "stabilized": IOController(rp.robot, rp.cycle, outs, rp.eps, H0=H0s,
                                         desired=desired)}
-    out = {}
     keep = rp.keep
     for label, c in ctrls.items():
         tr = simulate(rp.robot, rp.cycle, c, x0, steps=n_steps, switching="state")
@@ -345,7 +399,9 @@ def convergence_runs(g, rp, x_star, xi, n_steps=50, size=0.01, seed=0, log=None)
             if xh is None:
                 break
             errs.append(float(np.linalg.norm((normalize_state(xh) - x_star)[keep])))
-        out[label] = (tr, np.array(errs))
+        ph = tr.physical()
+        run = dict(q=ph.x[:, :rp.n], dq=ph.x[:, rp.n:], status=tr.status, reason=tr.reason)
+        out[label] = (run, np.array(errs))
         say(f"[sim] {label}: {tr.status} {tr.reason}; error at the section "
             f"{errs[0]:.3e} -> {errs[-1]:.3e} after {len(errs) - 1} half cycles")
     return out
@@ -359,11 +415,10 @@ def convergence_plots(g, rp, x_star, xi, outdir, n_steps=50, size=0.01, seed=0, 
     runs = convergence_runs(g, rp, x_star, xi, n_steps, size, seed, log)
     outdir = Path(outdir)
     paths = []
-    for label, (tr, _) in runs.items():
-        ph = tr.physical()
-        n = rp.n
-        fig = compare_phase_portraits(g, [(ph.x[:, :n], ph.x[:, n:])],
-                                      run_label=f"{label}, {n_steps} half cycles from 1% off")
+    for label, (run, _) in runs.items():
+        fig = compare_phase_portraits(g, [(run["q"], run["dq"])],
+                                      run_label=f"{label}, {n_steps} half cycles from "
+                                                f"{100 * size:g}% off")
         paths.append(save_figure(fig, outdir / f"{g.gait}_phase_{label}.png"))
     fig = Figure(figsize=(6, 3.2), layout="constrained")
     ax = fig.subplots()
