@@ -56,8 +56,9 @@ def register(subparsers):
     p = subparsers.add_parser("analyze", help="Poincare fixed point and spectrum of a gait")
     p.add_argument("gait", help="gait file (.npz)")
     p.add_argument("--epsilon", type=float, help="IO controller gain (default: the gait's)")
-    p.add_argument("--liftoff", choices=["force", "time"], default="force",
-                   help="lift-off guard: normal force reaching 0 (default) or nominal duration")
+    p.add_argument("--liftoff", choices=["force", "time", "sim"], default="force",
+                   help="lift-off guard: normal force reaching 0 (default), nominal duration, or "
+                        "the simulator's min(force, duration)")
     p.add_argument("--fd", action="store_true",
                    help="also compute the Jacobian by central finite differences")
     p.add_argument("--all", action="store_true", help="print every eigenvalue")
@@ -70,8 +71,8 @@ def register(subparsers):
     p.add_argument("--max-iter", dest="max_iter", type=int, default=20,
                    help="BMI iterations (default 20)")
     p.add_argument("--epsilon", type=float, help="IO controller gain (default: the gait's)")
-    p.add_argument("--liftoff", choices=["force", "time"], default="force",
-                   help="lift-off guard (default force)")
+    p.add_argument("--liftoff", choices=["force", "time", "sim"], default="force",
+                   help="lift-off guard (default force; see analyze --help)")
     p.add_argument("--structure", choices=["body+leg", "body"], default="body+leg",
                    help="H0(xi) structure: outputs mix in pitch, roll (+ the other joints of "
                         "the leg)")

@@ -42,8 +42,15 @@ own clock ``s`` (the time-based outputs restart at each domain, as in the simula
   (first striking foot, as in :mod:`quadhzd.sim`), searched after ``min_time = 0.05 T_v``.
 * A pure lift-off ends (``liftoff="force"``, default, like ``simulate(switching="state")``) at
   the lifting foot's normal force reaching 0 moving down (``dg/ds`` by central differences in
-  ``s``, since the force depends on ``s`` through the desired outputs), or
-  (``liftoff="time"``) at the nominal domain duration (no event-time correction).
+  ``s``, since the force depends on ``s`` through the desired outputs); or (``"time"``) at the
+  nominal domain duration (no event-time correction); or (``"sim"``) at
+  ``min(force, T_v - s)`` reaching 0, the rule of :func:`quadhzd.sim.simulate` (the force zero,
+  at the latest the designed duration).  The last one is only piecewise smooth: the Jacobian
+  is that of the branch active on the orbit, and when the optimizer makes the lift-off force
+  vanish at ``T_v`` the orbit sits on the corner (check the reported event times).
+  The force guard's gradient depends on xi even on the orbit, so ``dA/dxi`` includes
+  ``d Pi / d xi`` for it (:meth:`RobotPoincare._dPi`); the generic
+  :func:`~quadhzd.stability.hybrid_flow.sensitivity` assumes a xi-independent ``Pi``.
 * Resets are the edge maps: identity (lift-off) or plastic impact onto the physical target
   stance, ``[[D, -J^T], [J, 0]] [dq+; Lambda] = [D dq-; 0]`` (Jacobian by CasADi AD of the MX
   ``solve``); the last edge then relabels left/right.
@@ -333,8 +340,8 @@ class RobotPoincare:
     def __init__(self, robot, cycle, alpha, durations, epsilon, liftoff="force",
                  structure="body+leg", min_time_frac=0.05, max_time_factor=3.0,
                  normalize=True):
-        if liftoff not in ("force", "time"):
-            raise ValueError(f"liftoff: expected 'force' or 'time', got {liftoff!r}")
+        if liftoff not in ("force", "time", "sim"):
+            raise ValueError(f"liftoff: expected 'force', 'time' or 'sim', got {liftoff!r}")
         self.robot, self.cycle = robot, cycle
         self.alpha, self.durations = np.asarray(alpha, float), np.asarray(durations, float)
         self.eps = float(epsilon)
@@ -476,17 +483,30 @@ class RobotPoincare:
                           dguard_dx=lambda s, x, leg=leg: np.concatenate(
                               [rb.foot_jacobians(x[:n], [leg])[2], np.zeros(n)]),
                           min_time=self.min_time_frac * T, max_time=self.max_time_factor * T)
-            elif self.liftoff == "force":
+            elif self.liftoff in ("force", "sim"):
                 i = list(d.stance).index(edge.lift[0])
                 row = 3 * i + 2
                 h = 1e-4 * T
 
                 def g(s, x, ev=ev, row=row):
                     return float(ev(s, x, jac=False)["lam"][row])
-                kw.update(guard=g,
-                          dguard_dx=lambda s, x, ev=ev, row=row: ev(s, x)["dz"][n + row],
-                          dguard_ds=lambda s, x, g=g, h=h: (g(s + h, x) - g(s - h, x)) / (2 * h),
-                          min_time=self.min_time_frac * T, max_time=self.max_time_factor * T)
+
+                def gs(s, x, g=g, h=h):
+                    return (g(s + h, x) - g(s - h, x)) / (2 * h)
+
+                def gx(s, x, ev=ev, row=row):
+                    return ev(s, x)["dz"][n + row]
+                if self.liftoff == "sim":  # min(force, T - s): the simulator's rule
+                    def time_branch(s, x, g=g, T=T):
+                        return T - s < g(s, x)
+                    kw.update(guard=lambda s, x, g=g, T=T: min(g(s, x), T - s),
+                              dguard_dx=lambda s, x, gx=gx, tb=time_branch: (
+                                  np.zeros(2 * n) if tb(s, x) else gx(s, x)),
+                              dguard_ds=lambda s, x, gs=gs, tb=time_branch: (
+                                  -1.0 if tb(s, x) else gs(s, x)))
+                else:
+                    kw.update(guard=g, dguard_dx=gx, dguard_ds=gs)
+                kw.update(min_time=self.min_time_frac * T, max_time=self.max_time_factor * T)
             else:
                 kw.update(duration=T)
             if xi is not None and with_dJ:
@@ -565,14 +585,18 @@ class RobotPoincare:
                           self.field.dJ_dxi(k, ev(s, x), rows, cols))
             _, Psi = hf._variational(phk, pf, n2, True, sel.size, method, rtol, atol, False)
             dM = np.matmul(lin.DDelta[k] @ lin.Pi[k], Psi)
-            if self._xi_guard(k):
+            if self._xi_guard(k, pf):
                 dM = dM + np.matmul(lin.DDelta[k] @ self._dPi(k, ph, pf, xi, sel), lin.Phi[k])
             dA[sel] = np.matmul(np.matmul(left[k], dM), right[k])
         return dA
 
-    def _xi_guard(self, k):
+    def _xi_guard(self, k, pf=None):
         d = self.cycle.domains[k]
-        return self.liftoff == "force" and not self.cycle.edge_from(d.name).strike
+        if self.cycle.edge_from(d.name).strike or self.liftoff == "time":
+            return False
+        if self.liftoff == "sim" and pf is not None:  # force branch active at the event?
+            return float(self.durations[k]) - pf.s_end > 1e-9 * float(self.durations[k])
+        return True
 
     def _dPi(self, k, ph, pf, xi, sel):
         """d Pi_k / d xi_j for the force lift-off guard ``g = lam_z(s, x; xi)``, whose gradient
