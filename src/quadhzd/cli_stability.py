@@ -43,7 +43,7 @@ def cmd_stabilize(args):
     _load(args.gait)  # bad file -> exit 2 before any computation
     rep = stabilize(args.gait, target=args.target, max_iter=args.max_iter, epsilon=args.epsilon,
                     output=args.output, plot_dir=args.plot, liftoff=args.liftoff,
-                    structure=args.structure, log=print)
+                    structure=args.structure, log=print, engine=args.plot_engine)
     if rep.status == "failed":
         print(f"quadhzd: stabilization failed: best spectral radius {rep.rho_after:.5f} "
               f"(target {args.target}); no gait file written", file=sys.stderr)
@@ -80,4 +80,7 @@ def register(subparsers):
     p.add_argument("--plot", metavar="DIR",
                    help="simulate 50 half cycles from a 1%% perturbation and save phase "
                         "portraits (PNG) in DIR")
+    p.add_argument("--plot-engine", dest="plot_engine", choices=["map", "sim"], default="map",
+                   help="convergence runs: iterate the analysed hybrid map (default) or use "
+                        "quadhzd.sim.simulate")
     p.set_defaults(func=cmd_stabilize)

@@ -178,7 +178,7 @@ def _check_output(src, out):
 def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, output=None, plot_dir=None,
               liftoff="force", structure="body+leg", radius0=0.5, scale=1.0, log=print,
               n_steps=50, perturbation=0.01, analysis: Analysis | None = None,
-              bmi_options=None, save=True) -> StabilizeReport:
+              bmi_options=None, save=True, engine="map") -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait) to spectral radius < ``target`` (see module doc).
 
     Writes ``output`` (default ``<name>_stable.npz`` next to the input; never the input) only
@@ -259,7 +259,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, output=None, plot_
         t = time.perf_counter()
         rep.plots, rep.convergence = convergence_plots(g, rp, xs, res.xi, plot_dir,
                                                        n_steps=n_steps, size=perturbation,
-                                                       log=say)
+                                                       log=say, engine=engine)
         rep.times["plots"] = time.perf_counter() - t
     if save and output is not None:
         out = _stable_gait(g, rp, an, res, rep)
@@ -407,12 +407,13 @@ def convergence_runs(g, rp, x_star, xi, n_steps=50, size=0.01, seed=0, log=None,
     return out
 
 
-def convergence_plots(g, rp, x_star, xi, outdir, n_steps=50, size=0.01, seed=0, log=None):
+def convergence_plots(g, rp, x_star, xi, outdir, n_steps=50, size=0.01, seed=0, log=None,
+                      engine="map"):
     from matplotlib.figure import Figure
 
     from ..plots import compare_phase_portraits, save_figure
 
-    runs = convergence_runs(g, rp, x_star, xi, n_steps, size, seed, log)
+    runs = convergence_runs(g, rp, x_star, xi, n_steps, size, seed, log, engine=engine)
     outdir = Path(outdir)
     paths = []
     for label, (run, _) in runs.items():
