@@ -37,7 +37,9 @@ def gait():
 
 @pytest.fixture(scope="module")
 def an(gait):
-    return analyze(gait)
+    # the force-triggered lift-off exercises the event-time correction and d Pi / d xi at
+    # every lift-off (the default "sim" guard is time-triggered on this orbit)
+    return analyze(gait, liftoff="force")
 
 
 @pytest.fixture(scope="module")
@@ -59,11 +61,11 @@ def test_closed_loop_field_matches_iocontroller_and_casadi(an):
         for _ in range(2):
             x = an.x_star + 0.02 * rng.standard_normal(36)
             s = rng.uniform(0, rp.durations[v])
-            qdd, lam, u = ctrl.closed_loop(v, s, x[:18], x[18:])
+            qdd, lam, _ = ctrl.closed_loop(v, s, x[:18], x[18:])
             o = ev(s, x)
             assert np.abs(o["qdd"] - qdd).max() < 1e-9 * max(1, np.abs(qdd).max())
             assert np.abs(o["lam"] - lam).max() < 1e-9 * max(1, np.abs(lam).max())
-            f, J, lam_mx = (np.asarray(a) for a in mx(x, H0, *des(s)))
+            f, J, _ = (np.asarray(a) for a in mx(x, H0, *des(s)))
             assert np.abs(f.ravel() - o["f"]).max() < 1e-9 * max(1, np.abs(f).max())
             assert rel(J, o["J"]) < 1e-9
             h = 1e-6
@@ -98,7 +100,8 @@ def test_structural_eigenvalues(an):
     (A v(x*) = -v(P(x*))).  Normalized map: those become exact zeros and the remaining
     spectrum is the reduced one."""
     rp = an.model
-    raw = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, rp.eps, normalize=False)
+    raw = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, rp.eps, normalize=False,
+                        liftoff=rp.liftoff)
     phases = raw.phases(None)
     lin = hf.linearize(phases, an.x_star)
     A = lin.A
@@ -244,14 +247,14 @@ def test_cli_bad_input(tmp_path, monkeypatch, capsys, gait, case):
 # --------------------------------------------------------------------------- slow
 @pytest.mark.slow
 def test_trot_end_to_end(tmp_path):
-    """Vision 60 trot (6 intervals per domain): spectral radius about 2.58 -> < 0.9 with the
-    BMI, and the map iterated 50 half cycles from a 1 % velocity perturbation converges with
-    the stabilized outputs (and diverges with the nominal ones)."""
+    """Vision 60 trot (6 intervals per domain), the simulator's guards: spectral radius about
+    1.12 -> < 0.9 with the BMI; quadhzd.sim.simulate for 50 half cycles from a 1 % velocity
+    perturbation converges with the stabilized outputs and drifts away with the nominal ones."""
     src = tmp_path / "trot.npz"
     Gait.load(GAIT.with_name("vision60_trot_n6.npz")).save(src)
     rep = stabilize(src, target=0.9, max_iter=20, plot_dir=tmp_path, log=print)
     assert rep.status == "stabilized", rep.bmi.message
-    assert rep.rho_before > 1 > 0.9 > rep.rho_after
+    assert rep.rho_before > 1 and rep.rho_after < 0.9
     conv = rep.convergence["stabilized"]
     assert len(conv) == 51 and conv[-1] < 1e-2 * conv[0]
     assert rep.convergence["nominal"][-1] > conv[0]

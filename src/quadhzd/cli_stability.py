@@ -56,9 +56,9 @@ def register(subparsers):
     p = subparsers.add_parser("analyze", help="Poincare fixed point and spectrum of a gait")
     p.add_argument("gait", help="gait file (.npz)")
     p.add_argument("--epsilon", type=float, help="IO controller gain (default: the gait's)")
-    p.add_argument("--liftoff", choices=["force", "time", "sim"], default="force",
-                   help="lift-off guard: normal force reaching 0 (default), nominal duration, or "
-                        "the simulator's min(force, duration)")
+    p.add_argument("--liftoff", choices=["force", "time", "sim"], default="sim",
+                   help="lift-off guard: the simulator's rule min(force, duration) (default), "
+                        "normal force reaching 0, or nominal duration")
     p.add_argument("--fd", action="store_true",
                    help="also compute the Jacobian by central finite differences")
     p.add_argument("--all", action="store_true", help="print every eigenvalue")
@@ -71,8 +71,8 @@ def register(subparsers):
     p.add_argument("--max-iter", dest="max_iter", type=int, default=20,
                    help="BMI iterations (default 20)")
     p.add_argument("--epsilon", type=float, help="IO controller gain (default: the gait's)")
-    p.add_argument("--liftoff", choices=["force", "time", "sim"], default="force",
-                   help="lift-off guard (default force; see analyze --help)")
+    p.add_argument("--liftoff", choices=["force", "time", "sim"], default="sim",
+                   help="lift-off guard (default sim; see analyze --help)")
     p.add_argument("--structure", choices=["body+leg", "body"], default="body+leg",
                    help="H0(xi) structure: outputs mix in pitch, roll (+ the other joints of "
                         "the leg)")
@@ -80,7 +80,7 @@ def register(subparsers):
     p.add_argument("--plot", metavar="DIR",
                    help="simulate 50 half cycles from a 1%% perturbation and save phase "
                         "portraits (PNG) in DIR")
-    p.add_argument("--plot-engine", dest="plot_engine", choices=["map", "sim"], default="map",
-                   help="convergence runs: iterate the analysed hybrid map (default) or use "
-                        "quadhzd.sim.simulate")
+    p.add_argument("--plot-engine", dest="plot_engine", choices=["auto", "map", "sim"], default="auto",
+                   help="convergence runs: quadhzd.sim.simulate or the analysed hybrid map "
+                        "(auto: the simulator with --liftoff sim, else the map)")
     p.set_defaults(func=cmd_stabilize)

@@ -40,10 +40,9 @@ own clock ``s`` (the time-based outputs restart at each domain, as in the simula
 
 * An edge that strikes a foot ends at the striking foot's height reaching 0 moving down
   (first striking foot, as in :mod:`quadhzd.sim`), searched after ``min_time = 0.05 T_v``.
-* A pure lift-off ends (``liftoff="force"``, default, like ``simulate(switching="state")``) at
-  the lifting foot's normal force reaching 0 moving down (``dg/ds`` by central differences in
-  ``s``, since the force depends on ``s`` through the desired outputs); or (``"time"``) at the
-  nominal domain duration (no event-time correction); or (``"sim"``) at
+* A pure lift-off ends (``liftoff="force"``) at the lifting foot's normal force reaching 0
+  moving down (``dg/ds`` by central differences in ``s``, since the force depends on ``s`` through the desired outputs); or (``"time"``) at the
+  nominal domain duration (no event-time correction); or (``"sim"``, default) at
   ``min(force, T_v - s)`` reaching 0, the rule of :func:`quadhzd.sim.simulate` (the force zero,
   at the latest the designed duration).  The last one is only piecewise smooth: the Jacobian
   is that of the branch active on the orbit, and when the optimizer makes the lift-off force
@@ -93,8 +92,14 @@ from ..robot import LEGS
 from . import hybrid_flow as hf
 
 __all__ = [
-    "ClosedLoopField", "casadi_field", "XiStructure", "Orbit", "RobotPoincare",
-    "KEEP", "DROPPED", "normalize_state",
+    "DROPPED",
+    "KEEP",
+    "ClosedLoopField",
+    "Orbit",
+    "RobotPoincare",
+    "XiStructure",
+    "casadi_field",
+    "normalize_state",
 ]
 
 IX, IY, IYAW = 0, 1, 3
@@ -337,7 +342,7 @@ class RobotPoincare:
     available through :meth:`phases` with ``xi`` given.
     """
 
-    def __init__(self, robot, cycle, alpha, durations, epsilon, liftoff="force",
+    def __init__(self, robot, cycle, alpha, durations, epsilon, liftoff="sim",
                  structure="body+leg", min_time_frac=0.05, max_time_factor=3.0,
                  normalize=True):
         if liftoff not in ("force", "time", "sim"):
@@ -395,7 +400,7 @@ class RobotPoincare:
                 raise RuntimeError("set_orbit() first: the xi-controller tracks the orbit")
             H0 = self.xi_structure.H0(fld, xi)[v]
             orb = self.orbit
-            des = lambda s: orb.desired(v, s, H0)  # noqa: E731
+            des = lambda s: orb.desired(v, s, H0)
         cache = {}
 
         def ev(s, x, jac=True):

@@ -7,6 +7,12 @@ by Newton's method, and returns the Jacobian of the reduced map (33 x 33) by the
 equations (and, with ``fd=True``, by central finite differences of the return map) with its
 spectrum.
 
+Lift-off guard (``liftoff``): ``"sim"`` (default) is the rule of :func:`quadhzd.sim.simulate`
+(the lifting foot leaves when its normal force reaches 0, at the latest at the designed
+duration), so the analysed map is the simulated one; ``"force"`` and ``"time"`` are the two
+smooth branches (see :mod:`.poincare`).  Convergence runs (``plot_dir``) use the simulator with
+``"sim"`` and iterate the analysed map otherwise (``engine``).
+
 ``stabilize(gait)`` then records the orbit, parameterizes the outputs
 ``y = H0(xi)(q - q*(s))`` (:class:`.poincare.XiStructure`), and runs the trust-region iterative
 BMI of :func:`quadhzd.stability.bmi.stabilize` on ``A(xi)`` with the sensitivities ``dA/dxi``
@@ -25,14 +31,22 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import GaitFileError, QuadhzdError
+from ..errors import QuadhzdError
 from . import hybrid_flow as hf
 from .bmi import spectral_radius
 from .bmi import stabilize as bmi_stabilize
 from .poincare import RobotPoincare, normalize_state
 
-__all__ = ["Analysis", "StabilizeReport", "analyze", "stabilize", "load_gait",
-           "default_output", "convergence_runs", "format_spectrum"]
+__all__ = [
+    "Analysis",
+    "StabilizeReport",
+    "analyze",
+    "convergence_runs",
+    "default_output",
+    "format_spectrum",
+    "load_gait",
+    "stabilize",
+]
 
 
 def load_gait(gait):
@@ -91,7 +105,7 @@ class Analysis:
         return out
 
 
-def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=False, tol=1e-10,
+def analyze(gait, *, epsilon=None, liftoff="sim", structure="body+leg", fd=False, tol=1e-10,
             max_newton=20, rtol=1e-10, log=None, robot=None) -> Analysis:
     """Fixed point and spectrum of the reduced half-cycle Poincare map of ``gait`` (path or
     :class:`~quadhzd.gaitfile.Gait`)."""
@@ -176,9 +190,9 @@ def _check_output(src, out):
 
 
 def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, output=None, plot_dir=None,
-              liftoff="force", structure="body+leg", radius0=0.5, scale=1.0, log=print,
+              liftoff="sim", structure="body+leg", radius0=0.5, scale=1.0, log=print,
               n_steps=50, perturbation=0.01, analysis: Analysis | None = None,
-              bmi_options=None, save=True, engine="map") -> StabilizeReport:
+              bmi_options=None, save=True, engine="auto") -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait) to spectral radius < ``target`` (see module doc).
 
     Writes ``output`` (default ``<name>_stable.npz`` next to the input; never the input) only
@@ -255,6 +269,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, output=None, plot_
     say(f"stabilized in {res.iterations} iteration(s): spectral radius {an.rho:.5f} -> "
         f"{res.rho:.5f}; eigenvalues {format_spectrum(res.eig_final)}; fixed point with xi: "
         f"|P(x*) - x*| = {rep.fixed_point_check['xi_residual']:.2e}")
+    if engine == "auto":  # the simulator when the analysed guards are the simulator's
+        engine = "sim" if rp.liftoff == "sim" else "map"
     if plot_dir is not None:
         t = time.perf_counter()
         rep.plots, rep.convergence = convergence_plots(g, rp, xs, res.xi, plot_dir,
@@ -295,12 +311,9 @@ def _stable_gait(g, rp, an, res, rep):
         "rho_before": an.rho, "rho_after": res.rho, "iterations": res.iterations,
         "epsilon": rp.eps, "outputs": "y = H0(xi) (q - q*(s)), q* = orbit_q",
     }
-    try:
-        return Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q,
-                    dq=g.dq, ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha,
-                    epsilon=rp.eps, meta=meta, extras=extras)
-    except GaitFileError:  # pragma: no cover
-        raise
+    return Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q,
+                dq=g.dq, ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha,
+                epsilon=rp.eps, meta=meta, extras=extras)
 
 
 # --------------------------------------------------------------------------- convergence
