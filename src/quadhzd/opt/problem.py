@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ..bezier import _basis
-from ..hybrid import mirror_feet, stance_rows
+from ..hybrid import foot_intervals, mirror_feet, stance_rows
 from ..robot import LEGS
 from .seed import seed_trajectory
 from .transcription import get_transcription
@@ -170,26 +170,8 @@ def swing_phases(cycle, durations, taus_per_domain):
     after the relabeling is one window).
     """
     half = float(np.sum(durations))
-    seq, t = [], 0.0
-    for mirrored in (False, True):
-        for v, (d, dur) in enumerate(zip(cycle.domains, durations)):
-            stance = mirror_feet(d.stance) if mirrored else d.stance
-            seq.append((t, t + dur, set(stance), v, mirrored))
-            t += dur
-    period = 2 * half
     t0s = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
-    windows = {}
-    for leg in LEGS:
-        ivs = []  # swing intervals over three periods
-        for k in (-1, 0, 1):
-            for a, b, st, _, _ in seq:
-                if leg not in st:
-                    a, b = a + k * period, b + k * period
-                    if ivs and abs(ivs[-1][1] - a) < 1e-12:
-                        ivs[-1] = (ivs[-1][0], b)
-                    else:
-                        ivs.append((a, b))
-        windows[leg] = ivs
+    windows, _ = foot_intervals(cycle, durations, stance=False, periods=(-1, 0, 1))
     out = {}
     for v, d in enumerate(cycle.domains):
         for k_pt, tau in enumerate(taus_per_domain[v]):

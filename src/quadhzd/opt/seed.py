@@ -13,38 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..hybrid import mirror_feet
+from ..hybrid import foot_intervals
 from ..robot import LEGS
-
-
-def _stance_intervals(cycle, durations, periods=(-1, 0, 1, 2)):
-    """Per physical foot: merged stance intervals (t0, t1) over several full cycles."""
-    half = float(np.sum(durations))
-    seq, t = [], 0.0
-    for mirrored in (False, True):
-        for d, dur in zip(cycle.domains, durations):
-            stance = mirror_feet(d.stance) if mirrored else d.stance
-            seq.append((t, t + dur, set(stance)))
-            t += dur
-    period = 2 * half
-    out = {}
-    for leg in LEGS:
-        ivs = []
-        for k in periods:
-            for t0, t1, st in seq:
-                if leg in st:
-                    a, b = t0 + k * period, t1 + k * period
-                    if ivs and abs(ivs[-1][1] - a) < 1e-12:
-                        ivs[-1] = (ivs[-1][0], b)
-                    else:
-                        ivs.append((a, b))
-        out[leg] = ivs
-    return out, period
 
 
 def foot_targets(robot, cycle, durations, speed, clearance, t):
     """World positions (4, 3) of the feet at time t of the sketch (and the stance set)."""
-    ivs, _ = _stance_intervals(cycle, durations)
+    ivs, _ = foot_intervals(cycle, durations, stance=True)
     pos = np.zeros((4, 3))
     offsets = robot.foot_positions(robot.q_nominal) - robot.q_nominal[:3]
     for i, leg in enumerate(LEGS):

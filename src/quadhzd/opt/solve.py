@@ -254,39 +254,29 @@ def optimize(robot, gait="trot", options: OptOptions | None = None, printer=prin
     cycle = cycle or builtin_cycle(gait)
     stats = []
     say = printer or (lambda *_: None)
-    if warm is not None or (options.closed_loop and not options.open_loop_first):
-        seed = None
-        if warm is not None:
-            from .transcription import get_transcription
 
-            tr = get_transcription(options.transcription)
-            nodes = [options.nodes] * len(cycle.domains) if isinstance(options.nodes, int) else options.nodes
-            seed = warm_start_from_gait(warm, cycle, [tr.taus(n) for n in nodes])
-        problem = GaitProblem(robot, cycle, options, warm=seed)
-        say(f"quadhzd: {robot.name} {cycle.name}: closed-loop stage, {problem.x.shape[0]} variables, "
+    def stage(opts, seed, label, warm_solver=False):
+        problem = GaitProblem(robot, cycle, opts, warm=seed)
+        say(f"quadhzd: {robot.name} {cycle.name}: {label} stage, {problem.x.shape[0]} variables, "
             f"{problem.g.shape[0]} constraints")
-        x, g, st = solve_problem(problem, "closed-loop" if options.closed_loop else "open-loop", printer, timing,
-                                 warm=warm is not None)
+        x, _, st = solve_problem(problem, label, printer, timing, warm=warm_solver)
         stats.append(st)
-        parts = extract(problem, x)
-        final_problem = problem
+        return problem, extract(problem, x), st
+
+    final_label = "closed-loop" if options.closed_loop else "open-loop"
+    if warm is not None:
+        from .transcription import get_transcription
+
+        tr = get_transcription(options.transcription)
+        nodes = [options.nodes] * len(cycle.domains) if isinstance(options.nodes, int) else options.nodes
+        seed = warm_start_from_gait(warm, cycle, [tr.taus(n) for n in nodes])
+        final_problem, parts, st = stage(options, seed, final_label, warm_solver=True)
+    elif options.closed_loop and not options.open_loop_first:
+        final_problem, parts, st = stage(options, None, final_label)
     else:
-        open_opts = replace(options, closed_loop=False)
-        problem = GaitProblem(robot, cycle, open_opts)
-        say(f"quadhzd: {robot.name} {cycle.name}: open-loop stage, {problem.x.shape[0]} variables, "
-            f"{problem.g.shape[0]} constraints")
-        x, g, st = solve_problem(problem, "open-loop", printer, timing)
-        stats.append(st)
-        parts = extract(problem, x)
-        final_problem = problem
+        final_problem, parts, st = stage(replace(options, closed_loop=False), None, "open-loop")
         if options.closed_loop and st.success:
-            problem = GaitProblem(robot, cycle, options, warm=_warm_from(problem, parts))
-            say(f"quadhzd: {robot.name} {cycle.name}: closed-loop stage, {problem.x.shape[0]} variables, "
-                f"{problem.g.shape[0]} constraints")
-            x, g, st = solve_problem(problem, "closed-loop", printer, timing)
-            stats.append(st)
-            parts = extract(problem, x)
-            final_problem = problem
+            final_problem, parts, st = stage(options, _warm_from(final_problem, parts), "closed-loop")
     success = st.success and (final_problem.options.closed_loop == options.closed_loop)
     gait_obj = to_gait(final_problem, parts, stats)
     gait_obj.meta["solver"]["success"] = bool(success)
