@@ -20,7 +20,7 @@ import numpy as np
 
 from quadhzd.stability import hybrid_flow as hf
 from quadhzd.stability.poincare import casadi_field
-from quadhzd.stability.stabilize import analyze, format_spectrum, stabilize
+from quadhzd.stability.gait_stability import analyze, format_spectrum, stabilize
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -21,7 +21,7 @@ from quadhzd.stability.poincare import (
     normalize_state,
     structural_generators,
 )
-from quadhzd.stability.stabilize import analyze, stabilize
+from quadhzd.stability.gait_stability import analyze, stabilize
 
 GAIT = Path(__file__).parent / "data" / "vision60_trot_n5.npz"
 

@@ -1,5 +1,5 @@
 """``quadhzd analyze`` and ``quadhzd stabilize``: parse arguments, call
-:mod:`quadhzd.stability.stabilize`, print.  Hook with ``register(subparsers)``.
+:mod:`quadhzd.stability.gait_stability`, print.  Hook with ``register(subparsers)``.
 
 Exit codes: 0 (analysis done, stabilized, or already stable), 1 (the BMI iteration budget ran
 out: the best spectral radius is printed and nothing is written), 2 (bad input, raised as
@@ -12,13 +12,13 @@ import sys
 
 
 def _load(path):
-    from .stability.stabilize import load_gait
+    from .stability.gait_stability import load_gait
 
     return load_gait(path)[0]
 
 
 def cmd_analyze(args):
-    from .stability.stabilize import analyze
+    from .stability.gait_stability import analyze
 
     gait = _load(args.gait)
     res = analyze(gait, epsilon=args.epsilon, liftoff=args.liftoff, fd=args.fd,
@@ -34,7 +34,7 @@ def cmd_analyze(args):
 
 
 def cmd_stabilize(args):
-    from .stability.stabilize import stabilize
+    from .stability.gait_stability import stabilize
 
     if args.epsilon is not None and not args.epsilon > 0:
         from .errors import QuadhzdError
