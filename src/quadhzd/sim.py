@@ -64,7 +64,7 @@ class _Stop(Exception):
 
 
 def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, max_time, rtol, atol,
-                fall_height, force_tol, method, max_step):
+                fall_height, force_tol, method, max_step, liftoff="first"):
     n = robot.nq
     domain = cycle.domains[v]
     edge = cycle.edge_from(domain.name)
@@ -102,11 +102,12 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
         i = stance.index(leg)
 
         def guard(s, x, i=i):
-            # the foot leaves when its normal force reaches 0, at the latest when the time-based
-            # controller commands it (the end of the designed duration)
+            # "force": the foot leaves when its normal force reaches 0; "first": that, or at the
+            # latest when the time-based controller commands it (the designed duration)
             if s <= 0.05 * duration:
                 return 1.0
-            return min(evaluate(s, x)[1][3 * i + 2], duration - s)
+            force = evaluate(s, x)[1][3 * i + 2]
+            return force if liftoff == "force" else min(force, duration - s)
         guard.terminal, guard.direction = True, -1
         events.append(guard)
         labels.append(("guard", leg))
@@ -165,10 +166,12 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
 
 def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, switching="state",
              durations=None, max_time_factor=3.0, fall_height=None, force_tol=1e-6, rtol=1e-8,
-             atol=1e-9, method="RK45", max_step=np.inf) -> Trajectory:
+             atol=1e-9, method="RK45", max_step=np.inf, liftoff="first") -> Trajectory:
     """Simulate the closed-loop hybrid system for ``steps`` half cycles (see module doc)."""
     if switching not in ("state", "time"):
         raise ValueError(f"switching: expected 'state' or 'time', got '{switching}'")
+    if liftoff not in ("first", "force"):
+        raise ValueError(f"liftoff: expected 'first' or 'force', got '{liftoff}'")
     durations = controller.durations if durations is None else np.asarray(durations, float)
     if durations is None:
         raise ValueError("durations: the controller has none; pass durations=[...] (one per domain)")
@@ -187,7 +190,7 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
         domain = cycle.domains[v]
         sol, stop = _domain_run(robot, controller, cycle, v, x, t, durations[v], switching,
                                 max_time_factor * durations[v], rtol, atol, fall_height, force_tol,
-                                method, max_step)
+                                method, max_step, liftoff)
         s_pts, x_pts = sol.t, sol.y.T
         stance = list(domain.stance)
         for s, xi in zip(s_pts, x_pts):
