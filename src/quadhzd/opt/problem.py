@@ -20,9 +20,8 @@ Constraints (each block has a stable id ``<gait>/<domain>/<what>``):
 * C3 ``friction``: |lam_x|, |lam_y| <= mu/sqrt(2) lam_z (inner pyramid); lam_z >= 0, torque,
   joint, state bounds are variable bounds; ``clearance``: swing feet above the ground at every
   point; ``apex``: each swing foot at least ``clearance`` high at mid-swing; ``guard``: the
-  striking foot at the ground, moving down gently, at the domain end.  Lift-off happens at the
-  designed duration (the time-based controller lifts the foot), with every stance foot, the
-  lifting one included, carrying at least ``min_normal_force`` of the weight until then.
+  striking foot at the ground, moving down, at the domain end; ``liftoff``: the lifting foot's
+  normal force is 0 at the domain end.
 
 Stance-foot positions are pinned once, at the strike (the guard), and kept by the
 acceleration-level constraint plus the impact's J dq+ = 0 — position constraints at every point
@@ -323,12 +322,14 @@ class GaitProblem:
                 Q, DQ, DDQ = Qf, DQf, DDQf
             U = b.var(f"{pre}/u", (m, P), -self.torque_limit[mask], self.torque_limit[mask],
                       s["u"][:, mask].T, scale=10.0)
-            # unilateral contact with a margin: every stance foot carries at least
-            # min_normal_force * m g, also a foot that lifts at the end of the domain: the time-based
-            # controller lifts it at the designed time (the simulator's lift-off guard is "force
-            # reaches 0, at the latest at the designed time").  Driving its force to exactly 0 there
-            # put the orbit on the corner of that guard, where the return map is not smooth.
+            # unilateral contact with a margin: stance feet carry at least min_normal_force * m g,
+            # except a foot that lifts at the end of the domain, whose bound ramps down to 0
             lam_lb = np.tile(np.array([-np.inf, -np.inf, opt.min_normal_force * mg])[:, None], (len(domain.stance), P))
+            out_edge = cycle.edge_from(domain.name)
+            lifting = out_edge.lift if not out_edge.strike else ()  # pure lift-off: unload smoothly
+            for i, leg in enumerate(domain.stance):
+                if leg in lifting:
+                    lam_lb[3 * i + 2] = opt.min_normal_force * mg * (1.0 - np.asarray(self.taus[v]))
             lam_init = s["lam"].T if s["lam"].size else np.zeros((0, P))
             if lam_init.size:
                 lam_init = np.maximum(lam_init, lam_lb + 1e-3)
@@ -388,6 +389,9 @@ class GaitProblem:
                 # unbounded strike velocity lets the optimizer brake the swing leg for free)
                 b.con(f"{pre}/guard", ca.vertcat(z[i, P - 1], vf), [0.0, -vmax, -vmax, -vmax],
                       [0.0, vmax, vmax, -opt.strike_speed])
+            if edge.lift and not edge.strike:
+                idx = [3 * domain.stance.index(leg) + 2 for leg in edge.lift]
+                b.con(f"{pre}/liftoff", V["lam"][idx, P - 1] / (mg / 4))
         # apex: each swing window's point nearest mid-swing is at least `clearance` high
         best = {}
         for (v, k_pt, foot), (sigma, window) in phases.items():
