@@ -137,6 +137,17 @@ def _model(A, dA, delta):
 AUTO_SCS_ABOVE = 20  # solver="auto": Clarabel for n <= 20, SCS (first-order) above
 
 
+def _linear_model(A, dA, mask):
+    """Normalized arguments of a linear model A + sum_l Delta_l dA_l: (A, dA (p, n, n), n, p,
+    mask, indices of the free parameters)."""
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    dA = np.asarray(dA, dtype=float).reshape(-1, n, n)
+    p = dA.shape[0]
+    mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool)
+    return A, dA, n, p, mask, np.flatnonzero(mask)
+
+
 def _pick(solver, n):
     """Resolve ``solver="auto"``: interior-point Clarabel forms a dense KKT block of size
     ~(2n)^2/2 for the 2n x 2n LMI (about 20 s per solve at n = 36, p = 100), SCS solves the
@@ -181,12 +192,7 @@ def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="auto",
     ``solver``: "auto" (see module docstring), "CLARABEL" or "SCS"; the other is the fallback.
     On total failure ``delta = 0``.
     """
-    A = np.asarray(A, dtype=float)
-    n = A.shape[0]
-    dA = np.asarray(dA, dtype=float).reshape(-1, n, n)
-    p = dA.shape[0]
-    mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool)
-    free = np.flatnonzero(mask)
+    A, dA, n, p, mask, free = _linear_model(A, dA, mask)
     solver = _pick(solver, n)
     W, Wi = _sqrtm_spd(np.asarray(P, dtype=float))
     N0 = W @ A @ Wi
@@ -242,12 +248,7 @@ def ccp_step(A, dA, P, radius, r_goal=0.0, delta0=None, mask=None, bisect=7, mu=
     between ``r_goal`` and the current certificate.
     Cost: ``bisect + 1`` SDPs with ``n (n + 1) / 2 + p`` unknowns.
     """
-    A = np.asarray(A, dtype=float)
-    n = A.shape[0]
-    dA = np.asarray(dA, dtype=float).reshape(-1, n, n)
-    p = dA.shape[0]
-    mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool)
-    free = np.flatnonzero(mask)
+    A, dA, n, p, mask, free = _linear_model(A, dA, mask)
     d_prev = np.zeros(p) if delta0 is None else np.asarray(delta0, float).copy()
     solver = _pick(solver, n)
     W, Wi = _sqrtm_spd(np.asarray(P, dtype=float))
