@@ -1,0 +1,20 @@
+"""Slow (pytest -m slow; the timing lives in benchmarks/bench_gaits.py): all three Vision 60
+gaits converge from the built-in seeds at the default settings and pass the Pinocchio re-check."""
+
+import pytest
+
+from quadhzd.opt import OptOptions, optimize
+from quadhzd.opt.verify import check_gait
+from quadhzd.robot import load_robot
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("gait", ["walk", "amble", "trot"])
+def test_vision60_gait_converges_at_default_settings(gait):
+    robot = load_robot("vision60")
+    res = optimize(robot, gait, OptOptions(), printer=None)
+    assert res.success, (res.status, res.worst)
+    chk = check_gait(robot, res.gait)
+    assert chk["dynamics"] < 1e-4 and chk["friction"] < 1e-5 and chk["torque"] < 1e-6
+    assert chk["impact"] < 1e-6 and chk["periodic"] < 1e-6
+    assert abs(res.gait.meta["mean_speed"] - res.gait.meta["speed"]) < 1e-6
