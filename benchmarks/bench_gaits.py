@@ -51,8 +51,8 @@ def main():
               f"{m['setup']:7.1f} {m['fun']:7.1f} {m['ipopt']:7.1f} {m['cost']:8.1f} {PAPER[gait]:10.2f} "
               f"{PAPER[gait] / m['wall']:8.1f}x")
     print(f"\nmedians of {args.repeats} runs, {args.nodes} Hermite-Simpson intervals per domain; "
-          "setup = building the CasADi solver; f-eval / ipopt = time inside Ipopt in function "
-          "evaluations / in its own linear algebra and line search.")
+          "setup = until the first iterate (building the solver and its derivatives); f-eval = function "
+          "evaluations inside Ipopt; ipopt = the rest (its linear algebra and line search).")
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ class _Progress(ca.Callback):
         _, _, _, self.lbg, self.ubg = problem.bounds()
         self.printer, self.label, self.t0 = printer, label, t0
         self.iteration = 0
+        self.t_first = None  # time of the first iterate: solver construction + derivative generation
         self.construct("progress_" + label.replace("-", "_"), {})
 
     def get_n_in(self):
@@ -57,6 +58,8 @@ class _Progress(ca.Callback):
         g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
         viol = float(np.max(np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0), initial=0.0))
         f = float(arg[ca.nlpsol_out().index("f")])
+        if self.t_first is None:
+            self.t_first = time.perf_counter() - self.t0
         if self.printer is not None:
             self.printer(f"  {self.label:<11} iter {self.iteration:4d}  objective {f:11.5e}  "
                          f"violation {viol:9.2e}  {time.perf_counter() - self.t0:7.1f} s")
@@ -71,9 +74,9 @@ class SolveStats:
     success: bool
     iterations: int
     wall_time: float  # the whole stage: building the solver, then solving
-    t_setup: float  # building the solver (CasADi expansion, derivative generation)
+    t_setup: float  # until the first iterate: building the solver, generating derivatives
     t_function: float  # inside Ipopt: function, Jacobian and Hessian evaluations
-    t_ipopt: float  # inside Ipopt: the rest (KKT factorizations, line search)
+    t_ipopt: float  # the rest: Ipopt's KKT factorizations, line search (wall - setup - function)
     cost: float
     n_variables: int
     n_constraints: int
@@ -120,13 +123,12 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
     parameter and do not push it away from its bounds.
     """
     t0 = time.perf_counter()
-    callback = _Progress(problem, label, printer, t0) if printer is not None else None
+    callback = _Progress(problem, label, printer, t0)
     opts = _ipopt_options(problem.options, problem, callback, timing)
     if warm:
         opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in problem.options.ipopt})
     solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", {"x": problem.x, "f": problem.f, "g": problem.g},
                        opts)
-    t_setup = time.perf_counter() - t0
     x0, lbx, ubx, lbg, ubg = problem.bounds()
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     stats = solver.stats()
@@ -134,9 +136,10 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
     t_fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))
     g = np.array(sol["g"]).ravel()
     worst = [b for b in problem.block_violations(g) if b[1] > 0][:8]
+    t_setup = callback.t_first if callback.t_first is not None else wall
     result = SolveStats(label, stats.get("return_status", "unknown"), bool(stats.get("success", False)),
                         int(stats.get("iter_count", 0)), wall, t_setup, t_fun,
-                        float(stats.get("t_wall_total", wall)) - t_fun, _cost(problem, sol),
+                        max(0.0, wall - t_setup - t_fun), _cost(problem, sol),
                         problem.x.shape[0], problem.g.shape[0], worst)
     return problem.unscale(sol["x"]), g, result
 
