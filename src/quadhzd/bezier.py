@@ -50,6 +50,24 @@ def bezier_time(alpha, t, duration):
     )
 
 
+def basis_matrix(tau, degree, order=0):
+    """(N, degree+1) matrix whose row i times the coefficients gives d^order B/dtau^order at tau[i].
+
+    Vectorized over phases; used wherever many phases share one set of coefficients (the
+    collocation points of the NLP, a playback reference).
+    """
+    tau = np.atleast_1d(np.asarray(tau, dtype=float))[:, None]
+    n = degree - order
+    if n < 0:
+        return np.zeros((tau.shape[0], degree + 1))
+    k = np.arange(n + 1)
+    b = np.array([comb(n, i) for i in k], dtype=float) * tau**k * (1 - tau) ** (n - k)
+    zero = np.zeros((tau.shape[0], 1))
+    for _ in range(order):  # d/dtau sum c_k b_k^(n) = n sum (c_{k+1} - c_k) b_k^(n-1)
+        b = np.hstack([zero, b]) - np.hstack([b, zero])
+    return b * float(np.prod(np.arange(degree, degree - order, -1)))
+
+
 def fit_bezier(tau, values, degree):
     """Least-squares Bezier coefficients (n, degree+1) through samples ``values`` (K, n) at ``tau``."""
     tau = np.asarray(tau, dtype=float)

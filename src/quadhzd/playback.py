@@ -48,10 +48,10 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
-from math import comb
 
 import numpy as np
 
+from .bezier import basis_matrix
 from .errors import QuadhzdError, RobotModelError
 from .fileio import atomic_write
 
@@ -282,20 +282,8 @@ def default_gains(robot):
 
 # ============================================================================ reference
 def _bezier_basis(tau, degree, order=0):
-    """(N, degree+1) Bezier basis values (or ``order``-th tau-derivatives) at phases ``tau``.
-
-    Row ``i`` times the coefficients ``alpha[:, k]`` gives ``d^order B / dtau^order``.
-    """
-    tau = np.atleast_1d(np.asarray(tau, float))[:, None]
-    n = degree - order
-    if n < 0:
-        return np.zeros((tau.shape[0], degree + 1))
-    k = np.arange(n + 1)
-    b = np.array([comb(n, i) for i in k]) * tau**k * (1 - tau) ** (n - k)
-    zero = np.zeros((tau.shape[0], 1))
-    for _ in range(order):  # d/dtau sum c_k b_k^(n) = n sum (c_{k+1} - c_k) b_k^(n-1)
-        b = np.hstack([zero, b]) - np.hstack([b, zero])
-    return b * float(np.prod(np.arange(degree, degree - order, -1)))
+    """(N, degree+1) Bezier basis (or its ``order``-th tau-derivative) at phases ``tau``."""
+    return basis_matrix(tau, degree, order)
 
 
 def _hermite(s, h, q0, q1, v0, v1):

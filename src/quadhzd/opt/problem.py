@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..bezier import _basis
+from ..bezier import basis_matrix
 from ..hybrid import foot_intervals, mirror_feet, stance_rows
 from ..robot import LEGS
 from .seed import seed_trajectory
@@ -145,20 +145,7 @@ class _Builder:
 
 def bezier_matrices(taus, degree):
     """(P, M+1) bases of B, dB/dtau, d2B/dtau2 at the given phases."""
-    taus = np.asarray(taus, float)
-    b0 = np.stack(_basis(taus, degree), axis=1)
-    b1 = degree * (np.stack(_basis(taus, degree - 1), axis=1) @ _diff_matrix(degree))
-    b2 = degree * (degree - 1) * (np.stack(_basis(taus, degree - 2), axis=1)
-                                  @ _diff_matrix(degree - 1) @ _diff_matrix(degree))
-    return b0, b1, b2
-
-
-def _diff_matrix(degree):
-    """(M, M+1) matrix D with (alpha_{k+1} - alpha_k) = D alpha."""
-    d = np.zeros((degree, degree + 1))
-    for k in range(degree):
-        d[k, k], d[k, k + 1] = -1.0, 1.0
-    return d
+    return tuple(basis_matrix(taus, degree, order) for order in (0, 1, 2))
 
 
 def swing_phases(cycle, durations, taus_per_domain):
