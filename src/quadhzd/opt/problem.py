@@ -30,6 +30,7 @@ would be nearly redundant with the defects (see notes/MEASURED.md).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -39,6 +40,7 @@ from ..bezier import basis_matrix
 from ..hybrid import foot_intervals, mirror_feet, stance_rows
 from ..robot import LEGS
 from .seed import seed_trajectory
+from .structured import PointBlock, StructuredDerivatives
 from .transcription import get_transcription
 
 DEFAULTS = {
@@ -66,6 +68,7 @@ class OptOptions:
     closed_loop: bool = True  # include the output dynamics (the HZD problem)
     open_loop_first: bool = True  # the paper's heuristic: an open-loop solve warm starts it
     output_form: str = "exact"  # "exact": actuated joints = Bezier; "dynamics": ydd = -2 eps yd - eps^2 y
+    derivatives: str = "structured"  # "structured": assembled per point; "automatic": CasADi's, whole NLP
     seed: str = "sketch"
     height_range: tuple = (0.85, 1.1)  # body height bounds as factors of the standing height
     joint_margin: float = 0.1  # keep the joints this far [rad] inside their URDF limits
@@ -95,6 +98,8 @@ class OptOptions:
             raise ValueError(f"nodes: need at least 2 intervals per domain, got {self.nodes}")
         if self.output_form not in ("exact", "dynamics"):
             raise ValueError(f"output_form: expected 'exact' or 'dynamics', got '{self.output_form}'")
+        if self.derivatives not in ("structured", "automatic"):
+            raise ValueError(f"derivatives: expected 'structured' or 'automatic', got '{self.derivatives}'")
         if self.seed not in ("sketch", "stand"):
             raise ValueError(f"seed: expected 'sketch' or 'stand', got '{self.seed}'")
         get_transcription(self.transcription)
@@ -107,6 +112,9 @@ class _Builder:
         self.syms, self.x0, self.lbx, self.ubx, self.scale = [], [], [], [], []
         self.xblocks = []  # (name, start, stop)
         self.g, self.lbg, self.ubg, self.gblocks = [], [], [], []
+        self.raw = {}  # name -> (raw symbol reshaped, positions in x), both (rows, cols)
+        self.points = []  # PointBlock rows of g (their derivatives are assembled per point)
+        self.rest = []  # (expression, first row) of the other rows
         self.nx = 0
         self.ng = 0
 
@@ -128,14 +136,27 @@ class _Builder:
         self.ubx.append(full(ub) / sc)
         self.scale.append(sc)
         self.xblocks.append((name, self.nx, self.nx + n))
+        self.raw[name] = (ca.reshape(sym, rows, cols),
+                          (self.nx + np.arange(n)).reshape((rows, cols), order="F"))
         self.nx += n
         return ca.reshape(sym * ca.DM(sc), rows, cols)
 
+    def point_con(self, block, value, lb=0.0, ub=0.0):
+        """Rows given by a :class:`PointBlock`; ``value`` is its expression (vec of nr x P)."""
+        nr, P = block.fun.size1_out(0), block.n_points
+        block.rows = self.ng + np.arange(nr * P).reshape((P, nr)).T
+        self.points.append(block)
+        self._add(block.name, ca.vec(value), lb, ub, point=True)
+
     def con(self, name, expr, lb=0.0, ub=0.0):
-        expr = ca.vec(expr)
+        self._add(name, ca.vec(expr), lb, ub, point=False)
+
+    def _add(self, name, expr, lb, ub, point):
         n = expr.shape[0]
         if n == 0:
             return
+        if not point:
+            self.rest.append((name, expr, self.ng))
         self.g.append(expr)
         self.lbg.append(np.broadcast_to(np.asarray(lb, float), (n,)).copy())
         self.ubg.append(np.broadcast_to(np.asarray(ub, float), (n,)).copy())
@@ -222,6 +243,71 @@ class GaitProblem:
         dyn = ca.Function(f"dyn_{domain.name}", [q, dq, ddq, u, lam], [ca.vertcat(res, acc)],
                           ["q", "dq", "ddq", "u", "lam"], ["residual"])
         return dyn
+
+    def _dynamics_block(self, domain, pre, v, free, act, exact, mg):
+        """The dynamics rows of domain v as a :class:`PointBlock` over the raw variables.
+
+        w = (q_free, dq_free, ddq_free, u, lam[, alpha][, T]) at one point, as stored in x
+        (scaled); c = (B(tau), B'(tau), B''(tau)[, T]) there.  In the exact closed loop the
+        actuated joints are the Bezier outputs, evaluated inside the point function.
+        """
+        b, n, opt = self.b, self.robot.nq, self.options
+        names = [f"{pre}/{key}" for key in ("q", "dq", "ddq", "u", "lam")]
+        var_T = f"{pre}/T" in b.raw
+        if exact:
+            names.append(f"{pre}/alpha")
+            if var_T:
+                names.append(f"{pre}/T")
+        P = len(self.taus[v])
+        raws, index, scales = [], [], []
+        for nm in names:
+            sym, idx = b.raw[nm]
+            sc = np.concatenate(b.scale)[idx]
+            if nm.endswith(("/alpha", "/T")):  # shared by every point of the domain
+                sym, idx, sc = ca.vec(sym), idx.ravel(order="F")[:, None], sc.ravel(order="F")[:, None]
+                sym, idx = ca.repmat(sym, 1, P), np.repeat(idx, P, axis=1)
+            raws.append(sym)
+            index.append(idx)
+            scales.append(sc[:, 0])
+        W = ca.vertcat(*raws)
+        index = np.vstack(index)
+        scale = np.concatenate(scales)
+        w = ca.SX.sym("w", index.shape[0])
+        ws = ca.vertsplit(w * ca.DM(scale), np.cumsum([0] + [r.shape[0] for r in raws]).tolist())
+        qf, dqf, ddqf, u, lam = ws[:5]
+        consts = []
+        if exact:
+            deg = opt.degree
+            m = len(act)
+            alpha = ca.reshape(ws[5], m, deg + 1)
+            c = ca.SX.sym("c", 3 * (deg + 1) + (0 if var_T else 1))
+            T = ws[6] if var_T else c[-1]
+            bq = ca.mtimes(alpha, c[:deg + 1])
+            bdq = ca.mtimes(alpha, c[deg + 1:2 * deg + 2]) / T
+            bddq = ca.mtimes(alpha, c[2 * deg + 2:3 * deg + 3]) / T**2
+            b0, b1, b2 = bezier_matrices(self.taus[v], deg)
+            consts = [b0.T, b1.T, b2.T]
+            if not var_T:
+                consts.append(np.full((1, P), float(self.durations0[v])))
+
+            def full(fr, ac):
+                out = ca.SX.zeros(n)
+                for j, i in enumerate(free):
+                    out[i] = fr[j]
+                for j, i in enumerate(act):
+                    out[i] = ac[j]
+                return out
+            q, dq, ddq = full(qf, bq), full(dqf, bdq), full(ddqf, bddq)
+        else:
+            c = ca.SX.sym("c", 0)
+            q, dq, ddq = qf, dqf, ddqf
+        res = self._point_functions(domain)(q, dq, ddq, u, lam) / (mg / 10)
+        tag = "exact" if exact else "free"
+        label = re.sub(r"\W", "_", f"{self.cycle.name}_{domain.name}")
+        fun = ca.Function(f"dyn_{label}_{tag}", [w, c], [res], ["w", "c"], ["r"])
+        C = np.vstack(consts) if consts else np.zeros((0, P))
+        block = PointBlock(f"{pre}/dynamics", fun, index, C)
+        return block, fun.map(P)(W, ca.DM(C))
 
     def _feet_functions(self):
         f = self.robot.functions
@@ -322,9 +408,8 @@ class GaitProblem:
                 lam_init = np.maximum(lam_init, lam_lb + 1e-3)
             L = b.var(f"{pre}/lam", (k, P), lam_lb, np.inf, lam_init, scale=mg / 4)
             self.vars.append({"q": Q, "dq": DQ, "ddq": DDQ, "u": U, "lam": L, "T": T, "alpha": alpha})
-            # C1 dynamics at every point
-            dyn = self._point_functions(domain).map(P)
-            b.con(f"{pre}/dynamics", dyn(Q, DQ, DDQ, U, L) / (mg / 10))
+            # C1 dynamics at every point: one point function of the variables it reads
+            b.point_con(*self._dynamics_block(domain, pre, v, free, act, exact, mg))
             b.con(f"{pre}/defects", self.tr.defects(ca.vertcat(Qf, DQf), ca.vertcat(DQf, DDQf), T))
             if opt.closed_loop and not exact:  # the paper's literal form: output dynamics
                 y = Q[act, :] - bq
@@ -436,6 +521,16 @@ class GaitProblem:
             else:
                 name = "periodic_dq" if edge.relabel else "continuity_dq"
                 b.con(f"{pre}/{name}", dq_end - dq_phys)
+
+    def structured(self, block_functions=None):
+        """The :class:`StructuredDerivatives` (``jac_g``, ``hess_lag``) of this NLP."""
+        groups = {}  # the other rows, grouped by kind: differentiated group by group
+        for name, expr, start in self.b.rest:
+            exprs, rows = groups.setdefault(name.rsplit("/", 1)[-1], ([], []))
+            exprs.append(expr)
+            rows.append(start + np.arange(expr.shape[0]))
+        rest = [(ca.vertcat(*e), np.concatenate(r)) for e, r in groups.values()]
+        return StructuredDerivatives(self.x, self.f, rest, self.b.points, self.b.ng, block_functions)
 
     # ------------------------------------------------------------------ evaluation helpers
     def bounds(self):

@@ -127,6 +127,11 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
     opts = _ipopt_options(problem.options, problem, callback, timing)
     if warm:
         opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in problem.options.ipopt})
+    if problem.options.derivatives == "structured":
+        sd = problem.structured()
+        g_fun = ca.Function("nlp_g", [problem.x], [problem.g]).expand()
+        opts["jac_g"] = sd.jac_g(g_fun)
+        opts["hess_lag"] = sd.hess_lag()
     solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", {"x": problem.x, "f": problem.f, "g": problem.g},
                        opts)
     x0, lbx, ubx, lbg, ubg = problem.bounds()

@@ -1,0 +1,56 @@
+"""Per-point assembled derivatives (opt/structured.py) against CasADi's automatic derivatives.
+
+The assembled Jacobian and Lagrangian Hessian must equal, entry by entry, what CasADi derives
+from the whole (expanded) NLP, for every form of the problem, and a solve with either must reach
+the same optimum.
+"""
+
+import numpy as np
+import pytest
+
+from quadhzd.hybrid import builtin_cycle
+from quadhzd.opt import OptOptions, optimize
+from quadhzd.opt.problem import GaitProblem
+from quadhzd.opt.structured import check_derivatives
+from quadhzd.robot import load_robot
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("vision60")
+
+
+@pytest.mark.parametrize("kw", [
+    {},  # the HZD problem: actuated joints = Bezier outputs, durations free
+    {"duration_range": None},  # fixed durations (the duration enters as a constant)
+    {"closed_loop": False},  # the open-loop stage
+    {"output_form": "dynamics"},  # the paper's literal output dynamics
+], ids=["exact", "fixed-T", "open-loop", "output-dynamics"])
+def test_assembled_derivatives_equal_casadi_automatic(robot, kw):
+    problem = GaitProblem(robot, builtin_cycle("amble"), OptOptions(nodes=2, **kw))
+    dj, dh, sj, sh = check_derivatives(problem, seed=1)
+    assert dj <= 1e-11 * max(sj, 1.0), (dj, sj)
+    assert dh <= 1e-11 * max(sh, 1.0), (dh, sh)
+
+
+def test_trot_blocks_shared_variables_are_summed(robot):
+    """The trot has four domains, impacts and a relabeling: shared alpha/T entries get sums."""
+    problem = GaitProblem(robot, builtin_cycle("trot"), OptOptions(nodes=2))
+    sd = problem.structured()
+    assert len(sd.blocks) == 4 and all(b.name.endswith("/dynamics") for b in sd.blocks)
+    dj, dh, sj, sh = check_derivatives(problem, seed=2)
+    assert dj <= 1e-11 * sj and dh <= 1e-11 * sh, (dj, dh)
+
+
+def test_structured_and_automatic_solves_reach_the_same_optimum(robot):
+    opts = dict(nodes=3, duration_range=None, open_loop_first=False)
+    a = optimize(robot, "amble", OptOptions(derivatives="structured", **opts), printer=None)
+    b = optimize(robot, "amble", OptOptions(derivatives="automatic", **opts), printer=None)
+    assert a.success and b.success
+    assert a.stats[-1].cost == pytest.approx(b.stats[-1].cost, rel=1e-5)
+    np.testing.assert_allclose(a.gait.q, b.gait.q, atol=1e-4)
+
+
+def test_unknown_derivatives_option_is_one_clear_error(robot):
+    with pytest.raises(ValueError, match="derivatives: expected 'structured' or 'automatic'"):
+        OptOptions(derivatives="fast").validate()
