@@ -66,6 +66,8 @@ def cmd_optimize(args):
         kw["duration_range"] = None
     if args.direct:
         kw["open_loop_first"] = False
+    if args.no_compile:
+        kw["compile"] = "never"
     try:
         options = OptOptions(**kw)
         options.validate()
@@ -112,6 +114,9 @@ def _register_opt(sub):
     p.add_argument("--fixed-durations", action="store_true", help="keep the domain durations fixed")
     p.add_argument("--direct", action="store_true",
                    help="solve the closed-loop problem directly (skip the open-loop warm start)")
+    p.add_argument("--no-compile", dest="no_compile", action="store_true",
+                   help="keep the derivatives on CasADi's virtual machine (default: compile them to C where a "
+                        "compiler is present, once per machine, cached)")
     p.add_argument("-o", "--output", help="gait file to write (default gaits/<robot>_<gait>.npz)")
     p.add_argument("--save-failed", metavar="FILE", help="on failure, write the last iterate here (marked failed)")
     p.add_argument("-q", "--quiet", action="store_true", help="no per-iteration progress")

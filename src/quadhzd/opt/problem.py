@@ -30,7 +30,7 @@ would be nearly redundant with the defects (see notes/MEASURED.md).
 
 from __future__ import annotations
 
-import re
+import hashlib
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -69,6 +69,7 @@ class OptOptions:
     open_loop_first: bool = True  # the paper's heuristic: an open-loop solve warm starts it
     output_form: str = "exact"  # "exact": actuated joints = Bezier; "dynamics": ydd = -2 eps yd - eps^2 y
     derivatives: str = "structured"  # "structured": assembled per point; "automatic": CasADi's, whole NLP
+    compile: str = "auto"  # "auto": point derivatives in compiled C where a compiler is present; "never"
     seed: str = "sketch"
     height_range: tuple = (0.85, 1.1)  # body height bounds as factors of the standing height
     joint_margin: float = 0.1  # keep the joints this far [rad] inside their URDF limits
@@ -100,6 +101,8 @@ class OptOptions:
             raise ValueError(f"output_form: expected 'exact' or 'dynamics', got '{self.output_form}'")
         if self.derivatives not in ("structured", "automatic"):
             raise ValueError(f"derivatives: expected 'structured' or 'automatic', got '{self.derivatives}'")
+        if self.compile not in ("auto", "never"):
+            raise ValueError(f"compile: expected 'auto' or 'never', got '{self.compile}'")
         if self.seed not in ("sketch", "stand"):
             raise ValueError(f"seed: expected 'sketch' or 'stand', got '{self.seed}'")
         get_transcription(self.transcription)
@@ -303,8 +306,10 @@ class GaitProblem:
             q, dq, ddq = qf, dqf, ddqf
         res = self._point_functions(domain)(q, dq, ddq, u, lam) / (mg / 10)
         tag = "exact" if exact else "free"
-        label = re.sub(r"\W", "_", f"{self.cycle.name}_{domain.name}")
-        fun = ca.Function(f"dyn_{label}_{tag}", [w, c], [res], ["w", "c"], ["r"])
+        fun = ca.Function("dyn", [w, c], [res], ["w", "c"], ["r"])
+        # named by content: equal domains share one function (and one compiled library)
+        digest = hashlib.sha256(fun.serialize().encode()).hexdigest()[:12]
+        fun = ca.Function(f"dyn_{tag}_{digest}", [w, c], [res], ["w", "c"], ["r"])
         C = np.vstack(consts) if consts else np.zeros((0, P))
         block = PointBlock(f"{pre}/dynamics", fun, index, C)
         return block, fun.map(P)(W, ca.DM(C))
@@ -522,7 +527,7 @@ class GaitProblem:
                 name = "periodic_dq" if edge.relabel else "continuity_dq"
                 b.con(f"{pre}/{name}", dq_end - dq_phys)
 
-    def structured(self, block_functions=None):
+    def structured(self, compile="never", say=None):
         """The :class:`StructuredDerivatives` (``jac_g``, ``hess_lag``) of this NLP."""
         groups = {}  # the other rows, grouped by kind: differentiated group by group
         for name, expr, start in self.b.rest:
@@ -530,7 +535,7 @@ class GaitProblem:
             exprs.append(expr)
             rows.append(start + np.arange(expr.shape[0]))
         rest = [(ca.vertcat(*e), np.concatenate(r)) for e, r in groups.values()]
-        return StructuredDerivatives(self.x, self.f, rest, self.b.points, self.b.ng, block_functions)
+        return StructuredDerivatives(self.x, self.f, rest, self.b.points, self.b.ng, compile, say)
 
     # ------------------------------------------------------------------ evaluation helpers
     def bounds(self):

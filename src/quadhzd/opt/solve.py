@@ -128,7 +128,7 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
     if warm:
         opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in problem.options.ipopt})
     if problem.options.derivatives == "structured":
-        sd = problem.structured()
+        sd = problem.structured(problem.options.compile, printer)
         g_fun = ca.Function("nlp_g", [problem.x], [problem.g]).expand()
         opts["jac_g"] = sd.jac_g(g_fun)
         opts["hess_lag"] = sd.hess_lag()

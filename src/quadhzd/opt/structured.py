@@ -88,19 +88,37 @@ class StructuredDerivatives:
 
     x: the NLP's MX decision vector; f: the cost; rest: [(expression, positions in g)] of the
     rows that are not point blocks; blocks: the placed point blocks; ng: the number of rows.
-    ``block_functions``: {block function name: (jacobian, hessian)} to use instead of the VM
-    ones (compiled code); missing names are generated here.
+    ``compile``: "auto" compiles the per-point derivative functions to C where a compiler is
+    present (:mod:`quadhzd.opt.compiled`), "never" keeps CasADi's virtual machine.
     """
 
-    def __init__(self, x, f, rest, blocks, ng, block_functions=None):
+    def __init__(self, x, f, rest, blocks, ng, compile="never", say=None):
         nx = x.shape[0]
         self.nx, self.ng = nx, ng
-        block_functions = dict(block_functions or {})
-        self.functions = {}
-        for blk in blocks:
-            key = blk.fun.name()
-            if key not in self.functions:
-                self.functions[key] = block_functions.get(key) or block_derivative_functions(blk.fun)
+        self.functions = {}  # point function name -> (jacobian, hessian)
+        self.compiled = []
+        names = list(dict.fromkeys(blk.fun.name() for blk in blocks))  # equal blocks share functions
+        funs = {blk.fun.name(): blk.fun for blk in blocks}
+        build = []
+        for name in names:
+            pair = None
+            if compile != "never":
+                from . import compiled
+
+                pair = (compiled.load(f"{name}_jac", compile), compiled.load(f"{name}_hess", compile))
+                pair = pair if None not in pair else None
+            if pair is None:
+                pair = block_derivative_functions(funs[name])
+                build += list(pair)
+            else:
+                self.compiled += [f"{name}_jac", f"{name}_hess"]
+            self.functions[name] = pair
+        if build and compile != "never":
+            from .compiled import compile_functions
+
+            done = compile_functions(build, compile, say)
+            self.functions = {k: tuple(done.get(fn.name(), fn) for fn in pair) for k, pair in self.functions.items()}
+            self.compiled += sorted(done)
         # the other rows, group by group (one Hessian of the whole rest costs more than the
         # sum of the groups': a larger coloring problem), and the cost on its own
         xs = ca.SX.sym("x", nx)

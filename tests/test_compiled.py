@@ -1,0 +1,105 @@
+"""Compiled point derivatives (opt/compiled.py): equal to the virtual machine, cached, and a
+clean fallback when there is no compiler or it fails."""
+
+import stat
+
+import numpy as np
+import pytest
+
+from quadhzd.hybrid import builtin_cycle
+from quadhzd.opt import OptOptions, optimize
+from quadhzd.opt import compiled
+from quadhzd.opt.problem import GaitProblem
+from quadhzd.robot import load_robot
+
+pytestmark = pytest.mark.skipif(compiled.find_compiler() is None, reason="no C compiler on this machine")
+
+OPEN = dict(nodes=2, closed_loop=False)  # small point functions: a quick compile
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("quadhzd-cache")
+
+
+@pytest.fixture
+def compile_on(cache, monkeypatch):
+    monkeypatch.setenv("QUADHZD_COMPILE", "1")
+    monkeypatch.setenv("QUADHZD_CACHE", str(cache))
+    monkeypatch.delenv("CC", raising=False)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return GaitProblem(load_robot("vision60"), builtin_cycle("amble"), OptOptions(**OPEN))
+
+
+def _evaluate(sd, problem, seed=0):
+    import casadi as ca
+
+    rng = np.random.default_rng(seed)
+    x0, *_ = problem.bounds()
+    x = x0 + 1e-2 * rng.standard_normal(x0.shape)
+    lam = rng.standard_normal(problem.g.shape[0])
+    g_fun = ca.Function("g", [problem.x], [problem.g])
+    J = sd.jac_g(g_fun)(x, [])[1]
+    H = sd.hess_lag()(x, [], 1.0, lam)
+    return np.array(ca.densify(J)), np.array(ca.densify(H))
+
+
+def test_compiled_derivatives_equal_the_virtual_machine_and_are_cached(problem, compile_on, cache):
+    said = []
+    sd = problem.structured("auto", said.append)
+    assert len(sd.compiled) == 4, said  # two domains: a Jacobian and a Hessian each
+    assert any("compiling 4 point function" in s for s in said), said
+    libs = sorted(p.name for p in cache.glob("*.so"))
+    assert len(libs) == 4
+    J_c, H_c = _evaluate(sd, problem)
+    J_v, H_v = _evaluate(problem.structured("never"), problem)
+    np.testing.assert_allclose(J_c, J_v, rtol=1e-12, atol=1e-12 * np.abs(J_v).max())
+    np.testing.assert_allclose(H_c, H_v, rtol=1e-12, atol=1e-12 * np.abs(H_v).max())
+    again = []
+    sd2 = problem.structured("auto", again.append)  # from the cache: nothing compiled, nothing said
+    assert sorted(sd2.compiled) == sorted(sd.compiled) and again == []
+    assert sorted(p.name for p in cache.glob("*.so")) == libs
+
+
+def test_a_solve_with_compiled_code_matches_the_virtual_machine(compile_on):
+    robot = load_robot("vision60")
+    a = optimize(robot, "amble", OptOptions(compile="auto", duration_range=None, **OPEN), printer=None)
+    b = optimize(robot, "amble", OptOptions(compile="never", duration_range=None, **OPEN), printer=None)
+    assert a.success and b.success
+    assert a.stats[-1].cost == pytest.approx(b.stats[-1].cost, rel=1e-6)
+
+
+def test_no_compiler_means_the_virtual_machine(problem, compile_on, monkeypatch, tmp_path):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setenv("QUADHZD_CACHE", str(tmp_path / "empty"))
+    assert compiled.find_compiler() is None and not compiled.enabled()
+    said = []
+    sd = problem.structured("auto", said.append)
+    assert sd.compiled == [] and said == []
+    np.testing.assert_allclose(_evaluate(sd, problem)[1], _evaluate(problem.structured("never"), problem)[1])
+
+
+def test_a_failing_compiler_falls_back_with_a_note_and_leaves_no_library(problem, compile_on, monkeypatch, tmp_path):
+    cc = tmp_path / "broken-cc"
+    cc.write_text("#!/bin/sh\necho 'broken-cc: internal compiler error' >&2\nexit 1\n")
+    cc.chmod(cc.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("CC", str(cc))
+    monkeypatch.setenv("QUADHZD_CACHE", str(tmp_path / "cache"))
+    said = []
+    sd = problem.structured("auto", said.append)
+    assert sd.compiled == []
+    notes = [s for s in said if "stays on CasADi's virtual machine" in s]
+    assert len(notes) == 4 and "internal compiler error" in notes[0], said
+    assert list((tmp_path / "cache").glob("*.so")) == []
+    assert list((tmp_path / "cache").glob(".build-*")) == []
+
+
+def test_compile_never_and_the_environment_switch(problem, compile_on, monkeypatch):
+    assert problem.structured("never").compiled == []
+    monkeypatch.setenv("QUADHZD_COMPILE", "0")
+    assert not compiled.enabled("auto")
+    with pytest.raises(ValueError, match="compile: expected 'auto' or 'never'"):
+        OptOptions(compile="yes").validate()
