@@ -1,26 +1,37 @@
 """Benchmark: solve walk, amble and trot for Vision 60 from the built-in seeds.
 
-Prints, per gait and strategy, the median over ``--repeats`` runs of: wall time, Ipopt
-iterations, and the split between building the solver (CasADi derivative generation), function
-evaluations inside Ipopt, and Ipopt's own linear algebra and line search; against the paper's
-times (FROST + Mathematica, 2016 laptop): walk 262.13 s, amble 42.69 s, trot 116.05 s.
+Prints, per gait, strategy and derivative mode, the median over ``--repeats`` runs of: wall
+time, Ipopt iterations, and the split between setup (until the first iterate: building the
+solver and its derivatives), function evaluations inside Ipopt, and Ipopt's own linear algebra
+and line search; against the paper's times (FROST + Mathematica, 2016 laptop): walk 262.13 s,
+amble 42.69 s, trot 116.05 s.
+
+Derivative modes: ``compiled`` (per-point derivatives in C; the cache is a fresh temporary
+directory, so the first run of each row compiles: its wall time is the *cold* column) and ``vm``
+(CasADi's virtual machine).  ``automatic`` (CasADi's derivatives of the whole NLP, the method
+before per-point assembly) is available as a same-run baseline.
 
     python benchmarks/bench_gaits.py [--repeats 3] [--gaits walk amble trot] [--nodes 8]
+                                     [--strategies heuristic direct] [--modes compiled vm]
 """
 
 import argparse
+import os
 import statistics
+import tempfile
 import time
 
 from quadhzd.opt import OptOptions, optimize
 from quadhzd.robot import load_robot
 
 PAPER = {"walk": 262.13, "amble": 42.69, "trot": 116.05}
+MODES = {"compiled": dict(compile="auto"), "vm": dict(compile="never"),
+         "automatic": dict(derivatives="automatic", compile="never")}
 
 
-def run(robot, gait, nodes, direct):
+def run(robot, gait, nodes, direct, mode):
     t0 = time.perf_counter()
-    res = optimize(robot, gait, OptOptions(nodes=nodes, open_loop_first=not direct), printer=None)
+    res = optimize(robot, gait, OptOptions(nodes=nodes, open_loop_first=not direct, **MODES[mode]), printer=None)
     wall = time.perf_counter() - t0
     st = res.stats
     return {"ok": res.success, "wall": wall, "iters": sum(s.iterations for s in st),
@@ -34,25 +45,32 @@ def main():
     ap.add_argument("--gaits", nargs="+", default=["walk", "amble", "trot"])
     ap.add_argument("--nodes", type=int, default=8)
     ap.add_argument("--strategies", nargs="+", default=["heuristic", "direct"])
+    ap.add_argument("--modes", nargs="+", default=["compiled", "vm"], choices=sorted(MODES))
     args = ap.parse_args()
+    os.environ["QUADHZD_COMPILE"] = "1"
+    os.environ["QUADHZD_CACHE"] = tempfile.mkdtemp(prefix="quadhzd-bench-cache-")
     robot = load_robot("vision60")
     rows = []
     for gait in args.gaits:
         for strategy in args.strategies:
-            runs = [run(robot, gait, args.nodes, strategy == "direct") for _ in range(args.repeats)]
-            med = {k: statistics.median(r[k] for r in runs) for k in ("wall", "iters", "setup", "fun", "ipopt", "cost")}
-            rows.append((gait, strategy, all(r["ok"] for r in runs), runs[0]["nvar"], med))
-            print(f"  done {gait} {strategy}: {med['wall']:.1f} s", flush=True)
+            for mode in args.modes:
+                cold = run(robot, gait, args.nodes, strategy == "direct", mode)["wall"] if mode == "compiled" else None
+                runs = [run(robot, gait, args.nodes, strategy == "direct", mode) for _ in range(args.repeats)]
+                med = {k: statistics.median(r[k] for r in runs) for k in ("wall", "iters", "setup", "fun", "ipopt", "cost")}
+                rows.append((gait, strategy, mode, all(r["ok"] for r in runs), runs[0]["nvar"], cold, med))
+                print(f"  done {gait} {strategy} {mode}: {med['wall']:.1f} s", flush=True)
     print()
-    print(f"{'gait':<6} {'strategy':<10} {'ok':<4} {'vars':>5} {'wall [s]':>9} {'iters':>6} {'setup':>7} "
-          f"{'f-eval':>7} {'ipopt':>7} {'cost':>8} {'paper [s]':>10} {'speed-up':>9}")
-    for gait, strategy, ok, nvar, m in rows:
-        print(f"{gait:<6} {strategy:<10} {'yes' if ok else 'NO':<4} {nvar:>5} {m['wall']:9.1f} {m['iters']:6.0f} "
-              f"{m['setup']:7.1f} {m['fun']:7.1f} {m['ipopt']:7.1f} {m['cost']:8.1f} {PAPER[gait]:10.2f} "
-              f"{PAPER[gait] / m['wall']:8.1f}x")
-    print(f"\nmedians of {args.repeats} runs, {args.nodes} Hermite-Simpson intervals per domain; "
-          "setup = until the first iterate (building the solver and its derivatives); f-eval = function "
-          "evaluations inside Ipopt; ipopt = the rest (its linear algebra and line search).")
+    print(f"{'gait':<6} {'strategy':<10} {'derivs':<9} {'ok':<4} {'vars':>5} {'cold [s]':>8} {'wall [s]':>9} "
+          f"{'iters':>6} {'setup':>7} {'f-eval':>7} {'ipopt':>7} {'cost':>8} {'paper [s]':>10} {'speed-up':>9}")
+    for gait, strategy, mode, ok, nvar, cold, m in rows:
+        cold_s = f"{cold:8.1f}" if cold is not None else f"{'':>8}"
+        print(f"{gait:<6} {strategy:<10} {mode:<9} {'yes' if ok else 'NO':<4} {nvar:>5} {cold_s} {m['wall']:9.1f} "
+              f"{m['iters']:6.0f} {m['setup']:7.1f} {m['fun']:7.1f} {m['ipopt']:7.1f} {m['cost']:8.1f} "
+              f"{PAPER[gait]:10.2f} {PAPER[gait] / m['wall']:8.1f}x")
+    print(f"\nmedians of {args.repeats} runs, {args.nodes} Hermite-Simpson intervals per domain; cold = the first "
+          "compiled run (compiling into an empty cache); setup = until the first iterate (building the solver "
+          "and its derivatives); f-eval = function evaluations inside Ipopt; ipopt = the rest (its linear "
+          "algebra and line search).")
 
 
 if __name__ == "__main__":

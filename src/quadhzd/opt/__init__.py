@@ -18,6 +18,7 @@ def summary_lines(result):
         f"status       {'success' if result.success else 'FAILED'} ({result.status})",
         f"wall time    {sol['wall_time']:.1f} s   iterations {sol['iterations']} "
         f"(" + ", ".join(f"{st['label']} {st['iterations']} it, {st['wall_time']:.1f} s" for st in sol["stages"]) + ")",
+        f"derivatives  {sol.get('derivatives', 'unknown')}",
         f"cost         {sol['cost']:.4g} (integral of |u|^2 [N^2 m^2 s])",
         "max |u|      " + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in s["max_abs_u"].items()) + " N m",
         f"contact      min normal force {s['min_normal_force']:.2f} N, max friction ratio "

@@ -2,7 +2,9 @@
 
 The paper's heuristic: an open-loop problem (no output dynamics) from the built-in seed warm
 starts the closed-loop (HZD) problem, whose Bezier coefficients are first fitted to the
-open-loop joint trajectories.  Ipopt (MUMPS) through CasADi, exact Hessians.
+open-loop joint trajectories.  Ipopt (MUMPS) through CasADi, exact Hessians, assembled per
+collocation point (:mod:`.structured`) from compiled C where a compiler is present
+(:mod:`.compiled`).
 """
 
 from __future__ import annotations
@@ -81,6 +83,7 @@ class SolveStats:
     n_variables: int
     n_constraints: int
     worst: list = field(default_factory=list)
+    derivatives: str = ""  # how the Jacobian and Hessian were computed
 
     def as_dict(self):
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -127,11 +130,15 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
     opts = _ipopt_options(problem.options, problem, callback, timing)
     if warm:
         opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in problem.options.ipopt})
+    derivs = "automatic (CasADi, whole NLP)"
     if problem.options.derivatives == "structured":
         sd = problem.structured(problem.options.compile, printer)
         g_fun = ca.Function("nlp_g", [problem.x], [problem.g]).expand()
         opts["jac_g"] = sd.jac_g(g_fun)
         opts["hess_lag"] = sd.hess_lag()
+        n_fun = 2 * len(sd.functions)
+        derivs = (f"per point, compiled C ({len(sd.compiled)} of {n_fun} functions)" if sd.compiled
+                  else "per point, CasADi virtual machine")
     solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", {"x": problem.x, "f": problem.f, "g": problem.g},
                        opts)
     x0, lbx, ubx, lbg, ubg = problem.bounds()
@@ -145,7 +152,7 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
     result = SolveStats(label, stats.get("return_status", "unknown"), bool(stats.get("success", False)),
                         int(stats.get("iter_count", 0)), wall, t_setup, t_fun,
                         max(0.0, wall - t_setup - t_fun), _cost(problem, sol),
-                        problem.x.shape[0], problem.g.shape[0], worst)
+                        problem.x.shape[0], problem.g.shape[0], worst, derivs)
     return problem.unscale(sol["x"]), g, result
 
 
