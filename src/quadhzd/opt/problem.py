@@ -79,6 +79,7 @@ class OptOptions:
     min_normal_force: float = 0.02  # stance normal force >= this fraction of the weight
     touchdown_speed: float = 0.5  # |foot velocity| components just before a strike [m/s]
     velocity_weight: float = 0.05  # cost weight of the joint velocities [N^2 m^2 s^2 / rad^2]
+    threads: int | None = 1  # OpenMP threads in Ipopt's linear algebra; None: leave the runtime's default
     max_iter: int = 1500
     tol: float = 1e-6
     ipopt: dict = field(default_factory=dict)  # extra Ipopt options
@@ -101,6 +102,8 @@ class OptOptions:
             raise ValueError(f"output_form: expected 'exact' or 'dynamics', got '{self.output_form}'")
         if self.derivatives not in ("structured", "automatic"):
             raise ValueError(f"derivatives: expected 'structured' or 'automatic', got '{self.derivatives}'")
+        if self.threads is not None and (not isinstance(self.threads, (int, np.integer)) or self.threads < 1):
+            raise ValueError(f"threads: expected a positive integer or None, got {self.threads!r}")
         if self.compile not in ("auto", "never"):
             raise ValueError(f"compile: expected 'auto' or 'never', got '{self.compile}'")
         if self.seed not in ("sketch", "stand"):

@@ -9,6 +9,7 @@ collocation point (:mod:`.structured`) from compiled C where a compiler is prese
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field, replace
 
@@ -114,6 +115,40 @@ def _ipopt_options(options, problem, callback, timing):
     return opts
 
 
+def _openmp():
+    """CasADi's bundled OpenMP runtime (used by the OpenBLAS under MUMPS), or None."""
+    import ctypes
+    import glob
+    import os
+
+    libs = sorted(glob.glob(os.path.join(os.path.dirname(ca.__file__), "libgomp*.so*")))
+    try:
+        return ctypes.CDLL(libs[0]) if libs else None
+    except OSError:
+        return None
+
+
+@contextlib.contextmanager
+def _solver_threads(n):
+    """Run Ipopt with n OpenMP threads in its linear algebra (then restore the previous count).
+
+    On these KKT systems (4,000-8,000 rows) extra threads cost more than they give: the sparse
+    factorizations are small, and the idle threads spin (measured: as much system time as user
+    time).  One thread is as fast or faster, and makes the iterates independent of the machine's
+    core count (floating-point reductions in another order lead Ipopt down another path).
+    """
+    lib = _openmp() if n else None
+    if lib is None:
+        yield
+        return
+    before = lib.omp_get_max_threads()
+    lib.omp_set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        lib.omp_set_num_threads(before)
+
+
 WARM_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.warm_start_init_point": "yes",
                 "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
                 "ipopt.bound_push": 1e-6}
@@ -131,18 +166,24 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
     if warm:
         opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in problem.options.ipopt})
     derivs = "automatic (CasADi, whole NLP)"
+    nlp = {"x": problem.x, "f": problem.f, "g": problem.g}
     if problem.options.derivatives == "structured":
         sd = problem.structured(problem.options.compile, printer)
         g_fun = ca.Function("nlp_g", [problem.x], [problem.g]).expand()
+        opts["grad_f"] = sd.grad_f()
         opts["jac_g"] = sd.jac_g(g_fun)
         opts["hess_lag"] = sd.hess_lag()
+        # f and g are calls of their expanded SX functions, so the solver need not expand the NLP
+        # again (0.5 s of its setup) and evaluates exactly what it would after expanding
+        nlp = {"x": problem.x, "f": sd.cost(problem.x), "g": g_fun(problem.x)}
+        opts["expand"] = bool(problem.options.ipopt.get("expand", False))
         n_fun = 2 * len(sd.functions)
         derivs = (f"per point, compiled C ({len(sd.compiled)} of {n_fun} functions)" if sd.compiled
                   else "per point, CasADi virtual machine")
-    solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", {"x": problem.x, "f": problem.f, "g": problem.g},
-                       opts)
+    solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", nlp, opts)
     x0, lbx, ubx, lbg, ubg = problem.bounds()
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    with _solver_threads(problem.options.threads):
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     stats = solver.stats()
     wall = time.perf_counter() - t0
     t_fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))

@@ -123,7 +123,10 @@ class StructuredDerivatives:
         # sum of the groups': a larger coloring problem), and the cost on its own
         xs = ca.SX.sym("x", nx)
         lam_f = ca.SX.sym("lam_f")
-        fs = ca.Function("cost", [x], [f]).expand()(xs)
+        self.cost = ca.Function("nlp_f", [x], [f]).expand()
+        fs = self.cost(xs)
+        self._grad_f = ca.Function("nlp_grad_f", [xs, ca.SX.sym("p", 0)], [fs, ca.gradient(fs, xs)],
+                                   ["x", "p"], ["f", "grad_f_x"])
         self._rest = []  # (jacobian nz function or None, hessian nz function or None, rows)
         j_rows, j_cols, h_rows, h_cols = [], [], [], []
         hf = ca.triu(ca.hessian(lam_f * fs, xs)[0])
@@ -174,6 +177,10 @@ class StructuredDerivatives:
                 M = ca.reshape(lam[blk.rows.ravel(order="F").tolist()], blk.rows.shape[0], P)
                 parts.append(ca.vec(hess.map(P)(W, C, M).nz[:]))
         return parts
+
+    def grad_f(self):
+        """nlpsol's ``grad_f`` option: (x, p) -> (f, grad_f_x), from the expanded cost."""
+        return self._grad_f
 
     def jac_g(self, g_fun):
         """nlpsol's ``jac_g`` option: (x, p) -> (g, jac_g_x); ``g_fun``: x -> g."""
