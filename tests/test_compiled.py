@@ -103,3 +103,4 @@ def test_compile_never_and_the_environment_switch(problem, compile_on, monkeypat
     assert not compiled.enabled("auto")
     with pytest.raises(ValueError, match="compile: expected 'auto' or 'never'"):
         OptOptions(compile="yes").validate()
+

@@ -54,3 +54,10 @@ def test_structured_and_automatic_solves_reach_the_same_optimum(robot):
 def test_unknown_derivatives_option_is_one_clear_error(robot):
     with pytest.raises(ValueError, match="derivatives: expected 'structured' or 'automatic'"):
         OptOptions(derivatives="fast").validate()
+
+
+def test_threads_option_is_validated():
+    OptOptions(threads=None).validate()
+    OptOptions(threads=2).validate()
+    with pytest.raises(ValueError, match="threads: expected a positive integer or None"):
+        OptOptions(threads=0).validate()

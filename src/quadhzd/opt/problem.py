@@ -23,6 +23,10 @@ Constraints (each block has a stable id ``<gait>/<domain>/<what>``):
   striking foot at the ground, moving down, at the domain end; ``liftoff``: the lifting foot's
   normal force is 0 at the domain end.
 
+The dynamics rows are :class:`~quadhzd.opt.structured.PointBlock` s (one small function of the
+variables of one point); the solver's Jacobian and Hessian are assembled from their per-point
+derivatives (:mod:`quadhzd.opt.structured`), compiled to C where possible (:mod:`.compiled`).
+
 Stance-foot positions are pinned once, at the strike (the guard), and kept by the
 acceleration-level constraint plus the impact's J dq+ = 0 — position constraints at every point
 would be nearly redundant with the defects (see notes/MEASURED.md).
