@@ -31,7 +31,7 @@ def robot():
 
 @pytest.fixture(scope="module")
 def amble(robot):
-    res = optimize(robot, "amble", OptOptions(nodes=NODES, duration_range=None), printer=None)
+    res = optimize(robot, "amble", OptOptions(nodes=NODES, duration_range=None, open_loop_first=True), printer=None)
     assert res.success, (res.status, res.worst)
     return res
 

@@ -66,6 +66,8 @@ def cmd_optimize(args):
         kw["duration_range"] = None
     if args.direct:
         kw["open_loop_first"] = False
+    if args.open_loop_first:
+        kw["open_loop_first"] = True
     if args.no_compile:
         kw["compile"] = "never"
     try:
@@ -112,8 +114,11 @@ def _register_opt(sub):
     p.add_argument("--transcription", choices=["hermite_simpson", "trapezoidal"])
     p.add_argument("--max-iter", dest="max_iter", type=int, help="Ipopt iterations per stage")
     p.add_argument("--fixed-durations", action="store_true", help="keep the domain durations fixed")
-    p.add_argument("--direct", action="store_true",
-                   help="solve the closed-loop problem directly (skip the open-loop warm start)")
+    strategy = p.add_mutually_exclusive_group()
+    strategy.add_argument("--direct", action="store_true",
+                          help="solve the closed-loop problem directly from the built-in seed (the default)")
+    strategy.add_argument("--open-loop-first", dest="open_loop_first", action="store_true",
+                          help="the paper's heuristic: an open-loop solve warm starts the closed-loop one")
     p.add_argument("--no-compile", dest="no_compile", action="store_true",
                    help="keep the derivatives on CasADi's virtual machine (default: compile them to C where a "
                         "compiler is present, once per machine, cached)")

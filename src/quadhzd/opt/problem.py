@@ -70,7 +70,7 @@ class OptOptions:
     epsilon: float = 10.0  # output dynamics ydd = -2 eps yd - eps^2 y
     degree: int = 5  # Bezier degree
     closed_loop: bool = True  # include the output dynamics (the HZD problem)
-    open_loop_first: bool = True  # the paper's heuristic: an open-loop solve warm starts it
+    open_loop_first: bool = False  # True: the paper's heuristic, an open-loop solve warm starts it
     output_form: str = "exact"  # "exact": actuated joints = Bezier; "dynamics": ydd = -2 eps yd - eps^2 y
     derivatives: str = "structured"  # "structured": assembled per point; "automatic": CasADi's, whole NLP
     compile: str = "auto"  # "auto": point derivatives in compiled C where a compiler is present; "never"

@@ -1,8 +1,11 @@
 """Solve strategy for the gait NLP and conversion of the solution into a :class:`Gait`.
 
-The paper's heuristic: an open-loop problem (no output dynamics) from the built-in seed warm
-starts the closed-loop (HZD) problem, whose Bezier coefficients are first fitted to the
-open-loop joint trajectories.  Ipopt (MUMPS) through CasADi, exact Hessians, assembled per
+Two strategies, both from the built-in seeds.  Direct (the default): the closed-loop (HZD) problem
+from the seed.  The paper's heuristic (``open_loop_first``): an open-loop problem (no output
+dynamics) warm starts the closed-loop one, whose Bezier coefficients are first fitted to the
+open-loop joint trajectories.  On the Vision 60 gaits the direct solve is faster and reaches
+lower costs (benchmarks/bench_gaits.py): after the open-loop stage the closed-loop stage needs
+more iterations than from the seed.  Ipopt (MUMPS) through CasADi, exact Hessians, assembled per
 collocation point (:mod:`.structured`) from compiled C where a compiler is present
 (:mod:`.compiled`).
 """
@@ -97,6 +100,7 @@ def _ipopt_options(options, problem, callback, timing):
         "ipopt.constr_viol_tol": 1e-6,
         "ipopt.acceptable_tol": 1e-4,
         "ipopt.acceptable_iter": 10,
+        "ipopt.acceptable_constr_viol_tol": 1e-6,  # "acceptable" must still be feasible (default 1e-2)
         "ipopt.mu_strategy": "adaptive",
         "ipopt.linear_solver": "mumps",
         "ipopt.mumps_pivot_order": 5,  # METIS: the fastest ordering measured on these KKT systems
@@ -301,7 +305,7 @@ class OptimizationResult:
 
 def optimize(robot, gait="trot", options: OptOptions | None = None, printer=print, timing=False,
              cycle=None, warm=None) -> OptimizationResult:
-    """Optimize a periodic HZD gait: open loop from the built-in seed, then closed loop.
+    """Optimize a periodic HZD gait from the built-in seed (directly, or open loop first).
 
     ``warm`` (a :class:`Gait`) replaces the built-in seed and skips the open-loop stage.
     """
