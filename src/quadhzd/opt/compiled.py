@@ -89,7 +89,7 @@ def _library(fun, compiler):
     path = library_path(fun.name())
     directory = path.parent
     if path.exists():
-        return path, False
+        return path
     directory.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=directory, prefix=".build-") as tmp:
         src = Path(tmp) / f"{fun.name()}.c"
@@ -102,7 +102,7 @@ def _library(fun, compiler):
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "compiler failed")
         os.replace(out, path)  # atomic: another run sees the whole library or none
-    return path, True
+    return path
 
 
 def _agrees(ext, fun, rng):
@@ -143,7 +143,7 @@ def compile_functions(funs, option="auto", say=None):
         jobs = {name: pool.submit(_library, f, compiler) for name, f in funs.items()}
         for name, job in jobs.items():
             try:
-                path, _ = job.result()
+                path = job.result()
                 ext = ca.external(name, str(path))
                 if not _agrees(ext, funs[name], rng):
                     path.unlink(missing_ok=True)

@@ -124,7 +124,6 @@ class _Builder:
         self.g, self.lbg, self.ubg, self.gblocks = [], [], [], []
         self.raw = {}  # name -> (raw symbol reshaped, positions in x), both (rows, cols)
         self.points = []  # PointBlock rows of g (their derivatives are assembled per point)
-        self.rest = []  # (expression, first row) of the other rows
         self.nx = 0
         self.ng = 0
 
@@ -156,17 +155,15 @@ class _Builder:
         nr, P = block.fun.size1_out(0), block.n_points
         block.rows = self.ng + np.arange(nr * P).reshape((P, nr)).T
         self.points.append(block)
-        self._add(block.name, ca.vec(value), lb, ub, point=True)
+        self._add(block.name, ca.vec(value), lb, ub)
 
     def con(self, name, expr, lb=0.0, ub=0.0):
-        self._add(name, ca.vec(expr), lb, ub, point=False)
+        self._add(name, ca.vec(expr), lb, ub)
 
-    def _add(self, name, expr, lb, ub, point):
+    def _add(self, name, expr, lb, ub):
         n = expr.shape[0]
         if n == 0:
             return
-        if not point:
-            self.rest.append((name, expr, self.ng))
         self.g.append(expr)
         self.lbg.append(np.broadcast_to(np.asarray(lb, float), (n,)).copy())
         self.ubg.append(np.broadcast_to(np.asarray(ub, float), (n,)).copy())
@@ -269,10 +266,11 @@ class GaitProblem:
             if var_T:
                 names.append(f"{pre}/T")
         P = len(self.taus[v])
+        all_scales = np.concatenate(b.scale)
         raws, index, scales = [], [], []
         for nm in names:
             sym, idx = b.raw[nm]
-            sc = np.concatenate(b.scale)[idx]
+            sc = all_scales[idx]
             if nm.endswith(("/alpha", "/T")):  # shared by every point of the domain
                 sym, idx, sc = ca.vec(sym), idx.ravel(order="F")[:, None], sc.ravel(order="F")[:, None]
                 sym, idx = ca.repmat(sym, 1, P), np.repeat(idx, P, axis=1)
@@ -536,8 +534,11 @@ class GaitProblem:
 
     def structured(self, compile="never", say=None):
         """The :class:`StructuredDerivatives` (``jac_g``, ``hess_lag``) of this NLP."""
+        points = {blk.name for blk in self.b.points}
         groups = {}  # the other rows, grouped by kind: differentiated group by group
-        for name, expr, start in self.b.rest:
+        for expr, (name, start, _) in zip(self.b.g, self.b.gblocks):
+            if name in points:
+                continue
             exprs, rows = groups.setdefault(name.rsplit("/", 1)[-1], ([], []))
             exprs.append(expr)
             rows.append(start + np.arange(expr.shape[0]))

@@ -13,6 +13,7 @@ collocation point (:mod:`.structured`) from compiled C where a compiler is prese
 from __future__ import annotations
 
 import contextlib
+import functools
 import time
 from dataclasses import dataclass, field, replace
 
@@ -119,6 +120,7 @@ def _ipopt_options(options, problem, callback, timing):
     return opts
 
 
+@functools.lru_cache(maxsize=1)
 def _openmp():
     """CasADi's bundled OpenMP runtime (used by the OpenBLAS under MUMPS), or None."""
     import ctypes

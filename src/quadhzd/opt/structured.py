@@ -26,6 +26,8 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sps
 
+from . import compiled
+
 
 @dataclass
 class PointBlock:
@@ -45,18 +47,13 @@ class PointBlock:
     def n_points(self):
         return self.index.shape[1]
 
-    def value(self, x):
-        """The block's rows (nr * P,) as an expression of the (MX) decision vector x."""
-        W = ca.reshape(x[self.index.ravel(order="F").tolist()], self.index.shape[0], self.n_points)
-        return ca.vec(self.fun.map(self.n_points)(W, ca.DM(self.consts)))
 
-
-def block_derivative_functions(fun, name=None):
-    """(jacobian, hessian) SX functions of a point function (w, c) -> r.
+def block_derivative_functions(fun):
+    """(jacobian, hessian) SX functions of a point function (w, c) -> r, named after it.
 
     jacobian: (w, c) -> dr/dw (sparse); hessian: (w, c, mu) -> triu(d2 (mu' r) / dw2).
     """
-    name = name or fun.name()
+    name = fun.name()
     w = ca.SX.sym("w", fun.size1_in(0))
     c = ca.SX.sym("c", fun.size1_in(1))
     r = fun(w, c)
@@ -103,8 +100,6 @@ class StructuredDerivatives:
         for name in names:
             pair = None
             if compile != "never":
-                from . import compiled
-
                 pair = (compiled.load(f"{name}_jac", compile), compiled.load(f"{name}_hess", compile))
                 pair = pair if None not in pair else None
             if pair is None:
@@ -114,9 +109,7 @@ class StructuredDerivatives:
                 self.compiled += [f"{name}_jac", f"{name}_hess"]
             self.functions[name] = pair
         if build and compile != "never":
-            from .compiled import compile_functions
-
-            done = compile_functions(build, compile, say)
+            done = compiled.compile_functions(build, compile, say)
             self.functions = {k: tuple(done.get(fn.name(), fn) for fn in pair) for k, pair in self.functions.items()}
             self.compiled += sorted(done)
         # the other rows, group by group (one Hessian of the whole rest costs more than the
@@ -164,7 +157,7 @@ class StructuredDerivatives:
         self.hess_sparsity, self._hess_scatter = _scatter(nx, nx, np.concatenate(h_rows), np.concatenate(h_cols), True)
         self.blocks = blocks
 
-    def _pieces(self, x, lam=None, lam_f=None):
+    def _pieces(self, x, lam=None):
         parts = []
         for blk in self.blocks:
             jac, hess = self.functions[blk.fun.name()]
@@ -194,7 +187,7 @@ class StructuredDerivatives:
         x, p = ca.MX.sym("x", self.nx), ca.MX.sym("p", 0)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.ng)
         rest = [hf(x, lam_g[rows.tolist()]) for _, hf, rows in self._rest if hf is not None]
-        nz = ca.vertcat(self._cost_hess(x, lam_f), *rest, *self._pieces(x, lam_g, lam_f))
+        nz = ca.vertcat(self._cost_hess(x, lam_f), *rest, *self._pieces(x, lam_g))
         H = ca.MX(self.hess_sparsity, ca.mtimes(self._hess_scatter, nz))
         return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [H],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
