@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from quadhzd.hybrid import builtin_cycle
-from quadhzd.opt import OptOptions, optimize
-from quadhzd.opt import compiled
+from quadhzd.opt import OptOptions, compiled, optimize
 from quadhzd.opt.problem import GaitProblem
 from quadhzd.robot import load_robot
 

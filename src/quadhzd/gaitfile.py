@@ -82,7 +82,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 from .bezier import bezier, bezier_time
 from .errors import GaitFileError
 from .fileio import atomic_write

@@ -97,7 +97,7 @@ def _library(fun, compiler):
         cg.add(fun)
         src.write_text(cg.dump())
         out = Path(tmp) / "lib.so"
-        proc = subprocess.run([compiler, *FLAGS, str(src), "-o", str(out), "-lm"], capture_output=True,
+        proc = subprocess.run([compiler, *FLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, check=False,
                               text=True, timeout=TIMEOUT)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "compiler failed")
