@@ -137,6 +137,39 @@ class Edge:
 
 
 @dataclass(frozen=True)
+class Guard:
+    """The guard that ends a domain: one definition for the NLP, the simulator and the Poincare
+    map (each evaluates it with its own numerics).
+
+    * ``"strike"``: the height of ``foot`` (the first striking foot of the edge) reaches 0
+      moving down.  The NLP makes it transversal: the foot moves down at least
+      ``OptOptions.strike_speed`` at the designed touchdown.
+    * ``"liftoff"``: the normal force of ``foot`` (the lifting foot of a pure lift-off edge)
+      reaches 0 moving down (the paper's N_lift = 0).  The NLP makes it transversal:
+      dN/dt <= -``OptOptions.liftoff_rate`` m g at the designed lift-off.
+
+    Neither is searched before ``min_time_frac`` of the designed duration (a foot that has just
+    lifted starts at height 0; a foot that has just struck starts at force 0).  An edge that
+    strikes and lifts at once (walk, amble) is a strike guard: the lifting foot leaves at the
+    impact.
+    """
+
+    kind: str
+    foot: str
+    min_time_frac: float = 0.05
+
+
+def edge_guard(edge) -> Guard:
+    """The :class:`Guard` of ``edge``."""
+    if edge.strike:
+        return Guard("strike", edge.strike[0])
+    if edge.lift:
+        return Guard("liftoff", edge.lift[0])
+    raise ValueError(f"edge {edge.source}->{edge.target}: neither strikes nor lifts a foot, so it "
+                     "has no guard")
+
+
+@dataclass(frozen=True)
 class GaitCycle:
     """A directed cycle of domains joined by edges (checked on construction)."""
 

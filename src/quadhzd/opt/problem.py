@@ -79,7 +79,8 @@ class OptOptions:
     joint_margin: float = 0.1  # keep the joints this far [rad] inside their URDF limits
     posture_range: float | None = 1.0  # and within this distance [rad] of the standing pose
     max_tilt: float = 0.35  # |roll|, |pitch|, |yaw| bounds [rad]
-    strike_speed: float = 0.02  # the striking foot moves down at least this fast [m/s]
+    strike_speed: float = 0.02  # the striking foot moves down at least this fast [m/s] (impact transversality)
+    liftoff_rate: float = 0.0  # the lifting foot's normal force falls at least this fast at lift-off [m g / s]
     min_normal_force: float = 0.02  # stance normal force >= this fraction of the weight
     touchdown_speed: float = 0.5  # |foot velocity| components just before a strike [m/s]
     velocity_weight: float = 0.05  # cost weight of the joint velocities [N^2 m^2 s^2 / rad^2]
@@ -474,6 +475,13 @@ class GaitProblem:
             if edge.lift and not edge.strike:
                 idx = [3 * domain.stance.index(leg) + 2 for leg in edge.lift]
                 b.con(f"{pre}/liftoff", V["lam"][idx, P - 1] / (mg / 4))
+                if opt.liftoff_rate > 0:
+                    # transversality of the force guard: dN/dt(T-) <= -nu, by the one-sided
+                    # second-order difference on the last three (uniform) points
+                    dtau = float(self.taus[v][-1] - self.taus[v][-2])
+                    lam = V["lam"][idx, :]
+                    rate = (3 * lam[:, P - 1] - 4 * lam[:, P - 2] + lam[:, P - 3]) / (2 * dtau * V["T"])
+                    b.con(f"{pre}/liftoff_rate", rate / mg, -np.inf, -opt.liftoff_rate)
         # apex: each swing window's point nearest mid-swing is at least `clearance` high
         best = {}
         for (v, k_pt, foot), (sigma, window) in phases.items():

@@ -43,6 +43,7 @@ __all__ = [
     "analyze",
     "convergence_runs",
     "default_output",
+    "find_fixed_point",
     "format_spectrum",
     "load_gait",
     "stabilize",
@@ -117,11 +118,7 @@ def analyze(gait, *, epsilon=None, liftoff="sim", structure="body+leg", fd=False
     x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
     phases = rp.phases(None)
     t = time.perf_counter()
-    try:
-        fp = hf.fixed_point(phases, x0, tol=tol, max_iter=max_newton, rtol=1e-12, atol=1e-12)
-    except hf.HybridFlowError as exc:
-        raise QuadhzdError(f"gait '{gait.gait}': the closed loop does not complete a half "
-                           f"cycle from the gait's first state ({exc})") from None
+    fp = _fixed_point(gait, phases, x0, tol, max_newton)
     times["fixed_point"] = time.perf_counter() - t
     say(f"[analyze] fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in {fp.iterations} "
         f"Newton iteration(s) ({times['fixed_point']:.1f} s)")
@@ -150,6 +147,27 @@ def analyze(gait, *, epsilon=None, liftoff="sim", structure="body+leg", fd=False
         res.A_fd, res.rho_fd = A_fd, spectral_radius(A_fd)
         res.fd_rel_error = float(np.linalg.norm(A - A_fd) / np.linalg.norm(A_fd))
     return res
+
+
+def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20):
+    try:
+        return hf.fixed_point(phases, x0, tol=tol, max_iter=max_newton, rtol=1e-12, atol=1e-12)
+    except hf.HybridFlowError as exc:
+        raise QuadhzdError(f"gait '{gait.gait}': the closed loop does not complete a half "
+                           f"cycle from the gait's first state ({exc})") from None
+
+
+def find_fixed_point(gait, *, robot=None, tol=1e-10, max_newton=20):
+    """The fixed point of the half-cycle map of ``gait``'s nominal closed loop, in section
+    coordinates (just after the relabeling, x = y = yaw = 0): the stored ``x_star`` of a
+    stabilized file (the orbit does not depend on the controller parameters), else Newton's
+    method from the gait's first state."""
+    gait, _ = load_gait(gait)
+    if "x_star" in gait.extras:
+        return np.asarray(gait.extras["x_star"], float)
+    rp = RobotPoincare.from_gait(gait, robot=robot)
+    x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+    return _fixed_point(gait, rp.phases(None), x0, tol, max_newton).x
 
 
 @dataclass
