@@ -1,13 +1,20 @@
-"""Closed-loop hybrid simulator (issue 3): conservation laws, IO decay, standing, mirroring, stops."""
+"""Closed-loop hybrid simulator (issue 3): conservation laws, IO decay, standing, mirroring, stops,
+the force-only lift-off guard, early touchdowns and broken contact sequences."""
+
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from quadhzd.control import BezierOutputs, IOController, PDController, ZeroTorque
-from quadhzd.hybrid import Domain, Edge, GaitCycle, mirror_alpha, mirror_cycle, standing
+from quadhzd.gaitfile import Gait
+from quadhzd.hybrid import Domain, Edge, GaitCycle, edge_guard, mirror_alpha, mirror_cycle, standing
 from quadhzd.robot import LEGS, load_robot
-from quadhzd.sim import simulate
+from quadhzd.runs import gait_controller
+from quadhzd.sim import HEIGHT_ARM, simulate
+
+TROT = Path(__file__).parent / "data" / "vision60_trot_n6.npz"
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +63,7 @@ def test_passive_stance_does_not_gain_energy(robot):
     assert len(e) > 10
     assert e.max() <= e[0] + 1e-7 * abs(e[0])
     # with no torque the robot sags: it stops with a reason (fall or lost contact), not silently
-    assert tr.status in ("fall", "negative_force", "completed")
+    assert tr.status in ("fall", "contact_sequence_broken", "completed")
 
 
 def test_standing_pd_stays_up_for_5_s(robot):
@@ -110,11 +117,13 @@ def test_mirrored_trajectory_is_a_trajectory_of_the_mirrored_cycle(robot):
     x0[[3, 4, 5]] += rng.normal(0, 0.01, 3)
     x0[[0, 1]] += rng.normal(0, 0.1, 2)
     # keep the stance feet of the tripod on the ground: start from the nominal pose, random velocity in
-    # the constraint null space
+    # the constraint null space (small: RR carries only about 2 N in this pose, and a stance foot
+    # pulling on the ground breaks the contact sequence), plus a random swing-leg velocity
     j = robot.foot_jacobians(robot.q_nominal, ["FR", "RL", "RR"])
     null = np.linalg.svd(j)[2][9:].T
     x0[:18] = robot.q_nominal
-    x0[18:] = null @ rng.normal(0, 0.2, null.shape[1])
+    x0[18:] = null @ rng.normal(0, 0.02, null.shape[1])
+    x0[18 + 6: 18 + 9] += rng.normal(0, 0.5, 3)
     kw = dict(steps=1, switching="time", rtol=1e-10, atol=1e-10, max_step=0.01)
     tr = simulate(robot, cycle, ctl, x0, **kw)
     mcycle = mirror_cycle(cycle)
@@ -134,8 +143,10 @@ def test_simulator_stops_with_a_reason(robot):
     outputs = BezierOutputs(np.repeat(robot.q_nominal[6:][None, :, None], 4, axis=2), [1.0])
     weak = PDController(robot, cycle, outputs, kp=0.0, kd=0.0)
     tr = simulate(robot, cycle, weak, np.concatenate([robot.q_nominal, np.zeros(18)]), steps=3, switching="time")
-    assert not tr.ok and tr.status in ("fall", "negative_force")
+    assert not tr.ok and tr.status in ("fall", "contact_sequence_broken")
     assert "at t =" in tr.reason and tr.t[-1] < 3.0
+    if tr.status == "contact_sequence_broken":
+        assert "stance foot" in tr.reason and "unloaded in D1" in tr.reason
     # a guard that never fires: a strike edge for a foot that never comes down
     cyc = GaitCycle("never", (Domain("A", ("FR", "RL", "RR")), Domain("B", LEGS)),
                     (Edge("A", "B", strike=("FL",)), Edge("B", "A", lift=("FL",), relabel=False)))
@@ -154,7 +165,154 @@ def test_bad_simulate_arguments(robot):
         simulate(robot, cycle, ctl, np.zeros(5))
     with pytest.raises(ValueError, match="switching"):
         simulate(robot, cycle, ctl, np.zeros(36), switching="sometimes")
+    with pytest.raises(TypeError, match="liftoff"):  # one lift-off rule: the force zero
+        simulate(robot, cycle, ctl, np.zeros(36), liftoff="first")
     with pytest.raises(ValueError, match="alpha: expected shape"):
         BezierOutputs(np.zeros((1, 11, 4)), [1.0])
     with pytest.raises(ValueError, match="durations: expected 2 values"):
         BezierOutputs(np.zeros((2, 12, 4)), [1.0])
+
+
+# --------------------------------------------------------------------------- guards and contacts
+def test_liftoff_fires_at_the_force_zero_not_at_the_designed_duration(robot):
+    """The trot's pure lift-off edges end where the lifting foot's force reaches 0 (the designed
+    orbit has it a little after the designed duration: the old min(force, T - s) rule fired at
+    T); strikes where the striking foot's height reaches 0."""
+    g = Gait.load(TROT)
+    cycle, ctl = gait_controller(robot, g)
+    tr = simulate(robot, cycle, ctl, np.concatenate([g.q[0], g.dq[0]]), steps=1, rtol=1e-10,
+                  atol=1e-10)
+    assert tr.ok, tr.reason
+    durations = [d["duration"] for d in g.meta["domains"]]
+    assert [e["event"] for e in tr.events] == ["impact", "liftoff", "impact", "liftoff"]
+    for v, (e, edge) in enumerate(zip(tr.events, cycle.edges)):
+        last = np.flatnonzero(tr.domain == v)[-1]
+        guard = edge_guard(edge)
+        i = LEGS.index(guard.foot)
+        if guard.kind == "liftoff":
+            assert abs(tr.lam[last, 3 * i + 2]) < 1e-6 * robot.mass * 9.81
+            assert e["duration"] != pytest.approx(durations[v], abs=1e-8)
+        else:
+            assert abs(robot.foot_positions(tr.x[last, :18])[i, 2]) < 1e-9
+        assert e["duration"] == pytest.approx(durations[v], rel=1e-3)
+
+
+def _lifted(robot, foot_speed=0.0):
+    """Nominal pose, FL foot on the ground moving down at ``foot_speed`` (FL joints only)."""
+    q = robot.q_nominal.copy()
+    dq = np.zeros(18)
+    j = robot.foot_jacobians(q, ["FL"])
+    dq[6:9] = np.linalg.solve(j[:, 6:9], [0.0, 0.0, -foot_speed])
+    return np.concatenate([q, dq])
+
+
+def _swing_targets(robot):
+    qa = robot.q_nominal[6:]
+    up, down = qa.copy(), qa.copy()
+    up[[1, 2]] += [-0.2, -0.4]  # FL foot about 8 cm up
+    down[[1, 2]] += [0.1, 0.2]  # FL foot below the ground
+    return qa, up, down
+
+
+def test_early_touchdown_of_the_striking_foot_fires_the_impact(robot):
+    """FL starts 8 cm up and is driven into the ground: it lands long before min_time (5 % of a
+    3 s domain) and the impact fires there; from the ground (just lifted) it fires only at the
+    real touchdown, even after a dip below 0 smaller than HEIGHT_ARM."""
+    cycle = GaitCycle("swing", (Domain("A", ("FR", "RL", "RR")), Domain("B", LEGS)),
+                      (Edge("A", "B", strike=("FL",)), Edge("B", "A", lift=("FL",))))
+    qa, up, down = _swing_targets(robot)
+    x_up = _lifted(robot)
+    x_up[6 + 1: 6 + 3] += [-0.2, -0.4]
+    out = BezierOutputs(np.repeat(down[None, :, None], 4, axis=2).repeat(2, axis=0), [3.0, 0.3])
+    tr = simulate(robot, cycle, IOController(robot, cycle, out, 20.0), x_up, steps=1)
+    first = tr.events[0]
+    assert first["event"] == "impact" and first["duration"] < 0.05 * 3.0
+    assert abs(robot.foot_positions(tr.x[np.flatnonzero(tr.domain == 0)[-1], :18])[0, 2]) < 1e-9
+    alpha = np.stack([qa, up, up, down], axis=1)
+    out = BezierOutputs(np.stack([alpha, alpha]), [3.0, 0.3])
+    tr = simulate(robot, cycle, IOController(robot, cycle, out, 20.0), _lifted(robot, 0.05), steps=1)
+    z = np.array([robot.foot_positions(x[:18])[0, 2] for x in tr.x[tr.domain == 0]])
+    assert -HEIGHT_ARM < z[: len(z) // 4].min() < -1e-5  # the dip just after the lift
+    first = tr.events[0]
+    assert first["event"] == "impact" and first["duration"] > 2.0
+
+
+def test_unplanned_contacts_break_the_sequence(robot):
+    qa, up, down = _swing_targets(robot)
+    alpha = np.stack([qa, up, up, down], axis=1)
+    # a swing foot that is not the striking one touches down
+    tripod = GaitCycle("tripod", (Domain("T", ("FR", "RL", "RR")),), (Edge("T", "T"),))
+    ctl = IOController(robot, tripod, BezierOutputs(alpha[None], [1.0]), 20.0)
+    for switching in ("time", "state"):
+        tr = simulate(robot, tripod, ctl, _lifted(robot, 0.05), steps=1, switching=switching)
+        assert tr.status == "contact_sequence_broken"
+        assert tr.reason.startswith("contact sequence broken: swing foot FL touched down in T at t = ")
+        assert 0.5 < tr.t[-1] < 1.0  # the real touchdown, not the small dip after the start
+    # ... unless it goes through the ground by more than HEIGHT_ARM right after lifting
+    tr = simulate(robot, tripod, ctl, _lifted(robot, 0.3), steps=1, switching="time")
+    assert tr.status == "contact_sequence_broken" and "swing foot FL" in tr.reason
+    assert tr.t[-1] < 0.1
+    # the lifting foot of a strike+lift edge unloads before the strike: broken; the same foot on
+    # a pure lift-off edge: that is its guard (the force zero, early: the foot was loaded)
+    q0 = robot.q_nominal.copy()
+    q0[6 + 1: 6 + 3] += [-0.2, -0.4]  # FL up
+    x0 = np.concatenate([q0, np.zeros(18)])
+    qa0 = q0[6:]
+    lift = qa0.copy()
+    lift[[10, 11]] += [-0.3, -0.6]  # RR leg folds up
+    alpha = np.stack([qa0, qa0, lift, lift], axis=1)
+    out = BezierOutputs(np.stack([alpha, alpha]), [1.0, 0.3])
+    walk_like = GaitCycle("w", (Domain("A", ("FR", "RL", "RR")), Domain("B", ("FL", "FR", "RL"))),
+                          (Edge("A", "B", strike=("FL",), lift=("RR",)),
+                           Edge("B", "A", strike=("RR",), lift=("FL",))))
+    tr = simulate(robot, walk_like, PDController(robot, walk_like, out, 200.0, 10.0), x0, steps=1)
+    assert tr.status == "contact_sequence_broken"
+    assert "stance foot RR unloaded in A at t = " in tr.reason
+    assert tr.events[-1]["foot"] == "RR"
+    # settle on four feet first (a loaded RR), then fold RR up: the guard fires at the force
+    # zero, after min_time and well before the designed duration
+    stand = standing()
+    pd = PDController(robot, stand, BezierOutputs(np.repeat(qa[None, :, None], 4, axis=2), [0.5]),
+                      200.0, 10.0)
+    settled = simulate(robot, stand, pd, np.concatenate([robot.q_nominal, np.zeros(18)]), steps=1,
+                       switching="time")
+    assert settled.ok and settled.lam[-1, 2::3].min() > 50
+    four = GaitCycle("l", (Domain("A", LEGS), Domain("B", ("FL", "FR", "RL"))),
+                     (Edge("A", "B", lift=("RR",)), Edge("B", "A", strike=("RR",))))
+    fold = qa.copy()
+    fold[[10, 11]] += [-0.3, -0.6]
+    alpha = np.stack([qa, qa, fold, fold], axis=1)
+    out = BezierOutputs(np.stack([alpha, alpha]), [0.3, 0.3])
+    tr = simulate(robot, four, PDController(robot, four, out, 200.0, 10.0), settled.x[-1], steps=1)
+    first = tr.events[0]
+    assert first["event"] == "liftoff" and 0.05 * 0.3 < first["duration"] < 0.2
+    rr = np.flatnonzero(tr.domain == 0)[-1]
+    assert abs(tr.lam[rr, 3 * LEGS.index("RR") + 2]) < 1e-6
+
+
+def test_io_controller_state_feedback_term(robot):
+    """gamma: H0 qdd = bdd - 2 eps yd - eps^2 y + gamma (x - x*(s)); zero on x = x*."""
+    cycle, outputs = tripod_setup(robot, [-0.2, -0.4])
+    rng = np.random.default_rng(2)
+    m = int(cycle.domains[0].motor_mask().sum())
+    gamma = [rng.normal(0, 5.0, (m, 36))]
+    x_ref = np.concatenate([robot.q_nominal, np.zeros(18)]) + rng.normal(0, 0.01, 36)
+    eps = 10.0
+    plain = IOController(robot, cycle, outputs, eps)
+    fb = IOController(robot, cycle, outputs, eps, gamma=gamma, x_star=lambda v, s: x_ref)
+    x = x_ref + rng.normal(0, 0.01, 36)
+    s = 0.1
+    qdd, _, _ = fb.closed_loop(0, s, x[:18], x[18:])
+    y, yd = fb.outputs_at(0, s, x[:18], x[18:])
+    _, _, bdd = fb.desired(0, s)
+    h0 = fb.H0[0]
+    np.testing.assert_allclose(h0 @ qdd - bdd, -2 * eps * yd - eps**2 * y + gamma[0] @ (x - x_ref),
+                               atol=1e-8)
+    a = fb.closed_loop(0, s, x_ref[:18], x_ref[18:])
+    b = plain.closed_loop(0, s, x_ref[:18], x_ref[18:])
+    for u, w in zip(a, b):
+        np.testing.assert_allclose(u, w, atol=1e-9)
+    with pytest.raises(ValueError, match="gamma and x_star"):
+        IOController(robot, cycle, outputs, eps, gamma=gamma)
+    with pytest.raises(ValueError, match=r"gamma\[0\]: expected shape"):
+        IOController(robot, cycle, outputs, eps, gamma=[np.zeros((m, 35))], x_star=lambda v, s: x_ref)

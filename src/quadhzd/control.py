@@ -7,7 +7,8 @@ uses ``b_v(s) = H0_v(xi) q*(s)`` along an orbit).  By default H0_v selects the j
 act in domain v, so the decoupling matrix is square.
 
 * :class:`IOController` — input-output linearization: u is chosen so that
-  ``ydd = -2 eps yd - eps^2 y``.  With the constrained dynamics this is one linear system in
+  ``ydd = -2 eps yd - eps^2 y`` (plus, optionally, ``Gamma_v (x - x*(s))``, a state feedback
+  that vanishes on an orbit ``x*``).  With the constrained dynamics this is one linear system in
   (qdd, lam, u_active), solved exactly (least squares if a domain has more outputs than free
   degrees of freedom, e.g. four feet down).
 * :class:`PDController` — ``u = -Kp (q_a - B) - Kd (dq_a - dB)`` (eq. 10), for hardware-like runs.
@@ -111,9 +112,15 @@ class IOController(_Base):
     ``H0`` is an optional list of output matrices per domain (m_v x nq, m_v = active motors);
     ``desired`` an optional callable (v, s) -> (b, db, ddb) of length m_v replacing the Bezier
     outputs (used by the stability layer).
+
+    ``gamma`` (optional, with ``x_star``): a list of per-domain matrices (m_v x 2 nq) and a
+    callable ``x_star(v, s) -> (2 nq,)``; the output dynamics become
+    ``ydd = -2 eps yd - eps^2 y + gamma[v] (x - x_star(v, s))``.  On the orbit (``x = x*``,
+    ``y = 0``) the extra term is 0, so the orbit is still a solution.
     """
 
-    def __init__(self, robot, cycle, outputs, epsilon, H0=None, desired=None):
+    def __init__(self, robot, cycle, outputs, epsilon, H0=None, desired=None, gamma=None,
+                 x_star=None):
         super().__init__(robot, cycle, outputs)
         self.epsilon = float(epsilon)
         if self.epsilon <= 0:
@@ -128,6 +135,21 @@ class IOController(_Base):
                                  f"got {h0.shape}")
             self.H0.append(h0)
         self._desired = desired
+        if (gamma is None) != (x_star is None):
+            raise ValueError("gamma and x_star: give both (the feedback acts on x - x_star(v, s)) "
+                             "or neither")
+        self.gamma, self.x_star = None, x_star
+        if gamma is not None:
+            if len(gamma) != len(self.masks):
+                raise ValueError(f"gamma: expected {len(self.masks)} matrices (one per domain), "
+                                 f"got {len(gamma)}")
+            self.gamma = []
+            for v, h0 in enumerate(self.H0):
+                gm = np.asarray(gamma[v], dtype=float)
+                if gm.shape != (h0.shape[0], 2 * n):
+                    raise ValueError(f"gamma[{v}]: expected shape ({h0.shape[0]}, {2 * n}) "
+                                     f"(active motors x 2 nq), got {gm.shape}")
+                self.gamma.append(gm)
 
     def desired(self, v, s):
         if self._desired is not None:
@@ -159,7 +181,10 @@ class IOController(_Base):
         a[:n, :n], a[:n, n:n + k], a[:n, n + k:] = d, -j.T, -bv
         a[n:n + k, :n] = j
         a[n + k:, :n] = h0
-        rhs = np.concatenate([-h, -drift, bdd - 2 * eps * yd - eps**2 * y])
+        acc = bdd - 2 * eps * yd - eps**2 * y  # H0 qdd
+        if self.gamma is not None:
+            acc = acc + self.gamma[v] @ (np.concatenate([q, dq]) - self.x_star(v, s))
+        rhs = np.concatenate([-h, -drift, acc])
         try:
             sol = np.linalg.solve(a, rhs)
         except np.linalg.LinAlgError:

@@ -5,18 +5,41 @@ the relabeling edge; for a cycle without relabeling, whole cycles).  Each domain
 with scipy's ``solve_ivp`` from local time s = 0 (the controllers' phase restarts at every
 domain start, as in FROST's time-based outputs):
 
-* ``switching="state"`` — the domain ends at its edge's guard: the striking foot's height
-  reaching 0 moving down (impact), or the lifting foot's normal force reaching 0 (pure lift-off;
-  at the latest at the designed duration, when the time-based controller lifts the foot).
+* ``switching="state"`` — the domain ends at its edge's guard, :func:`quadhzd.hybrid.edge_guard`
+  (the one guard definition shared with the NLP and the Poincare map): the striking foot's
+  height reaching 0 moving down (impact; also for an edge that strikes and lifts at once), or,
+  for a pure lift-off, the lifting foot's normal force reaching 0 moving down.  Neither is
+  searched before ``min_time_frac`` of the designed duration, *unless* the foot has really left
+  the level first (an early contact change of the foot the cycle expects): a striking foot that
+  has been more than ``HEIGHT_ARM`` (1 mm) above the ground and comes down through 0 strikes at
+  once, and so does a lifting foot whose force has been above ``FORCE_ARM`` (1 % of the weight)
+  and comes down through 0.  A foot that has just lifted (height 0) or just struck (force about
+  0) therefore does not fire a guard spuriously.
 * ``switching="time"`` — every domain lasts its nominal duration (the paper's experiment).
 
-The run stops early, with ``status`` and a one-line ``reason``, on a fall (body height below
-``fall_height``), a negative normal force on a stance foot that is not lifting, a swing foot
-going through the ground, or a guard that does not fire within ``max_time_factor`` times the
-nominal duration.
+**Unplanned contacts** stop the run with ``status="contact_sequence_broken"`` and a reason
+naming the foot, the domain and the time, e.g. ``"contact sequence broken: swing foot RL
+touched down in D2 at t = 1.2345 s"``:
 
-States are stored in the cycle's (relabeled) coordinates; ``Trajectory.physical()`` undoes the
-relabeling of every other half cycle.
+* a swing foot other than the striking one touches down (height reaching 0 moving down);
+* a stance foot unloads (normal force reaching ``-force_tol``), including the lifting foot of an
+  edge that strikes and lifts at once (walk, amble) before the strike happens.
+
+Every one of these monitors has the same hysteresis as the early guards: a foot counts as off
+the ground once it has been above ``HEIGHT_ARM``, and as loaded once its force has been above
+``FORCE_ARM``; before that (a foot that has just lifted or just struck) it only counts when it
+goes through the ground by more than ``HEIGHT_ARM``, or pulls on it by more than ``FORCE_ARM``
+(then an expected foot fires its guard, any other breaks the sequence).  With
+``switching="time"`` the designed lifting foot may pull on the ground by up to 2 % of the weight
+and the designed striking foot go 2 mm through it before the time-triggered switch.
+
+The run also stops on a fall (``"fall"``: body height below ``fall_height``), a failed
+integration (``"integration_failed"``) or a guard that does not fire within ``max_time_factor``
+times the nominal duration (``"guard_never_fired"``).
+
+States are stored in the cycle's (relabeled) coordinates, and feet in the reasons are named in
+those labels (with the physical foot added on mirrored half cycles); ``Trajectory.physical()``
+undoes the relabeling of every other half cycle.
 """
 
 from __future__ import annotations
@@ -26,8 +49,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .hybrid import apply_edge
+from .hybrid import apply_edge, edge_guard, mirror_feet
 from .robot import LEGS
+
+HEIGHT_ARM = 1e-3  # [m] a foot is off the ground once it has been this high
+FORCE_ARM = 1e-2  # [fraction of the weight] a foot is loaded once its normal force exceeded this
 
 
 @dataclass
@@ -59,12 +85,41 @@ class Trajectory:
                           self.reason, None, None)
 
 
-class _Stop(Exception):
-    pass
+@dataclass
+class _Monitor:
+    """One foot's contact quantity g(s, x) (height of a swing foot, normal force of a stance
+    foot) with hysteresis: armed once ``g > arm`` (or from ``arm_time`` on), it counts when
+    ``g`` comes down through ``-floor``; unarmed when it comes down through ``-slack``."""
+
+    leg: str
+    kind: str  # "height" or "force"
+    role: str  # "guard" (ends the domain) or "broken" (stops the run)
+    value: object
+    arm: float
+    slack: float
+    floor: float = 0.0
+    arm_time: float = np.inf
+    armed: bool = False
+
+    def crossing(self):
+        off = self.floor if self.armed else self.slack
+
+        def g(s, x):
+            return self.value(s, x) + off
+        g.terminal, g.direction = True, -1
+        return g
+
+    def arming(self):
+        def g(s, x):
+            return self.value(s, x) - self.arm
+        g.terminal, g.direction = True, 1
+        return g
 
 
 def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, max_time, rtol, atol,
-                fall_height, force_tol, method, max_step, liftoff="first"):
+                fall_height, force_tol, method, max_step, mirrored=False):
+    """Integrate domain ``v`` from ``x0``; returns (s, X, stop) with ``stop`` None when the
+    domain ended at its guard (or its duration), else a dict with status, reason, foot."""
     n = robot.nq
     domain = cycle.domains[v]
     edge = cycle.edge_from(domain.name)
@@ -82,96 +137,111 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
         qdd, _, _ = evaluate(s, x)
         return np.concatenate([x[n:], qdd])
 
-    stance = list(domain.stance)
-    swing = [f for f in LEGS if f not in stance]
-    events, labels = [], []
+    def height(leg):
+        i = LEGS.index(leg)
+        return lambda s, x: robot.foot_positions(x[:n])[i, 2]
 
-    def foot_z(x, leg):
-        return robot.foot_positions(x[:n])[LEGS.index(leg), 2]
+    def force(i):
+        return lambda s, x: evaluate(s, x)[1][3 * i + 2]
 
-    if switching == "state" and edge.strike:
-        leg = edge.strike[0]
-
-        def guard(s, x, leg=leg):
-            return foot_z(x, leg) if s > 0.05 * duration else 1.0
-        guard.terminal, guard.direction = True, -1
-        events.append(guard)
-        labels.append(("guard", leg))
-    elif switching == "state" and edge.lift:
-        leg = edge.lift[0]
-        i = stance.index(leg)
-
-        def guard(s, x, i=i):
-            # "force": the foot leaves when its normal force reaches 0; "first": that, or at the
-            # latest when the time-based controller commands it (the designed duration)
-            if s <= 0.05 * duration:
-                return 1.0
-            force = evaluate(s, x)[1][3 * i + 2]
-            return force if liftoff == "force" else min(force, duration - s)
-        guard.terminal, guard.direction = True, -1
-        events.append(guard)
-        labels.append(("guard", leg))
-    lifting = set(edge.lift)
     weight = robot.mass * 9.81
-    for i, leg in enumerate(stance):
-        if leg in lifting and switching == "state":
-            continue
-        # a foot designed to unload at the end of the domain may dip slightly below zero before a
-        # time-triggered switch; other stance feet get the strict tolerance
-        tol = 0.02 * weight if leg in lifting else force_tol
-
-        def neg_force(s, x, i=i, tol=tol):
-            return evaluate(s, x)[1][3 * i + 2] + tol
-        neg_force.terminal, neg_force.direction = True, -1
-        events.append(neg_force)
-        labels.append(("negative_force", leg))
-    for leg in swing:
-        if switching == "state" and leg in edge.strike:
-            continue
-
-        def through(s, x, leg=leg):
-            return foot_z(x, leg) + 2e-3
-        through.terminal, through.direction = True, -1
-        events.append(through)
-        labels.append(("through_ground", leg))
+    f_arm = FORCE_ARM * weight
+    guard = edge_guard(edge) if (edge.strike or edge.lift) else None
+    min_time = guard.min_time_frac * duration if guard is not None else 0.0
+    state = switching == "state"
+    monitors = []
+    for i, leg in enumerate(domain.stance):
+        if state and guard is not None and guard.kind == "liftoff" and leg == guard.foot:
+            monitors.append(_Monitor(leg, "force", "guard", force(i), f_arm, f_arm, 0.0, min_time))
+        else:
+            floor = 0.02 * weight if (not state and leg in edge.lift) else force_tol
+            monitors.append(_Monitor(leg, "force", "broken", force(i), f_arm, f_arm, floor))
+    for leg in domain.swing:
+        if state and guard is not None and guard.kind == "strike" and leg == guard.foot:
+            monitors.append(_Monitor(leg, "height", "guard", height(leg), HEIGHT_ARM, HEIGHT_ARM,
+                                     0.0, min_time))
+        elif not state and leg in edge.strike:
+            monitors.append(_Monitor(leg, "height", "broken", height(leg), HEIGHT_ARM, 2e-3, 2e-3))
+        else:
+            monitors.append(_Monitor(leg, "height", "broken", height(leg), HEIGHT_ARM, HEIGHT_ARM))
 
     def fall(s, x):
         return x[2] - fall_height
     fall.terminal, fall.direction = True, -1
-    events.append(fall)
-    labels.append(("fall", None))
 
-    t_end = duration if switching == "time" else max_time
-    sol = solve_ivp(rhs, (0.0, t_end), x0, method=method, events=events, rtol=rtol, atol=atol,
-                    max_step=max_step)
-    if sol.status == -1:
-        return sol, ("integration_failed", f"integration failed in {domain.name}: {sol.message}")
-    for k, te in enumerate(sol.t_events):
-        if len(te):
-            kind, leg = labels[k]
-            if kind == "guard":
-                return sol, None
-            s = te[0]
-            msg = {
-                "negative_force": f"negative normal force on stance foot {leg} in {domain.name} at t = {t_start + s:.4f} s",
-                "through_ground": f"swing foot {leg} went through the ground in {domain.name} at t = {t_start + s:.4f} s",
-                "fall": f"fall: body height below {fall_height:.3f} m in {domain.name} at t = {t_start + s:.4f} s",
-            }[kind]
-            return sol, (kind, msg)
-    if switching == "time":
-        return sol, None
-    return sol, ("guard_never_fired",
-                 f"guard of edge {edge.source}->{edge.target} never fired within {max_time:.3f} s of {domain.name}")
+    def stop_at(kind, s, reason, leg=None):
+        return dict(status=kind, reason=reason, foot=leg, s=float(s))
+
+    where = f"{domain.name} at t = "
+    phys = {leg: mirror_feet((leg,))[0] if mirrored else leg for leg in LEGS}
+
+    def broken(mon, s):
+        what = ("swing foot {} touched down" if mon.kind == "height" else "stance foot {} unloaded")
+        name = mon.leg + (f" (physical {phys[mon.leg]}, mirrored half cycle)" if mirrored else "")
+        return stop_at("contact_sequence_broken",
+                       s, f"contact sequence broken: {what.format(name)} in {where}{t_start + s:.4f} s",
+                       mon.leg)
+
+    t_end = duration if not state else max_time
+    s, x = 0.0, np.asarray(x0, float)
+    ss, xs = [np.zeros(1)], [x[None, :]]
+    for mon in monitors:
+        value = mon.value(s, x)
+        mon.armed = mon.arm_time <= 0.0 or value > mon.arm
+        if value <= -mon.slack:  # already through the ground / pulling on it at the start
+            return ss[0], xs[0], (None if mon.role == "guard" else broken(mon, s))
+    while True:
+        seg_end = min([t_end] + [m.arm_time for m in monitors if not m.armed and m.arm_time > s])
+        events, labels = [fall], [("fall", None)]
+        for mon in monitors:
+            events.append(mon.crossing())
+            labels.append(("cross", mon))
+            if not mon.armed:
+                events.append(mon.arming())
+                labels.append(("arm", mon))
+        sol = solve_ivp(rhs, (s, seg_end), x, method=method, events=events, rtol=rtol, atol=atol,
+                        max_step=max_step)
+        ss.append(sol.t[1:]), xs.append(sol.y.T[1:])
+        s, x = float(sol.t[-1]), sol.y[:, -1]
+        if sol.status == -1:
+            return (np.concatenate(ss), np.concatenate(xs),
+                    stop_at("integration_failed", s, f"integration failed in {domain.name}: {sol.message}"))
+        fired = [(te[0], k) for k, te in enumerate(sol.t_events) if len(te)]
+        if fired:
+            te, k = min(fired)
+            kind, mon = labels[k]
+            if kind == "arm":
+                mon.armed = True
+                continue
+            out = np.concatenate(ss), np.concatenate(xs)
+            if kind == "fall":
+                return (*out, stop_at("fall", te, f"fall: body height below {fall_height:.3f} m in "
+                                                  f"{where}{t_start + te:.4f} s"))
+            if mon.role == "guard":
+                return (*out, None)
+            return (*out, broken(mon, te))
+        if s >= t_end:
+            out = np.concatenate(ss), np.concatenate(xs)
+            if not state:
+                return (*out, None)
+            return (*out, stop_at("guard_never_fired", s,
+                                  f"guard of edge {edge.source}->{edge.target} never fired within "
+                                  f"{max_time:.3f} s of {domain.name}"))
+        # the guard is searched from min_time on: armed now; already through its level (a foot
+        # that never left the ground, or a force that stayed about 0): it fires at once
+        for mon in monitors:
+            if not mon.armed and mon.arm_time <= s:
+                mon.armed = True
+                if mon.value(s, x) <= 0.0:
+                    return (np.concatenate(ss), np.concatenate(xs), None)
 
 
 def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, switching="state",
              durations=None, max_time_factor=3.0, fall_height=None, force_tol=1e-6, rtol=1e-8,
-             atol=1e-9, method="RK45", max_step=np.inf, liftoff="first") -> Trajectory:
+             atol=1e-9, method="RK45", max_step=np.inf) -> Trajectory:
     """Simulate the closed-loop hybrid system for ``steps`` half cycles (see module doc)."""
     if switching not in ("state", "time"):
         raise ValueError(f"switching: expected 'state' or 'time', got '{switching}'")
-    if liftoff not in ("first", "force"):
-        raise ValueError(f"liftoff: expected 'first' or 'force', got '{liftoff}'")
     durations = controller.durations if durations is None else np.asarray(durations, float)
     if durations is None:
         raise ValueError("durations: the controller has none; pass durations=[...] (one per domain)")
@@ -188,10 +258,9 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
     relabels = cycle.relabels
     while half < steps:
         domain = cycle.domains[v]
-        sol, stop = _domain_run(robot, controller, cycle, v, x, t, durations[v], switching,
-                                max_time_factor * durations[v], rtol, atol, fall_height, force_tol,
-                                method, max_step, liftoff)
-        s_pts, x_pts = sol.t, sol.y.T
+        s_pts, x_pts, stop = _domain_run(robot, controller, cycle, v, x, t, durations[v], switching,
+                                         max_time_factor * durations[v], rtol, atol, fall_height,
+                                         force_tol, method, max_step, mirrored=relabels and half % 2 == 1)
         stance = list(domain.stance)
         for s, xi in zip(s_pts, x_pts):
             qdd, lam, u = controller.closed_loop(v, s, xi[:n], xi[n:])
@@ -204,17 +273,20 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
             lams.append(full)
             doms.append(v)
             halves.append(half)
-        x_end = sol.y[:, -1]
-        t_end = t + sol.t[-1]
+        x_end = x_pts[-1]
+        t_end = t + s_pts[-1]
         if stop is not None:
-            status, reason = stop
-            log.append({"t": t_end, "domain": domain.name, "event": status, "reason": reason})
+            status, reason = stop["status"], stop["reason"]
+            entry = {"t": t_end, "domain": domain.name, "event": status, "reason": reason}
+            if stop.get("foot"):
+                entry["foot"] = stop["foot"]
+            log.append(entry)
             break
         edge = cycle.edge_from(domain.name)
         x, impulse = apply_edge(robot, cycle, edge, x_end)
         log.append({"t": t_end, "domain": domain.name, "event": edge.kind, "edge": f"{edge.source}->{edge.target}",
                     "strike": list(edge.strike), "lift": list(edge.lift), "relabel": edge.relabel,
-                    "duration": float(sol.t[-1]), "impulse": impulse.tolist()})
+                    "duration": float(s_pts[-1]), "impulse": impulse.tolist()})
         t = t_end
         v = cycle.index(edge.target)
         if edge.relabel or (not relabels and v == start_domain):
