@@ -37,8 +37,8 @@ def gait():
 
 @pytest.fixture(scope="module")
 def an(gait):
-    # the force-triggered lift-off exercises the event-time correction and d Pi / d xi at
-    # every lift-off (the default "sim" guard is time-triggered on this orbit)
+    # the force-triggered lift-off (the default guard) exercises the event-time correction and
+    # d Pi / d xi at every lift-off
     return analyze(gait, liftoff="force")
 
 
@@ -197,25 +197,40 @@ def test_normalization_is_a_symmetry(an):
 def test_stabilize_api_paths(tmp_path, gait, an):
     src = tmp_path / "g.npz"
     gait.save(src)
-    # already stable w.r.t. a loose target: reported, nothing written
-    rep = stabilize(src, target=an.rho * 1.01, analysis=an, log=None)
-    assert rep.status == "already_stable" and rep.exit_code == 0 and rep.output is None
-    assert not (tmp_path / "g_stable.npz").exists()
+    quick = dict(analysis=an, log=None, epsilons=(), region=False, check_steps=2)
     # budget of zero iterations: failed, exit 1, nothing written
-    rep = stabilize(src, target=0.9, max_iter=0, analysis=an, log=None)
+    rep = stabilize(src, target=0.9, max_iter=0, **quick)
     assert rep.status == "failed" and rep.exit_code == 1
     assert not (tmp_path / "g_stable.npz").exists()
-    # one accepted iteration reaches a modest target: file with the extras
-    rep = stabilize(src, target=0.97 * an.rho, max_iter=3, analysis=an, log=None,
-                    bmi_options=dict(inner_iter=1, bisect=2))
-    assert rep.status == "stabilized", rep.bmi.message
-    out = Gait.load(tmp_path / "g_stable.npz")
+    # one accepted iteration reaches a modest target; the 2-half-cycle check from a 0.1 %
+    # push cannot show convergence of this still unstable loop: exit 1, nothing written, but
+    # --save-failed writes a file that says so
+    rep = stabilize(src, target=0.97 * an.rho, max_iter=3, check_pushes=(0.001,),
+                    save_failed=tmp_path / "failed.npz", bmi_options=dict(inner_iter=1, bisect=2),
+                    **quick)
+    assert rep.status == "not_converged" and rep.exit_code == 1, rep.status
+    assert rep.rho_after < 0.97 * an.rho
+    assert not (tmp_path / "g_stable.npz").exists()
+    out = Gait.load(tmp_path / "failed.npz")
+    assert out.meta["stability"]["stable"] is False
+    assert out.meta["stability"]["status"] == "not_converged"
     for key in ("xi", "H0", "eig_before", "eig_after", "bmi_log_json", "xi_structure",
                 "x_star", "orbit_q"):
         assert key in out.extras
     assert np.max(np.abs(out.extras["eig_after"])) < 0.97 * an.rho
     assert out.extras["H0"].shape == (4, 12, 18)
     assert rep.fixed_point_check["xi_residual"] < 1e-8
+    # the file's own controller is what analyze reads back
+    back = analyze(out)
+    assert back.controller == "stabilized"
+    assert abs(back.rho - rep.rho_after) < 1e-6 * rep.rho_after
+
+
+def test_analyze_refuses_the_corner_rule(gait):
+    from quadhzd.errors import QuadhzdError
+
+    with pytest.raises(QuadhzdError, match="not differentiable"):
+        analyze(gait, liftoff="min")
 
 
 # --------------------------------------------------------------------------- CLI

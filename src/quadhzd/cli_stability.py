@@ -1,13 +1,15 @@
 """``quadhzd analyze`` and ``quadhzd stabilize``: parse arguments, call
 :mod:`quadhzd.stability.gait_stability`, print.  Hook with ``register(subparsers)``.
 
-Exit codes: 0 (analysis done, stabilized, or already stable), 1 (the BMI iteration budget ran
-out: the best spectral radius is printed and nothing is written), 2 (bad input, raised as
+Exit codes: 0 (analysis done, stabilized, or already stable with xi = 0, and the nonlinear
+check converged), 1 (the BMI iteration budget ran out, or the nonlinear closed loop did not
+converge: nothing that claims stability is written), 2 (bad input, raised as
 :class:`quadhzd.errors.QuadhzdError` and printed by the main CLI).
 """
 
 from __future__ import annotations
 
+import json
 import sys
 
 
@@ -17,12 +19,20 @@ def _load(path):
     return load_gait(path)[0]
 
 
+def _err(message):
+    print(message, file=sys.stderr)
+
+
 def cmd_analyze(args):
     from .stability.gait_stability import analyze
 
     gait = _load(args.gait)
+    quiet = args.quiet or args.json
     res = analyze(gait, epsilon=args.epsilon, liftoff=args.liftoff, fd=args.fd,
-                  log=None if args.quiet else print)
+                  nominal=args.nominal, log=None if quiet else print)
+    if args.json:
+        print(json.dumps(res.as_dict()))
+        return 0
     for line in res.lines():
         print(line)
     if args.all:
@@ -36,51 +46,83 @@ def cmd_analyze(args):
 def cmd_stabilize(args):
     from .stability.gait_stability import stabilize
 
-    if args.epsilon is not None and not args.epsilon > 0:
-        from .errors import QuadhzdError
-
-        raise QuadhzdError(f"--epsilon: must be > 0, got {args.epsilon}")
     _load(args.gait)  # bad file -> exit 2 before any computation
     rep = stabilize(args.gait, target=args.target, max_iter=args.max_iter, epsilon=args.epsilon,
                     output=args.output, plot_dir=args.plot, liftoff=args.liftoff,
-                    structure=args.structure, log=print, engine=args.plot_engine)
+                    structure=args.structure, log=_err if args.json else print,
+                    check_steps=args.check_steps, region=not args.no_region,
+                    region_directions=args.region_directions, save_failed=args.save_failed)
+    if args.json:
+        print(json.dumps(rep.as_dict()))
     if rep.status == "failed":
-        print(f"quadhzd: stabilization failed: best spectral radius {rep.rho_after:.5f} "
-              f"(target {args.target}); no gait file written", file=sys.stderr)
+        _err(f"quadhzd: stabilization failed: best spectral radius {rep.rho_after:.5f} "
+             f"(target {args.target}); no stable gait file written")
+    elif rep.status == "not_converged":
+        _err(f"quadhzd: spectral radius {rep.rho_after:.5f} < {args.target}, but the nonlinear "
+             f"closed loop did not converge from every push; no stable gait file written")
     for p in rep.plots:
-        print(f"wrote {p}")
+        (_err if args.json else print)(f"wrote {p}")
     return rep.exit_code
 
 
+def _positive_int(text):
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
 def register(subparsers):
-    p = subparsers.add_parser("analyze", help="Poincare fixed point and spectrum of a gait")
+    p = subparsers.add_parser("analyze", help="Poincare fixed point and spectrum of a gait's "
+                                              "closed loop")
     p.add_argument("gait", help="gait file (.npz)")
     p.add_argument("--epsilon", type=float, help="IO controller gain (default: the gait's)")
-    p.add_argument("--liftoff", choices=["force", "time", "sim"], default="sim",
-                   help="lift-off guard: the simulator's rule min(force, duration) (default), "
-                        "normal force reaching 0, or nominal duration")
+    p.add_argument("--liftoff", choices=["force", "time"], default="force",
+                   help="lift-off guard: the lifting foot's normal force reaching 0 (default, "
+                        "the hybrid model's guard) or the designed duration (time-triggered)")
+    p.add_argument("--nominal", action="store_true",
+                   help="analyze the Bezier controller even if the file stores a stabilized one")
     p.add_argument("--fd", action="store_true",
                    help="also compute the Jacobian by central finite differences")
     p.add_argument("--all", action="store_true", help="print every eigenvalue")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (rho, eigenvalues, controller, liftoff, ...)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_analyze)
-    p = subparsers.add_parser("stabilize", help="iterative BMI stabilization of a gait")
+    p = subparsers.add_parser("stabilize", help="iterative BMI stabilization of a gait, checked "
+                                                "in the nonlinear closed loop")
     p.add_argument("gait", help="gait file (.npz)")
     p.add_argument("--target", type=float, default=0.9,
                    help="spectral radius to reach (default 0.9)")
     p.add_argument("--max-iter", dest="max_iter", type=int, default=20,
                    help="BMI iterations (default 20)")
-    p.add_argument("--epsilon", type=float, help="IO controller gain (default: the gait's)")
-    p.add_argument("--liftoff", choices=["force", "time", "sim"], default="sim",
-                   help="lift-off guard (default sim; see analyze --help)")
+    p.add_argument("--epsilon", type=float,
+                   help="IO controller gain (default: the best of 10, 20, 40, 70, 100 and the "
+                        "gait's own for the nominal outputs)")
+    p.add_argument("--liftoff", choices=["force", "time"], default="force",
+                   help="lift-off guard (default force; see analyze --help)")
     p.add_argument("--structure", choices=["body+leg", "body"], default="body+leg",
                    help="H0(xi) structure: outputs mix in pitch, roll (+ the other joints of "
                         "the leg)")
     p.add_argument("-o", "--output", help="output gait file (default <name>_stable.npz)")
+    p.add_argument("--save-failed", dest="save_failed", metavar="FILE",
+                   help="if the check fails, write the controller here anyway (its metadata "
+                        "says it did not converge)")
+    p.add_argument("--check-steps", dest="check_steps", type=_positive_int, default=20,
+                   help="half cycles of the nonlinear check from 0.1%% and 1%% pushes "
+                        "(default 20)")
+    p.add_argument("--no-region", dest="no_region", action="store_true",
+                   help="skip the region-of-attraction estimate")
+    p.add_argument("--region-directions", dest="region_directions", type=_positive_int,
+                   default=3, help="random push directions of the region estimate (default 3)")
     p.add_argument("--plot", metavar="DIR",
-                   help="simulate 50 half cycles from a 1%% perturbation and save phase "
-                        "portraits (PNG) in DIR")
-    p.add_argument("--plot-engine", dest="plot_engine", choices=["auto", "map", "sim"], default="auto",
-                   help="convergence runs: quadhzd.sim.simulate or the analysed hybrid map "
-                        "(auto: the simulator with --liftoff sim, else the map)")
+                   help="save phase portraits of the check runs and the convergence plot (PNG) "
+                        "in DIR")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (status, rho, epsilon, checks, region, output)")
     p.set_defaults(func=cmd_stabilize)

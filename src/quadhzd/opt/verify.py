@@ -67,3 +67,43 @@ def check_gait(robot, gait, cycle=None) -> dict:
         key = "periodic" if edge.relabel else "impact"
         res[key] = max(res.get(key, 0.0), err.max())
     return res
+
+
+def guard_transversality(robot, gait, cycle=None) -> list:
+    """How transversally the designed orbit crosses each guard, with Pinocchio's numerics.
+
+    Per edge, the guard of :func:`quadhzd.hybrid.edge_guard`: for a strike, the striking foot's
+    vertical velocity at the end of the domain (frame Jacobian times dq, m/s, must be < 0); for
+    a lift-off, the lifting foot's normal force there (from the constrained dynamics with the
+    stored q, dq, u, not the NLP's force variables) and its time derivative by the one-sided
+    three-point difference on the last samples (N/s, must be < 0).  Returns
+    ``[{"edge", "kind", "foot", "value", "rate"}]`` (``value``: height or force at the event).
+    """
+    from ..hybrid import constrained_dynamics, edge_guard
+
+    cycle = cycle or builtin_cycle(gait.gait)
+    out = []
+    for v, domain in enumerate(cycle.domains):
+        edge = cycle.edge_from(domain.name)
+        if not (edge.strike or edge.lift):
+            continue
+        guard = edge_guard(edge)
+        rows = np.flatnonzero(gait.domain == v)
+        last = rows[-1]
+        entry = {"edge": f"{edge.source}->{edge.target}", "kind": guard.kind, "foot": guard.foot}
+        if guard.kind == "strike":
+            q, dq = gait.q[last], gait.dq[last]
+            entry["value"] = float(robot.foot_positions(q)[LEGS.index(guard.foot), 2])
+            entry["rate"] = float((robot.foot_jacobians(q, [guard.foot]) @ dq)[2])
+        else:
+            i = list(domain.stance).index(guard.foot)
+            ks = rows[-3:]
+            f = np.array([constrained_dynamics(robot, domain, gait.q[k], gait.dq[k], gait.u[k])[1][3 * i + 2]
+                          for k in ks])
+            t0, t1, t2 = gait.t[ks]
+            # derivative at t2 of the quadratic through the three samples
+            d = (f[0] * (t2 - t1) / ((t0 - t1) * (t0 - t2)) + f[1] * (t2 - t0) / ((t1 - t0) * (t1 - t2))
+                 + f[2] * (2 * t2 - t0 - t1) / ((t2 - t0) * (t2 - t1)))
+            entry["value"], entry["rate"] = float(f[2]), float(d)
+        out.append(entry)
+    return out

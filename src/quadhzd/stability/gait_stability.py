@@ -41,7 +41,9 @@ __all__ = [
     "Analysis",
     "StabilizeReport",
     "analyze",
-    "convergence_runs",
+    "converged",
+    "region_estimate",
+    "run_stored",
     "default_output",
     "find_fixed_point",
     "format_spectrum",
@@ -88,10 +90,25 @@ class Analysis:
     rho_fd: float | None = None
     A_full: np.ndarray | None = None
     times: dict = field(default_factory=dict)
+    controller: str = "nominal"  # or "stabilized" (the file's y = H0(xi)(q - q*(s)))
+    xi: np.ndarray | None = None
+
+    def as_dict(self):
+        """What ``quadhzd analyze --json`` prints."""
+        order = np.argsort(-np.abs(self.eig))
+        return {"rho": float(self.rho),
+                "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eig[order]],
+                "controller": self.controller, "liftoff": self.model.liftoff,
+                "epsilon": self.model.eps, "linearly_stable": bool(self.rho < 1),
+                "fixed_point_residual": float(self.residual_after),
+                "event_times": [float(t) for t in self.event_times],
+                "rho_fd": None if self.rho_fd is None else float(self.rho_fd),
+                "fd_rel_error": None if self.fd_rel_error is None else float(self.fd_rel_error)}
 
     def lines(self):
-        out = [f"section: just after the relabeling, planar symmetry (x, y, yaw) removed: "
-               f"{self.A.shape[0]} coordinates; lift-off guard: {self.model.liftoff}",
+        out = [f"controller: {self.controller} (epsilon {self.model.eps:g}); section: just after "
+               f"the relabeling, planar symmetry (x, y, yaw) removed: {self.A.shape[0]} "
+               f"coordinates; lift-off guard: {self.model.liftoff}",
                f"fixed point: |P(x0) - x0| = {self.residual_before:.3e} at the gait's first "
                f"state, {self.residual_after:.3e} after {self.newton_iterations} Newton "
                f"iteration(s)",
@@ -102,21 +119,66 @@ class Analysis:
         if self.A_fd is not None:
             out.append(f"finite differences: spectral radius {self.rho_fd:.5f}, "
                        f"|A_var - A_fd| / |A_fd| = {self.fd_rel_error:.2e}")
-        out.append("stable" if self.rho < 1 else "UNSTABLE (spectral radius >= 1)")
+        out.append("linearly stable (spectral radius < 1; the nonlinear check is `quadhzd "
+                   "simulate`)" if self.rho < 1 else "UNSTABLE (spectral radius >= 1)")
         return out
 
 
-def analyze(gait, *, epsilon=None, liftoff="sim", structure="body+leg", fd=False, tol=1e-10,
-            max_newton=20, rtol=1e-10, log=None, robot=None) -> Analysis:
+def stored_controller(gait):
+    """``(xi, structure kind)`` of a stabilized gait file (extras ``xi``, ``H0`` and the orbit),
+    or None for a file with the nominal Bezier controller only."""
+    ex = gait.extras
+    if "xi" not in ex or "H0" not in ex or "x_star" not in ex:
+        return None
+    kind = (gait.meta.get("stability") or {}).get("structure", "body+leg")
+    return np.asarray(ex["xi"], float).reshape(-1), kind
+
+
+def _linearize(gait, phases, x, rtol):
+    try:
+        return hf.linearize(phases, x, rtol=rtol, atol=rtol)
+    except hf.HybridFlowError:  # e.g. a near-grazing event missed at the looser tolerance
+        try:
+            return hf.linearize(phases, x, rtol=1e-12, atol=1e-12)
+        except hf.HybridFlowError as exc:
+            raise QuadhzdError(f"gait '{gait.gait}': the Jacobian at the fixed point cannot be "
+                               f"computed ({exc})") from None
+
+
+def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=False, tol=1e-10,
+            max_newton=20, rtol=1e-10, log=None, robot=None, nominal=False) -> Analysis:
     """Fixed point and spectrum of the reduced half-cycle Poincare map of ``gait`` (path or
-    :class:`~quadhzd.gaitfile.Gait`)."""
+    :class:`~quadhzd.gaitfile.Gait`) under the file's own controller: the stabilized one
+    (``y = H0(xi)(q - q*(s))``, the file's ``xi`` and epsilon) when the file stores it, else
+    (or with ``nominal=True``) the Bezier IO controller."""
     gait, _ = load_gait(gait)
+    if liftoff == "min":
+        raise QuadhzdError("--liftoff min: the corner rule min(force zero, designed duration) is "
+                           "not differentiable at an orbit whose lift-off force vanishes at the "
+                           "designed time; analyze linearizes the smooth guards only (force, time)")
     say = log or (lambda _m: None)
+    stored = None if nominal else stored_controller(gait)
+    xi = None
+    if stored is not None:
+        xi, structure = stored
     rp = RobotPoincare.from_gait(gait, robot=robot, epsilon=epsilon, liftoff=liftoff,
                                  structure=structure)
     times = {}
-    x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
-    phases = rp.phases(None)
+    if stored is not None:
+        if xi.size != rp.xi_structure.size or (
+                "xi_structure" in gait.extras
+                and not np.array_equal(np.asarray(gait.extras["xi_structure"]),
+                                       rp.xi_structure.as_array())):
+            raise QuadhzdError(f"gait '{gait.gait}': its xi ({xi.size} values) does not match the "
+                               f"'{structure}' output structure of this cycle")
+        x0 = np.asarray(gait.extras["x_star"], float)
+        t = time.perf_counter()
+        rp.set_orbit(x0)
+        times["orbit"] = time.perf_counter() - t
+        phases = rp.phases(xi, with_dJ=False)
+    else:
+        x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+        phases = rp.phases(None)
     t = time.perf_counter()
     fp = _fixed_point(gait, phases, x0, tol, max_newton)
     times["fixed_point"] = time.perf_counter() - t
@@ -125,21 +187,15 @@ def analyze(gait, *, epsilon=None, liftoff="sim", structure="body+leg", fd=False
     if not fp.converged:
         say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
     t = time.perf_counter()
-    try:
-        lin = hf.linearize(phases, fp.x, rtol=rtol, atol=rtol)
-    except hf.HybridFlowError:  # e.g. a near-grazing event missed at the looser tolerance
-        try:
-            lin = hf.linearize(phases, fp.x, rtol=1e-12, atol=1e-12)
-        except hf.HybridFlowError as exc:
-            raise QuadhzdError(f"gait '{gait.gait}': the Jacobian at the fixed point cannot be "
-                               f"computed ({exc})") from None
+    lin = _linearize(gait, phases, fp.x, rtol)
     times["jacobian_variational"] = time.perf_counter() - t
     A = rp.reduce(lin.A)
     eig = np.linalg.eigvals(A)
     res = Analysis(model=rp, x_guess=x0, x_star=fp.x, residual_before=fp.history[0],
                    residual_after=fp.residual, newton_iterations=fp.iterations,
                    converged=fp.converged, A=A, eig=eig, rho=spectral_radius(A),
-                   event_times=lin.orbit.event_times, A_full=lin.A, times=times)
+                   event_times=lin.orbit.event_times, A_full=lin.A, times=times,
+                   controller="nominal" if xi is None else "stabilized", xi=xi)
     if fd:
         t = time.perf_counter()
         A_fd = rp.reduce(hf.jacobian_fd(phases, fp.x, h=1e-5, rtol=1e-12, atol=1e-12))
@@ -170,11 +226,37 @@ def find_fixed_point(gait, *, robot=None, tol=1e-10, max_newton=20):
     return _fixed_point(gait, rp.phases(None), x0, tol, max_newton).x
 
 
+EPSILONS = (10.0, 20.0, 40.0, 70.0, 100.0)  # IO gains tried when --epsilon is not given
+
+
+@dataclass
+class Run:
+    """One closed-loop run of the stored controller in :mod:`quadhzd.sim` from a push."""
+
+    push: float
+    seed: int
+    status: str
+    reason: str
+    errors: list  # reduced distance to x* at each section crossing (first: the initial one)
+    converged: bool
+    q: np.ndarray | None = None
+    dq: np.ndarray | None = None
+
+    def as_dict(self):
+        return {"push": self.push, "seed": self.seed, "status": self.status,
+                "reason": self.reason, "half_cycles": len(self.errors) - 1,
+                "errors": [float(e) for e in self.errors], "converged": self.converged}
+
+
 @dataclass
 class StabilizeReport:
-    status: str  # "already_stable", "stabilized", "failed"
+    # "already_stable" (xi = 0 suffices), "stabilized", "failed" (BMI budget ran out),
+    # "not_converged" (the linear result did not hold in the nonlinear closed loop)
+    status: str
     analysis: Analysis
     xi: np.ndarray | None = None
+    epsilon: float = float("nan")
+    epsilon_scan: list = field(default_factory=list)  # [(epsilon, rho)] of the nominal outputs
     rho_before: float = float("nan")
     rho_after: float = float("nan")
     eig_after: np.ndarray | None = None
@@ -184,11 +266,33 @@ class StabilizeReport:
     fixed_point_check: dict = field(default_factory=dict)
     times: dict = field(default_factory=dict)
     plots: list = field(default_factory=list)
-    convergence: dict = field(default_factory=dict)
+    checks: list = field(default_factory=list)  # Run per push of the nonlinear check
+    region: dict = field(default_factory=dict)  # region-of-attraction estimate
+    gait: object = None  # the gait written (or that would be written)
+
+    @property
+    def ok(self):
+        return self.status in ("already_stable", "stabilized")
 
     @property
     def exit_code(self):
-        return 1 if self.status == "failed" else 0
+        return 0 if self.ok else 1
+
+    @property
+    def convergence(self):
+        return {f"push {r.push:g}": r.errors for r in self.checks}
+
+    def as_dict(self):
+        return {"status": self.status, "rho_before": float(self.rho_before),
+                "rho_after": float(self.rho_after), "epsilon": float(self.epsilon),
+                "epsilon_scan": [[float(e), float(r)] for e, r in self.epsilon_scan],
+                "iterations": self.iterations,
+                "eigenvalues": ([] if self.eig_after is None else
+                                [[float(e.real), float(e.imag)] for e in
+                                 self.eig_after[np.argsort(-np.abs(self.eig_after))]]),
+                "checks": [r.as_dict() for r in self.checks], "region": self.region,
+                "output": None if self.output is None else str(self.output),
+                "times": {k: v for k, v in self.times.items() if not isinstance(v, list)}}
 
 
 def default_output(path):
@@ -196,138 +300,316 @@ def default_output(path):
     return path.with_name(path.stem + "_stable.npz")
 
 
-def _check_output(src, out):
-    if src is not None and out is not None:
-        if Path(out).resolve() == Path(src).resolve():
-            raise QuadhzdError(f"-o/--output: {out} is the input gait file; refusing to "
-                               "overwrite it (choose another path)")
-    if out is not None and Path(out).exists() and Path(out).is_dir():
-        raise QuadhzdError(f"-o/--output: {out} is a directory")
-    if out is not None and not Path(out).resolve().parent.is_dir():
-        raise QuadhzdError(f"-o/--output: folder {Path(out).parent} does not exist")
+def _check_output(src, out, option="-o/--output"):
+    if out is None:
+        return
+    out = Path(out)
+    if src is not None and out.resolve() == Path(src).resolve():
+        raise QuadhzdError(f"{option}: {out} is the input gait file; refusing to "
+                           "overwrite it (choose another path)")
+    if out.is_dir():
+        raise QuadhzdError(f"{option}: {out} is a directory")
+    if not out.resolve().parent.is_dir():
+        raise QuadhzdError(f"{option}: folder {out.parent} does not exist")
 
 
-def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, output=None, plot_dir=None,
-              liftoff="sim", structure="body+leg", radius0=0.5, scale=1.0, log=print,
-              n_steps=50, perturbation=0.01, analysis: Analysis | None = None,
-              bmi_options=None, save=True, engine="auto") -> StabilizeReport:
-    """Stabilize ``gait`` (path or Gait) to spectral radius < ``target`` (see module doc).
+def converged(errors, steps):
+    """The convergence rule of the nonlinear checks: all ``steps`` half cycles done, the last
+    error at most a quarter of the first, and below every error of the first half of the run."""
+    e = np.asarray(errors, float)
+    if e.size != steps + 1 or not np.all(np.isfinite(e)):
+        return False
+    return bool(e[-1] <= 0.25 * e[0] and e[-1] < np.min(e[: e.size // 2 + 1]))
+
+
+def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None, keep=None,
+               record=False):
+    """Run ``gait``'s stored controller in :func:`quadhzd.sim.simulate` for ``steps`` half
+    cycles from ``x_star`` pushed by ``push`` (:func:`quadhzd.runs.push_state`); returns a
+    :class:`Run`.  ``early_stop``: stop (as converged) once the error is below ``early_stop``
+    times the initial one (used by the region estimate, whose runs are long)."""
+    from ..robot import load_robot
+    from ..runs import gait_controller, push_state
+    from ..sim import simulate
+
+    robot = robot or load_robot(gait.robot)
+    cycle, ctl = gait_controller(robot, gait)
+    keep = rp_keep(robot.nq) if keep is None else keep
+    x = push_state(robot, cycle, np.asarray(x_star, float), push, seed)
+    errors = [float(np.linalg.norm((normalize_state(x) - x_star)[keep]))]
+    status, reason, qs, dqs = "completed", "", [], []
+    chunk = steps if early_stop is None else 5
+    done = 0
+    while done < steps:
+        n = min(chunk, steps - done)
+        tr = simulate(robot, cycle, ctl, x, steps=n, switching="state")
+        if record and len(tr.t):
+            ph = tr.physical()
+            if done % 2:  # odd start: the run's labels are mirrored with respect to the gait's
+                ph_x = robot.mirror.x(ph.x)
+            else:
+                ph_x = ph.x
+            qs.append(ph_x[:, :robot.nq]), dqs.append(ph_x[:, robot.nq:])
+        for h in range(1, n + 1):
+            idx = np.flatnonzero(tr.half_cycle == h)
+            xh = tr.x[idx[0]] if idx.size else (tr.x_final if h == n and tr.ok else None)
+            if xh is None:
+                break
+            errors.append(float(np.linalg.norm((normalize_state(xh) - x_star)[keep])))
+        done += n
+        if not tr.ok:
+            status, reason = tr.status, tr.reason
+            break
+        x = tr.x_final
+        if early_stop is not None and errors[-1] < early_stop * errors[0] and done >= 10:
+            return Run(push, seed, "completed", f"converged to {early_stop:g} of the initial "
+                       f"error after {done} half cycles", errors, True)
+    run = Run(push, seed, status, reason, errors, status == "completed" and converged(errors, steps))
+    if record:
+        run.q = np.concatenate(qs) if qs else np.zeros((0, robot.nq))
+        run.dq = np.concatenate(dqs) if dqs else np.zeros((0, robot.nq))
+    return run
+
+
+def rp_keep(nq):
+    from .poincare import _keep
+
+    return _keep(nq)
+
+
+def region_estimate(gait, x_star, directions=3, sizes=(0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
+                    robot=None, log=None):
+    """The largest push (relative size, :func:`quadhzd.runs.push_state`) from which ``steps``
+    half cycles converge, for each of ``directions`` seeded random directions (sizes tried in
+    increasing order until one fails; a run stops early, as converged, at 1 % of its initial
+    error).  Returns ``{"sizes_tried", "per_direction", "estimate" (the smallest over the
+    directions), "steps", "rule"}``."""
+    say = log or (lambda _m: None)
+    best = []
+    for seed in range(directions):
+        largest = 0.0
+        for size in sizes:
+            r = run_stored(gait, x_star, size, seed=100 + seed, steps=steps, robot=robot,
+                           early_stop=0.01)
+            say(f"[region] direction {seed}: push {100 * size:g} % -> "
+                f"{'converged' if r.converged else r.status + ' ' + r.reason}"
+                f" ({len(r.errors) - 1} half cycles)")
+            if not r.converged:
+                break
+            largest = size
+        best.append(largest)
+    return {"sizes_tried": list(sizes), "per_direction": best, "estimate": float(min(best)),
+            "steps": steps, "directions": directions,
+            "rule": f"largest push converging over {steps} half cycles (stopped early at 1 % of "
+                    "the initial error); 0 means below the smallest size tried"}
+
+
+def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS, output=None,
+              plot_dir=None, liftoff="force", structure="body+leg", radius0=0.5, scale=1.0,
+              log=print, check_steps=20, check_pushes=(0.001, 0.01),
+              region=True, region_directions=3, analysis: Analysis | None = None,
+              bmi_options=None, save=True, save_failed=None, robot=None) -> StabilizeReport:
+    """Stabilize ``gait`` (path or Gait): spectral radius < ``target`` *and* convergence of the
+    nonlinear closed loop (see module doc).
+
+    1. Fixed point and spectrum (:func:`analyze`, nominal outputs).
+    2. The IO gain: with ``epsilon`` None, the reduced Jacobian of the nominal controller at
+       each of ``epsilons`` (the orbit does not depend on epsilon, only its Jacobian does);
+       the one with the smallest spectral radius is kept.
+    3. If that is below ``target``: xi = 0 ("already_stable").  Otherwise the iterative BMI on
+       ``y = H0(xi)(q - q*(s))``.
+    4. The nonlinear check: the controller as it would be written runs in
+       :func:`quadhzd.sim.simulate` for ``check_steps`` half cycles from each push of
+       ``check_pushes`` (:func:`quadhzd.runs.push_state`); every run must converge
+       (:func:`converged`).  If one does not, the status is "not_converged" and nothing that
+       claims stability is written (``save_failed`` may name a file whose metadata says so).
+    5. ``region``: :func:`region_estimate`, stored in the file.
 
     Writes ``output`` (default ``<name>_stable.npz`` next to the input; never the input) only
-    on success.  Returns a :class:`StabilizeReport` (``exit_code`` 1 when the budget ran out).
+    when 3 and 4 succeed.
     """
     say = log or (lambda _m: None)
-    if not target > 0:
-        raise QuadhzdError(f"--target: must be > 0, got {target}")
+    if not (np.isfinite(target) and target > 0):
+        raise QuadhzdError(f"--target: must be a number > 0, got {target}")
     if max_iter < 0:
         raise QuadhzdError(f"--max-iter: must be >= 0, got {max_iter}")
-    if epsilon is not None and not epsilon > 0:
-        raise QuadhzdError(f"--epsilon: must be > 0, got {epsilon}")
+    if epsilon is not None and not (np.isfinite(epsilon) and epsilon > 0):
+        raise QuadhzdError(f"--epsilon: must be a number > 0, got {epsilon}")
+    if check_steps < 1:
+        raise QuadhzdError(f"--check-steps: must be >= 1, got {check_steps}")
     g, src = load_gait(gait)
-    if output is None and src is not None:
+    if output is None and src is not None and save:
         output = default_output(src)
     _check_output(src, output)
+    _check_output(src, save_failed, "--save-failed")
     if plot_dir is not None and not Path(plot_dir).is_dir():
         raise QuadhzdError(f"--plot: folder {plot_dir} does not exist")
     t_all = time.perf_counter()
-    an = analysis or analyze(g, epsilon=epsilon, liftoff=liftoff, structure=structure, log=say)
+    an = analysis or analyze(g, epsilon=epsilon, liftoff=liftoff, structure=structure, log=say,
+                             robot=robot, nominal=True)
     for line in an.lines():
         say(line)
     rep = StabilizeReport(status="", analysis=an, rho_before=an.rho, times=dict(an.times))
-    if an.rho < target:
-        rep.status, rep.rho_after, rep.eig_after = "already_stable", an.rho, an.eig
-        say(f"already stable: spectral radius {an.rho:.5f} < target {target}; gait left "
-            f"unchanged, nothing written")
-        rep.times["total"] = time.perf_counter() - t_all
-        return rep
     rp, xs = an.model, an.x_star
+    # 2. the IO gain
+    if epsilon is None and epsilons:
+        t = time.perf_counter()
+        scan = [(rp.eps, an.rho)]
+        for e in epsilons:
+            if any(abs(e - e0) < 1e-12 for e0, _ in scan):
+                continue
+            rp_e = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, e, liftoff=rp.liftoff,
+                                 structure=structure)
+            try:
+                A_e = rp_e.reduce(_linearize(g, rp_e.phases(None), xs, 1e-10).A)
+                scan.append((float(e), spectral_radius(A_e)))
+            except QuadhzdError as exc:
+                say(f"[epsilon] {e:g}: {exc}")
+        scan.sort()
+        rep.epsilon_scan = scan
+        e_best, r_best = min(scan, key=lambda er: (er[1], er[0]))
+        say("[epsilon] spectral radius of the nominal outputs: "
+            + ", ".join(f"{e:g}: {r:.4f}" for e, r in scan) + f" -> epsilon {e_best:g}")
+        if e_best != rp.eps:
+            rp = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, e_best,
+                               liftoff=rp.liftoff, structure=structure)
+        rep.times["epsilon_scan"] = time.perf_counter() - t
+    rep.epsilon = rp.eps
     t = time.perf_counter()
     rp.set_orbit(xs)
     rep.times["orbit"] = time.perf_counter() - t
     p = rp.xi_structure.size
+    A0 = rp.reduce(_linearize(g, rp.phases(np.zeros(p), with_dJ=False), xs, 1e-10).A)
+    rho0 = spectral_radius(A0)
     res0 = hf.flow(rp.phases(np.zeros(p)), xs, rtol=1e-12, atol=1e-12)
     rep.fixed_point_check["xi0_residual"] = float(np.linalg.norm(res0.x_final - xs))
-    say(f"outputs y = H0(xi)(q - q*(s)), structure '{rp.xi_structure.kind}': {p} parameters; "
-        f"|P_xi=0(x*) - x*| = {rep.fixed_point_check['xi0_residual']:.2e}")
-    sens_times, jac_times = [], []
+    # 3. the BMI
+    if rho0 < target:
+        rep.status = "already_stable"
+        xi, rho, eig = np.zeros(p), rho0, np.linalg.eigvals(A0)
+        say(f"spectral radius {rho0:.5f} < target {target} with the nominal outputs (epsilon "
+            f"{rp.eps:g}): xi = 0")
+        res = None
+    else:
+        say(f"outputs y = H0(xi)(q - q*(s)), structure '{rp.xi_structure.kind}': {p} parameters; "
+            f"|P_xi=0(x*) - x*| = {rep.fixed_point_check['xi0_residual']:.2e}")
+        sens_times, jac_times = [], []
 
-    def evaluate(xi):
-        t0 = time.perf_counter()
-        out = rp.eval_xi(xs, xi, sensitivities=True)
-        sens_times.append(time.perf_counter() - t0)
-        return out
+        def evaluate(xi_):
+            t0 = time.perf_counter()
+            out = rp.eval_xi(xs, xi_, sensitivities=True)
+            sens_times.append(time.perf_counter() - t0)
+            return out
 
-    def evaluate_jacobian(xi):
-        t0 = time.perf_counter()
-        out = rp.eval_xi(xs, xi, sensitivities=False)[0]
-        jac_times.append(time.perf_counter() - t0)
-        return out
+        def evaluate_jacobian(xi_):
+            t0 = time.perf_counter()
+            out = rp.eval_xi(xs, xi_, sensitivities=False)[0]
+            jac_times.append(time.perf_counter() - t0)
+            return out
 
-    opts = dict(radius0=radius0, scale=scale, solver="auto")
-    opts.update(bmi_options or {})
+        opts = dict(radius0=radius0, scale=scale, solver="auto")
+        opts.update(bmi_options or {})
+        t = time.perf_counter()
+        res = bmi_stabilize(evaluate, np.zeros(p), target=target, max_iter=max_iter,
+                            evaluate_jacobian=evaluate_jacobian, log=say, **opts)
+        rep.times["bmi"] = time.perf_counter() - t
+        rep.times["sensitivity_each"] = float(np.mean(sens_times)) if sens_times else 0.0
+        rep.times["jacobian_each"] = float(np.mean(jac_times)) if jac_times else 0.0
+        rep.times["lmi_each"] = [e["solve_time"] for e in res.log]
+        rep.bmi, rep.iterations = res, res.iterations
+        xi, rho, eig = res.xi, res.rho, res.eig_final
+        if not res.success:
+            rep.status = "failed"
+            rep.xi, rep.rho_after, rep.eig_after = xi, rho, eig
+            say(f"FAILED: {res.message}; best spectral radius {res.rho:.5f} (target {target}); "
+                f"no stable gait written")
+            rep.times["total"] = time.perf_counter() - t_all
+            return rep
+        rep.status = "stabilized"
+        resx = hf.flow(rp.phases(xi), xs, rtol=1e-12, atol=1e-12)
+        rep.fixed_point_check["xi_residual"] = float(np.linalg.norm(resx.x_final - xs))
+        rep.fixed_point_check["period_shift"] = float(abs(resx.period - an.event_times.sum()))
+        say(f"stabilized in {res.iterations} iteration(s): spectral radius {rho0:.5f} -> "
+            f"{rho:.5f}; eigenvalues {format_spectrum(eig)}; fixed point with xi: "
+            f"|P(x*) - x*| = {rep.fixed_point_check['xi_residual']:.2e}")
+    rep.xi, rep.rho_after, rep.eig_after = xi, rho, eig
+    out = _stable_gait(g, rp, an, xi, rho, eig, res, rep)
+    rep.gait = out
+    # 4. the nonlinear check, on the controller exactly as it would be written
     t = time.perf_counter()
-    res = bmi_stabilize(evaluate, np.zeros(p), target=target, max_iter=max_iter,
-                        evaluate_jacobian=evaluate_jacobian, log=say, **opts)
-    rep.times["bmi"] = time.perf_counter() - t
-    rep.times["sensitivity_each"] = float(np.mean(sens_times)) if sens_times else 0.0
-    rep.times["jacobian_each"] = float(np.mean(jac_times)) if jac_times else 0.0
-    rep.times["lmi_each"] = [e["solve_time"] for e in res.log]
-    rep.bmi, rep.iterations = res, res.iterations
-    rep.xi, rep.rho_after, rep.eig_after = res.xi, res.rho, res.eig_final
-    if not res.success:
-        rep.status = "failed"
-        say(f"FAILED: {res.message}; best spectral radius {res.rho:.5f} (target {target}); "
-            f"nothing written")
-        rep.times["total"] = time.perf_counter() - t_all
-        return rep
-    rep.status = "stabilized"
-    resx = hf.flow(rp.phases(res.xi), xs, rtol=1e-12, atol=1e-12)
-    rep.fixed_point_check["xi_residual"] = float(np.linalg.norm(resx.x_final - xs))
-    rep.fixed_point_check["period_shift"] = float(abs(resx.period - an.event_times.sum()))
-    say(f"stabilized in {res.iterations} iteration(s): spectral radius {an.rho:.5f} -> "
-        f"{res.rho:.5f}; eigenvalues {format_spectrum(res.eig_final)}; fixed point with xi: "
-        f"|P(x*) - x*| = {rep.fixed_point_check['xi_residual']:.2e}")
-    if engine == "auto":  # the simulator when the analysed guards are the simulator's
-        engine = "sim" if rp.liftoff == "sim" else "map"
+    for push in check_pushes:
+        run = run_stored(out, xs, push, seed=0, steps=check_steps, robot=rp.robot,
+                         keep=rp.keep, record=plot_dir is not None)
+        rep.checks.append(run)
+        e = run.errors
+        say(f"[check] push {100 * push:g} %: {run.status} {run.reason}; error at the section "
+            f"{e[0]:.3e} -> {e[-1]:.3e} after {len(e) - 1} half cycles: "
+            f"{'converged' if run.converged else 'NOT converged'}")
+    rep.times["check"] = time.perf_counter() - t
+    if not all(r.converged for r in rep.checks):
+        rep.status = "not_converged"
+        say(f"FAILED: spectral radius {rho:.5f}, but the nonlinear closed loop did not converge "
+            f"from every push; no stable gait written")
+    elif region:
+        t = time.perf_counter()
+        rep.region = region_estimate(out, xs, directions=region_directions, robot=rp.robot,
+                                     log=say)
+        rep.times["region"] = time.perf_counter() - t
+        say(f"region of attraction: pushes up to {100 * rep.region['estimate']:g} % converge "
+            f"over {rep.region['steps']} half cycles in all {region_directions} directions "
+            f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
+    _record_checks(out, rep)
     if plot_dir is not None:
         t = time.perf_counter()
-        rep.plots, rep.convergence = convergence_plots(g, rp, xs, res.xi, plot_dir,
-                                                       n_steps=n_steps, size=perturbation,
-                                                       log=say, engine=engine)
+        rep.plots = convergence_plots(g, rep.checks, plot_dir, check_steps)
         rep.times["plots"] = time.perf_counter() - t
-    if save and output is not None:
-        out = _stable_gait(g, rp, an, res, rep)
+    if rep.ok and save and output is not None:
         out.save(output)
         rep.output = Path(output)
         say(f"wrote {output}")
+    elif not rep.ok and save_failed is not None:
+        out.save(save_failed)
+        say(f"wrote {save_failed} (its metadata says: not converged, not stable)")
     rep.times["total"] = time.perf_counter() - t_all
     return rep
 
 
-def _stable_gait(g, rp, an, res, rep):
+def _record_checks(out, rep):
+    st = out.meta["stability"]
+    st["status"] = rep.status
+    st["stable"] = rep.ok  # the linear result AND the nonlinear runs below
+    st["checks"] = [r.as_dict() for r in rep.checks]
+    st["region"] = rep.region
+    st["epsilon_scan"] = [[float(e), float(r)] for e, r in rep.epsilon_scan]
+
+
+def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
     from ..gaitfile import Gait
 
     V = len(rp.cycle.domains)
-    H0s = rp.xi_structure.H0(rp.field, res.xi)
+    H0s = rp.xi_structure.H0(rp.field, xi)
     H0 = np.zeros((V, 12, rp.n))
     for v in range(V):
         act = np.flatnonzero(rp.field.masks[v])
         H0[v, act] = H0s[v]
     t, q, dq, ddq, dom = rp.orbit.sample(200)
-    log = [{k: (float(v) if isinstance(v, (np.floating, float)) else v)
-            for k, v in e.items()} for e in res.log]
+    log = [] if res is None else [{k: (float(v) if isinstance(v, (np.floating, float)) else v)
+                                   for k, v in e.items()} for e in res.log]
     extras = dict(g.extras)
     extras.update(
-        xi=np.asarray(res.xi, float), xi_structure=rp.xi_structure.as_array(), H0=H0,
-        eig_before=np.asarray(an.eig, complex), eig_after=np.asarray(res.eig_final, complex),
+        xi=np.asarray(xi, float), xi_structure=rp.xi_structure.as_array(), H0=H0,
+        eig_before=np.asarray(an.eig, complex), eig_after=np.asarray(eig, complex),
         bmi_log_json=np.array(json.dumps(log, default=str)), x_star=an.x_star,
         orbit_t=t, orbit_q=q, orbit_dq=dq, orbit_ddq=ddq, orbit_domain=dom.astype(np.int64))
     meta = dict(g.meta)
     meta["stability"] = {
         "section": "after the relabeling; x, y, yaw removed (normalized)",
         "liftoff_guard": rp.liftoff, "structure": rp.xi_structure.kind,
-        "rho_before": an.rho, "rho_after": res.rho, "iterations": res.iterations,
+        "rho_nominal": an.rho, "epsilon_nominal": an.model.eps,
+        "rho_before": rep.epsilon_scan and min(r for _, r in rep.epsilon_scan) or an.rho,
+        "rho_after": float(rho), "iterations": 0 if res is None else res.iterations,
         "epsilon": rp.eps, "outputs": "y = H0(xi) (q - q*(s)), q* = orbit_q",
+        "xi_zero": bool(not np.any(xi)),
     }
     return Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q,
                 dq=g.dq, ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha,
@@ -335,132 +617,32 @@ def _stable_gait(g, rp, an, res, rep):
 
 
 # --------------------------------------------------------------------------- convergence
-def perturbed_state(rp, x_star, size=0.01, seed=0, mode="velocity"):
-    """``x*`` perturbed by ``size`` relative to each coordinate (random signs): the velocities
-    only (``mode="velocity"``, default) or the whole state (``"state"``); then the stance feet
-    of the first domain are put back on their positions (leg IK) and their velocities
-    projected to zero, so the perturbation is physical."""
-    rng = np.random.default_rng(seed)
-    n, rb = rp.n, rp.robot
-    x = np.array(x_star, float)
-    d = size * np.abs(x) * rng.choice([-1.0, 1.0], x.size)
-    d[[0, 1, 3]] = 0.0
-    if mode == "velocity":
-        d[:n] = 0.0
-    xp = x + d
-    legs = list(rp.cycle.domains[0].stance)
-    feet = rb.foot_positions(x[:n])
-    q = xp[:n]
-    for leg in legs:
-        q = rb.leg_ik(q, leg, feet[["FL", "FR", "RL", "RR"].index(leg)])
-    J = rb.foot_jacobians(q, legs)
-    dq = xp[n:] - J.T @ np.linalg.solve(J @ J.T, J @ xp[n:])
-    return np.concatenate([q, dq])
-
-
-def _map_run(rp, phases, x0, n_steps, x_star):
-    """Iterate the half-cycle map itself (the hybrid model of the analysis: same guards,
-    resets and section) and keep samples of every phase (physical labels)."""
-    keep, n = rp.keep, rp.n
-    x, errs, qs, dqs = np.array(x0, float), [], [], []
-    status, reason = "completed", ""
-    for h in range(n_steps + 1):
-        errs.append(float(np.linalg.norm((x - x_star)[keep])))
-        if h == n_steps:
-            break
-        try:
-            fr = hf.flow(phases, x, rtol=1e-9, atol=1e-9)
-        except hf.HybridFlowError as exc:
-            status, reason = "stopped", str(exc)
-            break
-        for pf in fr.phases:
-            _, X = pf.sample(25)
-            X = X.T
-            if h % 2:
-                X = rp.robot.mirror.x(X)
-            qs.append(X[:, :n]), dqs.append(X[:, n:])
-        x = fr.x_final
-        if not np.all(np.isfinite(x)) or errs[-1] > 1e3:
-            status, reason = "diverged", "state diverged"
-            break
-    q = np.concatenate(qs) if qs else np.zeros((0, n))
-    dq = np.concatenate(dqs) if dqs else np.zeros((0, n))
-    return dict(q=q, dq=dq, status=status, reason=reason), np.array(errs)
-
-
-def convergence_runs(g, rp, x_star, xi, n_steps=50, size=0.01, seed=0, log=None,
-                     engine="map"):
-    """``n_steps`` half cycles from a perturbed fixed point with the nominal (Bezier) and the
-    xi controller.  ``engine="map"`` (default) iterates the analysed hybrid model (the
-    Poincare map's phases, guards and resets); ``engine="sim"`` uses
-    ``quadhzd.sim.simulate(switching="state")`` (whose lift-off fires at the force zero *or at
-    the latest at the designed duration*, a non-smooth rule the smooth map does not model).
-    Returns ``{label: (run, errors)}``, ``run`` a dict with physical-label ``q``, ``dq``,
-    ``status``, ``reason``; ``errors[h]`` = reduced distance to ``x*`` at section ``h``."""
-    say = log or (lambda _m: None)
-    x0 = perturbed_state(rp, x_star, size, seed)
-    out = {}
-    if engine == "map":
-        for label, ph in (("nominal", rp.phases(None)),
-                          ("stabilized", rp.phases(np.asarray(xi, float), with_dJ=False))):
-            run, errs = _map_run(rp, ph, x0, n_steps, x_star)
-            out[label] = (run, errs)
-            say(f"[map] {label}: {run['status']} {run['reason']}; error at the section "
-                f"{errs[0]:.3e} -> {errs[-1]:.3e} after {len(errs) - 1} half cycles")
-        return out
-    from ..control import BezierOutputs, IOController
-    from ..sim import simulate
-
-    outs = BezierOutputs(rp.alpha, rp.durations)
-    H0s = rp.xi_structure.H0(rp.field, xi)
-    orb = rp.orbit
-
-    def desired(v, s):
-        return orb.desired(v, s, H0s[v])
-    ctrls = {"nominal": IOController(rp.robot, rp.cycle, outs, rp.eps),
-             "stabilized": IOController(rp.robot, rp.cycle, outs, rp.eps, H0=H0s,
-                                        desired=desired)}
-    keep = rp.keep
-    for label, c in ctrls.items():
-        tr = simulate(rp.robot, rp.cycle, c, x0, steps=n_steps, switching="state")
-        errs = []
-        for h in range(n_steps + 1):
-            idx = np.flatnonzero(tr.half_cycle == h)
-            xh = tr.x[idx[0]] if idx.size else (tr.x_final if h == n_steps and tr.ok else None)
-            if xh is None:
-                break
-            errs.append(float(np.linalg.norm((normalize_state(xh) - x_star)[keep])))
-        ph = tr.physical()
-        run = dict(q=ph.x[:, :rp.n], dq=ph.x[:, rp.n:], status=tr.status, reason=tr.reason)
-        out[label] = (run, np.array(errs))
-        say(f"[sim] {label}: {tr.status} {tr.reason}; error at the section "
-            f"{errs[0]:.3e} -> {errs[-1]:.3e} after {len(errs) - 1} half cycles")
-    return out
-
-
-def convergence_plots(g, rp, x_star, xi, outdir, n_steps=50, size=0.01, seed=0, log=None,
-                      engine="map"):
+def convergence_plots(g, runs, outdir, n_steps):
+    """Phase portraits of each nonlinear check run against the design, and the section error
+    per half cycle (PNG files in ``outdir``)."""
     from matplotlib.figure import Figure
 
     from ..plots import compare_phase_portraits, save_figure
 
-    runs = convergence_runs(g, rp, x_star, xi, n_steps, size, seed, log, engine=engine)
     outdir = Path(outdir)
     paths = []
-    for label, (run, _) in runs.items():
-        fig = compare_phase_portraits(g, [(run["q"], run["dq"])],
-                                      run_label=f"{label}, {n_steps} half cycles from "
-                                                f"{100 * size:g}% off")
-        paths.append(save_figure(fig, outdir / f"{g.gait}_phase_{label}.png"))
+    for run in runs:
+        if run.q is None:
+            continue
+        label = f"push {100 * run.push:g} %"
+        fig = compare_phase_portraits(g, [(run.q, run.dq)],
+                                      run_label=f"{label}, {len(run.errors) - 1} half cycles")
+        paths.append(save_figure(fig, outdir / f"{g.gait}_phase_push{100 * run.push:g}.png"))
     fig = Figure(figsize=(6, 3.2), layout="constrained")
     ax = fig.subplots()
-    for label, (_, e) in runs.items():
-        ax.semilogy(np.arange(e.size), np.maximum(e, 1e-16), "o-", ms=3, label=label)
+    for run in runs:
+        e = np.asarray(run.errors)
+        ax.semilogy(np.arange(e.size), np.maximum(e, 1e-16), "o-", ms=3,
+                    label=f"push {100 * run.push:g} %")
     ax.set_xlabel("half cycle")
     ax.set_ylabel("|x_k - x*| (reduced)")
     ax.grid(True, lw=0.3)
     ax.legend()
-    ax.set_title(f"{g.gait}: convergence to the fixed point")
+    ax.set_title(f"{g.gait}: convergence to the fixed point ({n_steps} half cycles)")
     paths.append(save_figure(fig, outdir / f"{g.gait}_convergence.png"))
-    conv = {label: e.tolist() for label, (_, e) in runs.items()}
-    return paths, conv
+    return paths

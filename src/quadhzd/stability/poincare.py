@@ -40,13 +40,16 @@ own clock ``s`` (the time-based outputs restart at each domain, as in the simula
 
 * An edge that strikes a foot ends at the striking foot's height reaching 0 moving down
   (first striking foot, as in :mod:`quadhzd.sim`), searched after ``min_time = 0.05 T_v``.
-* A pure lift-off ends (``liftoff="force"``) at the lifting foot's normal force reaching 0
-  moving down (``dg/ds`` by central differences in ``s``, since the force depends on ``s`` through the desired outputs); or (``"time"``) at the
-  nominal domain duration (no event-time correction); or (``"sim"``, default) at
-  ``min(force, T_v - s)`` reaching 0, the rule of :func:`quadhzd.sim.simulate` (the force zero,
-  at the latest the designed duration).  The last one is only piecewise smooth: the Jacobian
-  is that of the branch active on the orbit, and when the optimizer makes the lift-off force
-  vanish at ``T_v`` the orbit sits on the corner (check the reported event times).
+* A pure lift-off ends (``liftoff="force"``, default) at the lifting foot's normal force
+  reaching 0 moving down (the guard of :class:`quadhzd.hybrid.Guard`, the one the NLP makes
+  transversal and :func:`quadhzd.sim.simulate` uses; ``dg/ds`` by central differences in ``s``,
+  since the force depends on ``s`` through the desired outputs); or (``"time"``) at the nominal
+  domain duration (time-triggered, no event-time correction: the simulator's
+  ``switching="time"``).  ``"min"`` is the old corner rule ``min(force, T_v - s)``: only
+  piecewise smooth, and on an orbit whose lift-off force vanishes at ``T_v`` it sits exactly on
+  the corner, where the map is not differentiable (the linearization then holds on one side
+  only); it is kept to show that, and :func:`~quadhzd.stability.gait_stability.analyze`
+  refuses it.
   The force guard's gradient depends on xi even on the orbit, so ``dA/dxi`` includes
   ``d Pi / d xi`` for it (:meth:`RobotPoincare._dPi`); the generic
   :func:`~quadhzd.stability.hybrid_flow.sensitivity` assumes a xi-independent ``Pi``.
@@ -87,7 +90,7 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
-from ..hybrid import actuation_matrix, builtin_cycle, stance_rows
+from ..hybrid import actuation_matrix, builtin_cycle, edge_guard, stance_rows
 from ..robot import LEGS
 from . import hybrid_flow as hf
 
@@ -102,6 +105,7 @@ __all__ = [
     "normalize_state",
 ]
 
+LIFTOFF_GUARDS = ("force", "time", "min")  # "force": the hybrid model's guard; "min": non-smooth
 IX, IY, IYAW = 0, 1, 3
 DROPPED = (IX, IY, IYAW)  # q indices removed by the symmetry reduction
 KEEP = np.array([i for i in range(36) if i not in DROPPED])  # for nq = 18
@@ -342,11 +346,11 @@ class RobotPoincare:
     available through :meth:`phases` with ``xi`` given.
     """
 
-    def __init__(self, robot, cycle, alpha, durations, epsilon, liftoff="sim",
-                 structure="body+leg", min_time_frac=0.05, max_time_factor=3.0,
+    def __init__(self, robot, cycle, alpha, durations, epsilon, liftoff="force",
+                 structure="body+leg", max_time_factor=3.0,
                  normalize=True):
-        if liftoff not in ("force", "time", "sim"):
-            raise ValueError(f"liftoff: expected 'force', 'time' or 'sim', got {liftoff!r}")
+        if liftoff not in LIFTOFF_GUARDS:
+            raise ValueError(f"liftoff: expected one of {', '.join(LIFTOFF_GUARDS)}, got {liftoff!r}")
         self.robot, self.cycle = robot, cycle
         self.alpha, self.durations = np.asarray(alpha, float), np.asarray(durations, float)
         self.eps = float(epsilon)
@@ -354,7 +358,7 @@ class RobotPoincare:
         self.normalize = bool(normalize)
         self.field = ClosedLoopField(robot, cycle, epsilon)
         self.xi_structure = XiStructure.build(robot, cycle, structure)
-        self.min_time_frac, self.max_time_factor = min_time_frac, max_time_factor
+        self.max_time_factor = max_time_factor
         self.n = robot.nq
         self.keep = _keep(self.n)
         self.orbit: Orbit | None = None
@@ -481,15 +485,17 @@ class RobotPoincare:
                       f=lambda s, x, ev=ev: ev(s, x, jac=False)["f"],
                       dfdx=lambda s, x, ev=ev: ev(s, x)["J"],
                       reset=reset, dreset=dreset)
+            guard = edge_guard(edge) if (edge.strike or edge.lift) else None
+            tmin = guard.min_time_frac * T if guard else 0.0
             if edge.strike:
-                leg = edge.strike[0]
+                leg = guard.foot
                 li = LEGS.index(leg)
                 kw.update(guard=lambda s, x, li=li: float(rb.foot_positions(x[:n])[li, 2]),
                           dguard_dx=lambda s, x, leg=leg: np.concatenate(
                               [rb.foot_jacobians(x[:n], [leg])[2], np.zeros(n)]),
-                          min_time=self.min_time_frac * T, max_time=self.max_time_factor * T)
-            elif self.liftoff in ("force", "sim"):
-                i = list(d.stance).index(edge.lift[0])
+                          min_time=tmin, max_time=self.max_time_factor * T)
+            elif edge.lift and self.liftoff in ("force", "min"):
+                i = list(d.stance).index(guard.foot)
                 row = 3 * i + 2
                 h = 1e-4 * T
 
@@ -501,7 +507,7 @@ class RobotPoincare:
 
                 def gx(s, x, ev=ev, row=row):
                     return ev(s, x)["dz"][n + row]
-                if self.liftoff == "sim":  # min(force, T - s): the simulator's rule
+                if self.liftoff == "min":  # min(force, T - s): the old, non-smooth corner rule
                     def time_branch(s, x, g=g, T=T):
                         return T - s < g(s, x)
                     kw.update(guard=lambda s, x, g=g, T=T: min(g(s, x), T - s),
@@ -511,7 +517,7 @@ class RobotPoincare:
                                   -1.0 if tb(s, x) else gs(s, x)))
                 else:
                     kw.update(guard=g, dguard_dx=gx, dguard_ds=gs)
-                kw.update(min_time=self.min_time_frac * T, max_time=self.max_time_factor * T)
+                kw.update(min_time=tmin, max_time=self.max_time_factor * T)
             else:
                 kw.update(duration=T)
             if xi is not None and with_dJ:
@@ -599,7 +605,7 @@ class RobotPoincare:
         d = self.cycle.domains[k]
         if self.cycle.edge_from(d.name).strike or self.liftoff == "time":
             return False
-        if self.liftoff == "sim" and pf is not None:  # force branch active at the event?
+        if self.liftoff == "min" and pf is not None:  # force branch active at the event?
             return float(self.durations[k]) - pf.s_end > 1e-9 * float(self.durations[k])
         return True
 
