@@ -176,26 +176,47 @@ def cmd_animate(args):
 
 
 def cmd_simulate(args):
+    import json
     from pathlib import Path
 
-    from .plots import compare_phase_portraits, save_figure
-    from .runs import simulate_gait
+    from .runs import run_gait
 
     gait, robot = _load_gait_and_robot(args.file)
+    if args.nominal and args.controller != "io":
+        raise QuadhzdError("--nominal: only with --controller io (the PD law has no stabilized form)")
     try:
-        tr = simulate_gait(robot, gait, steps=args.steps, perturb=args.perturb, controller=args.controller,
-                           seed=args.seed, switching=args.switching)
+        run = run_gait(robot, gait, steps=args.steps, perturb=args.perturb, controller=args.controller,
+                       seed=args.seed, switching=args.switching, nominal=args.nominal)
     except ValueError as exc:
         raise QuadhzdError(str(exc)) from None
-    phys = tr.physical()
-    halves = int(tr.half_cycle[-1]) + (1 if tr.ok else 0)
-    print(f"simulated {tr.t[-1]:.3f} s, {halves} of {args.steps} half cycles: {tr.status}"
-          + (f" ({tr.reason})" if tr.reason else ""))
-    out = _outdir(args.output, Path(args.file).with_suffix("").name + "_sim")
-    figs = compare_phase_portraits(gait, [(phys.x[:, :18], phys.x[:, 18:])])
-    figs = figs if isinstance(figs, dict) else {"compare_phase": figs}
-    for name, fig in figs.items():
-        print(save_figure(fig, out / f"{name}.png"))
+    for note in run.notes:
+        print(f"quadhzd: note: {note}", file=sys.stderr)
+    tr = run.trajectory
+    paths = []
+    if not args.json or args.output:
+        from .plots import compare_phase_portraits, save_figure
+
+        phys = tr.physical()
+        out = _outdir(args.output, Path(args.file).with_suffix("").name + "_sim")
+        figs = compare_phase_portraits(gait, [(phys.x[:, :18], phys.x[:, 18:])])
+        figs = figs if isinstance(figs, dict) else {"compare_phase": figs}
+        paths = [str(save_figure(fig, out / f"{name}.png")) for name, fig in figs.items()]
+    if args.json:
+        doc = run.as_dict()
+        doc["plots"] = paths
+        print(json.dumps(doc))
+    else:
+        print(f"controller {run.controller}"
+              + (f" (epsilon {run.epsilon:g})" if run.epsilon is not None else "")
+              + f"; start: {'fixed point' if run.start == 'fixed_point' else 'first state'}"
+              + (f" pushed by {run.perturb:g} (seed {run.seed})" if run.perturb else ""))
+        print(f"simulated {tr.t[-1] - tr.t[0]:.3f} s, {run.half_cycles} of {args.steps} half cycles: "
+              f"{tr.status}" + (f" ({tr.reason})" if tr.reason else ""))
+        if len(run.errors):
+            print(f"distance to the fixed point (reduced): {run.errors[0]:.3e} -> {run.errors[-1]:.3e}"
+                  f" after {len(run.errors) - 1} half cycles")
+        for p in paths:
+            print(p)
     return 0 if tr.ok else 1
 
 
@@ -227,13 +248,21 @@ def _register_pictures(sub):
     p.add_argument("--half-cycles", dest="half_cycles", type=int, default=4)
     p.add_argument("--fps", type=int, default=25)
     p.set_defaults(func=cmd_animate)
-    p = sub.add_parser("simulate", help="closed-loop run in the hybrid simulator, phase portraits vs design")
+    p = sub.add_parser("simulate", help="closed-loop run of the file's controller in the hybrid simulator "
+                                        "from the fixed point, phase portraits vs design")
     p.add_argument("file")
     p.add_argument("--steps", type=int, default=50, help="half cycles (default 50)")
-    p.add_argument("--perturb", type=float, default=0.0, help="relative velocity perturbation (e.g. 0.01)")
-    p.add_argument("--controller", default="io", choices=["io", "pd"])
+    p.add_argument("--perturb", type=float, default=0.0,
+                   help="push: relative velocity change in the stance null space (e.g. 0.01)")
+    p.add_argument("--controller", default="io", choices=["io", "pd"],
+                   help="io: the file's IO controller (the stabilized one if stored), pd: eq. 10")
+    p.add_argument("--nominal", action="store_true",
+                   help="the Bezier IO controller even if the file stores a stabilized one")
     p.add_argument("--switching", default="state", choices=["state", "time"])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (controller, status, reason, half_cycles, errors, ...); "
+                        "plots only with -o")
     p.add_argument("-o", "--output", help="output folder (default <gait>_sim)")
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("playback", help="time-based PD playback in an independent physics engine")

@@ -1,13 +1,38 @@
 """Closed-loop runs of a designed gait in our hybrid simulator (``quadhzd simulate``).
 
-The controller is the gait's own: the IO-linearizing controller with its Bezier outputs and
-epsilon, or the paper's time-based PD law (eq. 10) with the one gain formula of
-:func:`quadhzd.playback.default_gains` (never tuned per gait).  A perturbation is a random
-velocity change of relative size ``perturb`` in the null space of the stance-foot Jacobian, so
-the perturbed state still satisfies the contact constraints (a push).
+The controller is the gait file's own (:func:`gait_controller`):
+
+* ``"stabilized"`` — a file written by ``quadhzd stabilize`` (extras ``H0`` and the recorded
+  orbit ``orbit_t, orbit_q, orbit_dq, orbit_ddq, orbit_domain``): the IO controller with
+  outputs ``y = H0_v (q - q*(s))``, ``q*`` the orbit of domain v at local time s, i.e. the
+  desired outputs ``H0_v q*(s)``, ``H0_v dq*(s)``, ``H0_v ddq*(s)`` and the file's epsilon.  It
+  is rebuilt from the file alone (no re-integration): per domain a cubic Hermite spline of
+  ``q*`` with ``dq*``, one of ``dq*`` with ``ddq*`` and a cubic spline of ``ddq*``, extrapolated
+  past the last sample (a domain that lasts a little longer off the orbit).  An optional extra
+  ``Gamma`` (V x 12 x 2 nq, rows of inactive motors zero) adds the state feedback
+  ``Gamma_v (x - x*(s))`` to the output dynamics (zero on the orbit).
+* ``"nominal"`` — the IO-linearizing controller with the file's Bezier outputs and epsilon
+  (also for a stabilized file with ``nominal=True``).
+* ``"pd"`` — the paper's time-based PD law (eq. 10) with the one gain formula of
+  :func:`quadhzd.playback.default_gains` (never tuned per gait).
+
+A push (:func:`push_state`, the one definition for ``simulate`` and ``stabilize``) is a random
+velocity change of relative size ``size`` in the null space of the first domain's stance-foot
+Jacobian, so the pushed state still satisfies the contact constraints.
+
+:func:`run_gait` starts from the fixed point of the half-cycle map
+(:func:`quadhzd.stability.gait_stability.find_fixed_point`: the stored ``x_star`` or Newton's
+method).  ``x_star`` is the section state *just after the relabeling*, normalized to
+x = y = yaw = 0; that is a valid physical start of domain 0 (the first half cycle is in
+physical labels), so the run starts at ``x_star`` itself (pushed if asked), and
+``errors[h] = |N(x_h) - x_star|`` on the 33 reduced coordinates (``N`` the normalization of
+:func:`quadhzd.stability.poincare.normalize_state`) at every crossing of the section, the first
+entry the initial state.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -15,42 +40,244 @@ from .control import BezierOutputs, IOController, PDController
 from .hybrid import builtin_cycle
 from .sim import simulate
 
+ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
+STABILIZED_EXTRAS = ("H0",) + ORBIT_EXTRAS
+# q columns (x, y, yaw) and dq columns (world-frame vx, vy) that a state feedback must not use:
+# the closed loop must not depend on where the robot is (x, y) or which way it faces (yaw)
+_NOT_INVARIANT = (0, 1, 3)
 
-def gait_controller(robot, gait, kind="io", epsilon=None, cycle=None):
-    cycle = cycle or builtin_cycle(gait.gait)
-    outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
-    if kind == "io":
-        return cycle, IOController(robot, cycle, outputs, epsilon or gait.epsilon)
+
+def controller_kind(gait, kind="io", nominal=False):
+    """"stabilized", "nominal" or "pd": which controller :func:`gait_controller` builds."""
     if kind == "pd":
+        return "pd"
+    if kind != "io":
+        raise ValueError(f"--controller: expected 'io' or 'pd', got '{kind}'")
+    if nominal:
+        return "nominal"
+    present = [k for k in STABILIZED_EXTRAS if k in gait.extras]
+    if not present:
+        return "nominal"
+    if len(present) < len(STABILIZED_EXTRAS):
+        missing = [k for k in STABILIZED_EXTRAS if k not in gait.extras]
+        raise ValueError(f"gait file: has the stabilized controller's {', '.join(present)} but not "
+                         f"{', '.join(missing)}; rewrite it with `quadhzd stabilize` or run the "
+                         f"Bezier controller with --nominal")
+    return "stabilized"
+
+
+class StoredOrbit:
+    """The recorded orbit of a stabilized gait file as splines per domain (see module doc).
+
+    ``state(v, s)`` -> x*(s) (2 nq), ``desired(v, s, H0)`` -> (H0 q*, H0 dq*, H0 ddq*)."""
+
+    def __init__(self, gait, n_domains):
+        from scipy.interpolate import CubicHermiteSpline, CubicSpline
+
+        ex = gait.extras
+        t = np.asarray(ex["orbit_t"], float).reshape(-1)
+        q, dq, ddq = (np.asarray(ex[k], float) for k in ("orbit_q", "orbit_dq", "orbit_ddq"))
+        dom = np.asarray(ex["orbit_domain"]).reshape(-1).astype(int)
+        nq = gait.q.shape[1]
+        for name, a in (("orbit_q", q), ("orbit_dq", dq), ("orbit_ddq", ddq)):
+            if a.shape != (t.size, nq):
+                raise ValueError(f"gait file: extra '{name}' has shape {a.shape}, expected "
+                                 f"({t.size}, {nq}) (one row per orbit_t sample)")
+        if dom.shape != t.shape:
+            raise ValueError(f"gait file: extra 'orbit_domain' has {dom.size} entries, expected "
+                             f"{t.size}")
+        self.q, self.dq, self.ddq, self.s_end = [], [], [], []
+        for v in range(n_domains):
+            sel = np.flatnonzero(dom == v)
+            if sel.size < 4:
+                raise ValueError(f"gait file: the recorded orbit has {sel.size} samples of domain "
+                                 f"{v}, need at least 4")
+            s = t[sel] - t[sel[0]]
+            if np.any(np.diff(s) <= 0):
+                raise ValueError(f"gait file: orbit_t of domain {v} is not increasing")
+            self.q.append(CubicHermiteSpline(s, q[sel], dq[sel], axis=0, extrapolate=True))
+            self.dq.append(CubicHermiteSpline(s, dq[sel], ddq[sel], axis=0, extrapolate=True))
+            self.ddq.append(CubicSpline(s, ddq[sel], axis=0, extrapolate=True))
+            self.s_end.append(float(s[-1]))
+
+    def state(self, v, s):
+        return np.concatenate([self.q[v](s), self.dq[v](s)])
+
+    def desired(self, v, s, H0):
+        return H0 @ self.q[v](s), H0 @ self.dq[v](s), H0 @ self.ddq[v](s)
+
+
+def stabilized_controller(robot, gait, cycle, epsilon=None):
+    """The stored controller of a stabilized gait file (see module doc)."""
+    ex = gait.extras
+    V = len(cycle.domains)
+    n = robot.nq
+    H0 = np.asarray(ex["H0"], float)
+    if H0.shape != (V, 12, n):
+        raise ValueError(f"gait file: extra 'H0' has shape {H0.shape}, expected ({V}, 12, {n})")
+    masks = [d.motor_mask() for d in cycle.domains]
+    H0s = [H0[v][masks[v]] for v in range(V)]
+    orbit = StoredOrbit(gait, V)
+    gamma = x_star = None
+    if "Gamma" in ex:
+        G = np.asarray(ex["Gamma"], float)
+        if G.shape != (V, 12, 2 * n):
+            raise ValueError(f"gait file: extra 'Gamma' has shape {G.shape}, expected "
+                             f"({V}, 12, {2 * n})")
+        cols = list(_NOT_INVARIANT) + [n, n + 1]
+        if np.any(G[:, :, cols]):
+            raise ValueError("gait file: extra 'Gamma' feeds back x, y, yaw or the world-frame "
+                             "vx, vy (columns 0, 1, 3, nq, nq+1 must be zero: the closed loop must "
+                             "not depend on where the robot is or which way it faces)")
+        gamma = [G[v][masks[v]] for v in range(V)]
+        x_star = orbit.state
+    outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
+
+    def desired(v, s):
+        return orbit.desired(v, s, H0s[v])
+    ctl = IOController(robot, cycle, outputs, epsilon or gait.epsilon, H0=H0s, desired=desired,
+                       gamma=gamma, x_star=x_star)
+    ctl.orbit = orbit
+    return ctl
+
+
+def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=None):
+    """``(cycle, controller)`` of ``gait``: the stored stabilized controller when the file has
+    one (unless ``nominal``), else the Bezier IO controller; ``kind="pd"`` the PD law.  The
+    controller's ``label`` says which ("stabilized", "nominal", "pd")."""
+    cycle = cycle or builtin_cycle(gait.gait)
+    label = controller_kind(gait, kind, nominal)
+    outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
+    if label == "stabilized":
+        ctl = stabilized_controller(robot, gait, cycle, epsilon)
+    elif label == "nominal":
+        ctl = IOController(robot, cycle, outputs, epsilon or gait.epsilon)
+    else:
         from .playback import default_gains
 
         kp, kd = default_gains(robot)
-        return cycle, PDController(robot, cycle, outputs, kp, kd)
-    raise ValueError(f"--controller: expected 'io' or 'pd', got '{kind}'")
+        ctl = PDController(robot, cycle, outputs, kp, kd)
+    ctl.label = label
+    return cycle, ctl
+
+
+def push_state(robot, cycle, x, size, seed=0):
+    """``x`` pushed: a random velocity direction (seeded normal) projected onto the null space of
+    the first domain's stance-foot Jacobian, scaled to norm ``size * max(|dq|, 1)``."""
+    x = np.array(x, dtype=float)
+    if size < 0:
+        raise ValueError(f"--perturb: must be >= 0, got {size}")
+    if size == 0:
+        return x
+    n = robot.nq
+    legs = list(cycle.domains[0].stance)
+    rng = np.random.default_rng(seed)
+    dv = rng.normal(0.0, 1.0, n)
+    if legs:
+        j = robot.foot_jacobians(x[:n], legs)
+        null = np.linalg.svd(j)[2][j.shape[0]:].T
+        dv = null @ (null.T @ dv)
+    scale = size * max(np.linalg.norm(x[n:]), 1.0)
+    x[n:] += scale * dv / max(np.linalg.norm(dv), 1e-12)
+    return x
 
 
 def perturbed_start(robot, gait, perturb=0.0, seed=0, cycle=None):
-    """The gait's first state with a contact-consistent velocity perturbation."""
+    """The gait's first state pushed by ``perturb`` (:func:`push_state`)."""
     cycle = cycle or builtin_cycle(gait.gait)
-    x0 = np.concatenate([gait.q[0], gait.dq[0]])
-    if perturb <= 0:
-        return x0
-    legs = list(cycle.domains[0].stance)
-    j = robot.foot_jacobians(gait.q[0], legs)
-    null = np.linalg.svd(j)[2][j.shape[0]:].T if legs else np.eye(robot.nq)
-    rng = np.random.default_rng(seed)
-    scale = perturb * max(np.linalg.norm(gait.dq[0]), 1.0)
-    dv = null @ (null.T @ rng.normal(0.0, 1.0, robot.nq))
-    x0[robot.nq:] += scale * dv / max(np.linalg.norm(dv), 1e-12)
-    return x0
+    return push_state(robot, cycle, np.concatenate([gait.q[0], gait.dq[0]]), perturb, seed)
 
 
-def simulate_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state", epsilon=None):
-    """Run ``steps`` half cycles from the (perturbed) start; returns the sim Trajectory."""
+def section_errors(tr, x_star, steps):
+    """Reduced distance to ``x_star`` at each section crossing of a run of ``steps`` half
+    cycles (first entry the initial state; as many entries as crossings reached)."""
+    from .stability.poincare import _keep, normalize_state
+
+    keep = _keep(len(x_star) // 2)
+    errs = []
+    for h in range(steps + 1):
+        idx = np.flatnonzero(tr.half_cycle == h)
+        xh = tr.x[idx[0]] if idx.size else (tr.x_final if h == steps and tr.ok else None)
+        if xh is None:
+            break
+        errs.append(float(np.linalg.norm((normalize_state(xh) - x_star)[keep])))
+    return np.array(errs)
+
+
+@dataclass
+class GaitRun:
+    """A run of :func:`run_gait` (``as_dict`` is what ``quadhzd simulate --json`` prints)."""
+
+    trajectory: object
+    controller: str
+    epsilon: float | None
+    perturb: float
+    seed: int
+    steps: int
+    start: str  # "fixed_point" or "first_state"
+    x_star: np.ndarray
+    errors: np.ndarray
+    notes: list = field(default_factory=list)
+
+    @property
+    def ok(self):
+        return self.trajectory.ok
+
+    @property
+    def half_cycles(self):
+        tr = self.trajectory
+        return int(tr.half_cycle[-1]) + (1 if tr.ok else 0) if len(tr.t) else 0
+
+    def as_dict(self):
+        tr = self.trajectory
+        return {"controller": self.controller, "status": tr.status, "reason": tr.reason,
+                "half_cycles": self.half_cycles, "steps": self.steps,
+                "errors": [float(e) for e in self.errors], "epsilon": self.epsilon,
+                "perturb": self.perturb, "seed": self.seed, "start": self.start,
+                "duration": float(tr.t[-1] - tr.t[0]) if len(tr.t) else 0.0}
+
+
+def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
+             epsilon=None, nominal=False, x_star=None):
+    """``steps`` half cycles of ``gait``'s controller from its fixed point pushed by
+    ``perturb`` (see module doc); returns a :class:`GaitRun`.  If the fixed point cannot be
+    found, the run starts from the gait's first state (``start="first_state"``, noted) and the
+    errors are distances to that state."""
     if steps < 1:
         raise ValueError(f"--steps: must be >= 1, got {steps}")
     if perturb < 0:
         raise ValueError(f"--perturb: must be >= 0, got {perturb}")
-    cycle, ctl = gait_controller(robot, gait, controller, epsilon)
+    if epsilon is not None and not epsilon > 0:
+        raise ValueError(f"--epsilon: must be > 0, got {epsilon}")
+    cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
+    notes, start = [], "fixed_point"
+    if x_star is None:
+        from .errors import QuadhzdError
+        from .stability.gait_stability import find_fixed_point
+        from .stability.poincare import normalize_state
+
+        try:
+            x_star = find_fixed_point(gait, robot=robot)
+        except QuadhzdError as exc:
+            x_star = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+            start = "first_state"
+            notes.append(f"no fixed point ({exc}); starting from the gait's first state")
+    x_star = np.asarray(x_star, float)
+    x0 = push_state(robot, cycle, x_star, perturb, seed)
+    tr = simulate(robot, cycle, ctl, x0, steps=steps, switching=switching)
+    eps = getattr(ctl, "epsilon", None)
+    return GaitRun(tr, ctl.label, eps, float(perturb), int(seed), int(steps), start, x_star,
+                   section_errors(tr, x_star, steps), notes)
+
+
+def simulate_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
+                  epsilon=None, nominal=False):
+    """Run ``steps`` half cycles from the gait's (pushed) first state; returns the sim
+    Trajectory (:func:`run_gait` starts from the fixed point and measures the errors)."""
+    if steps < 1:
+        raise ValueError(f"--steps: must be >= 1, got {steps}")
+    if perturb < 0:
+        raise ValueError(f"--perturb: must be >= 0, got {perturb}")
+    cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
     x0 = perturbed_start(robot, gait, perturb, seed, cycle)
     return simulate(robot, cycle, ctl, x0, steps=steps, switching=switching)
