@@ -127,26 +127,56 @@ def test_structural_eigenvalues(an):
     assert rel(_normalize_jac(Px) @ A, Af) < 1e-6
 
 
+def _fd_columns(phases, x, keep, cols, h):
+    out = []
+    for c in cols:
+        i = keep[c]
+        e = np.zeros(x.size)
+        e[i] = h * max(1.0, abs(x[i]))
+        xp = hf.return_map(phases, x + e, rtol=1e-12, atol=1e-12)
+        xm = hf.return_map(phases, x - e, rtol=1e-12, atol=1e-12)
+        out.append(((xp - xm) / (2 * e[i]))[keep])
+    return np.array(out).T
+
+
+COLS = [0, 1, 3, 6, 14, 17, 20, 30]  # z, pitch, a hip roll, a knee, rates
+
+
 def test_variational_matches_finite_differences(an):
+    """The smooth guards (strike height, lift-off force zero) give a differentiable return
+    map: the variational Jacobian equals central differences to 1e-5 relative at two steps
+    (a subset of the 33 reduced columns; all of them in benchmarks/bench_stabilize.py)."""
     rp = an.model
     phases = rp.phases(None)
-    # central differences of the return map on a subset of the reduced coordinates (the full
-    # 33-column comparison is in benchmarks/bench_stabilize.py); tolerance 1e-4 relative
-    # (variational at rtol 1e-10 along the stored orbit, FD at rtol 1e-12 with h = 1e-5)
-    cols = [0, 1, 3, 6, 14, 17, 20, 30]  # z, pitch, a hip roll, a knee, rates
-    h = 1e-5
-    A_var = an.A
-    for c in cols:
-        i = rp.keep[c]
-        e = np.zeros(36)
-        e[i] = h * max(1.0, abs(an.x_star[i]))
-        xp = hf.return_map(phases, an.x_star + e, rtol=1e-12, atol=1e-12)
-        xm = hf.return_map(phases, an.x_star - e, rtol=1e-12, atol=1e-12)
-        col = ((xp - xm) / (2 * e[i]))[rp.keep]
-        assert rel(A_var[:, c], col) < 1e-4, (c, rel(A_var[:, c], col))
+    A_var = rp.reduce(hf.linearize(phases, an.x_star, rtol=1e-12, atol=1e-12).A)[:, COLS]
+    # (the difference falls as h^2 down to h = 1e-6: truncation error of the differences,
+    # 5e-5 at h = 1e-5, 5e-6 at 3e-6, 6e-7 at 1e-6)
+    for h in (3e-6, 1e-6):
+        fd = _fd_columns(phases, an.x_star, rp.keep, COLS, h)
+        assert rel(A_var, fd) < 1e-5, (h, rel(A_var, fd))
     # dropping the event-time (saltation) correction gives a different Jacobian
     A_bad = rp.reduce(hf.jacobian_variational(phases, an.x_star, saltation=False))
-    assert rel(A_bad[:, cols], A_var[:, cols]) > 1e-2
+    assert rel(A_bad[:, COLS], A_var) > 1e-2
+
+
+def test_corner_rule_is_not_differentiable(an):
+    """Why the old lift-off rule min(force zero, designed duration) had to go: the optimizer
+    makes the lift-off force vanish exactly at the designed time, so the orbit sits on the
+    corner of the two branches.  Central differences then mix the branches: they disagree with
+    the variational Jacobian (one branch) and change with the step."""
+    rp = an.model
+    corner = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, rp.eps, liftoff="min")
+    phases = corner.phases(None)
+    lin = hf.linearize(phases, an.x_star, rtol=1e-12, atol=1e-12)
+    T = rp.durations
+    # on the corner: the lift-off events happen at the designed durations
+    lifts = [k for k, d in enumerate(rp.cycle.domains)
+             if not rp.cycle.edge_from(d.name).strike]
+    assert np.allclose(lin.orbit.event_times[lifts], T[lifts], rtol=1e-3)
+    A_var = corner.reduce(lin.A)[:, COLS]
+    fd1 = _fd_columns(phases, an.x_star, rp.keep, COLS, 3e-6)
+    fd2 = _fd_columns(phases, an.x_star, rp.keep, COLS, 1e-6)
+    assert rel(A_var, fd1) > 1e-2 and rel(A_var, fd2) > 1e-2, (rel(A_var, fd1), rel(A_var, fd2))
 
 
 # --------------------------------------------------------------------------- xi
