@@ -148,6 +148,16 @@ def test_push_state(setup):
     assert np.linalg.norm(dv) == pytest.approx(0.01 * max(np.linalg.norm(x_star[18:]), 1.0))
     j = robot.foot_jacobians(x_star[:18], list(cycle.domains[0].stance))
     assert np.abs(j @ dv).max() < 1e-10
+    # a shove of the base: the velocity change is the plastic impact (robot.impact, checked
+    # against pin.impulseDynamics) of the pre-push velocity plus D^-1 iota, iota acting on the
+    # six base coordinates only; so D dv - J^T Lambda vanishes on the joints
+    legs = list(cycle.domains[0].stance)
+    d = robot.mass_matrix(x_star[:18])
+    lam = np.linalg.lstsq(j.T[6:], (d @ dv)[6:], rcond=None)[0]
+    assert np.abs((d @ dv)[6:] - j.T[6:] @ lam).max() < 1e-9 * np.abs(d @ dv).max()
+    iota = d @ dv - j.T @ lam
+    after, _ = robot.impact(x_star[:18], x_star[18:] + np.linalg.solve(d, iota), legs)
+    np.testing.assert_allclose(after - x_star[18:], dv, atol=1e-9)
     assert np.array_equal(push_state(robot, cycle, x_star, 0.01, seed=4), x)
     assert not np.array_equal(push_state(robot, cycle, x_star, 0.01, seed=5), x)
     assert np.array_equal(push_state(robot, cycle, x_star, 0.0), x_star)

@@ -162,21 +162,34 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
 
 
 def push_state(robot, cycle, x, size, seed=0):
-    """``x`` pushed: a random velocity direction (seeded normal) projected onto the null space of
-    the first domain's stance-foot Jacobian, scaled to norm ``size * max(|dq|, 1)``."""
+    """``x`` pushed: an impulse on the floating base in a random (seeded) direction of its six
+    coordinates, resolved through the plastic-contact dynamics of the first domain's stance
+    feet, ``[[D, -J^T], [J, 0]] [d dq; Lambda] = [iota; 0]`` (the stance feet stay put, the
+    legs and the body share the velocity change as they would under a shove), and scaled so
+    that ``|d dq| = size * max(|dq|, 1)``.
+
+    (A random joint-velocity change of the same size is not a push a robot meets: it is an
+    instantaneous output-velocity error, which the IO controller answers with accelerations of
+    order ``2 eps |d dq|`` that unload stance feet at once.)
+    """
     x = np.array(x, dtype=float)
-    if size < 0:
-        raise ValueError(f"--perturb: must be >= 0, got {size}")
+    if not np.isfinite(size) or size < 0:
+        raise ValueError(f"--perturb: must be a number >= 0, got {size}")
     if size == 0:
         return x
     n = robot.nq
     legs = list(cycle.domains[0].stance)
     rng = np.random.default_rng(seed)
-    dv = rng.normal(0.0, 1.0, n)
+    iota = np.zeros(n)
+    iota[:6] = rng.normal(0.0, 1.0, 6)
+    d = robot.mass_matrix(x[:n])
     if legs:
         j = robot.foot_jacobians(x[:n], legs)
-        null = np.linalg.svd(j)[2][j.shape[0]:].T
-        dv = null @ (null.T @ dv)
+        k = j.shape[0]
+        kkt = np.block([[d, -j.T], [j, np.zeros((k, k))]])
+        dv = np.linalg.solve(kkt, np.concatenate([iota, np.zeros(k)]))[:n]
+    else:
+        dv = np.linalg.solve(d, iota)
     scale = size * max(np.linalg.norm(x[n:]), 1.0)
     x[n:] += scale * dv / max(np.linalg.norm(dv), 1e-12)
     return x
