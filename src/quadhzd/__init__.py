@@ -10,7 +10,7 @@ __version__ = "0.1.0"
 
 from .errors import QuadhzdError  # noqa: E402
 
-__all__ = ["__version__", "QuadhzdError", "load_robot"]
+__all__ = ["__version__", "QuadhzdError", "load_robot", "optimize_stable"]
 
 
 def __getattr__(name):  # lazy: `import quadhzd` stays cheap
@@ -18,4 +18,8 @@ def __getattr__(name):  # lazy: `import quadhzd` stays cheap
         from .robot import load_robot
 
         return load_robot
+    if name == "optimize_stable":
+        from .stability.design import optimize_stable
+
+        return optimize_stable
     raise AttributeError(name)

@@ -47,8 +47,54 @@ def cmd_robot_info(args):
     return 0
 
 
-def cmd_optimize(args):
+def _output_path(path, option, default=False):
+    """``path`` as an output file: not a directory; its folder must exist (the default
+    ``gaits/`` folder is created when the gait is written)."""
     from pathlib import Path
+
+    out = Path(path)
+    if out.is_dir():
+        raise QuadhzdError(f"{option}: {out} is a directory")
+    if not default and not out.resolve().parent.is_dir():
+        raise QuadhzdError(f"{option}: folder {out.parent} does not exist")
+    if default and out.parent.exists() and not out.parent.is_dir():
+        raise QuadhzdError(f"{option}: {out.parent} is not a folder")
+    return out
+
+
+def _optimize_outputs(args, robot_name):
+    """The files optimize may write, checked before any work: (gait, stable gait or None,
+    --save-failed or None)."""
+    from pathlib import Path
+
+    out = _output_path(args.output or f"gaits/{robot_name}_{args.gait}.npz", "-o/--output",
+                       default=args.output is None)
+    stable = None
+    if args.stable:
+        stable = _output_path(out.with_name(out.stem + "_stable.npz"), "-o/--output (its _stable.npz)",
+                              default=args.output is None)
+    failed = None
+    if args.save_failed:
+        failed = _output_path(args.save_failed, "--save-failed")
+        for other, what in ((out, "-o/--output"), (stable, "the stable gait file")):
+            if other is not None and failed.resolve() == Path(other).resolve():
+                raise QuadhzdError(f"--save-failed: {failed} is also {what}; choose another path")
+    return out, stable, failed
+
+
+def _round_line(r):
+    m = ", ".join(f"{k} {v:g}" for k, v in r["margins"].items())
+    line = f"round {r['round']}: margins {m}; NLP {r['nlp']}; stabilize {r['stabilize']}"
+    if "rho_before" in r:
+        fmt = lambda v: "nan" if v is None else f"{v:.4f}"  # noqa: E731
+        eps = r.get("epsilon")
+        line += (f"; rho {fmt(r['rho_before'])} -> {fmt(r['rho_after'])}; epsilon "
+                 + ("nan" if eps is None else f"{eps:g}"))
+    return line
+
+
+def cmd_optimize(args):
+    import json
 
     from .opt import OptOptions, optimize, summary_lines
     from .robot import load_robot
@@ -59,6 +105,12 @@ def cmd_optimize(args):
         raise QuadhzdError(f"--mu: must be > 0, got {args.mu}")
     if args.nodes is not None and args.nodes < 2:
         raise QuadhzdError(f"--nodes: need at least 2 intervals per domain, got {args.nodes}")
+    if not args.stable:
+        for flag, value in (("--target", args.target), ("--stable-rounds", args.stable_rounds)):
+            if value is not None:
+                raise QuadhzdError(f"{flag}: only with --stable")
+    if args.output is not None:  # explicit paths: checked before loading the robot
+        _optimize_outputs(args, None)
     robot = load_robot(args.robot)
     kw = {k: getattr(args, k) for k in ("speed", "nodes", "mu", "transcription", "clearance", "max_iter")
           if getattr(args, k) is not None}
@@ -75,22 +127,55 @@ def cmd_optimize(args):
         options.validate()
     except ValueError as exc:
         raise QuadhzdError(f"--{str(exc).split(':')[0].replace('_', '-')}: {str(exc).split(': ', 1)[-1]}") from None
-    out = Path(args.output or f"gaits/{robot.name}_{args.gait}.npz")
-    printer = None if args.quiet else print
-    result = optimize(robot, args.gait, options, printer=printer)
-    for line in summary_lines(result):
-        print(line)
-    if result.success:
+    out, stable_out, failed = _optimize_outputs(args, robot.name)
+    # with --json, stdout carries the one JSON object only
+    echo = (lambda m: print(m, file=sys.stderr)) if args.json else print
+    printer = None if args.quiet else echo
+    if args.stable:
+        from .stability.design import optimize_stable
+
+        target = 0.9 if args.target is None else args.target
+        design = optimize_stable(robot, args.gait, options, target=target, rounds=args.stable_rounds,
+                                 printer=printer)
+        result = design.result
+    else:
+        result = optimize(robot, args.gait, options, printer=printer)
+    if result is not None:
+        for line in summary_lines(result):
+            echo(line)
+    if args.stable:
+        for r in design.rounds:
+            echo(_round_line(r))
+    ok = design.success if args.stable else result.success
+    written = {}
+    if ok:
         out.parent.mkdir(parents=True, exist_ok=True)
         result.gait.save(out)
-        print(f"wrote        {out}")
-        return 0
-    if args.save_failed:
-        failed = Path(args.save_failed)
-        failed.parent.mkdir(parents=True, exist_ok=True)
+        written["output"] = str(out)
+        echo(f"wrote        {out}")
+        if args.stable:
+            design.stable.save(stable_out)
+            written["stable_output"] = str(stable_out)
+            echo(f"wrote        {stable_out} (stabilized: {design.report.status}, spectral radius "
+                 f"{design.report.rho_after:.4f}, epsilon {design.report.epsilon:g})")
+    elif failed is not None and result is not None:
         result.gait.save(failed)
-        print(f"wrote the last iterate (marked failed) to {failed}")
-    print("quadhzd: optimization failed; no gait file written", file=sys.stderr)
+        written["save_failed"] = str(failed)
+        echo(f"wrote the last {'nominal gait (not stabilized)' if args.stable else 'iterate (marked failed)'}"
+             f" to {failed}")
+    if args.json:
+        doc = {"success": bool(ok), "status": None if result is None else result.status, **written}
+        if args.stable:
+            doc["target"] = target
+            doc["rounds"] = design.rounds
+        print(json.dumps(doc))
+    if ok:
+        return 0
+    if args.stable:
+        print(f"quadhzd: no design round gave a stable gait (target {target}); no gait file written",
+              file=sys.stderr)
+    else:
+        print("quadhzd: optimization failed; no gait file written", file=sys.stderr)
     return 1
 
 
@@ -123,7 +208,19 @@ def _register_opt(sub):
                    help="keep the derivatives on CasADi's virtual machine (default: compile them to C where a "
                         "compiler is present, once per machine, cached)")
     p.add_argument("-o", "--output", help="gait file to write (default gaits/<robot>_<gait>.npz)")
-    p.add_argument("--save-failed", metavar="FILE", help="on failure, write the last iterate here (marked failed)")
+    p.add_argument("--save-failed", metavar="FILE",
+                   help="on failure, write the last iterate here (marked failed); with --stable the last "
+                        "solved nominal gait (not stabilized)")
+    p.add_argument("--stable", action="store_true",
+                   help="then stabilize the gait (quadhzd stabilize) and, if that fails, re-solve with "
+                        "stronger margins, warm-started; writes the gait and <stem>_stable.npz next to it")
+    p.add_argument("--target", type=float, help="with --stable: spectral radius to reach (default 0.9)")
+    p.add_argument("--stable-rounds", dest="stable_rounds", type=int, metavar="K",
+                   help="with --stable: re-solves with stronger margins after a failed stabilization "
+                        "(0-2, default 2)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (success, status, files written; with --stable the rounds); "
+                        "progress on stderr")
     p.add_argument("-q", "--quiet", action="store_true", help="no per-iteration progress")
     p.set_defaults(func=cmd_optimize)
     p = sub.add_parser("info", help="print a readable summary of a gait file")

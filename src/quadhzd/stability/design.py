@@ -4,21 +4,38 @@
 that keeps the robot on it: it solves the HZD NLP (:func:`quadhzd.opt.optimize`), stabilizes the
 result (:func:`quadhzd.stability.gait_stability.stabilize`: IO gain, iterative BMI, and the
 nonlinear check in the simulator), and, when that fails, re-solves with stronger robustness
-margins, warm-started from the previous round: a larger stance normal-force margin (a push
-must not unload a stance foot), steeper lift-off force and touchdown speed bounds (event times
-that move less under perturbations).  Every round is logged and returned.
+margins, warm-started from the last nominal gait the NLP solved: a larger stance normal-force
+margin (a push must not unload a stance foot), steeper lift-off force and touchdown speed bounds
+(event times that move less under perturbations).  The margins of a round are never weaker than
+the options given or the round before.  Every round is logged and returned.
+
+Library route::
+
+    from quadhzd.opt import OptOptions
+    from quadhzd.robot import load_robot
+    from quadhzd.stability.design import optimize_stable
+
+    design = optimize_stable(load_robot("vision60"), "walk", OptOptions(nodes=4))
+    if design.success:
+        design.gait.save("walk.npz"); design.stable.save("walk_stable.npz")
 
 It lives in the stability layer (it calls the optimizer, never the other way round).
 """
 
 from __future__ import annotations
 
+import inspect
+import math
 from dataclasses import dataclass, field, replace
+
+import numpy as np
 
 from ..errors import QuadhzdError
 from .gait_stability import stabilize
 
-__all__ = ["MARGIN_SCHEDULE", "StableDesign", "optimize_stable"]
+__all__ = ["MARGIN_SCHEDULE", "MARGINS", "StableDesign", "optimize_stable"]
+
+MARGINS = ("min_normal_force", "liftoff_rate", "strike_speed")  # OptOptions fields
 
 # the margins of round k > 0 (OptOptions fields): each round at least as strong as the options
 # given and the previous round
@@ -30,12 +47,61 @@ MARGIN_SCHEDULE = (
 
 @dataclass
 class StableDesign:
+    """What :func:`optimize_stable` returns.
+
+    ``success``: a round's stabilized controller met the target and converged in the simulator;
+    then ``gait``, ``result`` and ``report`` are that round's and ``stable`` its stabilized gait.
+    Otherwise ``stable`` is None and ``gait``/``result``/``report`` are those of the last round
+    whose NLP succeeded (``report`` None if its stabilization raised), or, if no NLP succeeded,
+    the last round's result with its failed iterate (``result.success`` False, ``report`` None).
+    """
+
     success: bool
-    gait: object  # the nominal gait of the last round (Gait)
-    stable: object  # its stabilized gait (Gait) or None
-    report: object  # the StabilizeReport of the last round
-    result: object  # the OptimizationResult of the last round
-    rounds: list = field(default_factory=list)  # one dict per round
+    gait: object  # nominal Gait (see above)
+    stable: object  # the stabilized Gait, or None
+    report: object  # StabilizeReport or None
+    result: object  # OptimizationResult or None (no round ran)
+    rounds: list = field(default_factory=list)  # one dict per round (JSON-ready)
+
+    def as_dict(self):
+        return {"success": bool(self.success), "rounds": self.rounds}
+
+
+def _plain(v):
+    """JSON-ready copy: numpy scalars to Python, non-finite floats to None."""
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    return v
+
+
+def _check(options, target, rounds, stabilize_options):
+    if not (isinstance(target, (int, float, np.floating)) and math.isfinite(target) and target > 0):
+        raise QuadhzdError(f"--target: must be a number > 0, got {target}")
+    n = len(MARGIN_SCHEDULE)
+    if rounds is None:
+        rounds = n
+    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or not 0 <= rounds <= n:
+        raise QuadhzdError(f"--stable-rounds: expected an integer from 0 to {n} (re-solves with the "
+                           f"margins of MARGIN_SCHEDULE), got {rounds!r}")
+    try:
+        options.validate()
+    except ValueError as exc:
+        raise QuadhzdError(str(exc)) from None
+    allowed = set(inspect.signature(stabilize).parameters) - {"gait"}
+    bad = sorted(set(stabilize_options) - allowed)
+    if bad:
+        raise QuadhzdError(f"stabilize_options: unknown option(s) {', '.join(bad)}")
+    return int(rounds)
 
 
 def optimize_stable(robot, gait="trot", options=None, *, target=0.9, rounds=None, printer=print,
@@ -43,56 +109,65 @@ def optimize_stable(robot, gait="trot", options=None, *, target=0.9, rounds=None
     """A gait whose stabilized controller meets ``target`` and converges in the simulator.
 
     ``options``: :class:`quadhzd.opt.OptOptions` of the first round; ``rounds``: how many
-    re-solves with the margins of :data:`MARGIN_SCHEDULE` (default all of them);
-    ``stabilize_options``: keyword arguments of ``stabilize`` (e.g. ``max_iter``,
-    ``region``).  Returns a :class:`StableDesign`; ``success`` False if no round passed.
+    re-solves with the margins of :data:`MARGIN_SCHEDULE` (0 to ``len(MARGIN_SCHEDULE)``,
+    default all of them); ``stabilize_options``: keyword arguments of ``stabilize`` (e.g.
+    ``max_iter``, ``region``, ``check_steps``).  Nothing is written.  Bad arguments raise
+    :class:`QuadhzdError` before any solve.  Returns a :class:`StableDesign`; ``success``
+    False if no round passed.
     """
     from ..opt import OptOptions, optimize
 
     say = printer or (lambda _m: None)
     options = options or OptOptions()
-    schedule = MARGIN_SCHEDULE if rounds is None else MARGIN_SCHEDULE[:max(0, int(rounds))]
-    kw = dict(target=target, log=say, save=False)
-    kw.update(stabilize_options or {})
-    log, warm, last = [], None, None
-    for k in range(len(schedule) + 1):
+    stabilize_options = dict(stabilize_options or {})
+    n_rounds = _check(options, target, rounds, stabilize_options)
+    kw = dict(target=target, log=say, save=False, robot=robot)
+    kw.update(stabilize_options)
+    margins = {n: float(getattr(options, n)) for n in MARGINS}
+    log = []
+    warm = None  # the nominal gait of the last round whose NLP succeeded
+    best = None  # (result, report) of that round
+    res = None
+    for k in range(n_rounds + 1):
         opts = options
         if k:
-            stronger = {name: max(getattr(options, name), value)
-                        for name, value in schedule[k - 1].items()}
-            opts = replace(options, **stronger)
+            # never weaker than the options given nor the round before
+            margins = {n: max(margins[n], float(MARGIN_SCHEDULE[k - 1][n])) for n in MARGINS}
+            opts = replace(options, **margins)
             say(f"[stable] round {k}: re-solving with stronger margins "
-                + ", ".join(f"{n} {v:g}" for n, v in stronger.items()))
+                + ", ".join(f"{n} {v:g}" for n, v in margins.items())
+                + ("" if warm is None else ", warm-started from the last solved gait"))
         res = optimize(robot, gait, opts, printer=say, warm=warm)
-        entry = {"round": k, "margins": {n: getattr(opts, n) for n in
-                                         ("min_normal_force", "liftoff_rate", "strike_speed")},
-                 "nlp": res.status, "cost": res.stats[-1].cost,
-                 "iterations": res.stats[-1].iterations}
+        entry = {"round": k, "margins": dict(margins), "warm_start": warm is not None,
+                 "nlp": res.status, "nlp_success": bool(res.success),
+                 "cost": res.stats[-1].cost,
+                 "iterations": int(sum(s.iterations for s in res.stats))}
         if not res.success:
             entry["stabilize"] = "skipped (NLP failed)"
-            log.append(entry)
+            log.append(_plain(entry))
             say(f"[stable] round {k}: the NLP failed ({res.status})")
             continue
+        warm, best = res.gait, (res, None)
         try:
             rep = stabilize(res.gait, **kw)
         except QuadhzdError as exc:  # e.g. the closed loop does not complete a half cycle
             entry["stabilize"] = f"error: {exc}"
-            log.append(entry)
+            log.append(_plain(entry))
             say(f"[stable] round {k}: {exc}")
-            warm = res.gait
             continue
+        best = (res, rep)
         entry.update(stabilize=rep.status, rho_before=rep.rho_before, rho_after=rep.rho_after,
                      epsilon=rep.epsilon, checks=[r.as_dict() for r in rep.checks],
                      region=rep.region)
-        log.append(entry)
+        log.append(_plain(entry))
         say(f"[stable] round {k}: {rep.status}, spectral radius {rep.rho_before:.4f} -> "
             f"{rep.rho_after:.4f}")
-        last = (res, rep)
         if rep.ok:
-            rep.gait.meta.setdefault("stability", {})["design_rounds"] = log
+            st = rep.gait.meta.setdefault("stability", {})
+            st["design_round"] = k
+            st["design_rounds"] = [dict(e) for e in log]
             return StableDesign(True, res.gait, rep.gait, rep, res, log)
-        warm = res.gait
-    if last is None:
-        return StableDesign(False, None, None, None, None, log)
-    res, rep = last
+    if best is None:  # no NLP succeeded: the last round's failed iterate
+        return StableDesign(False, None if res is None else res.gait, None, None, res, log)
+    res, rep = best
     return StableDesign(False, res.gait, None, rep, res, log)
