@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import QuadhzdError
+from . import gait_stability
 from .gait_stability import stabilize
 
 __all__ = ["MARGIN_SCHEDULE", "MARGINS", "StableDesign", "optimize_stable"]
@@ -97,7 +98,7 @@ def _check(options, target, rounds, stabilize_options):
         options.validate()
     except ValueError as exc:
         raise QuadhzdError(str(exc)) from None
-    allowed = set(inspect.signature(stabilize).parameters) - {"gait"}
+    allowed = set(inspect.signature(gait_stability.stabilize).parameters) - {"gait"}
     bad = sorted(set(stabilize_options) - allowed)
     if bad:
         raise QuadhzdError(f"stabilize_options: unknown option(s) {', '.join(bad)}")
