@@ -146,7 +146,8 @@ def _linearize(gait, phases, x, rtol):
 
 
 def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=False, tol=1e-10,
-            max_newton=20, rtol=1e-10, log=None, robot=None, nominal=False) -> Analysis:
+            max_newton=20, rtol=1e-10, log=None, robot=None, nominal=False,
+            x_guess=None) -> Analysis:
     """Fixed point and spectrum of the reduced half-cycle Poincare map of ``gait`` (path or
     :class:`~quadhzd.gaitfile.Gait`) under the file's own controller: the stabilized one
     (``y = H0(xi)(q - q*(s))``, the file's ``xi`` and epsilon) when the file stores it, else
@@ -177,7 +178,8 @@ def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=Fal
         times["orbit"] = time.perf_counter() - t
         phases = rp.phases(xi, with_dJ=False)
     else:
-        x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+        x0 = (normalize_state(np.concatenate([gait.q[0], gait.dq[0]])) if x_guess is None
+              else np.asarray(x_guess, float))
         phases = rp.phases(None)
     t = time.perf_counter()
     fp = _fixed_point(gait, phases, x0, tol, max_newton)
@@ -257,7 +259,8 @@ class StabilizeReport:
     xi: np.ndarray | None = None
     epsilon: float = float("nan")
     epsilon_scan: list = field(default_factory=list)  # [(epsilon, rho)] of the nominal outputs
-    rho_before: float = float("nan")
+    rho_before: float = float("nan")  # the file's own IO gain, nominal outputs
+    rho_xi0: float = float("nan")  # the chosen IO gain, nominal outputs (xi = 0)
     rho_after: float = float("nan")
     eig_after: np.ndarray | None = None
     iterations: int = 0
@@ -284,6 +287,7 @@ class StabilizeReport:
 
     def as_dict(self):
         return {"status": self.status, "rho_before": float(self.rho_before),
+                "rho_xi0": float(self.rho_xi0),
                 "rho_after": float(self.rho_after), "epsilon": float(self.epsilon),
                 "epsilon_scan": [[float(e), float(r)] for e, r in self.epsilon_scan],
                 "iterations": self.iterations,
@@ -413,9 +417,10 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     nonlinear closed loop (see module doc).
 
     1. Fixed point and spectrum (:func:`analyze`, nominal outputs).
-    2. The IO gain: with ``epsilon`` None, the reduced Jacobian of the nominal controller at
-       each of ``epsilons`` (the orbit does not depend on epsilon, only its Jacobian does);
-       the one with the smallest spectral radius is kept.
+    2. The IO gain: with ``epsilon`` None, the fixed point and reduced Jacobian of the nominal
+       controller at each of ``epsilons`` (the designed orbit is a closed-loop solution only up
+       to the collocation error, so the fixed point moves slightly with epsilon); the gain with
+       the smallest spectral radius is kept.
     3. If that is below ``target``: xi = 0 ("already_stable").  Otherwise the iterative BMI on
        ``y = H0(xi)(q - q*(s))``.
     4. The nonlinear check: the controller as it would be written runs in
@@ -451,18 +456,22 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         say(line)
     rep = StabilizeReport(status="", analysis=an, rho_before=an.rho, times=dict(an.times))
     rp, xs = an.model, an.x_star
-    # 2. the IO gain
+    # 2. the IO gain.  The designed orbit solves the closed loop only up to the collocation
+    # error, so the true fixed point (with its small output errors) moves with epsilon: each
+    # gain gets its own fixed point (Newton, continued from the previous one) and Jacobian.
     if epsilon is None and epsilons:
         t = time.perf_counter()
         scan = [(rp.eps, an.rho)]
-        for e in epsilons:
-            if any(abs(e - e0) < 1e-12 for e0, _ in scan):
-                continue
+        x_prev, x_of = xs, {rp.eps: xs}
+        for e in sorted(set(float(v) for v in epsilons) - {rp.eps}):
             rp_e = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, e, liftoff=rp.liftoff,
                                  structure=structure)
             try:
-                A_e = rp_e.reduce(_linearize(g, rp_e.phases(None), xs, 1e-10).A)
-                scan.append((float(e), spectral_radius(A_e)))
+                ph = rp_e.phases(None)
+                fp = _fixed_point(g, ph, x_prev)
+                A_e = rp_e.reduce(_linearize(g, ph, fp.x, 1e-10).A)
+                scan.append((e, spectral_radius(A_e)))
+                x_prev = x_of[e] = fp.x
             except QuadhzdError as exc:
                 say(f"[epsilon] {e:g}: {exc}")
         scan.sort()
@@ -471,8 +480,10 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         say("[epsilon] spectral radius of the nominal outputs: "
             + ", ".join(f"{e:g}: {r:.4f}" for e, r in scan) + f" -> epsilon {e_best:g}")
         if e_best != rp.eps:
-            rp = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, e_best,
-                               liftoff=rp.liftoff, structure=structure)
+            an = analyze(g, epsilon=e_best, liftoff=liftoff, structure=structure, robot=rp.robot,
+                         nominal=True, x_guess=x_of[e_best])
+            rep.analysis = an
+            rp, xs = an.model, an.x_star
         rep.times["epsilon_scan"] = time.perf_counter() - t
     rep.epsilon = rp.eps
     t = time.perf_counter()
@@ -480,7 +491,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     rep.times["orbit"] = time.perf_counter() - t
     p = rp.xi_structure.size
     A0 = rp.reduce(_linearize(g, rp.phases(np.zeros(p), with_dJ=False), xs, 1e-10).A)
-    rho0 = spectral_radius(A0)
+    rho0 = rep.rho_xi0 = spectral_radius(A0)
     res0 = hf.flow(rp.phases(np.zeros(p)), xs, rtol=1e-12, atol=1e-12)
     rep.fixed_point_check["xi0_residual"] = float(np.linalg.norm(res0.x_final - xs))
     # 3. the BMI
@@ -605,8 +616,8 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
     meta["stability"] = {
         "section": "after the relabeling; x, y, yaw removed (normalized)",
         "liftoff_guard": rp.liftoff, "structure": rp.xi_structure.kind,
-        "rho_nominal": an.rho, "epsilon_nominal": an.model.eps,
-        "rho_before": rep.epsilon_scan and min(r for _, r in rep.epsilon_scan) or an.rho,
+        "rho_nominal": float(rep.rho_before), "epsilon_nominal": float(g.epsilon),
+        "rho_before": float(rep.rho_xi0),
         "rho_after": float(rho), "iterations": 0 if res is None else res.iterations,
         "epsilon": rp.eps, "outputs": "y = H0(xi) (q - q*(s)), q* = orbit_q",
         "xi_zero": bool(not np.any(xi)),
