@@ -289,21 +289,72 @@ def test_cli_bad_input(tmp_path, monkeypatch, capsys, gait, case):
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
 
 
-# --------------------------------------------------------------------------- slow
-@pytest.mark.slow
-def test_trot_end_to_end(tmp_path):
-    """Vision 60 trot (6 intervals per domain), the simulator's guards: spectral radius about
-    1.12 -> < 0.9 with the BMI; quadhzd.sim.simulate for 50 half cycles from a 1 % velocity
-    perturbation converges with the stabilized outputs and drifts away with the nominal ones."""
+# --------------------------------------------------------------------------- end to end
+def test_stabilize_then_simulate_converges(tmp_path, monkeypatch, capsys, gait):
+    """A reduced trot (5 intervals per domain, unstable at every IO gain of the scan: 1.53 at
+    best) is stabilized by the BMI, checked by stabilize itself, and `quadhzd simulate FILE
+    --json` of the written file converges over 50 half cycles from a 1 % push."""
+    import json
+
     src = tmp_path / "trot.npz"
-    Gait.load(GAIT.with_name("vision60_trot_n6.npz")).save(src)
-    rep = stabilize(src, target=0.9, max_iter=20, plot_dir=tmp_path, log=print)
-    assert rep.status == "stabilized", rep.bmi.message
-    assert rep.rho_before > 1 and rep.rho_after < 0.9
-    conv = rep.convergence["stabilized"]
-    assert len(conv) == 51 and conv[-1] < 1e-2 * conv[0]
-    assert rep.convergence["nominal"][-1] > conv[0]
-    for p in rep.plots:
-        assert Path(p).stat().st_size > 1000
-    out = Gait.load(tmp_path / "trot_stable.npz")
-    assert np.max(np.abs(out.extras["eig_after"])) < 0.9
+    gait.save(src)
+    rep = stabilize(src, target=0.9, epsilons=(20.0,), structure="body", region=False, log=None)
+    assert rep.status == "stabilized", (rep.status, rep.rho_after)
+    assert rep.rho_xi0 > 1 and rep.rho_after < 0.9
+    assert all(r.converged for r in rep.checks)
+    out = tmp_path / "trot_stable.npz"
+    assert rep.output == out and out.exists()
+    meta = Gait.load(out).meta["stability"]
+    assert meta["stable"] is True and meta["epsilon"] == 20.0
+    code = _main(monkeypatch, ["simulate", str(out), "--steps", "50", "--perturb", "0.01", "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert code == 0 and d["controller"] == "stabilized" and d["status"] == "completed"
+    assert d["half_cycles"] == 50 and len(d["errors"]) == 51
+    assert d["errors"][-1] <= d["errors"][0] / 10
+    # the nominal controller of the same file (its own gain, epsilon 10) does not hold
+    _main(monkeypatch, ["simulate", str(src), "--steps", "50", "--perturb", "0.01", "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert d["status"] != "completed" or d["errors"][-1] > d["errors"][0]
+
+
+# --------------------------------------------------------------------------- slow
+SHIPPED = Path(__file__).resolve().parents[1] / "gaits"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["walk", "amble", "trot"])
+def test_shipped_stable_gaits_converge(name):
+    """The shipped stabilized gaits: the stored controller converges over 50 half cycles from
+    1 % pushes in three directions, and its spectrum (read back by analyze) is below 0.9."""
+    from quadhzd.stability.gait_stability import run_stored
+
+    g = Gait.load(SHIPPED / f"vision60_{name}_stable.npz")
+    st = g.meta["stability"]
+    assert st["stable"] is True and st["rho_after"] < 0.9
+    an = analyze(g)
+    assert an.controller == "stabilized" and an.rho < 0.9
+    assert abs(an.rho - st["rho_after"]) < 1e-6
+    for seed in range(3):
+        r = run_stored(g, g.extras["x_star"], 0.01, seed=seed, steps=50)
+        assert r.status == "completed", r.reason
+        assert r.errors[-1] <= r.errors[0] / 10, (seed, r.errors[0], r.errors[-1])
+
+
+@pytest.mark.slow
+def test_shipped_gaits_guards_are_transversal():
+    """Touchdown speed and lift-off force rate of the re-shipped gaits, with Pinocchio
+    numerics, meet the NLP's bounds (0.1 m/s, 2 m g / s)."""
+    from quadhzd.opt.verify import check_gait, guard_transversality
+    from quadhzd.robot import load_robot
+
+    robot = load_robot("vision60")
+    mg = robot.mass * 9.81
+    for name in ("walk", "amble", "trot"):
+        g = Gait.load(SHIPPED / f"vision60_{name}.npz")
+        res = check_gait(robot, g)
+        assert res["dynamics"] < 1e-4 and res["periodic"] < 1e-6, (name, res)
+        for e in guard_transversality(robot, g):
+            if e["kind"] == "strike":
+                assert abs(e["value"]) < 1e-6 and e["rate"] <= -0.1 + 1e-6, (name, e)
+            else:
+                assert abs(e["value"]) < 1e-3 * mg and e["rate"] <= -2 * mg * 0.99, (name, e)

@@ -466,12 +466,19 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         for e in sorted(set(float(v) for v in epsilons) - {rp.eps}):
             rp_e = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, e, liftoff=rp.liftoff,
                                  structure=structure)
+            t_e = time.perf_counter()
             try:
                 ph = rp_e.phases(None)
-                fp = _fixed_point(g, ph, x_prev)
+                fp = _fixed_point(g, ph, x_prev, tol=1e-9, max_newton=6)
+                if not fp.residual < 1e-7:
+                    say(f"[epsilon] {e:g}: no fixed point (|P(x) - x| = {fp.residual:.1e}); skipped")
+                    continue
                 A_e = rp_e.reduce(_linearize(g, ph, fp.x, 1e-10).A)
                 scan.append((e, spectral_radius(A_e)))
                 x_prev = x_of[e] = fp.x
+                say(f"[epsilon] {e:g}: spectral radius {scan[-1][1]:.4f} (fixed point moved "
+                    f"{np.linalg.norm(fp.x - xs):.1e}, {fp.iterations} Newton step(s), "
+                    f"{time.perf_counter() - t_e:.1f} s)")
             except QuadhzdError as exc:
                 say(f"[epsilon] {e:g}: {exc}")
         scan.sort()

@@ -1,0 +1,57 @@
+"""One guard definition (quadhzd.hybrid.Guard) and its transversality in designed gaits."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadhzd.gaitfile import Gait
+from quadhzd.hybrid import amble, edge_guard, standing, trot, walk
+from quadhzd.opt.verify import guard_transversality
+from quadhzd.robot import load_robot
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("vision60")
+
+
+def test_edge_guards_of_the_builtin_cycles():
+    assert [(g.kind, g.foot) for g in map(edge_guard, trot().edges)] == [
+        ("strike", "FR"), ("liftoff", "FL"), ("strike", "RL"), ("liftoff", "RR")]
+    # an edge that strikes and lifts at once is a strike guard: the lifting foot leaves at the impact
+    assert [(g.kind, g.foot) for g in map(edge_guard, walk().edges)] == [("strike", "FL"), ("strike", "RR")]
+    assert all(g.kind == "strike" for g in map(edge_guard, amble().edges))
+    with pytest.raises(ValueError, match="no guard"):
+        edge_guard(standing().edges[0])
+
+
+def test_guard_transversality_with_pinocchio_numerics(robot):
+    g = Gait.load(DATA / "vision60_trot_n5.npz")
+    rows = guard_transversality(robot, g)
+    assert [r["kind"] for r in rows] == ["strike", "liftoff", "strike", "liftoff"]
+    mg = robot.mass * 9.81
+    for r in rows:
+        assert r["rate"] < 0, r
+        if r["kind"] == "strike":  # at the ground, moving down
+            assert abs(r["value"]) < 1e-6 and r["rate"] < -0.05
+        else:  # force zero, falling steeply (the force is recomputed from q, dq, u)
+            assert abs(r["value"]) < 1e-3 * mg and r["rate"] < -2 * mg
+
+
+def test_liftoff_rate_rows_in_the_nlp(robot):
+    from quadhzd.hybrid import trot as trot_cycle
+    from quadhzd.opt.problem import GaitProblem, OptOptions
+
+    p = GaitProblem(robot, trot_cycle(), OptOptions(nodes=3, liftoff_rate=3.0, strike_speed=0.2))
+    names = {name: (a, z) for name, a, z in p.b.gblocks}
+    for dom in ("D2", "D4"):
+        a, z = names[f"trot/{dom}/liftoff_rate"]
+        assert z - a == 1
+        assert np.concatenate(p.b.ubg)[a] == -3.0
+    a, z = names["trot/D1/guard"]
+    assert np.concatenate(p.b.ubg)[z - 1] == -0.2  # vertical touchdown speed
+    with pytest.raises(ValueError, match="liftoff_rate"):
+        OptOptions(liftoff_rate=float("nan")).validate()
