@@ -1,6 +1,7 @@
 """Benchmark of the stability layer on a Vision 60 trot (issue 5).
 
-Times: closed-loop field evaluation (numeric IFT path vs the CasADi MX ``ca.solve``
+Times (at the gait's own IO gain, no gain scan; ``bench_stable_gaits.py`` runs the whole
+``stabilize`` per gait): closed-loop field evaluation (numeric IFT path vs the CasADi MX ``ca.solve``
 Function), the fixed point (Newton), one Jacobian by the variational equations and by
 central finite differences (with their agreement), one sensitivity dA/dxi, each LMI step of
 the BMI loop and the whole stabilization.
@@ -89,12 +90,15 @@ def main(argv=None):
     if not args.no_bmi:
         out = Path("/tmp") / (Path(args.gait).stem + "_bench_stable.npz")
         rep = stabilize(args.gait, target=args.target, max_iter=args.max_iter, analysis=an,
-                        output=out, plot_dir=args.plot, log=print)
-        for e in rep.bmi.log:
+                        output=out, plot_dir=args.plot, log=print, epsilons=(), region=False)
+        for e in (rep.bmi.log if rep.bmi is not None else []):
             row(f"BMI iteration {e['iter']} (LMI/SDP solves {e['n_lmi']})", e["wall_time"],
                 f"LMI {e['solve_time']:.2f} s, rho {e['rho']:.4f} -> {e['rho_true']:.4f} "
                 f"({'acc' if e['accepted'] else 'rej'})")
-        row("whole stabilization (BMI loop)", rep.times["bmi"],
+        row("nonlinear check (2 runs x 20 half cycles)", rep.times.get("check", 0.0),
+            "; ".join(f"{100 * r.push:g} %: {r.errors[0]:.1e} -> {r.errors[-1]:.1e}"
+                      for r in rep.checks))
+        row("whole stabilization (BMI loop)", rep.times.get("bmi", 0.0),
             f"{rep.status}: rho {rep.rho_before:.4f} -> {rep.rho_after:.4f} in "
             f"{rep.iterations} it; {format_spectrum(rep.eig_after, 5)}")
     row("total", time.perf_counter() - t0)
