@@ -286,9 +286,9 @@ class StabilizeReport:
         return {f"push {r.push:g}": r.errors for r in self.checks}
 
     def as_dict(self):
-        return {"status": self.status, "rho_before": float(self.rho_before),
-                "rho_xi0": float(self.rho_xi0),
-                "rho_after": float(self.rho_after), "epsilon": float(self.epsilon),
+        return {"status": self.status, "rho_before": _num(self.rho_before),
+                "rho_xi0": _num(self.rho_xi0),
+                "rho_after": _num(self.rho_after), "epsilon": _num(self.epsilon),
                 "epsilon_scan": [[float(e), float(r)] for e, r in self.epsilon_scan],
                 "iterations": self.iterations,
                 "eigenvalues": ([] if self.eig_after is None else
@@ -297,6 +297,12 @@ class StabilizeReport:
                 "checks": [r.as_dict() for r in self.checks], "region": self.region,
                 "output": None if self.output is None else str(self.output),
                 "times": {k: v for k, v in self.times.items() if not isinstance(v, list)}}
+
+
+def _num(x):
+    """A float for JSON (None where it was not computed)."""
+    x = float(x)
+    return x if np.isfinite(x) else None
 
 
 def default_output(path):
@@ -381,7 +387,7 @@ def rp_keep(nq):
     return _keep(nq)
 
 
-def region_estimate(gait, x_star, directions=3, sizes=(0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
+def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
                     robot=None, log=None):
     """The largest push (relative size, :func:`quadhzd.runs.push_state`) from which ``steps``
     half cycles converge, for each of ``directions`` seeded random directions (sizes tried in
@@ -450,48 +456,66 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     if plot_dir is not None and not Path(plot_dir).is_dir():
         raise QuadhzdError(f"--plot: folder {plot_dir} does not exist")
     t_all = time.perf_counter()
-    an = analysis or analyze(g, epsilon=epsilon, liftoff=liftoff, structure=structure, log=say,
-                             robot=robot, nominal=True)
-    for line in an.lines():
-        say(line)
-    rep = StabilizeReport(status="", analysis=an, rho_before=an.rho, times=dict(an.times))
-    rp, xs = an.model, an.x_star
-    # 2. the IO gain.  The designed orbit solves the closed loop only up to the collocation
-    # error, so the true fixed point (with its small output errors) moves with epsilon: each
-    # gain gets its own fixed point (Newton, continued from the previous one) and Jacobian.
-    if epsilon is None and epsilons:
+    # 1-2. fixed point, spectrum and the IO gain.  The designed orbit solves the closed loop
+    # only up to the collocation error, so the true fixed point (with its small output errors)
+    # moves with epsilon: each gain gets its own fixed point and Jacobian.  The scan runs from
+    # the largest gain down, each Newton continued from the previous fixed point (a low gain
+    # can be so unstable that Newton from the gait's first state crawls).
+    file_eps = float(g.epsilon)
+    if epsilon is not None or not epsilons or analysis is not None:
+        an = analysis or analyze(g, epsilon=epsilon, liftoff=liftoff, structure=structure,
+                                 log=say, robot=robot, nominal=True)
+        scan, rho_file = [(an.model.eps, an.rho)], (an.rho if an.model.eps == file_eps else np.nan)
+    else:
         t = time.perf_counter()
-        scan = [(rp.eps, an.rho)]
-        x_prev, x_of = xs, {rp.eps: xs}
-        for e in sorted(set(float(v) for v in epsilons) - {rp.eps}):
-            rp_e = RobotPoincare(rp.robot, rp.cycle, rp.alpha, rp.durations, e, liftoff=rp.liftoff,
-                                 structure=structure)
+        gains = sorted(set(float(v) for v in epsilons) | {file_eps}, reverse=True)
+        an, scan, rho_file, x_prev, x_of = None, [], np.nan, None, {}
+        for e in gains:
             t_e = time.perf_counter()
             try:
-                ph = rp_e.phases(None)
-                fp = _fixed_point(g, ph, x_prev, tol=1e-9, max_newton=6)
-                if not fp.residual < 1e-7:
-                    say(f"[epsilon] {e:g}: no fixed point (|P(x) - x| = {fp.residual:.1e}); skipped")
-                    continue
-                A_e = rp_e.reduce(_linearize(g, ph, fp.x, 1e-10).A)
-                scan.append((e, spectral_radius(A_e)))
-                x_prev = x_of[e] = fp.x
-                say(f"[epsilon] {e:g}: spectral radius {scan[-1][1]:.4f} (fixed point moved "
-                    f"{np.linalg.norm(fp.x - xs):.1e}, {fp.iterations} Newton step(s), "
-                    f"{time.perf_counter() - t_e:.1f} s)")
+                if an is None:
+                    an = analyze(g, epsilon=e, liftoff=liftoff, structure=structure, log=say,
+                                 robot=robot, nominal=True)
+                    fx, rho_e, steps = an.x_star, an.rho, an.newton_iterations
+                else:
+                    rp_e = RobotPoincare(an.model.robot, an.model.cycle, an.model.alpha,
+                                         an.model.durations, e, liftoff=liftoff,
+                                         structure=structure)
+                    ph = rp_e.phases(None)
+                    fp = _fixed_point(g, ph, x_prev, tol=1e-9, max_newton=6)
+                    if not fp.residual < 1e-7:
+                        say(f"[epsilon] {e:g}: no fixed point (|P(x) - x| = "
+                            f"{fp.residual:.1e}); skipped")
+                        continue
+                    fx, steps = fp.x, fp.iterations
+                    rho_e = spectral_radius(rp_e.reduce(_linearize(g, ph, fx, 1e-10).A))
             except QuadhzdError as exc:
                 say(f"[epsilon] {e:g}: {exc}")
+                continue
+            scan.append((e, rho_e))
+            x_prev = x_of[e] = fx
+            if e == file_eps:
+                rho_file = rho_e
+            say(f"[epsilon] {e:g}: spectral radius {rho_e:.4f} ({steps} Newton step(s), "
+                f"{time.perf_counter() - t_e:.1f} s)")
+        if not scan:
+            raise QuadhzdError(f"gait '{g.gait}': no IO gain of {gains} gives a closed loop "
+                               "that completes a half cycle")
         scan.sort()
-        rep.epsilon_scan = scan
-        e_best, r_best = min(scan, key=lambda er: (er[1], er[0]))
+        e_best = min(scan, key=lambda er: (er[1], er[0]))[0]
         say("[epsilon] spectral radius of the nominal outputs: "
             + ", ".join(f"{e:g}: {r:.4f}" for e, r in scan) + f" -> epsilon {e_best:g}")
-        if e_best != rp.eps:
-            an = analyze(g, epsilon=e_best, liftoff=liftoff, structure=structure, robot=rp.robot,
+        if e_best != an.model.eps:
+            an = analyze(g, epsilon=e_best, liftoff=liftoff, structure=structure, robot=robot,
                          nominal=True, x_guess=x_of[e_best])
-            rep.analysis = an
-            rp, xs = an.model, an.x_star
-        rep.times["epsilon_scan"] = time.perf_counter() - t
+        rep_times = {"epsilon_scan": time.perf_counter() - t}
+    for line in an.lines():
+        say(line)
+    rep = StabilizeReport(status="", analysis=an, rho_before=rho_file, times=dict(an.times),
+                          epsilon_scan=scan)
+    if len(scan) > 1:
+        rep.times.update(rep_times)
+    rp, xs = an.model, an.x_star
     rep.epsilon = rp.eps
     t = time.perf_counter()
     rp.set_orbit(xs)
@@ -623,8 +647,8 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
     meta["stability"] = {
         "section": "after the relabeling; x, y, yaw removed (normalized)",
         "liftoff_guard": rp.liftoff, "structure": rp.xi_structure.kind,
-        "rho_nominal": float(rep.rho_before), "epsilon_nominal": float(g.epsilon),
-        "rho_before": float(rep.rho_xi0),
+        "rho_nominal": _num(rep.rho_before), "epsilon_nominal": float(g.epsilon),
+        "rho_before": _num(rep.rho_xi0),
         "rho_after": float(rho), "iterations": 0 if res is None else res.iterations,
         "epsilon": rp.eps, "outputs": "y = H0(xi) (q - q*(s)), q* = orbit_q",
         "xi_zero": bool(not np.any(xi)),

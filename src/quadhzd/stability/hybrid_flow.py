@@ -203,8 +203,26 @@ class FlowResult:
         return float(self.event_times.sum())
 
 
+MAX_EVALS = 200_000  # right-hand-side evaluations per integration before giving up
+
+
+class _Budget:
+    """Counts evaluations of ``fun`` and stops an integration that crawls (a closed loop so
+    unstable, or so stiff near a singular configuration, that the step size collapses)."""
+
+    def __init__(self, fun, limit):
+        self.fun, self.limit, self.n = fun, limit, 0
+
+    def __call__(self, s, x):
+        self.n += 1
+        if self.n > self.limit:
+            raise HybridFlowError(f"integration stopped after {self.limit} evaluations at "
+                                  f"s = {s:.6g} (the step size collapsed)")
+        return self.fun(s, x)
+
+
 def _solve(fun, s0, s1, x0, method, rtol, atol, events=None, dense=True):
-    sol = solve_ivp(fun, (s0, s1), x0, method=method, rtol=rtol, atol=atol,
+    sol = solve_ivp(_Budget(fun, MAX_EVALS), (s0, s1), x0, method=method, rtol=rtol, atol=atol,
                     dense_output=dense, events=events)
     if sol.status == -1:
         raise HybridFlowError(f"integration failed on [{s0}, {s1}]: {sol.message}")
