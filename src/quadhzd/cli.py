@@ -350,7 +350,8 @@ def _register_pictures(sub):
     p.add_argument("file")
     p.add_argument("--steps", type=int, default=50, help="half cycles (default 50)")
     p.add_argument("--perturb", type=float, default=0.0,
-                   help="push: relative velocity change in the stance null space (e.g. 0.01)")
+                   help="push: a shove of the base, resolved through the stance feet, of "
+                        "relative size P: |d dq| = P max(|dq|, 1) (e.g. 0.01)")
     p.add_argument("--controller", default="io", choices=["io", "pd"],
                    help="io: the file's IO controller (the stabilized one if stored), pd: eq. 10")
     p.add_argument("--nominal", action="store_true",
