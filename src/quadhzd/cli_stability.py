@@ -102,8 +102,8 @@ def register(subparsers):
     p.add_argument("--max-iter", dest="max_iter", type=int, default=20,
                    help="BMI iterations (default 20)")
     p.add_argument("--epsilon", type=float,
-                   help="IO controller gain (default: the best of 10, 20, 40, 70, 100 and the "
-                        "gait's own for the nominal outputs)")
+                   help="IO controller gain (default: of 10, 20, 40, 70, 100 and the gait's "
+                        "own, the smallest that meets the target, else the most stable)")
     p.add_argument("--liftoff", choices=["force", "time"], default="force",
                    help="lift-off guard (default force; see analyze --help)")
     p.add_argument("--structure", choices=["body+leg", "body"], default="body+leg",

@@ -425,8 +425,9 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     1. Fixed point and spectrum (:func:`analyze`, nominal outputs).
     2. The IO gain: with ``epsilon`` None, the fixed point and reduced Jacobian of the nominal
        controller at each of ``epsilons`` (the designed orbit is a closed-loop solution only up
-       to the collocation error, so the fixed point moves slightly with epsilon); the gain with
-       the smallest spectral radius is kept.
+       to the collocation error, so the fixed point moves slightly with epsilon); the smallest
+       gain whose spectral radius meets ``target`` is kept (the gentlest feedback), else the
+       one with the smallest spectral radius.
     3. If that is below ``target``: xi = 0 ("already_stable").  Otherwise the iterative BMI on
        ``y = H0(xi)(q - q*(s))``.
     4. The nonlinear check: the controller as it would be written runs in
@@ -502,7 +503,11 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
             raise QuadhzdError(f"gait '{g.gait}': no IO gain of {gains} gives a closed loop "
                                "that completes a half cycle")
         scan.sort()
-        e_best = min(scan, key=lambda er: (er[1], er[0]))[0]
+        # the smallest gain that meets the target (a gentler feedback unloads the stance feet
+        # less after a push: on the Vision 60 amble, epsilon 40 (rho 0.50) rather than 70
+        # (rho 0.29) widened the region estimate from below 1 % to 2 %); else the smallest rho
+        meets = [e for e, r in scan if r < target]
+        e_best = min(meets) if meets else min(scan, key=lambda er: (er[1], er[0]))[0]
         say("[epsilon] spectral radius of the nominal outputs: "
             + ", ".join(f"{e:g}: {r:.4f}" for e, r in scan) + f" -> epsilon {e_best:g}")
         if e_best != an.model.eps:
