@@ -492,6 +492,9 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                     rho_e = spectral_radius(rp_e.reduce(_linearize(g, ph, fx, 1e-10).A))
             except QuadhzdError as exc:
                 say(f"[epsilon] {e:g}: {exc}")
+                if scan:  # lower gains only get worse: stop the scan here
+                    say(f"[epsilon] gains below {e:g} not tried")
+                    break
                 continue
             scan.append((e, rho_e))
             x_prev = x_of[e] = fx

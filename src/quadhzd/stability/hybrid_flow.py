@@ -203,7 +203,8 @@ class FlowResult:
         return float(self.event_times.sum())
 
 
-MAX_EVALS = 200_000  # right-hand-side evaluations per integration before giving up
+MAX_EVALS = 50_000  # right-hand-side evaluations per integration before giving up (a half
+# cycle of the Vision 60 trot at rtol 1e-12 takes a few thousand)
 
 
 class _Budget:
