@@ -6,7 +6,6 @@ The stabilized file is made quickly without the BMI: the small trot
 ``gait_stability._stable_gait`` (the writer of ``quadhzd stabilize``).
 """
 
-import inspect
 import json
 import subprocess
 import sys
@@ -35,10 +34,8 @@ GAIT = Path(__file__).parent / "data" / "vision60_trot_n6.npz"
 def _write_stable(g, rp, an, xi):
     res = SimpleNamespace(xi=xi, rho=float("nan"), eig_final=an.eig, iterations=0, log=[],
                           success=True, message="")
-    rep = SimpleNamespace(epsilon_scan=[], status="stabilized")
-    if "xi" in inspect.signature(gs._stable_gait).parameters:
-        return gs._stable_gait(g, rp, an, xi, res.rho, res.eig_final, res, rep)
-    return gs._stable_gait(g, rp, an, res, rep)
+    rep = SimpleNamespace(epsilon_scan=[], status="stabilized", rho_before=an.rho, rho_xi0=an.rho)
+    return gs._stable_gait(g, rp, an, xi, res.rho, res.eig_final, res, rep)
 
 
 @pytest.fixture(scope="module")
