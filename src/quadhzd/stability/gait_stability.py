@@ -35,7 +35,7 @@ from ..errors import QuadhzdError
 from . import hybrid_flow as hf
 from .bmi import spectral_radius
 from .bmi import stabilize as bmi_stabilize
-from .poincare import RobotPoincare, normalize_state
+from .poincare import RobotPoincare, _keep, normalize_state
 
 __all__ = [
     "Analysis",
@@ -332,21 +332,20 @@ def converged(errors, steps):
     return bool(e[-1] <= 0.25 * e[0] and e[-1] < np.min(e[: e.size // 2 + 1]))
 
 
-def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None, keep=None,
-               record=False):
+def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None, record=False):
     """Run ``gait``'s stored controller in :func:`quadhzd.sim.simulate` for ``steps`` half
     cycles from ``x_star`` pushed by ``push`` (:func:`quadhzd.runs.push_state`); returns a
     :class:`Run`.  ``early_stop``: stop (as converged) once the error is below ``early_stop``
-    times the initial one (used by the region estimate, whose runs are long)."""
+    times the initial one, after at least 10 half cycles (used by the region estimate, whose
+    runs are long)."""
     from ..robot import load_robot
-    from ..runs import gait_controller, push_state
+    from ..runs import gait_controller, push_state, section_errors
     from ..sim import simulate
 
     robot = robot or load_robot(gait.robot)
     cycle, ctl = gait_controller(robot, gait)
-    keep = rp_keep(robot.nq) if keep is None else keep
     x = push_state(robot, cycle, np.asarray(x_star, float), push, seed)
-    errors = [float(np.linalg.norm((normalize_state(x) - x_star)[keep]))]
+    errors = [float(np.linalg.norm((normalize_state(x) - x_star)[_keep(robot.nq)]))]
     status, reason, qs, dqs = "completed", "", [], []
     chunk = steps if early_stop is None else 5
     done = 0
@@ -354,18 +353,11 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
         n = min(chunk, steps - done)
         tr = simulate(robot, cycle, ctl, x, steps=n, switching="state")
         if record and len(tr.t):
-            ph = tr.physical()
-            if done % 2:  # odd start: the run's labels are mirrored with respect to the gait's
-                ph_x = robot.mirror.x(ph.x)
-            else:
-                ph_x = ph.x
+            ph_x = tr.physical().x
+            if done % 2:  # odd start: the chunk's labels are mirrored with respect to the gait's
+                ph_x = robot.mirror.x(ph_x)
             qs.append(ph_x[:, :robot.nq]), dqs.append(ph_x[:, robot.nq:])
-        for h in range(1, n + 1):
-            idx = np.flatnonzero(tr.half_cycle == h)
-            xh = tr.x[idx[0]] if idx.size else (tr.x_final if h == n and tr.ok else None)
-            if xh is None:
-                break
-            errors.append(float(np.linalg.norm((normalize_state(xh) - x_star)[keep])))
+        errors += [float(e) for e in section_errors(tr, x_star, n)[1:]]
         done += n
         if not tr.ok:
             status, reason = tr.status, tr.reason
@@ -379,12 +371,6 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
         run.q = np.concatenate(qs) if qs else np.zeros((0, robot.nq))
         run.dq = np.concatenate(dqs) if dqs else np.zeros((0, robot.nq))
     return run
-
-
-def rp_keep(nq):
-    from .poincare import _keep
-
-    return _keep(nq)
 
 
 def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
@@ -589,7 +575,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     t = time.perf_counter()
     for push in check_pushes:
         run = run_stored(out, xs, push, seed=0, steps=check_steps, robot=rp.robot,
-                         keep=rp.keep, record=plot_dir is not None)
+                         record=plot_dir is not None)
         rep.checks.append(run)
         e = run.errors
         say(f"[check] push {100 * push:g} %: {run.status} {run.reason}; error at the section "
