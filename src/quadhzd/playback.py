@@ -439,10 +439,40 @@ class PlaybackResult:
     q_names: list = field(repr=False, default_factory=list)
     actuated_names: list = field(repr=False, default_factory=list)
     joint_groups: dict = field(repr=False, default_factory=dict)
+    controller: str = "pd"
+    switching: str = "time"
+    rate: float | None = None  # control rate [Hz] (None: pd inside the actuators, every step)
+    epsilon: float | None = None
+    switches: int = 0  # domain switches made
+    timeouts: int = 0  # contact switching: domains ended by the 1.5 T_v timeout
+
+    def as_json(self):
+        """The ``--json`` object (plain floats; NaN drifts when the robot did not travel)."""
+        def num(x):
+            return None if x is None or not np.isfinite(x) else float(x)
+        return {"survived": bool(self.survived), "time": float(self.t_end),
+                "fall_reason": self.fall_reason, "mean_speed": float(self.mean_speed),
+                "design_speed": float(self.designed_speed),
+                "speed_ratio": num(self.mean_speed / self.designed_speed)
+                if abs(self.designed_speed) > 1e-9 else None,
+                "distance": float(self.distance),
+                "lateral_drift_per_m": num(self.lateral_drift_per_m),
+                "yaw_drift_per_m": num(self.yaw_drift_per_m),
+                "mean_abs_u": {g: float(v) for g, v in self.mean_abs_torque.items()},
+                "max_abs_u": float(self.max_abs_torque_all),
+                "saturation_fraction": float(self.saturation_fraction),
+                "tracking_rms": float(self.tracking_rms),
+                "controller": self.controller, "switching": self.switching,
+                "rate": self.rate, "epsilon": self.epsilon, "kp": self.kp, "kd": self.kd,
+                "switches": int(self.switches), "timeouts": int(self.timeouts),
+                "gait": self.gait_name, "seconds": float(self.seconds)}
 
     def summary(self):
         """A readable table, with the paper's Section IV torques for comparison."""
-        head = (f"playback of gait '{self.gait_name}' on {self.robot_name}: MuJoCo, dt "
+        head = (f"playback of gait '{self.gait_name}' on {self.robot_name}: controller "
+                f"{self.controller}" + (f" (epsilon {self.epsilon:g})" if self.epsilon else "")
+                + f", {self.switching} switching"
+                + (f", control {self.rate:g} Hz" if self.rate else "") + ", MuJoCo, dt "
                 f"{self.timestep * 1e3:.2g} ms, mu {self.mu:g}, Kp {self.kp:.4g}, Kd {self.kd:.4g}, "
                 f"feed-forward {'on' if self.feedforward else 'off'}, desired from "
                 f"{self.desired_source} (Bezier fit error {self.bezier_error:.2g} rad)")
@@ -534,6 +564,55 @@ def _fallen(qpos, fq, h_min, sin_tilt):
     return ""
 
 
+def _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_time, fall_reason,
+            lim, *, kp, kd, feedforward, desired_source, bezier_error, timestep, mu,
+            controller="pd", switching="time", rate=None, epsilon=None, switches=0, timeouts=0):
+    """The :class:`PlaybackResult` of a run's chunked logs (shared by every controller)."""
+    ua, err = np.concatenate(applied), np.concatenate(errors)
+    yaw_prev, qs, dqs = float(q0[3]), [], []
+    log_qpos, log_qvel = np.concatenate([x[1] for x in logs]), np.concatenate([x[2] for x in logs])
+    for qpos, qvel in zip(log_qpos, log_qvel):
+        q, dq = lay.from_mujoco(qpos, qvel, yaw_ref=yaw_prev)
+        yaw_prev = q[3]
+        qs.append(q)
+        dqs.append(dq)
+    lt, qs = np.concatenate([x[0] for x in logs]), np.array(qs)
+    t_end = float(lt[-1])
+    fwd = np.array([np.cos(q0[3]), np.sin(q0[3])])
+    disp = qs[-1, :2] - qs[0, :2]
+    distance, lateral = float(disp @ fwd), float(disp @ np.array([-fwd[1], fwd[0]]))
+    yaw_drift = float(qs[-1, 3] - qs[0, 3])
+    per_m = (lambda x: x / distance) if abs(distance) >= 0.05 else (lambda x: float("nan"))
+    if "speed" in meta or "mean_speed" in meta:
+        designed = float(meta.get("speed", meta.get("mean_speed")))
+    else:
+        designed = float((gait.q[-1, 0] - gait.q[0, 0]) / max(gait.t[-1] - gait.t[0], 1e-12))
+    groups = {g: list(idx) for g, idx in robot.joint_groups.items() if idx}
+    lo, hi = robot.model.lowerPositionLimit[6:], robot.model.upperPositionLimit[6:]
+    near = (qs[:, 6:] < lo + 1e-3) | (qs[:, 6:] > hi - 1e-3)  # MuJoCo enforces URDF ranges
+    empty = ua.size == 0
+    result = PlaybackResult(
+        gait_name=str(getattr(gait, "gait", "gait")), robot_name=robot.name,
+        seconds=float(seconds), survived=fall_time is None, fall_time=fall_time,
+        fall_reason=fall_reason, t_end=t_end,
+        mean_speed=distance / t_end if t_end > 0 else 0.0, designed_speed=designed,
+        distance=distance, lateral_drift=lateral, lateral_drift_per_m=per_m(lateral),
+        yaw_drift=yaw_drift, yaw_drift_per_m=per_m(yaw_drift),
+        mean_abs_torque={g: 0.0 if empty else float(ua[:, i].mean()) for g, i in groups.items()},
+        max_abs_torque={g: 0.0 if empty else float(ua[:, i].max()) for g, i in groups.items()},
+        max_abs_torque_all=0.0 if empty else float(ua.max()),
+        saturation_fraction=0.0 if empty else float(np.mean(ua >= lim * (1 - 1e-9))),
+        joint_limit_fraction=float(near.mean()),
+        tracking_rms=0.0 if empty else float(np.sqrt(np.mean(err**2))),
+        kp=kp, kd=kd, feedforward=bool(feedforward), desired_source=desired_source,
+        bezier_error=bezier_error, timestep=float(timestep), mu=mu,
+        t=lt, q=qs, dq=np.array(dqs), u=np.concatenate([x[3] for x in logs]),
+        q_names=list(robot.q_names), actuated_names=list(robot.actuated_names),
+        joint_groups=groups, controller=controller, switching=switching, rate=rate,
+        epsilon=epsilon, switches=switches, timeouts=timeouts)
+    return result
+
+
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
              log_rate=200.0):
@@ -604,47 +683,10 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         if stop:
             break
 
-    ua, err = np.concatenate(applied), np.concatenate(errors)
-    yaw_prev, qs, dqs = float(q0[3]), [], []
-    log_qpos, log_qvel = np.concatenate([x[1] for x in logs]), np.concatenate([x[2] for x in logs])
-    for qpos, qvel in zip(log_qpos, log_qvel):
-        q, dq = lay.from_mujoco(qpos, qvel, yaw_ref=yaw_prev)
-        yaw_prev = q[3]
-        qs.append(q)
-        dqs.append(dq)
-    lt, qs = np.concatenate([x[0] for x in logs]), np.array(qs)
-    t_end = float(lt[-1])
-    fwd = np.array([np.cos(q0[3]), np.sin(q0[3])])
-    disp = qs[-1, :2] - qs[0, :2]
-    distance, lateral = float(disp @ fwd), float(disp @ np.array([-fwd[1], fwd[0]]))
-    yaw_drift = float(qs[-1, 3] - qs[0, 3])
-    per_m = (lambda x: x / distance) if abs(distance) >= 0.05 else (lambda x: float("nan"))
-    if "speed" in meta or "mean_speed" in meta:
-        designed = float(meta.get("speed", meta.get("mean_speed")))
-    else:
-        designed = float((gait.q[-1, 0] - gait.q[0, 0]) / max(gait.t[-1] - gait.t[0], 1e-12))
-    groups = {g: list(idx) for g, idx in robot.joint_groups.items() if idx}
-    lo, hi = robot.model.lowerPositionLimit[6:], robot.model.upperPositionLimit[6:]
-    near = (qs[:, 6:] < lo + 1e-3) | (qs[:, 6:] > hi - 1e-3)  # MuJoCo enforces URDF ranges
-    empty = ua.size == 0
-    result = PlaybackResult(
-        gait_name=str(getattr(gait, "gait", "gait")), robot_name=robot.name,
-        seconds=float(seconds), survived=fall_time is None, fall_time=fall_time,
-        fall_reason=fall_reason, t_end=t_end,
-        mean_speed=distance / t_end if t_end > 0 else 0.0, designed_speed=designed,
-        distance=distance, lateral_drift=lateral, lateral_drift_per_m=per_m(lateral),
-        yaw_drift=yaw_drift, yaw_drift_per_m=per_m(yaw_drift),
-        mean_abs_torque={g: 0.0 if empty else float(ua[:, i].mean()) for g, i in groups.items()},
-        max_abs_torque={g: 0.0 if empty else float(ua[:, i].max()) for g, i in groups.items()},
-        max_abs_torque_all=0.0 if empty else float(ua.max()),
-        saturation_fraction=0.0 if empty else float(np.mean(ua >= lim * (1 - 1e-9))),
-        joint_limit_fraction=float(near.mean()),
-        tracking_rms=0.0 if empty else float(np.sqrt(np.mean(err**2))),
-        kp=kp, kd=kd, feedforward=bool(feedforward), desired_source=ref.source,
-        bezier_error=ref.bezier_error, timestep=float(timestep), mu=mu,
-        t=lt, q=qs, dq=np.array(dqs), u=np.concatenate([x[3] for x in logs]),
-        q_names=list(robot.q_names), actuated_names=list(robot.actuated_names),
-        joint_groups=groups)
+    result = _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_time,
+                     fall_reason, lim, kp=kp, kd=kd, feedforward=feedforward,
+                     desired_source=ref.source, bezier_error=ref.bezier_error,
+                     timestep=timestep, mu=mu)
     if log_csv is not None:
         result.write_csv(log_csv)
     if plot_png is not None:
