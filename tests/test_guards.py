@@ -1,4 +1,4 @@
-"""One guard definition (quadhzd.hybrid.Guard) and its transversality in designed gaits."""
+"""One guard definition (quadhzd.hybrid.Guard), its transversality in designed gaits, and the convergence rule of the nonlinear checks."""
 
 from pathlib import Path
 
@@ -55,3 +55,18 @@ def test_liftoff_rate_rows_in_the_nlp(robot):
     assert np.concatenate(p.b.ubg)[z - 1] == -0.2  # vertical touchdown speed
     with pytest.raises(ValueError, match="liftoff_rate"):
         OptOptions(liftoff_rate=float("nan")).validate()
+
+
+def test_convergence_rule():
+    from quadhzd.stability.gait_stability import converged
+
+    falling = list(0.1 * 0.8 ** np.arange(21))
+    assert converged(falling, 20)
+    assert not converged(falling[:15], 20)  # the run stopped early
+    assert not converged([0.1] * 21, 20)  # not falling
+    # drifting back up after an early dip is not convergence
+    assert not converged([0.1, 0.01] + [0.02] * 19, 20)
+    # at the integration floor: noise around 1e-8 after a fast fall counts
+    floor = [0.1, 1e-4, 1e-6] + list(3e-8 + 1e-9 * np.sin(np.arange(18)))
+    assert converged(floor, 20)
+    assert not converged([0.1] * 20 + [float("nan")], 20)

@@ -324,11 +324,14 @@ def _check_output(src, out, option="-o/--output"):
 
 
 def converged(errors, steps):
-    """The convergence rule of the nonlinear checks: all ``steps`` half cycles done, the last
-    error at most a quarter of the first, and below every error of the first half of the run."""
+    """The convergence rule of the nonlinear checks: all ``steps`` half cycles done, and the
+    last error either at the integration floor (at most 1e-4 of the first) or at most a quarter
+    of the first and below every error of the first half of the run (still falling)."""
     e = np.asarray(errors, float)
     if e.size != steps + 1 or not np.all(np.isfinite(e)):
         return False
+    if e[-1] <= 1e-4 * e[0]:
+        return True
     return bool(e[-1] <= 0.25 * e[0] and e[-1] < np.min(e[: e.size // 2 + 1]))
 
 
