@@ -551,6 +551,248 @@ def _atomic(path, writer, mode):
     return atomic_write(path, writer, mode)
 
 
+# ============================================================================ MuJoCo dynamics
+def euler_rate_matrix_dot(pitch, roll, dpitch, droll):
+    """d/dt E(pitch, roll) (see :func:`euler_rate_matrix`)."""
+    sp, cp, sr, cr = np.sin(pitch), np.cos(pitch), np.sin(roll), np.cos(roll)
+    d_p = np.array([[-cp, 0.0, 0.0], [-sr * sp, 0.0, 0.0], [-cr * sp, 0.0, 0.0]])
+    d_r = np.array([[0.0, 0.0, 0.0], [cr * cp, -sr, 0.0], [-sr * cp, -cr, 0.0]])
+    return d_p * dpitch + d_r * droll
+
+
+class MujocoDynamics:
+    """MuJoCo's own model quantities of the current ``data`` in our coordinates.
+
+    ``qvel = T(q) dq`` with ``T`` = I (world linear velocity), E(pitch, roll) (body angular
+    velocity), I (joints), placed by :class:`MjcfLayout`.  With ``qacc = T ddq + Tdot dq`` and
+    MuJoCo's ``M qacc + qfrc_bias = tau``, premultiplying by ``T^T`` (power-consistent forces):
+
+    * ``D = T^T M T`` (``mj_fullM``), ``h = T^T (qfrc_bias + M Tdot dq)``,
+    * foot Jacobian ``J = J_mj T`` (``mj_jacSite`` at the foot sites = the foot frames),
+    * foot drift ``Jdot dq = J_mj Tdot dq + Jdot_mj qvel`` (``mj_jacDot``),
+    * the joint torques map identically (``T``'s joint block is I).
+
+    :meth:`update` needs ``mj_forward`` (or mj_step) to have run at the current state.
+    """
+
+    def __init__(self, model, robot, lay=None):
+        self.mujoco = _mujoco()
+        self.model, self.lay = model, lay or MjcfLayout.of(model, robot)
+        self.nq = robot.nq
+        self.site = {leg: self.mujoco.mj_name2id(model, self.mujoco.mjtObj.mjOBJ_SITE,
+                                                 f"{leg}_foot_site") for leg in robot.legs}
+        self.geom = {leg: self.mujoco.mj_name2id(model, self.mujoco.mjtObj.mjOBJ_GEOM,
+                                                 f"{leg}_foot_contact") for leg in robot.legs}
+        self._m = np.zeros((model.nv, model.nv))
+        self._jp, self._jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+
+    def T(self, q):
+        lay, t = self.lay, np.zeros((self.model.nv, self.nq))
+        b = lay.free_dof
+        t[b:b + 3, 0:3] = np.eye(3)
+        t[b + 3:b + 6, 3:6] = euler_rate_matrix(q[4], q[5])
+        t[lay.joint_dof, 6 + np.arange(len(lay.joint_dof))] = 1.0
+        return t
+
+    def Tdot_dq(self, q, dq):
+        out, b = np.zeros(self.model.nv), self.lay.free_dof
+        out[b + 3:b + 6] = euler_rate_matrix_dot(q[4], q[5], dq[4], dq[5]) @ dq[3:6]
+        return out
+
+    def state(self, data, yaw_ref=None):
+        return self.lay.from_mujoco(data.qpos, data.qvel, yaw_ref)
+
+    def mass_bias(self, data, q, dq):
+        """(D, h) in our coordinates."""
+        self.mujoco.mj_fullM(self.model, data, self._m)
+        t = self.T(q)
+        return t.T @ self._m @ t, t.T @ (data.qfrc_bias + self._m @ self.Tdot_dq(q, dq))
+
+    def feet(self, data, q, dq, legs):
+        """(J (3k x nq), Jdot dq (3k,)) of the feet ``legs`` in our coordinates."""
+        t, tdd = self.T(q), self.Tdot_dq(q, dq)
+        js, drift = [], []
+        for leg in legs:
+            sid = self.site[leg]
+            self.mujoco.mj_jacSite(self.model, data, self._jp, None, sid)
+            jp = self._jp.copy()
+            self.mujoco.mj_jacDot(self.model, data, self._jp, None, data.site_xpos[sid],
+                                  self.model.site_bodyid[sid])
+            js.append(jp @ t)
+            drift.append(jp @ tdd + self._jp @ data.qvel)
+        if not js:
+            return np.zeros((0, self.nq)), np.zeros(0)
+        return np.vstack(js), np.concatenate(drift)
+
+    def foot_forces(self, data):
+        """{leg: normal force [N]} from MuJoCo's active contacts of the foot spheres."""
+        out = {leg: 0.0 for leg in self.geom}
+        by_geom = {g: leg for leg, g in self.geom.items()}
+        f6 = np.zeros(6)
+        for i in range(data.ncon):
+            c = data.contact[i]
+            leg = by_geom.get(int(c.geom1), by_geom.get(int(c.geom2)))
+            if leg is None or c.efc_address < 0:
+                continue
+            self.mujoco.mj_contactForce(self.model, data, i, f6)
+            out[leg] += float(f6[0])
+        return out
+
+
+# ============================================================================ vc / io control
+CONTACT_MIN_FRAC = 0.5  # contact switching: no switch before 0.5 T_v ...
+CONTACT_MAX_FRAC = 1.5  # ... and a switch at 1.5 T_v at the latest (counted as a timeout)
+LIFT_FORCE_FRAC = 0.02  # lifting foot "off" below 2 % of the robot's weight
+START_SINK = 5e-4  # m: static sink of a standing Vision 60 in the soft contact (0.49-0.51 mm)
+STRIKE_FORCE = 1.0  # N: a striking foot touches when its contact force exceeds this
+
+
+class GaitOutputs:
+    """The file's virtual constraints ``y = H_v (q - q*_v(s))`` (12 rows, robot joint order).
+
+    Stabilized file (extras ``H0`` and the recorded orbit, see :mod:`quadhzd.runs`): ``H_v`` the
+    stored ``H0[v]`` and ``q*`` the orbit (splines of :class:`quadhzd.runs.StoredOrbit`), i.e.
+    desired ``H0 q*, H0 dq*, H0 ddq*``.  Otherwise ``H_v`` selects the joints and the desired
+    signal is the Bezier ``B_v(s / T_v)``.  ``rows(v)`` are the domain's active motors (the
+    IO controller's outputs); the PD law ``vc`` uses all 12 rows (every motor, as ``pd``).
+    """
+
+    def __init__(self, gait, robot):
+        from .runs import StoredOrbit, controller_kind
+
+        meta = gait.meta
+        if list(meta.get("actuated", robot.actuated_names)) != list(robot.actuated_names):
+            raise QuadhzdError("vc/io playback needs the gait's actuated joints in the robot's order")
+        self.durations = np.array([float(d["duration"]) for d in meta["domains"]])
+        self.V = len(self.durations)
+        self.stance = [tuple(d["stance"]) for d in meta["domains"]]
+        self.masks = [np.asarray(d.get("actuated", [True] * 12), bool) for d in meta["domains"]]
+        self.edges = list(meta["edges"])
+        self.epsilon = float(gait.epsilon)
+        self.kind = controller_kind(gait, "io")
+        n = robot.nq
+        if self.kind == "stabilized":
+            self.H = np.asarray(gait.extras["H0"], float)
+            self.orbit = StoredOrbit(gait, self.V)
+            q0, dq0 = self.orbit.q[0](0.0), self.orbit.dq[0](0.0)
+        else:
+            self.H = np.tile(np.eye(n)[robot.actuated], (self.V, 1, 1))
+            self.orbit = None
+            self.alpha = np.asarray(gait.alpha, float)
+            q0, dq0 = np.asarray(gait.q[0], float), np.asarray(gait.dq[0], float)
+        if self.H.shape != (self.V, 12, n):
+            raise QuadhzdError(f"gait file: H0 has shape {self.H.shape}, expected ({self.V}, 12, {n})")
+        if np.any(self.H[:, :, [0, 1, 3]]):
+            raise QuadhzdError("gait file: H0 uses x, y or yaw (outputs must not depend on them)")
+        self.q0, self.dq0 = q0, dq0
+
+    def desired(self, v, s):
+        """(b, db, ddb) of all 12 rows of domain v at local time s."""
+        if self.orbit is not None:
+            return self.orbit.desired(v, s, self.H[v])
+        from .bezier import bezier_time
+
+        return bezier_time(self.alpha[v], s, self.durations[v])
+
+    def edge(self, v):
+        e = self.edges[v]
+        return int(e["target"]), bool(e.get("relabel", False)), list(e.get("strike", [])), \
+            list(e.get("lift", []))
+
+
+def io_solve(d, bias, j, drift, bv, ha, acc):
+    """(ddq, lam, u) of the IO law: the dynamics ``D ddq + h = J^T lam + B u`` and the contact
+    ``J ddq + Jdot dq = 0`` hold exactly, ``H ddq = acc`` in the least-squares sense (it is
+    exact whenever it can be: one solution when the system is square and regular), the
+    remaining freedom (e.g. internal forces with four feet down) the least-norm solution.
+
+    Unlike a least-squares solve of the whole KKT system, an over-determined domain (four feet
+    down: 12 outputs, 6 free accelerations) never trades dynamics residuals (N m) against output
+    residuals (rad/s^2)."""
+    n, k, m = d.shape[0], j.shape[0], bv.shape[1]
+    a_eq = np.zeros((n + k, n + k + m))
+    a_eq[:n, :n], a_eq[:n, n:n + k], a_eq[:n, n + k:] = d, -j.T, -bv
+    a_eq[n:, :n] = j
+    b_eq = np.concatenate([-bias, -drift])
+    _, sv, vt = np.linalg.svd(a_eq)
+    rank = int(np.sum(sv > sv[0] * 1e-10))
+    z_p = np.linalg.lstsq(a_eq, b_eq, rcond=None)[0]
+    null = vt[rank:].T
+    c = np.zeros((ha.shape[0], n + k + m))
+    c[:, :n] = ha
+    w = np.linalg.lstsq(c @ null, acc - c @ z_p, rcond=1e-10)[0]
+    z = z_p + null @ w
+    return z[:n], z[n:n + k], z[n + k:]
+
+
+class VCController:
+    """``vc`` (PD on the outputs) and ``io`` (IO linearization) in physical coordinates.
+
+    Odd half cycles use the relabeled outputs: with ``P`` the mirror matrix (``q_rel = P q``),
+    ``y = H_v (P q - q*)``, stance feet and motor mask mirrored, torques mapped back by the
+    mirror (an involution).  Body attitude and rates come from the simulated free joint (an
+    IMU), the joints from the encoders.
+
+    * ``vc``: ``u = mirror(-Kp y - Kd dy)`` on all 12 rows, the one gain rule of
+      :func:`default_gains`; the joint part of the PD runs inside the actuators (implicit
+      damping, as ``pd``), the rest (desired signal, attitude terms of ``H``) is held between
+      control steps.
+    * ``io``: per control step, from MuJoCo's ``M``, ``qfrc_bias``, stance-foot ``J``,
+      ``Jdot dq`` (:class:`MujocoDynamics`), the KKT system of
+      :class:`quadhzd.control.IOController` in ``(ddq, lam, u_active)``:
+      ``D ddq + h = J^T lam + B u``, ``J ddq + Jdot dq = 0``,
+      ``H_a ddq = ddb - 2 eps dy - eps^2 y`` (least squares when over-determined), clipped at
+      the effort limit, inactive motors 0, held between control steps.
+    """
+
+    def __init__(self, kind, outputs, robot, dyn, lim, kp, kd, epsilon=None):
+        self.kind, self.out, self.robot, self.dyn = kind, outputs, robot, dyn
+        self.lim, self.kp, self.kd = lim, kp, kd
+        self.eps = float(epsilon or outputs.epsilon)
+        m = robot.mirror
+        n = robot.nq
+        self.P = np.zeros((n, n))
+        self.P[np.arange(n), m.q_perm] = m.q_sign
+        self.mirror = m
+
+    def domain(self, v, half):
+        """Physical (stance feet, motor mask) of domain v in half ``half``."""
+        from .hybrid import mirror_feet
+
+        stance, mask = self.out.stance[v], self.out.masks[v]
+        if half:
+            phys = np.zeros(12, bool)
+            phys[self.mirror.u_perm] = mask
+            return mirror_feet(stance), phys
+        return stance, mask
+
+    def outputs(self, v, s, half, q, dq):
+        """(H_phys (12 x nq), y, dy, ddb) of domain v at local time s."""
+        h = self.out.H[v] @ self.P if half else self.out.H[v]
+        b, bd, bdd = self.out.desired(v, s)
+        return h, h @ q - b, h @ dq - bd, bdd
+
+    def torque(self, data, v, s, half, q, dq):
+        """(u, y) in robot joint order: ``u`` the commanded torque (for ``vc`` the part that
+        the actuators' built-in joint PD does not supply: ``u_vc + kp q_j + kd dq_j``)."""
+        h, y, yd, bdd = self.outputs(v, s, half, q, dq)
+        if self.kind == "vc":
+            u_rel = -self.kp * y - self.kd * yd
+            u = self.mirror.u(u_rel) if half else u_rel
+            return u + self.kp * q[6:] + self.kd * dq[6:], y
+        stance, mask = self.domain(v, half)
+        mask_rel = self.out.masks[v]
+        ha = h[mask_rel]
+        d, bias = self.dyn.mass_bias(data, q, dq)
+        j, drift = self.dyn.feet(data, q, dq, stance)
+        bv = self.robot.B[:, mask]
+        acc = bdd[mask_rel] - 2 * self.eps * yd[mask_rel] - self.eps**2 * y[mask_rel]
+        _, _, ua = io_solve(d, bias, j, drift, bv, ha, acc)
+        u = np.zeros(12)
+        u[mask] = ua
+        return np.clip(u, -self.lim, self.lim), y
+
+
 # ============================================================================ playback
 def _fallen(qpos, fq, h_min, sin_tilt):
     """'' while upright, else why the robot counts as fallen (scalar math: called every step)."""
@@ -613,9 +855,95 @@ def _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_tim
     return result
 
 
+def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, timestep,
+                 log_rate, epsilon=None):
+    """Chunked logs of a ``vc``/``io`` run (see :func:`playback`)."""
+    mujoco = _mujoco()
+    out = GaitOutputs(gait, robot)
+    lim = np.asarray(gait.meta.get("effort_limit", robot.effort_limit), float)
+    lim = np.broadcast_to(lim, (12,)).astype(float)
+    model = build_mjcf(robot, mu=mu, timestep=timestep,
+                       pd_gains=(kp, kd) if controller == "vc" else None)
+    data = mujoco.MjData(model)
+    lay = MjcfLayout.of(model, robot)
+    dyn = MujocoDynamics(model, robot, lay)
+    ctl = VCController(controller, out, robot, dyn, lim, kp, kd, epsilon)
+    q0, dq0 = out.q0.copy(), out.dq0
+    q0[2] -= START_SINK  # stance feet at their static sink: MuJoCo's contacts active at t = 0
+    data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, dq0)
+    mujoco.mj_forward(model, data)
+    jq, jv, fq = lay.joint_qpos, lay.joint_dof, lay.free_qpos
+    n_steps = int(round(seconds / timestep))
+    every = max(1, int(round(1.0 / (rate * timestep))))
+    log_every = max(1, int(round(1.0 / (log_rate * timestep))))
+    h_min, sin_tilt = FALL_HEIGHT * robot.standing_height, math.sin(FALL_TILT)
+    lift_force = LIFT_FORCE_FRAC * robot.mass * G
+    v, half, t_start = 0, 0, 0.0  # domain, half-cycle parity, time the domain began
+    switches = timeouts = 0
+    yaw = float(q0[3])
+    ts, qps, qvs, us, ys = [], [], [], [], []
+    fall_time, fall_reason = None, ""
+    ctrl = np.zeros(12)
+    y = np.zeros(12)
+    for i in range(n_steps + 1):
+        t = i * timestep
+        fall_reason = _fallen(data.qpos, fq, h_min, sin_tilt)
+        stop = bool(fall_reason) or i == n_steps
+        if i % every == 0 or stop:
+            mujoco.mj_forward(model, data)
+            q, dq = dyn.state(data, yaw)
+            yaw = q[3]
+            s = t - t_start
+            tv = out.durations[v]
+            new = None
+            if switching == "time":
+                if s >= tv - 1e-9:
+                    new = "time"
+            else:
+                target, relabel, strike, lift = out.edge(v)
+                feet = strike or lift
+                if s >= CONTACT_MAX_FRAC * tv or (not feet and s >= tv - 1e-9):
+                    new = "timeout" if feet else "time"
+                elif feet and s >= CONTACT_MIN_FRAC * tv:
+                    foot = feet[0]
+                    if half:
+                        from .hybrid import mirror_feet
+                        foot = mirror_feet([foot])[0]
+                    f = dyn.foot_forces(data)[foot]
+                    if (strike and f > STRIKE_FORCE) or (not strike and f < lift_force):
+                        new = "contact"
+            if new:
+                target, relabel, _, _ = out.edge(v)
+                t_start = t if switching == "contact" else t_start + tv
+                v, half = target, half ^ int(relabel)
+                switches += 1
+                timeouts += new == "timeout"
+                s = t - t_start
+            s = min(max(s, 0.0), CONTACT_MAX_FRAC * out.durations[v])
+            ctrl, y = ctl.torque(data, v, s, half, q, dq)
+        if stop:
+            fall_time = t if fall_reason else None
+            u_now = (np.clip(ctrl - kp * data.qpos[jq] - kd * data.qvel[jv], -lim, lim)
+                     if controller == "vc" else ctrl)
+            ts.append(t), qps.append(data.qpos.copy()), qvs.append(data.qvel.copy())
+            us.append(u_now), ys.append(y)
+            break
+        data.ctrl[:] = ctrl
+        mujoco.mj_step(model, data)
+        ts.append(t), qps.append(data.qpos.copy()), qvs.append(data.qvel.copy())
+        us.append(data.actuator_force.copy()), ys.append(y)
+    ua = np.abs(np.array(us[:-1])) if len(us) > 1 else np.zeros((0, 12))
+    keep = [k for k in range(len(ts)) if k % log_every == 0 or k == len(ts) - 1]
+    logs = [(np.array(ts)[keep], np.array(qps)[keep], np.array(qvs)[keep], np.array(us)[keep])]
+    errors = [np.array(ys[:-1]) if len(ys) > 1 else np.zeros((0, 12))]
+    return dict(q0=q0, lay=lay, applied=[ua], errors=errors, logs=logs, fall_time=fall_time,
+                fall_reason=fall_reason, lim=lim, epsilon=ctl.eps if controller == "io" else None,
+                switches=switches, timeouts=timeouts, source=out.kind)
+
+
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
-             log_rate=200.0):
+             log_rate=200.0, controller="pd", switching="time", rate=1000.0, epsilon=None):
     """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 10).
 
     ``gait`` is a :class:`quadhzd.gaitfile.Gait` (or any object with its ``t, q, dq, u,
@@ -639,9 +967,31 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         raise QuadhzdError(f"gait was designed for robot '{name}' with {np.shape(gait.q)[1:]} "
                            f"coordinates, not for '{robot.name}' ({robot.nq})")
     mu = float(meta.get("mu", 0.6) if mu is None else mu)
-    ref = Reference(gait, robot, desired)
+    if controller not in ("pd", "vc", "io"):
+        raise QuadhzdError(f"controller must be 'pd', 'vc' or 'io', got {controller!r}")
+    if switching not in ("time", "contact"):
+        raise QuadhzdError(f"switching must be 'time' or 'contact', got {switching!r}")
+    if controller == "pd" and switching != "time":
+        raise QuadhzdError("the pd law (eq. 10) is time-based: --switching contact needs vc or io")
+    if not rate > 0:
+        raise QuadhzdError(f"rate must be positive, got {rate}")
     kp0, kd0 = default_gains(robot)
     kp, kd = (kp0 if kp is None else float(kp)), (kd0 if kd is None else float(kd))
+    if controller != "pd":
+        r = _playback_vc(gait, robot, seconds, controller, switching, float(rate), kp, kd, mu,
+                         timestep, log_rate, epsilon)
+        result = _finish(gait, robot, meta, seconds, r["q0"], r["lay"], r["applied"],
+                         r["errors"], r["logs"], r["fall_time"], r["fall_reason"], r["lim"],
+                         kp=kp, kd=kd, feedforward=False, desired_source=r["source"],
+                         bezier_error=float("nan"), timestep=timestep, mu=mu,
+                         controller=controller, switching=switching, rate=float(rate),
+                         epsilon=r["epsilon"], switches=r["switches"], timeouts=r["timeouts"])
+        if log_csv is not None:
+            result.write_csv(log_csv)
+        if plot_png is not None:
+            result.plot(plot_png)
+        return result
+    ref = Reference(gait, robot, desired)
     model = build_mjcf(robot, mu=mu, timestep=timestep, pd_gains=(kp, kd))
     data = mujoco.MjData(model)
     lay = MjcfLayout.of(model, robot)
