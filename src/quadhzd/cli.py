@@ -318,6 +318,8 @@ def cmd_simulate(args):
 
 
 def cmd_playback(args):
+    import json
+
     from .playback import playback
 
     if args.seconds <= 0:
@@ -326,10 +328,18 @@ def cmd_playback(args):
     from pathlib import Path
 
     stem = Path(args.file).with_suffix("").name
+    if args.json:  # one JSON object on stdout, files only when asked for
+        csv_path, png_path = args.csv, args.png
+    else:
+        csv_path = args.csv or f"{stem}_playback.csv"
+        png_path = args.png or f"{stem}_playback.png"
     res = playback(gait, robot, seconds=args.seconds, kp=args.kp, kd=args.kd, engine=args.engine,
-                   log_csv=args.csv or f"{stem}_playback.csv", plot_png=args.png or f"{stem}_playback.png",
-                   feedforward=args.feedforward)
-    print(res.summary())
+                   log_csv=csv_path, plot_png=png_path, feedforward=args.feedforward,
+                   controller=args.controller, switching=args.switching, rate=args.rate)
+    if args.json:
+        print(json.dumps(res.as_json()))
+    else:
+        print(res.summary())
     return 0 if res.survived else 1
 
 
@@ -363,9 +373,18 @@ def _register_pictures(sub):
                         "plots only with -o")
     p.add_argument("-o", "--output", help="output folder (default <gait>_sim)")
     p.set_defaults(func=cmd_simulate)
-    p = sub.add_parser("playback", help="time-based PD playback in an independent physics engine")
+    p = sub.add_parser("playback", help="the gait's controller in an independent physics engine")
     p.add_argument("file")
     p.add_argument("--engine", default="mujoco", choices=["mujoco"])
+    p.add_argument("--controller", default="pd", choices=["pd", "vc", "io"],
+                   help="pd: joint PD on the Bezier outputs (eq. 10); vc: the same PD on the "
+                        "file's outputs (stabilized H0 and orbit when stored); io: the file's "
+                        "IO-linearizing controller from MuJoCo's own model quantities")
+    p.add_argument("--switching", default="time", choices=["time", "contact"],
+                   help="domain switching by the designed durations or by MuJoCo's contacts (vc, io)")
+    p.add_argument("--rate", type=float, default=1000.0,
+                   help="control rate [Hz] of vc/io (default 1000; torque held between updates)")
+    p.add_argument("--json", action="store_true", help="print one JSON object, nothing else")
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--kp", type=float, help="joint stiffness [N m/rad] (default: one formula for all gaits)")
     p.add_argument("--kd", type=float, help="joint damping [N m s/rad]")
