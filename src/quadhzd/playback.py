@@ -583,6 +583,7 @@ class MujocoDynamics:
                                                  f"{leg}_foot_site") for leg in robot.legs}
         self.geom = {leg: self.mujoco.mj_name2id(model, self.mujoco.mjtObj.mjOBJ_GEOM,
                                                  f"{leg}_foot_contact") for leg in robot.legs}
+        self.radius = {leg: float(model.geom_size[g][0]) for leg, g in self.geom.items()}
         self._m = np.zeros((model.nv, model.nv))
         self._jp, self._jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
 
@@ -608,10 +609,29 @@ class MujocoDynamics:
         t = self.T(q)
         return t.T @ self._m @ t, t.T @ (data.qfrc_bias + self._m @ self.Tdot_dq(q, dq))
 
-    def feet(self, data, q, dq, legs):
-        """(J (3k x nq), Jdot dq (3k,)) of the feet ``legs`` in our coordinates."""
+    def feet(self, data, q, dq, legs, contact=False):
+        """(J (3k x nq), Jdot dq (3k,)) of the feet ``legs`` in our coordinates.
+
+        ``contact=False``: the foot sites (the model's point feet, = Pinocchio's foot frames).
+        ``contact=True``: MuJoCo's own contact constraint of a foot sphere (condim 3): the
+        material point of the shank at the sphere's bottom, ``J_c = mj_jac(site - r z)``, and
+        MuJoCo's constraint acceleration ``J_c qacc`` (its solver has no ``Jdot qvel`` term),
+        i.e. drift ``J_c Tdot dq``.  The sphere can *roll* (its centre moves by ``omega x r``
+        while the contact point sticks); the point-foot model pins the centre.
+        """
         t, tdd = self.T(q), self.Tdot_dq(q, dq)
         js, drift = [], []
+        if contact:
+            for leg in legs:
+                sid = self.site[leg]
+                point = data.site_xpos[sid] - np.array([0.0, 0.0, self.radius[leg]])
+                self.mujoco.mj_jac(self.model, data, self._jp, None, point,
+                                   self.model.site_bodyid[sid])
+                js.append(self._jp @ t)
+                drift.append(self._jp @ tdd)
+            if not js:
+                return np.zeros((0, self.nq)), np.zeros(0)
+            return np.vstack(js), np.concatenate(drift)
         for leg in legs:
             sid = self.site[leg]
             self.mujoco.mj_jacSite(self.model, data, self._jp, None, sid)
@@ -640,6 +660,7 @@ class MujocoDynamics:
 
 
 # ============================================================================ vc / io control
+IO_CONTACT_MODEL = False  # io: MuJoCo's rolling sphere contact (True) or the pinned point foot
 CONTACT_MIN_FRAC = 0.5  # contact switching: no switch before 0.5 T_v ...
 CONTACT_MAX_FRAC = 1.5  # ... and a switch at 1.5 T_v at the latest (counted as a timeout)
 LIFT_FORCE_FRAC = 0.02  # lifting foot "off" below 2 % of the robot's weight
@@ -749,6 +770,7 @@ class VCController:
         self.kind, self.out, self.robot, self.dyn = kind, outputs, robot, dyn
         self.lim, self.kp, self.kd = lim, kp, kd
         self.eps = float(epsilon or outputs.epsilon)
+        self.contact_model = IO_CONTACT_MODEL
         m = robot.mirror
         n = robot.nq
         self.P = np.zeros((n, n))
@@ -784,7 +806,7 @@ class VCController:
         mask_rel = self.out.masks[v]
         ha = h[mask_rel]
         d, bias = self.dyn.mass_bias(data, q, dq)
-        j, drift = self.dyn.feet(data, q, dq, stance)
+        j, drift = self.dyn.feet(data, q, dq, stance, contact=self.contact_model)
         bv = self.robot.B[:, mask]
         acc = bdd[mask_rel] - 2 * self.eps * yd[mask_rel] - self.eps**2 * y[mask_rel]
         _, _, ua = io_solve(d, bias, j, drift, bv, ha, acc)

@@ -1,25 +1,28 @@
 """Public API of the robot stability layer: :func:`analyze` and :func:`stabilize` a gait file.
 
-``analyze(gait)`` builds the half-cycle Poincare map of the closed loop (time-based IO
-controller of the gait, section just after the relabeling, planar symmetry removed; see
-:mod:`.poincare`), measures ``||P(x0) - x0||`` at the gait's first state, refines the fixed point
-by Newton's method, and returns the Jacobian of the reduced map (33 x 33) by the variational
-equations (and, with ``fd=True``, by central finite differences of the return map) with its
-spectrum.
+``analyze(gait)`` builds the half-cycle Poincare map of the file's own closed loop (the
+stabilized controller ``y = H0(xi)(q - q*(s))`` when the file stores one, else the time-based
+Bezier IO controller; section just after the relabeling, planar symmetry removed; see
+:mod:`.poincare`), refines the fixed point by Newton's method, and returns the Jacobian of the
+reduced map (33 x 33) by the variational equations (and, with ``fd=True``, by central finite
+differences of the return map) with its spectrum.
 
-Lift-off guard (``liftoff``): ``"sim"`` (default) is the rule of :func:`quadhzd.sim.simulate`
-(the lifting foot leaves when its normal force reaches 0, at the latest at the designed
-duration), so the analysed map is the simulated one; ``"force"`` and ``"time"`` are the two
-smooth branches (see :mod:`.poincare`).  Convergence runs (``plot_dir``) use the simulator with
-``"sim"`` and iterate the analysed map otherwise (``engine``).
+Guards: those of :class:`quadhzd.hybrid.Guard`, the same in the NLP, the simulator and here:
+a strike at the striking foot's height reaching 0, a lift-off at the lifting foot's normal
+force reaching 0 (``liftoff="force"``, default; ``"time"`` is time-triggered switching).  The
+old non-smooth rule ``min(force, duration)`` (``"min"``) is refused.
 
-``stabilize(gait)`` then records the orbit, parameterizes the outputs
-``y = H0(xi)(q - q*(s))`` (:class:`.poincare.XiStructure`), and runs the trust-region iterative
-BMI of :func:`quadhzd.stability.bmi.stabilize` on ``A(xi)`` with the sensitivities ``dA/dxi``
-computed along the fixed orbit.  On success it writes a new gait file with the extras ``xi``,
-``xi_structure`` (p x 3: domain, actuated joint, q column), ``H0`` (V x 12 x 18; rows of
-inactive motors are zero), ``eig_before``, ``eig_after``, ``bmi_log_json``, ``x_star`` and the
-recorded orbit (``orbit_t``, ``orbit_q``, ``orbit_dq``, ``orbit_ddq``, ``orbit_domain``).
+``stabilize(gait)`` chooses the IO gain, records the orbit, runs the trust-region iterative BMI
+of :func:`quadhzd.stability.bmi.stabilize` on ``A(xi)`` (sensitivities ``dA/dxi`` along the
+fixed orbit) when the gain alone does not meet the target, and then checks the result where it
+matters: the controller, rebuilt from what would be written, runs in :mod:`quadhzd.sim` from
+pushes (:func:`quadhzd.runs.push_state`) and must converge (:func:`converged`); a region of
+attraction is estimated (:func:`region_estimate`).  Only then does it write a gait file with
+the extras ``xi``, ``xi_structure`` (p x 3: domain, actuated joint, q column), ``H0`` (V x 12 x
+18; rows of inactive motors are zero), ``eig_before``, ``eig_after``, ``bmi_log_json``,
+``x_star`` and the recorded orbit (``orbit_t``, ``orbit_q``, ``orbit_dq``, ``orbit_ddq``,
+``orbit_domain``), its IO gain as ``epsilon``, and ``meta["stability"]`` (status, ``stable``,
+the gain scan, the check runs, the region estimate).
 """
 
 from __future__ import annotations
