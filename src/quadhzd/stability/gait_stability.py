@@ -215,7 +215,9 @@ def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20):
         return hf.fixed_point(phases, x0, tol=tol, max_iter=max_newton, rtol=1e-12, atol=1e-12)
     except hf.HybridFlowError as exc:
         raise QuadhzdError(f"gait '{gait.gait}': the closed loop does not complete a half "
-                           f"cycle from the gait's first state ({exc})") from None
+                           f"cycle from the gait's first state ({exc}); its IO gain may be too "
+                           "low: try --epsilon (e.g. 100) or the file written by "
+                           "`quadhzd stabilize`") from None
 
 
 def find_fixed_point(gait, *, robot=None, tol=1e-10, max_newton=20):
