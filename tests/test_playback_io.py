@@ -79,10 +79,7 @@ def test_io_solve_is_the_kkt_solution_when_square(robot):
     np.testing.assert_allclose(np.concatenate([qdd, lam, u]), sol, rtol=1e-8, atol=1e-8)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: MuJoCo's ydd differs from -2 eps yd - eps^2 y by "
-                   "~9 rad/s^2 against a demanded 0.2 (soft, rolling sphere contact vs the "
-                   "law's pinned rigid point feet); open finding, see the closing note")
-def test_io_output_dynamics_realized_in_mujoco_standing(robot):
+def _standing_output_dynamics(robot, linearization):
     """Four feet down: MuJoCo's accelerations under the io torque give ydd = -2 eps yd - eps^2 y.
 
     The state is a settled stance (1 s of io at eps 10 from the standing pose); the desired
@@ -99,7 +96,8 @@ def test_io_output_dynamics_realized_in_mujoco_standing(robot):
     data = mujoco.MjData(model)
     lay = pb.MjcfLayout.of(model, robot)
     dyn = pb.MujocoDynamics(model, robot, lay)
-    ctl = pb.VCController("io", out, robot, dyn, np.asarray(robot.effort_limit, float), 0, 0)
+    ctl = pb.VCController("io", out, robot, dyn, np.asarray(robot.effort_limit, float), 0, 0,
+                          linearization=linearization)
     q0 = robot.q_nominal.copy()
     q0[2] -= pb.START_SINK
     data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, np.zeros(18))
@@ -121,12 +119,30 @@ def test_io_output_dynamics_realized_in_mujoco_standing(robot):
     mujoco.mj_forward(model, data)
     ddq = np.linalg.lstsq(dyn.T(q), data.qacc - dyn.Tdot_dq(q, dq), rcond=None)[0]
     h0 = out.H[0]
-    _, yd, _, bdd = ctl.outputs(0, 0.0, 0, q, dq)
+    _, _, yd, bdd = ctl.outputs(0, 0.0, 0, q, dq)
     ydd = h0 @ ddq - bdd
     target = -2 * eps * yd - eps**2 * y
     scale = max(np.abs(2 * eps * yd).max(), np.abs(eps**2 * y).max())
     assert np.abs(y).max() > 1e-3  # the test is not trivial
-    assert np.abs(ydd - target).max() < 0.1 * scale, (ydd, target)
+    return np.abs(ydd - target).max() / scale
+
+
+
+
+@pytest.mark.xfail(strict=True, reason="measured: with the rigid point-foot law MuJoCo's ydd "
+                   "misses -2 eps yd - eps^2 y by 45 times the largest commanded term (MuJoCo's "
+                   "soft contacts answer the torque otherwise); the engine law realizes it")
+def test_io_output_dynamics_realized_in_mujoco_standing(robot):
+    """Four feet down, the rigid-contact law: MuJoCo's accelerations under the io torque give
+    ydd = -2 eps yd - eps^2 y (within 10 % of the largest commanded term)."""
+    assert _standing_output_dynamics(robot, "rigid") < 0.1
+
+
+def test_engine_io_output_dynamics_realized_in_mujoco_standing(robot):
+    """The same settled stance with the io law solved on MuJoCo's own torque response (contact
+    solver included): the realized output acceleration is the demanded one to 1e-4 of the
+    largest commanded term (the contact solver's response is affine in the torque here)."""
+    assert _standing_output_dynamics(robot, "engine") < 1e-4
 
 
 def test_io_stands_in_mujoco(robot):

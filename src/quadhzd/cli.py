@@ -335,7 +335,8 @@ def cmd_playback(args):
         png_path = args.png or f"{stem}_playback.png"
     res = playback(gait, robot, seconds=args.seconds, kp=args.kp, kd=args.kd, engine=args.engine,
                    log_csv=csv_path, plot_png=png_path, feedforward=args.feedforward,
-                   controller=args.controller, switching=args.switching, rate=args.rate)
+                   controller=args.controller, switching=args.switching, rate=args.rate,
+                   io_model=args.io_model)
     if args.json:
         print(json.dumps(res.as_json()))
     else:
@@ -382,6 +383,10 @@ def _register_pictures(sub):
                         "IO-linearizing controller from MuJoCo's own model quantities")
     p.add_argument("--switching", default="time", choices=["time", "contact"],
                    help="domain switching by the designed durations or by MuJoCo's contacts (vc, io)")
+    p.add_argument("--io-model", dest="io_model", default="engine", choices=["engine", "rigid"],
+                   help="io: the law on MuJoCo's own torque response, soft contacts included "
+                        "(engine, default), or on MuJoCo's M, bias and pinned-foot Jacobians "
+                        "(rigid)")
     p.add_argument("--rate", type=float, default=1000.0,
                    help="control rate [Hz] of vc/io (default 1000; torque held between updates)")
     p.add_argument("--json", action="store_true", help="print one JSON object, nothing else")

@@ -660,6 +660,10 @@ class MujocoDynamics:
 
 
 # ============================================================================ vc / io control
+# io: "rigid" solves the law with MuJoCo's M, bias and foot Jacobians and pinned point feet;
+# "engine" with MuJoCo's own torque response, contact solver included (VCController._engine_io)
+IO_LINEARIZATIONS = ("rigid", "engine")
+ENGINE_PROBE = 1.0  # N m: the unit torque of the engine probes (the response is affine in u)
 IO_CONTACT_MODEL = False  # io: MuJoCo's rolling sphere contact (True) or the pinned point foot
 CONTACT_MIN_FRAC = 0.5  # contact switching: no switch before 0.5 T_v ...
 CONTACT_MAX_FRAC = 1.5  # ... and a switch at 1.5 T_v at the latest (counted as a timeout)
@@ -766,7 +770,11 @@ class VCController:
       the effort limit, inactive motors 0, held between control steps.
     """
 
-    def __init__(self, kind, outputs, robot, dyn, lim, kp, kd, epsilon=None):
+    def __init__(self, kind, outputs, robot, dyn, lim, kp, kd, epsilon=None, linearization="rigid"):
+        if linearization not in IO_LINEARIZATIONS:
+            raise QuadhzdError(f"io linearization must be one of {', '.join(IO_LINEARIZATIONS)}, "
+                               f"got {linearization!r}")
+        self.linearization, self._scratch = linearization, None
         self.kind, self.out, self.robot, self.dyn = kind, outputs, robot, dyn
         self.lim, self.kp, self.kd = lim, kp, kd
         self.eps = float(epsilon or outputs.epsilon)
@@ -776,6 +784,35 @@ class VCController:
         self.P = np.zeros((n, n))
         self.P[np.arange(n), m.q_perm] = m.q_sign
         self.mirror = m
+
+    def _engine_io(self, data, q, dq, ha, mask, acc):
+        """The IO law on MuJoCo's own response to the torques: ``qacc(u) = a0 + G u`` measured
+        by ``mj_forward`` on a scratch copy of ``data`` (u = 0, then a unit torque on each
+        active motor), so the soft contacts' reaction to the torque is part of the model; then
+        ``H_a T^-1 (a0 + G u - Tdot dq) = acc`` for the active torques (least squares).  With
+        MuJoCo's contact solver linear in u at the current state, the realized output
+        acceleration is the demanded one."""
+        mujoco, m = self.dyn.mujoco, self.dyn.model
+        if self._scratch is None:
+            self._scratch = mujoco.MjData(m)
+        sd = self._scratch
+        idx = np.flatnonzero(mask)
+        mujoco.mj_copyData(sd, m, data)
+        sd.ctrl[:] = 0.0
+        mujoco.mj_forward(m, sd)
+        a0 = sd.qacc.copy()
+        G = np.zeros((m.nv, idx.size))
+        for c, i in enumerate(idx):
+            mujoco.mj_copyData(sd, m, data)
+            sd.ctrl[:] = 0.0
+            sd.ctrl[i] = ENGINE_PROBE
+            mujoco.mj_forward(m, sd)
+            G[:, c] = (sd.qacc - a0) / ENGINE_PROBE
+        hti = ha @ np.linalg.inv(self.dyn.T(q))
+        ua = np.linalg.lstsq(hti @ G, acc - hti @ (a0 - self.dyn.Tdot_dq(q, dq)), rcond=1e-9)[0]
+        u = np.zeros(12)
+        u[idx] = ua
+        return u
 
     def domain(self, v, half):
         """Physical (stance feet, motor mask) of domain v in half ``half``."""
@@ -805,6 +842,10 @@ class VCController:
         stance, mask = self.domain(v, half)
         mask_rel = self.out.masks[v]
         ha = h[mask_rel]
+        if self.linearization == "engine":
+            acc = bdd[mask_rel] - 2 * self.eps * yd[mask_rel] - self.eps**2 * y[mask_rel]
+            u = self._engine_io(data, q, dq, ha, mask, acc)
+            return np.clip(u, -self.lim, self.lim), y
         d, bias = self.dyn.mass_bias(data, q, dq)
         j, drift = self.dyn.feet(data, q, dq, stance, contact=self.contact_model)
         bv = self.robot.B[:, mask]
@@ -878,7 +919,7 @@ def _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_tim
 
 
 def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, timestep,
-                 log_rate, epsilon=None):
+                 log_rate, epsilon=None, linearization="rigid"):
     """Chunked logs of a ``vc``/``io`` run (see :func:`playback`)."""
     mujoco = _mujoco()
     out = GaitOutputs(gait, robot)
@@ -889,7 +930,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     data = mujoco.MjData(model)
     lay = MjcfLayout.of(model, robot)
     dyn = MujocoDynamics(model, robot, lay)
-    ctl = VCController(controller, out, robot, dyn, lim, kp, kd, epsilon)
+    ctl = VCController(controller, out, robot, dyn, lim, kp, kd, epsilon, linearization)
     q0, dq0 = out.q0.copy(), out.dq0
     q0[2] -= START_SINK  # stance feet at their static sink: MuJoCo's contacts active at t = 0
     data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, dq0)
@@ -965,8 +1006,15 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
 
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
-             log_rate=200.0, controller="pd", switching="time", rate=1000.0, epsilon=None):
+             log_rate=200.0, controller="pd", switching="time", rate=1000.0, epsilon=None,
+             io_model="engine"):
     """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 10).
+
+    ``controller="vc"``/``"io"`` run the file's virtual constraints (:class:`VCController`);
+    ``io_model`` picks how the io law sees the dynamics: ``"engine"`` (default: MuJoCo's own
+    torque response, soft contacts included; the realized output accelerations are the
+    demanded ones) or ``"rigid"`` (MuJoCo's M, bias and foot Jacobians with pinned point feet,
+    which MuJoCo's soft contacts do not honour).
 
     ``gait`` is a :class:`quadhzd.gaitfile.Gait` (or any object with its ``t, q, dq, u,
     domain, alpha, meta`` fields); the simulation starts at its first row ``(q[0], dq[0])``.
@@ -997,11 +1045,13 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         raise QuadhzdError("the pd law (eq. 10) is time-based: --switching contact needs vc or io")
     if not rate > 0:
         raise QuadhzdError(f"rate must be positive, got {rate}")
+    if io_model not in IO_LINEARIZATIONS:
+        raise QuadhzdError(f"io_model must be one of {', '.join(IO_LINEARIZATIONS)}, got {io_model!r}")
     kp0, kd0 = default_gains(robot)
     kp, kd = (kp0 if kp is None else float(kp)), (kd0 if kd is None else float(kd))
     if controller != "pd":
         r = _playback_vc(gait, robot, seconds, controller, switching, float(rate), kp, kd, mu,
-                         timestep, log_rate, epsilon)
+                         timestep, log_rate, epsilon, io_model)
         result = _finish(gait, robot, meta, seconds, r["q0"], r["lay"], r["applied"],
                          r["errors"], r["logs"], r["fall_time"], r["fall_reason"], r["lim"],
                          kp=kp, kd=kd, feedforward=False, desired_source=r["source"],
