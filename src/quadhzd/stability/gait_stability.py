@@ -128,13 +128,22 @@ class Analysis:
 
 
 def stored_controller(gait):
-    """``(xi, structure kind)`` of a stabilized gait file (extras ``xi``, ``H0`` and the orbit),
-    or None for a file with the nominal Bezier controller only."""
-    ex = gait.extras
-    if "xi" not in ex or "H0" not in ex or "x_star" not in ex:
+    """``(xi, structure kind)`` of a stabilized gait file, or None for a file with the nominal
+    Bezier controller only (which files count as stabilized: :func:`quadhzd.runs.controller_kind`)."""
+    from ..runs import controller_kind
+
+    try:
+        kind = controller_kind(gait)
+    except ValueError as exc:
+        raise QuadhzdError(str(exc)) from None
+    if kind != "stabilized":
         return None
-    kind = (gait.meta.get("stability") or {}).get("structure", "body+leg")
-    return np.asarray(ex["xi"], float).reshape(-1), kind
+    missing = [k for k in ("xi", "x_star") if k not in gait.extras]
+    if missing:
+        raise QuadhzdError(f"gait file: has a stabilized controller but no {', '.join(missing)}; "
+                           "rewrite it with `quadhzd stabilize`")
+    structure = (gait.meta.get("stability") or {}).get("structure", "body+leg")
+    return np.asarray(gait.extras["xi"], float).reshape(-1), structure
 
 
 def _linearize(gait, phases, x, rtol):
@@ -285,10 +294,6 @@ class StabilizeReport:
     @property
     def exit_code(self):
         return 0 if self.ok else 1
-
-    @property
-    def convergence(self):
-        return {f"push {r.push:g}": r.errors for r in self.checks}
 
     def as_dict(self):
         return {"status": self.status, "rho_before": _num(self.rho_before),
