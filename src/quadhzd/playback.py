@@ -101,8 +101,10 @@ def _strip_urdf(robot):
 
 
 def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF,
-               pd_gains=None):
-    """The :class:`mujoco.MjSpec` of :func:`build_mjcf` (before compilation)."""
+               pd_gains=None, scenario=None, start=None):
+    """The :class:`mujoco.MjSpec` of :func:`build_mjcf` (before compilation); a
+    :class:`quadhzd.robustness.Scenario` edits it last (terrain, friction, masses; ``start``
+    the initial ``q``, which places a ground step)."""
     mujoco = _mujoco()
     text, urdf_radius = _strip_urdf(robot)
     radius = float(foot_radius or urdf_radius or DEFAULT_FOOT_RADIUS)
@@ -143,11 +145,13 @@ def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
             act.ctrllimited = False
             act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
             act.biasprm = [0.0, -float(kp), -float(kd)] + [0.0] * 7
+    if scenario is not None:
+        scenario.edit_spec(spec, robot, start)
     return spec
 
 
 def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF,
-               pd_gains=None):
+               pd_gains=None, scenario=None, start=None):
     """A compiled :class:`mujoco.MjModel` of ``robot`` (see the module docstring).
 
     ``mu`` is the ground friction (foot and plane geoms both carry it), ``timestep`` the
@@ -162,9 +166,9 @@ def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
     kd dq_d + u_ff``), integrated by ``implicitfast`` so that the damping is implicit.  Both
     clip the torque at the effort limit.  (An explicit PD at 0.5 ms chatters: a straight
     swing leg of Vision 60 has joint-space inverse inertia up to ~570 /(kg m^2), and
-    ``dt kd lambda_max`` > 2 for kd = 8.4.)
+    ``dt kd lambda_max`` > 2 for kd = 8.4.)  ``scenario``, ``start``: see :func:`build_spec`.
     """
-    spec = build_spec(robot, mu, timestep, foot_radius, solref, pd_gains)
+    spec = build_spec(robot, mu, timestep, foot_radius, solref, pd_gains, scenario, start)
     try:
         return spec.compile()
     except Exception as exc:
@@ -919,21 +923,25 @@ def _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_tim
 
 
 def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, timestep,
-                 log_rate, epsilon=None, linearization="rigid"):
+                 log_rate, epsilon=None, linearization="rigid", scenario=None):
     """Chunked logs of a ``vc``/``io`` run (see :func:`playback`)."""
     mujoco = _mujoco()
     out = GaitOutputs(gait, robot)
     lim = np.asarray(gait.meta.get("effort_limit", robot.effort_limit), float)
     lim = np.broadcast_to(lim, (12,)).astype(float)
     model = build_mjcf(robot, mu=mu, timestep=timestep,
-                       pd_gains=(kp, kd) if controller == "vc" else None)
+                       pd_gains=(kp, kd) if controller == "vc" else None,
+                       scenario=scenario, start=out.q0)
     data = mujoco.MjData(model)
     lay = MjcfLayout.of(model, robot)
-    dyn = MujocoDynamics(model, robot, lay)
+    run = None if scenario is None else scenario.bind(model, robot, lay, kp, controller, mu)
+    dyn = MujocoDynamics(model if run is None else run.controller_model, robot, lay)
     ctl = VCController(controller, out, robot, dyn, lim, kp, kd, epsilon, linearization)
     q0, dq0 = out.q0.copy(), out.dq0
     q0[2] -= START_SINK  # stance feet at their static sink: MuJoCo's contacts active at t = 0
     data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, dq0)
+    if run is not None:
+        run.start(data)  # a raised start platform lifts the start state
     mujoco.mj_forward(model, data)
     jq, jv, fq = lay.joint_qpos, lay.joint_dof, lay.free_qpos
     n_steps = int(round(seconds / timestep))
@@ -956,6 +964,8 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
             mujoco.mj_forward(model, data)
             q, dq = dyn.state(data, yaw)
             yaw = q[3]
+            if run is not None:
+                q, dq = run.sense(q, dq)  # sensor noise: what the controller measures
             s = t - t_start
             tv = out.durations[v]
             new = None
@@ -984,6 +994,8 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
                 s = t - t_start
             s = min(max(s, 0.0), CONTACT_MAX_FRAC * out.durations[v])
             ctrl, y = ctl.torque(data, v, s, half, q, dq)
+            if run is not None and controller == "vc":
+                ctrl = run.encoders(ctrl)  # the actuators' joint PD reads noisy encoders too
         if stop:
             fall_time = t if fall_reason else None
             u_now = (np.clip(ctrl - kp * data.qpos[jq] - kd * data.qvel[jv], -lim, lim)
@@ -992,6 +1004,8 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
             us.append(u_now), ys.append(y)
             break
         data.ctrl[:] = ctrl
+        if run is not None:
+            run.apply(data, t)  # push
         mujoco.mj_step(model, data)
         ts.append(t), qps.append(data.qpos.copy()), qvs.append(data.qvel.copy())
         us.append(data.actuator_force.copy()), ys.append(y)
@@ -1007,7 +1021,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
              log_rate=200.0, controller="pd", switching="time", rate=1000.0, epsilon=None,
-             io_model="engine"):
+             io_model="engine", scenario=None):
     """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 10).
 
     ``controller="vc"``/``"io"`` run the file's virtual constraints (:class:`VCController`);
@@ -1023,7 +1037,9 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     gait's ``meta["mu"]`` (else 0.6).  The PD runs inside MuJoCo's actuators (see
     :func:`build_mjcf`), i.e. continuous-time eq. 10 with an implicit damping term; ``u`` is
     the applied (clipped) actuator torque.  Writes the log to ``log_csv`` and the plot to
-    ``plot_png`` when given.  Returns a :class:`PlaybackResult`.
+    ``plot_png`` when given.  ``scenario``: a :class:`quadhzd.robustness.Scenario` (push,
+    ground step, payload, friction, mass mismatch, sensor noise; see that module); the result's
+    ``mu`` is then the ground's.  Returns a :class:`PlaybackResult`.
     """
     if engine != "mujoco":
         raise QuadhzdError(f"engine must be 'mujoco', got {engine!r}")
@@ -1049,13 +1065,14 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         raise QuadhzdError(f"io_model must be one of {', '.join(IO_LINEARIZATIONS)}, got {io_model!r}")
     kp0, kd0 = default_gains(robot)
     kp, kd = (kp0 if kp is None else float(kp)), (kd0 if kd is None else float(kd))
+    mu_run = mu if scenario is None or scenario.mu is None else float(scenario.mu)
     if controller != "pd":
         r = _playback_vc(gait, robot, seconds, controller, switching, float(rate), kp, kd, mu,
-                         timestep, log_rate, epsilon, io_model)
+                         timestep, log_rate, epsilon, io_model, scenario)
         result = _finish(gait, robot, meta, seconds, r["q0"], r["lay"], r["applied"],
                          r["errors"], r["logs"], r["fall_time"], r["fall_reason"], r["lim"],
                          kp=kp, kd=kd, feedforward=False, desired_source=r["source"],
-                         bezier_error=float("nan"), timestep=timestep, mu=mu,
+                         bezier_error=float("nan"), timestep=timestep, mu=mu_run,
                          controller=controller, switching=switching, rate=float(rate),
                          epsilon=r["epsilon"], switches=r["switches"], timeouts=r["timeouts"])
         if log_csv is not None:
@@ -1064,11 +1081,15 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
             result.plot(plot_png)
         return result
     ref = Reference(gait, robot, desired)
-    model = build_mjcf(robot, mu=mu, timestep=timestep, pd_gains=(kp, kd))
+    q0 = np.asarray(gait.q[0], float)
+    model = build_mjcf(robot, mu=mu, timestep=timestep, pd_gains=(kp, kd), scenario=scenario,
+                       start=q0)
     data = mujoco.MjData(model)
     lay = MjcfLayout.of(model, robot)
-    q0 = np.asarray(gait.q[0], float)
+    run = None if scenario is None else scenario.bind(model, robot, lay, kp, controller, mu)
     data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, gait.dq[0])
+    if run is not None:
+        run.start(data)
     mujoco.mj_forward(model, data)
 
     lim = np.asarray(robot.effort_limit, float)
@@ -1095,6 +1116,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
                 done, stop = i + 1, True
                 break
             data.ctrl[:] = ctrl[i]
+            if run is not None:
+                run.pd_step(data, float(times[i]))  # push; noisy encoders: ctrl - kp n
             mujoco.mj_step(model, data)
             us[i] = data.actuator_force  # computed from the state at the start of the step
         n_app = done - 1 if stop else done
@@ -1108,7 +1131,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     result = _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_time,
                      fall_reason, lim, kp=kp, kd=kd, feedforward=feedforward,
                      desired_source=ref.source, bezier_error=ref.bezier_error,
-                     timestep=timestep, mu=mu)
+                     timestep=timestep, mu=mu_run)
     if log_csv is not None:
         result.write_csv(log_csv)
     if plot_png is not None:
