@@ -344,6 +344,53 @@ def cmd_playback(args):
     return 0 if res.survived else 1
 
 
+def _names(text):
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def cmd_robustness(args):
+    import json
+    from pathlib import Path
+
+    from .robustness import check_controllers, run_suite, select_scenarios
+
+    if args.seconds <= 0:
+        raise QuadhzdError(f"--seconds: must be > 0, got {args.seconds}")
+    if args.workers < 1:
+        raise QuadhzdError(f"--workers: must be >= 1, got {args.workers}")
+    controllers = check_controllers(_names(args.controller), option="--controller")
+    scenarios = (None if args.scenarios is None
+                 else select_scenarios(_names(args.scenarios), option="--scenarios"))
+    stem = Path(args.file).with_suffix("").name
+    paths = []
+    if not args.json or args.output:  # --json: files only when asked for
+        out = Path(args.output or f"{stem}_robustness")
+        if out.exists() and not out.is_dir():
+            raise QuadhzdError(f"-o/--output: {out} is not a folder")
+        paths = [out / f"{stem}_robustness.csv", out / f"{stem}_robustness.png"]
+        source = Path(args.file).resolve()
+        for p in paths:
+            if p.resolve() == source:
+                raise QuadhzdError(f"-o/--output: {p} is the input file; choose another folder")
+    gait, robot = _load_gait_and_robot(args.file)
+    res = run_suite(gait, robot, controllers=controllers, scenarios=scenarios,
+                    seconds=args.seconds, workers=args.workers,
+                    progress=lambda line: print(line, file=sys.stderr, flush=True))
+    if paths:
+        paths[0].parent.mkdir(parents=True, exist_ok=True)
+        res.write_csv(paths[0])
+        res.plot(paths[1])
+    if args.json:
+        doc = res.as_dict()
+        doc["files"] = [str(p) for p in paths]
+        print(json.dumps(doc))
+    else:
+        print(res.table())
+        for p in paths:
+            print(p)
+    return 0
+
+
 def _register_pictures(sub):
     p = sub.add_parser("plot", help="phase portraits, torques, contact forces, footfalls, body states")
     p.add_argument("file")
@@ -397,6 +444,20 @@ def _register_pictures(sub):
     p.add_argument("--csv", help="log file (default <gait>_playback.csv)")
     p.add_argument("--png", help="plot file (default <gait>_playback.png)")
     p.set_defaults(func=cmd_playback)
+    p = sub.add_parser("robustness", help="the fixed MuJoCo robustness suite: pushes, ground steps, "
+                                          "payload, friction, mass mismatch, sensor noise")
+    p.add_argument("file")
+    p.add_argument("--controller", default="pd,vc,io",
+                   help="comma-separated playback controllers (default pd,vc,io)")
+    p.add_argument("--scenarios", help="comma-separated scenario names (default: the whole suite, "
+                                       "see quadhzd.robustness)")
+    p.add_argument("--seconds", type=float, default=20.0, help="length of every run (default 20)")
+    p.add_argument("--workers", type=int, default=1, help="parallel runs (processes, default 1)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (rows, scenarios, files); files only with -o")
+    p.add_argument("-o", "--output", help="folder for <gait>_robustness.csv and .png "
+                                          "(default <gait>_robustness)")
+    p.set_defaults(func=cmd_robustness)
 
 
 def _register_stability(sub):
