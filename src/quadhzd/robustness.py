@@ -13,21 +13,21 @@ known to the gait or its controller.
 
 The suite (:data:`SUITE`, in this order):
 
-=====================  ==================================================================
-``nominal``            no disturbance
-``push_fwd_10Ns``      push of 10 N s forward at t = 5.0 s
-``push_lat_5Ns``       push of 5 N s to the left at t = 5.0 s
-``push_lat_10Ns``      push of 10 N s to the left at t = 5.0 s
-``step_up_1cm``        the ground rises by 1 cm at the step line
-``step_down_1cm``      the ground drops by 1 cm at the step line
-``step_up_2cm``        the ground rises by 2 cm at the step line
-``step_down_2cm``      the ground drops by 2 cm at the step line
-``payload_10pct``      10 % of the body (root link) mass added to the body
-``payload_20pct``      20 % of the body mass added to the body
-``friction_0.4``       ground friction mu = 0.4 (the shipped gaits were designed for 0.6)
-``mass_mismatch_10pct`` every link mass and inertia times 1 + U(-0.1, 0.1), seed 0
-``sensor_noise``       joint angles +N(0, 0.005 rad), body roll and pitch +N(0, 0.01 rad), seed 0
-=====================  ==================================================================
+=========================  ==================================================================
+``nominal``                no disturbance
+``push_fwd_10Ns``          push of 10 N s forward at t = 5.0 s
+``push_lat_5Ns``           push of 5 N s to the left at t = 5.0 s
+``push_lat_10Ns``          push of 10 N s to the left at t = 5.0 s
+``step_up_1cm``            the ground rises by 1 cm at the step line
+``step_down_1cm``          the ground drops by 1 cm at the step line
+``step_up_2cm``            the ground rises by 2 cm at the step line
+``step_down_2cm``          the ground drops by 2 cm at the step line
+``payload_10pct``          10 % of the body (root link) mass added to the body
+``payload_20pct``          20 % of the body mass added to the body
+``friction_0.4``           ground friction mu = 0.4 (the shipped gaits were designed for 0.6)
+``mass_mismatch_10pct``    every link mass and inertia times 1 + U(-0.1, 0.1), seed 0
+``sensor_noise``           joint angles +N(0, 0.005 rad), body roll and pitch +N(0, 0.01 rad), seed 0
+=========================  ==================================================================
 
 What each disturbance does in the simulation (:class:`Scenario`, :class:`ScenarioRun`):
 
@@ -46,7 +46,7 @@ What each disturbance does in the simulation (:class:`Scenario`, :class:`Scenari
   at z = 0 is a sphere resting on the plane).  *Up*: a box ``step_up`` whose top is at
   ``z = -foot_radius + step`` from the line forward.  *Down*: the robot starts on a box
   ``start_platform`` whose top is at ``z = -foot_radius + |step|`` and which ends at the line;
-  the plane is |step| below it and the start state is lifted by |step|
+  the plane is ``|step|`` below it and the start state is lifted by ``|step|``
   (:meth:`ScenarioRun.start`).  Both boxes are ``STEP_LENGTH`` = 20 m long (beyond resp.
   behind the line), ``2 STEP_HALF_WIDTH`` = 20 m wide, reach ``STEP_BELOW`` = 5 cm below the
   plane, yawed with the start heading, and carry the ground's friction and contact
