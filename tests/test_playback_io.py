@@ -79,7 +79,7 @@ def test_io_solve_is_the_kkt_solution_when_square(robot):
     np.testing.assert_allclose(np.concatenate([qdd, lam, u]), sol, rtol=1e-8, atol=1e-8)
 
 
-def _standing_output_dynamics(robot, linearization):
+def _standing_output_dynamics(robot, linearization, solimp=pb.CONTACT_SOLIMP):
     """Four feet down: MuJoCo's accelerations under the io torque give ydd = -2 eps yd - eps^2 y.
 
     The state is a settled stance (1 s of io at eps 10 from the standing pose); the desired
@@ -92,19 +92,20 @@ def _standing_output_dynamics(robot, linearization):
     eps = 10.0
     gait.epsilon = eps
     out = pb.GaitOutputs(gait, robot)
-    model = pb.build_mjcf(robot)
+    model = pb.build_mjcf(robot, solimp=solimp)
     data = mujoco.MjData(model)
     lay = pb.MjcfLayout.of(model, robot)
     dyn = pb.MujocoDynamics(model, robot, lay)
-    ctl = pb.VCController("io", out, robot, dyn, np.asarray(robot.effort_limit, float), 0, 0,
-                          linearization=linearization)
+    lim = np.asarray(robot.effort_limit, float)
+    settle = pb.VCController("io", out, robot, dyn, lim, 0, 0, linearization="qp")
+    ctl = pb.VCController("io", out, robot, dyn, lim, 0, 0, linearization=linearization)
     q0 = robot.q_nominal.copy()
     q0[2] -= pb.START_SINK
     data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, np.zeros(18))
-    for _ in range(2000):  # settle 1 s, torque updated every physics step
+    for _ in range(2000):  # settle 1 s under the default law, torque every physics step
         mujoco.mj_forward(model, data)
         q, dq = dyn.state(data)
-        data.ctrl[:] = ctl.torque(data, 0, 0.0, 0, q, dq)[0]
+        data.ctrl[:] = settle.torque(data, 0, 0.0, 0, q, dq)[0]
         mujoco.mj_step(model, data)
     assert data.ncon == 4
     mujoco.mj_forward(model, data)
@@ -129,20 +130,28 @@ def _standing_output_dynamics(robot, linearization):
 
 
 
-@pytest.mark.xfail(strict=True, reason="measured: with the rigid point-foot law MuJoCo's ydd "
-                   "misses -2 eps yd - eps^2 y by 45 times the largest commanded term (MuJoCo's "
-                   "soft contacts answer the torque otherwise); the engine law realizes it")
-def test_io_output_dynamics_realized_in_mujoco_standing(robot):
-    """Four feet down, the rigid-contact law: MuJoCo's accelerations under the io torque give
+MUJOCO_DEFAULT_SOLIMP = (0.9, 0.95, 0.001)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: with the point-foot contact model (the rigid "
+                   "and qp laws) MuJoCo's ydd misses -2 eps yd - eps^2 y by 7.3 times the largest "
+                   "commanded term on the playback's stiff contacts (45 times on MuJoCo's default "
+                   "impedance); over four feet the internal forces the law leaves free are set by "
+                   "the contact compliance, which it does not model")
+@pytest.mark.parametrize("linearization", ["rigid", "qp"])
+def test_io_output_dynamics_realized_in_mujoco_standing(robot, linearization):
+    """Four feet down, the point-foot laws: MuJoCo's accelerations under the io torque give
     ydd = -2 eps yd - eps^2 y (within 10 % of the largest commanded term)."""
-    assert _standing_output_dynamics(robot, "rigid") < 0.1
+    assert _standing_output_dynamics(robot, linearization) < 0.1
 
 
 def test_engine_io_output_dynamics_realized_in_mujoco_standing(robot):
     """The same settled stance with the io law solved on MuJoCo's own torque response (contact
-    solver included): the realized output acceleration is the demanded one to 1e-4 of the
-    largest commanded term (the contact solver's response is affine in the torque here)."""
-    assert _standing_output_dynamics(robot, "engine") < 1e-4
+    solver included), on MuJoCo's default contact impedance: the realized output acceleration
+    is the demanded one to 1e-4 of the largest commanded term (there the contact solver's
+    response is affine in the torque; on the playback's stiff impedance it is not to this
+    precision: measured 24 times the commanded term, which is why ``qp`` is the default)."""
+    assert _standing_output_dynamics(robot, "engine", MUJOCO_DEFAULT_SOLIMP) < 1e-4
 
 
 def test_io_stands_in_mujoco(robot):
@@ -175,6 +184,37 @@ def test_2s_of_each_controller_on_a_stabilized_gait(robot, controller, switching
     assert doc["design_speed"] == pytest.approx(gait.meta["speed"])
     if controller != "pd":
         assert res.desired_source == "stabilized"
+
+
+SHIPPED = Path(__file__).resolve().parents[1] / "gaits"
+
+
+@pytest.mark.parametrize("name", ["walk", "amble", "trot"])
+def test_io_default_keeps_every_shipped_stabilized_gait_walking_2s(robot, name):
+    """The default io law (qp, contact switching) on the shipped stabilized files: 2 s upright,
+    moving forward at the design speed to within 20 % (20 s of each: ``-m slow``)."""
+    gait = Gait.load(SHIPPED / f"vision60_{name}_stable.npz")
+    res = pb.playback(gait, robot, seconds=2.0, controller="io")
+    assert res.survived, res.summary()
+    assert res.switching == "contact" and res.controller == "io"
+    assert abs(res.mean_speed / res.designed_speed - 1.0) < 0.2, res.summary()
+
+
+def test_pd_ambles_20s(robot):
+    """The paper's claim for its PD law (Sec. IV): the amble survives 20 s (it fell at 3.7 s
+    with Kp = m g h / (2 * 0.1 rad) = 516 N m/rad; the rule now uses 0.05 rad)."""
+    res = pb.playback(Gait.load(SHIPPED / "vision60_amble.npz"), robot, seconds=20.0)
+    assert res.survived, res.summary()
+    assert abs(res.mean_speed / res.designed_speed - 1.0) < 0.2, res.summary()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["walk", "amble", "trot"])
+def test_io_default_keeps_every_shipped_stabilized_gait_walking_20s(robot, name):
+    gait = Gait.load(SHIPPED / f"vision60_{name}_stable.npz")
+    res = pb.playback(gait, robot, seconds=20.0, controller="io")
+    assert res.survived, res.summary()
+    assert abs(res.mean_speed / res.designed_speed - 1.0) < 0.2, res.summary()
 
 
 def test_cli_json_prints_one_object(robot, capsys, tmp_path, monkeypatch):

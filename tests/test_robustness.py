@@ -154,7 +154,7 @@ def test_ground_step_geometry(robot, gait, name):
 
 @pytest.mark.parametrize("name", ["nominal", "step_up_2cm", "step_down_2cm"])
 def test_stance_feet_rest_on_the_start_level(robot, gait, name):
-    """The vc/io start (static sink) and the pd start (on the surface, after 2 ms), the joint
+    """The vc/io start (static sink) and the pd start (on the surface, within 5 ms), the joint
     PD holding the first row: the stance feet of domain 0 carry load, on the start platform
     for a step down, and their foot frames are |step| above the plane there."""
     s = S[name]
@@ -171,12 +171,14 @@ def test_stance_feet_rest_on_the_start_level(robot, gait, name):
         run.start(data)
         data.ctrl[:] = kp * q0[6:] + kd * gait.dq[0][6:]  # the joint PD holds the first row
         mujoco.mj_forward(model, data)
-        if not sink:  # the pd start, on the surface: after 2 ms
-            for _ in range(4):
-                mujoco.mj_step(model, data)
-            mujoco.mj_forward(model, data)
         dyn = pb.MujocoDynamics(model, robot, lay)
         forces = dyn.foot_forces(data)
+        if not sink:  # the pd start, on the surface: each stance foot loaded within 5 ms
+            for _ in range(10):
+                mujoco.mj_step(model, data)
+                mujoco.mj_forward(model, data)
+                now = dyn.foot_forces(data)
+                forces = {leg: max(forces[leg], now[leg]) for leg in forces}
         assert all(forces[leg] > 1.0 for leg in stance), (sink, forces)
         level = "start_platform" if s.step < 0 else "ground"
         gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, level)

@@ -428,12 +428,14 @@ def _register_pictures(sub):
                    help="pd: joint PD on the Bezier outputs (eq. 10); vc: the same PD on the "
                         "file's outputs (stabilized H0 and orbit when stored); io: the file's "
                         "IO-linearizing controller from MuJoCo's own model quantities")
-    p.add_argument("--switching", default="time", choices=["time", "contact"],
-                   help="domain switching by the designed durations or by MuJoCo's contacts (vc, io)")
-    p.add_argument("--io-model", dest="io_model", default="engine", choices=["engine", "rigid"],
-                   help="io: the law on MuJoCo's own torque response, soft contacts included "
-                        "(engine, default), or on MuJoCo's M, bias and pinned-foot Jacobians "
-                        "(rigid)")
+    p.add_argument("--switching", default=None, choices=["time", "contact"],
+                   help="domain switching by the designed durations or by MuJoCo's contacts "
+                        "(vc, io); default: time for pd (eq. 10), contact for vc and io")
+    p.add_argument("--io-model", dest="io_model", default="qp", choices=["qp", "rigid", "engine"],
+                   help="io: the law on MuJoCo's M, bias and stance-foot Jacobians with the "
+                        "stance forces kept in their friction cones (qp, default), the same "
+                        "equations solved exactly (rigid), or MuJoCo's own torque response "
+                        "(engine)")
     p.add_argument("--rate", type=float, default=1000.0,
                    help="control rate [Hz] of vc/io (default 1000; torque held between updates)")
     p.add_argument("--json", action="store_true", help="print one JSON object, nothing else")

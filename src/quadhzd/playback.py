@@ -30,15 +30,20 @@ Choices, one for every gait and robot (never tuned per gait):
 * **Desired trajectory**: the Bezier outputs ``alpha`` when they reproduce the gait's joint
   rows to within ``BEZIER_TOL`` rad in every domain (``desired="auto"``), else a cubic
   Hermite interpolation of the ``q``/``dq`` rows (exact at the nodes).
-* **Gains** (:func:`default_gains`): ``Kp = m g h / (2 delta)``, ``delta = 0.1`` rad (half
-  the weight at the standing height ``h`` deflects a joint by 0.1 rad under PD alone;
-  Vision 60: 516 N m/rad) and ``Kd = 2 sqrt(Kp I_hp)`` (critically damped swing leg, ``I_hp``
-  the hip-pitch diagonal of the mass matrix at the standing pose; Vision 60: 8.4 N m s/rad),
+* **Gains** (:func:`default_gains`): ``Kp = m g h / (2 delta)``, ``delta = 0.05`` rad (half
+  the weight at the standing height ``h`` deflects a joint by 0.05 rad under PD alone;
+  Vision 60: 1032 N m/rad) and ``Kd = 2 sqrt(Kp I_hp)`` (critically damped swing leg,
+  ``I_hp`` the hip-pitch diagonal of the mass matrix at the standing pose; Vision 60:
+  11.9 N m s/rad),
   on all 12 joints in every domain (the domains' "actuated" flags resolve the IO
-  controller's redundancy; the robot's PD drives every motor).
+  controller's redundancy; the robot's PD drives every motor).  With ``delta = 0.1`` rad the
+  amble's two-foot diagonal phase lost about 1.2 deg of pitch per half cycle to the stance
+  knees' sag (no feed-forward: torque only through tracking error), nose up, until the front
+  feet stopped reaching the ground and it fell at 3.7 s; it survives 20 s for
+  ``delta <= 0.09`` rad, and 0.05 keeps a margin (walk and trot survive either way).
 * **Feed-forward**: off by default: eq. 10 as run on the robot, so that the torques compare
   with the paper's 7.73 / 9.46 / 16.17 N m.  ``feedforward=True`` adds the designed ``u(t)``
-  (it removes the PD's static error: standing RMS joint error 0.014 -> 0.0008 rad).
+  (it removes the PD's static error: standing RMS joint error 0.0066 -> 0.0002 rad).
 * **Fall**: body height below ``FALL_HEIGHT`` x standing height, or |roll| or |pitch| above
   ``FALL_TILT``.
 """
@@ -60,10 +65,11 @@ GROUPS = ("hip_roll", "hip_pitch", "knee")
 BEZIER_TOL = 0.02  # rad: max |B_v(tau_k) - q_a,k| over the rows for "auto" to use the Bezier
 FALL_HEIGHT = 0.4  # fraction of the standing height
 FALL_TILT = np.deg2rad(60.0)
-GAIN_DEFLECTION = 0.1  # rad, delta in Kp = m g h / (2 delta)
+GAIN_DEFLECTION = 0.05  # rad, delta in Kp = m g h / (2 delta)
 G = 9.81
 DEFAULT_FOOT_RADIUS = 0.02
 CONTACT_SOLREF = (0.002, 1.0)  # contact time constant [s], damping ratio (see build_mjcf)
+CONTACT_SOLIMP = (0.99, 0.999, 0.001)  # contact impedance d0, d_width, width [m] (see build_mjcf)
 
 
 def _mujoco():
@@ -101,7 +107,7 @@ def _strip_urdf(robot):
 
 
 def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF,
-               pd_gains=None, scenario=None, start=None):
+               pd_gains=None, scenario=None, start=None, solimp=CONTACT_SOLIMP):
     """The :class:`mujoco.MjSpec` of :func:`build_mjcf` (before compilation); a
     :class:`quadhzd.robustness.Scenario` edits it last (terrain, friction, masses; ``start``
     the initial ``q``, which places a ground step)."""
@@ -124,14 +130,15 @@ def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
     friction = [float(mu), 0.005, 0.0001]
     spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
                             pos=[0, 0, -radius], friction=friction, contype=0, conaffinity=1,
-                            condim=3, solref=list(solref))
+                            condim=3, solref=list(solref), solimp=list(solimp) + [0.5, 2.0])
     for leg, link in _foot_link_names(robot).items():
         body = spec.body(link)
         if body is None:
             raise RobotModelError(f"{robot.urdf_path}: foot link '{link}' is not a MuJoCo body")
         body.add_geom(name=f"{leg}_foot_contact", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                       size=[radius, 0, 0], friction=friction, contype=1, conaffinity=0,
-                      condim=3, mass=0.0, solref=list(solref))
+                      condim=3, mass=0.0, solref=list(solref),
+                      solimp=list(solimp) + [0.5, 2.0])
         body.add_site(name=f"{leg}_foot_site")
     for j, name in enumerate(robot.actuated_names):
         lim = float(robot.effort_limit[j])
@@ -151,7 +158,7 @@ def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
 
 
 def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF,
-               pd_gains=None, scenario=None, start=None):
+               pd_gains=None, scenario=None, start=None, solimp=CONTACT_SOLIMP):
     """A compiled :class:`mujoco.MjModel` of ``robot`` (see the module docstring).
 
     ``mu`` is the ground friction (foot and plane geoms both carry it), ``timestep`` the
@@ -160,15 +167,20 @@ def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
     torsional/rolling friction), elliptic (Coulomb) friction cone, ``solref`` time constant
     2 ms, damping ratio 1 (``CONTACT_SOLREF``; MuJoCo's default 20 ms lets a standing
     Vision 60 sink 3 cm into the ground, 2 ms = 4 steps of 0.5 ms keeps it under 1 mm) and
-    MuJoCo's default ``solimp (0.9, 0.95, 0.001)``.  Actuator ``i`` drives
+    ``solimp (0.99, 0.999, 0.001)`` (``CONTACT_SOLIMP``; MuJoCo's default ``(0.9, 0.95,
+    0.001)`` lets a loaded contact accelerate by ``R f`` with ``R = (1-d)/d diag(J M^-1 J^T)``,
+    about 10 % of what the force resists: a stance foot creeps and, with Vision 60's passive
+    stance joints, its leg folds; d = 0.99 makes that 1 %.  A standing Vision 60 then sinks
+    0.06 mm, ``START_SINK``).  Actuator ``i`` drives
     ``robot.actuated_names[i]``: a torque motor (``ctrl = u``, semi-implicit Euler), or with
     ``pd_gains=(kp, kd)`` the joint PD itself, ``u = ctrl - kp q - kd dq`` (``ctrl = kp q_d +
     kd dq_d + u_ff``), integrated by ``implicitfast`` so that the damping is implicit.  Both
     clip the torque at the effort limit.  (An explicit PD at 0.5 ms chatters: a straight
     swing leg of Vision 60 has joint-space inverse inertia up to ~570 /(kg m^2), and
-    ``dt kd lambda_max`` > 2 for kd = 8.4.)  ``scenario``, ``start``: see :func:`build_spec`.
+    ``dt kd lambda_max`` > 2 for kd = 8.4, the gain of an earlier rule; 11.9 now.)  ``scenario``,
+    ``start``: see :func:`build_spec`.
     """
-    spec = build_spec(robot, mu, timestep, foot_radius, solref, pd_gains, scenario, start)
+    spec = build_spec(robot, mu, timestep, foot_radius, solref, pd_gains, scenario, start, solimp)
     try:
         return spec.compile()
     except Exception as exc:
@@ -664,15 +676,23 @@ class MujocoDynamics:
 
 
 # ============================================================================ vc / io control
-# io: "rigid" solves the law with MuJoCo's M, bias and foot Jacobians and pinned point feet;
-# "engine" with MuJoCo's own torque response, contact solver included (VCController._engine_io)
-IO_LINEARIZATIONS = ("rigid", "engine")
+# io: "qp" the law as a contact-constrained QP on MuJoCo's M, bias and foot Jacobians (io_qp);
+# "rigid" the same equations solved exactly, no contact constraints (io_solve);
+# "engine" on MuJoCo's own torque response, contact solver included (VCController._engine_io)
+IO_LINEARIZATIONS = ("qp", "rigid", "engine")
+QP_REGULARIZATION = 1e-6  # weight of |lam|^2 and |u|^2 against |H ddq - demanded ydd|^2 (io_qp)
 ENGINE_PROBE = 1.0  # N m: the unit torque of the engine probes (the response is affine in u)
 IO_CONTACT_MODEL = False  # io: MuJoCo's rolling sphere contact (True) or the pinned point foot
-CONTACT_MIN_FRAC = 0.5  # contact switching: no switch before 0.5 T_v ...
-CONTACT_MAX_FRAC = 1.5  # ... and a switch at 1.5 T_v at the latest (counted as a timeout)
-LIFT_FORCE_FRAC = 0.02  # lifting foot "off" below 2 % of the robot's weight
-START_SINK = 5e-4  # m: static sink of a standing Vision 60 in the soft contact (0.49-0.51 mm)
+# contact switching: a touchdown edge switches when the striking foot's force exceeds
+# STRIKE_FORCE, not before CONTACT_MIN_FRAC T_v and at CONTACT_MAX_FRAC T_v at the latest (a
+# timeout); a pure lift-off edge when the lifting foot's force falls below LIFT_FORCE_FRAC of
+# the weight, and on time (T_v) at the latest: a loaded foot the law stops pinning is lifted by
+# its swing outputs, while waiting for it (to 1.5 T_v) ran the 35 ms three-foot phases of the
+# trot 50 % long and tipped it over at 3.9 s.
+CONTACT_MIN_FRAC = 0.5
+CONTACT_MAX_FRAC = 1.5
+LIFT_FORCE_FRAC = 0.02
+START_SINK = 6.5e-5  # m: static sink of a standing Vision 60 in the contact (0.061-0.067 mm)
 STRIKE_FORCE = 1.0  # N: a striking foot touches when its contact force exceeds this
 
 
@@ -698,6 +718,7 @@ class GaitOutputs:
         self.masks = [np.asarray(d.get("actuated", [True] * 12), bool) for d in meta["domains"]]
         self.edges = list(meta["edges"])
         self.epsilon = float(gait.epsilon)
+        self.mu = float(meta.get("mu", 0.6))  # the friction the gait was designed for
         self.kind = controller_kind(gait, "io")
         n = robot.nq
         if self.kind == "stabilized":
@@ -716,7 +737,17 @@ class GaitOutputs:
         self.q0, self.dq0 = q0, dq0
 
     def desired(self, v, s):
-        """(b, db, ddb) of all 12 rows of domain v at local time s."""
+        """(b, db, ddb) of all 12 rows of domain v at local time s.
+
+        Past the domain's duration (a late touchdown under contact switching) the signal is
+        continued linearly: ``b(T) + db(T) (s - T)``, ``db(T)``, 0 -- the swing foot keeps its
+        final velocity towards the ground.  (The Bezier or spline polynomial itself diverges
+        fast: at 5 ms past the end of the amble, its cubic continuation is 18 mrad and 7.7
+        rad/s away from the linear one.)"""
+        tv = float(self.durations[v])
+        if s > tv:
+            b, db, ddb = self.desired(v, tv)
+            return b + db * (s - tv), db, np.zeros_like(ddb)
         if self.orbit is not None:
             return self.orbit.desired(v, s, self.H[v])
         from .bezier import bezier_time
@@ -754,6 +785,47 @@ def io_solve(d, bias, j, drift, bv, ha, acc):
     return z[:n], z[n:n + k], z[n + k:]
 
 
+def io_qp(d, bias, j, drift, bv, ha, acc, mu, lim, reg=QP_REGULARIZATION):
+    """(ddq, lam, u) of the IO law as a QP: the least-squares output dynamics
+    ``min |H ddq - acc|^2 + reg (|lam|^2 + |u|^2)`` subject to the dynamics
+    ``D ddq + h = J^T lam + B u`` and the pinned stance feet ``J ddq + Jdot dq = 0`` (as
+    :func:`io_solve`), and to what a ground can give and a motor can do: every stance force in
+    its Coulomb cone ``|(f_x, f_y)| <= mu f_z`` (so ``f_z >= 0``: no pulling) and ``|u| <= lim``.
+
+    Where the exact law (:func:`io_solve`) asks for a force the ground cannot give, this law
+    gives up output tracking instead of lifting or sliding a stance foot.  Solved by Clarabel
+    (second-order cones), a few hundred microseconds for the 40-odd variables."""
+    import clarabel
+    import scipy.sparse as sp
+
+    n, k, m = d.shape[0], j.shape[0], bv.shape[1]
+    nz = n + k + m
+    p = np.zeros((nz, nz))
+    p[:n, :n] = ha.T @ ha + 1e-9 * np.eye(n)
+    p[n:, n:] += reg * np.eye(k + m)
+    c = np.zeros(nz)
+    c[:n] = -ha.T @ acc
+    a_eq = np.zeros((n + k, nz))
+    a_eq[:n, :n], a_eq[:n, n:n + k], a_eq[:n, n + k:] = d, -j.T, -bv
+    a_eq[n:, :n] = j
+    a_lim = np.zeros((2 * m, nz))
+    a_lim[:m, n + k:], a_lim[m:, n + k:] = np.eye(m), -np.eye(m)
+    cones = [np.zeros((3, nz)) for _ in range(k // 3)]
+    for i, blk in enumerate(cones):  # s = (mu f_z, f_x, f_y) in the second-order cone
+        blk[0, n + 3 * i + 2], blk[1, n + 3 * i], blk[2, n + 3 * i + 1] = -mu, -1.0, -1.0
+    a = sp.csc_matrix(np.vstack([a_eq, a_lim] + cones))
+    b = np.concatenate([-bias, -drift, np.concatenate([lim, lim]), np.zeros(3 * len(cones))])
+    kinds = ([clarabel.ZeroConeT(n + k), clarabel.NonnegativeConeT(2 * m)]
+             + [clarabel.SecondOrderConeT(3)] * len(cones))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    sol = clarabel.DefaultSolver(sp.csc_matrix(np.triu(p)), c, a, b, kinds, settings).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        return io_solve(d, bias, j, drift, bv, ha, acc)
+    z = np.asarray(sol.x)
+    return z[:n], z[n:n + k], z[n + k:]
+
+
 class VCController:
     """``vc`` (PD on the outputs) and ``io`` (IO linearization) in physical coordinates.
 
@@ -767,18 +839,22 @@ class VCController:
       damping, as ``pd``), the rest (desired signal, attitude terms of ``H``) is held between
       control steps.
     * ``io``: per control step, from MuJoCo's ``M``, ``qfrc_bias``, stance-foot ``J``,
-      ``Jdot dq`` (:class:`MujocoDynamics`), the KKT system of
-      :class:`quadhzd.control.IOController` in ``(ddq, lam, u_active)``:
-      ``D ddq + h = J^T lam + B u``, ``J ddq + Jdot dq = 0``,
-      ``H_a ddq = ddb - 2 eps dy - eps^2 y`` (least squares when over-determined), clipped at
-      the effort limit, inactive motors 0, held between control steps.
+      ``Jdot dq`` (:class:`MujocoDynamics`) of the controller's model at the *measured* state,
+      the equations of :class:`quadhzd.control.IOController` in ``(ddq, lam, u_active)``:
+      ``D ddq + h = J^T lam + B u``, ``J ddq + Jdot dq = 0`` (the planned stance feet),
+      ``H_a ddq = ddb - 2 eps dy - eps^2 y``.  ``linearization="qp"`` (default, :func:`io_qp`)
+      solves them as a QP under the contact constraints the ground imposes (Coulomb cones at
+      the gait's design friction, no pulling) and the effort limit; ``"rigid"`` solves them
+      exactly (:func:`io_solve`, least squares when over-determined) and clips the torque;
+      ``"engine"`` replaces the model by MuJoCo's own torque response (:meth:`_engine_io`).
+      Inactive motors 0; the torque is held between control steps.
     """
 
-    def __init__(self, kind, outputs, robot, dyn, lim, kp, kd, epsilon=None, linearization="rigid"):
+    def __init__(self, kind, outputs, robot, dyn, lim, kp, kd, epsilon=None, linearization="qp"):
         if linearization not in IO_LINEARIZATIONS:
             raise QuadhzdError(f"io linearization must be one of {', '.join(IO_LINEARIZATIONS)}, "
                                f"got {linearization!r}")
-        self.linearization, self._scratch = linearization, None
+        self.linearization, self._scratch, self._model_data = linearization, None, None
         self.kind, self.out, self.robot, self.dyn = kind, outputs, robot, dyn
         self.lim, self.kp, self.kd = lim, kp, kd
         self.eps = float(epsilon or outputs.epsilon)
@@ -818,6 +894,17 @@ class VCController:
         u[idx] = ua
         return u
 
+    def _measured(self, q, dq):
+        """The controller model's data (``dyn.model``: the nominal robot, whatever the
+        simulated one carries) at the measured state ``(q, dq)``, after ``mj_forward``."""
+        mujoco, m = self.dyn.mujoco, self.dyn.model
+        if self._model_data is None:
+            self._model_data = mujoco.MjData(m)
+        md = self._model_data
+        md.qpos[:], md.qvel[:] = self.dyn.lay.to_mujoco(q, dq)
+        mujoco.mj_forward(m, md)
+        return md
+
     def domain(self, v, half):
         """Physical (stance feet, motor mask) of domain v in half ``half``."""
         from .hybrid import mirror_feet
@@ -850,11 +937,15 @@ class VCController:
             acc = bdd[mask_rel] - 2 * self.eps * yd[mask_rel] - self.eps**2 * y[mask_rel]
             u = self._engine_io(data, q, dq, ha, mask, acc)
             return np.clip(u, -self.lim, self.lim), y
-        d, bias = self.dyn.mass_bias(data, q, dq)
-        j, drift = self.dyn.feet(data, q, dq, stance, contact=self.contact_model)
+        md = self._measured(q, dq)
+        d, bias = self.dyn.mass_bias(md, q, dq)
+        j, drift = self.dyn.feet(md, q, dq, stance, contact=self.contact_model)
         bv = self.robot.B[:, mask]
         acc = bdd[mask_rel] - 2 * self.eps * yd[mask_rel] - self.eps**2 * y[mask_rel]
-        _, _, ua = io_solve(d, bias, j, drift, bv, ha, acc)
+        if self.linearization == "qp":
+            _, _, ua = io_qp(d, bias, j, drift, bv, ha, acc, self.out.mu, self.lim[mask])
+        else:
+            _, _, ua = io_solve(d, bias, j, drift, bv, ha, acc)
         u = np.zeros(12)
         u[mask] = ua
         return np.clip(u, -self.lim, self.lim), y
@@ -975,8 +1066,10 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
             else:
                 target, relabel, strike, lift = out.edge(v)
                 feet = strike or lift
-                if s >= CONTACT_MAX_FRAC * tv or (not feet and s >= tv - 1e-9):
-                    new = "timeout" if feet else "time"
+                if strike and s >= CONTACT_MAX_FRAC * tv:
+                    new = "timeout"
+                elif not strike and s >= tv - 1e-9:  # lift-off (or none): at the latest on time
+                    new = "time"
                 elif feet and s >= CONTACT_MIN_FRAC * tv:
                     foot = feet[0]
                     if half:
@@ -1020,15 +1113,17 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
 
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
-             log_rate=200.0, controller="pd", switching="time", rate=1000.0, epsilon=None,
-             io_model="engine", scenario=None):
+             log_rate=200.0, controller="pd", switching=None, rate=1000.0, epsilon=None,
+             io_model="qp", scenario=None):
     """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 10).
 
     ``controller="vc"``/``"io"`` run the file's virtual constraints (:class:`VCController`);
-    ``io_model`` picks how the io law sees the dynamics: ``"engine"`` (default: MuJoCo's own
-    torque response, soft contacts included; the realized output accelerations are the
-    demanded ones) or ``"rigid"`` (MuJoCo's M, bias and foot Jacobians with pinned point feet,
-    which MuJoCo's soft contacts do not honour).
+    ``io_model`` picks how the io law is solved: ``"qp"`` (default: MuJoCo's M, bias and
+    stance-foot Jacobians, the stance forces kept in their friction cones, :func:`io_qp`),
+    ``"rigid"`` (the same equations solved exactly, forces unconstrained) or ``"engine"``
+    (MuJoCo's own torque response, soft contacts included).  ``switching``: ``"time"`` (the
+    paper) or ``"contact"`` (MuJoCo's foot forces); default ``"time"`` for ``pd`` (eq. 10 is
+    time-based) and ``"contact"`` for ``vc``/``io``.
 
     ``gait`` is a :class:`quadhzd.gaitfile.Gait` (or any object with its ``t, q, dq, u,
     domain, alpha, meta`` fields); the simulation starts at its first row ``(q[0], dq[0])``.
@@ -1055,6 +1150,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     mu = float(meta.get("mu", 0.6) if mu is None else mu)
     if controller not in ("pd", "vc", "io"):
         raise QuadhzdError(f"controller must be 'pd', 'vc' or 'io', got {controller!r}")
+    if switching is None:  # the paper's time-based pd; the virtual constraints on contact
+        switching = "time" if controller == "pd" else "contact"
     if switching not in ("time", "contact"):
         raise QuadhzdError(f"switching must be 'time' or 'contact', got {switching!r}")
     if controller == "pd" and switching != "time":

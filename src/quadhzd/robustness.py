@@ -8,8 +8,8 @@
 
 Every run is one :func:`quadhzd.playback.playback` of ``seconds`` (default 20 s) with one
 :class:`Scenario`, under each controller (``pd``, ``vc``, ``io``, the playback defaults: time
-switching, 1 kHz control for vc/io, the ``engine`` io model).  None of the disturbances is
-known to the gait or its controller.
+switching for pd, contact switching and 1 kHz control for vc/io, the ``qp`` io law).  None of
+the disturbances is known to the gait or its controller.
 
 The suite (:data:`SUITE`, in this order):
 
@@ -61,11 +61,11 @@ What each disturbance does in the simulation (:class:`Scenario`, :class:`Scenari
   inertia times ``1 + U(-f, f)``, one factor per link drawn by
   ``numpy.random.default_rng(seed)`` in MuJoCo's body order (massless foot links stay 0).
 * The controller does not know payload, mismatch or friction: the ``io`` law's model of the
-  dynamics (:class:`quadhzd.playback.MujocoDynamics`, its engine probes) runs on a copy of the
-  model with the nominal masses, inertias and the design friction
-  (:attr:`ScenarioRun.controller_model`); the terrain is not modelled, the probes only see the
-  contacts of the current state.  (With ``io_model="rigid"`` the law reads M and the bias
-  from the simulation's data, i.e. the true masses.)  ``pd`` and ``vc`` use no model.
+  dynamics (:class:`quadhzd.playback.MujocoDynamics`: M, bias and foot Jacobians at the
+  measured state, or the engine probes) runs on a copy of the model with the nominal masses,
+  inertias and the design friction (:attr:`ScenarioRun.controller_model`); the terrain is not
+  modelled (the qp law pins the planned stance feet wherever they are; the engine probes only
+  see the contacts of the current state).  ``pd`` and ``vc`` use no model.
 * **Sensor noise** (``noise_joint``, ``noise_attitude`` [rad], ``noise_seed``): Gaussian
   noise on the 12 joint angles and on the body's roll and pitch; velocities, yaw and the
   contact forces of contact switching are exact.  ``vc``/``io``: the ``(q, dq)`` given to the
