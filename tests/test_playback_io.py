@@ -145,6 +145,38 @@ def test_io_output_dynamics_realized_in_mujoco_standing(robot, linearization):
     assert _standing_output_dynamics(robot, linearization) < 0.1
 
 
+def test_qp_io_output_dynamics_realized_in_mujoco_three_feet(robot, monkeypatch):
+    """The walk's first domain (three feet down, nine motors: one torque per output, no
+    internal forces left free): MuJoCo's output accelerations under the default io torque are
+    the demanded ``ddb - 2 eps dy - eps^2 y`` up to the contact softness.  Measured over the
+    first 0.2 s: median error 5-6 rad/s^2 against a median demand of 55-230 rad/s^2 (on
+    MuJoCo's default impedance, solimp 0.9-0.95 and its 0.5 mm sink: a median error of 168
+    rad/s^2 on a median demand of 94)."""
+    gait = Gait.load(SHIPPED / "vision60_walk_stable.npz")
+    torque, errors, demands = pb.VCController.torque, [], []
+
+    def probe(self, data, v, s, half, q, dq):
+        u, y = torque(self, data, v, s, half, q, dq)
+        h, y_, yd, bdd = self.outputs(v, s, half, q, dq)
+        rows = self.out.masks[v]
+        acc = bdd[rows] - 2 * self.eps * yd[rows] - self.eps**2 * y_[rows]
+        m = self.dyn.model
+        sd = mujoco.MjData(m)
+        mujoco.mj_copyData(sd, m, data)
+        sd.ctrl[:] = u
+        mujoco.mj_forward(m, sd)
+        ddq = np.linalg.solve(self.dyn.T(q), sd.qacc - self.dyn.Tdot_dq(q, dq))
+        if data.time < 0.2:
+            errors.append(np.abs(h[rows] @ ddq - acc).max())
+            demands.append(np.abs(acc).max())
+        return u, y
+
+    monkeypatch.setattr(pb.VCController, "torque", probe)
+    res = pb.playback(gait, robot, seconds=0.2, controller="io")
+    assert res.survived and len(errors) >= 190
+    assert np.median(errors) < 10.0 and np.median(errors) < 0.1 * np.median(demands)
+
+
 def test_engine_io_output_dynamics_realized_in_mujoco_standing(robot):
     """The same settled stance with the io law solved on MuJoCo's own torque response (contact
     solver included), on MuJoCo's default contact impedance: the realized output acceleration
