@@ -232,6 +232,23 @@ def test_io_default_keeps_every_shipped_stabilized_gait_walking_2s(robot, name):
     assert abs(res.mean_speed / res.designed_speed - 1.0) < 0.2, res.summary()
 
 
+def test_vc_holds_every_joint_of_a_stabilized_gait(robot):
+    """vc is PD on all 12 rows: a stabilized H0 has zero rows for the motors that are off in a
+    domain, which must become their joints' rows (left zero, those joints went limp and the
+    stabilized walk fell at 2.3 s under vc in every robustness scenario)."""
+    gait = Gait.load(SHIPPED / "vision60_walk_stable.npz")
+    out = pb.GaitOutputs(gait, robot)
+    assert out.kind == "stabilized"
+    eye = np.eye(robot.nq)[robot.actuated]
+    for v, mask in enumerate(out.masks):
+        assert not mask.all()  # the walk has motors off in every domain
+        assert np.array_equal(out.H[v][~mask], eye[~mask])
+        assert np.array_equal(out.H[v][mask], np.asarray(gait.extras["H0"])[v][mask])
+        b, _, _ = out.desired(v, 0.5 * out.durations[v])
+        q = out.orbit.q[v](0.5 * out.durations[v])
+        assert np.allclose(b[~mask], q[robot.actuated[~mask]])
+
+
 def test_pd_ambles_20s(robot):
     """The paper's claim for its PD law (Sec. IV): the amble survives 20 s (it fell at 3.7 s
     with Kp = m g h / (2 * 0.1 rad) = 516 N m/rad; the rule now uses 0.05 rad)."""

@@ -702,8 +702,9 @@ class GaitOutputs:
     Stabilized file (extras ``H0`` and the recorded orbit, see :mod:`quadhzd.runs`): ``H_v`` the
     stored ``H0[v]`` and ``q*`` the orbit (splines of :class:`quadhzd.runs.StoredOrbit`), i.e.
     desired ``H0 q*, H0 dq*, H0 ddq*``.  Otherwise ``H_v`` selects the joints and the desired
-    signal is the Bezier ``B_v(s / T_v)``.  ``rows(v)`` are the domain's active motors (the
-    IO controller's outputs); the PD law ``vc`` uses all 12 rows (every motor, as ``pd``).
+    signal is the Bezier ``B_v(s / T_v)``.  The domain's active motors' rows are the IO
+    controller's outputs; the PD law ``vc`` uses all 12 rows (every motor, as ``pd``), so the
+    zero rows a stabilized ``H0`` has for the motors that are off become those joints' rows.
     """
 
     def __init__(self, gait, robot):
@@ -722,7 +723,9 @@ class GaitOutputs:
         self.kind = controller_kind(gait, "io")
         n = robot.nq
         if self.kind == "stabilized":
-            self.H = np.asarray(gait.extras["H0"], float)
+            self.H = np.array(gait.extras["H0"], float)
+            for v, mask in enumerate(self.masks):  # a motor that is off has a zero row in H0;
+                self.H[v][~mask] = np.eye(n)[robot.actuated[~mask]]  # vc holds its joint
             self.orbit = StoredOrbit(gait, self.V)
             q0, dq0 = self.orbit.q[0](0.0), self.orbit.dq[0](0.0)
         else:
