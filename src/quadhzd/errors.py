@@ -17,3 +17,8 @@ class RobotModelError(QuadhzdError):
 
 class GaitFileError(QuadhzdError):
     """A gait file is missing, malformed, or of an unsupported version."""
+
+
+class CycleError(QuadhzdError):
+    """A gait cycle (its dict or JSON file) is malformed: unknown key, bad foot, not one closed
+    cycle, contact bookkeeping that does not add up."""

@@ -23,11 +23,13 @@ lam, so ``xdot = f_v(x) + g_v(x) u``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
+from .errors import CycleError
 from .robot import LEGS
 
 _MIRROR = {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"}
@@ -202,15 +204,189 @@ class GaitCycle:
     def relabels(self) -> bool:
         return any(e.relabel for e in self.edges)
 
-    def as_dict(self):
+    def to_dict(self):
+        """The cycle as plain JSON data; :meth:`from_dict` gives back an equal cycle.
+
+        ``{"name", "allow_flight", "domains": [{"name", "stance", "motors", "actuated"}],
+        "edges": [{"source", "target", "strike", "lift", "relabel", "kind", "feet"}]}``.
+        ``motors`` is the domain's field (``None``: the paper's default, :func:`default_motors`;
+        else 12 booleans); ``actuated`` the motor mask in effect (12 booleans, actuated-joint
+        order), so a reader without quadhzd needs no rule.  ``kind`` (``impact``, ``liftoff``,
+        ``impact+liftoff``) and ``feet`` (strike then lift) are derived, for readers too.
+        """
         return {
             "name": self.name,
+            "allow_flight": bool(self.allow_flight),
             "domains": [{"name": d.name, "stance": list(d.stance),
+                         "motors": None if d.motors is None else list(d.motors),
                          "actuated": d.motor_mask().tolist()} for d in self.domains],
-            "edges": [{"source": e.source, "target": e.target, "kind": e.kind,
-                       "strike": list(e.strike), "lift": list(e.lift), "relabel": e.relabel,
+            "edges": [{"source": e.source, "target": e.target, "strike": list(e.strike),
+                       "lift": list(e.lift), "relabel": bool(e.relabel), "kind": e.kind,
                        "feet": list(e.strike) + list(e.lift)} for e in self.edges],
         }
+
+    # the historical name (fills a gait file's meta "domains"/"edges"): the same dict
+    as_dict = to_dict
+
+    @classmethod
+    def from_dict(cls, d) -> "GaitCycle":
+        """The cycle of a :meth:`to_dict` dict (or one written by hand), validated.
+
+        Required: ``name``, ``domains`` (each ``name``, ``stance``), ``edges`` (each ``source``,
+        ``target``; ``strike``, ``lift`` default to none, ``relabel`` to false).  Optional:
+        ``allow_flight`` (false); per domain ``motors`` (null or 12 booleans) and/or
+        ``actuated`` (12 booleans: with no ``motors``, the default mask if equal to it, else
+        explicit); per edge ``kind`` and ``feet``, checked against strike/lift.  Unknown keys are
+        errors.  Raises :class:`quadhzd.errors.CycleError` (a ``ValueError``) naming the field.
+        """
+        return _cycle_from_dict(d)
+
+    def describe(self):
+        """Readable lines: domains (stance, motors off) and edges (``quadhzd cycle show``)."""
+        half = " (half cycle: the last edge relabels left/right)" if self.relabels else ""
+        lines = [f"cycle {self.name}: {len(self.domains)} domain{'s' * (len(self.domains) != 1)}"
+                 f"{half}{', flight allowed' if self.allow_flight else ''}"]
+        width = max(len(d.name) for d in self.domains)
+        kinds = ("hip_roll", "hip_pitch", "knee")
+        for d in self.domains:
+            off = [f"{leg} {k}" for i, (leg, k) in enumerate((leg, k) for leg in LEGS for k in kinds)
+                   if not d.motor_mask()[i]]
+            lines.append(f"  domain {d.name:<{width}}  stance {'+'.join(d.stance) or 'none':<12} "
+                         f"motors off: {', '.join(off) or 'none'}"
+                         f"{'' if d.motors is None else ' (explicit mask)'}")
+        for e in self.edges:
+            parts = ([f"strike {'+'.join(e.strike)}"] if e.strike else []) + \
+                    ([f"lift {'+'.join(e.lift)}"] if e.lift else [])
+            lines.append(f"  edge   {e.source} -> {e.target}: {e.kind} {', '.join(parts) or '(no contact change)'}"
+                         f"{', relabel' if e.relabel else ''}")
+        return lines
+
+
+_CYCLE_KEYS = {"name", "allow_flight", "domains", "edges"}
+_DOMAIN_KEYS = {"name", "stance", "motors", "actuated"}
+_EDGE_KEYS = {"source", "target", "strike", "lift", "relabel", "kind", "feet"}
+
+
+def _cycle_from_dict(d) -> GaitCycle:
+    def fail(where, msg):
+        raise CycleError(f"cycle{label}: {where}: {msg}" if where else f"cycle{label}: {msg}")
+
+    label = ""
+    if not isinstance(d, Mapping):
+        fail("", f"expected a JSON object, got {type(d).__name__}")
+    name = d.get("name")
+    if isinstance(name, str) and name:
+        label = f" '{name}'"
+    unknown = sorted(set(d) - _CYCLE_KEYS)
+    if unknown:
+        fail(f"key '{unknown[0]}'", f"unknown (expected {', '.join(sorted(_CYCLE_KEYS))})")
+    for key in ("name", "domains", "edges"):
+        if key not in d:
+            fail(f"'{key}'", "missing")
+    if not isinstance(name, str) or not name.strip():
+        fail("'name'", f"must be a non-empty string, got {name!r}")
+    flight = d.get("allow_flight", False)
+    if not isinstance(flight, bool):
+        fail("'allow_flight'", f"must be true or false, got {flight!r}")
+
+    def feet(value, where):
+        if not isinstance(value, (list, tuple)) or not all(isinstance(f, str) for f in value):
+            fail(f"'{where}'", f"must be a list of foot names ({', '.join(LEGS)}), got {value!r}")
+        try:
+            return _check_feet(tuple(value), "")
+        except ValueError as exc:
+            fail(f"'{where}'", str(exc).lstrip(": "))
+
+    def mask(value, where):
+        if not isinstance(value, (list, tuple)) or len(value) != 12 or not all(
+                isinstance(m, bool) for m in value):
+            fail(f"'{where}'", f"must be a list of 12 booleans (actuated-joint order), got {value!r}")
+        return tuple(value)
+
+    for key in ("domains", "edges"):
+        if not isinstance(d[key], (list, tuple)) or not d[key]:
+            fail(f"'{key}'", "must be a non-empty list")
+    domains = []
+    for i, dd in enumerate(d["domains"]):
+        where = f"domains[{i}]"
+        if not isinstance(dd, Mapping):
+            fail(f"'{where}'", "must be an object")
+        unknown = sorted(set(dd) - _DOMAIN_KEYS)
+        if unknown:
+            fail(f"'{where}.{unknown[0]}'", f"unknown key (expected {', '.join(sorted(_DOMAIN_KEYS))})")
+        for key in ("name", "stance"):
+            if key not in dd:
+                fail(f"'{where}.{key}'", "missing")
+        if not isinstance(dd["name"], str) or not dd["name"]:
+            fail(f"'{where}.name'", f"must be a non-empty string, got {dd['name']!r}")
+        stance = feet(dd["stance"], f"{where}.stance")
+        motors = dd.get("motors")
+        if motors is not None:
+            motors = mask(motors, f"{where}.motors")
+        dom = Domain(dd["name"], stance, motors)
+        if "actuated" in dd:
+            act = mask(dd["actuated"], f"{where}.actuated")
+            if "motors" not in dd:  # a mask only: the default when it is the default
+                default = Domain(dd["name"], stance)
+                dom = default if tuple(default.motor_mask()) == act else Domain(dd["name"], stance, act)
+            elif tuple(dom.motor_mask()) != act:
+                fail(f"'{where}.actuated'", "disagrees with its 'motors' "
+                     + ("(null: the default mask of this stance)" if motors is None else ""))
+        domains.append(dom)
+    edges = []
+    for i, ed in enumerate(d["edges"]):
+        where = f"edges[{i}]"
+        if not isinstance(ed, Mapping):
+            fail(f"'{where}'", "must be an object")
+        unknown = sorted(set(ed) - _EDGE_KEYS)
+        if unknown:
+            fail(f"'{where}.{unknown[0]}'", f"unknown key (expected {', '.join(sorted(_EDGE_KEYS))})")
+        for key in ("source", "target"):
+            if key not in ed:
+                fail(f"'{where}.{key}'", "missing")
+            if not isinstance(ed[key], str):
+                fail(f"'{where}.{key}'", f"must be a domain name, got {ed[key]!r}")
+        strike = feet(ed.get("strike", []), f"{where}.strike")
+        lift = feet(ed.get("lift", []), f"{where}.lift")
+        relabel = ed.get("relabel", False)
+        if not isinstance(relabel, bool):
+            fail(f"'{where}.relabel'", f"must be true or false, got {relabel!r}")
+        edge = Edge(ed["source"], ed["target"], strike, lift, relabel)
+        if "kind" in ed and ed["kind"] != edge.kind:
+            fail(f"'{where}.kind'", f"is {ed['kind']!r} but the edge is {edge.kind!r} "
+                 f"(strike {list(strike)}, lift {list(lift)})")
+        if "feet" in ed and list(ed["feet"]) != list(strike) + list(lift):
+            fail(f"'{where}.feet'", f"is {ed['feet']!r}, expected strike then lift "
+                 f"{list(strike) + list(lift)}")
+        edges.append(edge)
+    try:
+        return GaitCycle(name, tuple(domains), tuple(edges), flight)
+    except ValueError as exc:  # the structure: one closed cycle, contact bookkeeping
+        raise CycleError(str(exc)) from None
+
+
+def load_cycle(path) -> GaitCycle:
+    """The cycle of a JSON file (one :meth:`GaitCycle.to_dict` object); one-line
+    :class:`~quadhzd.errors.CycleError` naming the file on any problem."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise CycleError(f"{path}: no such file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CycleError(f"{path}: cannot be read ({type(exc).__name__})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CycleError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno} column "
+                         f"{exc.colno})") from None
+    try:
+        return GaitCycle.from_dict(data)
+    except CycleError as exc:
+        raise CycleError(f"{path}: {exc}") from None
 
 
 def _validate_cycle(cycle: GaitCycle):
