@@ -63,7 +63,7 @@ def test_round_trip_exact(tmp_path, gait):
 def test_numpy_alone_reads_the_documented_fields(tmp_path, gait):
     raw = _raw(gait.save(tmp_path / "g.npz"))
     assert set(REQUIRED_FIELDS) <= set(raw)
-    assert int(raw["format_version"]) == FORMAT_VERSION == 1
+    assert int(raw["format_version"]) == FORMAT_VERSION == 2
     assert raw["robot"].shape == () and str(raw["robot"]) == "vision60"
     k = raw["t"].shape[0]
     assert raw["q"].shape == (k, 18) and raw["u"].shape == (k, 12) and raw["lam"].shape == (k, 12)
@@ -148,7 +148,7 @@ def test_bad_version(tmp_path, gait):
     with pytest.raises(GaitFileError) as exc:
         Gait.load(tmp_path / "v7.npz")
     assert str(exc.value) == (f"{tmp_path / 'v7.npz'}: format_version 7 is not supported "
-                              "(this quadhzd reads 1)")
+                              "(this quadhzd reads 1 and 2)")
 
 
 def test_object_array_rejected(tmp_path, gait):

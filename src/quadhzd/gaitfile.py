@@ -10,8 +10,13 @@ Reading a gait file without quadhzd::
         t, q, u = f["t"], f["q"], f["u"]
         meta = json.loads(str(f["meta_json"]))
 
-Format, version 1
+Format, version 2
 -----------------
+Version 2 adds two ``meta_json`` keys to version 1, ``cycle`` and ``foot_frames`` (below); the arrays are unchanged.  Version-1 files
+still load: their cycle is the built-in cycle of their ``gait`` name
+(:func:`quadhzd.hybrid.builtin_cycle`), their foot frames those of the built-in robot of their
+``robot`` name, both filled into :attr:`Gait.meta` on loading; saving such a gait writes version 2.
+
 An uncompressed ``.npz`` archive (``numpy.savez``) with no object arrays, so
 ``np.load(path, allow_pickle=False)`` reads it.  ``K`` is the number of rows (time samples),
 ``V`` the number of domains of the half cycle, ``M`` the Bezier degree, ``F`` the number of
@@ -22,7 +27,7 @@ velocity), at a lift-off they are equal.
 =================  ===============  ==========================================================
 field              dtype, shape     meaning
 =================  ===============  ==========================================================
-``format_version`` int, ()          ``1``
+``format_version`` int, ()          ``2`` (``1`` is read too)
 ``robot``          str, ()          robot name, e.g. ``"vision60"``
 ``urdf_sha256``    str, ()          sha256 (hex) of the URDF the gait was designed on
 ``gait``           str, ()          gait name, e.g. ``"trot"``
@@ -62,6 +67,19 @@ field              dtype, shape     meaning
   (duration of the half cycle, ``t[-1] - t[0]``), ``mu`` (friction coefficient),
   ``solver`` (``{"status", "success", "iterations", "wall_time", "cost", ...}``),
   ``transcription``, ``quadhzd_version``, ``created`` (ISO 8601 UTC).
+- ``cycle`` (version 2): the hybrid cycle the gait was designed on, the object of
+  :meth:`quadhzd.hybrid.GaitCycle.to_dict` --
+  ``{"name", "allow_flight", "domains": [{"name", "stance", "motors", "actuated"}],
+  "edges": [{"source", "target", "strike", "lift", "relabel", "kind", "feet"}]}`` with
+  domains and edges named (not indexed); domain ``v`` of the cycle is ``meta["domains"][v]``
+  (same stance feet and motor mask, checked on loading) and ``alpha[v]``.  Read it back with
+  :attr:`Gait.cycle`; simulation, analysis and stabilization use it, so a gait of any cycle (not
+  only a built-in one) runs.  It is written whenever the cycle is known (always by
+  ``optimize`` and ``stabilize``); a file without it (every version-1 file) uses the built-in
+  cycle of its ``gait`` name if that cycle matches its domains.
+- ``foot_frames`` (version 2): leg -> frame name of the robot model's foot frames, e.g.
+  ``{"FL": "FL_foot", ...}`` (the frames the contact points were computed at); keys are
+  ``feet``.  Filled from the built-in robot of that name when absent.
 - optional: ``effort_limit`` (N m, a number or 12 numbers; plots default to 50).
 - the JSON is strict (no NaN/Infinity: non-finite numbers are stored as ``null``); key order is
   kept as written.
@@ -86,7 +104,8 @@ from .bezier import bezier, bezier_time
 from .errors import GaitFileError
 from .fileio import atomic_write
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # written; read: SUPPORTED_VERSIONS
+SUPPORTED_VERSIONS = (1, 2)
 NQ = 18
 NU = 12
 
@@ -245,6 +264,62 @@ def _check_meta(src, meta, n_feet, n_domains):
     for key in ("transcription", "quadhzd_version", "created"):
         if not isinstance(meta[key], str):
             _fail(src, f"meta '{key}' must be a string")
+    if "foot_frames" in meta:
+        ff = meta["foot_frames"]
+        if not isinstance(ff, dict) or sorted(ff) != sorted(feet) or not all(
+                isinstance(v, str) and v for v in ff.values()):
+            _fail(src, f"meta 'foot_frames' must map each of meta 'feet' {feet} to a frame name")
+
+
+def _parse_cycle(src, data):
+    """The :class:`~quadhzd.hybrid.GaitCycle` of meta ``cycle`` (GaitFileError naming the file)."""
+    from .hybrid import GaitCycle
+
+    try:
+        return GaitCycle.from_dict(data)
+    except ValueError as exc:  # CycleError
+        _fail(src, f"meta 'cycle': {exc}")
+
+
+def _cycle_mismatch(cycle, meta):
+    """Why ``cycle`` does not describe meta ``domains`` (count, stance, motor masks), or None."""
+    doms = meta["domains"]
+    if len(cycle.domains) != len(doms):
+        return f"has {len(cycle.domains)} domains, the file {len(doms)}"
+    for v, (d, md) in enumerate(zip(cycle.domains, doms)):
+        if sorted(d.stance) != sorted(md["stance"]):
+            return (f"domain {v} ({d.name}) stands on {list(d.stance)}, meta 'domains[{v}]' on "
+                    f"{md['stance']}")
+        if d.motor_mask().tolist() != list(md["actuated"]):
+            return f"domain {v} ({d.name}) has other motors on than meta 'domains[{v}].actuated'"
+    return None
+
+
+def _check_cycle(src, meta, gait_name):
+    """Validate meta ``cycle`` against meta ``domains``; a file without one (format 1) gets the
+    built-in cycle of its gait name when that cycle matches its domains."""
+    if "cycle" in meta:
+        why = _cycle_mismatch(_parse_cycle(src, meta["cycle"]), meta)
+        if why:
+            _fail(src, f"meta 'cycle' {why}")
+        return
+    from .hybrid import GAITS, builtin_cycle
+
+    if gait_name in GAITS:
+        cycle = builtin_cycle(gait_name)
+        if _cycle_mismatch(cycle, meta) is None:
+            meta["cycle"] = cycle.to_dict()
+
+
+def _default_foot_frames(meta, robot):
+    """The foot frames of a built-in robot of that name (for a file that does not store them)."""
+    if "foot_frames" in meta:
+        return
+    from .robot import BUILTINS
+
+    spec = BUILTINS.get(robot)
+    if spec is not None and sorted(spec.feet) == sorted(meta["feet"]):
+        meta["foot_frames"] = {f: spec.feet[f] for f in meta["feet"]}
 
 
 class Gait:
@@ -256,8 +331,10 @@ class Gait:
     """
 
     def __init__(self, *, robot, gait, t, q, dq, ddq, u, domain, lam, alpha, epsilon, meta,
-                 urdf_sha256="", extras=None, _source="<Gait>"):
+                 urdf_sha256="", extras=None, _source="<Gait>", _version=FORMAT_VERSION):
         src = _source
+        self.source = src
+        self.format_version = int(_version)  # of the file read; a new gait is written as 2
         self.robot = str(robot)
         self.urdf_sha256 = str(urdf_sha256)
         self.gait = str(gait)
@@ -304,6 +381,8 @@ class Gait:
 
             meta["quadhzd_version"] = __version__
         _check_meta(src, meta, self.lam.shape[1] // 3, n_dom)
+        _check_cycle(src, meta, self.gait)
+        _default_foot_frames(meta, self.robot)
         span = float(self.t[-1] - self.t[0])
         if abs(meta["step_period"] - span) > 1e-9 * max(1.0, abs(float(self.t[-1]))):
             _fail(src, f"meta 'step_period' {meta['step_period']:g} differs from t[-1] - t[0] "
@@ -372,9 +451,9 @@ class Gait:
         if ver.shape != () or ver.dtype.kind not in "iu":
             _fail(src, f"field 'format_version' must be an integer scalar, got {ver.dtype} "
                        f"{ver.shape}")
-        if int(ver) != FORMAT_VERSION:
+        if int(ver) not in SUPPORTED_VERSIONS:
             _fail(src, f"format_version {int(ver)} is not supported (this quadhzd reads "
-                       f"{FORMAT_VERSION})")
+                       f"{' and '.join(map(str, SUPPORTED_VERSIONS))})")
         for name in REQUIRED_FIELDS:
             if name not in data:
                 _fail(src, f"field '{name}' is missing")
@@ -392,9 +471,31 @@ class Gait:
                    urdf_sha256=str(data["urdf_sha256"]), t=data["t"], q=data["q"],
                    dq=data["dq"], ddq=data["ddq"], u=data["u"], domain=data["domain"],
                    lam=data["lam"], alpha=data["alpha"], epsilon=data["epsilon"], meta=meta,
-                   extras=extras, _source=src)
+                   extras=extras, _source=src, _version=int(ver))
 
     # ------------------------------------------------------------------ convenience
+    @property
+    def cycle(self):
+        """The gait's :class:`~quadhzd.hybrid.GaitCycle`: meta ``cycle`` (format 2), or for a
+        file that stores none (format 1) the built-in cycle of its gait name.  Raises
+        :class:`~quadhzd.errors.GaitFileError` if there is neither (the name is not a built-in
+        gait, or the built-in cycle does not match the file's domains)."""
+        if "cycle" not in self.meta:
+            from .hybrid import GAITS
+
+            why = ("its gait name is not a built-in gait (" + ", ".join(GAITS) + ")"
+                   if self.gait not in GAITS else
+                   f"the built-in {self.gait} cycle does not match its domains")
+            _fail(self.source, f"stores no cycle (meta 'cycle') and {why}")
+        return _parse_cycle(self.source, self.meta["cycle"])
+
+    @property
+    def foot_frames(self):
+        """Leg -> foot frame name of the robot model the gait was designed on (meta
+        ``foot_frames``; for a file without them, a built-in robot's), or None."""
+        ff = self.meta.get("foot_frames")
+        return None if ff is None else dict(ff)
+
     @property
     def feet(self):
         return list(self.meta["feet"])
@@ -486,11 +587,12 @@ class Gait:
         m = self.meta
         sol = m["solver"]
         lines = [f"gait {self.gait!r} on robot {self.robot!r} (urdf sha256 "
-                 f"{self.urdf_sha256[:12] or '-'}), format {FORMAT_VERSION}, "
+                 f"{self.urdf_sha256[:12] or '-'}), format {self.format_version}, "
                  f"quadhzd {m['quadhzd_version']}, created {m['created']}"]
         lines.append(f"half cycle: {len(m['domains'])} domains, step period "
                      f"{self.step_period:.4g} s, {self.t.size} rows, Bezier degree "
-                     f"{self.alpha.shape[2] - 1}, epsilon {self.epsilon:g}")
+                     f"{self.alpha.shape[2] - 1}, epsilon {self.epsilon:g}, cycle "
+                     + (repr(m["cycle"].get("name")) if "cycle" in m else "none stored"))
         for v, d in enumerate(m["domains"]):
             lines.append(f"  D{v} {d['name']:<12} stance {'+'.join(d['stance']) or 'none':<12} "
                          f"t0 {d['t0']:.4g} s  duration {d['duration']:.4g} s")
@@ -586,6 +688,14 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
                 lam[k, 3 * i:3 * i + 3] = [0.1 * fz * np.cos(w * t[k]), 0.05 * side[f] * fz, fz]
     alpha = np.stack([fit_bezier((t[domain == v] - t[domain == v][0]) / half,
                                  q[domain == v][:, 6:], degree) for v in (0, 1)])
+    from .hybrid import Domain, Edge, GaitCycle
+
+    cycle = GaitCycle("example", (Domain("diag", ("FL", "RR"), (True,) * NU),
+                                  Domain("quad", tuple(feet), tuple(
+                                      not (g == "hip_pitch" and f in ("RL", "RR"))
+                                      for f in feet for g in groups))),
+                      (Edge("diag", "quad", strike=("FR", "RL")),
+                       Edge("quad", "diag", lift=("FL", "RR"), relabel=True)))
     swap = [1, 0, 3, 2]
     q_perm = list(range(6)) + [6 + 3 * swap[i // 3] + i % 3 for i in range(NU)]
     u_perm = [3 * swap[i // 3] + i % 3 for i in range(NU)]
@@ -610,6 +720,7 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
         "speed": speed, "mu": 0.6, "transcription": "synthetic",
         "solver": {"status": "synthetic", "success": True, "iterations": 0, "wall_time": 0.0,
                    "cost": float(np.sum(u**2))},
+        "cycle": cycle.to_dict(), "foot_frames": {f: f"{f}_foot" for f in feet},
     }
     return Gait(robot="vision60", gait="trot", urdf_sha256="0" * 64, t=t, q=q, dq=dq, ddq=ddq,
                 u=u, domain=domain, lam=lam, alpha=alpha, epsilon=10.0, meta=meta)

@@ -177,6 +177,11 @@ class Robot:
     def legs(self):
         return LEGS
 
+    @property
+    def foot_frame_names(self) -> dict:
+        """Leg -> name of its foot frame in the model (what a gait file's ``foot_frames`` holds)."""
+        return {leg: self.model.frames[self.foot_frames[leg]].name for leg in LEGS}
+
     @cached_property
     def q_names(self) -> list:
         return list(BASE_NAMES) + [self.model.names[j] for j in range(2, self.model.njoints)]

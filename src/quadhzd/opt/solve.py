@@ -287,6 +287,7 @@ def to_gait(problem, parts, stats, robot_name=None):
         "summary": {"max_abs_u": {g: float(np.abs(u[:, idx]).max()) for g, idx in groups.items()},
                     "min_normal_force": float(normal[stance].min()) if stance.any() else 0.0,
                     "max_friction_ratio": float(ratio.max())},
+        "cycle": cycle.to_dict(), "foot_frames": robot.foot_frame_names,
     }
     return Gait(robot=robot_name or robot.name, gait=cycle.name, urdf_sha256=robot.urdf_sha256, t=t,
                 q=q, dq=cat("dq"), ddq=cat("ddq"), u=u, domain=domain, lam=lam,
