@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .control import BezierOutputs, IOController, PDController
-from .hybrid import builtin_cycle
 from .sim import simulate
 
 ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
@@ -145,7 +144,7 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
     """``(cycle, controller)`` of ``gait``: the stored stabilized controller when the file has
     one (unless ``nominal``), else the Bezier IO controller; ``kind="pd"`` the PD law.  The
     controller's ``label`` says which ("stabilized", "nominal", "pd")."""
-    cycle = cycle or builtin_cycle(gait.gait)
+    cycle = cycle or gait.cycle
     label = controller_kind(gait, kind, nominal)
     outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
     if label == "stabilized":
@@ -197,7 +196,7 @@ def push_state(robot, cycle, x, size, seed=0):
 
 def perturbed_start(robot, gait, perturb=0.0, seed=0, cycle=None):
     """The gait's first state pushed by ``perturb`` (:func:`push_state`)."""
-    cycle = cycle or builtin_cycle(gait.gait)
+    cycle = cycle or gait.cycle
     return push_state(robot, cycle, np.concatenate([gait.q[0], gait.dq[0]]), perturb, seed)
 
 

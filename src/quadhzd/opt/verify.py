@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..hybrid import actuation_matrix, builtin_cycle
+from ..hybrid import actuation_matrix
 from ..robot import LEGS
 
 
 def check_gait(robot, gait, cycle=None) -> dict:
     """Max residuals of a :class:`~quadhzd.gaitfile.Gait` (N m, N, m, m/s, ...)."""
-    cycle = cycle or builtin_cycle(gait.gait)
+    cycle = cycle or gait.cycle
     mu = gait.meta["mu"] / np.sqrt(2.0)
     limit = np.asarray(gait.meta.get("effort_limit", 50.0), float)
     res = {"dynamics": 0.0, "contact_acc": 0.0, "stance_height": 0.0, "stance_velocity": 0.0,
@@ -81,7 +81,7 @@ def guard_transversality(robot, gait, cycle=None) -> list:
     """
     from ..hybrid import constrained_dynamics, edge_guard
 
-    cycle = cycle or builtin_cycle(gait.gait)
+    cycle = cycle or gait.cycle
     out = []
     for v, domain in enumerate(cycle.domains):
         edge = cycle.edge_from(domain.name)

@@ -90,7 +90,7 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
-from ..hybrid import actuation_matrix, builtin_cycle, edge_guard, stance_rows
+from ..hybrid import actuation_matrix, edge_guard, stance_rows
 from ..robot import LEGS
 from . import hybrid_flow as hf
 
@@ -370,14 +370,11 @@ class RobotPoincare:
         from ..robot import load_robot
 
         robot = robot or load_robot(gait.robot)
-        try:
-            cycle = builtin_cycle(gait.gait)
-        except ValueError:
-            raise GaitFileError(f"gait '{gait.gait}': not a built-in contact sequence") from None
+        cycle = gait.cycle  # the file's (checked against its domains on loading)
         stances = [sorted(d["stance"]) for d in gait.meta["domains"]]
         if stances != [sorted(d.stance) for d in cycle.domains]:
             raise GaitFileError(f"gait '{gait.gait}': its domains' stance feet {stances} do not "
-                                f"match the built-in cycle")
+                                f"match its cycle {cycle.name}")
         durations = np.array([d["duration"] for d in gait.meta["domains"]], float)
         eps = gait.epsilon if epsilon is None else float(epsilon)
         return cls(robot, cycle, gait.alpha, durations, eps, **kw)
