@@ -100,7 +100,7 @@ def _standing_output_dynamics(robot, linearization, solimp=pb.CONTACT_SOLIMP):
     settle = pb.VCController("io", out, robot, dyn, lim, 0, 0, linearization="qp")
     ctl = pb.VCController("io", out, robot, dyn, lim, 0, 0, linearization=linearization)
     q0 = robot.q_nominal.copy()
-    q0[2] -= pb.START_SINK
+    q0[2] -= pb.static_sink(robot, solimp=solimp)
     data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, np.zeros(18))
     for _ in range(2000):  # settle 1 s under the default law, torque every physics step
         mujoco.mj_forward(model, data)
@@ -231,6 +231,25 @@ def test_io_default_keeps_every_shipped_stabilized_gait_walking_2s(robot, name):
     assert res.survived, res.summary()
     assert res.switching == "contact" and res.controller == "io"
     assert abs(res.mean_speed / res.designed_speed - 1.0) < 0.2, res.summary()
+
+
+def test_static_sink_puts_the_standing_robot_on_its_contacts(robot):
+    """The start's sink is measured, not a Vision 60 constant: lowered by it, the nominal pose
+    has all four feet in contact, each about that deep (the settled stance's feet differ by
+    a few um); the softer the contact, the deeper the sink."""
+    sink = pb.static_sink(robot)
+    assert 1e-5 < sink < 1e-3
+    assert pb.static_sink(robot, solimp=(0.9, 0.95, 0.001)) > 5 * sink
+    model = pb.build_mjcf(robot)
+    data = mujoco.MjData(model)
+    lay = pb.MjcfLayout.of(model, robot)
+    q = robot.q_nominal.copy()
+    q[2] -= sink
+    data.qpos[:], data.qvel[:] = lay.to_mujoco(q, np.zeros(robot.nq))
+    mujoco.mj_forward(model, data)
+    depth = [-data.contact[i].dist for i in range(data.ncon)]
+    assert len(depth) == 4
+    np.testing.assert_allclose(depth, sink, rtol=0.2)
 
 
 def test_vc_holds_every_joint_of_a_stabilized_gait(robot):

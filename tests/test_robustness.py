@@ -162,8 +162,9 @@ def test_stance_feet_rest_on_the_start_level(robot, gait, name):
     s = S[name]
     stance = gait.meta["domains"][0]["stance"]
     kp, kd = pb.default_gains(robot)
-    for sink in (pb.START_SINK, 0.0):
+    for static in (True, False):
         model = _model(robot, s, start=gait.q[0])
+        sink = pb.static_sink(robot) if static else 0.0
         data = mujoco.MjData(model)
         lay = pb.MjcfLayout.of(model, robot)
         run = s.bind(model, robot, lay, kp)

@@ -171,7 +171,7 @@ def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
     0.001)`` lets a loaded contact accelerate by ``R f`` with ``R = (1-d)/d diag(J M^-1 J^T)``,
     about 10 % of what the force resists: a stance foot creeps and, with Vision 60's passive
     stance joints, its leg folds; d = 0.99 makes that 1 %.  A standing Vision 60 then sinks
-    0.06 mm, ``START_SINK``).  Actuator ``i`` drives
+    0.06 mm, :func:`static_sink`).  Actuator ``i`` drives
     ``robot.actuated_names[i]``: a torque motor (``ctrl = u``, semi-implicit Euler), or with
     ``pd_gains=(kp, kd)`` the joint PD itself, ``u = ctrl - kp q - kd dq`` (``ctrl = kp q_d +
     kd dq_d + u_ff``), integrated by ``implicitfast`` so that the damping is implicit.  Both
@@ -692,7 +692,38 @@ IO_CONTACT_MODEL = False  # io: MuJoCo's rolling sphere contact (True) or the pi
 CONTACT_MIN_FRAC = 0.5
 CONTACT_MAX_FRAC = 1.5
 LIFT_FORCE_FRAC = 0.02
-START_SINK = 6.5e-5  # m: static sink of a standing Vision 60 in the contact (0.061-0.067 mm)
+SINK_SETTLE = 0.5  # s: the robot stands this long under the joint PD to measure its sink
+
+
+def static_sink(robot, timestep=0.0005, solref=CONTACT_SOLREF, solimp=CONTACT_SOLIMP):
+    """How deep [m] the feet of ``robot`` standing still sink into a flat ground of these
+    contact parameters: the robot at its nominal pose in :func:`build_mjcf`'s model, held
+    0.5 s by the joint PD of :func:`default_gains`, the mean penetration of its foot contacts
+    (Vision 60 on the default contacts: 0.064 mm).  The vc/io start is lowered by it, so that
+    MuJoCo's contacts carry the robot at t = 0 (a scenario's payload, which sinks it a little
+    more, is not counted).  Cached per robot and parameters."""
+    key = (str(robot.urdf_path), robot.name, float(timestep), tuple(solref), tuple(solimp))
+    if key in _SINKS:
+        return _SINKS[key]
+    mujoco = _mujoco()
+    model = build_mjcf(robot, timestep=timestep, solref=solref, solimp=solimp)
+    data = mujoco.MjData(model)
+    lay = MjcfLayout.of(model, robot)
+    kp, kd = default_gains(robot)
+    q = np.asarray(robot.q_nominal, float)
+    data.qpos[:], data.qvel[:] = lay.to_mujoco(q, np.zeros(robot.nq))
+    lim = np.asarray(robot.effort_limit, float)
+    for _ in range(int(round(SINK_SETTLE / timestep))):
+        data.ctrl[:] = np.clip(kp * (q[6:] - data.qpos[lay.joint_qpos])
+                               - kd * data.qvel[lay.joint_dof], -lim, lim)
+        mujoco.mj_step(model, data)
+    mujoco.mj_forward(model, data)
+    dist = [-float(data.contact[i].dist) for i in range(data.ncon)]
+    _SINKS[key] = float(np.mean(dist)) if dist else 0.0
+    return _SINKS[key]
+
+
+_SINKS = {}
 STRIKE_FORCE = 1.0  # N: a striking foot touches when its contact force exceeds this
 
 
@@ -1032,7 +1063,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     dyn = MujocoDynamics(model if run is None else run.controller_model, robot, lay)
     ctl = VCController(controller, out, robot, dyn, lim, kp, kd, epsilon, linearization)
     q0, dq0 = out.q0.copy(), out.dq0
-    q0[2] -= START_SINK  # stance feet at their static sink: MuJoCo's contacts active at t = 0
+    q0[2] -= static_sink(robot, timestep)  # MuJoCo's contacts active at t = 0
     data.qpos[:], data.qvel[:] = lay.to_mujoco(q0, dq0)
     if run is not None:
         run.start(data)  # a raised start platform lifts the start state
