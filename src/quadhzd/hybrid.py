@@ -477,6 +477,27 @@ def builtin_cycle(name) -> GaitCycle:
     return GAITS[name]()
 
 
+def cycle_from(spec) -> GaitCycle:
+    """A cycle by built-in name (:data:`GAITS` or ``stand``), from a JSON file
+    (:func:`load_cycle`), or stored in a gait file (``.npz``, :attr:`quadhzd.gaitfile.Gait.cycle`);
+    one-line :class:`~quadhzd.errors.QuadhzdError` otherwise."""
+    from pathlib import Path
+
+    spec = str(spec)
+    if spec in GAITS:
+        return builtin_cycle(spec)
+    if spec == "stand":
+        return standing()
+    if spec.endswith(".npz"):
+        from .gaitfile import Gait
+
+        return Gait.load(spec).cycle
+    if spec.endswith(".json") or Path(spec).is_file():
+        return load_cycle(spec)
+    raise CycleError(f"cycle '{spec}': not a built-in cycle ({', '.join(GAITS)}, stand), a .json "
+                     "cycle file or a .npz gait file")
+
+
 # --------------------------------------------------------------------------- maps and dynamics
 def stance_rows(stance) -> np.ndarray:
     """Row indices of the stance feet in the stacked 12-row foot quantities."""

@@ -218,7 +218,11 @@ class GaitProblem:
         opt.validate()
         self.options = opt
         name = cycle.name
+        # a built-in gait's defaults by the cycle's name (if it has as many domains), else
+        # 0.2 s per domain at 0.3 m/s
         dur_default, speed_default = DEFAULTS.get(name, ((0.2,) * len(cycle.domains), 0.3))
+        if len(dur_default) != len(cycle.domains):
+            dur_default = (0.2,) * len(cycle.domains)
         self.durations0 = np.asarray(opt.durations if opt.durations is not None else dur_default, float)
         if self.durations0.shape != (len(cycle.domains),):
             raise ValueError(f"durations: expected {len(cycle.domains)} values (one per domain), "

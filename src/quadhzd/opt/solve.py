@@ -311,6 +311,11 @@ def optimize(robot, gait="trot", options: OptOptions | None = None, printer=prin
     """Optimize a periodic HZD gait from the built-in seed (directly, or open loop first).
 
     ``warm`` (a :class:`Gait`) replaces the built-in seed and skips the open-loop stage.
+    ``cycle`` (a :class:`quadhzd.hybrid.GaitCycle`) replaces ``builtin_cycle(gait)``: the seed
+    (:mod:`.seed`) is sketched from the cycle's own contact sequence, so any valid cycle can be
+    solved; the default durations and speed are those of the built-in gait of the cycle's name
+    when it has as many domains, else 0.2 s per domain at 0.3 m/s (``OptOptions.durations`` and
+    ``speed`` override them).  The gait file is named after the cycle and stores it.
     """
     options = options or OptOptions()
     options.validate()

@@ -106,7 +106,7 @@ def _check(options, target, rounds, stabilize_options):
 
 
 def optimize_stable(robot, gait="trot", options=None, *, target=0.9, rounds=None, printer=print,
-                    stabilize_options=None) -> StableDesign:
+                    stabilize_options=None, cycle=None) -> StableDesign:
     """A gait whose stabilized controller meets ``target`` and converges in the simulator.
 
     ``options``: :class:`quadhzd.opt.OptOptions` of the first round; ``rounds``: how many
@@ -114,7 +114,8 @@ def optimize_stable(robot, gait="trot", options=None, *, target=0.9, rounds=None
     default all of them); ``stabilize_options``: keyword arguments of ``stabilize`` (e.g.
     ``max_iter``, ``region``, ``check_steps``).  Nothing is written.  Bad arguments raise
     :class:`QuadhzdError` before any solve.  Returns a :class:`StableDesign`; ``success``
-    False if no round passed.
+    False if no round passed.  ``cycle`` (a :class:`quadhzd.hybrid.GaitCycle`) replaces the
+    built-in cycle of ``gait``, as in :func:`quadhzd.opt.optimize`.
     """
     from ..opt import OptOptions, optimize
 
@@ -138,7 +139,7 @@ def optimize_stable(robot, gait="trot", options=None, *, target=0.9, rounds=None
             say(f"[stable] round {k}: re-solving with stronger margins "
                 + ", ".join(f"{n} {v:g}" for n, v in margins.items())
                 + ("" if warm is None else ", warm-started from the last solved gait"))
-        res = optimize(robot, gait, opts, printer=say, warm=warm)
+        res = optimize(robot, gait, opts, printer=say, warm=warm, cycle=cycle)
         entry = {"round": k, "margins": dict(margins), "warm_start": warm is not None,
                  "nlp": res.status, "nlp_success": bool(res.success),
                  "cost": res.stats[-1].cost,
