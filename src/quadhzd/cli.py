@@ -67,7 +67,7 @@ def _optimize_outputs(args, robot_name):
     --save-failed or None)."""
     from pathlib import Path
 
-    out = _output_path(args.output or f"gaits/{robot_name}_{args.gait}.npz", "-o/--output",
+    out = _output_path(args.output or f"gaits/{robot_name}_{args.gait_name}.npz", "-o/--output",
                        default=args.output is None)
     stable = None
     if args.stable:
@@ -93,12 +93,35 @@ def _round_line(r):
     return line
 
 
+def _durations_option(text):
+    if text is None:
+        return None
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise QuadhzdError(f"--durations: expected comma-separated seconds (e.g. 0.15,0.05), "
+                           f"got '{text}'") from None
+    if not all(v > 0 for v in values):
+        raise QuadhzdError(f"--durations: every duration must be > 0 s, got '{text}'")
+    return values
+
+
 def cmd_optimize(args):
     import json
+    import re
 
+    from .hybrid import builtin_cycle, load_cycle
     from .opt import OptOptions, optimize, summary_lines
     from .robot import load_robot
 
+    args.gait = args.gait or "trot"
+    cycle = load_cycle(args.cycle) if args.cycle else builtin_cycle(args.gait)
+    # the default output is named after the cycle (file-name-safe)
+    args.gait_name = re.sub(r"[^A-Za-z0-9_.-]", "_", cycle.name)
+    durations = _durations_option(args.durations)
+    if durations is not None and len(durations) != len(cycle.domains):
+        raise QuadhzdError(f"--durations: cycle {cycle.name} has {len(cycle.domains)} domains, "
+                           f"got {len(durations)} durations")
     if args.speed is not None and args.speed < 0:
         raise QuadhzdError(f"--speed: must be >= 0 m/s, got {args.speed}")
     if args.mu is not None and args.mu <= 0:
@@ -114,6 +137,8 @@ def cmd_optimize(args):
     robot = load_robot(args.robot)
     kw = {k: getattr(args, k) for k in ("speed", "nodes", "mu", "transcription", "clearance", "max_iter")
           if getattr(args, k) is not None}
+    if durations is not None:
+        kw["durations"] = durations
     if args.fixed_durations:
         kw["duration_range"] = None
     if args.direct:
@@ -136,10 +161,10 @@ def cmd_optimize(args):
 
         target = 0.9 if args.target is None else args.target
         design = optimize_stable(robot, args.gait, options, target=target, rounds=args.stable_rounds,
-                                 printer=printer)
+                                 printer=printer, cycle=cycle)
         result = design.result
     else:
-        result = optimize(robot, args.gait, options, printer=printer)
+        result = optimize(robot, args.gait, options, printer=printer, cycle=cycle)
     if result is not None:
         for line in summary_lines(result):
             echo(line)
@@ -189,8 +214,19 @@ def cmd_info(args):
 def _register_opt(sub):
     from .hybrid import GAITS
 
-    p = sub.add_parser("optimize", help="optimize a periodic HZD gait (walk, amble, trot)")
-    p.add_argument("--gait", default="trot", choices=sorted(GAITS), help="gait (default trot)")
+    p = sub.add_parser("optimize", help="optimize a periodic HZD gait (walk, amble, trot, or a cycle "
+                                        "from a JSON file)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--gait", choices=sorted(GAITS), help="built-in gait (default trot)")
+    which.add_argument("--cycle", metavar="FILE.json",
+                       help="a gait cycle from a JSON file (the object of `quadhzd cycle show NAME "
+                            "--json`, e.g. a built-in one edited): any valid cycle; the seed is "
+                            "sketched from its own contact sequence; default durations and speed are "
+                            "the built-in gait's when the cycle has a built-in name and as many "
+                            "domains, else 0.2 s per domain at 0.3 m/s (set --durations, --speed); "
+                            "the gait is named after the cycle")
+    p.add_argument("--durations", metavar="T1,T2,...",
+                   help="nominal duration [s] of each domain (default per gait)")
     p.add_argument("--robot", default="vision60", help="built-in robot or URDF path (default vision60)")
     p.add_argument("--speed", type=float, help="target mean forward speed [m/s] (default per gait)")
     p.add_argument("--nodes", type=int, help="collocation intervals per domain (default 8)")
@@ -207,7 +243,8 @@ def _register_opt(sub):
     p.add_argument("--no-compile", dest="no_compile", action="store_true",
                    help="keep the derivatives on CasADi's virtual machine (default: compile them to C where a "
                         "compiler is present, once per machine, cached)")
-    p.add_argument("-o", "--output", help="gait file to write (default gaits/<robot>_<gait>.npz)")
+    p.add_argument("-o", "--output", help="gait file to write (default gaits/<robot>_<gait or cycle "
+                                          "name>.npz)")
     p.add_argument("--save-failed", metavar="FILE",
                    help="on failure, write the last iterate here (marked failed); with --stable the last "
                         "solved nominal gait (not stabilized)")
@@ -226,6 +263,33 @@ def _register_opt(sub):
     p = sub.add_parser("info", help="print a readable summary of a gait file")
     p.add_argument("file")
     p.set_defaults(func=cmd_info)
+
+
+def cmd_cycle_show(args):
+    import json
+
+    from .hybrid import cycle_from
+
+    cycle = cycle_from(args.name)
+    if args.json:
+        print(json.dumps(cycle.to_dict()))
+    else:
+        print("\n".join(cycle.describe()))
+    return 0
+
+
+def _register_cycle(sub):
+    from .hybrid import GAITS
+
+    p = sub.add_parser("cycle", help="gait cycles (domains, stance feet, motors, edges)")
+    csub = p.add_subparsers(dest="cycle_command", parser_class=_Parser)
+    show = csub.add_parser("show", help="print a cycle: domains (stance, motors off) and edges")
+    show.add_argument("name", help=f"built-in cycle ({', '.join(GAITS)}, stand), a cycle JSON file, "
+                                   "or a gait file (.npz: its stored cycle)")
+    show.add_argument("--json", action="store_true",
+                      help="one JSON object (GaitCycle.to_dict; `optimize --cycle` reads it)")
+    show.set_defaults(func=cmd_cycle_show)
+    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
 
 
 def _load_gait_and_robot(path):
@@ -468,7 +532,8 @@ def _register_stability(sub):
     register(sub)
 
 
-COMMANDS = {"opt": _register_opt, "pictures": _register_pictures, "stability": _register_stability}
+COMMANDS = {"opt": _register_opt, "cycle": _register_cycle, "pictures": _register_pictures,
+            "stability": _register_stability}
 
 
 def build_parser():
