@@ -69,8 +69,8 @@ def test_failed_round_0_resolves_with_stronger_margins_warm_started(robot, monke
     solves, stabilized = [], []
     real = quadhzd.opt.optimize
 
-    def spy(robot_, gait, options, printer=None, warm=None):
-        res = real(robot_, gait, options, printer=None, warm=warm)
+    def spy(robot_, gait, options, printer=None, warm=None, cycle=None):
+        res = real(robot_, gait, options, printer=None, warm=warm, cycle=cycle)
         solves.append(SimpleNamespace(options=options, warm=warm, result=res))
         return res
 
@@ -103,7 +103,7 @@ def test_failed_round_0_resolves_with_stronger_margins_warm_started(robot, monke
 
 
 def _fake_optimize(trot, success, calls):
-    def fake(robot_, gait, options, printer=None, warm=None):
+    def fake(robot_, gait, options, printer=None, warm=None, cycle=None):
         g = copy.deepcopy(trot)
         calls.append(SimpleNamespace(options=options, warm=warm, gait=g))
         return SimpleNamespace(success=success, gait=g, worst=[],
@@ -200,7 +200,7 @@ def test_cli_stable_options_need_stable(capsys, no_solve):
 
 
 def _fake_design(trot, success):
-    def fake(robot_, gait, options, *, target, rounds, printer):
+    def fake(robot_, gait, options, *, target, rounds, printer, cycle=None):
         assert gait == "walk" and options.nodes == 4 and target == 0.8 and rounds == 1
         res = SimpleNamespace(gait=copy.deepcopy(trot), success=True, status="Solve_Succeeded",
                               worst=[])

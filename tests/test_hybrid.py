@@ -6,7 +6,7 @@ import pytest
 from fdcheck import assert_close_rel
 from quadhzd.hybrid import (Domain, Edge, GaitCycle, actuation_matrix, amble, apply_edge, builtin_cycle,
                             constrained_dynamics, control_affine, default_motors, dynamics_function,
-                            mirror_cycle, trot, walk)
+                            mirror_cycle, pace, bound, trot, walk)
 from quadhzd.robot import LEGS, load_robot
 
 
@@ -82,13 +82,27 @@ def test_relabel_map_for_vision60_conventions(robot):
     assert pairs["RL_hip_pitch"] == ("RR_hip_pitch", 1) and pairs["FR_knee"] == ("FL_knee", 1)
 
 
-@pytest.mark.parametrize("make", [walk, amble, trot])
+@pytest.mark.parametrize("make", [walk, amble, trot, pace])
 def test_builtin_cycles_validate(make):
     cycle = make()
     assert cycle.relabels
     last = cycle.edges[-1]
     assert last.relabel and cycle.physical_target(last).stance != cycle.domain(last.target).stance
-    assert len(cycle.domains) == {"walk": 2, "amble": 2, "trot": 4}[cycle.name]
+    assert len(cycle.domains) == {"walk": 2, "amble": 2, "trot": 4, "pace": 1}[cycle.name]
+
+
+def test_pace_and_bound_sequences():
+    """The gaits the paper left to future work: pace (the lateral pairs exchange at once) and
+    bound (front pair, rear pair; its relabeling keeps both pairs, so the mirror is a mirror
+    image of the motion only)."""
+    p, b = pace(), bound()
+    assert [d.stance for d in p.domains] == [("FL", "RL")]
+    assert p.physical_target(p.edges[0]).stance == ("FR", "RR")
+    assert [d.stance for d in b.domains] == [("FL", "FR"), ("RL", "RR")]
+    assert [e.kind for e in b.edges] == ["impact+liftoff", "impact+liftoff"]
+    assert b.physical_target(b.edges[-1]).stance == ("FL", "FR") and b.relabels
+    # two feet down: the paper's rule turns the right standing leg's hip pitch off
+    assert not b.domains[0].motor_mask()[4] and not b.domains[1].motor_mask()[10]
 
 
 def test_trot_sequence():

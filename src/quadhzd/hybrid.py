@@ -463,12 +463,27 @@ def trot() -> GaitCycle:
                       Edge("D3", "D4", strike=("RL",)), Edge("D4", "D1", lift=("RR",), relabel=True)))
 
 
+def pace() -> GaitCycle:
+    """Pace 1x2: the left pair (FL, RL) stands while the right pair swings; both pairs exchange
+    at once (two strikes, two lift-offs), then mirror."""
+    return GaitCycle("pace", (Domain("D1", ("FL", "RL")),),
+                     (Edge("D1", "D1", strike=("FR", "RR"), lift=("FL", "RL"), relabel=True),))
+
+
+def bound() -> GaitCycle:
+    """Bound 2x2: the front pair, then the rear pair, each exchange at once; the second half
+    cycle is the mirror image (the relabeling leaves both pairs as they are)."""
+    return GaitCycle("bound", (Domain("D1", ("FL", "FR")), Domain("D2", ("RL", "RR"))),
+                     (Edge("D1", "D2", strike=("RL", "RR"), lift=("FL", "FR")),
+                      Edge("D2", "D1", strike=("FL", "FR"), lift=("RL", "RR"), relabel=True)))
+
+
 def standing() -> GaitCycle:
     """Four feet on the ground, one domain, no transition but the relabeling (for tests)."""
     return GaitCycle("stand", (Domain("D1", LEGS),), (Edge("D1", "D1", relabel=True),))
 
 
-GAITS = {"walk": walk, "amble": amble, "trot": trot}
+GAITS = {"walk": walk, "amble": amble, "trot": trot, "pace": pace, "bound": bound}
 
 
 def builtin_cycle(name) -> GaitCycle:
