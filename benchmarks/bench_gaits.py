@@ -1,4 +1,4 @@
-"""Benchmark: solve walk, amble and trot for Vision 60 from the built-in seeds.
+"""Benchmark: solve walk, amble and trot (and pace, bound) for Vision 60 from the built-in seeds.
 
 Prints, per gait, strategy and derivative mode, the median over ``--repeats`` runs of: wall
 time, Ipopt iterations, and the split between setup (until the first iterate: building the
@@ -66,7 +66,8 @@ def main():
         cold_s = f"{cold:8.1f}" if cold is not None else f"{'':>8}"
         print(f"{gait:<6} {strategy:<10} {mode:<9} {'yes' if ok else 'NO':<4} {nvar:>5} {cold_s} {m['wall']:9.1f} "
               f"{m['iters']:6.0f} {m['setup']:7.1f} {m['fun']:7.1f} {m['ipopt']:7.1f} {m['cost']:8.1f} "
-              f"{PAPER[gait]:10.2f} {PAPER[gait] / m['wall']:8.1f}x")
+              + (f"{PAPER[gait]:10.2f} {PAPER[gait] / m['wall']:8.1f}x" if gait in PAPER
+                 else f"{'-':>10} {'-':>9}"))  # pace, bound: no figure in the paper
     print(f"\nmedians of {args.repeats} runs, {args.nodes} Hermite-Simpson intervals per domain; cold = the first "
           "compiled run (compiling into an empty cache); setup = until the first iterate (building the solver "
           "and its derivatives); f-eval = function evaluations inside Ipopt; ipopt = the rest (its linear "
