@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bezier import bezier_time
-from .hybrid import actuation_matrix, constrained_dynamics
+from .contact import ContactModel
 
 
 @dataclass
@@ -55,6 +55,9 @@ class _Base:
         self.robot, self.cycle = robot, cycle
         self.outputs = outputs
         self.masks = [d.motor_mask() for d in cycle.domains]
+        # one contact model and data per domain (quadhzd.contact); the data is refilled per call
+        self.contact = [ContactModel.of(robot, d) for d in cycle.domains]
+        self._contact_data = [m.create_data() for m in self.contact]
         if outputs is not None and len(outputs.durations) != len(cycle.domains):
             raise ValueError(f"outputs: {len(outputs.durations)} domains of Bezier coefficients for a "
                              f"cycle of {len(cycle.domains)} domains")
@@ -62,6 +65,15 @@ class _Base:
     @property
     def durations(self):
         return None if self.outputs is None else self.outputs.durations
+
+    def _calc(self, v, q, dq):
+        model = self.contact[v]
+        return model, model.calc(self._contact_data[v], q, dq)
+
+    def _forward(self, v, q, dq, u):
+        """(qdd, lam) of the constrained dynamics of domain v under the torque u."""
+        model, data = self._calc(v, q, dq)
+        return model.forward(data, u)
 
 
 class ZeroTorque(_Base):
@@ -75,7 +87,7 @@ class ZeroTorque(_Base):
 
     def closed_loop(self, v, s, q, dq):
         u = np.zeros(12)
-        qdd, lam = constrained_dynamics(self.robot, self.cycle.domains[v], q, dq, u)
+        qdd, lam = self._forward(v, q, dq, u)
         return qdd, lam, u
 
 
@@ -102,7 +114,7 @@ class PDController(_Base):
 
     def closed_loop(self, v, s, q, dq):
         u = self.torque(v, s, q, dq)
-        qdd, lam = constrained_dynamics(self.robot, self.cycle.domains[v], q, dq, u)
+        qdd, lam = self._forward(v, q, dq, u)
         return qdd, lam, u
 
 
@@ -164,31 +176,15 @@ class IOController(_Base):
         return self.H0[v] @ q - b, self.H0[v] @ dq - bd
 
     def closed_loop(self, v, s, q, dq):
-        robot, domain = self.robot, self.cycle.domains[v]
-        n = robot.nq
-        legs = list(domain.stance)
-        d, h = robot.mass_matrix(q), robot.bias(q, dq)
-        j = robot.foot_jacobians(q, legs)
-        drift = robot.foot_drift(q, dq, legs)
-        mask = self.masks[v]
-        bv = actuation_matrix(robot, domain)[:, mask]
+        model, data = self._calc(v, q, dq)
         h0 = self.H0[v]
         b, bd, bdd = self.desired(v, s)
         y, yd = h0 @ q - b, h0 @ dq - bd
         eps = self.epsilon
-        k, m = j.shape[0], bv.shape[1]
-        a = np.zeros((n + k + m, n + k + m))
-        a[:n, :n], a[:n, n:n + k], a[:n, n + k:] = d, -j.T, -bv
-        a[n:n + k, :n] = j
-        a[n + k:, :n] = h0
         acc = bdd - 2 * eps * yd - eps**2 * y  # H0 qdd
         if self.gamma is not None:
             acc = acc + self.gamma[v] @ (np.concatenate([q, dq]) - self.x_star(v, s))
-        rhs = np.concatenate([-h, -drift, acc])
-        try:
-            sol = np.linalg.solve(a, rhs)
-        except np.linalg.LinAlgError:
-            sol = np.linalg.lstsq(a, rhs, rcond=None)[0]
+        qdd, lam, ua = model.io(data, h0, acc)  # exact; least squares if singular
         u = np.zeros(12)
-        u[mask] = sol[n + k:]
-        return sol[:n], sol[n:n + k], u
+        u[self.masks[v]] = ua
+        return qdd, lam, u

@@ -514,9 +514,7 @@ def cycle_from(spec) -> GaitCycle:
 
 
 # --------------------------------------------------------------------------- maps and dynamics
-def stance_rows(stance) -> np.ndarray:
-    """Row indices of the stance feet in the stacked 12-row foot quantities."""
-    return np.array([3 * LEGS.index(f) + k for f in stance for k in range(3)], dtype=int)
+from .contact import ContactModel, casadi_forward, stance_rows  # noqa: E402  (model layer)
 
 
 def actuation_matrix(robot, domain) -> np.ndarray:
@@ -525,50 +523,24 @@ def actuation_matrix(robot, domain) -> np.ndarray:
 
 
 def constrained_dynamics(robot, domain, q, dq, u):
-    """Numeric KKT solve (eq. 3): returns (qdd, lam) with lam stacked per stance foot (world)."""
-    rows = list(domain.stance)
-    d = robot.mass_matrix(q)
-    h = robot.bias(q, dq)
-    j = robot.foot_jacobians(q, rows)
-    k = j.shape[0]
-    rhs = np.concatenate([actuation_matrix(robot, domain) @ u - h, -robot.foot_drift(q, dq, rows)])
-    kkt = np.block([[d, -j.T], [j, np.zeros((k, k))]])
-    sol = np.linalg.solve(kkt, rhs)
-    return sol[: robot.nq], sol[robot.nq:]
+    """Numeric KKT solve (eq. 3): returns (qdd, lam) with lam stacked per stance foot (world).
+
+    One-off form of :meth:`quadhzd.contact.ContactModel.forward`; a loop over states of one
+    domain keeps a model and its data instead."""
+    model = ContactModel.of(robot, domain)
+    return model.forward(model.calc(model.create_data(), q, dq), u)
 
 
 def control_affine(robot, domain, q, dq):
-    """(f_v, g_v) with xdot = f_v(x) + g_v(x) u (eq. 4), numerically."""
-    n = robot.nq
-    qdd0, _ = constrained_dynamics(robot, domain, q, dq, np.zeros(12))
-    d = robot.mass_matrix(q)
-    j = robot.foot_jacobians(q, list(domain.stance))
-    k = j.shape[0]
-    kkt = np.block([[d, -j.T], [j, np.zeros((k, k))]])
-    rhs = np.vstack([actuation_matrix(robot, domain), np.zeros((k, 12))])
-    gq = np.linalg.solve(kkt, rhs)[:n]
-    return np.concatenate([dq, qdd0]), np.vstack([np.zeros((n, 12)), gq])
+    """(f_v, g_v) with xdot = f_v(x) + g_v(x) u (eq. 4), numerically (one LU for both)."""
+    model = ContactModel.of(robot, domain)
+    return model.control_affine(model.calc(model.create_data(), q, dq))
 
 
 def dynamics_function(robot, domain) -> ca.Function:
-    """CasADi Function ``f_<domain>(q, dq, u) -> (qdd, lam)`` solving the KKT system (MX)."""
-    n = robot.nq
-    f = robot.functions
-    q, dq, u = ca.MX.sym("q", n), ca.MX.sym("dq", n), ca.MX.sym("u", 12)
-    rows = stance_rows(domain.stance)
-    d = f["mass_matrix"](q)
-    h = f["bias"](q, dq)
-    k = len(rows)
-    bv = ca.DM(actuation_matrix(robot, domain))
-    if k:
-        j = f["foot_jacobian"](q)[rows.tolist(), :]
-        drift = f["foot_drift"](q, dq)[rows.tolist()]
-        kkt = ca.vertcat(ca.horzcat(d, -j.T), ca.horzcat(j, ca.MX.zeros(k, k)))
-        sol = ca.solve(kkt, ca.vertcat(ca.mtimes(bv, u) - h, -drift))
-        qdd, lam = sol[:n], sol[n:]
-    else:
-        qdd, lam = ca.solve(d, ca.mtimes(bv, u) - h), ca.MX.zeros(0)
-    return ca.Function(f"dynamics_{domain.name}", [q, dq, u], [qdd, lam], ["q", "dq", "u"], ["qdd", "lam"])
+    """CasADi Function ``f_<domain>(q, dq, u) -> (qdd, lam)`` solving the KKT system (MX);
+    :func:`quadhzd.contact.casadi_forward`."""
+    return casadi_forward(robot, domain)
 
 
 def impact_map(robot, q, dq_minus, stance_after):

@@ -276,19 +276,17 @@ class Robot:
 
         ``legs`` are the striking feet plus those that stay on the ground.  Solves
         [[D, -J^T], [J, 0]] [dq+; Lambda] = [D dq-; 0] and returns (dq+, Lambda) with the impulse
-        Lambda (3 per foot, world frame, in the order of ``legs``).
+        Lambda (3 per foot, world frame, in the order of ``legs``);
+        :meth:`quadhzd.contact.ContactModel.impulse`.
         """
         legs = list(legs)
         for leg in legs:
             if leg not in LEGS:
                 raise ValueError(f"legs: unknown foot '{leg}' (expected one of {', '.join(LEGS)})")
-        q, dq_minus = np.asarray(q, float), np.asarray(dq_minus, float)
-        d = self.mass_matrix(q)
-        j = self.foot_jacobians(q, legs)
-        k = j.shape[0]
-        kkt = np.block([[d, -j.T], [j, np.zeros((k, k))]])
-        sol = np.linalg.solve(kkt, np.concatenate([d @ dq_minus, np.zeros(k)]))
-        return sol[: self.nq], sol[self.nq:]
+        from .contact import ContactModel  # contact imports robot: a local import, no cycle
+
+        model = ContactModel(self, legs)
+        return model.impulse(model.calc(model.create_data(), q), dq_minus)
 
     def leg_ik(self, q, leg, target, iters=50, tol=1e-10) -> np.ndarray:
         """q with the joints of ``leg`` moved so that its foot reaches ``target`` (world frame).

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .contact import ContactModel
 from .control import BezierOutputs, IOController, PDController
 from .sim import simulate
 
@@ -181,14 +182,8 @@ def push_state(robot, cycle, x, size, seed=0):
     rng = np.random.default_rng(seed)
     iota = np.zeros(n)
     iota[:6] = rng.normal(0.0, 1.0, 6)
-    d = robot.mass_matrix(x[:n])
-    if legs:
-        j = robot.foot_jacobians(x[:n], legs)
-        k = j.shape[0]
-        kkt = np.block([[d, -j.T], [j, np.zeros((k, k))]])
-        dv = np.linalg.solve(kkt, np.concatenate([iota, np.zeros(k)]))[:n]
-    else:
-        dv = np.linalg.solve(d, iota)
+    model = ContactModel(robot, legs)  # the impulse form with dq- = 0 (no stance: D dv = iota)
+    dv, _ = model.impulse(model.calc(model.create_data(), x[:n]), np.zeros(n), iota)
     scale = size * max(np.linalg.norm(x[n:]), 1.0)
     x[n:] += scale * dv / max(np.linalg.norm(dv), 1e-12)
     return x

@@ -79,7 +79,8 @@ def guard_transversality(robot, gait, cycle=None) -> list:
     three-point difference on the last samples (N/s, must be < 0).  Returns
     ``[{"edge", "kind", "foot", "value", "rate"}]`` (``value``: height or force at the event).
     """
-    from ..hybrid import constrained_dynamics, edge_guard
+    from ..contact import ContactModel
+    from ..hybrid import edge_guard
 
     cycle = cycle or gait.cycle
     out = []
@@ -98,7 +99,9 @@ def guard_transversality(robot, gait, cycle=None) -> list:
         else:
             i = list(domain.stance).index(guard.foot)
             ks = rows[-3:]
-            f = np.array([constrained_dynamics(robot, domain, gait.q[k], gait.dq[k], gait.u[k])[1][3 * i + 2]
+            model = ContactModel.of(robot, domain)
+            data = model.create_data()
+            f = np.array([model.forward(model.calc(data, gait.q[k], gait.dq[k]), gait.u[k])[1][3 * i + 2]
                           for k in ks])
             t0, t1, t2 = gait.t[ks]
             # derivative at t2 of the quadratic through the three samples

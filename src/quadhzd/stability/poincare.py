@@ -90,7 +90,8 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
-from ..hybrid import actuation_matrix, edge_guard, stance_rows
+from ..contact import ContactModel, casadi_impulse, casadi_io, stance_rows
+from ..hybrid import edge_guard
 from ..robot import LEGS
 from . import hybrid_flow as hf
 
@@ -127,7 +128,9 @@ class ClosedLoopField:
         F = robot.functions
         q, dq, qdd = (ca.SX.sym(s, n) for s in ("q", "dq", "qdd"))
         self.masks, self.Ba, self.legs, self._grad = [], [], [], []
-        for d in cycle.domains:
+        self.contact = [ContactModel.of(robot, d) for d in cycle.domains]
+        self._contact_data = [m.create_data() for m in self.contact]
+        for d, model in zip(cycle.domains, self.contact):
             rows = stance_rows(d.stance).tolist()
             lam = ca.SX.sym("lam", len(rows))
             ff = ca.SX.zeros(12)
@@ -137,9 +140,8 @@ class ClosedLoopField:
             R = ca.vertcat(tau, acc[rows]) if rows else tau
             G = ca.jacobian(R, ca.vertcat(q, dq))
             self._grad.append(ca.Function(f"dR_{d.name}", [q, dq, qdd, lam], [G]))
-            mask = d.motor_mask()
-            self.masks.append(mask)
-            self.Ba.append(actuation_matrix(robot, d)[:, mask])
+            self.masks.append(model.mask)
+            self.Ba.append(model.Ba)
             self.legs.append(list(d.stance))
         self.n_calls = 0
 
@@ -148,33 +150,22 @@ class ClosedLoopField:
 
     def eval(self, v, x, H0, b, bd, bdd, jac=True):
         self.n_calls += 1
-        n, eps, rb = self.n, self.eps, self.robot
+        n, eps = self.n, self.eps
         x = np.asarray(x, float).reshape(-1)
         q, dq = x[:n], x[n:]
-        legs = self.legs[v]
-        D, H = rb.mass_matrix(q), rb.bias(q, dq)
-        J = rb.foot_jacobians(q, legs)
-        drift = rb.foot_drift(q, dq, legs)
-        Ba = self.Ba[v]
-        k, m = J.shape[0], Ba.shape[1]
-        N = n + k + m
-        K = np.zeros((N, N))
-        K[:n, :n], K[:n, n:n + k], K[:n, n + k:] = D, -J.T, -Ba
-        K[n:n + k, :n] = J
-        K[n + k:, :n] = H0
-        rhs = np.concatenate([-H, -drift, bdd - 2 * eps * (H0 @ dq - bd) - eps**2 * (H0 @ q - b)])
-        lu = sla.lu_factor(K, check_finite=False)
-        z = sla.lu_solve(lu, rhs, check_finite=False)
-        qdd, lam = z[:n], z[n:n + k]
-        out = dict(f=np.concatenate([dq, qdd]), qdd=qdd, lam=lam, u=z[n + k:], k=k, m=m)
+        model = self.contact[v]
+        data = model.calc(self._contact_data[v], q, dq)  # D, H, J, Jdot dq (Pinocchio)
+        k, m = model.k, model.m
+        qdd, lam, u = model.io(data, H0, bdd - 2 * eps * (H0 @ dq - bd) - eps**2 * (H0 @ q - b))
+        out = dict(f=np.concatenate([dq, qdd]), qdd=qdd, lam=lam, u=u, k=k, m=m)
         if jac:
             Gd = np.asarray(self._grad[v](q, dq, qdd, lam))
             Go = H0 @ np.hstack([eps**2 * np.eye(n), 2 * eps * np.eye(n)])
-            dz = -sla.lu_solve(lu, np.vstack([Gd, Go]), check_finite=False)
+            dz = -model.io_solve(data, np.vstack([Gd, Go]))  # the LU of the io solve, reused
             Jcl = np.zeros((2 * n, 2 * n))
             Jcl[:n, n:] = np.eye(n)
             Jcl[n:] = dz[:n]
-            out.update(J=Jcl, dz=dz, lu=lu)
+            out.update(J=Jcl, dz=dz, lu=data.io_lu)
         return out
 
     def dJ_dxi(self, v, ev, rows, cols):
@@ -197,28 +188,18 @@ def casadi_field(robot, cycle, v, epsilon):
     """One CasADi MX Function ``(x, H0, b, bd, bdd) -> (f, df/dx, lam)`` of domain ``v``:
     ``ca.solve`` of the KKT system, Jacobian by AD (reference implementation and timing)."""
     n = robot.nq
-    F = robot.functions
     d = cycle.domains[v]
-    mask = d.motor_mask()
-    m = int(mask.sum())
-    rows = stance_rows(d.stance).tolist()
-    k = len(rows)
+    model = ContactModel.of(robot, d)
+    m = model.m
     x = ca.MX.sym("x", 2 * n)
     H0 = ca.MX.sym("H0", m, n)
     b, bd, bdd = ca.MX.sym("b", m), ca.MX.sym("bd", m), ca.MX.sym("bdd", m)
     q, dq = x[:n], x[n:]
-    D, H = F["mass_matrix"](q), F["bias"](q, dq)
-    J = F["foot_jacobian"](q)[rows, :]
-    drift = F["foot_drift"](q, dq)[rows]
-    Ba = ca.DM(actuation_matrix(robot, d)[:, mask])
     eps = float(epsilon)
-    K = ca.vertcat(ca.horzcat(D, -J.T, -Ba), ca.horzcat(J, ca.MX(k, k + m)),
-                   ca.horzcat(H0, ca.MX(m, k + m)))
-    rhs = ca.vertcat(-H, -drift, bdd - 2 * eps * (H0 @ dq - bd) - eps**2 * (H0 @ q - b))
-    z = ca.solve(K, rhs)
-    f = ca.vertcat(dq, z[:n])
+    qdd, lam, _ = casadi_io(model, q, dq, H0, bdd - 2 * eps * (H0 @ dq - bd) - eps**2 * (H0 @ q - b))
+    f = ca.vertcat(dq, qdd)
     return ca.Function(f"closed_loop_{d.name}", [x, H0, b, bd, bdd],
-                       [f, ca.jacobian(f, x), z[n:n + k]], ["x", "H0", "b", "bd", "bdd"],
+                       [f, ca.jacobian(f, x), lam], ["x", "H0", "b", "bd", "bdd"],
                        ["f", "dfdx", "lam"])
 
 
@@ -422,16 +403,10 @@ class RobotPoincare:
         key = tuple(legs)
         if key not in self._impact_jac:
             n = self.n
-            F = self.robot.functions
             x = ca.MX.sym("x", 2 * n)
             q, dq = x[:n], x[n:]
-            rows = stance_rows(legs).tolist()
-            D = F["mass_matrix"](q)
-            J = F["foot_jacobian"](q)[rows, :]
-            k = len(rows)
-            K = ca.vertcat(ca.horzcat(D, -J.T), ca.horzcat(J, ca.MX(k, k)))
-            sol = ca.solve(K, ca.vertcat(D @ dq, ca.MX(k, 1)))
-            xp = ca.vertcat(q, sol[:n])
+            dq_plus, _ = casadi_impulse(self.robot, legs, q, dq)
+            xp = ca.vertcat(q, dq_plus)
             self._impact_jac[key] = ca.Function("impact", [x], [xp, ca.jacobian(xp, x)])
         return self._impact_jac[key]
 
