@@ -167,3 +167,25 @@ def test_mirror_cycle_maps_domains():
     c = mirror_cycle(trot())
     assert c.domains[0].stance == ("FR", "RL")
     assert c.edges[0].strike == ("FL",)
+
+
+def test_one_mirror_map_in_every_form(robot):
+    """The relabeling is one object (``robot.mirror``): its matrix, state, CasADi, motor-mask
+    and stored forms all agree with ``Mirror.q``, and a gait file's copy is the same map."""
+    import casadi as ca
+
+    from quadhzd.relabel import Mirror
+
+    m = robot.mirror
+    rng = np.random.default_rng(3)
+    q, dq = rng.normal(size=robot.nq), rng.normal(size=robot.nq)
+    assert np.array_equal(m.matrix() @ q, m.q(q))
+    assert np.array_equal(m.matrix(state=True) @ np.r_[q, dq], m.x(np.r_[q, dq]))
+    assert np.allclose(np.asarray(ca.evalf(m.q(ca.DM(q)))).ravel(), m.q(q))
+    sym = ca.MX.sym("q", robot.nq)
+    assert np.allclose(np.asarray(ca.Function("f", [sym], [m.q(sym)])(q)).ravel(), m.q(q))
+    assert np.array_equal(m.x(m.x(np.r_[q, dq])), np.r_[q, dq])  # an involution
+    back = Mirror.from_dict(m.as_dict())
+    assert np.array_equal(back.q(q), m.q(q)) and np.array_equal(back.u(q[6:]), m.u(q[6:]))
+    mask = walk().domains[0].motor_mask()
+    assert np.array_equal(m.motors(mask), walk().domains[0].mirrored().motor_mask())

@@ -522,24 +522,26 @@ class Gait:
             return [names.index(a) for a in act]
         return list(range(6, 6 + NU))
 
+    @property
+    def mirror(self):
+        """The file's left/right mirror (:class:`quadhzd.relabel.Mirror` of ``meta["relabel"]``)."""
+        from .relabel import Mirror
+
+        return Mirror.from_dict(self.meta["relabel"])
+
     def mirror_q(self, q):
         """Left/right mirror of configurations (or velocities) ``q`` (..., 18)."""
-        rel = self.meta["relabel"]
-        return np.asarray(rel["q_sign"], float) * np.asarray(q)[..., rel["q_perm"]]
+        return self.mirror.q(q)
 
     def mirror_u(self, u):
-        rel = self.meta["relabel"]
-        return np.asarray(rel["u_sign"], float) * np.asarray(u)[..., rel["u_perm"]]
+        return self.mirror.u(u)
 
     def mirror_lam(self, lam):
         """Mirrored contact forces: foot ``i`` gets foot ``foot_perm[i]``'s force, fy negated."""
-        lam = np.asarray(lam)
-        nf = lam.shape[-1] // 3
-        f = lam.reshape(lam.shape[:-1] + (nf, 3))[..., self.meta["relabel"]["foot_perm"], :]
-        return (f * np.array([1.0, -1.0, 1.0])).reshape(lam.shape)
+        return self.mirror.forces(lam)
 
     def mirror_stance(self, stance):
-        return np.asarray(stance)[..., self.meta["relabel"]["foot_perm"]]
+        return self.mirror.stance(stance)
 
     def full_cycle(self, n_half=2):
         """(t, q, dq, u, lam, domain) for ``n_half`` half cycles, ``n_half * K`` rows.

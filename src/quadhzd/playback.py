@@ -59,6 +59,7 @@ import numpy as np
 from .bezier import basis_matrix
 from .errors import QuadhzdError, RobotModelError
 from .fileio import atomic_write
+from .relabel import Mirror
 
 PAPER_MEAN_TORQUE = {"hip_roll": 7.73, "hip_pitch": 9.46, "knee": 16.17}  # N m, amble, Sec. IV
 GROUPS = ("hip_roll", "hip_pitch", "knee")
@@ -335,12 +336,12 @@ class Reference:
                 else list(range(6, 6 + len(names))))
         self.order = order  # robot joint j is gait actuated index order[j]
         self.cols = np.asarray(cols)[order]  # q column of robot joint j
-        rel = meta["relabel"]
-        q_perm, q_sign = np.asarray(rel["q_perm"]), np.asarray(rel["q_sign"], float)
+        rel = Mirror.from_dict(meta["relabel"])  # the file's mirror, in its column order
+        q_perm, q_sign = rel.q_perm, rel.q_sign
         col_to_j = {int(c): j for j, c in enumerate(self.cols)}
         self.mirror_perm = np.array([col_to_j[int(q_perm[c])] for c in self.cols])
         self.mirror_sign = q_sign[self.cols]
-        u_perm, u_sign = np.asarray(rel["u_perm"]), np.asarray(rel["u_sign"], float)
+        u_perm, u_sign = rel.u_perm, rel.u_sign
         inv = np.argsort(order)
         self.u_mirror_perm = inv[u_perm[order]]
         self.u_mirror_sign = u_sign[order]
@@ -893,11 +894,8 @@ class VCController:
         self.lim, self.kp, self.kd = lim, kp, kd
         self.eps = float(epsilon or outputs.epsilon)
         self.contact_model = IO_CONTACT_MODEL
-        m = robot.mirror
-        n = robot.nq
-        self.P = np.zeros((n, n))
-        self.P[np.arange(n), m.q_perm] = m.q_sign
-        self.mirror = m
+        self.mirror = robot.mirror
+        self.P = self.mirror.matrix()
 
     def _engine_io(self, data, q, dq, ha, mask, acc):
         """The IO law on MuJoCo's own response to the torques: ``qacc(u) = a0 + G u`` measured
@@ -945,9 +943,7 @@ class VCController:
 
         stance, mask = self.out.stance[v], self.out.masks[v]
         if half:
-            phys = np.zeros(12, bool)
-            phys[self.mirror.u_perm] = mask
-            return mirror_feet(stance), phys
+            return mirror_feet(stance), self.mirror.motors(mask)
         return stance, mask
 
     def outputs(self, v, s, half, q, dq):

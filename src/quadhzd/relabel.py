@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from .errors import RobotModelError
@@ -30,9 +31,34 @@ class Mirror:
     u_sign: np.ndarray
     foot_perm: np.ndarray  # foot i of the mirrored state is foot foot_perm[i] of the original
 
+    @classmethod
+    def from_dict(cls, d):
+        """The mirror a gait file stores (``meta["relabel"]``, :meth:`as_dict`)."""
+        return cls(np.asarray(d["q_perm"], int), np.asarray(d["q_sign"], float),
+                   np.asarray(d["u_perm"], int), np.asarray(d["u_sign"], float),
+                   np.asarray(d["foot_perm"], int))
+
     def q(self, q):
-        """Mirror configurations or velocities (..., nq)."""
+        """Mirror configurations or velocities (..., nq); CasADi columns too."""
+        if isinstance(q, (ca.MX, ca.SX, ca.DM)):
+            return ca.DM(self.q_sign) * q[self.q_perm.tolist()]
         return self.q_sign * np.asarray(q)[..., self.q_perm]
+
+    def matrix(self, state=False):
+        """The mirror as a signed permutation matrix P, ``P q = self.q(q)`` (nq x nq), or, with
+        ``state``, of the state ``x = (q, dq)`` (2 nq x 2 nq)."""
+        n = len(self.q_perm)
+        p = np.zeros((n, n))
+        p[np.arange(n), self.q_perm] = self.q_sign
+        return np.kron(np.eye(2), p) if state else p
+
+    def motors(self, mask):
+        """A motor mask (12,) of the original as the mirrored robot's: motor ``u_perm[i]`` of
+        the mirror is motor ``i``."""
+        mask = np.asarray(mask, bool)
+        out = np.zeros_like(mask)
+        out[self.u_perm] = mask
+        return out
 
     def x(self, x):
         """Mirror states (..., 2 nq)."""
@@ -44,10 +70,15 @@ class Mirror:
         return self.u_sign * np.asarray(u)[..., self.u_perm]
 
     def forces(self, lam):
-        """Mirror stacked foot vectors (..., 3 * 4) in leg order (forces, positions minus y)."""
+        """Mirror stacked foot vectors (..., 3 F) in foot order (forces, positions minus y)."""
         lam = np.asarray(lam)
-        out = lam.reshape(lam.shape[:-1] + (4, 3))[..., self.foot_perm, :] * np.array([1.0, -1.0, 1.0])
+        nf = lam.shape[-1] // 3
+        out = lam.reshape(lam.shape[:-1] + (nf, 3))[..., self.foot_perm, :] * np.array([1.0, -1.0, 1.0])
         return out.reshape(lam.shape)
+
+    def stance(self, stance):
+        """Per-foot flags (..., F) of the mirrored state."""
+        return np.asarray(stance)[..., self.foot_perm]
 
     def as_dict(self):
         return {"q_perm": self.q_perm.tolist(), "q_sign": self.q_sign.tolist(),

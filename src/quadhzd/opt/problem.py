@@ -519,7 +519,6 @@ class GaitProblem:
         f = robot.functions
         n = robot.nq
         mir = robot.mirror
-        perm, sign = mir.q_perm.tolist(), ca.DM(mir.q_sign)
         for v, domain in enumerate(cycle.domains):
             edge = cycle.edge_from(domain.name)
             w = cycle.index(edge.target)
@@ -528,8 +527,7 @@ class GaitProblem:
             q_end, dq_end = src["q"][:, -1], src["dq"][:, -1]
             q_next, dq_next = dst["q"][:, 0], dst["dq"][:, 0]
             if edge.relabel:  # physical post-edge state = R(next start) (R is an involution)
-                q_phys = sign * q_next[perm]
-                dq_phys = sign * dq_next[perm]
+                q_phys, dq_phys = mir.q(q_next), mir.q(dq_next)
                 shift = ca.vertcat(self.speed * sum(V["T"] for V in self.vars), ca.DM.zeros(n - 1))
                 b.con(f"{pre}/periodic", q_end - q_phys - shift)
             else:

@@ -413,10 +413,7 @@ class RobotPoincare:
     def _reset(self, edge, last):
         rb, n = self.robot, self.n
         phys = self.cycle.physical_target(edge)
-        perm = np.concatenate([rb.mirror.q_perm, rb.mirror.q_perm + n])
-        sign = np.concatenate([rb.mirror.q_sign, rb.mirror.q_sign])
-        Mir = np.zeros((2 * n, 2 * n))
-        Mir[np.arange(2 * n), perm] = sign
+        Mir = rb.mirror.matrix(state=True)
 
         def reset(x):
             x = np.asarray(x, float).reshape(-1)
@@ -424,7 +421,7 @@ class RobotPoincare:
                 dqp, _ = rb.impact(x[:n], x[n:], list(phys.stance))
                 x = np.concatenate([x[:n], dqp])
             if edge.relabel:
-                x = sign * x[perm]
+                x = rb.mirror.x(x)
             return normalize_state(x) if last else x
 
         def dreset(x):
@@ -434,7 +431,7 @@ class RobotPoincare:
                 fx, jx = self._impact_fun(list(phys.stance))(x)
                 Dm, x = np.asarray(jx), np.asarray(fx).reshape(-1)
             if edge.relabel:
-                Dm, x = Mir @ Dm, sign * x[perm]
+                Dm, x = Mir @ Dm, rb.mirror.x(x)
             if last:
                 Dm = _normalize_jac(x) @ Dm
             return Dm
