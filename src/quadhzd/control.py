@@ -188,3 +188,20 @@ class IOController(_Base):
         u = np.zeros(12)
         u[self.masks[v]] = ua
         return qdd, lam, u
+
+
+# --------------------------------------------------------------------------- the PD gain rule
+GAIN_DEFLECTION = 0.05  # rad, delta in Kp = m g h / (2 delta): see quadhzd.playback's docstring
+
+
+def default_gains(robot):
+    """(Kp, Kd) used for every gait: Kp = m g h / (2 delta), Kd = 2 sqrt(Kp I_hp).
+
+    ``delta = GAIN_DEFLECTION`` rad, ``h`` the standing height and ``I_hp`` the mean
+    hip-pitch diagonal entry of the mass matrix at the standing pose (swing-leg inertia).
+    """
+    kp = robot.mass * 9.81 * robot.standing_height / (2.0 * GAIN_DEFLECTION)
+    diag = np.diag(robot.mass_matrix(robot.q_nominal))
+    hp = np.asarray(robot.joint_groups["hip_pitch"]) + 6
+    inertia = float(np.mean(diag[hp]))
+    return float(kp), float(2.0 * np.sqrt(kp * inertia))

@@ -59,6 +59,7 @@ import numpy as np
 from .bezier import basis_matrix
 from .errors import QuadhzdError, RobotModelError
 from .fileio import atomic_write
+from .control import GAIN_DEFLECTION, default_gains  # noqa: F401  (the one PD gain rule)
 from .relabel import Mirror
 
 PAPER_MEAN_TORQUE = {"hip_roll": 7.73, "hip_pitch": 9.46, "knee": 16.17}  # N m, amble, Sec. IV
@@ -66,7 +67,6 @@ GROUPS = ("hip_roll", "hip_pitch", "knee")
 BEZIER_TOL = 0.02  # rad: max |B_v(tau_k) - q_a,k| over the rows for "auto" to use the Bezier
 FALL_HEIGHT = 0.4  # fraction of the standing height
 FALL_TILT = np.deg2rad(60.0)
-GAIN_DEFLECTION = 0.05  # rad, delta in Kp = m g h / (2 delta)
 G = 9.81
 DEFAULT_FOOT_RADIUS = 0.02
 CONTACT_SOLREF = (0.002, 1.0)  # contact time constant [s], damping ratio (see build_mjcf)
@@ -284,17 +284,6 @@ def from_mujoco(qpos, qvel, layout=None, yaw_ref=None):
 
 
 # ============================================================================ gains
-def default_gains(robot):
-    """(Kp, Kd) used for every gait: Kp = m g h / (2 delta), Kd = 2 sqrt(Kp I_hp).
-
-    ``delta = GAIN_DEFLECTION`` rad, ``h`` the standing height and ``I_hp`` the mean
-    hip-pitch diagonal entry of the mass matrix at the standing pose (swing-leg inertia).
-    """
-    kp = robot.mass * G * robot.standing_height / (2.0 * GAIN_DEFLECTION)
-    diag = np.diag(robot.mass_matrix(robot.q_nominal))
-    hp = np.asarray(robot.joint_groups["hip_pitch"]) + 6
-    inertia = float(np.mean(diag[hp]))
-    return float(kp), float(2.0 * np.sqrt(kp * inertia))
 
 
 # ============================================================================ reference

@@ -14,7 +14,7 @@ The controller is the gait file's own (:func:`gait_controller`):
 * ``"nominal"`` — the IO-linearizing controller with the file's Bezier outputs and epsilon
   (also for a stabilized file with ``nominal=True``).
 * ``"pd"`` — the paper's time-based PD law (eq. 10) with the one gain formula of
-  :func:`quadhzd.playback.default_gains` (never tuned per gait).
+  :func:`quadhzd.control.default_gains` (never tuned per gait).
 
 A push (:func:`push_state`, the one definition for ``simulate`` and ``stabilize``) is a random
 velocity change of relative size ``size`` in the null space of the first domain's stance-foot
@@ -26,7 +26,7 @@ method).  ``x_star`` is the section state *just after the relabeling*, normalize
 x = y = yaw = 0; that is a valid physical start of domain 0 (the first half cycle is in
 physical labels), so the run starts at ``x_star`` itself (pushed if asked), and
 ``errors[h] = |N(x_h) - x_star|`` on the 33 reduced coordinates (``N`` the normalization of
-:func:`quadhzd.stability.poincare.normalize_state`) at every crossing of the section, the first
+:func:`quadhzd.section.normalize_state`) at every crossing of the section, the first
 entry the initial state.
 """
 
@@ -153,7 +153,7 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
     elif label == "nominal":
         ctl = IOController(robot, cycle, outputs, epsilon or gait.epsilon)
     else:
-        from .playback import default_gains
+        from .control import default_gains
 
         kp, kd = default_gains(robot)
         ctl = PDController(robot, cycle, outputs, kp, kd)
@@ -198,7 +198,8 @@ def perturbed_start(robot, gait, perturb=0.0, seed=0, cycle=None):
 def section_errors(tr, x_star, steps):
     """Reduced distance to ``x_star`` at each section crossing of a run of ``steps`` half
     cycles (first entry the initial state; as many entries as crossings reached)."""
-    from .stability.poincare import _keep, normalize_state
+    from .section import keep as _keep
+    from .section import normalize_state
 
     keep = _keep(len(x_star) // 2)
     errs = []
@@ -261,7 +262,7 @@ def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switch
     if x_star is None:
         from .errors import QuadhzdError
         from .stability.gait_stability import find_fixed_point
-        from .stability.poincare import normalize_state
+        from .section import normalize_state
 
         try:
             x_star = find_fixed_point(gait, robot=robot)

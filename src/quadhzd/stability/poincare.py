@@ -107,13 +107,12 @@ __all__ = [
 ]
 
 LIFTOFF_GUARDS = ("force", "time", "min")  # "force": the hybrid model's guard; "min": non-smooth
-IX, IY, IYAW = 0, 1, 3
-DROPPED = (IX, IY, IYAW)  # q indices removed by the symmetry reduction
-KEEP = np.array([i for i in range(36) if i not in DROPPED])  # for nq = 18
+from ..section import DROPPED, IX, IY, IYAW  # noqa: E402,F401  (the section's reduction)
+from ..section import keep as _keep  # noqa: E402
+from ..section import normalize_jacobian as _normalize_jac  # noqa: E402
+from ..section import normalize_state  # noqa: E402
 
-
-def _keep(nq):
-    return np.array([i for i in range(2 * nq) if i not in DROPPED])
+KEEP = _keep(18)  # for nq = 18
 
 
 # --------------------------------------------------------------------------- vector field
@@ -250,38 +249,6 @@ class XiStructure:
     def as_array(self):
         """(p, 3) ints: domain, actuated joint index (0..11), q column."""
         return np.stack([self.domain, self.joint, self.col], axis=1).astype(np.int64)
-
-
-# --------------------------------------------------------------------------- normalization
-def _normalizer(nq):
-    x = ca.SX.sym("x", 2 * nq)
-    y = ca.SX(x)
-    psi = x[IYAW]
-    c, s = ca.cos(psi), ca.sin(psi)
-    y[IX], y[IY], y[IYAW] = 0, 0, 0
-    vx, vy = x[nq + IX], x[nq + IY]
-    y[nq + IX] = c * vx + s * vy
-    y[nq + IY] = -s * vx + c * vy
-    return ca.Function("normalize", [x], [y, ca.jacobian(y, x)])
-
-
-_NORM = {}
-
-
-def normalize_state(x):
-    """``N(x)``: translate to x = y = 0 and rotate about world z to yaw = 0 (see module doc)."""
-    x = np.asarray(x, float).reshape(-1)
-    nq = x.size // 2
-    if nq not in _NORM:
-        _NORM[nq] = _normalizer(nq)
-    return np.asarray(_NORM[nq](x)[0]).reshape(-1)
-
-
-def _normalize_jac(x):
-    nq = x.size // 2
-    if nq not in _NORM:
-        _NORM[nq] = _normalizer(nq)
-    return np.asarray(_NORM[nq](x)[1])
 
 
 # --------------------------------------------------------------------------- orbit
