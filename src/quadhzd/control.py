@@ -191,6 +191,7 @@ class IOController(_Base):
 
 
 # --------------------------------------------------------------------------- the PD gain rule
+G = 9.81  # m/s^2
 GAIN_DEFLECTION = 0.05  # rad, delta in Kp = m g h / (2 delta): see quadhzd.playback's docstring
 
 
@@ -200,7 +201,7 @@ def default_gains(robot):
     ``delta = GAIN_DEFLECTION`` rad, ``h`` the standing height and ``I_hp`` the mean
     hip-pitch diagonal entry of the mass matrix at the standing pose (swing-leg inertia).
     """
-    kp = robot.mass * 9.81 * robot.standing_height / (2.0 * GAIN_DEFLECTION)
+    kp = robot.mass * G * robot.standing_height / (2.0 * GAIN_DEFLECTION)
     diag = np.diag(robot.mass_matrix(robot.q_nominal))
     hp = np.asarray(robot.joint_groups["hip_pitch"]) + 6
     inertia = float(np.mean(diag[hp]))

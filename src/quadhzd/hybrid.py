@@ -303,20 +303,23 @@ def _cycle_from_dict(d) -> GaitCycle:
             fail(f"'{where}'", f"must be a list of 12 booleans (actuated-joint order), got {value!r}")
         return tuple(value)
 
+    def entry(obj, where, allowed, required):  # an object with known keys, the required there
+        if not isinstance(obj, Mapping):
+            fail(f"'{where}'", "must be an object")
+        unknown = sorted(set(obj) - allowed)
+        if unknown:
+            fail(f"'{where}.{unknown[0]}'", f"unknown key (expected {', '.join(sorted(allowed))})")
+        for key in required:
+            if key not in obj:
+                fail(f"'{where}.{key}'", "missing")
+
     for key in ("domains", "edges"):
         if not isinstance(d[key], (list, tuple)) or not d[key]:
             fail(f"'{key}'", "must be a non-empty list")
     domains = []
     for i, dd in enumerate(d["domains"]):
         where = f"domains[{i}]"
-        if not isinstance(dd, Mapping):
-            fail(f"'{where}'", "must be an object")
-        unknown = sorted(set(dd) - _DOMAIN_KEYS)
-        if unknown:
-            fail(f"'{where}.{unknown[0]}'", f"unknown key (expected {', '.join(sorted(_DOMAIN_KEYS))})")
-        for key in ("name", "stance"):
-            if key not in dd:
-                fail(f"'{where}.{key}'", "missing")
+        entry(dd, where, _DOMAIN_KEYS, ("name", "stance"))
         if not isinstance(dd["name"], str) or not dd["name"]:
             fail(f"'{where}.name'", f"must be a non-empty string, got {dd['name']!r}")
         stance = feet(dd["stance"], f"{where}.stance")
@@ -336,14 +339,8 @@ def _cycle_from_dict(d) -> GaitCycle:
     edges = []
     for i, ed in enumerate(d["edges"]):
         where = f"edges[{i}]"
-        if not isinstance(ed, Mapping):
-            fail(f"'{where}'", "must be an object")
-        unknown = sorted(set(ed) - _EDGE_KEYS)
-        if unknown:
-            fail(f"'{where}.{unknown[0]}'", f"unknown key (expected {', '.join(sorted(_EDGE_KEYS))})")
+        entry(ed, where, _EDGE_KEYS, ("source", "target"))
         for key in ("source", "target"):
-            if key not in ed:
-                fail(f"'{where}.{key}'", "missing")
             if not isinstance(ed[key], str):
                 fail(f"'{where}.{key}'", f"must be a domain name, got {ed[key]!r}")
         strike = feet(ed.get("strike", []), f"{where}.strike")

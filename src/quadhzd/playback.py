@@ -59,7 +59,7 @@ import numpy as np
 from .bezier import basis_matrix
 from .errors import QuadhzdError, RobotModelError
 from .fileio import atomic_write
-from .control import GAIN_DEFLECTION, default_gains  # noqa: F401  (the one PD gain rule)
+from .control import G, GAIN_DEFLECTION, default_gains  # noqa: F401  (the one PD gain rule)
 from .relabel import Mirror
 
 PAPER_MEAN_TORQUE = {"hip_roll": 7.73, "hip_pitch": 9.46, "knee": 16.17}  # N m, amble, Sec. IV
@@ -67,7 +67,6 @@ GROUPS = ("hip_roll", "hip_pitch", "knee")
 BEZIER_TOL = 0.02  # rad: max |B_v(tau_k) - q_a,k| over the rows for "auto" to use the Bezier
 FALL_HEIGHT = 0.4  # fraction of the standing height
 FALL_TILT = np.deg2rad(60.0)
-G = 9.81
 DEFAULT_FOOT_RADIUS = 0.02
 CONTACT_SOLREF = (0.002, 1.0)  # contact time constant [s], damping ratio (see build_mjcf)
 CONTACT_SOLIMP = (0.99, 0.999, 0.001)  # contact impedance d0, d_width, width [m] (see build_mjcf)

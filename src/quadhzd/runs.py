@@ -38,13 +38,14 @@ import numpy as np
 
 from .contact import ContactModel
 from .control import BezierOutputs, IOController, PDController
+from .section import DROPPED
 from .sim import simulate
 
 ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
 STABILIZED_EXTRAS = ("H0",) + ORBIT_EXTRAS
 # q columns (x, y, yaw) and dq columns (world-frame vx, vy) that a state feedback must not use:
 # the closed loop must not depend on where the robot is (x, y) or which way it faces (yaw)
-_NOT_INVARIANT = (0, 1, 3)
+_NOT_INVARIANT = DROPPED
 
 
 def controller_kind(gait, kind="io", nominal=False):
