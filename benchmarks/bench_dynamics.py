@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from quadhzd.robot import load_robot
+from quadhzd.model.robot import load_robot
 
 
 def per_call(fn, n=2000, repeats=7):

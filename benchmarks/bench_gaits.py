@@ -22,7 +22,7 @@ import tempfile
 import time
 
 from quadhzd.opt import OptOptions, optimize
-from quadhzd.robot import load_robot
+from quadhzd.model.robot import load_robot
 
 PAPER = {"walk": 262.13, "amble": 42.69, "trot": 116.05}
 MODES = {"compiled": dict(compile="auto"), "vm": dict(compile="never"),

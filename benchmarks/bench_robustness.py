@@ -3,7 +3,7 @@
 For each gait (walk, amble, trot): the stabilized file ``gaits/vision60_<gait>_stable.npz``
 under ``pd``, ``vc`` and ``io``, and the nominal file ``gaits/vision60_<gait>.npz`` under
 ``vc`` and ``io`` (its Bezier outputs at the file's own IO gain; ``pd`` is the same law on both
-files).  Every run is 20 s of :func:`quadhzd.robustness.run_suite` in MuJoCo with the playback
+files).  Every run is 20 s of :func:`quadhzd.playback.robustness.run_suite` in MuJoCo with the playback
 defaults.  A cell is ``ok <speed %>`` (mean forward speed / design) or ``fell <t>s``; the last
 row counts the scenarios survived.
 
@@ -20,8 +20,8 @@ import sys
 import time
 from pathlib import Path
 
-from quadhzd.robot import load_robot
-from quadhzd.robustness import run_suite
+from quadhzd.model.robot import load_robot
+from quadhzd.playback.robustness import run_suite
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadhzd.stability import hybrid_flow as hf
+from quadhzd.stability.core import hybrid_flow as hf
 from quadhzd.stability.poincare import casadi_field
 from quadhzd.stability.gait_stability import analyze, format_spectrum, stabilize
 
@@ -90,7 +90,12 @@ def main(argv=None):
     if not args.no_bmi:
         out = Path("/tmp") / (Path(args.gait).stem + "_bench_stable.npz")
         rep = stabilize(args.gait, target=args.target, max_iter=args.max_iter, analysis=an,
-                        output=out, plot_dir=args.plot, log=print, epsilons=(), region=False)
+                        output=out, record=args.plot is not None, log=print, epsilons=(), region=False)
+        if args.plot is not None and rep.checks:
+            from quadhzd.io.gaitfile import Gait
+            from quadhzd.viz.plots import convergence_plots
+
+            convergence_plots(Gait.load(args.gait), rep.checks, args.plot, 20)
         for e in (rep.bmi.log if rep.bmi is not None else []):
             row(f"BMI iteration {e['iter']} (LMI/SDP solves {e['n_lmi']})", e["wall_time"],
                 f"LMI {e['solve_time']:.2f} s, rho {e['rho']:.4f} -> {e['rho_true']:.4f} "

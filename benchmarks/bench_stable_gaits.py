@@ -3,8 +3,8 @@
 For each gait file: the spectral radius of the file's own (nominal) controller, the IO gain
 chosen, the radius with xi = 0 at that gain, the radius after the BMI and its iterations, the
 stabilizer's wall time split (gain scan, BMI, nonlinear check, region estimate), then 50 half
-cycles of the *stored* controller in quadhzd.sim from 0.1 %, 1 % and 3 % pushes
-(quadhzd.runs.push_state, seed 0) with the section error first -> last, and the region
+cycles of the *stored* controller in quadhzd.sim.simulate from 0.1 %, 1 % and 3 % pushes
+(quadhzd.sim.runs.push_state, seed 0) with the section error first -> last, and the region
 estimate of ``stabilize``.
 
     python benchmarks/bench_stable_gaits.py [GAIT.npz ...] [--steps 50] [--directions 3]
@@ -19,7 +19,7 @@ import os
 import time
 from pathlib import Path
 
-from quadhzd.robot import load_robot
+from quadhzd.model.robot import load_robot
 from quadhzd.stability.gait_stability import load_gait, run_stored, stabilize
 
 ROOT = Path(__file__).resolve().parents[1]

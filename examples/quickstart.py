@@ -13,9 +13,9 @@ import numpy as np
 
 from quadhzd.opt import OptOptions, optimize, summary_lines
 from quadhzd.opt.verify import check_gait
-from quadhzd.plots import save_all
-from quadhzd.robot import load_robot
-from quadhzd.runs import simulate_gait
+from quadhzd.viz.plots import save_all
+from quadhzd.model.robot import load_robot
+from quadhzd.sim.runs import simulate_gait
 
 out = Path(os.environ.get("QUADHZD_EXAMPLE_OUT", "quickstart_out"))
 out.mkdir(parents=True, exist_ok=True)

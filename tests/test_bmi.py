@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from quadhzd.stability.bmi import (
+from quadhzd.stability.core.bmi import (
     ccp_step,
     certified_rate,
     lmi_step,

@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from quadhzd import __version__
-from quadhzd.cli import main
+from quadhzd.cli.app import main
 
 
 def run(*args):

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.cli import main
+from quadhzd.cli.app import main
 from quadhzd.stability import gait_stability
 
 DATA = Path(__file__).parent / "data" / "vision60_trot_n5.npz"

@@ -9,7 +9,7 @@ import pytest
 from quadhzd.hybrid import builtin_cycle
 from quadhzd.opt import OptOptions, compiled, optimize
 from quadhzd.opt.problem import GaitProblem
-from quadhzd.robot import load_robot
+from quadhzd.model.robot import load_robot
 
 pytestmark = pytest.mark.skipif(compiled.find_compiler() is None, reason="no C compiler on this machine")
 

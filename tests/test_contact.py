@@ -1,4 +1,4 @@
-"""quadhzd.contact: the one contact-dynamics model (model/data split) against Pinocchio's own
+"""quadhzd.model.contact: the one contact-dynamics model (model/data split) against Pinocchio's own
 contact algorithms, and the properties its callers rely on."""
 
 import casadi as ca
@@ -6,10 +6,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from quadhzd.contact import ContactModel, casadi_forward, casadi_impulse, casadi_io
-from quadhzd.control import BezierOutputs, IOController
+from quadhzd.model.contact import ContactModel, casadi_forward, casadi_impulse, casadi_io
+from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.hybrid import Domain, constrained_dynamics, control_affine, trot
-from quadhzd.robot import LEGS, load_robot
+from quadhzd.model.robot import LEGS, load_robot
 
 STANCES = [(), ("FR",), ("FL", "RR"), ("FL", "FR", "RL"), LEGS]
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from quadhzd.errors import CycleError, GaitFileError
-from quadhzd.gaitfile import Gait, example_gait
+from quadhzd.io.gaitfile import Gait, example_gait
 from quadhzd.hybrid import (
     Domain,
     Edge,
@@ -215,7 +215,7 @@ def test_no_cycle_for_an_unknown_gait_name():
 # ------------------------------------------------------------------ simulate / analyze
 @pytest.fixture(scope="module")
 def robot():
-    from quadhzd.robot import load_robot
+    from quadhzd.model.robot import load_robot
 
     return load_robot("vision60")
 
@@ -230,7 +230,7 @@ def custom_files(tmp_path_factory):
 
 
 def test_renamed_cycle_simulates_like_the_original(robot, custom_files):
-    from quadhzd.runs import run_gait
+    from quadhzd.stability.gait_stability import run_gait
     from quadhzd.stability.poincare import normalize_state
 
     g, files = custom_files

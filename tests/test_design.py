@@ -14,11 +14,11 @@ import pytest
 
 import quadhzd
 import quadhzd.opt
-from quadhzd.cli import main
+from quadhzd.cli.app import main
 from quadhzd.errors import QuadhzdError
-from quadhzd.gaitfile import Gait
+from quadhzd.io.gaitfile import Gait
 from quadhzd.opt import OptOptions
-from quadhzd.robot import load_robot
+from quadhzd.model.robot import load_robot
 from quadhzd.stability import design
 from quadhzd.stability.design import MARGIN_SCHEDULE, MARGINS, optimize_stable
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from quadhzd.errors import GaitFileError
-from quadhzd.gaitfile import FORMAT_VERSION, REQUIRED_FIELDS, Gait, example_gait
+from quadhzd.io.gaitfile import FORMAT_VERSION, REQUIRED_FIELDS, Gait, example_gait
 
 ARRAYS = ("t", "q", "dq", "ddq", "u", "domain", "lam", "alpha")
 

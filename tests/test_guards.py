@@ -5,10 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.gaitfile import Gait
+from quadhzd.io.gaitfile import Gait
 from quadhzd.hybrid import amble, edge_guard, standing, trot, walk
 from quadhzd.opt.verify import guard_transversality
-from quadhzd.robot import load_robot
+from quadhzd.model.robot import load_robot
 
 DATA = Path(__file__).parent / "data"
 

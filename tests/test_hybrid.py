@@ -4,10 +4,25 @@ import numpy as np
 import pytest
 
 from fdcheck import assert_close_rel
-from quadhzd.hybrid import (Domain, Edge, GaitCycle, actuation_matrix, amble, apply_edge, builtin_cycle,
-                            constrained_dynamics, control_affine, default_motors, dynamics_function,
-                            mirror_cycle, pace, bound, trot, walk)
-from quadhzd.robot import LEGS, load_robot
+from quadhzd.hybrid import (
+    Domain,
+    Edge,
+    GaitCycle,
+    actuation_matrix,
+    amble,
+    apply_edge,
+    builtin_cycle,
+    constrained_dynamics,
+    control_affine,
+    default_motors,
+    dynamics_function,
+    mirror_cycle,
+    pace,
+    bound,
+    trot,
+    walk,
+)
+from quadhzd.model.robot import LEGS, load_robot
 
 
 @pytest.fixture(scope="module")
@@ -174,7 +189,7 @@ def test_one_mirror_map_in_every_form(robot):
     and stored forms all agree with ``Mirror.q``, and a gait file's copy is the same map."""
     import casadi as ca
 
-    from quadhzd.relabel import Mirror
+    from quadhzd.model.mirror import Mirror
 
     m = robot.mirror
     rng = np.random.default_rng(3)

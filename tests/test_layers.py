@@ -1,10 +1,10 @@
-"""The import layers of the package: model <- hybrid <- opt <- stability <- apps <- cli.
+"""The import layers of the package, one folder each: model <- hybrid, sim <- opt <- stability
+<- viz, playback <- cli.
 
-A module may import from its own layer or below.  Only the model layer touches Pinocchio; the
-robot-free cores (the BMI, the hybrid-flow solver, the section's reduction, the transcription)
-import nothing from quadhzd; the apps (MuJoCo playback, the robustness suite, pictures) and the
-CLI are leaves.  KNOWN lists the upward imports that are still there, so that a new one fails
-this test and an old one, once removed, has to leave the list.
+A module may import from its own layer or below.  Only ``model/`` touches Pinocchio; the
+robot-free cores (``stability/core``, the section's reduction, the transcription, the Bezier
+basis) import nothing from quadhzd; nothing below ``cli/`` imports it; ``viz/`` and
+``playback/`` are leaves (only the CLI, and playback's own modules, import them).
 """
 
 import ast
@@ -12,37 +12,37 @@ from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "quadhzd"
 
-LAYER = {  # module -> layer (0 model, 1 hybrid, 2 opt, 3 stability, 4 apps, 5 cli)
-    "errors": 0, "fileio": 0, "bezier": 0, "symbolic": 0, "relabel": 0, "robot": 0,
-    "contact": 0, "section": 0,
-    "hybrid": 1, "gaitfile": 1, "control": 1, "sim": 1, "runs": 1,
+LAYER = {  # package (or module) -> layer; the longest matching prefix decides
+    "errors": 0, "io": 0, "io.files": 0, "model": 0,
+    "hybrid": 1, "sim": 1, "io.gaitfile": 1,
     "opt": 2,
     "stability": 3,
-    "playback": 4, "robustness": 4, "plots": 4, "animate": 4,
-    "cli": 5, "cli_stability": 5,
+    "viz": 4, "playback": 4,
+    "cli": 5,
 }
-KNOWN = {
-    ("runs", "stability.gait_stability"),  # simulate FILE starts from the Poincare fixed point
-    ("stability.gait_stability", "plots"),  # analyze/stabilize draw their phase portraits
-}
-PINOCCHIO = {"robot", "relabel"}
-ROBOT_FREE = {"section", "bezier", "errors", "fileio", "stability.bmi", "stability.hybrid_flow",
+FOLDERS = {"model", "hybrid", "sim", "opt", "stability", "io", "viz", "playback", "cli"}
+TOP_LEVEL = {"errors"}  # the only modules outside a layer folder (besides __init__)
+KNOWN = set()  # upward imports still there: none
+PINOCCHIO = "model"
+ROBOT_FREE = {"stability.core", "model.section", "model.bezier", "errors", "io.files",
               "opt.transcription", "opt.compiled"}
-LEAVES = {"playback": {"robustness", "cli"}, "robustness": {"cli"}, "animate": {"cli"},
-          "cli": set(), "cli_stability": {"cli"}}
-
+LEAVES = {"viz": {"cli"}, "playback": {"cli"}, "cli": set()}
 
 def _modules():
+    """(dotted name, syntax tree) of every module; a package's ``__init__`` under the package's
+    name (the top-level ``quadhzd/__init__`` is left out: it only re-exports lazily)."""
     for f in sorted(SRC.rglob("*.py")):
-        mod = ".".join(f.relative_to(SRC).with_suffix("").parts)
-        if mod.endswith("__init__"):
+        parts = f.relative_to(SRC).with_suffix("").parts
+        if parts == ("__init__",):
             continue
-        yield mod, ast.parse(f.read_text())
+        tree = ast.parse(f.read_text())
+        tree.is_package = parts[-1] == "__init__"
+        yield ".".join(parts[:-1] if tree.is_package else parts), tree
 
 
 def _imports(mod, tree):
     """(quadhzd modules, third-party roots) imported anywhere in the module (also locally)."""
-    pkg = mod.split(".")[:-1]
+    pkg = mod.split(".") if getattr(tree, "is_package", False) else mod.split(".")[:-1]
     ours, other = set(), set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
@@ -62,8 +62,23 @@ def _imports(mod, tree):
     return ours, other
 
 
+def _prefixed(mod, names):
+    """The longest entry of ``names`` that is ``mod`` or a package above it (or None)."""
+    parts = mod.split(".")
+    for k in range(len(parts), 0, -1):
+        if ".".join(parts[:k]) in names:
+            return ".".join(parts[:k])
+    return None
+
+
 def _layer(mod):
-    return LAYER.get(mod, LAYER.get(mod.split(".")[0]))
+    key = _prefixed(mod, LAYER)
+    return None if key is None else LAYER[key]
+
+
+def test_every_module_lives_in_a_layer_folder():
+    stray = [m for m, t in _modules() if "." not in m and not t.is_package and m not in TOP_LEVEL]
+    assert not stray, f"move these modules into a layer folder {sorted(FOLDERS)}: {stray}"
 
 
 def test_every_module_has_a_layer():
@@ -84,12 +99,12 @@ def test_imports_go_down_the_layers():
 
 def test_only_the_model_layer_imports_pinocchio():
     users = {mod for mod, tree in _modules() if "pinocchio" in _imports(mod, tree)[1]}
-    assert users == PINOCCHIO
+    assert users and all(_prefixed(m, {PINOCCHIO}) for m in users), sorted(users)
 
 
 def test_robot_free_cores_import_nothing_from_quadhzd():
     for mod, tree in _modules():
-        if mod in ROBOT_FREE:
+        if _prefixed(mod, ROBOT_FREE):
             ours = _imports(mod, tree)[0]
             assert not ours, f"{mod} imports {sorted(ours)}"
 
@@ -98,7 +113,8 @@ def test_apps_and_cli_are_leaves():
     importers = {name: set() for name in LEAVES}
     for mod, tree in _modules():
         for dep in _imports(mod, tree)[0]:
-            if dep in importers and dep != mod:
-                importers[dep].add(mod)
+            leaf, own = _prefixed(dep, LEAVES), _prefixed(mod, LEAVES)
+            if leaf is not None and leaf != own:
+                importers[leaf].add(mod.split(".")[0])
     for name, allowed in LEAVES.items():
         assert importers[name] <= allowed, f"{name} is imported by {sorted(importers[name] - allowed)}"

@@ -11,15 +11,15 @@ import sys
 import numpy as np
 import pytest
 
-from quadhzd.bezier import bezier
-from quadhzd.control import BezierOutputs, IOController
-from quadhzd.gaitfile import Gait
+from quadhzd.model.bezier import bezier
+from quadhzd.sim.control import BezierOutputs, IOController
+from quadhzd.io.gaitfile import Gait
 from quadhzd.hybrid import builtin_cycle
 from quadhzd.opt import OptOptions, optimize
 from quadhzd.opt.problem import GaitProblem, swing_phases
 from quadhzd.opt.verify import check_gait
-from quadhzd.robot import load_robot
-from quadhzd.sim import simulate
+from quadhzd.model.robot import load_robot
+from quadhzd.sim.simulate import simulate
 
 NODES = 4
 

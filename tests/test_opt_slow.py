@@ -6,7 +6,7 @@ import pytest
 
 from quadhzd.opt import OptOptions, optimize
 from quadhzd.opt.verify import check_gait
-from quadhzd.robot import load_robot
+from quadhzd.model.robot import load_robot
 
 
 @pytest.mark.slow

@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.bezier import bezier, bezier_dtau, fit_bezier
+from quadhzd.model.bezier import bezier, bezier_dtau, fit_bezier
 from quadhzd.errors import QuadhzdError, RobotModelError
-from quadhzd.gaitfile import Gait
-from quadhzd.robot import load_robot
+from quadhzd.io.gaitfile import Gait
+from quadhzd.model.robot import load_robot
 
 from quadhzd import playback as pb  # imports without MuJoCo (it is loaded lazily)
+from quadhzd.playback.reference import _bezier_basis
 
 try:
     import mujoco
@@ -230,7 +231,7 @@ def test_reference_bezier_basis_matches_bezier_module():
     alpha = rng.normal(size=(3, 6))
     for tau in (0.0, 0.3, 1.0):
         for order in (0, 1, 2):
-            got = pb._bezier_basis(tau, 5, order) @ alpha.T
+            got = _bezier_basis(tau, 5, order) @ alpha.T
             np.testing.assert_allclose(got[0], bezier_dtau(alpha, tau, order) if order
                                        else bezier(alpha, tau), atol=1e-12)
 

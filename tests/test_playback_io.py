@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.gaitfile import Gait
-from quadhzd.robot import load_robot
+from quadhzd.io.gaitfile import Gait
+from quadhzd.model.robot import load_robot
 
 from quadhzd import playback as pb
+from quadhzd.errors import QuadhzdError
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -287,7 +288,7 @@ def test_io_default_keeps_every_shipped_stabilized_gait_walking_20s(robot, name)
 
 
 def test_cli_json_prints_one_object(robot, capsys, tmp_path, monkeypatch):
-    from quadhzd.cli import main
+    from quadhzd.cli.app import main
 
     monkeypatch.chdir(tmp_path)
     rc = main(["playback", str(STABLE), "--controller", "vc", "--seconds", "0.3", "--json"])
@@ -298,7 +299,7 @@ def test_cli_json_prints_one_object(robot, capsys, tmp_path, monkeypatch):
 
 def test_bad_controller_arguments(robot):
     gait = standing_gait(robot)
-    with pytest.raises(pb.QuadhzdError, match="controller"):
+    with pytest.raises(QuadhzdError, match="controller"):
         pb.playback(gait, robot, seconds=0.1, controller="lqr")
-    with pytest.raises(pb.QuadhzdError, match="contact"):
+    with pytest.raises(QuadhzdError, match="contact"):
         pb.playback(gait, robot, seconds=0.1, controller="pd", switching="contact")

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_hex
 
-from quadhzd import plots
-from quadhzd.gaitfile import Gait, example_gait
+from quadhzd.viz import plots
+from quadhzd.io.gaitfile import Gait, example_gait
 
 PNG = b"\x89PNG\r\n\x1a\n"
 FIXED = ["joints", "torques", "contact_forces", "footfall", "body"]
@@ -168,7 +168,7 @@ def test_save_figure_is_atomic(tmp_path, gait, monkeypatch):
 
 
 def test_library_does_not_use_pyplot():
-    code = ("import sys, quadhzd.plots, quadhzd.animate, quadhzd.gaitfile; "
+    code = ("import sys, quadhzd.viz.plots, quadhzd.viz.animate, quadhzd.io.gaitfile; "
             "sys.exit(1 if 'matplotlib.pyplot' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
@@ -204,7 +204,7 @@ def _gif_frames(path):
 
 
 def test_animate_fake_robot(tmp_path, gait):
-    from quadhzd.animate import animate, sample_cycle
+    from quadhzd.viz.animate import animate, sample_cycle
 
     robot = FakeRobot()
     out = animate(gait, robot, tmp_path / "trot.gif", half_cycles=2, fps=20, dpi=50)
@@ -221,7 +221,7 @@ def test_animate_fake_robot(tmp_path, gait):
 
 
 def test_animate_rejects_bad_input(tmp_path, gait):
-    from quadhzd.animate import animate
+    from quadhzd.viz.animate import animate
 
     with pytest.raises(ValueError, match="gif"):
         animate(gait, FakeRobot(), tmp_path / "x.mp4")
@@ -231,8 +231,8 @@ def test_animate_rejects_bad_input(tmp_path, gait):
 
 
 def test_animate_real_vision60(tmp_path, gait):
-    from quadhzd.animate import animate
-    from quadhzd.robot import load_robot
+    from quadhzd.viz.animate import animate
+    from quadhzd.model.robot import load_robot
 
     robot = load_robot("vision60")
     assert robot.q_names[6:] == gait.meta["actuated"]

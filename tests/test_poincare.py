@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.control import BezierOutputs, IOController
-from quadhzd.gaitfile import Gait
-from quadhzd.stability import hybrid_flow as hf
+from quadhzd.sim.control import BezierOutputs, IOController
+from quadhzd.io.gaitfile import Gait
+from quadhzd.stability.core import hybrid_flow as hf
 from quadhzd.stability.poincare import (
     RobotPoincare,
     casadi_field,
@@ -265,8 +265,8 @@ def test_analyze_refuses_the_corner_rule(gait):
 
 # --------------------------------------------------------------------------- CLI
 def _main(monkeypatch, argv):
-    from quadhzd import cli
-    from quadhzd.cli_stability import register
+    from quadhzd.cli import app as cli
+    from quadhzd.cli.stability import register
 
     monkeypatch.setitem(cli.COMMANDS, "stability", register)
     return cli.main(argv)
@@ -345,7 +345,7 @@ def test_shipped_gaits_guards_are_transversal():
     """Touchdown speed and lift-off force rate of the re-shipped gaits, with Pinocchio
     numerics, meet the NLP's bounds (0.1 m/s, 2 m g / s)."""
     from quadhzd.opt.verify import check_gait, guard_transversality
-    from quadhzd.robot import load_robot
+    from quadhzd.model.robot import load_robot
 
     robot = load_robot("vision60")
     mg = robot.mass * 9.81

@@ -1,4 +1,4 @@
-"""The robustness suite (quadhzd.robustness): every scenario does what the module docstring
+"""The robustness suite (quadhzd.playback.robustness): every scenario does what the module docstring
 says in the MuJoCo model, the hooks reach both playback loops, and run_suite / the CLI report.
 Every test simulates well under a second of robot time."""
 
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from quadhzd import playback as pb
-from quadhzd import robustness as rb
+from quadhzd.playback import robustness as rb
 from quadhzd.errors import QuadhzdError
-from quadhzd.gaitfile import Gait
-from quadhzd.robot import load_robot
+from quadhzd.io.gaitfile import Gait
+from quadhzd.model.robot import load_robot
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -334,7 +334,7 @@ def test_run_suite_workers_match_a_serial_run(robot, gait):
 
 
 def test_cli_json_prints_one_object(capsys, tmp_path, monkeypatch):
-    from quadhzd.cli import main
+    from quadhzd.cli.app import main
 
     monkeypatch.chdir(tmp_path)
     rc = main(["robustness", str(STABLE), "--controller", "pd", "--scenarios",
@@ -347,7 +347,7 @@ def test_cli_json_prints_one_object(capsys, tmp_path, monkeypatch):
 
 
 def test_cli_writes_csv_and_png(capsys, tmp_path):
-    from quadhzd.cli import main
+    from quadhzd.cli.app import main
 
     rc = main(["robustness", str(STABLE), "--controller", "pd", "--scenarios", "nominal",
                "--seconds", "0.2", "-o", str(tmp_path / "out")])
@@ -359,7 +359,7 @@ def test_cli_writes_csv_and_png(capsys, tmp_path):
 
 
 def test_bad_names_and_outputs(robot, gait, capsys, tmp_path):
-    from quadhzd.cli import main
+    from quadhzd.cli.app import main
 
     with pytest.raises(QuadhzdError,
                        match="controllers: unknown controller 'lqr'; allowed: pd, vc, io"):

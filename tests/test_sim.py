@@ -7,12 +7,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from quadhzd.control import BezierOutputs, IOController, PDController, ZeroTorque
-from quadhzd.gaitfile import Gait
+from quadhzd.sim.control import BezierOutputs, IOController, PDController, ZeroTorque
+from quadhzd.io.gaitfile import Gait
 from quadhzd.hybrid import Domain, Edge, GaitCycle, edge_guard, mirror_alpha, mirror_cycle, standing
-from quadhzd.robot import LEGS, load_robot
-from quadhzd.runs import gait_controller
-from quadhzd.sim import HEIGHT_ARM, simulate
+from quadhzd.model.robot import LEGS, load_robot
+from quadhzd.sim.runs import gait_controller
+from quadhzd.sim.simulate import HEIGHT_ARM, simulate
 
 TROT = Path(__file__).parent / "data" / "vision60_trot_n6.npz"
 

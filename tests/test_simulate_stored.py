@@ -15,18 +15,18 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from quadhzd.control import BezierOutputs, IOController
-from quadhzd.gaitfile import Gait
-from quadhzd.runs import (
+from quadhzd.sim.control import BezierOutputs, IOController
+from quadhzd.io.gaitfile import Gait
+from quadhzd.sim.runs import (
     controller_kind,
     gait_controller,
     perturbed_start,
     push_state,
-    run_gait,
     section_errors,
 )
-from quadhzd.sim import simulate
+from quadhzd.sim.simulate import simulate
 from quadhzd.stability import gait_stability as gs
+from quadhzd.stability.gait_stability import run_gait
 
 GAIT = Path(__file__).parent / "data" / "vision60_trot_n6.npz"
 

@@ -4,7 +4,7 @@ correction for phase-local clocks) and its sensitivity to controller parameters.
 import numpy as np
 import pytest
 
-from quadhzd.stability.hybrid_flow import (
+from quadhzd.stability.core.hybrid_flow import (
     GuardNotReachedError,
     HybridFlowError,
     Phase,

@@ -12,7 +12,7 @@ from quadhzd.hybrid import builtin_cycle
 from quadhzd.opt import OptOptions, optimize
 from quadhzd.opt.problem import GaitProblem
 from quadhzd.opt.structured import check_derivatives
-from quadhzd.robot import load_robot
+from quadhzd.model.robot import load_robot
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from fdcheck import assert_close_rel, central_jacobian
 
 def vec(x):
     return np.array(x, dtype=float).ravel()
-from quadhzd.robot import LEGS, load_robot, robot_names
+from quadhzd.model.robot import LEGS, load_robot, robot_names
 
 N_STATES = 20
 TOL = 1e-9

@@ -15,7 +15,7 @@ __all__ = ["__version__", "QuadhzdError", "load_robot", "optimize_stable"]
 
 def __getattr__(name):  # lazy: `import quadhzd` stays cheap
     if name == "load_robot":
-        from .robot import load_robot
+        from .model.robot import load_robot
 
         return load_robot
     if name == "optimize_stable":

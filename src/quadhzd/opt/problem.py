@@ -40,22 +40,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..bezier import basis_matrix
-from ..hybrid import foot_intervals, mirror_feet, stance_rows
-from ..robot import LEGS
+from ..hybrid import foot_intervals, gait_defaults, mirror_feet
+from ..model.bezier import basis_matrix
+from ..model.contact import stance_rows
+from ..model.robot import LEGS
 from .seed import seed_trajectory
 from .structured import PointBlock, StructuredDerivatives
 from .transcription import get_transcription
-
-DEFAULTS = {
-    #         durations per domain [s]          speed [m/s]
-    "walk": ((0.30, 0.30), 0.20),
-    "amble": ((0.20, 0.20), 0.30),
-    "trot": ((0.15, 0.05, 0.15, 0.05), 0.40),
-    "pace": ((0.20,), 0.30),
-    "bound": ((0.15, 0.15), 0.40),
-}
-
 
 @dataclass
 class OptOptions:
@@ -219,12 +210,7 @@ class GaitProblem:
         opt = options or OptOptions()
         opt.validate()
         self.options = opt
-        name = cycle.name
-        # a built-in gait's defaults by the cycle's name (if it has as many domains), else
-        # 0.2 s per domain at 0.3 m/s
-        dur_default, speed_default = DEFAULTS.get(name, ((0.2,) * len(cycle.domains), 0.3))
-        if len(dur_default) != len(cycle.domains):
-            dur_default = (0.2,) * len(cycle.domains)
+        dur_default, speed_default = gait_defaults(cycle)
         self.durations0 = np.asarray(opt.durations if opt.durations is not None else dur_default, float)
         if self.durations0.shape != (len(cycle.domains),):
             raise ValueError(f"durations: expected {len(cycle.domains)} values (one per domain), "
@@ -386,7 +372,7 @@ class GaitProblem:
             if opt.closed_loop:
                 a_init = s.get("alpha")
                 if a_init is None:
-                    from ..bezier import fit_bezier
+                    from ..model.bezier import fit_bezier
 
                     a_init = fit_bezier(self.taus[v], s["q"][:, robot.actuated], opt.degree)
                 alpha = b.var(f"{pre}/alpha", (m, opt.degree + 1), -2 * np.pi, 2 * np.pi, a_init[mask])

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..hybrid import foot_intervals
-from ..robot import LEGS
+from ..model.robot import LEGS
 
 
 def foot_targets(robot, cycle, durations, speed, clearance, t):

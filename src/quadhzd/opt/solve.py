@@ -20,10 +20,10 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from ..bezier import fit_bezier
-from ..gaitfile import Gait
+from ..model.bezier import fit_bezier
+from ..io.gaitfile import Gait
 from ..hybrid import builtin_cycle
-from ..robot import LEGS
+from ..model.robot import LEGS
 from .problem import GaitProblem, OptOptions
 
 

@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..hybrid import actuation_matrix
-from ..robot import LEGS
+from ..model.robot import LEGS
 
 
 def check_gait(robot, gait, cycle=None) -> dict:
-    """Max residuals of a :class:`~quadhzd.gaitfile.Gait` (N m, N, m, m/s, ...)."""
+    """Max residuals of a :class:`~quadhzd.io.gaitfile.Gait` (N m, N, m, m/s, ...)."""
     cycle = cycle or gait.cycle
     mu = gait.meta["mu"] / np.sqrt(2.0)
     limit = np.asarray(gait.meta.get("effort_limit", 50.0), float)
@@ -79,7 +79,7 @@ def guard_transversality(robot, gait, cycle=None) -> list:
     three-point difference on the last samples (N/s, must be < 0).  Returns
     ``[{"edge", "kind", "foot", "value", "rate"}]`` (``value``: height or force at the event).
     """
-    from ..contact import ContactModel
+    from ..model.contact import ContactModel
     from ..hybrid import edge_guard
 
     cycle = cycle or gait.cycle

@@ -10,7 +10,7 @@ robot-specific Poincare maps are built on top by passing callables (e.g. CasADi 
   :func:`stabilize`.
 """
 
-from .hybrid_flow import (  # noqa: F401
+from .core.hybrid_flow import (  # noqa: F401
     FlowResult,
     GuardNotReachedError,
     HybridFlowError,
@@ -29,7 +29,7 @@ from .hybrid_flow import (  # noqa: F401
 )
 
 try:  # cvxpy is a hard dependency of the package, but keep the flow usable without it
-    from .bmi import (  # noqa: F401
+    from .core.bmi import (  # noqa: F401
         CCPStepResult,
         LMIStepResult,
         StabilizeResult,

@@ -12,7 +12,7 @@ the options given or the round before.  Every round is logged and returned.
 Library route::
 
     from quadhzd.opt import OptOptions
-    from quadhzd.robot import load_robot
+    from quadhzd.model.robot import load_robot
     from quadhzd.stability.design import optimize_stable
 
     design = optimize_stable(load_robot("vision60"), "walk", OptOptions(nodes=4))

@@ -13,10 +13,10 @@ force reaching 0 (``liftoff="force"``, default; ``"time"`` is time-triggered swi
 old non-smooth rule ``min(force, duration)`` (``"min"``) is refused.
 
 ``stabilize(gait)`` chooses the IO gain, records the orbit, runs the trust-region iterative BMI
-of :func:`quadhzd.stability.bmi.stabilize` on ``A(xi)`` (sensitivities ``dA/dxi`` along the
+of :func:`quadhzd.stability.core.bmi.stabilize` on ``A(xi)`` (sensitivities ``dA/dxi`` along the
 fixed orbit) when the gain alone does not meet the target, and then checks the result where it
-matters: the controller, rebuilt from what would be written, runs in :mod:`quadhzd.sim` from
-pushes (:func:`quadhzd.runs.push_state`) and must converge (:func:`converged`); a region of
+matters: the controller, rebuilt from what would be written, runs in :mod:`quadhzd.sim.simulate` from
+pushes (:func:`quadhzd.sim.runs.push_state`) and must converge (:func:`converged`); a region of
 attraction is estimated (:func:`region_estimate`).  Only then does it write a gait file with
 the extras ``xi``, ``xi_structure`` (p x 3: domain, actuated joint, q column), ``H0`` (V x 12 x
 18; rows of inactive motors are zero), ``eig_before``, ``eig_after``, ``bmi_log_json``,
@@ -35,9 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import QuadhzdError
-from . import hybrid_flow as hf
-from .bmi import spectral_radius
-from .bmi import stabilize as bmi_stabilize
+from .core import hybrid_flow as hf
+from .core.bmi import spectral_radius
+from .core.bmi import stabilize as bmi_stabilize
+from ..sim.runs import GaitRun, gait_controller, push_state, section_errors
+from ..sim.simulate import simulate
 from .poincare import RobotPoincare, _keep, normalize_state
 
 __all__ = [
@@ -56,7 +58,7 @@ __all__ = [
 
 
 def load_gait(gait):
-    from ..gaitfile import Gait
+    from ..io.gaitfile import Gait
 
     if isinstance(gait, Gait):
         return gait, None
@@ -129,8 +131,8 @@ class Analysis:
 
 def stored_controller(gait):
     """``(xi, structure kind)`` of a stabilized gait file, or None for a file with the nominal
-    Bezier controller only (which files count as stabilized: :func:`quadhzd.runs.controller_kind`)."""
-    from ..runs import controller_kind
+    Bezier controller only (which files count as stabilized: :func:`quadhzd.sim.runs.controller_kind`)."""
+    from ..sim.runs import controller_kind
 
     try:
         kind = controller_kind(gait)
@@ -161,7 +163,7 @@ def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=Fal
             max_newton=20, rtol=1e-10, log=None, robot=None, nominal=False,
             x_guess=None) -> Analysis:
     """Fixed point and spectrum of the reduced half-cycle Poincare map of ``gait`` (path or
-    :class:`~quadhzd.gaitfile.Gait`) under the file's own controller: the stabilized one
+    :class:`~quadhzd.io.gaitfile.Gait`) under the file's own controller: the stabilized one
     (``y = H0(xi)(q - q*(s))``, the file's ``xi`` and epsilon) when the file stores it, else
     (or with ``nominal=True``) the Bezier IO controller."""
     gait, _ = load_gait(gait)
@@ -247,7 +249,7 @@ EPSILONS = (10.0, 20.0, 40.0, 70.0, 100.0)  # IO gains tried when --epsilon is n
 
 @dataclass
 class Run:
-    """One closed-loop run of the stored controller in :mod:`quadhzd.sim` from a push."""
+    """One closed-loop run of the stored controller in :mod:`quadhzd.sim.simulate` from a push."""
 
     push: float
     seed: int
@@ -347,13 +349,11 @@ def converged(errors, steps):
 
 def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None, record=False):
     """Run ``gait``'s stored controller in :func:`quadhzd.sim.simulate` for ``steps`` half
-    cycles from ``x_star`` pushed by ``push`` (:func:`quadhzd.runs.push_state`); returns a
+    cycles from ``x_star`` pushed by ``push`` (:func:`quadhzd.sim.runs.push_state`); returns a
     :class:`Run`.  ``early_stop``: stop (as converged) once the error is below ``early_stop``
     times the initial one, after at least 10 half cycles (used by the region estimate, whose
     runs are long)."""
-    from ..robot import load_robot
-    from ..runs import gait_controller, push_state, section_errors
-    from ..sim import simulate
+    from ..model.robot import load_robot
 
     robot = robot or load_robot(gait.robot)
     cycle, ctl = gait_controller(robot, gait)
@@ -388,7 +388,7 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
 
 def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
                     robot=None, log=None):
-    """The largest push (relative size, :func:`quadhzd.runs.push_state`) from which ``steps``
+    """The largest push (relative size, :func:`quadhzd.sim.runs.push_state`) from which ``steps``
     half cycles converge, for each of ``directions`` seeded random directions (sizes tried in
     increasing order until one fails; a run stops early, as converged, at 1 % of its initial
     error).  Returns ``{"sizes_tried", "per_direction", "estimate" (the smallest over the
@@ -414,7 +414,7 @@ def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0
 
 
 def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS, output=None,
-              plot_dir=None, liftoff="force", structure="body+leg", radius0=0.5, scale=1.0,
+              record=False, liftoff="force", structure="body+leg", radius0=0.5, scale=1.0,
               log=print, check_steps=20, check_pushes=(0.001, 0.01),
               region=True, region_directions=3, analysis: Analysis | None = None,
               bmi_options=None, save=True, save_failed=None, robot=None) -> StabilizeReport:
@@ -431,10 +431,13 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
        ``y = H0(xi)(q - q*(s))``.
     4. The nonlinear check: the controller as it would be written runs in
        :func:`quadhzd.sim.simulate` for ``check_steps`` half cycles from each push of
-       ``check_pushes`` (:func:`quadhzd.runs.push_state`); every run must converge
+       ``check_pushes`` (:func:`quadhzd.sim.runs.push_state`); every run must converge
        (:func:`converged`).  If one does not, the status is "not_converged" and nothing that
        claims stability is written (``save_failed`` may name a file whose metadata says so).
     5. ``region``: :func:`region_estimate`, stored in the file.
+
+    ``record`` keeps the check runs' trajectories (``rep.checks[i].q``, ``.dq``) for pictures
+    (:func:`quadhzd.viz.plots.convergence_plots`; ``quadhzd stabilize --plot DIR``).
 
     Writes ``output`` (default ``<name>_stable.npz`` next to the input; never the input) only
     when 3 and 4 succeed.
@@ -453,8 +456,6 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         output = default_output(src)
     _check_output(src, output)
     _check_output(src, save_failed, "--save-failed")
-    if plot_dir is not None and not Path(plot_dir).is_dir():
-        raise QuadhzdError(f"--plot: folder {plot_dir} does not exist")
     t_all = time.perf_counter()
     # 1-2. fixed point, spectrum and the IO gain.  The designed orbit solves the closed loop
     # only up to the collocation error, so the true fixed point (with its small output errors)
@@ -588,7 +589,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     t = time.perf_counter()
     for push in check_pushes:
         run = run_stored(out, xs, push, seed=0, steps=check_steps, robot=rp.robot,
-                         record=plot_dir is not None)
+                         record=record)
         rep.checks.append(run)
         e = run.errors
         say(f"[check] push {100 * push:g} %: {run.status} {run.reason}; error at the section "
@@ -608,10 +609,6 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
             f"over {rep.region['steps']} half cycles in all {region_directions} directions "
             f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
     _record_checks(out, rep)
-    if plot_dir is not None:
-        t = time.perf_counter()
-        rep.plots = convergence_plots(g, rep.checks, plot_dir, check_steps)
-        rep.times["plots"] = time.perf_counter() - t
     if rep.ok and save and output is not None:
         out.save(output)
         rep.output = Path(output)
@@ -633,7 +630,7 @@ def _record_checks(out, rep):
 
 
 def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
-    from ..gaitfile import Gait
+    from ..io.gaitfile import Gait
 
     V = len(rp.cycle.domains)
     H0s = rp.xi_structure.H0(rp.field, xi)
@@ -665,33 +662,31 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
                 epsilon=rp.eps, meta=meta, extras=extras)
 
 
-# --------------------------------------------------------------------------- convergence
-def convergence_plots(g, runs, outdir, n_steps):
-    """Phase portraits of each nonlinear check run against the design, and the section error
-    per half cycle (PNG files in ``outdir``)."""
-    from matplotlib.figure import Figure
-
-    from ..plots import compare_phase_portraits, save_figure
-
-    outdir = Path(outdir)
-    paths = []
-    for run in runs:
-        if run.q is None:
-            continue
-        label = f"push {100 * run.push:g} %"
-        fig = compare_phase_portraits(g, [(run.q, run.dq)],
-                                      run_label=f"{label}, {len(run.errors) - 1} half cycles")
-        paths.append(save_figure(fig, outdir / f"{g.gait}_phase_push{100 * run.push:g}.png"))
-    fig = Figure(figsize=(6, 3.2), layout="constrained")
-    ax = fig.subplots()
-    for run in runs:
-        e = np.asarray(run.errors)
-        ax.semilogy(np.arange(e.size), np.maximum(e, 1e-16), "o-", ms=3,
-                    label=f"push {100 * run.push:g} %")
-    ax.set_xlabel("half cycle")
-    ax.set_ylabel("|x_k - x*| (reduced)")
-    ax.grid(True, lw=0.3)
-    ax.legend()
-    ax.set_title(f"{g.gait}: convergence to the fixed point ({n_steps} half cycles)")
-    paths.append(save_figure(fig, outdir / f"{g.gait}_convergence.png"))
-    return paths
+# --------------------------------------------------------------------------- simulate FILE
+def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
+             epsilon=None, nominal=False, x_star=None):
+    """``steps`` half cycles of ``gait``'s controller from its fixed point pushed by
+    ``perturb`` (see module doc); returns a :class:`GaitRun`.  If the fixed point cannot be
+    found, the run starts from the gait's first state (``start="first_state"``, noted) and the
+    errors are distances to that state."""
+    if steps < 1:
+        raise ValueError(f"--steps: must be >= 1, got {steps}")
+    if perturb < 0:
+        raise ValueError(f"--perturb: must be >= 0, got {perturb}")
+    if epsilon is not None and not epsilon > 0:
+        raise ValueError(f"--epsilon: must be > 0, got {epsilon}")
+    cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
+    notes, start = [], "fixed_point"
+    if x_star is None:
+        try:
+            x_star = find_fixed_point(gait, robot=robot)
+        except QuadhzdError as exc:
+            x_star = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+            start = "first_state"
+            notes.append(f"no fixed point ({exc}); starting from the gait's first state")
+    x_star = np.asarray(x_star, float)
+    x0 = push_state(robot, cycle, x_star, perturb, seed)
+    tr = simulate(robot, cycle, ctl, x0, steps=steps, switching=switching)
+    eps = getattr(ctl, "epsilon", None)
+    return GaitRun(tr, ctl.label, eps, float(perturb), int(seed), int(steps), start, x_star,
+                   section_errors(tr, x_star, steps), notes)

@@ -2,7 +2,7 @@
 
 Closed-loop vector field (:class:`ClosedLoopField`)
 ---------------------------------------------------
-In domain ``v`` the IO-linearizing controller of :class:`quadhzd.control.IOController` solves
+In domain ``v`` the IO-linearizing controller of :class:`quadhzd.sim.control.IOController` solves
 the KKT system ``K z = r`` with ``z = (qdd, lam, u_a)``::
 
     K = [[D, -J^T, -B_a], [J, 0, 0], [H0, 0, 0]],
@@ -35,11 +35,11 @@ sensitivity is evaluated along the orbit).
 
 Phases, guards, section
 -----------------------
-One :class:`~quadhzd.stability.hybrid_flow.Phase` per domain of the half cycle, each with its
+One :class:`~quadhzd.stability.core.hybrid_flow.Phase` per domain of the half cycle, each with its
 own clock ``s`` (the time-based outputs restart at each domain, as in the simulator).
 
 * An edge that strikes a foot ends at the striking foot's height reaching 0 moving down
-  (first striking foot, as in :mod:`quadhzd.sim`), searched after ``min_time = 0.05 T_v``.
+  (first striking foot, as in :mod:`quadhzd.sim.simulate`), searched after ``min_time = 0.05 T_v``.
 * A pure lift-off ends (``liftoff="force"``, default) at the lifting foot's normal force
   reaching 0 moving down (the guard of :class:`quadhzd.hybrid.Guard`, the one the NLP makes
   transversal and :func:`quadhzd.sim.simulate` uses; ``dg/ds`` by central differences in ``s``,
@@ -52,7 +52,7 @@ own clock ``s`` (the time-based outputs restart at each domain, as in the simula
   refuses it.
   The force guard's gradient depends on xi even on the orbit, so ``dA/dxi`` includes
   ``d Pi / d xi`` for it (:meth:`RobotPoincare._dPi`); the generic
-  :func:`~quadhzd.stability.hybrid_flow.sensitivity` assumes a xi-independent ``Pi``.
+  :func:`~quadhzd.stability.core.hybrid_flow.sensitivity` assumes a xi-independent ``Pi``.
 * Resets are the edge maps: identity (lift-off) or plastic impact onto the physical target
   stance, ``[[D, -J^T], [J, 0]] [dq+; Lambda] = [D dq-; 0]`` (Jacobian by CasADi AD of the MX
   ``solve``); the last edge then relabels left/right.
@@ -90,10 +90,10 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
-from ..contact import ContactModel, casadi_impulse, casadi_io, stance_rows
+from ..model.contact import ContactModel, casadi_impulse, casadi_io, stance_rows
 from ..hybrid import edge_guard
-from ..robot import LEGS
-from . import hybrid_flow as hf
+from ..model.robot import LEGS
+from .core import hybrid_flow as hf
 
 __all__ = [
     "DROPPED",
@@ -107,10 +107,10 @@ __all__ = [
 ]
 
 LIFTOFF_GUARDS = ("force", "time", "min")  # "force": the hybrid model's guard; "min": non-smooth
-from ..section import DROPPED, IX, IY, IYAW  # noqa: E402,F401  (the section's reduction)
-from ..section import keep as _keep  # noqa: E402
-from ..section import normalize_jacobian as _normalize_jac  # noqa: E402
-from ..section import normalize_state  # noqa: E402
+from ..model.section import DROPPED, IX, IY, IYAW  # noqa: E402,F401  (the section's reduction)
+from ..model.section import keep as _keep  # noqa: E402
+from ..model.section import normalize_jacobian as _normalize_jac  # noqa: E402
+from ..model.section import normalize_state  # noqa: E402
 
 KEEP = _keep(18)  # for nq = 18
 
@@ -315,7 +315,7 @@ class RobotPoincare:
     @classmethod
     def from_gait(cls, gait, robot=None, epsilon=None, **kw):
         from ..errors import GaitFileError
-        from ..robot import load_robot
+        from ..model.robot import load_robot
 
         robot = robot or load_robot(gait.robot)
         cycle = gait.cycle  # the file's (checked against its domains on loading)
@@ -329,7 +329,7 @@ class RobotPoincare:
 
     # ---------------------------------------------------------------- controllers
     def _bezier_desired(self, v):
-        from ..bezier import bezier_time
+        from ..model.bezier import bezier_time
 
         a, T, mask = self.alpha[v], self.durations[v], self.field.masks[v]
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bezier import bezier_time
-from .contact import ContactModel
+from ..model.bezier import bezier_time
+from ..model.contact import ContactModel
 
 
 @dataclass
@@ -55,7 +55,7 @@ class _Base:
         self.robot, self.cycle = robot, cycle
         self.outputs = outputs
         self.masks = [d.motor_mask() for d in cycle.domains]
-        # one contact model and data per domain (quadhzd.contact); the data is refilled per call
+        # one contact model and data per domain (quadhzd.model.contact); the data is refilled per call
         self.contact = [ContactModel.of(robot, d) for d in cycle.domains]
         self._contact_data = [m.create_data() for m in self.contact]
         if outputs is not None and len(outputs.durations) != len(cycle.domains):

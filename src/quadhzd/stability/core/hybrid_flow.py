@@ -472,7 +472,7 @@ def jacobian_at(phases_factory: Callable[[np.ndarray], Sequence[Phase]], x0, xi,
 
 
 def make_evaluate(phases_factory: Callable[[np.ndarray], Sequence[Phase]], x0, **kw):
-    """Callables for :func:`quadhzd.stability.bmi.stabilize`: ``evaluate(xi) -> (A, dA)`` and
+    """Callables for :func:`quadhzd.stability.core.bmi.stabilize`: ``evaluate(xi) -> (A, dA)`` and
     ``evaluate_jacobian(xi) -> A`` (no sensitivities: cheaper for trial points)."""
 
     def evaluate(xi):

@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import __version__
-from .errors import QuadhzdError
+from .. import __version__
+from ..errors import QuadhzdError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,7 +32,7 @@ def _feet_option(text):
 
 
 def cmd_robots(args):
-    from .robot import BUILTINS
+    from ..model.robot import BUILTINS
 
     for spec in BUILTINS.values():
         print(f"{spec.name:<10} {spec.description}")
@@ -40,7 +40,7 @@ def cmd_robots(args):
 
 
 def cmd_robot_info(args):
-    from .robot import load_robot
+    from ..model.robot import load_robot
 
     robot = load_robot(args.robot, feet=_feet_option(args.feet))
     print(robot.info())
@@ -110,9 +110,9 @@ def cmd_optimize(args):
     import json
     import re
 
-    from .hybrid import builtin_cycle, load_cycle
-    from .opt import OptOptions, optimize, summary_lines
-    from .robot import load_robot
+    from ..hybrid import builtin_cycle, load_cycle
+    from ..opt import OptOptions, optimize, summary_lines
+    from ..model.robot import load_robot
 
     args.gait = args.gait or "trot"
     cycle = load_cycle(args.cycle) if args.cycle else builtin_cycle(args.gait)
@@ -157,7 +157,7 @@ def cmd_optimize(args):
     echo = (lambda m: print(m, file=sys.stderr)) if args.json else print
     printer = None if args.quiet else echo
     if args.stable:
-        from .stability.design import optimize_stable
+        from ..stability.design import optimize_stable
 
         target = 0.9 if args.target is None else args.target
         design = optimize_stable(robot, args.gait, options, target=target, rounds=args.stable_rounds,
@@ -205,14 +205,14 @@ def cmd_optimize(args):
 
 
 def cmd_info(args):
-    from .gaitfile import Gait
+    from ..io.gaitfile import Gait
 
     print(Gait.load(args.file).summary())
     return 0
 
 
 def _register_opt(sub):
-    from .hybrid import GAITS
+    from ..hybrid import GAITS
 
     p = sub.add_parser("optimize", help="optimize a periodic HZD gait (walk, amble, trot, or a cycle "
                                         "from a JSON file)")
@@ -268,7 +268,7 @@ def _register_opt(sub):
 def cmd_cycle_show(args):
     import json
 
-    from .hybrid import cycle_from
+    from ..hybrid import cycle_from
 
     cycle = cycle_from(args.name)
     if args.json:
@@ -279,7 +279,7 @@ def cmd_cycle_show(args):
 
 
 def _register_cycle(sub):
-    from .hybrid import GAITS
+    from ..hybrid import GAITS
 
     p = sub.add_parser("cycle", help="gait cycles (domains, stance feet, motors, edges)")
     csub = p.add_subparsers(dest="cycle_command", parser_class=_Parser)
@@ -293,8 +293,8 @@ def _register_cycle(sub):
 
 
 def _load_gait_and_robot(path):
-    from .gaitfile import Gait
-    from .robot import load_robot
+    from ..io.gaitfile import Gait
+    from ..model.robot import load_robot
 
     gait = Gait.load(path)
     robot = load_robot(gait.robot)
@@ -315,8 +315,8 @@ def _outdir(path, default):
 def cmd_plot(args):
     from pathlib import Path
 
-    from .gaitfile import Gait
-    from .plots import save_all
+    from ..io.gaitfile import Gait
+    from ..viz.plots import save_all
 
     gait = Gait.load(args.file)
     out = _outdir(args.output, Path(args.file).with_suffix("").name + "_plots")
@@ -327,7 +327,7 @@ def cmd_plot(args):
 
 
 def cmd_animate(args):
-    from .animate import animate
+    from ..viz.animate import animate
 
     if args.half_cycles < 1:
         raise QuadhzdError(f"--half-cycles: must be >= 1, got {args.half_cycles}")
@@ -340,7 +340,7 @@ def cmd_simulate(args):
     import json
     from pathlib import Path
 
-    from .runs import run_gait
+    from ..stability.gait_stability import run_gait
 
     gait, robot = _load_gait_and_robot(args.file)
     if args.nominal and args.controller != "io":
@@ -355,7 +355,7 @@ def cmd_simulate(args):
     tr = run.trajectory
     paths = []
     if not args.json or args.output:
-        from .plots import compare_phase_portraits, save_figure
+        from ..viz.plots import compare_phase_portraits, save_figure
 
         phys = tr.physical()
         out = _outdir(args.output, Path(args.file).with_suffix("").name + "_sim")
@@ -384,7 +384,7 @@ def cmd_simulate(args):
 def cmd_playback(args):
     import json
 
-    from .playback import playback
+    from ..playback import playback
 
     if args.seconds <= 0:
         raise QuadhzdError(f"--seconds: must be > 0, got {args.seconds}")
@@ -416,7 +416,7 @@ def cmd_robustness(args):
     import json
     from pathlib import Path
 
-    from .robustness import check_controllers, run_suite, select_scenarios
+    from ..playback.robustness import check_controllers, run_suite, select_scenarios
 
     if args.seconds <= 0:
         raise QuadhzdError(f"--seconds: must be > 0, got {args.seconds}")
@@ -516,7 +516,7 @@ def _register_pictures(sub):
     p.add_argument("--controller", default="pd,vc,io",
                    help="comma-separated playback controllers (default pd,vc,io)")
     p.add_argument("--scenarios", help="comma-separated scenario names (default: the whole suite, "
-                                       "see quadhzd.robustness)")
+                                       "see quadhzd.playback.robustness)")
     p.add_argument("--seconds", type=float, default=20.0, help="length of every run (default 20)")
     p.add_argument("--workers", type=int, default=1, help="parallel runs (processes, default 1)")
     p.add_argument("--json", action="store_true",
@@ -527,7 +527,7 @@ def _register_pictures(sub):
 
 
 def _register_stability(sub):
-    from .cli_stability import register
+    from .stability import register
 
     register(sub)
 

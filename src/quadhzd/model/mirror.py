@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import RobotModelError
+from ..errors import RobotModelError
 
 S = np.diag([1.0, -1.0, 1.0])
 MIRROR_LEG = {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"}

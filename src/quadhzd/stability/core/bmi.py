@@ -68,7 +68,7 @@ import scipy.linalg as sla
 try:
     import cvxpy as cp
 except ImportError as exc:  # pragma: no cover
-    raise ImportError("quadhzd.stability.bmi needs cvxpy (pip install cvxpy clarabel scs)") from exc
+    raise ImportError("quadhzd.stability.core.bmi needs cvxpy (pip install cvxpy clarabel scs)") from exc
 
 __all__ = [
     "spectral_radius",

@@ -14,19 +14,19 @@ The controller is the gait file's own (:func:`gait_controller`):
 * ``"nominal"`` — the IO-linearizing controller with the file's Bezier outputs and epsilon
   (also for a stabilized file with ``nominal=True``).
 * ``"pd"`` — the paper's time-based PD law (eq. 10) with the one gain formula of
-  :func:`quadhzd.control.default_gains` (never tuned per gait).
+  :func:`quadhzd.sim.control.default_gains` (never tuned per gait).
 
 A push (:func:`push_state`, the one definition for ``simulate`` and ``stabilize``) is a random
 velocity change of relative size ``size`` in the null space of the first domain's stance-foot
 Jacobian, so the pushed state still satisfies the contact constraints.
 
-:func:`run_gait` starts from the fixed point of the half-cycle map
+:func:`quadhzd.stability.gait_stability.run_gait` (``quadhzd simulate FILE``) starts from the fixed point of the half-cycle map
 (:func:`quadhzd.stability.gait_stability.find_fixed_point`: the stored ``x_star`` or Newton's
 method).  ``x_star`` is the section state *just after the relabeling*, normalized to
 x = y = yaw = 0; that is a valid physical start of domain 0 (the first half cycle is in
 physical labels), so the run starts at ``x_star`` itself (pushed if asked), and
 ``errors[h] = |N(x_h) - x_star|`` on the 33 reduced coordinates (``N`` the normalization of
-:func:`quadhzd.section.normalize_state`) at every crossing of the section, the first
+:func:`quadhzd.model.section.normalize_state`) at every crossing of the section, the first
 entry the initial state.
 """
 
@@ -36,10 +36,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contact import ContactModel
+from ..model.contact import ContactModel
 from .control import BezierOutputs, IOController, PDController
-from .section import DROPPED
-from .sim import simulate
+from ..model.section import DROPPED
+from .simulate import simulate
 
 ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
 STABILIZED_EXTRAS = ("H0",) + ORBIT_EXTRAS
@@ -199,8 +199,8 @@ def perturbed_start(robot, gait, perturb=0.0, seed=0, cycle=None):
 def section_errors(tr, x_star, steps):
     """Reduced distance to ``x_star`` at each section crossing of a run of ``steps`` half
     cycles (first entry the initial state; as many entries as crossings reached)."""
-    from .section import keep as _keep
-    from .section import normalize_state
+    from ..model.section import keep as _keep
+    from ..model.section import normalize_state
 
     keep = _keep(len(x_star) // 2)
     errs = []
@@ -215,7 +215,7 @@ def section_errors(tr, x_star, steps):
 
 @dataclass
 class GaitRun:
-    """A run of :func:`run_gait` (``as_dict`` is what ``quadhzd simulate --json`` prints)."""
+    """A run of :func:`quadhzd.stability.gait_stability.run_gait` (``as_dict`` is what ``quadhzd simulate --json`` prints)."""
 
     trajectory: object
     controller: str
@@ -246,43 +246,10 @@ class GaitRun:
                 "duration": float(tr.t[-1] - tr.t[0]) if len(tr.t) else 0.0}
 
 
-def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
-             epsilon=None, nominal=False, x_star=None):
-    """``steps`` half cycles of ``gait``'s controller from its fixed point pushed by
-    ``perturb`` (see module doc); returns a :class:`GaitRun`.  If the fixed point cannot be
-    found, the run starts from the gait's first state (``start="first_state"``, noted) and the
-    errors are distances to that state."""
-    if steps < 1:
-        raise ValueError(f"--steps: must be >= 1, got {steps}")
-    if perturb < 0:
-        raise ValueError(f"--perturb: must be >= 0, got {perturb}")
-    if epsilon is not None and not epsilon > 0:
-        raise ValueError(f"--epsilon: must be > 0, got {epsilon}")
-    cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
-    notes, start = [], "fixed_point"
-    if x_star is None:
-        from .errors import QuadhzdError
-        from .stability.gait_stability import find_fixed_point
-        from .section import normalize_state
-
-        try:
-            x_star = find_fixed_point(gait, robot=robot)
-        except QuadhzdError as exc:
-            x_star = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
-            start = "first_state"
-            notes.append(f"no fixed point ({exc}); starting from the gait's first state")
-    x_star = np.asarray(x_star, float)
-    x0 = push_state(robot, cycle, x_star, perturb, seed)
-    tr = simulate(robot, cycle, ctl, x0, steps=steps, switching=switching)
-    eps = getattr(ctl, "epsilon", None)
-    return GaitRun(tr, ctl.label, eps, float(perturb), int(seed), int(steps), start, x_star,
-                   section_errors(tr, x_star, steps), notes)
-
-
 def simulate_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
                   epsilon=None, nominal=False):
     """Run ``steps`` half cycles from the gait's (pushed) first state; returns the sim
-    Trajectory (:func:`run_gait` starts from the fixed point and measures the errors)."""
+    Trajectory (:func:`quadhzd.stability.gait_stability.run_gait` (``quadhzd simulate FILE``) starts from the fixed point and measures the errors)."""
     if steps < 1:
         raise ValueError(f"--steps: must be >= 1, got {steps}")
     if perturb < 0:

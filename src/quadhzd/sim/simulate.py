@@ -49,8 +49,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .hybrid import apply_edge, edge_guard, mirror_feet
-from .robot import LEGS
+from ..hybrid import apply_edge, edge_guard, mirror_feet
+from ..model.robot import LEGS
 
 HEIGHT_ARM = 1e-3  # [m] a foot is off the ground once it has been this high
 FORCE_ARM = 1e-2  # [fraction of the weight] a foot is loaded once its normal force exceeded this

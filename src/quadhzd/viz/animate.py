@@ -2,9 +2,9 @@
 
 Headless (an Agg canvas, no pyplot).  The robot only needs two methods (duck typing):
 ``segments(q) -> (S, 2, 3)`` world-frame line segments (body outline, then the legs) and
-``foot_positions(q) -> (F, 3)`` in ``gait.meta["feet"]`` order; :func:`quadhzd.robot.load_robot`
+``foot_positions(q) -> (F, 3)`` in ``gait.meta["feet"]`` order; :func:`quadhzd.model.robot.load_robot`
 provides both.  Standing feet get a contact marker (triangle for left legs, inverted triangle
-for right legs, as in the paper's Fig. 4), coloured per leg as in :mod:`quadhzd.plots`.
+for right legs, as in the paper's Fig. 4), coloured per leg as in :mod:`quadhzd.viz.plots`.
 """
 
 from pathlib import Path
@@ -16,8 +16,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-from .errors import QuadhzdError
-from .fileio import atomic_write
+from ..errors import QuadhzdError
+from ..io.files import atomic_write
 from .plots import leg_color
 
 

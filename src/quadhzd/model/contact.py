@@ -12,7 +12,7 @@ the package solves one of three linear systems with the same block ``[[D, -J^T],
 
       [[D, -J^T], [J, 0]] [dq+; Lambda] = [D dq- + iota; 0]
 
-* the input-output linearizing law (:class:`quadhzd.control.IOController`), bordered by the
+* the input-output linearizing law (:class:`quadhzd.sim.control.IOController`), bordered by the
   output rows ``H qdd = acc`` and the active motor columns ``B_a`` (``u_a`` unknown)::
 
       [[D, -J^T, -B_a], [J, 0, 0], [H, 0, 0]] [qdd; lam; u_a] = [-h; -Jdot dq; acc]
@@ -31,14 +31,14 @@ The factorizations are LAPACK ``getrf``/``getrs`` (the ones behind ``scipy.linal
 and ``lu_solve``; ``data.kkt_lu`` and ``data.io_lu`` are ``(lu, piv)`` pairs that
 ``scipy.linalg.lu_solve`` accepts).
 
-Symbolic twins (CasADi MX, Pinocchio's CasADi functions of :attr:`quadhzd.robot.Robot.functions`):
+Symbolic twins (CasADi MX, Pinocchio's CasADi functions of :attr:`quadhzd.model.robot.Robot.functions`):
 :func:`casadi_terms`, :func:`casadi_forward` (the Function behind
 :func:`quadhzd.hybrid.dynamics_function`), :func:`casadi_impulse` and :func:`casadi_io`
 (expressions for :mod:`quadhzd.stability.poincare`).
 
-Import layer: this is a model-layer module, next to :mod:`quadhzd.robot`.  It imports only
-numpy, scipy, casadi and :mod:`quadhzd.robot` (for ``LEGS``); :mod:`quadhzd.hybrid`,
-:mod:`quadhzd.control`, :mod:`quadhzd.runs`, :mod:`quadhzd.opt` and :mod:`quadhzd.stability`
+Import layer: this is a model-layer module, next to :mod:`quadhzd.model.robot`.  It imports only
+numpy, scipy, casadi and :mod:`quadhzd.model.robot` (for ``LEGS``); :mod:`quadhzd.hybrid`,
+:mod:`quadhzd.sim.control`, :mod:`quadhzd.sim.runs`, :mod:`quadhzd.opt` and :mod:`quadhzd.stability`
 import it, never the reverse (``Robot.impact`` reaches it through a local import).  A domain
 is used by duck typing (``.stance``, ``.motor_mask()``), so it needs nothing of
 :mod:`quadhzd.hybrid`.

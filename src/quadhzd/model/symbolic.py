@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import RobotModelError
+from ..errors import RobotModelError
 
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 
@@ -232,7 +232,7 @@ class TreeKinematics:
 
 
 def build_functions(model, foot_frames, base_joint, gravity):
-    """All named CasADi Functions of one robot (see :class:`quadhzd.robot.Robot`).
+    """All named CasADi Functions of one robot (see :class:`quadhzd.model.robot.Robot`).
 
     ``foot_frames`` is a list of Pinocchio frame indices in leg order; ``base_joint`` the index of
     the Pinocchio joint whose frame is the body (the floating base).

@@ -1,4 +1,4 @@
-"""Publication figures of a :class:`~quadhzd.gaitfile.Gait` (matplotlib, object-oriented API).
+"""Publication figures of a :class:`~quadhzd.io.gaitfile.Gait` (matplotlib, object-oriented API).
 
 Every function returns :class:`matplotlib.figure.Figure` objects built only from the gait's
 arrays (no pyplot state, works headless).  By default the figures show the *full* cycle: the
@@ -25,8 +25,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from .errors import QuadhzdError
-from .fileio import atomic_write
+from ..errors import QuadhzdError
+from ..io.files import atomic_write
 
 LEG_COLORS = {"FL": "#ff7f0e", "RL": "#8c564b", "FR": "#1f77b4", "RR": "#17becf"}
 LEG_STYLES = {"FL": "-", "FR": "-", "RL": "--", "RR": "--"}  # rear legs dashed: trots overlap
@@ -446,4 +446,33 @@ def save_all(gait, outdir, fmt="png", runs=None, n_half=2, dpi=150):
     paths = []
     for stem, fig in all_figures(gait, runs, n_half).items():
         paths.append(save_figure(fig, outdir / f"{stem}.{fmt}", fmt, dpi))
+    return paths
+
+
+def convergence_plots(g, runs, outdir, n_steps):
+    """Phase portraits of each closed-loop run against the design ``g`` (a Gait), and the
+    section error per half cycle (PNG files in ``outdir``; their paths).  ``runs``: the
+    recorded check runs of :func:`quadhzd.stability.gait_stability.stabilize` (``record=True``),
+    or any objects with ``push``, ``errors``, ``q`` and ``dq``."""
+    outdir = Path(outdir)
+    paths = []
+    for run in runs:
+        if run.q is None:
+            continue
+        label = f"push {100 * run.push:g} %"
+        fig = compare_phase_portraits(g, [(run.q, run.dq)],
+                                      run_label=f"{label}, {len(run.errors) - 1} half cycles")
+        paths.append(save_figure(fig, outdir / f"{g.gait}_phase_push{100 * run.push:g}.png"))
+    fig = Figure(figsize=(6, 3.2), layout="constrained")
+    ax = fig.subplots()
+    for run in runs:
+        e = np.asarray(run.errors)
+        ax.semilogy(np.arange(e.size), np.maximum(e, 1e-16), "o-", ms=3,
+                    label=f"push {100 * run.push:g} %")
+    ax.set_xlabel("half cycle")
+    ax.set_ylabel("|x_k - x*| (reduced)")
+    ax.grid(True, lw=0.3)
+    ax.legend()
+    ax.set_title(f"{g.gait}: convergence to the fixed point ({n_steps} half cycles)")
+    paths.append(save_figure(fig, outdir / f"{g.gait}_convergence.png"))
     return paths

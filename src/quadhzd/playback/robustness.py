@@ -95,8 +95,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import QuadhzdError
-from .fileio import atomic_write
+from ..errors import QuadhzdError
+from ..io.files import atomic_write
 
 CONTROLLERS = ("pd", "vc", "io")
 PUSH_TIME = 5.0  # s
@@ -108,7 +108,7 @@ STEP_BELOW = 0.05  # m: the boxes reach this far below the ground plane
 
 
 def _mujoco():
-    from .playback import _mujoco as load
+    from .scene import _mujoco as load
 
     return load()
 
@@ -189,7 +189,7 @@ class Scenario:
             return None
         start = np.asarray(robot.q_nominal if start is None else start, float)
         if plane_z is None:
-            from .playback import DEFAULT_FOOT_RADIUS, _strip_urdf
+            from .scene import DEFAULT_FOOT_RADIUS, _strip_urdf
 
             plane_z = -float(_strip_urdf(robot)[1] or DEFAULT_FOOT_RADIUS)
         yaw = float(start[3])
@@ -525,16 +525,16 @@ _CACHE = {}
 
 
 def _robot_ref(robot):
-    from .robot import robot_names
+    from ..model.robot import robot_names
 
     return robot.name if robot.name in robot_names() else str(robot.urdf_path)
 
 
 def _task(gait_path, robot_ref, scenario, controller, seconds):
     """One run in a worker process (the gait and robot loaded once per process)."""
-    from .gaitfile import Gait
-    from .playback import playback
-    from .robot import load_robot
+    from ..io.gaitfile import Gait
+    from ..model.robot import load_robot
+    from .run import playback
 
     key = (str(gait_path), robot_ref)
     if key not in _CACHE:
@@ -556,14 +556,14 @@ def run_suite(gait, robot, controllers=CONTROLLERS, scenarios=None, seconds=20.0
               progress=None):
     """Play ``gait`` on ``robot`` under every scenario x controller; a :class:`RobustnessResult`.
 
-    ``gait``: a :class:`quadhzd.gaitfile.Gait` or a gait file path; ``controllers`` of
+    ``gait``: a :class:`quadhzd.io.gaitfile.Gait` or a gait file path; ``controllers`` of
     ``pd, vc, io``; ``scenarios``: names (or :class:`Scenario` objects), None for
     :data:`SUITE`; ``seconds`` per run.  ``workers > 1`` runs one playback per task in a
     :class:`concurrent.futures.ProcessPoolExecutor` (the gait goes by file path, a Gait object
     is saved to a temporary file first; the robot is reloaded by its built-in name or URDF
     path).  ``progress(line)`` is called once per finished run.
     """
-    from .gaitfile import Gait
+    from ..io.gaitfile import Gait
 
     controllers = check_controllers(controllers)
     scenarios = select_scenarios(scenarios)
@@ -579,7 +579,7 @@ def run_suite(gait, robot, controllers=CONTROLLERS, scenarios=None, seconds=20.0
                               controllers, scenarios)
     rows = {}
     if workers == 1 or len(tasks) == 1:
-        from .playback import playback
+        from .run import playback
 
         for k, (s, c) in enumerate(tasks, 1):
             row = _row(playback(gait_obj, robot, seconds=seconds, controller=c, scenario=s),

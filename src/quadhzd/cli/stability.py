@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
+
+from ..errors import QuadhzdError
 
 
 def _load(path):
-    from .stability.gait_stability import load_gait
+    from ..stability.gait_stability import load_gait
 
     return load_gait(path)[0]
 
@@ -24,7 +27,7 @@ def _err(message):
 
 
 def cmd_analyze(args):
-    from .stability.gait_stability import analyze
+    from ..stability.gait_stability import analyze
 
     gait = _load(args.gait)
     quiet = args.quiet or args.json
@@ -44,14 +47,20 @@ def cmd_analyze(args):
 
 
 def cmd_stabilize(args):
-    from .stability.gait_stability import stabilize
+    from ..stability.gait_stability import stabilize
 
-    _load(args.gait)  # bad file -> exit 2 before any computation
+    g = _load(args.gait)  # bad file -> exit 2 before any computation
+    if args.plot is not None and not Path(args.plot).is_dir():
+        raise QuadhzdError(f"--plot: folder {args.plot} does not exist")
     rep = stabilize(args.gait, target=args.target, max_iter=args.max_iter, epsilon=args.epsilon,
-                    output=args.output, plot_dir=args.plot, liftoff=args.liftoff,
+                    output=args.output, record=args.plot is not None, liftoff=args.liftoff,
                     structure=args.structure, log=_err if args.json else print,
                     check_steps=args.check_steps, region=not args.no_region,
                     region_directions=args.region_directions, save_failed=args.save_failed)
+    if args.plot is not None and rep.checks:
+        from ..viz.plots import convergence_plots
+
+        rep.plots = convergence_plots(g, rep.checks, args.plot, args.check_steps)
     if args.json:
         print(json.dumps(rep.as_dict()))
     if rep.status == "failed":

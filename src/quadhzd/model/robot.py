@@ -10,7 +10,7 @@ Z-Y-X one (singular only at pitch = +/-90 deg, far from any gait).
 
 Legs are named ``FL, FR, RL, RR`` everywhere; each has its actuated joints in q (the first is
 the hip roll, the last the knee for the built-in robots) and one point foot (a Pinocchio frame).
-Only this module (and :mod:`quadhzd.symbolic`) imports Pinocchio.
+Only this module (and :mod:`quadhzd.model.symbolic`) imports Pinocchio.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import RobotModelError
+from ..errors import RobotModelError
 
 LEGS = ("FL", "FR", "RL", "RR")
 BASE_NAMES = ("base_x", "base_y", "base_z", "base_yaw", "base_pitch", "base_roll")
@@ -71,8 +71,8 @@ BUILTINS = {
 
 
 def _package_data(name: str) -> Path:
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "data" / name, here.parents[1] / "models" / name):
+    package = Path(__file__).resolve().parents[1]  # quadhzd/ (this file is quadhzd/model/robot.py)
+    for candidate in (package / "data" / name, package.parents[1] / "models" / name):
         if candidate.exists():
             return candidate
     raise RobotModelError(f"built-in model file '{name}' is missing from the quadhzd installation")
@@ -277,7 +277,7 @@ class Robot:
         ``legs`` are the striking feet plus those that stay on the ground.  Solves
         [[D, -J^T], [J, 0]] [dq+; Lambda] = [D dq-; 0] and returns (dq+, Lambda) with the impulse
         Lambda (3 per foot, world frame, in the order of ``legs``);
-        :meth:`quadhzd.contact.ContactModel.impulse`.
+        :meth:`quadhzd.model.contact.ContactModel.impulse`.
         """
         legs = list(legs)
         for leg in legs:
@@ -360,7 +360,7 @@ class Robot:
         sign flip (revolute axes are pseudo-vectors), -1 otherwise.  The base maps
         (x, y, z, yaw, pitch, roll) -> (x, -y, z, -yaw, pitch, -roll).
         """
-        from .relabel import derive_mirror
+        from .mirror import derive_mirror
 
         return derive_mirror(self)
 

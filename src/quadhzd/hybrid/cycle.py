@@ -1,36 +1,15 @@
-"""The hybrid model of quadrupedal locomotion (paper Section II) as data plus maps.
-
-A gait is a directed cycle of :class:`Domain` s (which feet stand, which motors act) joined by
-:class:`Edge` s (lift-off, impact, or both at once, optionally followed by the left/right
-relabeling).  Built-in cycles are *half cycles*: the relabeling at the last edge completes them
-(the paper's m x 2 notation).  Everything here is immutable data; the maps are functions of a
-:class:`quadhzd.robot.Robot`.
-
-Defining another contact sequence is a few lines, e.g. a pace (lateral pairs, with flight)::
-
-    pace = GaitCycle("pace", (
-        Domain("D1", ("FL", "RL")),
-        Domain("F1", (), ),
-    ), (
-        Edge("D1", "F1", lift=("FL", "RL")),
-        Edge("F1", "D1", strike=("FR", "RR"), relabel=True),
-    ), allow_flight=True)
-
-Constrained dynamics (eq. 3-4): with the stance-foot Jacobian J_v (3 rows per stance foot),
-``D qdd + H = B_v u + J_v^T lam`` and ``J_v qdd + Jdot_v dq = 0``; the KKT system gives qdd and
-lam, so ``xdot = f_v(x) + g_v(x) u``.
-"""
+"""Contact domains, edges, guards and gait cycles: immutable data (paper Section II),
+validated on construction, with a plain-JSON form that round-trips."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
-from .errors import CycleError
-from .robot import LEGS
+from ..errors import CycleError
+from ..model.robot import LEGS
 
 _MIRROR = {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"}
 _DIAGONAL = {"FL": "RR", "RR": "FL", "FR": "RL", "RL": "FR"}
@@ -438,130 +417,6 @@ def _validate_cycle(cycle: GaitCycle):
                              f"{tgt.stance}")
 
 
-def walk() -> GaitCycle:
-    """Walk 2x2: triple support only; swing FL, then RR (lateral sequence), then mirror."""
-    return GaitCycle("walk", (Domain("D1", ("FR", "RL", "RR")), Domain("D2", ("FL", "FR", "RL"))),
-                     (Edge("D1", "D2", strike=("FL",), lift=("RR",)),
-                      Edge("D2", "D1", strike=("RR",), lift=("FR",), relabel=True)))
-
-
-def amble() -> GaitCycle:
-    """Amble 2x2: a lateral pair then a diagonal pair (duty factor 0.5), then mirror."""
-    return GaitCycle("amble", (Domain("D1", ("FL", "RL")), Domain("D2", ("FL", "RR"))),
-                     (Edge("D1", "D2", strike=("RR",), lift=("RL",)),
-                      Edge("D2", "D1", strike=("FR",), lift=("FL",), relabel=True)))
-
-
-def trot() -> GaitCycle:
-    """Trot 4x2: {FL,RR} -> FR strikes -> FL lifts -> RL strikes -> RR lifts (mirrored start)."""
-    return GaitCycle("trot", (Domain("D1", ("FL", "RR")), Domain("D2", ("FL", "FR", "RR")),
-                              Domain("D3", ("FR", "RR")), Domain("D4", ("FR", "RL", "RR"))),
-                     (Edge("D1", "D2", strike=("FR",)), Edge("D2", "D3", lift=("FL",)),
-                      Edge("D3", "D4", strike=("RL",)), Edge("D4", "D1", lift=("RR",), relabel=True)))
-
-
-def pace() -> GaitCycle:
-    """Pace 1x2: the left pair (FL, RL) stands while the right pair swings; both pairs exchange
-    at once (two strikes, two lift-offs), then mirror."""
-    return GaitCycle("pace", (Domain("D1", ("FL", "RL")),),
-                     (Edge("D1", "D1", strike=("FR", "RR"), lift=("FL", "RL"), relabel=True),))
-
-
-def bound() -> GaitCycle:
-    """Bound 2x2: the front pair, then the rear pair, each exchange at once; the second half
-    cycle is the mirror image (the relabeling leaves both pairs as they are)."""
-    return GaitCycle("bound", (Domain("D1", ("FL", "FR")), Domain("D2", ("RL", "RR"))),
-                     (Edge("D1", "D2", strike=("RL", "RR"), lift=("FL", "FR")),
-                      Edge("D2", "D1", strike=("FL", "FR"), lift=("RL", "RR"), relabel=True)))
-
-
-def standing() -> GaitCycle:
-    """Four feet on the ground, one domain, no transition but the relabeling (for tests)."""
-    return GaitCycle("stand", (Domain("D1", LEGS),), (Edge("D1", "D1", relabel=True),))
-
-
-GAITS = {"walk": walk, "amble": amble, "trot": trot, "pace": pace, "bound": bound}
-
-
-def builtin_cycle(name) -> GaitCycle:
-    if name not in GAITS:
-        raise ValueError(f"gait: unknown gait '{name}' (expected one of {', '.join(GAITS)})")
-    return GAITS[name]()
-
-
-def cycle_from(spec) -> GaitCycle:
-    """A cycle by built-in name (:data:`GAITS` or ``stand``), from a JSON file
-    (:func:`load_cycle`), or stored in a gait file (``.npz``, :attr:`quadhzd.gaitfile.Gait.cycle`);
-    one-line :class:`~quadhzd.errors.QuadhzdError` otherwise."""
-    from pathlib import Path
-
-    spec = str(spec)
-    if spec in GAITS:
-        return builtin_cycle(spec)
-    if spec == "stand":
-        return standing()
-    if spec.endswith(".npz"):
-        from .gaitfile import Gait
-
-        return Gait.load(spec).cycle
-    if spec.endswith(".json") or Path(spec).is_file():
-        return load_cycle(spec)
-    raise CycleError(f"cycle '{spec}': not a built-in cycle ({', '.join(GAITS)}, stand), a .json "
-                     "cycle file or a .npz gait file")
-
-
-# --------------------------------------------------------------------------- maps and dynamics
-from .contact import ContactModel, casadi_forward, stance_rows  # noqa: E402  (model layer)
-
-
-def actuation_matrix(robot, domain) -> np.ndarray:
-    """B_v (nq x 12): columns of motors that are off are zero."""
-    return robot.B * domain.motor_mask()[None, :]
-
-
-def constrained_dynamics(robot, domain, q, dq, u):
-    """Numeric KKT solve (eq. 3): returns (qdd, lam) with lam stacked per stance foot (world).
-
-    One-off form of :meth:`quadhzd.contact.ContactModel.forward`; a loop over states of one
-    domain keeps a model and its data instead."""
-    model = ContactModel.of(robot, domain)
-    return model.forward(model.calc(model.create_data(), q, dq), u)
-
-
-def control_affine(robot, domain, q, dq):
-    """(f_v, g_v) with xdot = f_v(x) + g_v(x) u (eq. 4), numerically (one LU for both)."""
-    model = ContactModel.of(robot, domain)
-    return model.control_affine(model.calc(model.create_data(), q, dq))
-
-
-def dynamics_function(robot, domain) -> ca.Function:
-    """CasADi Function ``f_<domain>(q, dq, u) -> (qdd, lam)`` solving the KKT system (MX);
-    :func:`quadhzd.contact.casadi_forward`."""
-    return casadi_forward(robot, domain)
-
-
-def impact_map(robot, q, dq_minus, stance_after):
-    """Plastic impact onto the feet ``stance_after`` (eq. 8): (dq+, impulse)."""
-    return robot.impact(q, dq_minus, list(stance_after))
-
-
-def apply_edge(robot, cycle, edge, x):
-    """The reset map of an edge on x = (q, dq): identity, impact, then relabeling if asked.
-
-    Returns (x+, impulse) with impulse stacked per foot of the physical target domain.
-    """
-    n = robot.nq
-    q, dq = x[:n].copy(), x[n:].copy()
-    impulse = np.zeros(0)
-    phys = cycle.physical_target(edge)
-    if edge.strike:
-        dq, impulse = impact_map(robot, q, dq, phys.stance)
-    out = np.concatenate([q, dq])
-    if edge.relabel:
-        out = robot.mirror.x(out)
-    return out, impulse
-
-
 def mirror_cycle(cycle) -> GaitCycle:
     """The same cycle with left and right exchanged (domains keep their names)."""
     domains = tuple(d.mirrored(d.name) for d in cycle.domains)
@@ -569,37 +424,3 @@ def mirror_cycle(cycle) -> GaitCycle:
                   for e in cycle.edges)
     return GaitCycle(cycle.name + "_mirrored", domains, edges, cycle.allow_flight)
 
-
-def mirror_alpha(robot, alpha):
-    """Bezier coefficients (V, 12, M+1) of the mirrored outputs."""
-    m = robot.mirror
-    return m.u_sign[None, :, None] * np.asarray(alpha)[:, m.u_perm, :]
-
-
-def contact_schedule(cycle, durations):
-    """The full cycle (half cycle, then its mirror) as [(t0, t1, stance set, domain, mirrored)]."""
-    seq, t = [], 0.0
-    for mirrored in (False, True):
-        for v, (d, dur) in enumerate(zip(cycle.domains, durations)):
-            stance = mirror_feet(d.stance) if mirrored else d.stance
-            seq.append((t, t + float(dur), set(stance), v, mirrored))
-            t += float(dur)
-    return seq, t
-
-
-def foot_intervals(cycle, durations, stance=True, periods=(-1, 0, 1, 2)):
-    """Per physical foot, its merged stance (or swing) intervals over several full cycles."""
-    seq, period = contact_schedule(cycle, durations)
-    out = {}
-    for leg in LEGS:
-        ivs = []
-        for k in periods:
-            for a, b, st, _, _ in seq:
-                if (leg in st) == stance:
-                    a, b = a + k * period, b + k * period
-                    if ivs and abs(ivs[-1][1] - a) < 1e-12:
-                        ivs[-1] = (ivs[-1][0], b)
-                    else:
-                        ivs.append((a, b))
-        out[leg] = ivs
-    return out, period

@@ -41,7 +41,7 @@ field              dtype, shape     meaning
                                     (fx, fy, fz) in the world frame; zeros for swing feet
 ``alpha``          float, (V, 12,   Bezier coefficients of the desired actuated-joint outputs
                    M+1)             of each domain: ``B(tau)`` with ``tau = (t - t0_v)/T_v``
-                                    (see :mod:`quadhzd.bezier`)
+                                    (see :mod:`quadhzd.model.bezier`)
 ``epsilon``        float, ()        output-dynamics gain of ``y'' = -2 eps y' - eps^2 y``
 ``meta_json``      str, ()          JSON object, keys below
 =================  ===============  ==========================================================
@@ -100,9 +100,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .bezier import bezier, bezier_time
-from .errors import GaitFileError
-from .fileio import atomic_write
+from ..model.bezier import bezier, bezier_time
+from ..errors import GaitFileError
+from .files import atomic_write
 
 FORMAT_VERSION = 2  # written; read: SUPPORTED_VERSIONS
 SUPPORTED_VERSIONS = (1, 2)
@@ -273,7 +273,7 @@ def _check_meta(src, meta, n_feet, n_domains):
 
 def _parse_cycle(src, data):
     """The :class:`~quadhzd.hybrid.GaitCycle` of meta ``cycle`` (GaitFileError naming the file)."""
-    from .hybrid import GaitCycle
+    from ..hybrid import GaitCycle
 
     try:
         return GaitCycle.from_dict(data)
@@ -303,7 +303,7 @@ def _check_cycle(src, meta, gait_name):
         if why:
             _fail(src, f"meta 'cycle' {why}")
         return
-    from .hybrid import GAITS, builtin_cycle
+    from ..hybrid import GAITS, builtin_cycle
 
     if gait_name in GAITS:
         cycle = builtin_cycle(gait_name)
@@ -315,7 +315,7 @@ def _default_foot_frames(meta, robot):
     """The foot frames of a built-in robot of that name (for a file that does not store them)."""
     if "foot_frames" in meta:
         return
-    from .robot import BUILTINS
+    from ..model.robot import BUILTINS
 
     spec = BUILTINS.get(robot)
     if spec is not None and sorted(spec.feet) == sorted(meta["feet"]):
@@ -377,7 +377,7 @@ class Gait:
         meta.setdefault("created", datetime.datetime.now(datetime.timezone.utc)
                         .isoformat(timespec="seconds"))
         if "quadhzd_version" not in meta:
-            from . import __version__
+            from .. import __version__
 
             meta["quadhzd_version"] = __version__
         _check_meta(src, meta, self.lam.shape[1] // 3, n_dom)
@@ -481,7 +481,7 @@ class Gait:
         :class:`~quadhzd.errors.GaitFileError` if there is neither (the name is not a built-in
         gait, or the built-in cycle does not match the file's domains)."""
         if "cycle" not in self.meta:
-            from .hybrid import GAITS
+            from ..hybrid import GAITS
 
             why = ("its gait name is not a built-in gait (" + ", ".join(GAITS) + ")"
                    if self.gait not in GAITS else
@@ -524,8 +524,8 @@ class Gait:
 
     @property
     def mirror(self):
-        """The file's left/right mirror (:class:`quadhzd.relabel.Mirror` of ``meta["relabel"]``)."""
-        from .relabel import Mirror
+        """The file's left/right mirror (:class:`quadhzd.model.mirror.Mirror` of ``meta["relabel"]``)."""
+        from ..model.mirror import Mirror
 
         return Mirror.from_dict(self.meta["relabel"])
 
@@ -650,7 +650,7 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
     without a solver.  Domain 0 stands on FL+RR; the FR+RL impact starts domain 1 (all four
     feet); the FL+RR lift-off with relabeling closes the half cycle.
     """
-    from .bezier import fit_bezier
+    from ..model.bezier import fit_bezier
 
     feet = ["FL", "FR", "RL", "RR"]
     groups = ["hip_roll", "hip_pitch", "knee"]
@@ -690,7 +690,7 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
                 lam[k, 3 * i:3 * i + 3] = [0.1 * fz * np.cos(w * t[k]), 0.05 * side[f] * fz, fz]
     alpha = np.stack([fit_bezier((t[domain == v] - t[domain == v][0]) / half,
                                  q[domain == v][:, 6:], degree) for v in (0, 1)])
-    from .hybrid import Domain, Edge, GaitCycle
+    from ..hybrid import Domain, Edge, GaitCycle
 
     cycle = GaitCycle("example", (Domain("diag", ("FL", "RR"), (True,) * NU),
                                   Domain("quad", tuple(feet), tuple(

@@ -1,0 +1,101 @@
+"""The built-in gait cycles (half cycles closed by the left/right relabeling) and the way a
+cycle is named on the command line: a preset, a JSON file or a gait file."""
+
+from __future__ import annotations
+
+from ..errors import CycleError
+from ..model.robot import LEGS
+from .cycle import Domain, Edge, GaitCycle, load_cycle
+
+
+def walk() -> GaitCycle:
+    """Walk 2x2: triple support only; swing FL, then RR (lateral sequence), then mirror."""
+    return GaitCycle("walk", (Domain("D1", ("FR", "RL", "RR")), Domain("D2", ("FL", "FR", "RL"))),
+                     (Edge("D1", "D2", strike=("FL",), lift=("RR",)),
+                      Edge("D2", "D1", strike=("RR",), lift=("FR",), relabel=True)))
+
+
+def amble() -> GaitCycle:
+    """Amble 2x2: a lateral pair then a diagonal pair (duty factor 0.5), then mirror."""
+    return GaitCycle("amble", (Domain("D1", ("FL", "RL")), Domain("D2", ("FL", "RR"))),
+                     (Edge("D1", "D2", strike=("RR",), lift=("RL",)),
+                      Edge("D2", "D1", strike=("FR",), lift=("FL",), relabel=True)))
+
+
+def trot() -> GaitCycle:
+    """Trot 4x2: {FL,RR} -> FR strikes -> FL lifts -> RL strikes -> RR lifts (mirrored start)."""
+    return GaitCycle("trot", (Domain("D1", ("FL", "RR")), Domain("D2", ("FL", "FR", "RR")),
+                              Domain("D3", ("FR", "RR")), Domain("D4", ("FR", "RL", "RR"))),
+                     (Edge("D1", "D2", strike=("FR",)), Edge("D2", "D3", lift=("FL",)),
+                      Edge("D3", "D4", strike=("RL",)), Edge("D4", "D1", lift=("RR",), relabel=True)))
+
+
+def pace() -> GaitCycle:
+    """Pace 1x2: the left pair (FL, RL) stands while the right pair swings; both pairs exchange
+    at once (two strikes, two lift-offs), then mirror."""
+    return GaitCycle("pace", (Domain("D1", ("FL", "RL")),),
+                     (Edge("D1", "D1", strike=("FR", "RR"), lift=("FL", "RL"), relabel=True),))
+
+
+def bound() -> GaitCycle:
+    """Bound 2x2: the front pair, then the rear pair, each exchange at once; the second half
+    cycle is the mirror image (the relabeling leaves both pairs as they are)."""
+    return GaitCycle("bound", (Domain("D1", ("FL", "FR")), Domain("D2", ("RL", "RR"))),
+                     (Edge("D1", "D2", strike=("RL", "RR"), lift=("FL", "FR")),
+                      Edge("D2", "D1", strike=("FL", "FR"), lift=("RL", "RR"), relabel=True)))
+
+
+def standing() -> GaitCycle:
+    """Four feet on the ground, one domain, no transition but the relabeling (for tests)."""
+    return GaitCycle("stand", (Domain("D1", LEGS),), (Edge("D1", "D1", relabel=True),))
+
+
+GAITS = {"walk": walk, "amble": amble, "trot": trot, "pace": pace, "bound": bound}
+
+# each preset's nominal durations per domain [s] and mean forward speed [m/s]: the defaults of
+# its NLP (quadhzd.opt.OptOptions' durations and speed)
+DEFAULTS = {
+    "walk": ((0.30, 0.30), 0.20),
+    "amble": ((0.20, 0.20), 0.30),
+    "trot": ((0.15, 0.05, 0.15, 0.05), 0.40),
+    "pace": ((0.20,), 0.30),
+    "bound": ((0.15, 0.15), 0.40),
+}
+OTHER_DURATION, OTHER_SPEED = 0.2, 0.3  # any other cycle: 0.2 s per domain at 0.3 m/s
+
+
+def gait_defaults(cycle) -> tuple:
+    """(durations per domain, speed) of a cycle: its preset's (by name, if it has as many
+    domains), else :data:`OTHER_DURATION` per domain at :data:`OTHER_SPEED`."""
+    durations, speed = DEFAULTS.get(cycle.name, ((OTHER_DURATION,) * len(cycle.domains), OTHER_SPEED))
+    if len(durations) != len(cycle.domains):
+        durations = (OTHER_DURATION,) * len(cycle.domains)
+    return tuple(durations), speed
+
+
+def builtin_cycle(name) -> GaitCycle:
+    if name not in GAITS:
+        raise ValueError(f"gait: unknown gait '{name}' (expected one of {', '.join(GAITS)})")
+    return GAITS[name]()
+
+
+def cycle_from(spec) -> GaitCycle:
+    """A cycle by built-in name (:data:`GAITS` or ``stand``), from a JSON file
+    (:func:`load_cycle`), or stored in a gait file (``.npz``, :attr:`quadhzd.io.gaitfile.Gait.cycle`);
+    one-line :class:`~quadhzd.errors.QuadhzdError` otherwise."""
+    from pathlib import Path
+
+    spec = str(spec)
+    if spec in GAITS:
+        return builtin_cycle(spec)
+    if spec == "stand":
+        return standing()
+    if spec.endswith(".npz"):
+        from ..io.gaitfile import Gait
+
+        return Gait.load(spec).cycle
+    if spec.endswith(".json") or Path(spec).is_file():
+        return load_cycle(spec)
+    raise CycleError(f"cycle '{spec}': not a built-in cycle ({', '.join(GAITS)}, stand), a .json "
+                     "cycle file or a .npz gait file")
+
