@@ -21,7 +21,7 @@ import statistics
 import tempfile
 import time
 
-from quadhzd.opt import OptOptions, optimize
+from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 from quadhzd.model.robot import load_robot
 
 PAPER = {"walk": 262.13, "amble": 42.69, "trot": 116.05}
@@ -31,7 +31,8 @@ MODES = {"compiled": dict(compile="auto"), "vm": dict(compile="never"),
 
 def run(robot, gait, nodes, direct, mode):
     t0 = time.perf_counter()
-    res = optimize(robot, gait, OptOptions(nodes=nodes, open_loop_first=not direct, **MODES[mode]), printer=None)
+    res = optimize(robot, gait, ProblemOptions(nodes=nodes),
+                   SolverOptions(open_loop_first=not direct, **MODES[mode]))
     wall = time.perf_counter() - t0
     st = res.stats
     return {"ok": res.success, "wall": wall, "iters": sum(s.iterations for s in st),

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadhzd.opt import OptOptions, optimize, summary_lines
+from quadhzd.opt import ProblemOptions, optimize, summary_lines
 from quadhzd.opt.verify import check_gait
 from quadhzd.viz.plots import save_all
 from quadhzd.model.robot import load_robot
@@ -26,7 +26,7 @@ print(robot.info())
 # ## Optimize: the HZD NLP of the paper (closed loop, Hermite-Simpson)
 
 # %%
-result = optimize(robot, "trot", OptOptions(nodes=4, open_loop_first=False), printer=None)
+result = optimize(robot, "trot", ProblemOptions(nodes=4))
 print("\n".join(summary_lines(result)))
 gait = result.gait
 gait.save(out / "trot.npz")

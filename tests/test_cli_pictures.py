@@ -49,7 +49,7 @@ def test_playback_reports_and_logs(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["plot", "/nonexistent.npz"], "/nonexistent.npz"),
-    (["simulate", str(GAIT), "--steps", "0"], "--steps: must be >= 1"),
+    (["simulate", str(GAIT), "--steps", "0"], "--steps: must be an integer >= 1"),
     (["playback", str(GAIT), "--seconds", "-1"], "--seconds: must be > 0"),
     (["animate", str(GAIT), "-o", "x.gif", "--half-cycles", "0"], "--half-cycles: must be >= 1"),
 ])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from quadhzd.hybrid import builtin_cycle
-from quadhzd.opt import OptOptions, compiled, optimize
+from quadhzd.opt import ProblemOptions, SolverOptions, compiled, optimize
 from quadhzd.opt.problem import GaitProblem
 from quadhzd.model.robot import load_robot
 
@@ -30,7 +30,7 @@ def compile_on(cache, monkeypatch):
 
 @pytest.fixture(scope="module")
 def problem():
-    return GaitProblem(load_robot("vision60"), builtin_cycle("amble"), OptOptions(**OPEN))
+    return GaitProblem(load_robot("vision60"), builtin_cycle("amble"), ProblemOptions(**OPEN))
 
 
 def _evaluate(sd, problem, seed=0):
@@ -65,8 +65,9 @@ def test_compiled_derivatives_equal_the_virtual_machine_and_are_cached(problem, 
 
 def test_a_solve_with_compiled_code_matches_the_virtual_machine(compile_on):
     robot = load_robot("vision60")
-    a = optimize(robot, "amble", OptOptions(compile="auto", duration_range=None, **OPEN), printer=None)
-    b = optimize(robot, "amble", OptOptions(compile="never", duration_range=None, **OPEN), printer=None)
+    options = ProblemOptions(duration_range=None, **OPEN)
+    a = optimize(robot, "amble", options, SolverOptions(compile="auto"))
+    b = optimize(robot, "amble", options, SolverOptions(compile="never"))
     assert a.success and b.success
     assert a.stats[-1].cost == pytest.approx(b.stats[-1].cost, rel=1e-6)
 
@@ -100,6 +101,6 @@ def test_compile_never_and_the_environment_switch(problem, compile_on, monkeypat
     assert problem.structured("never").compiled == []
     monkeypatch.setenv("QUADHZD_COMPILE", "0")
     assert not compiled.enabled("auto")
-    with pytest.raises(ValueError, match="compile: expected 'auto' or 'never'"):
-        OptOptions(compile="yes").validate()
+    with pytest.raises(ValueError, match="compile: expected one of 'auto', 'never'"):
+        SolverOptions(compile="yes")
 

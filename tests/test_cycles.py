@@ -256,10 +256,11 @@ def test_renamed_cycle_analyzes_like_the_original(robot, custom_files):
 
 
 def test_optimizer_stores_the_cycle_it_used(robot):
-    from quadhzd.opt import OptOptions, optimize
+    from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 
     custom = renamed(walk(), {"D1": "left", "D2": "right"}, "mywalk")
-    res = optimize(robot, options=OptOptions(nodes=2, max_iter=1), printer=None, cycle=custom)
+    res = optimize(robot, options=ProblemOptions(nodes=2), solver=SolverOptions(max_iter=1),
+                   cycle=custom)
     g = res.gait
     assert g.gait == "mywalk" and g.cycle == custom
     assert g.meta["foot_frames"] == robot.foot_frame_names

@@ -17,7 +17,7 @@ import quadhzd.opt
 from quadhzd.cli.app import main
 from quadhzd.errors import QuadhzdError
 from quadhzd.io.gaitfile import Gait
-from quadhzd.opt import OptOptions
+from quadhzd.opt import ProblemOptions, Verbose
 from quadhzd.model.robot import load_robot
 from quadhzd.stability import design
 from quadhzd.stability.design import MARGIN_SCHEDULE, MARGINS, optimize_stable
@@ -43,14 +43,14 @@ def test_library_route():
 
 
 def test_walk_is_stable_in_round_0(robot):
-    d = optimize_stable(robot, "walk", OptOptions(nodes=4), stabilize_options=FAST, printer=None)
+    d = optimize_stable(robot, "walk", ProblemOptions(nodes=4), stabilize_options=FAST)
     assert d.success and d.result.success and d.report.status == "already_stable"
     st = d.stable.meta["stability"]
     assert st["stable"] is True and st["design_round"] == 0
     assert len(st["design_rounds"]) == 1 and d.rounds == st["design_rounds"]
     r = d.rounds[0]
     assert r["round"] == 0 and r["nlp"] == "Solve_Succeeded" and r["stabilize"] == "already_stable"
-    assert r["margins"] == {n: getattr(OptOptions(), n) for n in MARGINS}
+    assert r["margins"] == {n: getattr(ProblemOptions(), n) for n in MARGINS}
     assert r["rho_after"] < 0.9 and r["epsilon"] == 10.0 and not r["warm_start"]
     assert all(c["converged"] for c in r["checks"])
     json.dumps(d.rounds, allow_nan=False)
@@ -69,8 +69,8 @@ def test_failed_round_0_resolves_with_stronger_margins_warm_started(robot, monke
     solves, stabilized = [], []
     real = quadhzd.opt.optimize
 
-    def spy(robot_, gait, options, printer=None, warm=None, cycle=None):
-        res = real(robot_, gait, options, printer=None, warm=warm, cycle=cycle)
+    def spy(robot_, gait, options, solver=None, *, callbacks=None, warm=None, cycle=None):
+        res = real(robot_, gait, options, solver, warm=warm, cycle=cycle)
         solves.append(SimpleNamespace(options=options, warm=warm, result=res))
         return res
 
@@ -81,15 +81,15 @@ def test_failed_round_0_resolves_with_stronger_margins_warm_started(robot, monke
     monkeypatch.setattr(quadhzd.opt, "optimize", spy)
     monkeypatch.setattr(design, "stabilize", fake_stabilize)
     lines = []
-    d = optimize_stable(robot, "walk", OptOptions(nodes=4), target=0.8, rounds=1,
-                        stabilize_options=dict(max_iter=3), printer=lines.append)
+    d = optimize_stable(robot, "walk", ProblemOptions(nodes=4), target=0.8, rounds=1,
+                        stabilize_options=dict(max_iter=3), callbacks=[Verbose(lines.append)])
     assert d.success and len(solves) == 2 and len(stabilized) == 2
     r0, r1 = solves
     assert r0.warm is None and r1.warm is r0.result.gait  # warm-started from round 0's gait
     assert r1.result.success
     for n in MARGINS:
         assert getattr(r1.options, n) == MARGIN_SCHEDULE[0][n]
-        assert getattr(r0.options, n) == getattr(OptOptions(), n)
+        assert getattr(r0.options, n) == getattr(ProblemOptions(), n)
     assert r1.options.nodes == 4  # everything else as given
     assert stabilized[0][0] is r0.result.gait and stabilized[1][0] is r1.result.gait
     kw = stabilized[0][1]
@@ -103,7 +103,7 @@ def test_failed_round_0_resolves_with_stronger_margins_warm_started(robot, monke
 
 
 def _fake_optimize(trot, success, calls):
-    def fake(robot_, gait, options, printer=None, warm=None, cycle=None):
+    def fake(robot_, gait, options, solver=None, *, callbacks=None, warm=None, cycle=None):
         g = copy.deepcopy(trot)
         calls.append(SimpleNamespace(options=options, warm=warm, gait=g))
         return SimpleNamespace(success=success, gait=g, worst=[],
@@ -116,7 +116,7 @@ def test_every_nlp_fails(robot, trot, monkeypatch):
     calls = []
     monkeypatch.setattr(quadhzd.opt, "optimize", _fake_optimize(trot, False, calls))
     monkeypatch.setattr(design, "stabilize", lambda *a, **k: pytest.fail("stabilized a failed NLP"))
-    d = optimize_stable(robot, "trot", printer=None)
+    d = optimize_stable(robot, "trot")
     assert not d.success and d.stable is None and d.report is None
     assert d.result is not None and not d.result.success and d.gait is calls[-1].gait
     assert len(d.rounds) == len(MARGIN_SCHEDULE) + 1
@@ -129,7 +129,7 @@ def test_every_stabilization_fails(robot, trot, monkeypatch):
     monkeypatch.setattr(quadhzd.opt, "optimize", _fake_optimize(trot, True, calls))
     monkeypatch.setattr(design, "stabilize", lambda g, **k: _fake_report(g, ok=False))
     # margins never weaker than the options given
-    d = optimize_stable(robot, "trot", OptOptions(min_normal_force=0.1), printer=None)
+    d = optimize_stable(robot, "trot", ProblemOptions(min_normal_force=0.1))
     assert not d.success and d.stable is None
     assert d.report.status == "not_converged" and d.gait is calls[-1].gait
     assert [c.options.min_normal_force for c in calls] == [0.1, 0.1, 0.15]
@@ -146,21 +146,20 @@ def test_stabilize_error_is_logged_and_the_gait_kept(robot, trot, monkeypatch):
         raise QuadhzdError("the closed loop does not complete a half cycle")
 
     monkeypatch.setattr(design, "stabilize", boom)
-    d = optimize_stable(robot, "trot", rounds=0, printer=None)
+    d = optimize_stable(robot, "trot", rounds=0)
     assert not d.success and d.stable is None and d.report is None and d.gait is calls[0].gait
     assert len(d.rounds) == 1 and d.rounds[0]["stabilize"].startswith("error: the closed loop")
 
 
 @pytest.mark.parametrize("kw, message", [
-    (dict(target=0), "--target"), (dict(target=float("nan")), "--target"),
-    (dict(rounds=3), "--stable-rounds"), (dict(rounds=-1), "--stable-rounds"),
+    (dict(target=0), "target"), (dict(target=float("nan")), "target"),
+    (dict(rounds=3), "rounds"), (dict(rounds=-1), "rounds"),
     (dict(stabilize_options=dict(nosuch=1)), "nosuch"),
-    (dict(options=OptOptions(mu=0)), "mu"),
 ])
 def test_bad_arguments_raise_before_solving(robot, monkeypatch, kw, message):
     monkeypatch.setattr(quadhzd.opt, "optimize", lambda *a, **k: pytest.fail("solved"))
     with pytest.raises(QuadhzdError, match=message):
-        optimize_stable(robot, "walk", printer=None, **kw)
+        optimize_stable(robot, "walk", **kw)
 
 
 # ----------------------------------------------------------------------------- the CLI
@@ -200,7 +199,7 @@ def test_cli_stable_options_need_stable(capsys, no_solve):
 
 
 def _fake_design(trot, success):
-    def fake(robot_, gait, options, *, target, rounds, printer, cycle=None):
+    def fake(robot_, gait, options, solver, *, target, rounds, callbacks, cycle=None):
         assert gait == "walk" and options.nodes == 4 and target == 0.8 and rounds == 1
         res = SimpleNamespace(gait=copy.deepcopy(trot), success=True, status="Solve_Succeeded",
                               worst=[])

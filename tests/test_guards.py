@@ -43,9 +43,10 @@ def test_guard_transversality_with_pinocchio_numerics(robot):
 
 def test_liftoff_rate_rows_in_the_nlp(robot):
     from quadhzd.hybrid import trot as trot_cycle
-    from quadhzd.opt.problem import GaitProblem, OptOptions
+    from quadhzd.opt import ProblemOptions
+    from quadhzd.opt.problem import GaitProblem
 
-    p = GaitProblem(robot, trot_cycle(), OptOptions(nodes=3, liftoff_rate=3.0, strike_speed=0.2))
+    p = GaitProblem(robot, trot_cycle(), ProblemOptions(nodes=3, liftoff_rate=3.0, strike_speed=0.2))
     names = {name: (a, z) for name, a, z in p.b.gblocks}
     for dom in ("D2", "D4"):
         a, z = names[f"trot/{dom}/liftoff_rate"]
@@ -54,7 +55,7 @@ def test_liftoff_rate_rows_in_the_nlp(robot):
     a, z = names["trot/D1/guard"]
     assert np.concatenate(p.b.ubg)[z - 1] == -0.2  # vertical touchdown speed
     with pytest.raises(ValueError, match="liftoff_rate"):
-        OptOptions(liftoff_rate=float("nan")).validate()
+        ProblemOptions(liftoff_rate=float("nan"))
 
 
 def test_convergence_rule():

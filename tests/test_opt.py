@@ -15,7 +15,7 @@ from quadhzd.model.bezier import bezier
 from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.io.gaitfile import Gait
 from quadhzd.hybrid import builtin_cycle
-from quadhzd.opt import OptOptions, optimize
+from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 from quadhzd.opt.problem import GaitProblem, swing_phases
 from quadhzd.opt.verify import check_gait
 from quadhzd.model.robot import load_robot
@@ -31,7 +31,8 @@ def robot():
 
 @pytest.fixture(scope="module")
 def amble(robot):
-    res = optimize(robot, "amble", OptOptions(nodes=NODES, duration_range=None, open_loop_first=True), printer=None)
+    res = optimize(robot, "amble", ProblemOptions(nodes=NODES, duration_range=None),
+                   SolverOptions(open_loop_first=True))
     assert res.success, (res.status, res.worst)
     return res
 
@@ -77,8 +78,8 @@ def test_resimulation_with_the_io_controller_reproduces_the_gait(robot, amble):
 
 
 def test_hermite_simpson_and_trapezoidal_agree_within_discretization_error(robot, amble):
-    trap = optimize(robot, "amble", OptOptions(nodes=2 * NODES, transcription="trapezoidal", duration_range=None),
-                    printer=None, warm=amble.gait)
+    trap = optimize(robot, "amble", ProblemOptions(nodes=2 * NODES, transcription="trapezoidal",
+                                                   duration_range=None), warm=amble.gait)
     assert trap.success, trap.worst
     a, b = amble.gait, trap.gait
     assert b.meta["transcription"] == "trapezoidal"
@@ -102,7 +103,7 @@ def test_gait_file_round_trips(amble, tmp_path):
 
 
 def test_named_blocks_and_swing_windows(robot):
-    p = GaitProblem(robot, builtin_cycle("trot"), OptOptions(nodes=3))
+    p = GaitProblem(robot, builtin_cycle("trot"), ProblemOptions(nodes=3))
     names = {name for name, _, _ in p.b.gblocks}
     for block in ("trot/D1/dynamics", "trot/D2/friction", "trot/D1/guard", "trot/D2/apex_RL",
                   "trot/D1->D2/impact", "trot/D4->D1/periodic", "trot/D3/clearance"):
@@ -131,10 +132,10 @@ def test_failed_solve_exits_1_names_blocks_and_writes_no_success_file(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--gait", "gallop"], "invalid choice: 'gallop'"),
-    (["--speed", "-1"], "--speed: must be >= 0"),
-    (["--mu", "0"], "--mu: must be > 0"),
+    (["--speed", "-1"], "--speed: expected a number >= 0"),
+    (["--mu", "0"], "--mu: expected a number > 0"),
     (["--robot", "nosuchrobot"], "unknown robot 'nosuchrobot'"),
-    (["--nodes", "1"], "--nodes: need at least 2"),
+    (["--nodes", "1"], "--nodes: expected an integer >= 2"),
 ])
 def test_bad_options_exit_2_with_one_line(args, message):
     res = run_cli("optimize", *args)

@@ -4,7 +4,7 @@ the built-in seeds at the default settings and pass the Pinocchio re-check."""
 
 import pytest
 
-from quadhzd.opt import OptOptions, optimize
+from quadhzd.opt import optimize
 from quadhzd.opt.verify import check_gait
 from quadhzd.model.robot import load_robot
 
@@ -13,7 +13,7 @@ from quadhzd.model.robot import load_robot
 @pytest.mark.parametrize("gait", ["walk", "amble", "trot", "pace", "bound"])
 def test_vision60_gait_converges_at_default_settings(gait):
     robot = load_robot("vision60")
-    res = optimize(robot, gait, OptOptions(), printer=None)
+    res = optimize(robot, gait)
     assert res.success, (res.status, res.worst)
     chk = check_gait(robot, res.gait)
     assert chk["dynamics"] < 1e-4 and chk["friction"] < 1e-5 and chk["torque"] < 1e-6

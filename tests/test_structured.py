@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from quadhzd.hybrid import builtin_cycle
-from quadhzd.opt import OptOptions, optimize
+from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 from quadhzd.opt.problem import GaitProblem
 from quadhzd.opt.structured import check_derivatives
 from quadhzd.model.robot import load_robot
@@ -27,7 +27,7 @@ def robot():
     {"output_form": "dynamics"},  # the paper's literal output dynamics
 ], ids=["exact", "fixed-T", "open-loop", "output-dynamics"])
 def test_assembled_derivatives_equal_casadi_automatic(robot, kw):
-    problem = GaitProblem(robot, builtin_cycle("amble"), OptOptions(nodes=2, **kw))
+    problem = GaitProblem(robot, builtin_cycle("amble"), ProblemOptions(nodes=2, **kw))
     dj, dh, sj, sh = check_derivatives(problem, seed=1)
     assert dj <= 1e-11 * max(sj, 1.0), (dj, sj)
     assert dh <= 1e-11 * max(sh, 1.0), (dh, sh)
@@ -35,7 +35,7 @@ def test_assembled_derivatives_equal_casadi_automatic(robot, kw):
 
 def test_trot_blocks_shared_variables_are_summed(robot):
     """The trot has four domains, impacts and a relabeling: shared alpha/T entries get sums."""
-    problem = GaitProblem(robot, builtin_cycle("trot"), OptOptions(nodes=2))
+    problem = GaitProblem(robot, builtin_cycle("trot"), ProblemOptions(nodes=2))
     sd = problem.structured()
     assert len(sd.blocks) == 4 and all(b.name.endswith("/dynamics") for b in sd.blocks)
     dj, dh, sj, sh = check_derivatives(problem, seed=2)
@@ -43,21 +43,21 @@ def test_trot_blocks_shared_variables_are_summed(robot):
 
 
 def test_structured_and_automatic_solves_reach_the_same_optimum(robot):
-    opts = dict(nodes=3, duration_range=None, open_loop_first=False)
-    a = optimize(robot, "amble", OptOptions(derivatives="structured", **opts), printer=None)
-    b = optimize(robot, "amble", OptOptions(derivatives="automatic", **opts), printer=None)
+    opts = ProblemOptions(nodes=3, duration_range=None)
+    a = optimize(robot, "amble", opts, SolverOptions(derivatives="structured"))
+    b = optimize(robot, "amble", opts, SolverOptions(derivatives="automatic"))
     assert a.success and b.success
     assert a.stats[-1].cost == pytest.approx(b.stats[-1].cost, rel=1e-5)
     np.testing.assert_allclose(a.gait.q, b.gait.q, atol=1e-4)
 
 
 def test_unknown_derivatives_option_is_one_clear_error(robot):
-    with pytest.raises(ValueError, match="derivatives: expected 'structured' or 'automatic'"):
-        OptOptions(derivatives="fast").validate()
+    with pytest.raises(ValueError, match="derivatives: expected one of 'structured', 'automatic'"):
+        SolverOptions(derivatives="fast")
 
 
 def test_threads_option_is_validated():
-    OptOptions(threads=None).validate()
-    OptOptions(threads=2).validate()
-    with pytest.raises(ValueError, match="threads: expected a positive integer or None"):
-        OptOptions(threads=0).validate()
+    assert SolverOptions(threads=None).threads is None
+    assert SolverOptions(threads=2).threads == 2
+    with pytest.raises(ValueError, match="threads: expected an integer >= 1 or None"):
+        SolverOptions(threads=0)

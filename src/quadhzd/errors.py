@@ -22,3 +22,12 @@ class GaitFileError(QuadhzdError):
 class CycleError(QuadhzdError):
     """A gait cycle (its dict or JSON file) is malformed: unknown key, bad foot, not one closed
     cycle, contact bookkeeping that does not add up."""
+
+
+class OptionsError(QuadhzdError):
+    """An option has a bad value.  ``field`` names the option's field (e.g. ``"nodes"``), so a
+    program can report it under its own name for it (the CLI names its flag)."""
+
+    def __init__(self, field, message):
+        super().__init__(message)
+        self.field = field

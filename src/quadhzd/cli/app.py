@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from .. import __version__
-from ..errors import QuadhzdError
+from ..errors import OptionsError, QuadhzdError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -111,8 +111,8 @@ def cmd_optimize(args):
     import re
 
     from ..hybrid import builtin_cycle, load_cycle
-    from ..opt import OptOptions, optimize, summary_lines
     from ..model.robot import load_robot
+    from ..opt import ProblemOptions, SolverOptions, Verbose, optimize, summary_lines
 
     args.gait = args.gait or "trot"
     cycle = load_cycle(args.cycle) if args.cycle else builtin_cycle(args.gait)
@@ -122,12 +122,23 @@ def cmd_optimize(args):
     if durations is not None and len(durations) != len(cycle.domains):
         raise QuadhzdError(f"--durations: cycle {cycle.name} has {len(cycle.domains)} domains, "
                            f"got {len(durations)} durations")
-    if args.speed is not None and args.speed < 0:
-        raise QuadhzdError(f"--speed: must be >= 0 m/s, got {args.speed}")
-    if args.mu is not None and args.mu <= 0:
-        raise QuadhzdError(f"--mu: must be > 0, got {args.mu}")
-    if args.nodes is not None and args.nodes < 2:
-        raise QuadhzdError(f"--nodes: need at least 2 intervals per domain, got {args.nodes}")
+    # bad values fail here, before the robot loads (the options validate on construction and
+    # main() names the flag of the field)
+    kw = {k: getattr(args, k) for k in ("speed", "nodes", "mu", "transcription", "clearance")
+          if getattr(args, k) is not None}
+    if durations is not None:
+        kw["durations"] = durations
+    if args.fixed_durations:
+        kw["duration_range"] = None
+    options = ProblemOptions(**kw)
+    skw = {} if args.max_iter is None else {"max_iter": args.max_iter}
+    if args.direct:
+        skw["open_loop_first"] = False
+    if args.open_loop_first:
+        skw["open_loop_first"] = True
+    if args.no_compile:
+        skw["compile"] = "never"
+    solver = SolverOptions(**skw)
     if not args.stable:
         for flag, value in (("--target", args.target), ("--stable-rounds", args.stable_rounds)):
             if value is not None:
@@ -135,36 +146,19 @@ def cmd_optimize(args):
     if args.output is not None:  # explicit paths: checked before loading the robot
         _optimize_outputs(args, None)
     robot = load_robot(args.robot)
-    kw = {k: getattr(args, k) for k in ("speed", "nodes", "mu", "transcription", "clearance", "max_iter")
-          if getattr(args, k) is not None}
-    if durations is not None:
-        kw["durations"] = durations
-    if args.fixed_durations:
-        kw["duration_range"] = None
-    if args.direct:
-        kw["open_loop_first"] = False
-    if args.open_loop_first:
-        kw["open_loop_first"] = True
-    if args.no_compile:
-        kw["compile"] = "never"
-    try:
-        options = OptOptions(**kw)
-        options.validate()
-    except ValueError as exc:
-        raise QuadhzdError(f"--{str(exc).split(':')[0].replace('_', '-')}: {str(exc).split(': ', 1)[-1]}") from None
     out, stable_out, failed = _optimize_outputs(args, robot.name)
     # with --json, stdout carries the one JSON object only
     echo = (lambda m: print(m, file=sys.stderr)) if args.json else print
-    printer = None if args.quiet else echo
+    callbacks = [] if args.quiet else [Verbose(echo)]
     if args.stable:
         from ..stability.design import optimize_stable
 
         target = 0.9 if args.target is None else args.target
-        design = optimize_stable(robot, args.gait, options, target=target, rounds=args.stable_rounds,
-                                 printer=printer, cycle=cycle)
+        design = optimize_stable(robot, args.gait, options, solver, target=target,
+                                 rounds=args.stable_rounds, callbacks=callbacks, cycle=cycle)
         result = design.result
     else:
-        result = optimize(robot, args.gait, options, printer=printer, cycle=cycle)
+        result = optimize(robot, args.gait, options, solver, callbacks=callbacks, cycle=cycle)
     if result is not None:
         for line in summary_lines(result):
             echo(line)
@@ -348,6 +342,8 @@ def cmd_simulate(args):
     try:
         run = run_gait(robot, gait, steps=args.steps, perturb=args.perturb, controller=args.controller,
                        seed=args.seed, switching=args.switching, nominal=args.nominal)
+    except QuadhzdError:
+        raise
     except ValueError as exc:
         raise QuadhzdError(str(exc)) from None
     for note in run.notes:
@@ -557,6 +553,34 @@ def build_parser():
     return parser
 
 
+# library field -> argparse dest, where the flag is named otherwise
+FIELD_DESTS = {"rounds": "stable_rounds", "plot_dir": "plot"}
+
+
+def _flag_message(parser, args, exc):
+    """``exc``'s message with its leading field name replaced by the flag (or argument) of the
+    command that ran, e.g. ``nodes: ...`` -> ``--nodes: ...``."""
+    import argparse
+
+    dest = FIELD_DESTS.get(exc.field, exc.field)
+    names, stack = {}, [parser]
+    while stack:
+        p = stack.pop()
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                chosen = getattr(args, action.dest, None)
+                if chosen in action.choices:
+                    stack.append(action.choices[chosen])
+            elif action.option_strings:
+                names[action.dest] = "/".join(action.option_strings)
+            else:
+                names[action.dest] = action.dest.upper()
+    message = str(exc)
+    if dest in names and message.startswith(f"{exc.field}:"):
+        return names[dest] + message[len(exc.field):]
+    return message
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -565,6 +589,9 @@ def main(argv=None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
+    except OptionsError as exc:  # a library field: name it by this command's flag
+        print(f"quadhzd: error: {_flag_message(parser, args, exc)}", file=sys.stderr)
+        return 2
     except QuadhzdError as exc:
         print(f"quadhzd: error: {exc}", file=sys.stderr)
         return 2

@@ -124,10 +124,10 @@ class Guard:
 
     * ``"strike"``: the height of ``foot`` (the first striking foot of the edge) reaches 0
       moving down.  The NLP makes it transversal: the foot moves down at least
-      ``OptOptions.strike_speed`` at the designed touchdown.
+      ``ProblemOptions.strike_speed`` at the designed touchdown.
     * ``"liftoff"``: the normal force of ``foot`` (the lifting foot of a pure lift-off edge)
       reaches 0 moving down (the paper's N_lift = 0).  The NLP makes it transversal:
-      dN/dt <= -``OptOptions.liftoff_rate`` m g at the designed lift-off.
+      dN/dt <= -``ProblemOptions.liftoff_rate`` m g at the designed lift-off.
 
     Neither is searched before ``min_time_frac`` of the designed duration (a foot that has just
     lifted starts at height 0; a foot that has just struck starts at force 0).  An edge that

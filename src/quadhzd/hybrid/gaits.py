@@ -53,7 +53,7 @@ def standing() -> GaitCycle:
 GAITS = {"walk": walk, "amble": amble, "trot": trot, "pace": pace, "bound": bound}
 
 # each preset's nominal durations per domain [s] and mean forward speed [m/s]: the defaults of
-# its NLP (quadhzd.opt.OptOptions' durations and speed)
+# its NLP (quadhzd.opt.ProblemOptions' durations and speed)
 DEFAULTS = {
     "walk": ((0.30, 0.30), 0.20),
     "amble": ((0.20, 0.20), 0.30),

@@ -174,6 +174,11 @@ class Robot:
         return 2 * self.model.nq
 
     @property
+    def nu(self) -> int:
+        """Number of motors (one per actuated joint)."""
+        return len(self.actuated)
+
+    @property
     def legs(self):
         return LEGS
 

@@ -1,10 +1,14 @@
 """HZD gait optimization (paper eq. 11): collocation NLP over the domains of a gait cycle."""
 
-from .problem import GaitProblem, OptOptions
+from ..errors import OptionsError
+from .callbacks import History, Iteration, Note, StageDone, Verbose
+from .options import ProblemOptions, SolverOptions
+from .problem import GaitProblem
 from .solve import OptimizationResult, optimize
 from .transcription import HermiteSimpson, Trapezoidal, get_transcription
 
-__all__ = ["GaitProblem", "OptOptions", "OptimizationResult", "optimize", "HermiteSimpson",
+__all__ = ["GaitProblem", "ProblemOptions", "SolverOptions", "OptionsError", "OptimizationResult",
+           "optimize", "Verbose", "History", "Note", "Iteration", "StageDone", "HermiteSimpson",
            "Trapezoidal", "get_transcription", "summary_lines"]
 
 

@@ -13,7 +13,7 @@ Where no compiler is found (``$CC`` if it is set, else ``cc``, ``gcc``, ``clang`
 a library does not load, or a loaded library disagrees with CasADi's virtual machine at a test
 point, the function stays on the virtual machine: the solve is the same, only slower.
 
-Settings: ``OptOptions.compile`` ("auto" | "never"), ``$QUADHZD_COMPILE=0`` (never),
+Settings: ``SolverOptions.compile`` ("auto" | "never"), ``$QUADHZD_COMPILE=0`` (never),
 ``$QUADHZD_CACHE`` (the cache directory; default ``~/.cache/quadhzd``), ``$CC``.
 """
 

@@ -35,7 +35,6 @@ would be nearly redundant with the defects (see notes/MEASURED.md).
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -44,76 +43,11 @@ from ..hybrid import foot_intervals, gait_defaults, mirror_feet
 from ..model.bezier import basis_matrix
 from ..model.contact import stance_rows
 from ..model.robot import LEGS
+from ..errors import OptionsError
+from .options import ProblemOptions
 from .seed import seed_trajectory
 from .structured import PointBlock, StructuredDerivatives
 from .transcription import get_transcription
-
-@dataclass
-class OptOptions:
-    """Tuning of the gait NLP.  Every field has a default that works for the built-in gaits."""
-
-    speed: float | None = None  # target mean forward speed [m/s]; None: the gait's default
-    durations: tuple | None = None  # nominal duration per domain [s]; None: the gait's default
-    duration_range: tuple | None = (0.7, 1.4)  # bounds as factors of the nominal; None: fixed
-    nodes: int | tuple = 8  # collocation intervals per domain
-    transcription: str = "hermite_simpson"
-    mu: float = 0.6  # friction coefficient (inner pyramid mu/sqrt(2))
-    clearance: float = 0.05  # swing-foot apex height [m]
-    torque_limit: float | None = None  # |u| bound [N m]; None: the robot's effort limit
-    epsilon: float = 10.0  # output dynamics ydd = -2 eps yd - eps^2 y
-    degree: int = 5  # Bezier degree
-    closed_loop: bool = True  # include the output dynamics (the HZD problem)
-    open_loop_first: bool = False  # True: the paper's heuristic, an open-loop solve warm starts it
-    output_form: str = "exact"  # "exact": actuated joints = Bezier; "dynamics": ydd = -2 eps yd - eps^2 y
-    derivatives: str = "structured"  # "structured": assembled per point; "automatic": CasADi's, whole NLP
-    compile: str = "auto"  # "auto": point derivatives in compiled C where a compiler is present; "never"
-    seed: str = "sketch"
-    height_range: tuple = (0.85, 1.1)  # body height bounds as factors of the standing height
-    joint_margin: float = 0.1  # keep the joints this far [rad] inside their URDF limits
-    posture_range: float | None = 1.0  # and within this distance [rad] of the standing pose
-    max_tilt: float = 0.35  # |roll|, |pitch|, |yaw| bounds [rad]
-    # transversality of the guards (hybrid.Guard): measured on the Vision 60 optima, touchdown
-    # speeds are 0.41-0.5 m/s and lift-off force rates 12-28 kN/s (47-108 m g / s), so these
-    # bounds guarantee a transversal crossing without moving the optimum
-    strike_speed: float = 0.1  # the striking foot moves down at least this fast [m/s]
-    liftoff_rate: float = 2.0  # the lifting foot's normal force falls at least this fast [m g / s]
-    min_normal_force: float = 0.02  # stance normal force >= this fraction of the weight
-    touchdown_speed: float = 0.5  # |foot velocity| components just before a strike [m/s]
-    velocity_weight: float = 0.05  # cost weight of the joint velocities [N^2 m^2 s^2 / rad^2]
-    threads: int | None = 1  # OpenMP threads in Ipopt's linear algebra; None: leave the runtime's default
-    max_iter: int = 1500
-    tol: float = 1e-6
-    ipopt: dict = field(default_factory=dict)  # extra Ipopt options
-
-    def validate(self):
-        if self.speed is not None and self.speed < 0:
-            raise ValueError(f"speed: must be >= 0 m/s, got {self.speed}")
-        for name in ("strike_speed", "liftoff_rate"):
-            if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
-                raise ValueError(f"{name}: must be a number >= 0, got {getattr(self, name)}")
-        if self.mu <= 0:
-            raise ValueError(f"mu: must be > 0, got {self.mu}")
-        if self.epsilon <= 0:
-            raise ValueError(f"epsilon: must be > 0, got {self.epsilon}")
-        if self.clearance <= 0:
-            raise ValueError(f"clearance: the swing-foot apex height must be > 0 m, got {self.clearance}")
-        if self.degree < 3:
-            raise ValueError(f"degree: the Bezier degree must be >= 3, got {self.degree}")
-        n = self.nodes if isinstance(self.nodes, int) else min(self.nodes)
-        if n < 2:
-            raise ValueError(f"nodes: need at least 2 intervals per domain, got {self.nodes}")
-        if self.output_form not in ("exact", "dynamics"):
-            raise ValueError(f"output_form: expected 'exact' or 'dynamics', got '{self.output_form}'")
-        if self.derivatives not in ("structured", "automatic"):
-            raise ValueError(f"derivatives: expected 'structured' or 'automatic', got '{self.derivatives}'")
-        if self.threads is not None and (not isinstance(self.threads, (int, np.integer)) or self.threads < 1):
-            raise ValueError(f"threads: expected a positive integer or None, got {self.threads!r}")
-        if self.compile not in ("auto", "never"):
-            raise ValueError(f"compile: expected 'auto' or 'never', got '{self.compile}'")
-        if self.seed not in ("sketch", "stand"):
-            raise ValueError(f"seed: expected 'sketch' or 'stand', got '{self.seed}'")
-        get_transcription(self.transcription)
-
 
 class _Builder:
     """Collects variables and constraints with names, bounds, initial values and scales."""
@@ -205,26 +139,32 @@ def swing_phases(cycle, durations, taus_per_domain):
 class GaitProblem:
     """The NLP for one robot, one cycle and one set of options (built on construction)."""
 
-    def __init__(self, robot, cycle, options: OptOptions | None = None, warm=None):
+    def __init__(self, robot, cycle, options: ProblemOptions | None = None, warm=None,
+                 seed="sketch"):
+        """``warm``: the initial guess per domain (see :func:`quadhzd.opt.solve.warm_start_from_gait`);
+        else the built-in ``seed`` (:func:`quadhzd.opt.seed.seed_trajectory`: ``"sketch"`` or
+        ``"stand"``)."""
         self.robot, self.cycle = robot, cycle
-        opt = options or OptOptions()
-        opt.validate()
-        self.options = opt
+        opt = options if options is not None else ProblemOptions()
+        if not isinstance(opt, ProblemOptions):
+            raise TypeError(f"options: expected a ProblemOptions, got {type(opt).__name__}")
+        self.options, self.seed = opt, seed
         dur_default, speed_default = gait_defaults(cycle)
         self.durations0 = np.asarray(opt.durations if opt.durations is not None else dur_default, float)
         if self.durations0.shape != (len(cycle.domains),):
-            raise ValueError(f"durations: expected {len(cycle.domains)} values (one per domain), "
-                             f"got {len(self.durations0)}")
+            raise OptionsError("durations", f"durations: expected {len(cycle.domains)} values (one "
+                               f"per domain of {cycle.name}), got {len(self.durations0)}")
         self.speed = float(opt.speed if opt.speed is not None else speed_default)
         nodes = opt.nodes
         self.nodes = [int(nodes)] * len(cycle.domains) if isinstance(nodes, (int, np.integer)) else list(nodes)
         if len(self.nodes) != len(cycle.domains):
-            raise ValueError(f"nodes: expected one count per domain ({len(cycle.domains)}), got {len(self.nodes)}")
+            raise OptionsError("nodes", f"nodes: expected one count per domain of {cycle.name} "
+                               f"({len(cycle.domains)}), got {len(self.nodes)}")
         self.tr = get_transcription(opt.transcription)
         self.taus = [self.tr.taus(n) for n in self.nodes]
         self.weights = [self.tr.weights(n) for n in self.nodes]
         self.torque_limit = (robot.effort_limit if opt.torque_limit is None
-                             else np.full(12, float(opt.torque_limit)))
+                             else np.full(robot.nu, float(opt.torque_limit)))
         self._build(warm)
 
     # ------------------------------------------------------------------ per-point functions
@@ -346,7 +286,7 @@ class GaitProblem:
         vel = np.minimum(robot.velocity_limit, 1e3)
         vel[:3], vel[3:6] = 3.0, 5.0
         seed = warm if warm is not None else seed_trajectory(
-            robot, cycle, self.durations0, self.speed, opt.clearance, self.taus, opt.seed)
+            robot, cycle, self.durations0, self.speed, opt.clearance, self.taus, self.seed)
         self._seed = seed
         feet_fun = self._feet_functions()
         self.feet_fun = feet_fun

@@ -24,17 +24,21 @@ from ..model.bezier import fit_bezier
 from ..io.gaitfile import Gait
 from ..hybrid import builtin_cycle
 from ..model.robot import LEGS
-from .problem import GaitProblem, OptOptions
+from ..errors import OptionsError
+from .callbacks import Iteration, Note, StageDone, emitter
+from .options import ProblemOptions, SolverOptions
+from .problem import GaitProblem
 
 
 class _Progress(ca.Callback):
-    """Ipopt iteration callback: iteration, objective, constraint violation, elapsed time."""
+    """Ipopt iteration callback: emits an :class:`~quadhzd.opt.callbacks.Iteration` per iterate
+    (objective, constraint violation, elapsed time)."""
 
-    def __init__(self, problem, label, printer, t0):
+    def __init__(self, problem, label, emit, t0):
         ca.Callback.__init__(self)
         self.nx, self.ng = problem.x.shape[0], problem.g.shape[0]
         _, _, _, self.lbg, self.ubg = problem.bounds()
-        self.printer, self.label, self.t0 = printer, label, t0
+        self.emit, self.label, self.t0 = emit, label, t0
         self.iteration = 0
         self.t_first = None  # time of the first iterate: solver construction + derivative generation
         self.construct("progress_" + label.replace("-", "_"), {})
@@ -62,14 +66,13 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
-        viol = float(np.max(np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0), initial=0.0))
-        f = float(arg[ca.nlpsol_out().index("f")])
         if self.t_first is None:
             self.t_first = time.perf_counter() - self.t0
-        if self.printer is not None:
-            self.printer(f"  {self.label:<11} iter {self.iteration:4d}  objective {f:11.5e}  "
-                         f"violation {viol:9.2e}  {time.perf_counter() - self.t0:7.1f} s")
+        if self.emit.active:
+            g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+            viol = float(np.max(np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0), initial=0.0))
+            f = float(arg[ca.nlpsol_out().index("f")])
+            self.emit(Iteration(self.label, self.iteration, f, viol, time.perf_counter() - self.t0))
         self.iteration += 1
         return [0]
 
@@ -94,7 +97,7 @@ class SolveStats:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def _ipopt_options(options, problem, callback, timing):
+def _ipopt_options(options: SolverOptions, problem, callback, timing):
     opts = {
         "ipopt.max_iter": options.max_iter,
         "ipopt.tol": options.tol,
@@ -160,21 +163,25 @@ WARM_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.warm_start_init_point": "yes",
                 "ipopt.bound_push": 1e-6}
 
 
-def solve_problem(problem, label="solve", printer=print, timing=False, warm=False):
+def solve_problem(problem, solver: SolverOptions | None = None, label="solve", callbacks=None,
+                  timing=False, warm=False):
     """Run Ipopt on a :class:`GaitProblem`; returns (x (unscaled), g, SolveStats).
 
+    ``callbacks``: see :mod:`quadhzd.opt.callbacks` (one callable, a sequence, or None).
     ``warm``: the initial point is a solution of a nearby problem: start with a small barrier
     parameter and do not push it away from its bounds.
     """
+    solver = solver if solver is not None else SolverOptions()
+    emit = emitter(callbacks)
     t0 = time.perf_counter()
-    callback = _Progress(problem, label, printer, t0)
-    opts = _ipopt_options(problem.options, problem, callback, timing)
+    callback = _Progress(problem, label, emit, t0)
+    opts = _ipopt_options(solver, problem, callback, timing)
     if warm:
-        opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in problem.options.ipopt})
+        opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in solver.ipopt})
     derivs = "automatic (CasADi, whole NLP)"
     nlp = {"x": problem.x, "f": problem.f, "g": problem.g}
-    if problem.options.derivatives == "structured":
-        sd = problem.structured(problem.options.compile, printer)
+    if solver.derivatives == "structured":
+        sd = problem.structured(solver.compile, lambda text: emit(Note(label, text)))
         g_fun = ca.Function("nlp_g", [problem.x], [problem.g]).expand()
         opts["grad_f"] = sd.grad_f()
         opts["jac_g"] = sd.jac_g(g_fun)
@@ -182,15 +189,15 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
         # f and g are calls of their expanded SX functions, so the solver need not expand the NLP
         # again (0.5 s of its setup) and evaluates exactly what it would after expanding
         nlp = {"x": problem.x, "f": sd.cost(problem.x), "g": g_fun(problem.x)}
-        opts["expand"] = bool(problem.options.ipopt.get("expand", False))
+        opts["expand"] = bool(solver.ipopt.get("expand", False))
         n_fun = 2 * len(sd.functions)
         derivs = (f"per point, compiled C ({len(sd.compiled)} of {n_fun} functions)" if sd.compiled
                   else "per point, CasADi virtual machine")
-    solver = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", nlp, opts)
+    nlpsol = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", nlp, opts)
     x0, lbx, ubx, lbg, ubg = problem.bounds()
-    with _solver_threads(problem.options.threads):
-        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    stats = solver.stats()
+    with _solver_threads(solver.threads):
+        sol = nlpsol(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    stats = nlpsol.stats()
     wall = time.perf_counter() - t0
     t_fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))
     g = np.array(sol["g"]).ravel()
@@ -200,6 +207,7 @@ def solve_problem(problem, label="solve", printer=print, timing=False, warm=Fals
                         int(stats.get("iter_count", 0)), wall, t_setup, t_fun,
                         max(0.0, wall - t_setup - t_fun), _cost(problem, sol),
                         problem.x.shape[0], problem.g.shape[0], worst, derivs)
+    emit(StageDone(label, result))
     return problem.unscale(sol["x"]), g, result
 
 
@@ -251,8 +259,9 @@ def _warm_from(problem, parts):
     return warm
 
 
-def to_gait(problem, parts, stats, robot_name=None):
+def to_gait(problem, parts, stats, robot_name=None, solver=None):
     robot, cycle, opt = problem.robot, problem.cycle, problem.options
+    solver = solver if solver is not None else SolverOptions()
     t = np.concatenate([p["t"] for p in parts])
     cat = lambda key: np.concatenate([p[key] for p in parts])
     domain = np.concatenate([np.full(len(p["t"]), v) for v, p in enumerate(parts)])
@@ -278,9 +287,9 @@ def to_gait(problem, parts, stats, robot_name=None):
         "mean_speed": float((q[-1, 0] - q[0, 0]) / (t[-1] - t[0])),
         "step_period": float(t[-1] - t[0]), "mu": opt.mu, "transcription": problem.tr.name,
         "effort_limit": problem.torque_limit.tolist(),
-        "options": {"nodes": problem.nodes, "clearance": opt.clearance, "degree": opt.degree,
-                    "closed_loop": opt.closed_loop, "seed": opt.seed,
-                    "duration_range": opt.duration_range, "strike_speed": opt.strike_speed},
+        # ProblemOptions(**meta["options"]) is the problem again; its digest names it
+        "options": opt.as_dict(), "options_digest": opt.digest(),
+        "solver_options": {**solver.as_dict(), "seed": problem.seed},
         "solver": {**stats[-1].as_dict(), "stages": [s.as_dict() for s in stats],
                    "wall_time": float(sum(s.wall_time for s in stats)),
                    "iterations": int(sum(s.iterations for s in stats))},
@@ -306,28 +315,36 @@ class OptimizationResult:
         return self.stats[-1].status
 
 
-def optimize(robot, gait="trot", options: OptOptions | None = None, printer=print, timing=False,
-             cycle=None, warm=None) -> OptimizationResult:
+def optimize(robot, gait="trot", options: ProblemOptions | None = None,
+             solver: SolverOptions | None = None, *, callbacks=None, timing=False, cycle=None,
+             warm=None) -> OptimizationResult:
     """Optimize a periodic HZD gait from the built-in seed (directly, or open loop first).
 
+    ``options`` (:class:`ProblemOptions`) is what is solved, ``solver``
+    (:class:`SolverOptions`) how; ``callbacks`` receive the progress events of
+    :mod:`quadhzd.opt.callbacks` (e.g. ``[Verbose()]`` prints, ``[History()]`` records; none by
+    default).  ``timing``: Ipopt prints its timing statistics.
     ``warm`` (a :class:`Gait`) replaces the built-in seed and skips the open-loop stage.
     ``cycle`` (a :class:`quadhzd.hybrid.GaitCycle`) replaces ``builtin_cycle(gait)``: the seed
     (:mod:`.seed`) is sketched from the cycle's own contact sequence, so any valid cycle can be
     solved; the default durations and speed are those of the built-in gait of the cycle's name
-    when it has as many domains, else 0.2 s per domain at 0.3 m/s (``OptOptions.durations`` and
-    ``speed`` override them).  The gait file is named after the cycle and stores it.
+    when it has as many domains, else 0.2 s per domain at 0.3 m/s (``ProblemOptions.durations``
+    and ``speed`` override them).  The gait file is named after the cycle and stores it.
     """
-    options = options or OptOptions()
-    options.validate()
+    options = options if options is not None else ProblemOptions()
+    solver = solver if solver is not None else SolverOptions()
+    for name, value, kind in (("options", options, ProblemOptions), ("solver", solver, SolverOptions)):
+        if not isinstance(value, kind):
+            raise TypeError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
+    emit = emitter(callbacks)
     cycle = cycle or builtin_cycle(gait)
     stats = []
-    say = printer or (lambda *_: None)
 
-    def stage(opts, seed, label, warm_solver=False):
-        problem = GaitProblem(robot, cycle, opts, warm=seed)
-        say(f"quadhzd: {robot.name} {cycle.name}: {label} stage, {problem.x.shape[0]} variables, "
-            f"{problem.g.shape[0]} constraints")
-        x, _, st = solve_problem(problem, label, printer, timing, warm=warm_solver)
+    def stage(opts, initial, label, warm_solver=False):
+        problem = GaitProblem(robot, cycle, opts, warm=initial, seed=solver.seed)
+        emit(Note(label, f"quadhzd: {robot.name} {cycle.name}: {label} stage, "
+                         f"{problem.x.shape[0]} variables, {problem.g.shape[0]} constraints"))
+        x, _, st = solve_problem(problem, solver, label, emit, timing, warm=warm_solver)
         stats.append(st)
         return problem, extract(problem, x), st
 
@@ -337,16 +354,19 @@ def optimize(robot, gait="trot", options: OptOptions | None = None, printer=prin
 
         tr = get_transcription(options.transcription)
         nodes = [options.nodes] * len(cycle.domains) if isinstance(options.nodes, int) else options.nodes
-        seed = warm_start_from_gait(warm, cycle, [tr.taus(n) for n in nodes])
-        final_problem, parts, st = stage(options, seed, final_label, warm_solver=True)
-    elif options.closed_loop and not options.open_loop_first:
+        if len(nodes) != len(cycle.domains):
+            raise OptionsError("nodes", f"nodes: expected one count per domain of {cycle.name} "
+                               f"({len(cycle.domains)}), got {len(nodes)}")
+        initial = warm_start_from_gait(warm, cycle, [tr.taus(n) for n in nodes])
+        final_problem, parts, st = stage(options, initial, final_label, warm_solver=True)
+    elif options.closed_loop and not solver.open_loop_first:
         final_problem, parts, st = stage(options, None, final_label)
     else:
         final_problem, parts, st = stage(replace(options, closed_loop=False), None, "open-loop")
         if options.closed_loop and st.success:
             final_problem, parts, st = stage(options, _warm_from(final_problem, parts), "closed-loop")
     success = st.success and (final_problem.options.closed_loop == options.closed_loop)
-    gait_obj = to_gait(final_problem, parts, stats)
+    gait_obj = to_gait(final_problem, parts, stats, solver=solver)
     gait_obj.meta["solver"]["success"] = bool(success)
     return OptimizationResult(gait_obj, success, stats, st.worst)
 

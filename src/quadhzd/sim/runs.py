@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.contact import ContactModel
+from ..errors import OptionsError
 from .control import BezierOutputs, IOController, PDController
 from ..model.section import DROPPED
 from .simulate import simulate
@@ -53,7 +54,7 @@ def controller_kind(gait, kind="io", nominal=False):
     if kind == "pd":
         return "pd"
     if kind != "io":
-        raise ValueError(f"--controller: expected 'io' or 'pd', got '{kind}'")
+        raise OptionsError("controller", f"controller: expected 'io' or 'pd', got '{kind}'")
     if nominal:
         return "nominal"
     present = [k for k in STABILIZED_EXTRAS if k in gait.extras]
@@ -175,7 +176,7 @@ def push_state(robot, cycle, x, size, seed=0):
     """
     x = np.array(x, dtype=float)
     if not np.isfinite(size) or size < 0:
-        raise ValueError(f"--perturb: must be a number >= 0, got {size}")
+        raise OptionsError("perturb", f"perturb: must be a number >= 0, got {size}")
     if size == 0:
         return x
     n = robot.nq
@@ -246,14 +247,24 @@ class GaitRun:
                 "duration": float(tr.t[-1] - tr.t[0]) if len(tr.t) else 0.0}
 
 
+def check_run(steps, perturb, epsilon=None):
+    """The arguments of a closed-loop run: ``steps`` >= 1 half cycles, a push ``perturb`` >= 0,
+    an IO gain ``epsilon`` > 0 (or None: the gait's); :class:`OptionsError` naming the one that
+    is not."""
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise OptionsError("steps", f"steps: must be an integer >= 1, got {steps!r}")
+    if not (np.isfinite(perturb) and perturb >= 0):
+        raise OptionsError("perturb", f"perturb: must be a number >= 0, got {perturb}")
+    if epsilon is not None and not (np.isfinite(epsilon) and epsilon > 0):
+        raise OptionsError("epsilon", f"epsilon: must be a number > 0, got {epsilon}")
+
+
 def simulate_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
                   epsilon=None, nominal=False):
     """Run ``steps`` half cycles from the gait's (pushed) first state; returns the sim
-    Trajectory (:func:`quadhzd.stability.gait_stability.run_gait` (``quadhzd simulate FILE``) starts from the fixed point and measures the errors)."""
-    if steps < 1:
-        raise ValueError(f"--steps: must be >= 1, got {steps}")
-    if perturb < 0:
-        raise ValueError(f"--perturb: must be >= 0, got {perturb}")
+    Trajectory (:func:`quadhzd.stability.gait_stability.run_gait`, ``quadhzd simulate FILE``,
+    starts from the fixed point and measures the errors)."""
+    check_run(steps, perturb, epsilon)
     cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
     x0 = perturbed_start(robot, gait, perturb, seed, cycle)
     return simulate(robot, cycle, ctl, x0, steps=steps, switching=switching)

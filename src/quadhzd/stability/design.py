@@ -11,11 +11,12 @@ the options given or the round before.  Every round is logged and returned.
 
 Library route::
 
-    from quadhzd.opt import OptOptions
     from quadhzd.model.robot import load_robot
+    from quadhzd.opt import ProblemOptions, Verbose
     from quadhzd.stability.design import optimize_stable
 
-    design = optimize_stable(load_robot("vision60"), "walk", OptOptions(nodes=4))
+    design = optimize_stable(load_robot("vision60"), "walk", ProblemOptions(nodes=4),
+                             callbacks=[Verbose()])
     if design.success:
         design.gait.save("walk.npz"); design.stable.save("walk_stable.npz")
 
@@ -30,15 +31,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import QuadhzdError
+from ..errors import OptionsError, QuadhzdError
 from . import gait_stability
 from .gait_stability import stabilize
 
 __all__ = ["MARGIN_SCHEDULE", "MARGINS", "StableDesign", "optimize_stable"]
 
-MARGINS = ("min_normal_force", "liftoff_rate", "strike_speed")  # OptOptions fields
+MARGINS = ("min_normal_force", "liftoff_rate", "strike_speed")  # ProblemOptions fields
 
-# the margins of round k > 0 (OptOptions fields): each round at least as strong as the options
+# the margins of round k > 0 (ProblemOptions fields): each round at least as strong as the options
 # given and the previous round
 MARGIN_SCHEDULE = (
     {"min_normal_force": 0.08, "liftoff_rate": 4.0, "strike_speed": 0.15},
@@ -85,19 +86,20 @@ def _plain(v):
     return v
 
 
-def _check(options, target, rounds, stabilize_options):
+def _check(options, solver, target, rounds, stabilize_options):
     if not (isinstance(target, (int, float, np.floating)) and math.isfinite(target) and target > 0):
-        raise QuadhzdError(f"--target: must be a number > 0, got {target}")
+        raise OptionsError("target", f"target: must be a number > 0, got {target}")
     n = len(MARGIN_SCHEDULE)
     if rounds is None:
         rounds = n
     if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or not 0 <= rounds <= n:
-        raise QuadhzdError(f"--stable-rounds: expected an integer from 0 to {n} (re-solves with the "
+        raise OptionsError("rounds", f"rounds: expected an integer from 0 to {n} (re-solves with the "
                            f"margins of MARGIN_SCHEDULE), got {rounds!r}")
-    try:
-        options.validate()
-    except ValueError as exc:
-        raise QuadhzdError(str(exc)) from None
+    from ..opt import ProblemOptions, SolverOptions
+
+    for name, value, kind in (("options", options, ProblemOptions), ("solver", solver, SolverOptions)):
+        if not isinstance(value, kind):
+            raise TypeError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
     allowed = set(inspect.signature(gait_stability.stabilize).parameters) - {"gait"}
     bad = sorted(set(stabilize_options) - allowed)
     if bad:
@@ -105,25 +107,33 @@ def _check(options, target, rounds, stabilize_options):
     return int(rounds)
 
 
-def optimize_stable(robot, gait="trot", options=None, *, target=0.9, rounds=None, printer=print,
-                    stabilize_options=None, cycle=None) -> StableDesign:
+def optimize_stable(robot, gait="trot", options=None, solver=None, *, target=0.9, rounds=None,
+                    callbacks=None, stabilize_options=None, cycle=None) -> StableDesign:
     """A gait whose stabilized controller meets ``target`` and converges in the simulator.
 
-    ``options``: :class:`quadhzd.opt.OptOptions` of the first round; ``rounds``: how many
+    ``options``: :class:`quadhzd.opt.ProblemOptions` of the first round (``solver``: its
+    :class:`quadhzd.opt.SolverOptions`, every round); ``rounds``: how many
     re-solves with the margins of :data:`MARGIN_SCHEDULE` (0 to ``len(MARGIN_SCHEDULE)``,
     default all of them); ``stabilize_options``: keyword arguments of ``stabilize`` (e.g.
     ``max_iter``, ``region``, ``check_steps``).  Nothing is written.  Bad arguments raise
     :class:`QuadhzdError` before any solve.  Returns a :class:`StableDesign`; ``success``
     False if no round passed.  ``cycle`` (a :class:`quadhzd.hybrid.GaitCycle`) replaces the
-    built-in cycle of ``gait``, as in :func:`quadhzd.opt.optimize`.
+    built-in cycle of ``gait``, as in :func:`quadhzd.opt.optimize`.  ``callbacks`` receive the
+    events of every NLP solve (:mod:`quadhzd.opt.callbacks`) and this function's own lines as
+    :class:`~quadhzd.opt.callbacks.Note` s of stage ``"stable"`` (the stabilizer's as stage
+    ``"stabilize"``).
     """
-    from ..opt import OptOptions, optimize
+    from ..opt import Note, ProblemOptions, SolverOptions, optimize
+    from ..opt.callbacks import emitter
 
-    say = printer or (lambda _m: None)
-    options = options or OptOptions()
+    emit = emitter(callbacks)
+    say = lambda text: emit(Note("stable", text))  # noqa: E731
+    options = options if options is not None else ProblemOptions()
+    solver = solver if solver is not None else SolverOptions()
     stabilize_options = dict(stabilize_options or {})
-    n_rounds = _check(options, target, rounds, stabilize_options)
-    kw = dict(target=target, log=say, save=False, robot=robot)
+    n_rounds = _check(options, solver, target, rounds, stabilize_options)
+    kw = dict(target=target, log=(lambda text: emit(Note("stabilize", text))) if emit.active else None,
+              save=False, robot=robot)
     kw.update(stabilize_options)
     margins = {n: float(getattr(options, n)) for n in MARGINS}
     log = []
@@ -139,7 +149,7 @@ def optimize_stable(robot, gait="trot", options=None, *, target=0.9, rounds=None
             say(f"[stable] round {k}: re-solving with stronger margins "
                 + ", ".join(f"{n} {v:g}" for n, v in margins.items())
                 + ("" if warm is None else ", warm-started from the last solved gait"))
-        res = optimize(robot, gait, opts, printer=say, warm=warm, cycle=cycle)
+        res = optimize(robot, gait, opts, solver, callbacks=emit, warm=warm, cycle=cycle)
         entry = {"round": k, "margins": dict(margins), "warm_start": warm is not None,
                  "nlp": res.status, "nlp_success": bool(res.success),
                  "cost": res.stats[-1].cost,

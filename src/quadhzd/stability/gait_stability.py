@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import QuadhzdError
+from ..errors import OptionsError, QuadhzdError
 from .core import hybrid_flow as hf
 from .core.bmi import spectral_radius
 from .core.bmi import stabilize as bmi_stabilize
-from ..sim.runs import GaitRun, gait_controller, push_state, section_errors
+from ..sim.runs import GaitRun, check_run, gait_controller, push_state, section_errors
 from ..sim.simulate import simulate
 from .poincare import RobotPoincare, _keep, normalize_state
 
@@ -168,7 +168,7 @@ def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=Fal
     (or with ``nominal=True``) the Bezier IO controller."""
     gait, _ = load_gait(gait)
     if liftoff == "min":
-        raise QuadhzdError("--liftoff min: the corner rule min(force zero, designed duration) is "
+        raise OptionsError("liftoff", "liftoff 'min': the corner rule min(force zero, designed duration) is "
                            "not differentiable at an orbit whose lift-off force vanishes at the "
                            "designed time; analyze linearizes the smooth guards only (force, time)")
     say = log or (lambda _m: None)
@@ -322,17 +322,17 @@ def default_output(path):
     return path.with_name(path.stem + "_stable.npz")
 
 
-def _check_output(src, out, option="-o/--output"):
+def _check_output(src, out, option="output"):
     if out is None:
         return
     out = Path(out)
     if src is not None and out.resolve() == Path(src).resolve():
-        raise QuadhzdError(f"{option}: {out} is the input gait file; refusing to "
+        raise OptionsError(option, f"{option}: {out} is the input gait file; refusing to "
                            "overwrite it (choose another path)")
     if out.is_dir():
-        raise QuadhzdError(f"{option}: {out} is a directory")
+        raise OptionsError(option, f"{option}: {out} is a directory")
     if not out.resolve().parent.is_dir():
-        raise QuadhzdError(f"{option}: folder {out.parent} does not exist")
+        raise OptionsError(option, f"{option}: folder {out.parent} does not exist")
 
 
 def converged(errors, steps):
@@ -444,18 +444,18 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     """
     say = log or (lambda _m: None)
     if not (np.isfinite(target) and target > 0):
-        raise QuadhzdError(f"--target: must be a number > 0, got {target}")
+        raise OptionsError("target", f"target: must be a number > 0, got {target}")
     if max_iter < 0:
-        raise QuadhzdError(f"--max-iter: must be >= 0, got {max_iter}")
+        raise OptionsError("max_iter", f"max_iter: must be >= 0, got {max_iter}")
     if epsilon is not None and not (np.isfinite(epsilon) and epsilon > 0):
-        raise QuadhzdError(f"--epsilon: must be a number > 0, got {epsilon}")
+        raise OptionsError("epsilon", f"epsilon: must be a number > 0, got {epsilon}")
     if check_steps < 1:
-        raise QuadhzdError(f"--check-steps: must be >= 1, got {check_steps}")
+        raise OptionsError("check_steps", f"check_steps: must be >= 1, got {check_steps}")
     g, src = load_gait(gait)
     if output is None and src is not None and save:
         output = default_output(src)
     _check_output(src, output)
-    _check_output(src, save_failed, "--save-failed")
+    _check_output(src, save_failed, "save_failed")
     t_all = time.perf_counter()
     # 1-2. fixed point, spectrum and the IO gain.  The designed orbit solves the closed loop
     # only up to the collocation error, so the true fixed point (with its small output errors)
@@ -669,12 +669,7 @@ def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switch
     ``perturb`` (see module doc); returns a :class:`GaitRun`.  If the fixed point cannot be
     found, the run starts from the gait's first state (``start="first_state"``, noted) and the
     errors are distances to that state."""
-    if steps < 1:
-        raise ValueError(f"--steps: must be >= 1, got {steps}")
-    if perturb < 0:
-        raise ValueError(f"--perturb: must be >= 0, got {perturb}")
-    if epsilon is not None and not epsilon > 0:
-        raise ValueError(f"--epsilon: must be > 0, got {epsilon}")
+    check_run(steps, perturb, epsilon)
     cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
     notes, start = [], "fixed_point"
     if x_star is None:
