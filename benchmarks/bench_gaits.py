@@ -1,4 +1,4 @@
-"""Benchmark: solve walk, amble and trot (and pace, bound) for Vision 60 from the built-in seeds.
+"""Benchmark: solve the Vision 60 gaits (walk, amble, trot; pace, bound, gallop, pronk) from the seeds.
 
 Prints, per gait, strategy and derivative mode, the median over ``--repeats`` runs of: wall
 time, Ipopt iterations, and the split between setup (until the first iterate: building the
@@ -11,7 +11,7 @@ directory, so the first run of each row compiles: its wall time is the *cold* co
 (CasADi's virtual machine).  ``automatic`` (CasADi's derivatives of the whole NLP, the method
 before per-point assembly) is available as a same-run baseline.
 
-    python benchmarks/bench_gaits.py [--repeats 3] [--gaits walk amble trot] [--nodes 8]
+    python benchmarks/bench_gaits.py [--repeats 3] [--gaits walk amble trot pace bound gallop pronk] [--nodes 8]
                                      [--strategies heuristic direct] [--modes compiled vm]
 """
 
@@ -68,7 +68,7 @@ def main():
         print(f"{gait:<6} {strategy:<10} {mode:<9} {'yes' if ok else 'NO':<4} {nvar:>5} {cold_s} {m['wall']:9.1f} "
               f"{m['iters']:6.0f} {m['setup']:7.1f} {m['fun']:7.1f} {m['ipopt']:7.1f} {m['cost']:8.1f} "
               + (f"{PAPER[gait]:10.2f} {PAPER[gait] / m['wall']:8.1f}x" if gait in PAPER
-                 else f"{'-':>10} {'-':>9}"))  # pace, bound: no figure in the paper
+                 else f"{'-':>10} {'-':>9}"))  # pace, bound, gallop, pronk: no figure in the paper
     print(f"\nmedians of {args.repeats} runs, {args.nodes} Hermite-Simpson intervals per domain; cold = the first "
           "compiled run (compiling into an empty cache); setup = until the first iterate (building the solver "
           "and its derivatives); f-eval = function evaluations inside Ipopt; ipopt = the rest (its linear "

@@ -151,7 +151,7 @@ def test_load_cycle_and_cycle_from(tmp_path):
     with pytest.raises(CycleError, match=r"c\.json: not valid JSON"):
         load_cycle(path)
     with pytest.raises(CycleError, match="not a built-in cycle"):
-        cycle_from("gallop")
+        cycle_from("canter")
 
 
 # ------------------------------------------------------------------ gait files
@@ -205,7 +205,7 @@ def test_stored_cycle_must_match_the_domains(tmp_path):
 def test_no_cycle_for_an_unknown_gait_name():
     g = Gait.load(TROT)
     meta = {k: v for k, v in g.meta.items() if k != "cycle"}
-    other = Gait(robot=g.robot, gait="gallop", t=g.t, q=g.q, dq=g.dq, ddq=g.ddq, u=g.u,
+    other = Gait(robot=g.robot, gait="canter", t=g.t, q=g.q, dq=g.dq, ddq=g.ddq, u=g.u,
                  domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon, meta=meta)
     assert "cycle" not in other.meta
     with pytest.raises(GaitFileError, match="stores no cycle .* not a built-in gait"):
@@ -282,7 +282,7 @@ def test_cli_cycle_show_text():
     assert "cycle walk: 2 domains" in out and "stance FR+RL+RR" in out
     assert "motors off: FR hip_pitch, RL hip_pitch, RR hip_roll" in out
     assert "D2 -> D1: impact+liftoff strike RR, lift FR, relabel" in out
-    res = run("cycle", "show", "gallop")
+    res = run("cycle", "show", "canter")
     assert res.returncode == 2 and "not a built-in cycle" in res.stderr
 
 

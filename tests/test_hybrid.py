@@ -19,6 +19,8 @@ from quadhzd.hybrid import (
     mirror_cycle,
     pace,
     bound,
+    gallop,
+    pronk,
     trot,
     walk,
 )
@@ -120,6 +122,32 @@ def test_pace_and_bound_sequences():
     assert not b.domains[0].motor_mask()[4] and not b.domains[1].motor_mask()[10]
 
 
+def test_gallop_sequence():
+    """Transverse gallop: single support RL, RR, FL, FR, then a flight domain with no stance feet;
+    the relabeling makes the next stride RR, RL, FR, FL (the lead changes every stride)."""
+    c = gallop()
+    assert c.allow_flight and c.relabels
+    assert [d.stance for d in c.domains] == [("RL",), ("RR",), ("FL",), ("FR",), ()]
+    assert [e.kind for e in c.edges] == ["impact+liftoff"] * 3 + ["liftoff", "impact"]
+    assert c.physical_target(c.edges[-1]).stance == ("RR",)
+    # single support and flight: every motor on
+    assert all(d.motor_mask().all() for d in c.domains)
+    assert GaitCycle.from_dict(c.to_dict()) == c
+
+
+def test_pronk_sequence():
+    """Pronk: four feet, all lift into flight, all strike; six motors act in the stance (every
+    hip roll off, and FR's and RR's hip pitch), as many as the four feet leave degrees of freedom."""
+    c = pronk()
+    assert c.allow_flight and c.relabels
+    assert [d.stance for d in c.domains] == [LEGS, ()]
+    assert [e.kind for e in c.edges] == ["liftoff", "impact"]
+    mask = c.domains[0].motor_mask().reshape(4, 3)
+    assert mask.sum() == 6 and not mask[:, 0].any() and not mask[1, 1] and not mask[3, 1]
+    assert c.domains[1].motor_mask().all()
+    assert GaitCycle.from_dict(c.to_dict()) == c
+
+
 def test_trot_sequence():
     c = trot()
     assert [d.stance for d in c.domains] == [("FL", "RR"), ("FL", "FR", "RR"), ("FR", "RR"), ("FR", "RL", "RR")]
@@ -147,8 +175,8 @@ def test_bad_input_names_the_field():
         GaitCycle("x", (Domain("F", ()),), (Edge("F", "F", relabel=True),))
     with pytest.raises(ValueError, match="motors must have 12 entries"):
         Domain("D1", ("FL",), motors=(True,) * 3)
-    with pytest.raises(ValueError, match="gait: unknown gait 'gallop'"):
-        builtin_cycle("gallop")
+    with pytest.raises(ValueError, match="gait: unknown gait 'canter'"):
+        builtin_cycle("canter")
 
 
 def test_user_defined_pace_with_flight():

@@ -131,7 +131,7 @@ def test_failed_solve_exits_1_names_blocks_and_writes_no_success_file(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--gait", "gallop"], "invalid choice: 'gallop'"),
+    (["--gait", "canter"], "invalid choice: 'canter'"),
     (["--speed", "-1"], "--speed: expected a number >= 0"),
     (["--mu", "0"], "--mu: expected a number > 0"),
     (["--robot", "nosuchrobot"], "unknown robot 'nosuchrobot'"),

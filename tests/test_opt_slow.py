@@ -1,6 +1,6 @@
 """Slow (pytest -m slow; the timing lives in benchmarks/bench_gaits.py): the Vision 60 gaits
-(the paper's walk, amble and trot, and the pace and bound it left to future work) converge from
-the built-in seeds at the default settings and pass the Pinocchio re-check."""
+(the paper's walk, amble and trot, and the pace, bound, gallop and pronk it left to future work)
+converge from the built-in seeds at the default settings and pass the Pinocchio re-check."""
 
 import pytest
 
@@ -10,7 +10,7 @@ from quadhzd.model.robot import load_robot
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("gait", ["walk", "amble", "trot", "pace", "bound"])
+@pytest.mark.parametrize("gait", ["walk", "amble", "trot", "pace", "bound", "gallop", "pronk"])
 def test_vision60_gait_converges_at_default_settings(gait):
     robot = load_robot("vision60")
     res = optimize(robot, gait)

@@ -208,8 +208,8 @@ def cmd_info(args):
 def _register_opt(sub):
     from ..hybrid import GAITS
 
-    p = sub.add_parser("optimize", help="optimize a periodic HZD gait (walk, amble, trot, or a cycle "
-                                        "from a JSON file)")
+    p = sub.add_parser("optimize", help="optimize a periodic HZD gait (walk, amble, trot, pace, bound, "
+                                        "gallop, pronk, or a cycle from a JSON file)")
     which = p.add_mutually_exclusive_group()
     which.add_argument("--gait", choices=sorted(GAITS), help="built-in gait (default trot)")
     which.add_argument("--cycle", metavar="FILE.json",

@@ -40,7 +40,9 @@ from .gaits import (
     builtin_cycle,
     cycle_from,
     gait_defaults,
+    gallop,
     pace,
+    pronk,
     standing,
     trot,
     walk,
@@ -59,7 +61,7 @@ from .schedule import contact_schedule, foot_intervals
 __all__ = [
     "Domain", "Edge", "GaitCycle", "Guard", "default_motors", "edge_guard", "load_cycle",
     "mirror_cycle", "mirror_feet", "DEFAULTS", "GAITS", "amble", "bound", "builtin_cycle",
-    "cycle_from", "gait_defaults", "pace", "standing", "trot", "walk", "actuation_matrix",
+    "cycle_from", "gait_defaults", "gallop", "pace", "pronk", "standing", "trot", "walk", "actuation_matrix",
     "apply_edge", "constrained_dynamics", "control_affine", "dynamics_function", "impact_map",
     "mirror_alpha", "contact_schedule", "foot_intervals",
 ]

@@ -45,12 +45,49 @@ def bound() -> GaitCycle:
                       Edge("D2", "D1", strike=("FL", "FR"), lift=("RL", "RR"), relabel=True)))
 
 
+def gallop() -> GaitCycle:
+    """Transverse gallop 5x2 with a flight phase: the rear feet strike one after the other (RL,
+    then RR), then the front feet (FL, then FR), each exchanging with the previous foot at once
+    (single support throughout), then FR lifts into a flight domain with no stance feet, which
+    ends when the first rear foot strikes.
+
+    The relabeling at the flight's end makes the next stride the mirror image (RR, RL, FR, FL):
+    a transverse gallop is not left/right symmetric within one stride, so the half cycle here is
+    one whole stride, and the lead changes every stride (as the bound's half cycle is one
+    stride, mirrored).  Single support leaves every motor on (default_motors), underactuation 3.
+    """
+    return GaitCycle("gallop", (Domain("D1", ("RL",)), Domain("D2", ("RR",)), Domain("D3", ("FL",)),
+                                Domain("D4", ("FR",)), Domain("F1", ())),
+                     (Edge("D1", "D2", strike=("RR",), lift=("RL",)),
+                      Edge("D2", "D3", strike=("FL",), lift=("RR",)),
+                      Edge("D3", "D4", strike=("FR",), lift=("FL",)),
+                      Edge("D4", "F1", lift=("FR",)),
+                      Edge("F1", "D1", strike=("RR",), relabel=True)),
+                     allow_flight=True)
+
+
+def pronk() -> GaitCycle:
+    """Pronk 2x2: all four feet stand, lift at once into a flight domain with no stance feet,
+    and strike at once; then mirror (the relabeling keeps the stance, so the mirror is a mirror
+    image of the motion only, as in the bound).
+
+    Four feet leave 6 degrees of freedom, so 6 motors act in the stance (with all 12 on, the
+    outputs over-determine it: ``GaitProblem`` rejects that): every hip roll is off and, as in
+    the bound's pairs, the right leg's hip pitch of the front and of the rear pair (FR, RR).
+    """
+    stance_motors = (False, True, True, False, False, True, False, True, True, False, False, True)
+    return GaitCycle("pronk", (Domain("D1", LEGS, stance_motors), Domain("F1", ())),
+                     (Edge("D1", "F1", lift=LEGS), Edge("F1", "D1", strike=LEGS, relabel=True)),
+                     allow_flight=True)
+
+
 def standing() -> GaitCycle:
     """Four feet on the ground, one domain, no transition but the relabeling (for tests)."""
     return GaitCycle("stand", (Domain("D1", LEGS),), (Edge("D1", "D1", relabel=True),))
 
 
-GAITS = {"walk": walk, "amble": amble, "trot": trot, "pace": pace, "bound": bound}
+GAITS = {"walk": walk, "amble": amble, "trot": trot, "pace": pace, "bound": bound, "gallop": gallop,
+         "pronk": pronk}
 
 # each preset's nominal durations per domain [s] and mean forward speed [m/s]: the defaults of
 # its NLP (quadhzd.opt.ProblemOptions' durations and speed)
@@ -60,6 +97,8 @@ DEFAULTS = {
     "trot": ((0.15, 0.05, 0.15, 0.05), 0.40),
     "pace": ((0.20,), 0.30),
     "bound": ((0.15, 0.15), 0.40),
+    "gallop": ((0.10, 0.10, 0.10, 0.10, 0.05), 1.00),  # RL, RR, FL, FR single support, flight
+    "pronk": ((0.20, 0.15), 0.40),  # four feet, flight
 }
 OTHER_DURATION, OTHER_SPEED = 0.2, 0.3  # any other cycle: 0.2 s per domain at 0.3 m/s
 

@@ -43,7 +43,7 @@ from ..hybrid import foot_intervals, gait_defaults, mirror_feet
 from ..model.bezier import basis_matrix
 from ..model.contact import stance_rows
 from ..model.robot import LEGS
-from ..errors import OptionsError
+from ..errors import CycleError, OptionsError
 from .options import ProblemOptions
 from .seed import seed_trajectory
 from .structured import PointBlock, StructuredDerivatives
@@ -136,6 +136,19 @@ def swing_phases(cycle, durations, taus_per_domain):
     return out
 
 
+def _check_outputs(robot, cycle, domain):
+    """The closed loop's outputs (one per acting motor) must not over-determine the motion: the
+    stance feet leave nq - 3k degrees of freedom, and more outputs than that ask the Bezier
+    polynomials to equal the joints' inverse kinematics of the base motion, which Ipopt can
+    only approach (a four-foot stance with every motor on stalled near 1e-6 violation)."""
+    m, dof = int(domain.motor_mask().sum()), robot.nq - 3 * len(domain.stance)
+    if m > dof:
+        raise CycleError(f"cycle {cycle.name}: domain {domain.name}: {m} motors act but its "
+                         f"{len(domain.stance)} stance feet leave {dof} degrees of freedom, so the "
+                         f"closed-loop outputs over-determine the motion; turn at least {m - dof} "
+                         "motors off (the domain's motors mask)")
+
+
 class GaitProblem:
     """The NLP for one robot, one cycle and one set of options (built on construction)."""
 
@@ -165,6 +178,9 @@ class GaitProblem:
         self.weights = [self.tr.weights(n) for n in self.nodes]
         self.torque_limit = (robot.effort_limit if opt.torque_limit is None
                              else np.full(robot.nu, float(opt.torque_limit)))
+        if opt.closed_loop:
+            for d in cycle.domains:
+                _check_outputs(robot, cycle, d)
         self._build(warm)
 
     # ------------------------------------------------------------------ per-point functions

@@ -3,7 +3,8 @@
 * ``"stand"`` — every point at the nominal standing pose, the body moving forward at the target
   speed, the weight shared by the stance feet, torques by least squares.
 * ``"sketch"`` (default) — a kinematic footfall sketch: the body moves at the target speed at the
-  nominal height; each stance foot is planted under its hip at mid-stance; each swing foot
+  nominal height (with flight domains: ballistic in flight, :func:`body_height_offset`); each
+  stance foot is planted under its hip at mid-stance; each swing foot
   travels to its next footfall on a smooth arc of the clearance height; joint angles by leg
   inverse kinematics; velocities and accelerations by central differences; contact forces and
   torques by least squares on the dynamics.
@@ -49,10 +50,42 @@ def foot_targets(robot, cycle, durations, speed, clearance, t):
     return pos
 
 
+def body_height_offset(cycle, durations, t, gravity=9.81):
+    """Vertical offset [m] of the body from the nominal height at time t of the sketch.
+
+    Ballistic (acceleration -g) in the domains with no stance feet (flight), a constant upward
+    acceleration in the others that gives the fall back (the support carries the weight on
+    average), periodic over the half cycle with zero mean.  Identically 0 for a cycle without
+    flight domains, whose sketch keeps the body at the nominal height.
+    """
+    durations = np.asarray(durations, float)
+    flight = np.array([not d.stance for d in cycle.domains])
+    t_flight, period = float(durations[flight].sum()), float(durations.sum())
+    if t_flight <= 0.0 or t_flight >= period:
+        return 0.0
+    acc = np.where(flight, -gravity, gravity * t_flight / (period - t_flight))
+    # z(t) = z0 + v0 t + A(t), A the double integral of acc from 0: per domain A_i, A'_i at its start
+    starts = np.concatenate([[0.0], np.cumsum(durations)])
+    a_pos, a_vel = np.zeros(len(durations) + 1), np.zeros(len(durations) + 1)
+    mean = 0.0  # the mean of A over the half cycle (Simpson's rule: exact on each quadratic piece)
+    for i, (h, a) in enumerate(zip(durations, acc)):
+        mid = a_pos[i] + a_vel[i] * h / 2 + a * h**2 / 8
+        a_pos[i + 1] = a_pos[i] + a_vel[i] * h + a * h**2 / 2
+        a_vel[i + 1] = a_vel[i] + a * h
+        mean += h / 6 * (a_pos[i] + 4 * mid + a_pos[i + 1]) / period
+    v0 = -a_pos[-1] / period  # periodic: z(period) = z(0)
+    z0 = -(mean + v0 * period / 2)  # zero mean
+    tm = float(t) % period
+    i = min(int(np.searchsorted(starts, tm, side="right")) - 1, len(durations) - 1)
+    s = tm - starts[i]
+    return float(z0 + v0 * tm + a_pos[i] + a_vel[i] * s + acc[i] * s**2 / 2)
+
+
 def sketch_configuration(robot, cycle, durations, speed, clearance, t, q_guess=None):
     q = robot.q_nominal.copy() if q_guess is None else np.array(q_guess, float)
     q[:6] = robot.q_nominal[:6]
     q[0] = speed * t
+    q[2] += body_height_offset(cycle, durations, t)
     targets = foot_targets(robot, cycle, durations, speed, clearance, t)
     for i, leg in enumerate(LEGS):
         q = robot.leg_ik(q, leg, targets[i])
