@@ -153,6 +153,53 @@ def test_io_realizes_the_demanded_output_accelerations(robot, stance):
         assert np.abs(model.io_solve(data, model.io_matrix(data, H)) - np.eye(len(acc) + robot.nq + model.k)).max() < 1e-9
 
 
+def _io_equalities_hold(model, data, qdd, lam, ua, tol=1e-8):
+    assert np.abs(data.J @ qdd + data.drift).max() < tol
+    assert np.abs(data.D @ qdd + data.h - model.Ba @ ua - data.J.T @ lam).max() < tol * 1e3
+
+
+def test_io_variants_equal_the_exact_law_where_it_is_feasible(robot):
+    """Standing on FL and RR near the nominal pose with modest output demands: the exact law's
+    forces lie in their cones and its torques within the limits, so the least-squares variant
+    gives the same solution and the QP variant the same up to its regularization."""
+    model = ContactModel(robot, ("FL", "RR"), np.arange(12) != 10)
+    rng = np.random.default_rng(8)
+    q, dq = robot.q_nominal.copy(), 0.05 * rng.normal(size=robot.nq)
+    data = model.calc(model.create_data(), q, dq)
+    H = np.eye(robot.nq)[robot.actuated[model.mask]]
+    acc = rng.normal(0.0, 1.0, model.m)
+    ref = np.concatenate(model.io(data, H, acc))
+    lam_ref = ref[robot.nq:robot.nq + model.k].reshape(-1, 3)
+    assert np.all(np.hypot(lam_ref[:, 0], lam_ref[:, 1]) < 0.6 * lam_ref[:, 2])  # inside the cone
+    ls = np.concatenate(model.io_least_squares(data, H, acc))
+    assert rel(ls, ref) < 1e-9
+    qp = model.io_qp(data, H, acc, mu=0.6, limit=robot.effort_limit[model.mask])
+    assert rel(np.concatenate(qp), ref) < 1e-4
+    _io_equalities_hold(model, data, *qp, tol=1e-6)
+
+
+def test_io_qp_gives_up_tracking_before_the_ground_pulls_or_a_motor_saturates(robot):
+    """A demand whose exact law pulls on a stance foot and exceeds the torque limit: the QP's
+    forces stay in their Coulomb cones, its torques within the limits, and the dynamics and
+    contact rows still hold; the least-squares variant keeps them too (but pulls)."""
+    model = ContactModel(robot, ("FL", "FR", "RR"))
+    rng = np.random.default_rng(9)
+    q, dq = robot.q_nominal.copy(), 0.05 * rng.normal(size=robot.nq)
+    data = model.calc(model.create_data(), q, dq)
+    H = np.eye(robot.nq)[robot.actuated]
+    acc = rng.normal(0.0, 400.0, model.m)
+    limit, mu = 0.5 * robot.effort_limit, 0.5
+    qdd, lam, ua = model.io_least_squares(data, H, acc)
+    _io_equalities_hold(model, data, qdd, lam, ua)
+    f = lam.reshape(-1, 3)
+    assert f[:, 2].min() < 0 or np.abs(ua).max() > limit.max()  # the exact law is infeasible here
+    qdd, lam, ua = model.io_qp(data, H, acc, mu=mu, limit=limit)
+    f = lam.reshape(-1, 3)
+    assert np.all(np.hypot(f[:, 0], f[:, 1]) <= mu * f[:, 2] + 1e-6)
+    assert np.all(np.abs(ua) <= limit + 1e-6)
+    _io_equalities_hold(model, data, qdd, lam, ua, tol=1e-6)
+
+
 def test_io_falls_back_to_least_squares_when_singular(robot):
     model = ContactModel(robot, ("FL", "RR"))
     q, dq, _ = next(states(robot, seed=6))

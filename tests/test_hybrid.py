@@ -232,3 +232,5 @@ def test_one_mirror_map_in_every_form(robot):
     assert np.array_equal(back.q(q), m.q(q)) and np.array_equal(back.u(q[6:]), m.u(q[6:]))
     mask = walk().domains[0].motor_mask()
     assert np.array_equal(m.motors(mask), walk().domains[0].mirrored().motor_mask())
+    alpha = rng.normal(size=(2, robot.nu, 6))  # Bezier outputs: each coefficient column mirrors as u
+    assert all(np.array_equal(m.outputs(alpha)[..., k], m.u(alpha[..., k])) for k in range(6))

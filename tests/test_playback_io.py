@@ -14,6 +14,7 @@ from quadhzd.model.robot import load_robot
 
 from quadhzd import playback as pb
 from quadhzd.errors import QuadhzdError
+from quadhzd.model.contact import ContactModel
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -60,8 +61,9 @@ def test_mujoco_quantities_in_our_coordinates_equal_pinocchio(robot):
         np.testing.assert_allclose(dyn.T(q) @ dq, data.qvel, atol=1e-12)
 
 
-def test_io_solve_is_the_kkt_solution_when_square(robot):
-    """A regular square system: io_solve equals the direct KKT solve of control.IOController."""
+def test_io_least_squares_is_the_kkt_solution_when_square(robot):
+    """A regular square system: the playback's io law (ContactModel.io_least_squares) equals
+    the direct solve of the bordered KKT system of control.IOController."""
     rng = np.random.default_rng(2)
     q, dq = robot.q_nominal.copy(), 0.1 * rng.normal(size=18)
     d, h = robot.mass_matrix(q), robot.bias(q, dq)
@@ -71,7 +73,9 @@ def test_io_solve_is_the_kkt_solution_when_square(robot):
     mask[10] = False
     bv, ha = robot.B[:, mask], np.eye(18)[robot.actuated[mask]]
     acc = rng.normal(size=11)
-    qdd, lam, u = pb.io_solve(d, h, j, drift, bv, ha, acc)
+    model = ContactModel(robot, ["FL", "RR"], mask)
+    data = model.set(model.create_data(), d, h, j, drift)
+    qdd, lam, u = model.io_least_squares(data, ha, acc)
     n, k, m = 18, 6, 11
     a = np.zeros((n + k + m, n + k + m))
     a[:n, :n], a[:n, n:n + k], a[:n, n + k:] = d, -j.T, -bv

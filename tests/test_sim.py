@@ -9,7 +9,7 @@ import pytest
 
 from quadhzd.sim.control import BezierOutputs, IOController, PDController, ZeroTorque
 from quadhzd.io.gaitfile import Gait
-from quadhzd.hybrid import Domain, Edge, GaitCycle, edge_guard, mirror_alpha, mirror_cycle, standing
+from quadhzd.hybrid import Domain, Edge, GaitCycle, edge_guard, mirror_cycle, standing
 from quadhzd.model.robot import LEGS, load_robot
 from quadhzd.sim.runs import gait_controller
 from quadhzd.sim.simulate import HEIGHT_ARM, simulate
@@ -127,7 +127,7 @@ def test_mirrored_trajectory_is_a_trajectory_of_the_mirrored_cycle(robot):
     kw = dict(steps=1, switching="time", rtol=1e-10, atol=1e-10, max_step=0.01)
     tr = simulate(robot, cycle, ctl, x0, **kw)
     mcycle = mirror_cycle(cycle)
-    mctl = IOController(robot, mcycle, BezierOutputs(mirror_alpha(robot, outputs.alpha), outputs.durations),
+    mctl = IOController(robot, mcycle, BezierOutputs(robot.mirror.outputs(outputs.alpha), outputs.durations),
                         epsilon=10.0)
     trm = simulate(robot, mcycle, mctl, robot.mirror.x(x0), **kw)
     assert tr.ok and trm.ok

@@ -54,7 +54,6 @@ from .maps import (
     control_affine,
     dynamics_function,
     impact_map,
-    mirror_alpha,
 )
 from .schedule import contact_schedule, foot_intervals
 
@@ -63,5 +62,5 @@ __all__ = [
     "mirror_cycle", "mirror_feet", "DEFAULTS", "GAITS", "amble", "bound", "builtin_cycle",
     "cycle_from", "gait_defaults", "gallop", "pace", "pronk", "standing", "trot", "walk", "actuation_matrix",
     "apply_edge", "constrained_dynamics", "control_affine", "dynamics_function", "impact_map",
-    "mirror_alpha", "contact_schedule", "foot_intervals",
+    "contact_schedule", "foot_intervals",
 ]

@@ -60,10 +60,3 @@ def apply_edge(robot, cycle, edge, x):
     if edge.relabel:
         out = robot.mirror.x(out)
     return out, impulse
-
-
-def mirror_alpha(robot, alpha):
-    """Bezier coefficients (V, 12, M+1) of the mirrored outputs."""
-    m = robot.mirror
-    return m.u_sign[None, :, None] * np.asarray(alpha)[:, m.u_perm, :]
-

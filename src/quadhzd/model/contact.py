@@ -17,7 +17,10 @@ the package solves one of three linear systems with the same block ``[[D, -J^T],
 
       [[D, -J^T, -B_a], [J, 0, 0], [H, 0, 0]] [qdd; lam; u_a] = [-h; -Jdot dq; acc]
 
-  (exact; least squares when the matrix is singular, as the controller always did).
+  (exact; least squares when the matrix is singular, as the controller always did).  Two
+  variants for a controller on a real (or simulated) robot: :meth:`ContactModel.io_least_squares`
+  (dynamics and contact exact, outputs in the least-squares sense) and
+  :meth:`ContactModel.io_qp` (the outputs as a QP under friction cones and torque limits).
 
 :class:`ContactModel` holds what depends on the (robot, domain) only: stance feet, motor mask,
 ``B_v``, ``B_a`` and the sizes.  :class:`ContactData` (``model.create_data()``) holds what
@@ -63,6 +66,7 @@ __all__ = [
 ]
 
 _getrf, _getrs = lapack.dgetrf, lapack.dgetrs
+IO_QP_REGULARIZATION = 1e-6  # weight of |lam|^2 and |u_a|^2 against |H qdd - acc|^2 (io_qp)
 
 
 def stance_rows(stance) -> np.ndarray:
@@ -249,6 +253,75 @@ class ContactModel:
         else:
             sol = _solve(data.io_lu, rhs)
         return sol[:n], sol[n:n + k], sol[n + k:]
+
+    def io_least_squares(self, data, H, acc):
+        """(qdd, lam, u_a) of the IO law with the dynamics ``D qdd + h = J^T lam + B_a u_a`` and
+        the contact ``J qdd + Jdot dq = 0`` exact, ``H qdd = acc`` in the least-squares sense
+        (exact whenever it can be: one solution when the system is square and regular), the
+        remaining freedom (e.g. internal forces with four feet down) the least-norm solution.
+
+        Unlike a least-squares solve of the whole bordered system (:meth:`io` when singular), an
+        over-determined domain (four feet down: 12 outputs, 6 free accelerations) never trades
+        dynamics residuals (N m) against output residuals (rad/s^2)."""
+        n, k, m = self.nq, self.k, self.m
+        a_eq, b_eq = self._io_equalities(data)
+        _, sv, vt = np.linalg.svd(a_eq)
+        rank = int(np.sum(sv > sv[0] * 1e-10))
+        z_p = np.linalg.lstsq(a_eq, b_eq, rcond=None)[0]
+        null = vt[rank:].T
+        c = np.zeros((H.shape[0], n + k + m))
+        c[:, :n] = H
+        w = np.linalg.lstsq(c @ null, acc - c @ z_p, rcond=1e-10)[0]
+        z = z_p + null @ w
+        return z[:n], z[n:n + k], z[n + k:]
+
+    def io_qp(self, data, H, acc, mu, limit, reg=IO_QP_REGULARIZATION):
+        """(qdd, lam, u_a) of the IO law as a QP: ``min |H qdd - acc|^2 + reg (|lam|^2 +
+        |u_a|^2)`` subject to the dynamics and the pinned stance feet (as
+        :meth:`io_least_squares`), and to what a ground can give and a motor can do: every stance
+        force in its Coulomb cone ``|(f_x, f_y)| <= mu f_z`` (so ``f_z >= 0``: no pulling) and
+        ``|u_a| <= limit`` (per active motor).
+
+        Where the exact law asks for a force the ground cannot give, this law gives up output
+        tracking instead of lifting or sliding a stance foot.  Solved by Clarabel
+        (second-order cones), a few hundred microseconds for the 40-odd variables; if Clarabel
+        does not solve it, :meth:`io_least_squares`."""
+        import clarabel
+        import scipy.sparse as sp
+
+        n, k, m = self.nq, self.k, self.m
+        nz = n + k + m
+        limit = np.broadcast_to(np.asarray(limit, float), (m,))
+        p = np.zeros((nz, nz))
+        p[:n, :n] = H.T @ H + 1e-9 * np.eye(n)
+        p[n:, n:] += reg * np.eye(k + m)
+        c = np.zeros(nz)
+        c[:n] = -H.T @ acc
+        a_eq, b_eq = self._io_equalities(data)
+        a_lim = np.zeros((2 * m, nz))
+        a_lim[:m, n + k:], a_lim[m:, n + k:] = np.eye(m), -np.eye(m)
+        cones = [np.zeros((3, nz)) for _ in range(k // 3)]
+        for i, blk in enumerate(cones):  # s = (mu f_z, f_x, f_y) in the second-order cone
+            blk[0, n + 3 * i + 2], blk[1, n + 3 * i], blk[2, n + 3 * i + 1] = -mu, -1.0, -1.0
+        a = sp.csc_matrix(np.vstack([a_eq, a_lim] + cones))
+        b = np.concatenate([b_eq, limit, limit, np.zeros(3 * len(cones))])
+        kinds = ([clarabel.ZeroConeT(n + k), clarabel.NonnegativeConeT(2 * m)]
+                 + [clarabel.SecondOrderConeT(3)] * len(cones))
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        sol = clarabel.DefaultSolver(sp.csc_matrix(np.triu(p)), c, a, b, kinds, settings).solve()
+        if str(sol.status) not in ("Solved", "AlmostSolved"):
+            return self.io_least_squares(data, H, acc)
+        z = np.asarray(sol.x)
+        return z[:n], z[n:n + k], z[n + k:]
+
+    def _io_equalities(self, data):
+        """The dynamics and contact rows of the IO law in ``z = (qdd, lam, u_a)``: (A, b)."""
+        n, k, m = self.nq, self.k, self.m
+        a_eq = np.zeros((n + k, n + k + m))
+        a_eq[:n, :n], a_eq[:n, n:n + k], a_eq[:n, n + k:] = data.D, -data.J.T, -self.Ba
+        a_eq[n:, :n] = data.J
+        return a_eq, np.concatenate([-data.h, -data.drift])
 
     def io_solve(self, data, rhs):
         """The bordered matrix of the last :meth:`io` at this data, inverted on ``rhs``."""

@@ -67,7 +67,14 @@ class Mirror:
         return np.concatenate([self.q(x[..., :n]), self.q(x[..., n:])], axis=-1)
 
     def u(self, u):
+        """Mirror torques (..., nu) (or any quantity per motor)."""
         return self.u_sign * np.asarray(u)[..., self.u_perm]
+
+    def outputs(self, alpha):
+        """Bezier coefficients (..., nu, M+1) of the mirrored outputs (a motor's row is the
+        mirrored motor's, with its sign)."""
+        alpha = np.asarray(alpha)
+        return np.swapaxes(self.u(np.swapaxes(alpha, -1, -2)), -1, -2)
 
     def forces(self, lam):
         """Mirror stacked foot vectors (..., 3 F) in foot order (forces, positions minus y)."""

@@ -60,12 +60,9 @@ from .laws import (  # noqa: F401
     IO_CONTACT_MODEL,
     IO_LINEARIZATIONS,
     LIFT_FORCE_FRAC,
-    QP_REGULARIZATION,
     STRIKE_FORCE,
     MujocoDynamics,
     VCController,
-    io_qp,
-    io_solve,
 )
 from .reference import (  # noqa: F401
     BEZIER_TOL,

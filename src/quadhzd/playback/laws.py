@@ -1,5 +1,6 @@
 """The feedback laws that run inside MuJoCo: the engine's own dynamics as seen by a controller
-(:class:`MujocoDynamics`), the input-output linearization (:func:`io_solve`, :func:`io_qp`)
+(:class:`MujocoDynamics`), the input-output linearization (on MuJoCo's quantities, solved by
+:meth:`quadhzd.model.contact.ContactModel.io_qp` or ``io_least_squares``)
 and the virtual-constraint controller (:class:`VCController`)."""
 
 from __future__ import annotations
@@ -7,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import QuadhzdError
+from ..model.contact import ContactModel
 from .scene import MjcfLayout, _mujoco, euler_rate_matrix, euler_rate_matrix_dot
 
 
@@ -110,13 +112,13 @@ class MujocoDynamics:
 
 
 # ============================================================================ vc / io control
-# io: "qp" the law as a contact-constrained QP on MuJoCo's M, bias and foot Jacobians (io_qp);
-# "rigid" the same equations solved exactly, no contact constraints (io_solve);
+# io: "qp" the law as a contact-constrained QP on MuJoCo's M, bias and foot Jacobians
+# (ContactModel.io_qp); "rigid" the same equations solved exactly, no contact constraints
+# (ContactModel.io_least_squares);
 # "engine" on MuJoCo's own torque response, contact solver included (VCController._engine_io)
 IO_LINEARIZATIONS = ("qp", "rigid", "engine")
 
 
-QP_REGULARIZATION = 1e-6  # weight of |lam|^2 and |u|^2 against |H ddq - demanded ydd|^2 (io_qp)
 ENGINE_PROBE = 1.0  # N m: the unit torque of the engine probes (the response is affine in u)
 IO_CONTACT_MODEL = False  # io: MuJoCo's rolling sphere contact (True) or the pinned point foot
 
@@ -135,72 +137,6 @@ LIFT_FORCE_FRAC = 0.02
 STRIKE_FORCE = 1.0  # N: a striking foot touches when its contact force exceeds this
 
 
-def io_solve(d, bias, j, drift, bv, ha, acc):
-    """(ddq, lam, u) of the IO law: the dynamics ``D ddq + h = J^T lam + B u`` and the contact
-    ``J ddq + Jdot dq = 0`` hold exactly, ``H ddq = acc`` in the least-squares sense (it is
-    exact whenever it can be: one solution when the system is square and regular), the
-    remaining freedom (e.g. internal forces with four feet down) the least-norm solution.
-
-    Unlike a least-squares solve of the whole KKT system, an over-determined domain (four feet
-    down: 12 outputs, 6 free accelerations) never trades dynamics residuals (N m) against output
-    residuals (rad/s^2)."""
-    n, k, m = d.shape[0], j.shape[0], bv.shape[1]
-    a_eq = np.zeros((n + k, n + k + m))
-    a_eq[:n, :n], a_eq[:n, n:n + k], a_eq[:n, n + k:] = d, -j.T, -bv
-    a_eq[n:, :n] = j
-    b_eq = np.concatenate([-bias, -drift])
-    _, sv, vt = np.linalg.svd(a_eq)
-    rank = int(np.sum(sv > sv[0] * 1e-10))
-    z_p = np.linalg.lstsq(a_eq, b_eq, rcond=None)[0]
-    null = vt[rank:].T
-    c = np.zeros((ha.shape[0], n + k + m))
-    c[:, :n] = ha
-    w = np.linalg.lstsq(c @ null, acc - c @ z_p, rcond=1e-10)[0]
-    z = z_p + null @ w
-    return z[:n], z[n:n + k], z[n + k:]
-
-
-def io_qp(d, bias, j, drift, bv, ha, acc, mu, lim, reg=QP_REGULARIZATION):
-    """(ddq, lam, u) of the IO law as a QP: the least-squares output dynamics
-    ``min |H ddq - acc|^2 + reg (|lam|^2 + |u|^2)`` subject to the dynamics
-    ``D ddq + h = J^T lam + B u`` and the pinned stance feet ``J ddq + Jdot dq = 0`` (as
-    :func:`io_solve`), and to what a ground can give and a motor can do: every stance force in
-    its Coulomb cone ``|(f_x, f_y)| <= mu f_z`` (so ``f_z >= 0``: no pulling) and ``|u| <= lim``.
-
-    Where the exact law (:func:`io_solve`) asks for a force the ground cannot give, this law
-    gives up output tracking instead of lifting or sliding a stance foot.  Solved by Clarabel
-    (second-order cones), a few hundred microseconds for the 40-odd variables."""
-    import clarabel
-    import scipy.sparse as sp
-
-    n, k, m = d.shape[0], j.shape[0], bv.shape[1]
-    nz = n + k + m
-    p = np.zeros((nz, nz))
-    p[:n, :n] = ha.T @ ha + 1e-9 * np.eye(n)
-    p[n:, n:] += reg * np.eye(k + m)
-    c = np.zeros(nz)
-    c[:n] = -ha.T @ acc
-    a_eq = np.zeros((n + k, nz))
-    a_eq[:n, :n], a_eq[:n, n:n + k], a_eq[:n, n + k:] = d, -j.T, -bv
-    a_eq[n:, :n] = j
-    a_lim = np.zeros((2 * m, nz))
-    a_lim[:m, n + k:], a_lim[m:, n + k:] = np.eye(m), -np.eye(m)
-    cones = [np.zeros((3, nz)) for _ in range(k // 3)]
-    for i, blk in enumerate(cones):  # s = (mu f_z, f_x, f_y) in the second-order cone
-        blk[0, n + 3 * i + 2], blk[1, n + 3 * i], blk[2, n + 3 * i + 1] = -mu, -1.0, -1.0
-    a = sp.csc_matrix(np.vstack([a_eq, a_lim] + cones))
-    b = np.concatenate([-bias, -drift, np.concatenate([lim, lim]), np.zeros(3 * len(cones))])
-    kinds = ([clarabel.ZeroConeT(n + k), clarabel.NonnegativeConeT(2 * m)]
-             + [clarabel.SecondOrderConeT(3)] * len(cones))
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    sol = clarabel.DefaultSolver(sp.csc_matrix(np.triu(p)), c, a, b, kinds, settings).solve()
-    if str(sol.status) not in ("Solved", "AlmostSolved"):
-        return io_solve(d, bias, j, drift, bv, ha, acc)
-    z = np.asarray(sol.x)
-    return z[:n], z[n:n + k], z[n + k:]
-
-
 class VCController:
     """``vc`` (PD on the outputs) and ``io`` (IO linearization) in physical coordinates.
 
@@ -217,10 +153,12 @@ class VCController:
       ``Jdot dq`` (:class:`MujocoDynamics`) of the controller's model at the *measured* state,
       the equations of :class:`quadhzd.sim.control.IOController` in ``(ddq, lam, u_active)``:
       ``D ddq + h = J^T lam + B u``, ``J ddq + Jdot dq = 0`` (the planned stance feet),
-      ``H_a ddq = ddb - 2 eps dy - eps^2 y``.  ``linearization="qp"`` (default, :func:`io_qp`)
+      ``H_a ddq = ddb - 2 eps dy - eps^2 y``, filled into the package's contact model
+      (:class:`quadhzd.model.contact.ContactModel`, ``set``).  ``linearization="qp"`` (default,
+      :meth:`~quadhzd.model.contact.ContactModel.io_qp`)
       solves them as a QP under the contact constraints the ground imposes (Coulomb cones at
       the gait's design friction, no pulling) and the effort limit; ``"rigid"`` solves them
-      exactly (:func:`io_solve`, least squares when over-determined) and clips the torque;
+      exactly (:meth:`~quadhzd.model.contact.ContactModel.io_least_squares`) and clips the torque;
       ``"engine"`` replaces the model by MuJoCo's own torque response (:meth:`_engine_io`).
       Inactive motors 0; the torque is held between control steps.
     """
@@ -230,6 +168,7 @@ class VCController:
             raise QuadhzdError(f"io linearization must be one of {', '.join(IO_LINEARIZATIONS)}, "
                                f"got {linearization!r}")
         self.linearization, self._scratch, self._model_data = linearization, None, None
+        self._contacts = {}
         self.kind, self.out, self.robot, self.dyn = kind, outputs, robot, dyn
         self.lim, self.kp, self.kd = lim, kp, kd
         self.eps = float(epsilon or outputs.epsilon)
@@ -265,6 +204,14 @@ class VCController:
         u = np.zeros(12)
         u[idx] = ua
         return u
+
+    def _contact(self, stance, mask):
+        """The contact model (and its data) of physical stance feet and motor mask, cached."""
+        key = (tuple(stance), np.asarray(mask, bool).tobytes())
+        if key not in self._contacts:
+            model = ContactModel(self.robot, stance, mask)
+            self._contacts[key] = (model, model.create_data())
+        return self._contacts[key]
 
     def _measured(self, q, dq):
         """The controller model's data (``dyn.model``: the nominal robot, whatever the
@@ -308,14 +255,17 @@ class VCController:
             u = self._engine_io(data, q, dq, ha, mask, acc)
             return np.clip(u, -self.lim, self.lim), y
         md = self._measured(q, dq)
+        model, cdata = self._contact(stance, mask)
+        # MuJoCo's quantities of the controller's model at the measured state, solved by the
+        # package's one contact model
         d, bias = self.dyn.mass_bias(md, q, dq)
         j, drift = self.dyn.feet(md, q, dq, stance, contact=self.contact_model)
-        bv = self.robot.B[:, mask]
+        model.set(cdata, d, bias, j, drift)
         acc = bdd[mask_rel] - 2 * self.eps * yd[mask_rel] - self.eps**2 * y[mask_rel]
         if self.linearization == "qp":
-            _, _, ua = io_qp(d, bias, j, drift, bv, ha, acc, self.out.mu, self.lim[mask])
+            _, _, ua = model.io_qp(cdata, ha, acc, self.out.mu, self.lim[mask])
         else:
-            _, _, ua = io_solve(d, bias, j, drift, bv, ha, acc)
+            _, _, ua = model.io_least_squares(cdata, ha, acc)
         u = np.zeros(12)
         u[mask] = ua
         return np.clip(u, -self.lim, self.lim), y

@@ -356,7 +356,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
 
     ``controller="vc"``/``"io"`` run the file's virtual constraints (:class:`VCController`);
     ``io_model`` picks how the io law is solved: ``"qp"`` (default: MuJoCo's M, bias and
-    stance-foot Jacobians, the stance forces kept in their friction cones, :func:`io_qp`),
+    stance-foot Jacobians, the stance forces kept in their friction cones, :meth:`quadhzd.model.contact.ContactModel.io_qp`),
     ``"rigid"`` (the same equations solved exactly, forces unconstrained) or ``"engine"``
     (MuJoCo's own torque response, soft contacts included).  ``switching``: ``"time"`` (the
     paper) or ``"contact"`` (MuJoCo's foot forces); default ``"time"`` for ``pd`` (eq. 10 is
