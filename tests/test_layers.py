@@ -14,7 +14,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "quadhzd"
 
 LAYER = {  # package (or module) -> layer; the longest matching prefix decides
     "errors": 0, "io": 0, "io.files": 0, "model": 0,
-    "hybrid": 1, "sim": 1, "io.gaitfile": 1,
+    "hybrid": 1, "sim": 1, "io.gaitfile": 1, "io.export": 1,
     "opt": 2,
     "stability": 3,
     "viz": 4, "playback": 4,

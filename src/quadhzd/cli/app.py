@@ -528,8 +528,14 @@ def _register_stability(sub):
     register(sub)
 
 
+def _register_export(sub):
+    from .export import register
+
+    register(sub)
+
+
 COMMANDS = {"opt": _register_opt, "cycle": _register_cycle, "pictures": _register_pictures,
-            "stability": _register_stability}
+            "stability": _register_stability, "export": _register_export}
 
 
 def build_parser():
