@@ -1,10 +1,10 @@
 """The import layers of the package, one folder each: model <- hybrid, sim <- opt <- stability
-<- viz, playback <- cli.
+<- viz, playback, library <- cli.
 
 A module may import from its own layer or below.  Only ``model/`` touches Pinocchio; the
 robot-free cores (``stability/core``, the section's reduction, the transcription, the Bezier
-basis) import nothing from quadhzd; nothing below ``cli/`` imports it; ``viz/`` and
-``playback/`` are leaves (only the CLI, and playback's own modules, import them).
+basis) import nothing from quadhzd; nothing below ``cli/`` imports it; ``viz/``,
+``playback/`` and ``library/`` are leaves (only the CLI, and playback's own modules, import them).
 """
 
 import ast
@@ -17,16 +17,16 @@ LAYER = {  # package (or module) -> layer; the longest matching prefix decides
     "hybrid": 1, "sim": 1, "io.gaitfile": 1, "io.export": 1,
     "opt": 2,
     "stability": 3,
-    "viz": 4, "playback": 4,
+    "viz": 4, "playback": 4, "library": 4,
     "cli": 5,
 }
-FOLDERS = {"model", "hybrid", "sim", "opt", "stability", "io", "viz", "playback", "cli"}
+FOLDERS = {"model", "hybrid", "sim", "opt", "stability", "io", "viz", "playback", "library", "cli"}
 TOP_LEVEL = {"errors"}  # the only modules outside a layer folder (besides __init__)
 KNOWN = set()  # upward imports still there: none
 PINOCCHIO = "model"
 ROBOT_FREE = {"stability.core", "model.section", "model.bezier", "errors", "io.files",
               "opt.transcription", "opt.compiled"}
-LEAVES = {"viz": {"cli"}, "playback": {"cli"}, "cli": set()}
+LEAVES = {"viz": {"cli"}, "playback": {"cli"}, "library": {"cli"}, "cli": set()}
 
 def _modules():
     """(dotted name, syntax tree) of every module; a package's ``__init__`` under the package's

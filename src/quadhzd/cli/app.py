@@ -534,8 +534,14 @@ def _register_export(sub):
     register(sub)
 
 
+def _register_library(sub):
+    from .library import register
+
+    register(sub)
+
+
 COMMANDS = {"opt": _register_opt, "cycle": _register_cycle, "pictures": _register_pictures,
-            "stability": _register_stability, "export": _register_export}
+            "stability": _register_stability, "export": _register_export, "library": _register_library}
 
 
 def build_parser():

@@ -1,0 +1,184 @@
+"""``quadhzd library build | info | plot | interpolate``: parse arguments, call
+:mod:`quadhzd.library`, print.  Hook with ``register(subparsers)``.
+
+Exit codes: 0 (built, every entry solved; or reported), 1 (some entries failed or were lost),
+2 (bad input: a one-line message on stderr, before any cluster is started).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..errors import QuadhzdError
+
+
+def _err(message):
+    print(message, file=sys.stderr, flush=True)
+
+
+def _list(text):
+    return [x.strip() for x in str(text).split(",") if x.strip()]
+
+
+def _progress_printer():
+    tty = sys.stderr.isatty()
+
+    def show(p):
+        if tty:
+            end = "\n" if p.done == p.total else ""
+            print("\r" + p.line(), end=end, file=sys.stderr, flush=True)
+        else:
+            print(p.line(), file=sys.stderr, flush=True)
+    return show
+
+
+def cmd_build(args):
+    from ..library import build, parse_speeds
+    from ..opt import ProblemOptions, SolverOptions
+
+    speeds = parse_speeds(args.speeds)  # bad ranges: exit 2 before any work
+    kw = {} if args.nodes is None else {"nodes": args.nodes}
+    options = ProblemOptions(**kw)
+    solver = SolverOptions(**({} if args.max_iter is None else {"max_iter": args.max_iter}))
+    if args.target is not None and not args.stabilize:
+        raise QuadhzdError("--target: only with --stabilize")
+    stabilize = None
+    if args.stabilize:
+        stabilize = {} if args.target is None else {"target": args.target}
+    out = Path(args.directory)
+    if out.exists() and not out.is_dir():
+        raise QuadhzdError(f"-o/--output: {out} is not a folder")
+    rep = build(out, robots=_list(args.robots), gaits=_list(args.gaits), speeds=speeds, options=options,
+                solver=solver, start=args.start, stabilize=stabilize, scheduler=args.scheduler,
+                workers=args.workers, retry_failed=args.retry_failed,
+                progress=None if args.quiet else _progress_printer())
+    if args.json:
+        print(json.dumps(rep.as_dict()))
+    else:
+        for line in rep.lines():
+            print(line)
+    return 0 if rep.failed == 0 and rep.lost == 0 and not rep.errors else 1
+
+
+def cmd_info(args):
+    from ..library import Library
+
+    lib = Library(args.directory)
+    if args.json:
+        print(json.dumps(lib.summary()))
+    else:
+        for line in lib.lines():
+            print(line)
+    return 0
+
+
+def cmd_plot(args):
+    from ..library import Library
+    from ..viz.library import save_library_figure
+
+    lib = Library(args.directory)
+    path = Path(args.output) if args.output else lib.directory / f"library.{args.format}"
+    if path.is_dir():
+        raise QuadhzdError(f"-o/--output: {path} is a directory")
+    if not path.resolve().parent.is_dir():
+        raise QuadhzdError(f"-o/--output: folder {path.parent} does not exist")
+    save_library_figure(lib.rows, path, fmt=args.format, title=str(lib.directory))
+    print(json.dumps({"files": [str(path)]}) if args.json else path)
+    return 0
+
+
+def cmd_interpolate(args):
+    from ..library import Library
+
+    lib = Library(args.directory)
+    if args.output is not None:
+        out = Path(args.output)
+        if out.is_dir() or not out.resolve().parent.is_dir():
+            raise QuadhzdError(f"-o/--output: {out} is a directory or its folder does not exist")
+    rep = lib.feasibility(args.gait, args.speed, robot=args.robot, direct=not args.no_direct)
+    doc = rep.as_dict()
+    if args.output is not None:
+        lib.gait_at(args.gait, args.speed, robot=args.robot).save(args.output)
+        doc["output"] = str(args.output)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        for line in rep.lines():
+            print(line)
+        if args.output is not None:
+            print(f"wrote        {args.output}")
+    return 0
+
+
+def _positive_int(text):
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def register(subparsers):
+    from .app import _Parser
+
+    p = subparsers.add_parser("library", help="gait libraries: speed sweeps on Dask, info, plots, "
+                                              "interpolation")
+    lsub = p.add_subparsers(dest="library_command", parser_class=_Parser)
+    b = lsub.add_parser("build", help="solve robots x gaits x speeds into a library folder (Dask; "
+                                      "continuation in speed; resumable)")
+    b.add_argument("--robot", dest="robots", default="vision60",
+                   help="comma-separated built-in robots or URDF paths (default vision60)")
+    b.add_argument("--gaits", default="trot", help="comma-separated gaits (default trot)")
+    b.add_argument("--speeds", required=True, metavar="START:STOP:STEP",
+                   help="target speeds [m/s]: START:STOP:STEP (both ends included) or S1,S2,...")
+    b.add_argument("--start", type=float,
+                   help="speed each gait's chain starts from, solved from the seed (default: the "
+                        "gait preset's speed, rounded to the sweep)")
+    b.add_argument("--nodes", type=int, help="collocation intervals per domain (default 8)")
+    b.add_argument("--max-iter", dest="max_iter", type=int, help="Ipopt iterations per solve")
+    b.add_argument("--stabilize", action="store_true",
+                   help="stabilize every solved entry (quadhzd stabilize; minutes per entry) and "
+                        "record rho")
+    b.add_argument("--target", type=float, help="with --stabilize: spectral radius to reach (default 0.9)")
+    b.add_argument("-o", "--output", dest="directory", default="library",
+                   help="library folder (default ./library); a re-run skips what is there")
+    where = b.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="an existing Dask scheduler (tcp://host:port), e.g. of a dask-jobqueue "
+                            "cluster; default: a local cluster")
+    where.add_argument("--workers", type=_positive_int,
+                       help="worker processes of the local cluster (default: one per core)")
+    b.add_argument("--retry-failed", dest="retry_failed", action="store_true",
+                   help="solve again the entries that failed in an earlier build")
+    b.add_argument("--json", action="store_true",
+                   help="print one JSON object (counts, time, failures); progress on stderr")
+    b.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_build)
+    i = lsub.add_parser("info", help="entries, failures, cheapest gait per speed")
+    i.add_argument("directory", help="library folder")
+    i.add_argument("--json", action="store_true", help="print one JSON object")
+    i.set_defaults(func=cmd_info)
+    pl = lsub.add_parser("plot", help="cost of transport, solve time and rho against speed per gait")
+    pl.add_argument("directory", help="library folder")
+    pl.add_argument("-o", "--output", help="picture file (default DIR/library.png)")
+    pl.add_argument("--format", default="png", choices=["png", "pdf"])
+    pl.add_argument("--json", action="store_true", help="print one JSON object (files)")
+    pl.set_defaults(func=cmd_plot)
+    it = lsub.add_parser("interpolate", help="the gait at a speed blended from its two neighbouring "
+                                             "entries, and how far from feasible it is")
+    it.add_argument("directory", help="library folder")
+    it.add_argument("--gait", required=True)
+    it.add_argument("--speed", type=float, required=True, help="m/s, between two entries")
+    it.add_argument("--robot", help="robot name (when the library has several)")
+    it.add_argument("--no-direct", dest="no_direct", action="store_true",
+                    help="skip the direct solve at that speed (only the blend's residuals)")
+    it.add_argument("-o", "--output", help="write the blended gait file here")
+    it.add_argument("--json", action="store_true", help="print one JSON object")
+    it.set_defaults(func=cmd_interpolate)
+    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])

@@ -1,0 +1,204 @@
+"""Gait libraries (issue 13, items 1-4): a small library (walk and amble x 3 speeds, 3 nodes) built
+on a real local Dask cluster of 2 worker processes, interrupted and resumed; the index; info,
+plot and interpolate from the command line; Library.gait_at and its feasibility report; bad
+speed ranges."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from quadhzd.cli import main
+from quadhzd.errors import OptionsError
+from quadhzd.io.gaitfile import Gait
+from quadhzd.library import COLUMNS, INDEX_NAME, Library, build, outward_order, parse_speeds
+from quadhzd.opt import ProblemOptions
+
+GAITS = ["walk", "amble"]  # start speeds (their presets): walk 0.2, amble 0.3 m/s
+SPEEDS = [0.2, 0.25, 0.3]
+OPTIONS = ProblemOptions(nodes=3)
+
+
+class Interrupted(Exception):
+    pass
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A build interrupted after its first two entries, then resumed from the command line."""
+    folder = tmp_path_factory.mktemp("lib") / "library"
+    seen = []
+
+    def interrupt(p):
+        if p.row is not None:
+            seen.append(p.row)
+        if len(seen) == 2:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        build(folder, gaits=GAITS, speeds=SPEEDS, options=OPTIONS, workers=2, progress=interrupt)
+    first = {(r["gait"], r["speed"]): r for r in Library(folder).rows}
+    return folder, seen, first
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def resumed(built):
+    folder, _, _ = built
+    rep = build(folder, gaits=GAITS, speeds=SPEEDS, options=OPTIONS, workers=2)
+    return folder, rep
+
+
+def test_interrupted_build_kept_what_it_had_written(built):
+    folder, seen, first = built
+    assert len(first) == 2 and sorted(first) == sorted((r["gait"], r["speed"]) for r in seen)
+    for r in first.values():
+        assert r["status"] == "ok" and (folder / r["file"]).is_file()
+    assert not list(folder.glob(".*.tmp"))  # atomic writes leave no temporary files
+
+
+def test_resume_solves_only_what_is_missing(built, resumed):
+    folder, _, first = built
+    _, rep = resumed
+    assert (rep.total, rep.skipped, rep.solved, rep.failed, rep.lost) == (6, 2, 4, 0, 0)
+    rows = {(r["gait"], r["speed"]): r for r in Library(folder).rows}
+    assert sorted(rows) == sorted((g, s) for g in GAITS for s in SPEEDS)
+    for key, r in first.items():  # the entries written before the interruption are untouched
+        assert rows[key] == r
+    assert {(r["gait"], r["speed"]) for r in rep.rows} == set(rows) - set(first)
+
+
+def test_the_library_ran_in_two_worker_processes(resumed):
+    folder, rep = resumed
+    rows = Library(folder).rows
+    pids = {r["worker"].rsplit(":", 1)[1] for r in rows}
+    assert str(os.getpid()) not in pids
+    assert len({r["worker"] for r in rep.rows}) == 2  # one chain per gait, on two processes
+    assert rep.workers == 2
+
+
+def test_index_rows_and_continuation(resumed):
+    folder, _ = resumed
+    lib = Library(folder)
+    header = (folder / INDEX_NAME).read_text().splitlines()[0].split(",")
+    assert tuple(header) == COLUMNS
+    for gait, start in (("walk", 0.2), ("amble", 0.3)):
+        rows = lib.entries(gait)
+        assert [r["speed"] for r in rows] == SPEEDS
+        for r in rows:
+            g = Gait.load(folder / r["file"])
+            assert g.gait == gait and g.success
+            assert abs(g.meta["mean_speed"] - r["speed"]) < 1e-6
+            assert r["robot"] == "vision60" and r["urdf_sha256"] == g.urdf_sha256
+            assert r["cost"] > 0 and r["cost_of_transport"] > 0 and r["max_abs_u"] > 0
+            assert r["min_normal_force"] > 0 and r["solve_time"] > 0 and r["rho"] is None
+            assert r["nodes"] == "3" and r["attempts"] == 1
+            # the start speed from the seed; the others from the neighbour on the start's side
+            if r["speed"] == start:
+                assert r["warm_from"] == "seed"
+            else:
+                assert float(r["warm_from"]) == pytest.approx(r["speed"] + (0.05 if r["speed"] < start else -0.05))
+    assert len({r["options_digest"] for r in lib.rows}) == 1
+
+
+def test_rerun_is_a_no_op_and_info_json(resumed, capsys):
+    folder, _ = resumed
+    before = (folder / INDEX_NAME).read_text()
+    code, out, err = _run(capsys, "library", "build", "--gaits", "walk,amble", "--speeds", "0.2:0.3:0.05",
+                          "--nodes", "3", "-o", str(folder), "--json", "-q")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert (doc["total"], doc["skipped"], doc["solved"]) == (6, 6, 0)
+    assert (folder / INDEX_NAME).read_text() == before
+    code, out, err = _run(capsys, "library", "info", str(folder), "--json")
+    assert code == 0 and len(out.strip().splitlines()) == 1
+    info = json.loads(out)
+    assert info["entries"] == 6 and info["ok"] == 6
+    assert {g["gait"] for g in info["gaits"]} == set(GAITS)
+    assert [c["speed"] for c in info["cheapest_gait"]] == SPEEDS
+    code, out, _ = _run(capsys, "library", "info", str(folder))
+    assert code == 0 and "walk" in out and "amble" in out
+
+
+def test_plot(resumed, capsys, tmp_path):
+    folder, _ = resumed
+    png = tmp_path / "lib.png"
+    code, out, err = _run(capsys, "library", "plot", str(folder), "-o", str(png), "--json")
+    assert code == 0, err
+    assert json.loads(out)["files"] == [str(png)]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_gait_at_blends_the_two_neighbours(resumed):
+    folder, _ = resumed
+    lib = Library(folder)
+    a, b = (lib.load(r) for r in lib.entries("walk")[:2])  # 0.2 and 0.25 m/s
+    g = lib.gait_at("walk", 0.2125)
+    w = 0.25
+    dur = lambda x: np.array([d["duration"] for d in x.meta["domains"]])  # noqa: E731
+    assert np.allclose(dur(g), (1 - w) * dur(a) + w * dur(b))
+    assert np.allclose(g.alpha, (1 - w) * a.alpha + w * b.alpha)
+    assert g.step_period == pytest.approx(dur(g).sum())
+    assert g.meta["solver"]["status"] == "interpolated" and g.meta["interpolated"]["weight"] == pytest.approx(w)
+    assert 0.2 < g.meta["mean_speed"] < 0.25
+    same = lib.gait_at("walk", 0.25)  # an entry's own speed: the entry itself
+    assert np.array_equal(same.alpha, b.alpha)
+    with pytest.raises(OptionsError) as exc:
+        lib.gait_at("walk", 0.4)
+    assert exc.value.field == "speed"
+    with pytest.raises(OptionsError):
+        lib.gait_at("trot", 0.25)
+
+
+def test_feasibility_of_the_blend_against_a_direct_solve(resumed):
+    folder, _ = resumed
+    rep = Library(folder).feasibility("walk", 0.225)
+    assert rep.neighbours == [0.2, 0.25] and rep.weight == pytest.approx(0.5)
+    assert rep.direct_success
+    # the direct solve satisfies the dynamics to solver precision; the blend does not, but is close
+    assert rep.direct["dynamics"] < 1e-5 and rep.direct["periodic"] < 1e-5
+    assert rep.direct["dynamics"] < rep.interpolated["dynamics"] < 1.0
+    assert rep.mean_speed["interpolated"] == pytest.approx(0.225, abs=0.005)
+    assert rep.cost["interpolated"] == pytest.approx(rep.cost["direct"], rel=0.05)
+    assert any("interpolated" in line for line in rep.lines())
+
+
+def test_interpolate_command(resumed, capsys, tmp_path):
+    folder, _ = resumed
+    out_file = tmp_path / "walk_0.275.npz"
+    code, out, err = _run(capsys, "library", "interpolate", str(folder), "--gait", "walk", "--speed", "0.275",
+                          "--no-direct", "--json", "-o", str(out_file))
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["neighbours"] == [0.25, 0.3] and doc["residuals"]["direct"] is None
+    assert Gait.load(out_file).meta["interpolated"]["weight"] == pytest.approx(0.5)
+    code, _, err = _run(capsys, "library", "interpolate", str(folder), "--gait", "walk", "--speed", "0.9",
+                        "--no-direct")
+    assert code == 2 and err.startswith("quadhzd: error: --speed:") and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("bad", ["0.5:0.1:0.1", "0.1:0.5:0", "0.1:0.5:-0.1", "0.1:x:0.1", "0.1:0.5", "fast", ""])
+def test_bad_speed_ranges_exit_2_with_one_line(bad, capsys, tmp_path):
+    code, out, err = _run(capsys, "library", "build", "--speeds", bad, "-o", str(tmp_path / "lib"))
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and err.startswith("quadhzd: error: --speeds:")
+    assert not (tmp_path / "lib").exists()
+
+
+def test_parse_speeds_and_outward_order():
+    s = parse_speeds("0.1:0.8:0.05")
+    assert len(s) == 15 and s[0] == 0.1 and s[-1] == 0.8
+    assert parse_speeds("0.3, 0.2,0.3") == [0.2, 0.3]
+    assert outward_order([0.1, 0.2, 0.3, 0.4], 0.3) == [0.3, 0.4, 0.2, 0.1]
+    assert outward_order([0.1, 0.2, 0.3], 0.0) == [0.1, 0.2, 0.3]
+
+
+def test_info_of_a_folder_without_index(tmp_path, capsys):
+    code, _, err = _run(capsys, "library", "info", str(tmp_path))
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "index" in err
