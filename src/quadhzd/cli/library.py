@@ -52,7 +52,7 @@ def cmd_build(args):
         raise QuadhzdError(f"-o/--output: {out} is not a folder")
     rep = build(out, robots=_list(args.robots), gaits=_list(args.gaits), speeds=speeds, options=options,
                 solver=solver, start=args.start, stabilize=stabilize, scheduler=args.scheduler,
-                workers=args.workers, retry_failed=args.retry_failed,
+                workers=args.workers, retry_failed=args.retry_failed, continuation=not args.cold,
                 progress=None if args.quiet else _progress_printer())
     if args.json:
         print(json.dumps(rep.as_dict()))
@@ -156,6 +156,8 @@ def register(subparsers):
                        help="worker processes of the local cluster (default: one per core)")
     b.add_argument("--retry-failed", dest="retry_failed", action="store_true",
                    help="solve again the entries that failed in an earlier build")
+    b.add_argument("--cold", action="store_true",
+                   help="no continuation: every speed from the built-in seed, each its own task")
     b.add_argument("--json", action="store_true",
                    help="print one JSON object (counts, time, failures); progress on stderr")
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

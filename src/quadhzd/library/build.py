@@ -108,6 +108,7 @@ class Chain:
     digest: str
     known: dict = field(default_factory=dict)  # speed -> gait file bytes of solved entries
     stabilize: dict | None = None  # keyword arguments of stabilize, or None
+    continuation: bool = True  # False: every speed from the seed (no warm starts)
 
 
 @dataclass
@@ -273,6 +274,8 @@ def solve_chain(chain: Chain, queue_name: str | None = None, sink=None) -> list:
         return None, None, attempts, total, reasons
 
     def sources_for(speed, retry=False):
+        if not chain.continuation:
+            return [] if retry else ["seed"]
         below, above = _neighbours(solved, chain.speeds, speed)
         inner, outer = (below, above) if speed >= chain.start else (above, below)
         order = [outer] if retry else [inner, outer, "seed"]
@@ -375,8 +378,19 @@ def _cluster(client, scheduler, workers):
     return c, [c, cluster], n
 
 
+def split_chain(chain) -> list:
+    """A chain with speeds on both sides of its start as two tasks: the start and the speeds
+    above it, and the speeds below it, started (from the seed) at the highest of them.  Lets
+    one gait use two workers."""
+    up = [s for s in chain.todo if s >= chain.start]
+    down = [s for s in chain.todo if s < chain.start]
+    if not chain.continuation or not up or not down:
+        return [chain]
+    return [replace(chain, todo=up), replace(chain, todo=down, start=max(down))]
+
+
 def plan(directory, robots, gaits, speeds, options, solver, start=None, stabilize=None,
-         retry_failed=False):
+         retry_failed=False, continuation=True):
     """(index, chains, total, skipped): what :func:`build` would solve."""
     from ..hybrid import GAITS
     from ..model.robot import load_robot
@@ -416,17 +430,22 @@ def plan(directory, robots, gaits, speeds, options, solver, start=None, stabiliz
             for s in todo:
                 i = speeds.index(s)
                 near.update(speeds[max(0, i - 1):i + 2])
-            known = {s: (directory / f).read_bytes() for s, f in known.items() if s in near}
-            chains.append(Chain(robot=str(spec), robot_name=robot.name, urdf_sha256=robot.urdf_sha256,
-                                gait=g, speeds=list(speeds), todo=todo, start=_start_speed(g, speeds, start),
-                                options=base, solver=solver.as_dict(), digest=digest, known=known,
-                                stabilize=stabilize))
+            known = ({s: (directory / f).read_bytes() for s, f in known.items() if s in near}
+                     if continuation else {})
+            chain = Chain(robot=str(spec), robot_name=robot.name, urdf_sha256=robot.urdf_sha256,
+                          gait=g, speeds=list(speeds), todo=todo, start=_start_speed(g, speeds, start),
+                          options=base, solver=solver.as_dict(), digest=digest, known=known,
+                          stabilize=stabilize, continuation=continuation)
+            if continuation:
+                chains.append(chain)
+            else:  # every speed its own task
+                chains += [replace(chain, todo=[s], start=s) for s in todo]
     return index, chains, total, skipped
 
 
 def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=None, solver=None,
           start=None, stabilize=None, scheduler=None, workers=None, client=None, retry_failed=False,
-          progress=None) -> BuildReport:
+          continuation=True, split=True, progress=None) -> BuildReport:
     """Solve the sweep ``robots`` x ``gaits`` x ``speeds`` into the library folder ``directory``.
 
     ``speeds``: a list of m/s or a :func:`parse_speeds` string.  ``options``
@@ -438,6 +457,9 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
     ``distributed.Client``), else ``scheduler`` (an address), else a local cluster of
     ``workers`` processes (default: one per core).  ``retry_failed``: solve the entries that
     failed in an earlier build again (by default every entry in the index is skipped).
+    ``continuation``: False solves every speed from the seed, each its own task (a baseline).
+    ``split``: when there are fewer chains than workers, a chain with speeds on both sides of
+    its start runs as two tasks (:func:`split_chain`).
     ``progress(Progress)`` is called once before the first entry and after every entry.
     """
     t0 = time.perf_counter()
@@ -454,7 +476,7 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
         raise OptionsError("stabilize", "stabilize: expected None or a dict of stabilize() arguments")
     directory = Path(directory)
     index, chains, total, skipped = plan(directory, list(robots), list(gaits), speeds, options, solver,
-                                         start, stabilize, retry_failed)
+                                         start, stabilize, retry_failed, continuation)
     todo = sum(len(c.todo) for c in chains)
     rows, errors, state = {}, [], {"failed": 0}
 
@@ -471,6 +493,8 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
         return BuildReport(directory, total, skipped, 0, 0, 0, time.perf_counter() - t0, [], [], 0)
     directory.mkdir(parents=True, exist_ok=True)
     client, closing, n_workers = _cluster(client, scheduler, workers)
+    if split and len(chains) < n_workers:
+        chains = [part for c in chains for part in split_chain(c)]
     try:
         from distributed import Queue
 

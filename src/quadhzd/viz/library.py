@@ -3,7 +3,7 @@ index table (:mod:`quadhzd.library.index`), so viz needs nothing of the library 
 
 :func:`library_figure`: cost of transport against speed per gait (which gait is cheapest at
 which speed), solve time against speed, and the spectral radius after stabilization against
-speed (when any entry was stabilized).  Failed entries are marked with a cross on the speed axis.
+speed (empty, with a note, when no entry was stabilized).  Failed entries are marked with a cross on the speed axis.
 """
 
 from __future__ import annotations
@@ -30,9 +30,8 @@ def library_figure(rows, title=None) -> Figure:
     series = _series(rows)
     robots = {k[0] for k in series}
     stabilized = any(r.get("rho") is not None for r in rows)
-    panels = 3 if stabilized else 2
-    fig = Figure(figsize=(4.2 * panels, 3.6), layout="constrained")
-    axes = fig.subplots(1, panels)
+    fig = Figure(figsize=(12.6, 3.6), layout="constrained")
+    axes = fig.subplots(1, 3)
     for i, ((robot, gait), rs) in enumerate(series.items()):
         color = GAIT_COLORS[i % len(GAIT_COLORS)]
         label = gait if len(robots) == 1 else f"{robot} {gait}"
@@ -55,6 +54,9 @@ def library_figure(rows, title=None) -> Figure:
         ax.set_ylim(bottom=0.0)
     if stabilized:
         axes[2].axhline(1.0, color="k", lw=0.8, ls="--")
+    else:
+        axes[2].text(0.5, 0.5, "no entry stabilized\n(library build --stabilize)", ha="center",
+                     va="center", transform=axes[2].transAxes, color="0.4")
     if series:
         axes[0].legend(fontsize=8)
     if title:
