@@ -21,8 +21,8 @@ import statistics
 import tempfile
 import time
 
-from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 from quadhzd.model.robot import load_robot
+from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 
 PAPER = {"walk": 262.13, "amble": 42.69, "trot": 116.05}
 MODES = {"compiled": dict(compile="auto"), "vm": dict(compile="never"),
@@ -57,7 +57,8 @@ def main():
             for mode in args.modes:
                 cold = run(robot, gait, args.nodes, strategy == "direct", mode)["wall"] if mode == "compiled" else None
                 runs = [run(robot, gait, args.nodes, strategy == "direct", mode) for _ in range(args.repeats)]
-                med = {k: statistics.median(r[k] for r in runs) for k in ("wall", "iters", "setup", "fun", "ipopt", "cost")}
+                med = {k: statistics.median(r[k] for r in runs)
+                       for k in ("wall", "iters", "setup", "fun", "ipopt", "cost")}
                 rows.append((gait, strategy, mode, all(r["ok"] for r in runs), runs[0]["nvar"], cold, med))
                 print(f"  done {gait} {strategy} {mode}: {med['wall']:.1f} s", flush=True)
     print()

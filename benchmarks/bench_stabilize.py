@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from quadhzd.stability.core import hybrid_flow as hf
-from quadhzd.stability.poincare import casadi_field
 from quadhzd.stability.gait_stability import analyze, format_spectrum, stabilize
+from quadhzd.stability.poincare import casadi_field
 
 ROOT = Path(__file__).resolve().parents[1]
 

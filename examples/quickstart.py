@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, optimize, summary_lines
 from quadhzd.opt.verify import check_gait
-from quadhzd.viz.plots import save_all
-from quadhzd.model.robot import load_robot
 from quadhzd.sim.runs import simulate_gait
+from quadhzd.viz.plots import save_all
 
 out = Path(os.environ.get("QUADHZD_EXAMPLE_OUT", "quickstart_out"))
 out.mkdir(parents=True, exist_ok=True)

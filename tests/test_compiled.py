@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from quadhzd.hybrid import builtin_cycle
+from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, SolverOptions, compiled, optimize
 from quadhzd.opt.problem import GaitProblem
-from quadhzd.model.robot import load_robot
 
 pytestmark = pytest.mark.skipif(compiled.find_compiler() is None, reason="no C compiler on this machine")
 

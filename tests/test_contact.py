@@ -6,10 +6,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from quadhzd.model.contact import ContactModel, casadi_forward, casadi_impulse, casadi_io
-from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.hybrid import Domain, constrained_dynamics, control_affine, trot
+from quadhzd.model.contact import ContactModel, casadi_forward, casadi_impulse, casadi_io
 from quadhzd.model.robot import LEGS, load_robot
+from quadhzd.sim.control import BezierOutputs, IOController
 
 STANCES = [(), ("FR",), ("FL", "RR"), ("FL", "FR", "RL"), LEGS]
 
@@ -150,7 +150,8 @@ def test_io_realizes_the_demanded_output_accelerations(robot, stance):
         qdd_f, lam_f = model.forward(data, u)
         assert rel(qdd_f, qdd) < 1e-9 and rel(lam_f, lam) < 1e-9
         # io_solve reuses the io LU: K^-1 K = I
-        assert np.abs(model.io_solve(data, model.io_matrix(data, H)) - np.eye(len(acc) + robot.nq + model.k)).max() < 1e-9
+        eye = np.eye(len(acc) + robot.nq + model.k)
+        assert np.abs(model.io_solve(data, model.io_matrix(data, H)) - eye).max() < 1e-9
 
 
 def _io_equalities_hold(model, data, qdd, lam, ua, tol=1e-8):

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from quadhzd.errors import CycleError, GaitFileError
-from quadhzd.io.gaitfile import Gait, example_gait
 from quadhzd.hybrid import (
     Domain,
     Edge,
@@ -25,6 +24,7 @@ from quadhzd.hybrid import (
     trot,
     walk,
 )
+from quadhzd.io.gaitfile import Gait, example_gait
 
 TROT = Path(__file__).parent / "data" / "vision60_trot_n5.npz"
 RENAME = {"D1": "diagA", "D2": "tripleA", "D3": "diagB", "D4": "tripleB"}
@@ -209,7 +209,7 @@ def test_no_cycle_for_an_unknown_gait_name():
                  domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon, meta=meta)
     assert "cycle" not in other.meta
     with pytest.raises(GaitFileError, match="stores no cycle .* not a built-in gait"):
-        other.cycle
+        _ = other.cycle
 
 
 # ------------------------------------------------------------------ simulate / analyze

@@ -17,8 +17,8 @@ import quadhzd.opt
 from quadhzd.cli.app import main
 from quadhzd.errors import QuadhzdError
 from quadhzd.io.gaitfile import Gait
-from quadhzd.opt import ProblemOptions, Verbose
 from quadhzd.model.robot import load_robot
+from quadhzd.opt import ProblemOptions, Verbose
 from quadhzd.stability import design
 from quadhzd.stability.design import MARGIN_SCHEDULE, MARGINS, optimize_stable
 

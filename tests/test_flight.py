@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from quadhzd.hybrid import Domain, Edge, GaitCycle, builtin_cycle, gallop
+from quadhzd.model.robot import LEGS, load_robot
 from quadhzd.opt import ProblemOptions
 from quadhzd.opt.problem import GaitProblem
 from quadhzd.opt.seed import body_height_offset, seed_trajectory
-from quadhzd.model.robot import LEGS, load_robot
 
 
 @pytest.fixture(scope="module")

@@ -1,14 +1,15 @@
-"""One guard definition (quadhzd.hybrid.Guard), its transversality in designed gaits, and the convergence rule of the nonlinear checks."""
+"""One guard definition (quadhzd.hybrid.Guard), its transversality in designed gaits, and the
+convergence rule of the nonlinear checks."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from quadhzd.io.gaitfile import Gait
 from quadhzd.hybrid import amble, edge_guard, standing, trot, walk
-from quadhzd.opt.verify import guard_transversality
+from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
+from quadhzd.opt.verify import guard_transversality
 
 DATA = Path(__file__).parent / "data"
 

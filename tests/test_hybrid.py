@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from fdcheck import assert_close_rel
 from quadhzd.hybrid import (
     Domain,
     Edge,
@@ -11,20 +10,22 @@ from quadhzd.hybrid import (
     actuation_matrix,
     amble,
     apply_edge,
+    bound,
     builtin_cycle,
     constrained_dynamics,
     control_affine,
     default_motors,
     dynamics_function,
+    gallop,
     mirror_cycle,
     pace,
-    bound,
-    gallop,
     pronk,
     trot,
     walk,
 )
 from quadhzd.model.robot import LEGS, load_robot
+
+from fdcheck import assert_close_rel
 
 
 @pytest.fixture(scope="module")

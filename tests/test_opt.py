@@ -11,14 +11,14 @@ import sys
 import numpy as np
 import pytest
 
-from quadhzd.model.bezier import bezier
-from quadhzd.sim.control import BezierOutputs, IOController
-from quadhzd.io.gaitfile import Gait
 from quadhzd.hybrid import builtin_cycle
+from quadhzd.io.gaitfile import Gait
+from quadhzd.model.bezier import bezier
+from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 from quadhzd.opt.problem import GaitProblem, swing_phases
 from quadhzd.opt.verify import check_gait
-from quadhzd.model.robot import load_robot
+from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.sim.simulate import simulate
 
 NODES = 4

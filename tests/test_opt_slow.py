@@ -4,9 +4,9 @@ converge from the built-in seeds at the default settings and pass the Pinocchio 
 
 import pytest
 
+from quadhzd.model.robot import load_robot
 from quadhzd.opt import optimize
 from quadhzd.opt.verify import check_gait
-from quadhzd.model.robot import load_robot
 
 
 @pytest.mark.slow

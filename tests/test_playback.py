@@ -7,12 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.model.bezier import bezier, bezier_dtau, fit_bezier
+from quadhzd import playback as pb  # imports without MuJoCo (it is loaded lazily)
 from quadhzd.errors import QuadhzdError, RobotModelError
 from quadhzd.io.gaitfile import Gait
+from quadhzd.model.bezier import bezier, bezier_dtau, fit_bezier
 from quadhzd.model.robot import load_robot
-
-from quadhzd import playback as pb  # imports without MuJoCo (it is loaded lazily)
 from quadhzd.playback.reference import _bezier_basis
 
 try:

@@ -9,12 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.io.gaitfile import Gait
-from quadhzd.model.robot import load_robot
-
 from quadhzd import playback as pb
 from quadhzd.errors import QuadhzdError
+from quadhzd.io.gaitfile import Gait
 from quadhzd.model.contact import ContactModel
+from quadhzd.model.robot import load_robot
 
 mujoco = pytest.importorskip("mujoco")
 

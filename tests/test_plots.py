@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_hex
 
-from quadhzd.viz import plots
 from quadhzd.io.gaitfile import Gait, example_gait
+from quadhzd.viz import plots
 
 PNG = b"\x89PNG\r\n\x1a\n"
 FIXED = ["joints", "torques", "contact_forces", "footfall", "body"]
@@ -231,8 +231,8 @@ def test_animate_rejects_bad_input(tmp_path, gait):
 
 
 def test_animate_real_vision60(tmp_path, gait):
-    from quadhzd.viz.animate import animate
     from quadhzd.model.robot import load_robot
+    from quadhzd.viz.animate import animate
 
     robot = load_robot("vision60")
     assert robot.q_names[6:] == gait.meta["actuated"]

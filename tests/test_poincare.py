@@ -12,16 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.io.gaitfile import Gait
+from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.stability.core import hybrid_flow as hf
+from quadhzd.stability.gait_stability import analyze, stabilize
 from quadhzd.stability.poincare import (
     RobotPoincare,
     casadi_field,
     normalize_state,
     structural_generators,
 )
-from quadhzd.stability.gait_stability import analyze, stabilize
 
 GAIT = Path(__file__).parent / "data" / "vision60_trot_n5.npz"
 
@@ -344,8 +344,8 @@ def test_shipped_stable_gaits_converge(name):
 def test_shipped_gaits_guards_are_transversal():
     """Touchdown speed and lift-off force rate of the re-shipped gaits, with Pinocchio
     numerics, meet the NLP's bounds (0.1 m/s, 2 m g / s)."""
-    from quadhzd.opt.verify import check_gait, guard_transversality
     from quadhzd.model.robot import load_robot
+    from quadhzd.opt.verify import check_gait, guard_transversality
 
     robot = load_robot("vision60")
     mg = robot.mass * 9.81

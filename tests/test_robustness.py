@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from quadhzd import playback as pb
-from quadhzd.playback import robustness as rb
 from quadhzd.errors import QuadhzdError
 from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
+from quadhzd.playback import robustness as rb
 
 mujoco = pytest.importorskip("mujoco")
 

@@ -7,10 +7,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from quadhzd.sim.control import BezierOutputs, IOController, PDController, ZeroTorque
-from quadhzd.io.gaitfile import Gait
 from quadhzd.hybrid import Domain, Edge, GaitCycle, edge_guard, mirror_cycle, standing
+from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import LEGS, load_robot
+from quadhzd.sim.control import BezierOutputs, IOController, PDController, ZeroTorque
 from quadhzd.sim.runs import gait_controller
 from quadhzd.sim.simulate import HEIGHT_ARM, simulate
 
@@ -168,7 +168,9 @@ def test_bad_simulate_arguments(robot):
     with pytest.raises(TypeError, match="liftoff"):  # one lift-off rule: the force zero
         simulate(robot, cycle, ctl, np.zeros(36), liftoff="first")
     with pytest.raises(ValueError, match="alpha: expected shape"):
-        BezierOutputs(np.zeros((1, 11, 4)), [1.0])
+        BezierOutputs(np.zeros((11, 4)), [1.0])
+    with pytest.raises(ValueError, match="Bezier coefficients of 11 outputs for a robot of 12 motors"):
+        IOController(robot, standing(), BezierOutputs(np.zeros((1, 11, 4)), [1.0]), epsilon=10.0)
     with pytest.raises(ValueError, match="durations: expected 2 values"):
         BezierOutputs(np.zeros((2, 12, 4)), [1.0])
 

@@ -15,8 +15,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.io.gaitfile import Gait
+from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.sim.runs import (
     controller_kind,
     gait_controller,

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from quadhzd.hybrid import builtin_cycle
+from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 from quadhzd.opt.problem import GaitProblem
 from quadhzd.opt.structured import check_derivatives
-from quadhzd.model.robot import load_robot
 
 
 @pytest.fixture(scope="module")

@@ -5,12 +5,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from quadhzd.model.robot import LEGS, load_robot, robot_names
+
 from fdcheck import assert_close_rel, central_jacobian
 
 
 def vec(x):
     return np.array(x, dtype=float).ravel()
-from quadhzd.model.robot import LEGS, load_robot, robot_names
+
 
 N_STATES = 20
 TOL = 1e-9

@@ -11,6 +11,10 @@ import numpy as np
 from ..errors import CycleError
 from ..model.robot import LEGS
 
+# a cycle's motor masks are per leg and joint kind (a quadruped with three motors per leg, the
+# robot's actuated-joint order): the cycle is data, without a robot
+JOINT_KINDS = ("hip_roll", "hip_pitch", "knee")
+N_MOTORS = len(LEGS) * len(JOINT_KINDS)
 _MIRROR = {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"}
 _DIAGONAL = {"FL": "RR", "RR": "FL", "FR": "RL", "RL": "FR"}
 
@@ -67,8 +71,9 @@ class Domain:
     def __post_init__(self):
         object.__setattr__(self, "stance", _check_feet(tuple(self.stance), f"domain {self.name}: stance"))
         if self.motors is not None:
-            if len(self.motors) != 12:
-                raise ValueError(f"domain {self.name}: motors must have 12 entries, got {len(self.motors)}")
+            if len(self.motors) != N_MOTORS:
+                raise ValueError(f"domain {self.name}: motors must have {N_MOTORS} entries, got "
+                                 f"{len(self.motors)}")
             object.__setattr__(self, "motors", tuple(bool(m) for m in self.motors))
 
     @property
@@ -79,13 +84,12 @@ class Domain:
         if self.motors is not None:
             return np.array(self.motors, dtype=bool)
         off = default_motors(self.stance)
-        kinds = ("hip_roll", "hip_pitch", "knee")
-        return np.array([(leg, k) not in off for leg in LEGS for k in kinds], dtype=bool)
+        return np.array([(leg, k) not in off for leg in LEGS for k in JOINT_KINDS], dtype=bool)
 
     def mirrored(self, name=None):
         motors = None
         if self.motors is not None:
-            m = np.array(self.motors).reshape(4, 3)
+            m = np.array(self.motors).reshape(len(LEGS), len(JOINT_KINDS))
             m = m[[LEGS.index(_MIRROR[leg]) for leg in LEGS]]
             motors = tuple(m.ravel())
         return Domain(name or self.name + "'", mirror_feet(self.stance), motors)
@@ -107,8 +111,9 @@ class Edge:
     relabel: bool = False
 
     def __post_init__(self):
-        object.__setattr__(self, "strike", _check_feet(tuple(self.strike), f"edge {self.source}->{self.target}: strike"))
-        object.__setattr__(self, "lift", _check_feet(tuple(self.lift), f"edge {self.source}->{self.target}: lift"))
+        where = f"edge {self.source}->{self.target}"
+        object.__setattr__(self, "strike", _check_feet(tuple(self.strike), f"{where}: strike"))
+        object.__setattr__(self, "lift", _check_feet(tuple(self.lift), f"{where}: lift"))
 
     @property
     def kind(self):
@@ -208,7 +213,7 @@ class GaitCycle:
     as_dict = to_dict
 
     @classmethod
-    def from_dict(cls, d) -> "GaitCycle":
+    def from_dict(cls, d) -> GaitCycle:
         """The cycle of a :meth:`to_dict` dict (or one written by hand), validated.
 
         Required: ``name``, ``domains`` (each ``name``, ``stance``), ``edges`` (each ``source``,
@@ -226,7 +231,7 @@ class GaitCycle:
         lines = [f"cycle {self.name}: {len(self.domains)} domain{'s' * (len(self.domains) != 1)}"
                  f"{half}{', flight allowed' if self.allow_flight else ''}"]
         width = max(len(d.name) for d in self.domains)
-        kinds = ("hip_roll", "hip_pitch", "knee")
+        kinds = JOINT_KINDS
         for d in self.domains:
             off = [f"{leg} {k}" for i, (leg, k) in enumerate((leg, k) for leg in LEGS for k in kinds)
                    if not d.motor_mask()[i]]
@@ -277,9 +282,9 @@ def _cycle_from_dict(d) -> GaitCycle:
             fail(f"'{where}'", str(exc).lstrip(": "))
 
     def mask(value, where):
-        if not isinstance(value, (list, tuple)) or len(value) != 12 or not all(
+        if not isinstance(value, (list, tuple)) or len(value) != N_MOTORS or not all(
                 isinstance(m, bool) for m in value):
-            fail(f"'{where}'", f"must be a list of 12 booleans (actuated-joint order), got {value!r}")
+            fail(f"'{where}'", f"must be a list of {N_MOTORS} booleans (actuated-joint order), got {value!r}")
         return tuple(value)
 
     def entry(obj, where, allowed, required):  # an object with known keys, the required there

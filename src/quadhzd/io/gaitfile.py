@@ -12,8 +12,8 @@ Reading a gait file without quadhzd::
 
 Format, version 2
 -----------------
-Version 2 adds two ``meta_json`` keys to version 1, ``cycle`` and ``foot_frames`` (below); the arrays are unchanged.  Version-1 files
-still load: their cycle is the built-in cycle of their ``gait`` name
+Version 2 adds two ``meta_json`` keys to version 1, ``cycle`` and ``foot_frames`` (below); the
+arrays are unchanged.  Version-1 files still load: their cycle is the built-in cycle of their ``gait`` name
 (:func:`quadhzd.hybrid.builtin_cycle`), their foot frames those of the built-in robot of their
 ``robot`` name, both filled into :attr:`Gait.meta` on loading; saving such a gait writes version 2.
 
@@ -100,8 +100,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.bezier import bezier, bezier_time
 from ..errors import GaitFileError
+from ..model.bezier import bezier, bezier_time
 from .files import atomic_write
 
 FORMAT_VERSION = 2  # written; read: SUPPORTED_VERSIONS
@@ -374,7 +374,7 @@ class Gait:
         if "mean_speed" not in meta:
             span = float(self.t[-1] - self.t[0])
             meta["mean_speed"] = float(self.q[-1, 0] - self.q[0, 0]) / span if span > 0 else 0.0
-        meta.setdefault("created", datetime.datetime.now(datetime.timezone.utc)
+        meta.setdefault("created", datetime.datetime.now(datetime.UTC)
                         .isoformat(timespec="seconds"))
         if "quadhzd_version" not in meta:
             from .. import __version__
@@ -603,8 +603,9 @@ class Gait:
                          f"{'+'.join(e['feet'])}{' (relabel)' if e['relabel'] else ''}")
         lines.append(f"speed: target {m['speed']:.4g} m/s, mean {m['mean_speed']:.4g} m/s; "
                      f"mu {m['mu']:g}; transcription {m['transcription']}")
-        fmt = (lambda key, f: f"{sol[key]:{f}}" if isinstance(sol.get(key), (int, float))
-               else str(sol.get(key, "-")))
+        def fmt(key, f):
+            return (f"{sol[key]:{f}}" if isinstance(sol.get(key), (int, float))
+                       else str(sol.get(key, "-")))
         lines.append(f"solver: status {sol['status']}, success {bool(sol['success'])}, "
                      f"iterations {fmt('iterations', 'd')}, wall time {fmt('wall_time', '.3g')} s,"
                      f" cost {fmt('cost', '.6g')}")

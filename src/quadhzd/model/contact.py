@@ -349,7 +349,7 @@ def casadi_forward(robot, domain) -> ca.Function:
     in MX (``ca.solve`` of the KKT system)."""
     n = robot.nq
     f = robot.functions
-    q, dq, u = ca.MX.sym("q", n), ca.MX.sym("dq", n), ca.MX.sym("u", 12)
+    q, dq, u = ca.MX.sym("q", n), ca.MX.sym("dq", n), ca.MX.sym("u", robot.nu)
     rows = stance_rows(domain.stance)
     d = f["mass_matrix"](q)
     h = f["bias"](q, dq)

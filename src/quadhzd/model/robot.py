@@ -28,6 +28,7 @@ import pinocchio as pin
 from ..errors import RobotModelError
 
 LEGS = ("FL", "FR", "RL", "RR")
+FOOT_ROWS = 3 * len(LEGS)  # rows of the stacked foot quantities (positions, forces): x, y, z per foot
 BASE_NAMES = ("base_x", "base_y", "base_z", "base_yaw", "base_pitch", "base_roll")
 GRAVITY = np.array([0.0, 0.0, -9.81])
 MIRROR_LEG = {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"}

@@ -39,15 +39,16 @@ import hashlib
 import casadi as ca
 import numpy as np
 
+from ..errors import CycleError, OptionsError
 from ..hybrid import foot_intervals, gait_defaults, mirror_feet
 from ..model.bezier import basis_matrix
 from ..model.contact import stance_rows
-from ..model.robot import LEGS
-from ..errors import CycleError, OptionsError
+from ..model.robot import FOOT_ROWS, LEGS
 from .options import ProblemOptions
 from .seed import seed_trajectory
 from .structured import PointBlock, StructuredDerivatives
 from .transcription import get_transcription
+
 
 class _Builder:
     """Collects variables and constraints with names, bounds, initial values and scales."""
@@ -192,7 +193,7 @@ class GaitProblem:
         q, dq, ddq = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("ddq", n)
         u = ca.SX.sym("u", int(mask.sum()))
         lam = ca.SX.sym("lam", len(rows))
-        forces = ca.SX.zeros(12)
+        forces = ca.SX.zeros(FOOT_ROWS)
         for i, row in enumerate(rows):
             forces[row] = lam[i]
         tau_net, acc = f["contact_dynamics"](q, dq, ddq, forces)
@@ -346,7 +347,7 @@ class GaitProblem:
                 # construct 2x faster but to converge far worse; substitution it is.)
                 where = {i: ("f", free.index(i)) if i in free else ("a", act.index(i)) for i in range(n)}
 
-                def interleave(fr, ac):
+                def interleave(fr, ac, where=where):
                     return ca.vertcat(*[fr[j, :] if kind == "f" else ac[j, :] for kind, j in
                                         (where[i] for i in range(n))])
                 Q, DQ, DDQ = interleave(Qf, bq), interleave(DQf, bdq), interleave(DDQf, bddq)
@@ -487,7 +488,7 @@ class GaitProblem:
                 b.con(f"{pre}/impact", ca.vertcat(d_dv - ca.mtimes(jac.T, lam_imp), ca.mtimes(jac, dq_phys)))
                 if edge.lift:  # the lifting foot leaves the ground moving up
                     vz = ca.mtimes(f["foot_jacobian"](q_end), dq_phys)[2::3]
-                    b.con(f"{pre}/lift_velocity", ca.vertcat(*[vz[LEGS.index(l)] for l in edge.lift]), 0.0, np.inf)
+                    b.con(f"{pre}/lift_velocity", ca.vertcat(*[vz[LEGS.index(leg)] for leg in edge.lift]), 0.0, np.inf)
             else:
                 name = "periodic_dq" if edge.relabel else "continuity_dq"
                 b.con(f"{pre}/{name}", dq_end - dq_phys)

@@ -31,7 +31,7 @@ def foot_targets(robot, cycle, durations, speed, clearance, t):
             continue
         base = offsets[i] + [0.0, 0.0, robot.q_nominal[2]]
 
-        def planted(iv):
+        def planted(iv, base=base):
             mid = 0.5 * (iv[0] + iv[1])
             return base + [speed * mid, 0.0, 0.0]
 
@@ -104,7 +104,7 @@ def least_squares_inputs(robot, domain, q, dq, ddq):
     k = len(legs)
     # weight the forces lightly so the weight is carried by them, not by torques
     sol = np.linalg.lstsq(a, tau, rcond=None)[0]
-    u = np.zeros(12)
+    u = np.zeros(robot.nu)
     u[mask] = sol[: mask.sum()]
     lam = sol[mask.sum():]
     if k:

@@ -20,11 +20,11 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from ..model.bezier import fit_bezier
-from ..io.gaitfile import Gait
-from ..hybrid import builtin_cycle
-from ..model.robot import LEGS
 from ..errors import OptionsError
+from ..hybrid import builtin_cycle
+from ..io.gaitfile import Gait
+from ..model.bezier import fit_bezier
+from ..model.robot import FOOT_ROWS, LEGS
 from .callbacks import Iteration, Note, StageDone, emitter
 from .options import ProblemOptions, SolverOptions
 from .problem import GaitProblem
@@ -233,9 +233,9 @@ def extract(problem, x):
         q = _value(problem, V["q"], xs).T
         dq = _value(problem, V["dq"], xs).T
         ddq = _value(problem, V["ddq"], xs).T
-        u = np.zeros((q.shape[0], 12))
+        u = np.zeros((q.shape[0], problem.robot.nu))
         u[:, mask] = _value(problem, V["u"], xs).T
-        lam = np.zeros((q.shape[0], 12))
+        lam = np.zeros((q.shape[0], FOOT_ROWS))
         lv = _value(problem, V["lam"], xs).T
         for i, leg in enumerate(domain.stance):
             j = LEGS.index(leg)
@@ -252,7 +252,7 @@ def extract(problem, x):
 
 def _warm_from(problem, parts):
     warm = []
-    for v, domain in enumerate(problem.cycle.domains):
+    for v, _domain in enumerate(problem.cycle.domains):
         p = parts[v]
         warm.append({"q": p["q"], "dq": p["dq"], "ddq": p["ddq"], "u": p["u"], "lam": p["lam_stance"],
                      "T": p["T"], "alpha": p["alpha"]})
@@ -263,7 +263,8 @@ def to_gait(problem, parts, stats, robot_name=None, solver=None):
     robot, cycle, opt = problem.robot, problem.cycle, problem.options
     solver = solver if solver is not None else SolverOptions()
     t = np.concatenate([p["t"] for p in parts])
-    cat = lambda key: np.concatenate([p[key] for p in parts])
+    def cat(key):
+        return np.concatenate([p[key] for p in parts])
     domain = np.concatenate([np.full(len(p["t"]), v) for v, p in enumerate(parts)])
     q = cat("q")
     lam = cat("lam")
@@ -386,7 +387,7 @@ def warm_start_from_gait(gait, cycle, taus):
         keep = np.concatenate([[True], np.diff(tau) > 1e-12])
         tau, rows = tau[keep], rows[keep]
 
-        def interp(a, tau=tau, rows=rows):
+        def interp(a, tau=tau, rows=rows, v=v):
             return np.stack([np.interp(taus[v], tau, a[rows, j]) for j in range(a.shape[1])], axis=1)
 
         lam = interp(gait.lam)

@@ -27,7 +27,8 @@ def check_gait(robot, gait, cycle=None) -> dict:
         domain = cycle.domains[v]
         q, dq, ddq, u = gait.q[k], gait.dq[k], gait.ddq[k], gait.u[k]
         legs = list(domain.stance)
-        lam = np.concatenate([gait.lam[k, 3 * LEGS.index(f):3 * LEGS.index(f) + 3] for f in legs]) if legs else np.zeros(0)
+        lam = (np.concatenate([gait.lam[k, 3 * LEGS.index(f):3 * LEGS.index(f) + 3] for f in legs])
+               if legs else np.zeros(0))
         d, h = robot.mass_matrix(q), robot.bias(q, dq)
         j = robot.foot_jacobians(q, legs)
         lhs = d @ ddq + h - actuation_matrix(robot, domain) @ u - j.T @ lam
@@ -79,8 +80,8 @@ def guard_transversality(robot, gait, cycle=None) -> list:
     three-point difference on the last samples (N/s, must be < 0).  Returns
     ``[{"edge", "kind", "foot", "value", "rate"}]`` (``value``: height or force at the event).
     """
-    from ..model.contact import ContactModel
     from ..hybrid import edge_guard
+    from ..model.contact import ContactModel
 
     cycle = cycle or gait.cycle
     out = []

@@ -201,7 +201,7 @@ class VCController:
             G[:, c] = (sd.qacc - a0) / ENGINE_PROBE
         hti = ha @ np.linalg.inv(self.dyn.T(q))
         ua = np.linalg.lstsq(hti @ G, acc - hti @ (a0 - self.dyn.Tdot_dq(q, dq)), rcond=1e-9)[0]
-        u = np.zeros(12)
+        u = np.zeros(self.robot.nu)
         u[idx] = ua
         return u
 
@@ -266,6 +266,6 @@ class VCController:
             _, _, ua = model.io_qp(cdata, ha, acc, self.out.mu, self.lim[mask])
         else:
             _, _, ua = model.io_least_squares(cdata, ha, acc)
-        u = np.zeros(12)
+        u = np.zeros(self.robot.nu)
         u[mask] = ua
         return np.clip(u, -self.lim, self.lim), y

@@ -146,7 +146,7 @@ class GaitOutputs:
         self.durations = np.array([float(d["duration"]) for d in meta["domains"]])
         self.V = len(self.durations)
         self.stance = [tuple(d["stance"]) for d in meta["domains"]]
-        self.masks = [np.asarray(d.get("actuated", [True] * 12), bool) for d in meta["domains"]]
+        self.masks = [np.asarray(d.get("actuated", [True] * robot.nu), bool) for d in meta["domains"]]
         self.edges = list(meta["edges"])
         self.epsilon = float(gait.epsilon)
         self.mu = float(meta.get("mu", 0.6))  # the friction the gait was designed for
@@ -163,8 +163,9 @@ class GaitOutputs:
             self.orbit = None
             self.alpha = np.asarray(gait.alpha, float)
             q0, dq0 = np.asarray(gait.q[0], float), np.asarray(gait.dq[0], float)
-        if self.H.shape != (self.V, 12, n):
-            raise QuadhzdError(f"gait file: H0 has shape {self.H.shape}, expected ({self.V}, 12, {n})")
+        if self.H.shape != (self.V, robot.nu, n):
+            raise QuadhzdError(f"gait file: H0 has shape {self.H.shape}, expected "
+                               f"({self.V}, {robot.nu}, {n})")
         if np.any(self.H[:, :, [0, 1, 3]]):
             raise QuadhzdError("gait file: H0 uses x, y or yaw (outputs must not depend on them)")
         self.q0, self.dq0 = q0, dq0

@@ -256,7 +256,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     mujoco = _mujoco()
     out = GaitOutputs(gait, robot)
     lim = np.asarray(gait.meta.get("effort_limit", robot.effort_limit), float)
-    lim = np.broadcast_to(lim, (12,)).astype(float)
+    lim = np.broadcast_to(lim, (robot.nu,)).astype(float)
     model = build_mjcf(robot, mu=mu, timestep=timestep,
                        pd_gains=(kp, kd) if controller == "vc" else None,
                        scenario=scenario, start=out.q0)
@@ -282,8 +282,8 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     yaw = float(q0[3])
     ts, qps, qvs, us, ys = [], [], [], [], []
     fall_time, fall_reason = None, ""
-    ctrl = np.zeros(12)
-    y = np.zeros(12)
+    ctrl = np.zeros(robot.nu)
+    y = np.zeros(robot.nu)
     for i in range(n_steps + 1):
         t = i * timestep
         fall_reason = _fallen(data.qpos, fq, h_min, sin_tilt)
@@ -339,10 +339,10 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
         mujoco.mj_step(model, data)
         ts.append(t), qps.append(data.qpos.copy()), qvs.append(data.qvel.copy())
         us.append(data.actuator_force.copy()), ys.append(y)
-    ua = np.abs(np.array(us[:-1])) if len(us) > 1 else np.zeros((0, 12))
+    ua = np.abs(np.array(us[:-1])) if len(us) > 1 else np.zeros((0, robot.nu))
     keep = [k for k in range(len(ts)) if k % log_every == 0 or k == len(ts) - 1]
     logs = [(np.array(ts)[keep], np.array(qps)[keep], np.array(qvs)[keep], np.array(us)[keep])]
-    errors = [np.array(ys[:-1]) if len(ys) > 1 else np.zeros((0, 12))]
+    errors = [np.array(ys[:-1]) if len(ys) > 1 else np.zeros((0, robot.nu))]
     return dict(q0=q0, lay=lay, applied=[ua], errors=errors, logs=logs, fall_time=fall_time,
                 fall_reason=fall_reason, lim=lim, epsilon=ctl.eps if controller == "io" else None,
                 switches=switches, timeouts=timeouts, source=out.kind)
@@ -356,7 +356,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
 
     ``controller="vc"``/``"io"`` run the file's virtual constraints (:class:`VCController`);
     ``io_model`` picks how the io law is solved: ``"qp"`` (default: MuJoCo's M, bias and
-    stance-foot Jacobians, the stance forces kept in their friction cones, :meth:`quadhzd.model.contact.ContactModel.io_qp`),
+    stance-foot Jacobians, the stance forces kept in their friction cones,
+    :meth:`quadhzd.model.contact.ContactModel.io_qp`),
     ``"rigid"`` (the same equations solved exactly, forces unconstrained) or ``"engine"``
     (MuJoCo's own torque response, soft contacts included).  ``switching``: ``"time"`` (the
     paper) or ``"contact"`` (MuJoCo's foot forces); default ``"time"`` for ``pd`` (eq. 10 is

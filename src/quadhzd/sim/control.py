@@ -37,8 +37,8 @@ class BezierOutputs:
     def __post_init__(self):
         self.alpha = np.asarray(self.alpha, dtype=float)
         self.durations = np.asarray(self.durations, dtype=float)
-        if self.alpha.ndim != 3 or self.alpha.shape[1] != 12:
-            raise ValueError(f"alpha: expected shape (domains, 12, degree+1), got {self.alpha.shape}")
+        if self.alpha.ndim != 3:
+            raise ValueError(f"alpha: expected shape (domains, motors, degree+1), got {self.alpha.shape}")
         if self.durations.shape != (self.alpha.shape[0],):
             raise ValueError(f"durations: expected {self.alpha.shape[0]} values (one per domain), "
                              f"got shape {self.durations.shape}")
@@ -61,6 +61,9 @@ class _Base:
         if outputs is not None and len(outputs.durations) != len(cycle.domains):
             raise ValueError(f"outputs: {len(outputs.durations)} domains of Bezier coefficients for a "
                              f"cycle of {len(cycle.domains)} domains")
+        if outputs is not None and outputs.alpha.shape[1] != robot.nu:
+            raise ValueError(f"outputs: Bezier coefficients of {outputs.alpha.shape[1]} outputs for a "
+                             f"robot of {robot.nu} motors")
 
     @property
     def durations(self):
@@ -86,7 +89,7 @@ class ZeroTorque(_Base):
         return self._durations
 
     def closed_loop(self, v, s, q, dq):
-        u = np.zeros(12)
+        u = np.zeros(self.robot.nu)
         qdd, lam = self._forward(v, q, dq, u)
         return qdd, lam, u
 
@@ -96,9 +99,9 @@ class PDController(_Base):
 
     def __init__(self, robot, cycle, outputs, kp, kd, u_ff=None, clip=True):
         super().__init__(robot, cycle, outputs)
-        self.kp = np.broadcast_to(np.asarray(kp, float), (12,)).copy()
-        self.kd = np.broadcast_to(np.asarray(kd, float), (12,)).copy()
-        self.u_ff = u_ff  # optional callable (v, s) -> (12,) feed-forward torque
+        self.kp = np.broadcast_to(np.asarray(kp, float), (robot.nu,)).copy()
+        self.kd = np.broadcast_to(np.asarray(kd, float), (robot.nu,)).copy()
+        self.u_ff = u_ff  # optional callable (v, s) -> (nu,) feed-forward torque
         self.clip = clip
 
     def torque(self, v, s, q, dq):
@@ -185,7 +188,7 @@ class IOController(_Base):
         if self.gamma is not None:
             acc = acc + self.gamma[v] @ (np.concatenate([q, dq]) - self.x_star(v, s))
         qdd, lam, ua = model.io(data, h0, acc)  # exact; least squares if singular
-        u = np.zeros(12)
+        u = np.zeros(self.robot.nu)
         u[self.masks[v]] = ua
         return qdd, lam, u
 

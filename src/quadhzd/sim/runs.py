@@ -20,7 +20,8 @@ A push (:func:`push_state`, the one definition for ``simulate`` and ``stabilize`
 velocity change of relative size ``size`` in the null space of the first domain's stance-foot
 Jacobian, so the pushed state still satisfies the contact constraints.
 
-:func:`quadhzd.stability.gait_stability.run_gait` (``quadhzd simulate FILE``) starts from the fixed point of the half-cycle map
+:func:`quadhzd.stability.gait_stability.run_gait` (``quadhzd simulate FILE``) starts from the
+fixed point of the half-cycle map
 (:func:`quadhzd.stability.gait_stability.find_fixed_point`: the stored ``x_star`` or Newton's
 method).  ``x_star`` is the section state *just after the relabeling*, normalized to
 x = y = yaw = 0; that is a valid physical start of domain 0 (the first half cycle is in
@@ -36,10 +37,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.contact import ContactModel
 from ..errors import OptionsError
-from .control import BezierOutputs, IOController, PDController
+from ..model.contact import ContactModel
 from ..model.section import DROPPED
+from .control import BezierOutputs, IOController, PDController
 from .simulate import simulate
 
 ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
@@ -115,17 +116,17 @@ def stabilized_controller(robot, gait, cycle, epsilon=None):
     V = len(cycle.domains)
     n = robot.nq
     H0 = np.asarray(ex["H0"], float)
-    if H0.shape != (V, 12, n):
-        raise ValueError(f"gait file: extra 'H0' has shape {H0.shape}, expected ({V}, 12, {n})")
+    if H0.shape != (V, robot.nu, n):
+        raise ValueError(f"gait file: extra 'H0' has shape {H0.shape}, expected ({V}, {robot.nu}, {n})")
     masks = [d.motor_mask() for d in cycle.domains]
     H0s = [H0[v][masks[v]] for v in range(V)]
     orbit = StoredOrbit(gait, V)
     gamma = x_star = None
     if "Gamma" in ex:
         G = np.asarray(ex["Gamma"], float)
-        if G.shape != (V, 12, 2 * n):
+        if G.shape != (V, robot.nu, 2 * n):
             raise ValueError(f"gait file: extra 'Gamma' has shape {G.shape}, expected "
-                             f"({V}, 12, {2 * n})")
+                             f"({V}, {robot.nu}, {2 * n})")
         cols = list(_NOT_INVARIANT) + [n, n + 1]
         if np.any(G[:, :, cols]):
             raise ValueError("gait file: extra 'Gamma' feeds back x, y, yaw or the world-frame "
@@ -216,7 +217,8 @@ def section_errors(tr, x_star, steps):
 
 @dataclass
 class GaitRun:
-    """A run of :func:`quadhzd.stability.gait_stability.run_gait` (``as_dict`` is what ``quadhzd simulate --json`` prints)."""
+    """A run of :func:`quadhzd.stability.gait_stability.run_gait` (``as_dict`` is what
+    ``quadhzd simulate --json`` prints)."""
 
     trajectory: object
     controller: str

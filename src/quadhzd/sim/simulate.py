@@ -50,7 +50,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..hybrid import apply_edge, edge_guard, mirror_feet
-from ..model.robot import LEGS
+from ..model.robot import FOOT_ROWS, LEGS
 
 HEIGHT_ARM = 1e-3  # [m] a foot is off the ground once it has been this high
 FORCE_ARM = 1e-2  # [fraction of the weight] a foot is loaded once its normal force exceeded this
@@ -60,8 +60,8 @@ FORCE_ARM = 1e-2  # [fraction of the weight] a foot is loaded once its normal fo
 class Trajectory:
     t: np.ndarray
     x: np.ndarray  # (K, 2 nq) in the cycle's labels
-    u: np.ndarray  # (K, 12)
-    lam: np.ndarray  # (K, 12) stance forces, foot-major, zeros for swing feet
+    u: np.ndarray  # (K, nu)
+    lam: np.ndarray  # (K, 3 x 4 feet) stance forces, foot-major, zeros for swing feet
     domain: np.ndarray  # (K,) index into cycle.domains
     half_cycle: np.ndarray  # (K,) number of relabelings before this sample
     events: list = field(default_factory=list)
@@ -74,7 +74,7 @@ class Trajectory:
     def ok(self):
         return self.status == "completed"
 
-    def physical(self) -> "Trajectory":
+    def physical(self) -> Trajectory:
         """The same run in physical labels (odd half cycles mirrored back)."""
         if self.mirror is None:
             return self
@@ -264,7 +264,7 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
         stance = list(domain.stance)
         for s, xi in zip(s_pts, x_pts):
             qdd, lam, u = controller.closed_loop(v, s, xi[:n], xi[n:])
-            full = np.zeros(12)
+            full = np.zeros(FOOT_ROWS)
             for i, leg in enumerate(stance):
                 full[3 * LEGS.index(leg): 3 * LEGS.index(leg) + 3] = lam[3 * i: 3 * i + 3]
             ts.append(t + s)

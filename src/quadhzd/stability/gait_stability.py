@@ -35,11 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OptionsError, QuadhzdError
+from ..sim.runs import GaitRun, check_run, gait_controller, push_state, section_errors
+from ..sim.simulate import simulate
 from .core import hybrid_flow as hf
 from .core.bmi import spectral_radius
 from .core.bmi import stabilize as bmi_stabilize
-from ..sim.runs import GaitRun, check_run, gait_controller, push_state, section_errors
-from ..sim.simulate import simulate
 from .poincare import RobotPoincare, _keep, normalize_state
 
 __all__ = [
@@ -634,7 +634,7 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
 
     V = len(rp.cycle.domains)
     H0s = rp.xi_structure.H0(rp.field, xi)
-    H0 = np.zeros((V, 12, rp.n))
+    H0 = np.zeros((V, rp.robot.nu, rp.n))
     for v in range(V):
         act = np.flatnonzero(rp.field.masks[v])
         H0[v, act] = H0s[v]

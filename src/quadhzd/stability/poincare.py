@@ -90,9 +90,9 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
-from ..model.contact import ContactModel, casadi_impulse, casadi_io, stance_rows
 from ..hybrid import edge_guard
-from ..model.robot import LEGS
+from ..model.contact import ContactModel, casadi_impulse, casadi_io, stance_rows
+from ..model.robot import FOOT_ROWS, LEGS
 from .core import hybrid_flow as hf
 
 __all__ = [
@@ -107,10 +107,15 @@ __all__ = [
 ]
 
 LIFTOFF_GUARDS = ("force", "time", "min")  # "force": the hybrid model's guard; "min": non-smooth
-from ..model.section import DROPPED, IX, IY, IYAW  # noqa: E402,F401  (the section's reduction)
+from ..model.section import (  # noqa: E402,F401  (the section's reduction)
+    DROPPED,
+    IX,
+    IY,
+    IYAW,
+    normalize_state,  # noqa: E402
+)
 from ..model.section import keep as _keep  # noqa: E402
 from ..model.section import normalize_jacobian as _normalize_jac  # noqa: E402
-from ..model.section import normalize_state  # noqa: E402
 
 KEEP = _keep(18)  # for nq = 18
 
@@ -132,7 +137,7 @@ class ClosedLoopField:
         for d, model in zip(cycle.domains, self.contact):
             rows = stance_rows(d.stance).tolist()
             lam = ca.SX.sym("lam", len(rows))
-            ff = ca.SX.zeros(12)
+            ff = ca.SX.zeros(FOOT_ROWS)
             for i, rr in enumerate(rows):
                 ff[rr] = lam[i]
             tau, acc = F["contact_dynamics"](q, dq, qdd, ff)
@@ -349,7 +354,8 @@ class RobotPoincare:
                 raise RuntimeError("set_orbit() first: the xi-controller tracks the orbit")
             H0 = self.xi_structure.H0(fld, xi)[v]
             orb = self.orbit
-            des = lambda s: orb.desired(v, s, H0)
+            def des(s):
+                return orb.desired(v, s, H0)
         cache = {}
 
         def ev(s, x, jac=True):
@@ -475,7 +481,7 @@ class RobotPoincare:
         phases = self.phases(None)
         res = hf.flow(phases, x_star, rtol=rtol, atol=atol)
         xs, dds, s_end = [], [], []
-        for v, (ph, pf) in enumerate(zip(phases, res.phases)):
+        for _v, (ph, pf) in enumerate(zip(phases, res.phases)):
             T = pf.s_end * (1 + extend)
             sol = solve_ivp(lambda s, x, ph=ph: ph.f(s, x), (0.0, T), pf.x_start,
                             method="DOP853", rtol=rtol, atol=atol, dense_output=True)

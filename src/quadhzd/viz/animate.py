@@ -97,7 +97,7 @@ def animate(gait, robot, path, half_cycles=4, fps=25, dpi=80, follow=True, size=
     sticks = Line3DCollection(segs0, colors=_segment_colors(len(segs0), feet), linewidths=2.2)
     ax.add_collection3d(sticks)
     markers = []
-    for i, f in enumerate(feet):
+    for _i, f in enumerate(feet):
         left = f.upper().endswith("L") or "left" in f.lower()
         (m,) = ax.plot([0], [0], [0], ls="none", marker="^" if left else "v", ms=8,
                        color=leg_color(f, feet), mec="k", mew=0.6)

@@ -133,7 +133,7 @@ def _switches(gait, cyc):
     """[(row_pre, row_post, kind)] at each block boundary of the cycle."""
     out = []
     blocks = cyc["blocks"]
-    for (s0, e0, v0, h0), (s1, _, v1, h1) in zip(blocks[:-1], blocks[1:]):
+    for (_s0, e0, v0, h0), (s1, _, v1, h1) in zip(blocks[:-1], blocks[1:]):
         out.append((e0 - 1, s1, _edge_kind(gait, v0, v1, h1 != h0)))
     return out
 
@@ -148,7 +148,7 @@ def _mark_domains(ax, gait, cyc, label_top=True):
             ax.text(0.5 * (t[s] + t[e - 1]), 1.01, _domain_name(gait, v, h),
                     transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7,
                     color="0.3")
-    for pre, post, kind in _switches(gait, cyc):
+    for _pre, post, kind in _switches(gait, cyc):
         ax.axvline(t[post], color="0.5", lw=0.6, ls="--" if kind == "impact" else ":",
                    zorder=0.5)
     ax.set_xlim(t[0], t[-1])

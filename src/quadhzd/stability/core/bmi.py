@@ -59,8 +59,8 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import scipy.linalg as sla
@@ -204,8 +204,8 @@ def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="auto",
         d = cp.Variable(free.size)
         s = cp.Variable()
         N = N0 + cp.reshape(Nl.reshape(free.size, -1).T @ d, (n, n), order="C")
-        I = np.eye(n)
-        blk = cp.bmat([[s * I, N.T], [N, s * I]])
+        eye = np.eye(n)
+        blk = cp.bmat([[s * eye, N.T], [N, s * eye]])
         cons = [0.5 * (blk + blk.T) >> 0, cp.norm(d, 2) <= radius]
         obj = (s if r is None else cp.maximum(s, r)) + mu * cp.sum_squares(d)
         prob = cp.Problem(cp.Minimize(obj), cons)
@@ -264,9 +264,9 @@ def ccp_step(A, dA, P, radius, r_goal=0.0, delta0=None, mask=None, bisect=7, mu=
         lam = cp.Variable()
         r2 = cp.Parameter(nonneg=True)
         N = N0 + cp.reshape(Nl @ d, (n, n), order="C")
-        I, I2 = np.eye(n), np.eye(2 * n)
-        blk = cp.bmat([[r2 * X, N.T], [N, 2 * I - X]])
-        cons = [0.5 * (blk + blk.T) - lam * I2 >> 0, X - lam * I >> 0,
+        eye, eye2 = np.eye(n), np.eye(2 * n)
+        blk = cp.bmat([[r2 * X, N.T], [N, 2 * eye - X]])
+        cons = [0.5 * (blk + blk.T) - lam * eye2 >> 0, X - lam * eye >> 0,
                 cp.norm(d, 2) <= radius, lam <= 1.0]
         prob = cp.Problem(cp.Maximize(lam - mu * cp.sum_squares(d)), cons)
         lo = max(float(r_goal), 0.0)

@@ -65,8 +65,8 @@ the already-located ``[0, tau]``).  For finite differences use tight tolerances 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 from scipy.integrate import solve_ivp
