@@ -1,4 +1,13 @@
-"""HZD gait optimization (paper eq. 11): collocation NLP over the domains of a gait cycle."""
+"""HZD gait optimization (paper eq. 11): collocation NLP over the domains of a gait cycle.
+
+:mod:`.options` (what is solved, how), :mod:`.builder` (variables and rows in order),
+:mod:`.problem` (the NLP, built in stages: state bounds, per-domain variables and dynamics,
+swing and guards, apex, edges), :mod:`.transcription` (swappable: Hermite-Simpson, trapezoidal),
+:mod:`.seed` (the built-in initial guesses), :mod:`.structured` and :mod:`.compiled` (the
+derivatives, per collocation point, in C where a compiler is present), :mod:`.solve` (Ipopt and
+the solve strategy), :mod:`.callbacks` (progress events), :mod:`.verify` (the independent
+Pinocchio re-check).
+"""
 
 from ..errors import OptionsError
 from .callbacks import History, Iteration, Note, StageDone, Verbose

@@ -44,66 +44,11 @@ from ..hybrid import foot_intervals, gait_defaults, mirror_feet
 from ..model.bezier import basis_matrix
 from ..model.contact import stance_rows
 from ..model.robot import FOOT_ROWS, LEGS
+from .builder import Builder
 from .options import ProblemOptions
 from .seed import seed_trajectory
 from .structured import PointBlock, StructuredDerivatives
 from .transcription import get_transcription
-
-
-class _Builder:
-    """Collects variables and constraints with names, bounds, initial values and scales."""
-
-    def __init__(self):
-        self.syms, self.x0, self.lbx, self.ubx, self.scale = [], [], [], [], []
-        self.xblocks = []  # (name, start, stop)
-        self.g, self.lbg, self.ubg, self.gblocks = [], [], [], []
-        self.raw = {}  # name -> (raw symbol reshaped, positions in x), both (rows, cols)
-        self.points = []  # PointBlock rows of g (their derivatives are assembled per point)
-        self.nx = 0
-        self.ng = 0
-
-    def var(self, name, shape, lb, ub, init, scale=1.0):
-        rows, cols = shape
-        n = rows * cols
-        sym = ca.MX.sym(name, n)
-
-        def full(value):
-            value = np.asarray(value, float)
-            if value.ndim == 1 and value.size == rows:
-                value = value[:, None]
-            return np.broadcast_to(value, (rows, cols)).ravel(order="F")
-
-        sc = full(scale)
-        self.syms.append(sym)
-        self.x0.append(full(init) / sc)
-        self.lbx.append(full(lb) / sc)
-        self.ubx.append(full(ub) / sc)
-        self.scale.append(sc)
-        self.xblocks.append((name, self.nx, self.nx + n))
-        self.raw[name] = (ca.reshape(sym, rows, cols),
-                          (self.nx + np.arange(n)).reshape((rows, cols), order="F"))
-        self.nx += n
-        return ca.reshape(sym * ca.DM(sc), rows, cols)
-
-    def point_con(self, block, value, lb=0.0, ub=0.0):
-        """Rows given by a :class:`PointBlock`; ``value`` is its expression (vec of nr x P)."""
-        nr, P = block.fun.size1_out(0), block.n_points
-        block.rows = self.ng + np.arange(nr * P).reshape((P, nr)).T
-        self.points.append(block)
-        self._add(block.name, ca.vec(value), lb, ub)
-
-    def con(self, name, expr, lb=0.0, ub=0.0):
-        self._add(name, ca.vec(expr), lb, ub)
-
-    def _add(self, name, expr, lb, ub):
-        n = expr.shape[0]
-        if n == 0:
-            return
-        self.g.append(expr)
-        self.lbg.append(np.broadcast_to(np.asarray(lb, float), (n,)).copy())
-        self.ubg.append(np.broadcast_to(np.asarray(ub, float), (n,)).copy())
-        self.gblocks.append((name, self.ng, self.ng + n))
-        self.ng += n
 
 
 def bezier_matrices(taus, degree):
@@ -282,12 +227,33 @@ class GaitProblem:
 
     # ------------------------------------------------------------------ assembly
     def _build(self, warm):
-        robot, cycle, opt = self.robot, self.cycle, self.options
-        n = robot.nq
-        b = _Builder()
-        self.b = b
-        gname = cycle.name
+        """The NLP, stage by stage (the order of variables and rows is the NLP's)."""
+        robot, cycle = self.robot, self.cycle
+        self.b = Builder()
         mg = robot.mass * 9.81
+        self._seed = warm if warm is not None else seed_trajectory(
+            robot, cycle, self.durations0, self.speed, self.options.clearance, self.taus, self.seed)
+        self.feet_fun = self._feet_functions()
+        bounds = self._state_bounds()
+        self.vars, cost = [], 0
+        for v, domain in enumerate(cycle.domains):  # variables, dynamics, friction, cost
+            cost = cost + self._domain_stage(v, domain, bounds, mg)
+        phases = swing_phases(cycle, self.durations0, self.taus)
+        for v, domain in enumerate(cycle.domains):  # swing clearance, guards, lift-off
+            self._swing_stage(v, domain, phases, mg)
+        self._apex_stage(phases)
+        self._edges(self.b, mg)  # impacts, lift-offs, periodicity
+        self.t_half = sum(V["T"] for V in self.vars)
+        self.b.con(f"{cycle.name}/start", self.vars[0]["q"][0, 0])  # x0 = 0 (translation invariance)
+        self.cost_expr = cost
+        self.x = ca.vertcat(*self.b.syms)
+        self.g = ca.vertcat(*self.b.g)
+        self.f = cost / (mg**2 * 1e-2)
+
+    def _state_bounds(self):
+        """(q lower, q upper, |dq| bound): URDF limits with the margins, the posture range, the
+        body's height range, tilt and position box."""
+        robot, opt = self.robot, self.options
         lo_q, hi_q = robot.q_lower.copy(), robot.q_upper.copy()
         fin = np.isfinite(lo_q[6:]) & np.isfinite(hi_q[6:]) & (hi_q[6:] - lo_q[6:] > 4 * opt.joint_margin)
         lo_q[6:][fin] += opt.joint_margin
@@ -302,142 +268,151 @@ class GaitProblem:
         lo_q[1], hi_q[1] = -1.0, 1.0
         vel = np.minimum(robot.velocity_limit, 1e3)
         vel[:3], vel[3:6] = 3.0, 5.0
-        seed = warm if warm is not None else seed_trajectory(
-            robot, cycle, self.durations0, self.speed, opt.clearance, self.taus, self.seed)
-        self._seed = seed
-        feet_fun = self._feet_functions()
-        self.feet_fun = feet_fun
-        self.vars = []
-        cost = 0
-        for v, domain in enumerate(cycle.domains):
-            P = len(self.taus[v])
-            mask = domain.motor_mask()
-            m = int(mask.sum())
-            k = 3 * len(domain.stance)
-            s = seed[v]
-            pre = f"{gname}/{domain.name}"
-            if opt.duration_range is None:
-                T = ca.DM(self.durations0[v])
-            else:
-                lo, hi = opt.duration_range
-                init = s.get("T", self.durations0[v])
-                T = b.var(f"{pre}/T", (1, 1), lo * self.durations0[v], hi * self.durations0[v], init, scale=0.1)
-            act = robot.actuated[mask].tolist()
-            exact = opt.closed_loop and opt.output_form == "exact"
-            free = [i for i in range(n) if not (exact and i in act)]
-            alpha = None
-            if opt.closed_loop:
-                a_init = s.get("alpha")
-                if a_init is None:
-                    from ..model.bezier import fit_bezier
+        return lo_q, hi_q, vel
 
-                    a_init = fit_bezier(self.taus[v], s["q"][:, robot.actuated], opt.degree)
-                alpha = b.var(f"{pre}/alpha", (m, opt.degree + 1), -2 * np.pi, 2 * np.pi, a_init[mask])
-                b0, b1, b2 = bezier_matrices(self.taus[v], opt.degree)
-                bq = ca.mtimes(alpha, b0.T)
-                bdq = ca.mtimes(alpha, b1.T) / T
-                bddq = ca.mtimes(alpha, b2.T) / T**2
-            Qf = b.var(f"{pre}/q", (len(free), P), lo_q[free], hi_q[free], s["q"][:, free].T)
-            DQf = b.var(f"{pre}/dq", (len(free), P), -vel[free], vel[free], s["dq"][:, free].T)
-            DDQf = b.var(f"{pre}/ddq", (len(free), P), -500.0, 500.0,
-                         np.clip(s["ddq"][:, free].T, -400, 400), scale=10.0)
-            if exact:
-                # the actuated joints ARE the Bezier outputs: y = 0 identically (the exact closed
-                # loop).  (Lifting them to variables tied to alpha by equalities was measured to
-                # construct 2x faster but to converge far worse; substitution it is.)
-                where = {i: ("f", free.index(i)) if i in free else ("a", act.index(i)) for i in range(n)}
+    def _domain_stage(self, v, domain, bounds, mg):
+        """Domain v's variables (T, alpha, q, dq, ddq, u, lam), its dynamics rows and defects,
+        the output dynamics (``output_form="dynamics"``), friction; returns its cost term."""
+        robot, cycle, opt, b = self.robot, self.cycle, self.options, self.b
+        n = robot.nq
+        lo_q, hi_q, vel = bounds
+        seed, gname = self._seed, cycle.name
+        P = len(self.taus[v])
+        mask = domain.motor_mask()
+        m = int(mask.sum())
+        k = 3 * len(domain.stance)
+        s = seed[v]
+        pre = f"{gname}/{domain.name}"
+        if opt.duration_range is None:
+            T = ca.DM(self.durations0[v])
+        else:
+            lo, hi = opt.duration_range
+            init = s.get("T", self.durations0[v])
+            T = b.var(f"{pre}/T", (1, 1), lo * self.durations0[v], hi * self.durations0[v], init, scale=0.1)
+        act = robot.actuated[mask].tolist()
+        exact = opt.closed_loop and opt.output_form == "exact"
+        free = [i for i in range(n) if not (exact and i in act)]
+        alpha = None
+        if opt.closed_loop:
+            a_init = s.get("alpha")
+            if a_init is None:
+                from ..model.bezier import fit_bezier
 
-                def interleave(fr, ac, where=where):
-                    return ca.vertcat(*[fr[j, :] if kind == "f" else ac[j, :] for kind, j in
-                                        (where[i] for i in range(n))])
-                Q, DQ, DDQ = interleave(Qf, bq), interleave(DQf, bdq), interleave(DDQf, bddq)
-                lim_lo, lim_hi = lo_q[act], hi_q[act]
-                fin = np.isfinite(lim_lo) & np.isfinite(lim_hi) & (lim_hi - lim_lo < 100)
-                if fin.any():
-                    idx = np.flatnonzero(fin).tolist()
-                    b.con(f"{pre}/joint_limits", bq[idx, :], np.tile(lim_lo[fin], P), np.tile(lim_hi[fin], P))
-                b.con(f"{pre}/joint_velocity", bdq / ca.DM(vel[act]), -1.0, 1.0)
-            else:
-                Q, DQ, DDQ = Qf, DQf, DDQf
-            U = b.var(f"{pre}/u", (m, P), -self.torque_limit[mask], self.torque_limit[mask],
-                      s["u"][:, mask].T, scale=10.0)
-            # unilateral contact with a margin: stance feet carry at least min_normal_force * m g,
-            # except a foot that lifts at the end of the domain, whose bound ramps down to 0
-            lam_lb = np.tile(np.array([-np.inf, -np.inf, opt.min_normal_force * mg])[:, None], (len(domain.stance), P))
-            out_edge = cycle.edge_from(domain.name)
-            lifting = out_edge.lift if not out_edge.strike else ()  # pure lift-off: unload smoothly
-            for i, leg in enumerate(domain.stance):
-                if leg in lifting:
-                    lam_lb[3 * i + 2] = opt.min_normal_force * mg * (1.0 - np.asarray(self.taus[v]))
-            lam_init = s["lam"].T if s["lam"].size else np.zeros((0, P))
-            if lam_init.size:
-                lam_init = np.maximum(lam_init, lam_lb + 1e-3)
-            L = b.var(f"{pre}/lam", (k, P), lam_lb, np.inf, lam_init, scale=mg / 4)
-            self.vars.append({"q": Q, "dq": DQ, "ddq": DDQ, "u": U, "lam": L, "T": T, "alpha": alpha})
-            # C1 dynamics at every point: one point function of the variables it reads
-            b.point_con(*self._dynamics_block(domain, pre, v, free, act, exact, mg))
-            b.con(f"{pre}/defects", self.tr.defects(ca.vertcat(Qf, DQf), ca.vertcat(DQf, DDQf), T))
-            if opt.closed_loop and not exact:  # the paper's literal form: output dynamics
-                y = Q[act, :] - bq
-                yd = DQ[act, :] - bdq
-                ydd = DDQ[act, :] - bddq
-                eps = opt.epsilon
-                b.con(f"{pre}/outputs", (ydd + 2 * eps * yd + eps**2 * y) / eps**2)
-                b.con(f"{pre}/outputs_start", ca.vertcat(y[:, 0], yd[:, 0] / eps))
-            # C3 friction pyramid (inner), per stance foot and point
-            if k:
-                mu = opt.mu / np.sqrt(2.0)
-                rows = []
-                for i in range(len(domain.stance)):
-                    lx, ly, lz = L[3 * i, :], L[3 * i + 1, :], L[3 * i + 2, :]
-                    rows += [lx - mu * lz, -lx - mu * lz, ly - mu * lz, -ly - mu * lz]
-                b.con(f"{pre}/friction", ca.vertcat(*rows) / (mg / 4), -np.inf, 0.0)
-            # cost: integral of |u|^2 (the transcription's quadrature)
-            w = ca.DM(self.weights[v]).T
-            cost = cost + T * ca.sum2(w * ca.sum1(U**2))
-            if opt.velocity_weight:
-                # a small regularization of the joint velocities: the torque cost alone leaves the
-                # light swing legs nearly free (they then whirl through their whole range)
-                cost = cost + opt.velocity_weight * T * ca.sum2(w * ca.sum1(DQ[6:, :] ** 2))
-        # swing clearance and guards, edges
-        phases = swing_phases(cycle, self.durations0, self.taus)
-        for v, domain in enumerate(cycle.domains):
-            V = self.vars[v]
-            P = len(self.taus[v])
-            pre = f"{gname}/{domain.name}"
-            edge = cycle.edge_from(domain.name)
-            z = feet_fun.map(P)(V["q"])
-            rows, lows = [], []
-            for leg in domain.swing:
-                i = LEGS.index(leg)
-                for k_pt in range(P):
-                    sigma = phases.get((v, k_pt, leg), (None, None))[0]
-                    if sigma is None or sigma <= 1e-9 or sigma >= 1 - 1e-9:
-                        continue  # the lift-off and strike points are pinned elsewhere
-                    rows.append(z[i, k_pt])
-                    lows.append(0.5 * opt.clearance * np.sin(np.pi * sigma))
-            if rows:
-                b.con(f"{pre}/clearance", ca.vertcat(*rows), np.array(lows), np.inf)
-            for leg in edge.strike:
-                i = LEGS.index(leg)
-                vel_foot = ca.mtimes(self.robot.functions["foot_jacobian"](V["q"][:, P - 1]), V["dq"][:, P - 1])
-                vf = vel_foot[3 * i:3 * i + 3]
-                vmax = opt.touchdown_speed
-                # at the ground, moving down; and a gentle touchdown (impacts cost no torque, so an
-                # unbounded strike velocity lets the optimizer brake the swing leg for free)
-                b.con(f"{pre}/guard", ca.vertcat(z[i, P - 1], vf), [0.0, -vmax, -vmax, -vmax],
-                      [0.0, vmax, vmax, -opt.strike_speed])
-            if edge.lift and not edge.strike:
-                idx = [3 * domain.stance.index(leg) + 2 for leg in edge.lift]
-                b.con(f"{pre}/liftoff", V["lam"][idx, P - 1] / (mg / 4))
-                if opt.liftoff_rate > 0:
-                    # transversality of the force guard: dN/dt(T-) <= -nu, by the one-sided
-                    # second-order difference on the last three (uniform) points
-                    dtau = float(self.taus[v][-1] - self.taus[v][-2])
-                    lam = V["lam"][idx, :]
-                    rate = (3 * lam[:, P - 1] - 4 * lam[:, P - 2] + lam[:, P - 3]) / (2 * dtau * V["T"])
-                    b.con(f"{pre}/liftoff_rate", rate / mg, -np.inf, -opt.liftoff_rate)
-        # apex: each swing window's point nearest mid-swing is at least `clearance` high
+                a_init = fit_bezier(self.taus[v], s["q"][:, robot.actuated], opt.degree)
+            alpha = b.var(f"{pre}/alpha", (m, opt.degree + 1), -2 * np.pi, 2 * np.pi, a_init[mask])
+            b0, b1, b2 = bezier_matrices(self.taus[v], opt.degree)
+            bq = ca.mtimes(alpha, b0.T)
+            bdq = ca.mtimes(alpha, b1.T) / T
+            bddq = ca.mtimes(alpha, b2.T) / T**2
+        Qf = b.var(f"{pre}/q", (len(free), P), lo_q[free], hi_q[free], s["q"][:, free].T)
+        DQf = b.var(f"{pre}/dq", (len(free), P), -vel[free], vel[free], s["dq"][:, free].T)
+        DDQf = b.var(f"{pre}/ddq", (len(free), P), -500.0, 500.0,
+                     np.clip(s["ddq"][:, free].T, -400, 400), scale=10.0)
+        if exact:
+            # the actuated joints ARE the Bezier outputs: y = 0 identically (the exact closed
+            # loop).  (Lifting them to variables tied to alpha by equalities was measured to
+            # construct 2x faster but to converge far worse; substitution it is.)
+            where = {i: ("f", free.index(i)) if i in free else ("a", act.index(i)) for i in range(n)}
+
+            def interleave(fr, ac, where=where):
+                return ca.vertcat(*[fr[j, :] if kind == "f" else ac[j, :] for kind, j in
+                                    (where[i] for i in range(n))])
+            Q, DQ, DDQ = interleave(Qf, bq), interleave(DQf, bdq), interleave(DDQf, bddq)
+            lim_lo, lim_hi = lo_q[act], hi_q[act]
+            fin = np.isfinite(lim_lo) & np.isfinite(lim_hi) & (lim_hi - lim_lo < 100)
+            if fin.any():
+                idx = np.flatnonzero(fin).tolist()
+                b.con(f"{pre}/joint_limits", bq[idx, :], np.tile(lim_lo[fin], P), np.tile(lim_hi[fin], P))
+            b.con(f"{pre}/joint_velocity", bdq / ca.DM(vel[act]), -1.0, 1.0)
+        else:
+            Q, DQ, DDQ = Qf, DQf, DDQf
+        U = b.var(f"{pre}/u", (m, P), -self.torque_limit[mask], self.torque_limit[mask],
+                  s["u"][:, mask].T, scale=10.0)
+        # unilateral contact with a margin: stance feet carry at least min_normal_force * m g,
+        # except a foot that lifts at the end of the domain, whose bound ramps down to 0
+        lam_lb = np.tile(np.array([-np.inf, -np.inf, opt.min_normal_force * mg])[:, None], (len(domain.stance), P))
+        out_edge = cycle.edge_from(domain.name)
+        lifting = out_edge.lift if not out_edge.strike else ()  # pure lift-off: unload smoothly
+        for i, leg in enumerate(domain.stance):
+            if leg in lifting:
+                lam_lb[3 * i + 2] = opt.min_normal_force * mg * (1.0 - np.asarray(self.taus[v]))
+        lam_init = s["lam"].T if s["lam"].size else np.zeros((0, P))
+        if lam_init.size:
+            lam_init = np.maximum(lam_init, lam_lb + 1e-3)
+        L = b.var(f"{pre}/lam", (k, P), lam_lb, np.inf, lam_init, scale=mg / 4)
+        self.vars.append({"q": Q, "dq": DQ, "ddq": DDQ, "u": U, "lam": L, "T": T, "alpha": alpha})
+        # C1 dynamics at every point: one point function of the variables it reads
+        b.point_con(*self._dynamics_block(domain, pre, v, free, act, exact, mg))
+        b.con(f"{pre}/defects", self.tr.defects(ca.vertcat(Qf, DQf), ca.vertcat(DQf, DDQf), T))
+        if opt.closed_loop and not exact:  # the paper's literal form: output dynamics
+            y = Q[act, :] - bq
+            yd = DQ[act, :] - bdq
+            ydd = DDQ[act, :] - bddq
+            eps = opt.epsilon
+            b.con(f"{pre}/outputs", (ydd + 2 * eps * yd + eps**2 * y) / eps**2)
+            b.con(f"{pre}/outputs_start", ca.vertcat(y[:, 0], yd[:, 0] / eps))
+        # C3 friction pyramid (inner), per stance foot and point
+        if k:
+            mu = opt.mu / np.sqrt(2.0)
+            rows = []
+            for i in range(len(domain.stance)):
+                lx, ly, lz = L[3 * i, :], L[3 * i + 1, :], L[3 * i + 2, :]
+                rows += [lx - mu * lz, -lx - mu * lz, ly - mu * lz, -ly - mu * lz]
+            b.con(f"{pre}/friction", ca.vertcat(*rows) / (mg / 4), -np.inf, 0.0)
+        # cost: integral of |u|^2 (the transcription's quadrature)
+        w = ca.DM(self.weights[v]).T
+        cost = T * ca.sum2(w * ca.sum1(U**2))
+        if opt.velocity_weight:
+            # a small regularization of the joint velocities: the torque cost alone leaves the
+            # light swing legs nearly free (they then whirl through their whole range)
+            cost = cost + opt.velocity_weight * T * ca.sum2(w * ca.sum1(DQ[6:, :] ** 2))
+        return cost
+
+    def _swing_stage(self, v, domain, phases, mg):
+        """Domain v's swing-foot clearance, the strike guard (at the ground, moving down, a
+        gentle touchdown) and the lift-off guard with its transversality."""
+        cycle, opt, b, feet_fun = self.cycle, self.options, self.b, self.feet_fun
+        gname = cycle.name
+        V = self.vars[v]
+        P = len(self.taus[v])
+        pre = f"{gname}/{domain.name}"
+        edge = cycle.edge_from(domain.name)
+        z = feet_fun.map(P)(V["q"])
+        rows, lows = [], []
+        for leg in domain.swing:
+            i = LEGS.index(leg)
+            for k_pt in range(P):
+                sigma = phases.get((v, k_pt, leg), (None, None))[0]
+                if sigma is None or sigma <= 1e-9 or sigma >= 1 - 1e-9:
+                    continue  # the lift-off and strike points are pinned elsewhere
+                rows.append(z[i, k_pt])
+                lows.append(0.5 * opt.clearance * np.sin(np.pi * sigma))
+        if rows:
+            b.con(f"{pre}/clearance", ca.vertcat(*rows), np.array(lows), np.inf)
+        for leg in edge.strike:
+            i = LEGS.index(leg)
+            vel_foot = ca.mtimes(self.robot.functions["foot_jacobian"](V["q"][:, P - 1]), V["dq"][:, P - 1])
+            vf = vel_foot[3 * i:3 * i + 3]
+            vmax = opt.touchdown_speed
+            # at the ground, moving down; and a gentle touchdown (impacts cost no torque, so an
+            # unbounded strike velocity lets the optimizer brake the swing leg for free)
+            b.con(f"{pre}/guard", ca.vertcat(z[i, P - 1], vf), [0.0, -vmax, -vmax, -vmax],
+                  [0.0, vmax, vmax, -opt.strike_speed])
+        if edge.lift and not edge.strike:
+            idx = [3 * domain.stance.index(leg) + 2 for leg in edge.lift]
+            b.con(f"{pre}/liftoff", V["lam"][idx, P - 1] / (mg / 4))
+            if opt.liftoff_rate > 0:
+                # transversality of the force guard: dN/dt(T-) <= -nu, by the one-sided
+                # second-order difference on the last three (uniform) points
+                dtau = float(self.taus[v][-1] - self.taus[v][-2])
+                lam = V["lam"][idx, :]
+                rate = (3 * lam[:, P - 1] - 4 * lam[:, P - 2] + lam[:, P - 3]) / (2 * dtau * V["T"])
+                b.con(f"{pre}/liftoff_rate", rate / mg, -np.inf, -opt.liftoff_rate)
+
+    def _apex_stage(self, phases):
+        """Each swing window's point nearest mid-swing is at least ``clearance`` high."""
+        cycle, opt, b, feet_fun = self.cycle, self.options, self.b, self.feet_fun
+        gname = cycle.name
         best = {}
         for (v, k_pt, foot), (sigma, window) in phases.items():
             cand = (abs(sigma - 0.5), v, k_pt, foot)
@@ -448,14 +423,6 @@ class GaitProblem:
             V = self.vars[v]
             z = feet_fun(V["q"][:, k_pt])
             b.con(f"{gname}/{cycle.domains[v].name}/apex_{foot}", z[LEGS.index(foot)], opt.clearance, np.inf)
-        self._edges(b, mg)
-        t_half = sum(V["T"] for V in self.vars)
-        self.t_half = t_half
-        b.con(f"{gname}/start", self.vars[0]["q"][0, 0])  # x0 = 0 (translation invariance)
-        self.cost_expr = cost
-        self.x = ca.vertcat(*b.syms)
-        self.g = ca.vertcat(*b.g)
-        self.f = cost / (mg**2 * 1e-2)
 
     def _edges(self, b, mg):
         robot, cycle = self.robot, self.cycle
