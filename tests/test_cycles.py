@@ -255,6 +255,20 @@ def test_renamed_cycle_analyzes_like_the_original(robot, custom_files):
     assert an.rho == pytest.approx(ref.rho, rel=1e-12)
 
 
+def test_renamed_cycle_plays_back_like_the_original(robot, custom_files):
+    """MuJoCo playback reads the cycle stored in the file, not a preset of the gait's name: a
+    renamed cycle (other domain names, another gait name) plays back exactly as the original."""
+    pytest.importorskip("mujoco")
+    from quadhzd.playback import playback
+
+    g, files = custom_files
+    for controller in ("pd", "io"):
+        ref = playback(g, robot, seconds=0.3, controller=controller)
+        run = playback(files["renamed"], robot, seconds=0.3, controller=controller)
+        assert run.survived == ref.survived and run.fall_time == ref.fall_time, controller
+        np.testing.assert_array_equal(run.q, ref.q)
+
+
 def test_optimizer_stores_the_cycle_it_used(robot):
     from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 
