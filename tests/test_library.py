@@ -202,3 +202,37 @@ def test_parse_speeds_and_outward_order():
 def test_info_of_a_folder_without_index(tmp_path, capsys):
     code, _, err = _run(capsys, "library", "info", str(tmp_path))
     assert code == 2 and len(err.strip().splitlines()) == 1 and "index" in err
+
+
+def test_a_second_build_of_the_same_folder_is_refused(tmp_path):
+    from quadhzd.errors import QuadhzdError
+    from quadhzd.library.build import LOCK_NAME, _lock
+
+    lock = _lock(tmp_path)
+    assert lock.name == LOCK_NAME and lock.read_text().endswith(f":{os.getpid()}")
+    with pytest.raises(QuadhzdError, match="another build"):
+        _lock(tmp_path)
+    import socket
+
+    lock.write_text(f"{socket.gethostname()}:999999999")  # a dead process: taken over
+    assert _lock(tmp_path).read_text().endswith(f":{os.getpid()}")
+
+
+def test_plan_skips_what_is_there_and_redoes_a_missing_file(resumed, tmp_path):
+    import shutil
+
+    from quadhzd.library import plan
+    from quadhzd.opt import SolverOptions
+
+    folder, _ = resumed
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    _, chains, total, skipped = plan(copy, ["vision60"], GAITS, SPEEDS, OPTIONS, SolverOptions())
+    assert (chains, total, skipped) == ([], 6, 6)
+    row = Library(copy).entries("walk")[2]  # 0.3 m/s
+    (copy / row["file"]).unlink()
+    _, chains, _, skipped = plan(copy, ["vision60"], GAITS, SPEEDS, OPTIONS, SolverOptions())
+    assert skipped == 5 and [(c.gait, c.todo, c.start) for c in chains] == [("walk", [0.3], 0.2)]
+    assert sorted(chains[0].known) == [0.25]  # its solved neighbour goes along as a warm start
+    _, chains, _, _ = plan(copy, ["vision60"], GAITS, SPEEDS, ProblemOptions(nodes=4), SolverOptions())
+    assert sum(len(c.todo) for c in chains) == 6  # other options: other entries

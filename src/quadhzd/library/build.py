@@ -19,7 +19,9 @@ hash, gait, speed and options digest (:func:`.index.entry_key`) is not solved ag
 ones serve as warm starts of their neighbours).  The workers send every finished entry to the
 client as soon as it is done (the gait file's bytes through a Dask queue: the workers need no
 shared file system); the client writes the gait file atomically, then rewrites the index
-atomically.  A crash loses at most the entries in flight.
+atomically.  A crash loses at most the entries in flight.  An entry whose gait file has gone
+is solved again.  One build writes a folder at a time (``DIR/.quadhzd-build.lock``; a lock
+left by a dead process on the same host is taken over).
 """
 
 from __future__ import annotations
@@ -417,7 +419,8 @@ def plan(directory, robots, gaits, speeds, options, solver, start=None, stabiliz
                 total += 1
                 row = index.get(entry_key({"robot": robot.name, "urdf_sha256": robot.urdf_sha256,
                                            "gait": g, "speed": s, "options_digest": digest}))
-                if row is None or (retry_failed and row["status"] != "ok"):
+                gone = row is not None and row["status"] == "ok" and not (directory / (row["file"] or "")).is_file()
+                if row is None or gone or (retry_failed and row["status"] != "ok"):
                     todo.append(s)
                     continue
                 skipped += 1
@@ -441,6 +444,44 @@ def plan(directory, robots, gaits, speeds, options, solver, start=None, stabiliz
             else:  # every speed its own task
                 chains += [replace(chain, todo=[s], start=s) for s in todo]
     return index, chains, total, skipped
+
+
+LOCK_NAME = ".quadhzd-build.lock"
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _lock(directory):
+    """Take ``DIR/.quadhzd-build.lock`` (one build writes a library at a time); a lock left by a
+    dead process on this host is taken over."""
+    path = Path(directory) / LOCK_NAME
+    me = f"{socket.gethostname()}:{os.getpid()}"
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                owner = path.read_text().strip()
+            except OSError:
+                owner = ""
+            host, _, pid = owner.rpartition(":")
+            if host == socket.gethostname() and pid.isdigit() and not _alive(int(pid)):
+                path.unlink(missing_ok=True)  # stale: its build died
+                continue
+            raise QuadhzdError(f"{directory}: another build ({owner or 'unknown'}) is writing this library; "
+                               f"wait for it, or remove {path} if it is gone") from None
+        with os.fdopen(fd, "w") as fh:
+            fh.write(me)
+        return path
+    raise QuadhzdError(f"{directory}: cannot take the build lock {path}")
 
 
 def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=None, solver=None,
@@ -492,7 +533,12 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
         tell()
         return BuildReport(directory, total, skipped, 0, 0, 0, time.perf_counter() - t0, [], [], 0)
     directory.mkdir(parents=True, exist_ok=True)
-    client, closing, n_workers = _cluster(client, scheduler, workers)
+    lock = _lock(directory)
+    try:
+        client, closing, n_workers = _cluster(client, scheduler, workers)
+    except BaseException:
+        lock.unlink(missing_ok=True)
+        raise
     if split and len(chains) < n_workers:
         chains = [part for c in chains for part in split_chain(c)]
     try:
@@ -540,6 +586,7 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
                 c.close()
             except Exception:  # closing a cluster that is going down anyway
                 pass
+        lock.unlink(missing_ok=True)
     written = sorted(rows.values(), key=lambda r: (r["robot"], r["gait"], r["speed"]))
     failed = sum(r["status"] != "ok" for r in written)
     return BuildReport(directory, total, skipped, len(written) - failed, failed, todo - len(written),
