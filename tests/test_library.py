@@ -236,3 +236,28 @@ def test_plan_skips_what_is_there_and_redoes_a_missing_file(resumed, tmp_path):
     assert sorted(chains[0].known) == [0.25]  # its solved neighbour goes along as a warm start
     _, chains, _, _ = plan(copy, ["vision60"], GAITS, SPEEDS, ProblemOptions(nodes=4), SolverOptions())
     assert sum(len(c.todo) for c in chains) == 6  # other options: other entries
+
+
+def test_build_on_an_existing_scheduler(resumed, tmp_path, capsys):
+    """--scheduler: the same command on a cluster it did not start (here a local one)."""
+    import logging
+    import shutil
+
+    from distributed import Client, LocalCluster
+
+    folder, _ = resumed
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    row = Library(copy).entries("amble")[0]  # 0.2 m/s, the end of amble's chain
+    (copy / row["file"]).unlink()
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
+                      worker_dashboard_address=":0", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        pids = set(client.run(os.getpid).values())
+        code, out, err = _run(capsys, "library", "build", "--gaits", "walk,amble", "--speeds", "0.2:0.3:0.05",
+                              "--nodes", "3", "-o", str(copy), "--scheduler", cluster.scheduler_address, "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert (doc["skipped"], doc["solved"], doc["workers"]) == (5, 1, 1)
+    new = Library(copy).entries("amble")[0]
+    assert int(new["worker"].rsplit(":", 1)[1]) in pids
+    assert new["warm_from"] == "0.25" and (copy / new["file"]).is_file()

@@ -374,8 +374,8 @@ def _cluster(client, scheduler, workers):
     from distributed import LocalCluster
 
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                           worker_dashboard_address=":0", silence_logs=logging.ERROR)
     c = Client(cluster)
     return c, [c, cluster], n
 
@@ -502,6 +502,9 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
     ``split``: when there are fewer chains than workers, a chain with speeds on both sides of
     its start runs as two tasks (:func:`split_chain`).
     ``progress(Progress)`` is called once before the first entry and after every entry.
+
+    The local cluster's workers are new processes (spawned): a script that calls this must
+    guard its top level with ``if __name__ == "__main__":``.
     """
     t0 = time.perf_counter()
     options = options if options is not None else ProblemOptions()
