@@ -3,6 +3,7 @@ on a real local Dask cluster of 2 worker processes, interrupted and resumed; the
 plot and interpolate from the command line; Library.gait_at and its feasibility report; bad
 speed ranges."""
 
+import importlib
 import json
 import os
 
@@ -261,3 +262,39 @@ def test_build_on_an_existing_scheduler(resumed, tmp_path, capsys):
     new = Library(copy).entries("amble")[0]
     assert int(new["worker"].rsplit(":", 1)[1]) in pids
     assert new["warm_from"] == "0.25" and (copy / new["file"]).is_file()
+
+
+def test_a_failed_speed_is_retried_and_recorded(monkeypatch):
+    """The chain's continuation with a fake solver (no NLP): a failed warm start is retried from
+    the seed, then after the pass from the other neighbour; what still fails keeps its reasons."""
+    from types import SimpleNamespace
+
+    from quadhzd.io.gaitfile import example_gait
+    from quadhzd.library import Chain, solve_chain
+
+    build_module = importlib.import_module("quadhzd.library.build")  # the module, not build()
+    calls = []
+
+    def attempt(robot, chain, options, solver, speed, warm):
+        src = "seed" if warm is None else warm.meta["speed"]
+        calls.append((speed, src))
+        ok = {0.1: False, 0.4: src == 0.5}.get(speed, True)
+        status = "Solve_Succeeded" if ok else "Infeasible_Problem_Detected"
+        return SimpleNamespace(success=ok, gait=example_gait(speed=speed), status=status), status, 0.5
+
+    monkeypatch.setattr(build_module, "_attempt", attempt)
+    monkeypatch.setattr(build_module, "_robot", lambda spec: SimpleNamespace(mass=26.3))
+    speeds = [0.1, 0.2, 0.3, 0.4, 0.5]
+    chain = Chain(robot="vision60", robot_name="vision60", urdf_sha256="x", gait="walk", speeds=speeds,
+                  todo=speeds, start=0.3, options=OPTIONS.as_dict(), solver={}, digest="d" * 16)
+    messages = []
+    solve_chain(chain, sink=messages.append)
+    assert calls == [(0.3, "seed"), (0.4, 0.3), (0.4, "seed"), (0.2, 0.3), (0.5, 0.3), (0.1, 0.2), (0.1, "seed"),
+                     (0.4, 0.5)]
+    got = [(m["row"]["speed"], m["row"]["status"]) for m in messages]
+    assert got == [(0.3, "ok"), (0.4, "failed"), (0.2, "ok"), (0.5, "ok"), (0.1, "failed"), (0.4, "ok")]
+    last = {m["row"]["speed"]: m["row"] for m in messages}
+    assert last[0.4]["warm_from"] == 0.5 and last[0.4]["attempts"] == 3 and last[0.4]["reason"] is None
+    assert last[0.1]["reason"] == "from 0.2: Infeasible_Problem_Detected; seed: Infeasible_Problem_Detected"
+    assert last[0.1]["attempts"] == 2 and messages[4]["gait"] is None
+    assert all(m["gait"][:2] == b"PK" for m in messages if m["row"]["status"] == "ok")
