@@ -267,6 +267,7 @@ def test_build_on_an_existing_scheduler(resumed, tmp_path, capsys):
 def test_a_failed_speed_is_retried_and_recorded(monkeypatch):
     """The chain's continuation with a fake solver (no NLP): a failed warm start is retried from
     the seed, then after the pass from the other neighbour; what still fails keeps its reasons."""
+    from dataclasses import replace
     from types import SimpleNamespace
 
     from quadhzd.io.gaitfile import example_gait
@@ -298,3 +299,18 @@ def test_a_failed_speed_is_retried_and_recorded(monkeypatch):
     assert last[0.1]["reason"] == "from 0.2: Infeasible_Problem_Detected; seed: Infeasible_Problem_Detected"
     assert last[0.1]["attempts"] == 2 and messages[4]["gait"] is None
     assert all(m["gait"][:2] == b"PK" for m in messages if m["row"]["status"] == "ok")
+    # a retry from the other neighbour that fails too replaces the row with all three outcomes
+    calls.clear()
+    messages.clear()
+    def attempt_fails_at_03(robot, chain, options, solver, speed, warm):
+        calls.append((speed, "seed" if warm is None else warm.meta["speed"]))
+        status = "Solve_Succeeded" if speed != 0.3 else "Maximum_Iterations_Exceeded"
+        return SimpleNamespace(success=speed != 0.3, gait=example_gait(speed=speed), status=status), status, 0.5
+
+    monkeypatch.setattr(build_module, "_attempt", attempt_fails_at_03)
+    solve_chain(replace(chain, speeds=[0.2, 0.3, 0.4], todo=[0.2, 0.3, 0.4], start=0.2), sink=messages.append)
+    got = [(m["row"]["speed"], m["row"]["status"], m["row"]["attempts"]) for m in messages]
+    assert got == [(0.2, "ok", 1), (0.3, "failed", 2), (0.4, "ok", 1), (0.3, "failed", 3)]
+    assert calls == [(0.2, "seed"), (0.3, 0.2), (0.3, "seed"), (0.4, 0.2), (0.3, 0.4)]
+    assert messages[-1]["row"]["reason"] == "; ".join(f"{src}: Maximum_Iterations_Exceeded"
+                                                      for src in ("from 0.2", "seed", "from 0.4"))

@@ -305,21 +305,22 @@ def solve_chain(chain: Chain, queue_name: str | None = None, sink=None) -> list:
 
     order = [s for s in outward_order(chain.speeds, chain.start) if s in todo]
     for speed in order:
-        res, src, attempts, total, reasons = run(speed, sources_for(speed))
+        sources = sources_for(speed)
+        res, src, attempts, total, reasons = run(speed, sources)
         if res is None:
-            failed[speed] = (attempts, total, reasons)
+            failed[speed] = (attempts, total, reasons, set(sources))
         else:
             solved[speed] = res.gait
         report(speed, res, src, attempts, total, reasons)
     for speed in sorted(failed, key=lambda s: abs(s - chain.start)):  # the other neighbour, solved since
-        sources = sources_for(speed, retry=True)
+        a0, t0, r0, tried = failed[speed]
+        sources = [s for s in sources_for(speed, retry=True) if s not in tried]
         if not sources:
             continue
         res, src, attempts, total, reasons = run(speed, sources)
         if res is not None:
-            a0, t0, r0 = failed.pop(speed)
             solved[speed] = res.gait
-            report(speed, res, src, a0 + attempts, t0 + total, r0 + reasons)
+        report(speed, res, src, a0 + attempts, t0 + total, r0 + reasons)  # replaces the failed row
     return order
 
 
