@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from quadhzd.errors import GaitFileError
-from quadhzd.io.gaitfile import FORMAT_VERSION, REQUIRED_FIELDS, Gait, example_gait
+from quadhzd.io.gaitfile import FORMAT_VERSION, REQUIRED_FIELDS, Gait, contact_summary, example_gait, friction_ratio
 
 ARRAYS = ("t", "q", "dq", "ddq", "u", "domain", "lam", "alpha")
 
@@ -290,6 +290,21 @@ def test_desired_outputs_follow_bezier(gait):
     np.testing.assert_allclose(y0, gait.alpha[1][:, 0])
     with pytest.raises(IndexError):
         gait.desired_outputs(0.0, 2)
+
+
+def test_friction_ratio_leaves_out_a_foot_lifting_off():
+    """At a designed lift-off both force components vanish: 1e-10 N over 1e-30 N is not a
+    friction ratio.  Loaded feet keep theirs; swing feet are NaN."""
+    lam = np.zeros((3, 12))
+    lam[:, 0:3] = [[30.0, 40.0, 100.0], [3.0, 4.0, 50.0], [1e-10, 0.0, 1e-30]]  # FL lifts at k = 2
+    lam[:, 9:12] = [10.0, 0.0, 200.0]  # RR stands
+    stance = np.array([[True, False, False, True]] * 3)
+    fn, ratio = friction_ratio(lam, stance)
+    assert ratio[0, 0] == pytest.approx(0.5) and ratio[1, 0] == pytest.approx(0.1)
+    assert np.isnan(ratio[2, 0]) and fn[2, 0] == 1e-30  # the force is reported, its ratio is not
+    assert np.isnan(fn[:, 1]).all() and np.isnan(ratio[:, 1]).all()
+    assert contact_summary(lam, stance) == (1e-30, pytest.approx(0.5))
+    assert contact_summary(np.zeros((2, 12)), np.zeros((2, 4), bool)) == (0.0, 0.0)
 
 
 def test_summary_and_success(gait):

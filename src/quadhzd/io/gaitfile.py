@@ -628,20 +628,43 @@ class Gait:
         return "\n".join(lines)
 
     def normal_force_and_friction_ratio(self, lam=None, stance=None):
-        """(K, F) normal force f_n and |f_t| / f_n, NaN where the foot swings (or f_n <= 0 for
-        the ratio).  Defaults to the designed half cycle."""
+        """(K, F) normal force f_n and |f_t| / f_n (:func:`friction_ratio`).  Defaults to the
+        designed half cycle."""
         lam = self.lam if lam is None else lam
         stance = self.stance() if stance is None else stance
-        f = lam.reshape(lam.shape[0], -1, 3)
-        fn = np.where(stance, f[:, :, 2], np.nan)
-        ft = np.hypot(f[:, :, 0], f[:, :, 1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(stance & (f[:, :, 2] > 0), ft / f[:, :, 2], np.nan)
-        return fn, ratio
+        return friction_ratio(lam, stance)
 
     def __repr__(self):
         return (f"Gait({self.gait!r}, robot={self.robot!r}, K={self.t.size}, "
                 f"V={self.alpha.shape[0]}, step_period={self.step_period:.4g})")
+
+
+UNLOADED = 1e-6  # a stance force below this fraction of the largest one is a foot lifting off
+
+
+def friction_ratio(lam, stance):
+    """(K, F) normal force f_n (NaN where the foot swings) and |f_t| / f_n, NaN where the foot
+    swings or is unloading: at a designed lift-off both force components vanish and their ratio
+    (e.g. 1e-10 N over 1e-33 N) says nothing about friction, so it is left out below
+    :data:`UNLOADED` times the largest normal force of the run."""
+    f = np.asarray(lam, float).reshape(len(lam), -1, 3)
+    stance = np.asarray(stance, bool)
+    fn = np.where(stance, f[:, :, 2], np.nan)
+    floor = UNLOADED * (np.nanmax(fn) if np.any(stance) else 0.0)
+    ft = np.hypot(f[:, :, 0], f[:, :, 1])
+    loaded = stance & (f[:, :, 2] > max(floor, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(loaded, ft / f[:, :, 2], np.nan)
+    return fn, ratio
+
+
+def contact_summary(lam, stance):
+    """(min normal force over the stance samples, max friction ratio over the loaded ones): the
+    ``meta["summary"]`` entries of a gait (0 and 0 without stance samples)."""
+    fn, ratio = friction_ratio(lam, stance)
+    has = np.isfinite(fn)
+    return (float(np.nanmin(fn)) if has.any() else 0.0,
+            float(np.nanmax(ratio)) if np.isfinite(ratio).any() else 0.0)
 
 
 def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):

@@ -235,7 +235,7 @@ class Library:
 def blend(a, b, w, speed, sources=None):
     """``(1 - w) a + w b`` of two gaits of one problem (same cycle, nodes, degree): alpha and
     durations, and the trajectories in normalized time (see the module doc)."""
-    from ..io.gaitfile import Gait
+    from ..io.gaitfile import Gait, contact_summary
 
     if a.q.shape != b.q.shape or a.alpha.shape != b.alpha.shape or not np.array_equal(a.domain, b.domain):
         raise QuadhzdError("interpolation: the two entries have different grids (nodes or degree)")
@@ -264,13 +264,10 @@ def blend(a, b, w, speed, sources=None):
     for key in ("mean_speed", "step_period", "created", "quadhzd_version"):
         meta.pop(key, None)
     meta["speed"] = float(speed)
-    normal = lam[:, 2::3]
-    stance = a.stance()
+    min_normal, max_ratio = contact_summary(lam, a.stance())
     groups = meta["joint_groups"]
     meta["summary"] = {"max_abs_u": {g: float(np.abs(u[:, idx]).max()) for g, idx in groups.items()},
-                       "min_normal_force": float(normal[stance].min()) if stance.any() else 0.0,
-                       "max_friction_ratio": float(np.max(np.where(
-                           stance, np.hypot(lam[:, 0::3], lam[:, 1::3]) / np.maximum(normal, 1e-9), 0.0)))}
+                       "min_normal_force": min_normal, "max_friction_ratio": max_ratio}
     meta["solver"] = {"status": "interpolated", "success": False, "iterations": 0, "wall_time": 0.0,
                       "cost": None}
     meta["interpolated"] = {"sources": sources or [], "speeds": [a.meta["speed"], b.meta["speed"]],

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import OptionsError
 from ..hybrid import builtin_cycle
-from ..io.gaitfile import Gait
+from ..io.gaitfile import Gait, contact_summary
 from ..model.bezier import fit_bezier
 from ..model.robot import FOOT_ROWS, LEGS
 from .callbacks import Iteration, Note, StageDone, emitter
@@ -275,10 +275,7 @@ def to_gait(problem, parts, stats, robot_name=None, solver=None):
     edges = [{**e, "source": cycle.index(e["source"]), "target": cycle.index(e["target"]),
               "source_name": e["source"], "target_name": e["target"],
               "kind": "impact" if e["strike"] else "liftoff"} for e in meta_cycle["edges"]]
-    normal = lam[:, 2::3]
-    tang = np.hypot(lam[:, 0::3], lam[:, 1::3])
-    stance = normal > 1e-9
-    ratio = np.where(stance, tang / np.maximum(normal, 1e-9), 0.0)
+    min_normal, max_ratio = contact_summary(lam, lam[:, 2::3] > 1e-9)
     u = cat("u")
     groups = robot.joint_groups
     meta = {
@@ -295,8 +292,7 @@ def to_gait(problem, parts, stats, robot_name=None, solver=None):
                    "wall_time": float(sum(s.wall_time for s in stats)),
                    "iterations": int(sum(s.iterations for s in stats))},
         "summary": {"max_abs_u": {g: float(np.abs(u[:, idx]).max()) for g, idx in groups.items()},
-                    "min_normal_force": float(normal[stance].min()) if stance.any() else 0.0,
-                    "max_friction_ratio": float(ratio.max())},
+                    "min_normal_force": min_normal, "max_friction_ratio": max_ratio},
         "cycle": cycle.to_dict(), "foot_frames": robot.foot_frame_names,
     }
     return Gait(robot=robot_name or robot.name, gait=cycle.name, urdf_sha256=robot.urdf_sha256, t=t,
