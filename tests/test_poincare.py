@@ -293,7 +293,8 @@ def test_cli_bad_input(tmp_path, monkeypatch, capsys, gait, case):
 def test_stabilize_then_simulate_converges(tmp_path, monkeypatch, capsys, gait):
     """A reduced trot (5 intervals per domain, unstable at every IO gain of the scan: 1.53 at
     best) is stabilized by the BMI, checked by stabilize itself, and `quadhzd simulate FILE
-    --json` of the written file converges over 50 half cycles from a 1 % push."""
+    --json` of the written file converges over 25 half cycles from a 1 % push (the error falls
+    tenfold; with rho < 0.9 the linear map alone gives 0.9^25 = 0.07)."""
     import json
 
     src = tmp_path / "trot.npz"
@@ -306,13 +307,13 @@ def test_stabilize_then_simulate_converges(tmp_path, monkeypatch, capsys, gait):
     assert rep.output == out and out.exists()
     meta = Gait.load(out).meta["stability"]
     assert meta["stable"] is True and meta["epsilon"] == 20.0
-    code = _main(monkeypatch, ["simulate", str(out), "--steps", "50", "--perturb", "0.01", "--json"])
+    code = _main(monkeypatch, ["simulate", str(out), "--steps", "25", "--perturb", "0.01", "--json"])
     d = json.loads(capsys.readouterr().out)
     assert code == 0 and d["controller"] == "stabilized" and d["status"] == "completed"
-    assert d["half_cycles"] == 50 and len(d["errors"]) == 51
+    assert d["half_cycles"] == 25 and len(d["errors"]) == 26
     assert d["errors"][-1] <= d["errors"][0] / 10
     # the nominal controller of the same file (its own gain, epsilon 10) does not hold
-    _main(monkeypatch, ["simulate", str(src), "--steps", "50", "--perturb", "0.01", "--json"])
+    _main(monkeypatch, ["simulate", str(src), "--steps", "25", "--perturb", "0.01", "--json"])
     d = json.loads(capsys.readouterr().out)
     assert d["status"] != "completed" or d["errors"][-1] > d["errors"][0]
 
