@@ -112,20 +112,9 @@ def cmd_interpolate(args):
     return 0
 
 
-def _positive_int(text):
-    import argparse
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
 def register(subparsers):
     from .app import _Parser
+    from .stability import _positive_int
 
     p = subparsers.add_parser("library", help="gait libraries: speed sweeps on Dask, info, plots, "
                                               "interpolation")
