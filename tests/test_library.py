@@ -276,7 +276,7 @@ def test_a_failed_speed_is_retried_and_recorded(monkeypatch):
     build_module = importlib.import_module("quadhzd.library.build")  # the module, not build()
     calls = []
 
-    def attempt(robot, chain, options, solver, speed, warm):
+    def attempt(gait_solver, speed, warm):
         src = "seed" if warm is None else warm.meta["speed"]
         calls.append((speed, src))
         ok = {0.1: False, 0.4: src == 0.5}.get(speed, True)
@@ -302,7 +302,7 @@ def test_a_failed_speed_is_retried_and_recorded(monkeypatch):
     # a retry from the other neighbour that fails too replaces the row with all three outcomes
     calls.clear()
     messages.clear()
-    def attempt_fails_at_03(robot, chain, options, solver, speed, warm):
+    def attempt_fails_at_03(gait_solver, speed, warm):
         calls.append((speed, "seed" if warm is None else warm.meta["speed"]))
         status = "Solve_Succeeded" if speed != 0.3 else "Maximum_Iterations_Exceeded"
         return SimpleNamespace(success=speed != 0.3, gait=example_gait(speed=speed), status=status), status, 0.5

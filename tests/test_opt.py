@@ -152,3 +152,36 @@ def test_info_prints_summary_and_rejects_bad_files(amble, tmp_path):
     bad.write_text("not a gait")
     res = run_cli("info", str(bad))
     assert res.returncode == 2 and str(bad) in res.stderr and "Traceback" not in res.stderr
+
+
+def test_gait_solver_reuses_its_nlp_across_speeds_and_matches_a_fresh_solve(robot, amble):
+    """A speed sweep builds the NLP and Ipopt once (the speed is a fixed variable): a solve by the
+    reused solver equals a solver built for that speed alone, the retargeted initial point is the
+    builder's, and a retarget may not change any option but the speed."""
+    from dataclasses import replace
+
+    from quadhzd.opt import GaitSolver
+    from quadhzd.opt.solve import warm_start_from_gait
+
+    options = ProblemOptions(nodes=NODES, duration_range=None)
+    sweep = GaitSolver(robot, "amble", options)
+    first = sweep.solve(0.32, amble.gait)
+    second = sweep.solve(0.34, first.gait)
+    assert first.success and second.success
+    assert len(sweep._ipopt) == 1 and sweep._ipopt[True].runs == 2  # built once, run twice
+    assert second.stats[0].t_setup < 0.5 * first.stats[0].t_setup  # the second paid no build
+    assert abs(second.gait.meta["mean_speed"] - 0.34) < 1e-6
+    assert second.gait.meta["options"]["speed"] == 0.34
+    fresh = optimize(robot, "amble", replace(options, speed=0.34), warm=first.gait)
+    assert fresh.stats[0].iterations == second.stats[0].iterations
+    np.testing.assert_allclose(second.gait.q, fresh.gait.q, atol=1e-9)
+    np.testing.assert_allclose(second.gait.u, fresh.gait.u, atol=1e-7)
+    # the initial point of a retarget is built by the same code as the builder's
+    base = sweep._problem
+    guess = warm_start_from_gait(first.gait, base.cycle, base.taus)
+    moved = base.retarget(replace(options, speed=0.34), guess)
+    x0_fresh = GaitProblem(robot, base.cycle, replace(options, speed=0.34), warm=guess).bounds()
+    for a, b in zip(moved.bounds(), x0_fresh):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="speed only"):
+        base.retarget(replace(options, mu=0.5), guess)

@@ -228,12 +228,10 @@ def _one_line(exc):
     return f"{type(exc).__name__}: {text[0] if text else ''}"
 
 
-def _attempt(robot, chain, options, solver, speed, warm):
-    from ..opt import optimize
-
+def _attempt(gait_solver, speed, warm):
     t0 = time.perf_counter()
     try:
-        res = optimize(robot, chain.gait, replace(options, speed=speed), solver, warm=warm)
+        res = gait_solver.solve(speed, warm)
     except Exception as exc:  # a solve that raises is a failed attempt, not a dead chain
         return None, _one_line(exc), time.perf_counter() - t0
     return res, res.status, time.perf_counter() - t0
@@ -254,9 +252,13 @@ def solve_chain(chain: Chain, queue_name: str | None = None, sink=None) -> list:
 
         queue = Queue(queue_name)
         sink = queue.put
+    from ..opt import GaitSolver
+
     robot = _robot(chain.robot)
     options = ProblemOptions(**chain.options)
     solver = SolverOptions(**chain.solver)
+    # one NLP and Ipopt instance for the whole chain: only the speed and the start change
+    gait_solver = GaitSolver(robot, chain.gait, options, solver)
     solved = {s: gait_from_bytes(b) for s, b in chain.known.items()}
     todo = set(chain.todo)
     failed = {}
@@ -267,7 +269,7 @@ def solve_chain(chain: Chain, queue_name: str | None = None, sink=None) -> list:
         for src in sources:
             warm = None if src == "seed" else solved[src]
             attempts += 1
-            res, status, wall = _attempt(robot, chain, options, solver, speed, warm)
+            res, status, wall = _attempt(gait_solver, speed, warm)
             total += wall
             label = "seed" if src == "seed" else f"from {speed_label(src)}"
             if res is not None and res.success:

@@ -13,11 +13,11 @@ from ..errors import OptionsError
 from .callbacks import History, Iteration, Note, StageDone, Verbose
 from .options import ProblemOptions, SolverOptions
 from .problem import GaitProblem
-from .solve import OptimizationResult, optimize
+from .solve import GaitSolver, OptimizationResult, optimize
 from .transcription import HermiteSimpson, Trapezoidal, get_transcription
 
 __all__ = ["GaitProblem", "ProblemOptions", "SolverOptions", "OptionsError", "OptimizationResult",
-           "optimize", "Verbose", "History", "Note", "Iteration", "StageDone", "HermiteSimpson",
+           "optimize", "GaitSolver", "Verbose", "History", "Note", "Iteration", "StageDone", "HermiteSimpson",
            "Trapezoidal", "get_transcription", "summary_lines"]
 
 

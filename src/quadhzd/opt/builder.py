@@ -7,6 +7,14 @@ import casadi as ca
 import numpy as np
 
 
+def _full(value, rows, cols):
+    """``value`` (scalar, per-row vector or matrix) as a column-major vector of rows x cols."""
+    value = np.asarray(value, float)
+    if value.ndim == 1 and value.size == rows:
+        value = value[:, None]
+    return np.broadcast_to(value, (rows, cols)).ravel(order="F")
+
+
 class Builder:
     """Collects variables and constraints with names, bounds, initial values and scales."""
 
@@ -25,10 +33,7 @@ class Builder:
         sym = ca.MX.sym(name, n)
 
         def full(value):
-            value = np.asarray(value, float)
-            if value.ndim == 1 and value.size == rows:
-                value = value[:, None]
-            return np.broadcast_to(value, (rows, cols)).ravel(order="F")
+            return _full(value, rows, cols)
 
         sc = full(scale)
         self.syms.append(sym)
@@ -41,6 +46,21 @@ class Builder:
                           (self.nx + np.arange(n)).reshape((rows, cols), order="F"))
         self.nx += n
         return ca.reshape(sym * ca.DM(sc), rows, cols)
+
+    def index(self, name):
+        """Positions in x of the variable ``name`` (column-major, as :meth:`var` stores it)."""
+        return self.raw[name][1].ravel(order="F")
+
+    def pack(self, values):
+        """A scaled initial point: the builder's, with the variables named in ``values``
+        (name -> unscaled value, broadcast as :meth:`var` broadcasts ``init``) replaced."""
+        x0 = np.concatenate(self.x0)
+        scale = np.concatenate(self.scale)
+        for name, value in values.items():
+            idx = self.index(name)
+            rows, cols = self.raw[name][1].shape
+            x0[idx] = _full(value, rows, cols) / scale[idx]
+        return x0
 
     def point_con(self, block, value, lb=0.0, ub=0.0):
         """Rows given by a :class:`PointBlock`; ``value`` is its expression (vec of nr x P)."""

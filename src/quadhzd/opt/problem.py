@@ -231,8 +231,7 @@ class GaitProblem:
         robot, cycle = self.robot, self.cycle
         self.b = Builder()
         mg = robot.mass * 9.81
-        self._seed = warm if warm is not None else seed_trajectory(
-            robot, cycle, self.durations0, self.speed, self.options.clearance, self.taus, self.seed)
+        self._seed = warm if warm is not None else self.seed_guess(self.speed)
         self.feet_fun = self._feet_functions()
         bounds = self._state_bounds()
         self.vars, cost = [], 0
@@ -242,6 +241,11 @@ class GaitProblem:
         for v, domain in enumerate(cycle.domains):  # swing clearance, guards, lift-off
             self._swing_stage(v, domain, phases, mg)
         self._apex_stage(phases)
+        # the target speed is a fixed variable (lb = ub): Ipopt treats it as a parameter, and a
+        # solver built once solves the problem at any speed (:meth:`retarget`)
+        self._speed_name = f"{cycle.name}/speed"
+        self.speed_var = self.b.var(self._speed_name, (1, 1), self.speed, self.speed, self.speed)
+        self._x0 = None  # None: the builder's initial point
         self._edges(self.b, mg)  # impacts, lift-offs, periodicity
         self.t_half = sum(V["T"] for V in self.vars)
         self.b.con(f"{cycle.name}/start", self.vars[0]["q"][0, 0])  # x0 = 0 (translation invariance)
@@ -270,6 +274,91 @@ class GaitProblem:
         vel[:3], vel[3:6] = 3.0, 5.0
         return lo_q, hi_q, vel
 
+    def _free(self, domain):
+        """(the acting motors' joints, the joints that are decision variables, exact closed loop?)."""
+        opt, n = self.options, self.robot.nq
+        act = self.robot.actuated[domain.motor_mask()].tolist()
+        exact = opt.closed_loop and opt.output_form == "exact"
+        return act, [i for i in range(n) if not (exact and i in act)], exact
+
+    def _lam_lower(self, v, domain, mg):
+        """Lower bounds of domain v's stance forces: unilateral contact with a margin (stance feet
+        carry at least min_normal_force * m g), except a foot that lifts at the end of the
+        domain, whose bound ramps down to 0."""
+        opt, P = self.options, len(self.taus[v])
+        lam_lb = np.tile(np.array([-np.inf, -np.inf, opt.min_normal_force * mg])[:, None], (len(domain.stance), P))
+        out_edge = self.cycle.edge_from(domain.name)
+        lifting = out_edge.lift if not out_edge.strike else ()  # pure lift-off: unload smoothly
+        for i, leg in enumerate(domain.stance):
+            if leg in lifting:
+                lam_lb[3 * i + 2] = opt.min_normal_force * mg * (1.0 - np.asarray(self.taus[v]))
+        return lam_lb
+
+    def _domain_initial(self, v, domain, s, lam_lb):
+        """Initial values of domain v's variables (as :meth:`Builder.var` takes them) from the
+        per-domain guess ``s`` (the seed or a warm start)."""
+        robot, opt = self.robot, self.options
+        mask = domain.motor_mask()
+        _, free, _ = self._free(domain)
+        out = {"q": s["q"][:, free].T, "dq": s["dq"][:, free].T,
+               "ddq": np.clip(s["ddq"][:, free].T, -400, 400), "u": s["u"][:, mask].T}
+        if opt.duration_range is not None:
+            out["T"] = s.get("T", self.durations0[v])
+        if opt.closed_loop:
+            a_init = s.get("alpha")
+            if a_init is None:
+                from ..model.bezier import fit_bezier
+
+                a_init = fit_bezier(self.taus[v], s["q"][:, robot.actuated], opt.degree)
+            out["alpha"] = np.asarray(a_init)[mask]
+        lam_init = s["lam"].T if s["lam"].size else np.zeros((0, len(self.taus[v])))
+        out["lam"] = np.maximum(lam_init, lam_lb + 1e-3) if lam_init.size else lam_init
+        return out
+
+    def _impulse_initial(self, v, target, guess):
+        """The impulse of the strike at the end of domain v for the guess's pre-impact state."""
+        g = guess[v]
+        return self.robot.impact(g["q"][-1], g["dq"][-1], target.stance)[1]
+
+    def seed_guess(self, speed):
+        """The built-in seed (:func:`quadhzd.opt.seed.seed_trajectory`) at ``speed``, per domain."""
+        return seed_trajectory(self.robot, self.cycle, self.durations0, speed, self.options.clearance,
+                               self.taus, self.seed)
+
+    def initial_point(self, guess):
+        """The (scaled) initial point of the NLP for a per-domain guess (the seed's format, e.g.
+        :func:`quadhzd.opt.solve.warm_start_from_gait`): the values :meth:`_build` starts from."""
+        robot, cycle, b = self.robot, self.cycle, self.b
+        mg = robot.mass * 9.81
+        values = {}
+        for v, domain in enumerate(cycle.domains):
+            pre = f"{cycle.name}/{domain.name}"
+            init = self._domain_initial(v, domain, guess[v], self._lam_lower(v, domain, mg))
+            values.update({f"{pre}/{k}": val for k, val in init.items()})
+            edge = cycle.edge_from(domain.name)
+            if edge.strike:
+                values[f"{cycle.name}/{domain.name}->{edge.target}/impulse"] = self._impulse_initial(
+                    v, cycle.physical_target(edge), guess)
+        values[self._speed_name] = self.speed
+        return b.pack(values)
+
+    def retarget(self, options, guess):
+        """This NLP with ``options`` (that may differ from this problem's in the speed only) from
+        another initial guess, sharing every symbolic structure: the speed is a fixed variable,
+        so the solver built for this problem solves the new one (only its bounds and initial
+        point change)."""
+        import copy
+        from dataclasses import replace
+
+        if replace(options, speed=None) != replace(self.options, speed=None):
+            raise ValueError("retarget: the options may differ in the speed only")
+        new = copy.copy(self)
+        new.options = options
+        new.speed = float(options.speed if options.speed is not None else gait_defaults(self.cycle)[1])
+        new._seed = guess
+        new._x0 = new.initial_point(guess)
+        return new
+
     def _domain_stage(self, v, domain, bounds, mg):
         """Domain v's variables (T, alpha, q, dq, ddq, u, lam), its dynamics rows and defects,
         the output dynamics (``output_form="dynamics"``), friction; returns its cost term."""
@@ -283,31 +372,24 @@ class GaitProblem:
         k = 3 * len(domain.stance)
         s = seed[v]
         pre = f"{gname}/{domain.name}"
+        act, free, exact = self._free(domain)
+        lam_lb = self._lam_lower(v, domain, mg)
+        init = self._domain_initial(v, domain, s, lam_lb)
         if opt.duration_range is None:
             T = ca.DM(self.durations0[v])
         else:
             lo, hi = opt.duration_range
-            init = s.get("T", self.durations0[v])
-            T = b.var(f"{pre}/T", (1, 1), lo * self.durations0[v], hi * self.durations0[v], init, scale=0.1)
-        act = robot.actuated[mask].tolist()
-        exact = opt.closed_loop and opt.output_form == "exact"
-        free = [i for i in range(n) if not (exact and i in act)]
+            T = b.var(f"{pre}/T", (1, 1), lo * self.durations0[v], hi * self.durations0[v], init["T"], scale=0.1)
         alpha = None
         if opt.closed_loop:
-            a_init = s.get("alpha")
-            if a_init is None:
-                from ..model.bezier import fit_bezier
-
-                a_init = fit_bezier(self.taus[v], s["q"][:, robot.actuated], opt.degree)
-            alpha = b.var(f"{pre}/alpha", (m, opt.degree + 1), -2 * np.pi, 2 * np.pi, a_init[mask])
+            alpha = b.var(f"{pre}/alpha", (m, opt.degree + 1), -2 * np.pi, 2 * np.pi, init["alpha"])
             b0, b1, b2 = bezier_matrices(self.taus[v], opt.degree)
             bq = ca.mtimes(alpha, b0.T)
             bdq = ca.mtimes(alpha, b1.T) / T
             bddq = ca.mtimes(alpha, b2.T) / T**2
-        Qf = b.var(f"{pre}/q", (len(free), P), lo_q[free], hi_q[free], s["q"][:, free].T)
-        DQf = b.var(f"{pre}/dq", (len(free), P), -vel[free], vel[free], s["dq"][:, free].T)
-        DDQf = b.var(f"{pre}/ddq", (len(free), P), -500.0, 500.0,
-                     np.clip(s["ddq"][:, free].T, -400, 400), scale=10.0)
+        Qf = b.var(f"{pre}/q", (len(free), P), lo_q[free], hi_q[free], init["q"])
+        DQf = b.var(f"{pre}/dq", (len(free), P), -vel[free], vel[free], init["dq"])
+        DDQf = b.var(f"{pre}/ddq", (len(free), P), -500.0, 500.0, init["ddq"], scale=10.0)
         if exact:
             # the actuated joints ARE the Bezier outputs: y = 0 identically (the exact closed
             # loop).  (Lifting them to variables tied to alpha by equalities was measured to
@@ -326,20 +408,8 @@ class GaitProblem:
             b.con(f"{pre}/joint_velocity", bdq / ca.DM(vel[act]), -1.0, 1.0)
         else:
             Q, DQ, DDQ = Qf, DQf, DDQf
-        U = b.var(f"{pre}/u", (m, P), -self.torque_limit[mask], self.torque_limit[mask],
-                  s["u"][:, mask].T, scale=10.0)
-        # unilateral contact with a margin: stance feet carry at least min_normal_force * m g,
-        # except a foot that lifts at the end of the domain, whose bound ramps down to 0
-        lam_lb = np.tile(np.array([-np.inf, -np.inf, opt.min_normal_force * mg])[:, None], (len(domain.stance), P))
-        out_edge = cycle.edge_from(domain.name)
-        lifting = out_edge.lift if not out_edge.strike else ()  # pure lift-off: unload smoothly
-        for i, leg in enumerate(domain.stance):
-            if leg in lifting:
-                lam_lb[3 * i + 2] = opt.min_normal_force * mg * (1.0 - np.asarray(self.taus[v]))
-        lam_init = s["lam"].T if s["lam"].size else np.zeros((0, P))
-        if lam_init.size:
-            lam_init = np.maximum(lam_init, lam_lb + 1e-3)
-        L = b.var(f"{pre}/lam", (k, P), lam_lb, np.inf, lam_init, scale=mg / 4)
+        U = b.var(f"{pre}/u", (m, P), -self.torque_limit[mask], self.torque_limit[mask], init["u"], scale=10.0)
+        L = b.var(f"{pre}/lam", (k, P), lam_lb, np.inf, init["lam"], scale=mg / 4)
         self.vars.append({"q": Q, "dq": DQ, "ddq": DDQ, "u": U, "lam": L, "T": T, "alpha": alpha})
         # C1 dynamics at every point: one point function of the variables it reads
         b.point_con(*self._dynamics_block(domain, pre, v, free, act, exact, mg))
@@ -438,7 +508,7 @@ class GaitProblem:
             q_next, dq_next = dst["q"][:, 0], dst["dq"][:, 0]
             if edge.relabel:  # physical post-edge state = R(next start) (R is an involution)
                 q_phys, dq_phys = mir.q(q_next), mir.q(dq_next)
-                shift = ca.vertcat(self.speed * sum(V["T"] for V in self.vars), ca.DM.zeros(n - 1))
+                shift = ca.vertcat(self.speed_var * sum(V["T"] for V in self.vars), ca.DM.zeros(n - 1))
                 b.con(f"{pre}/periodic", q_end - q_phys - shift)
             else:
                 q_phys, dq_phys = q_next, dq_next
@@ -446,8 +516,7 @@ class GaitProblem:
             if edge.strike:
                 target = cycle.physical_target(edge)
                 rows = stance_rows(target.stance).tolist()
-                seed_src = self._seed[v]
-                _, imp0 = robot.impact(seed_src["q"][-1], seed_src["dq"][-1], target.stance)
+                imp0 = self._impulse_initial(v, target, self._seed)
                 lam_imp = b.var(f"{pre}/impulse", (len(rows), 1), -np.inf, np.inf, imp0, scale=1.0)
                 jac = f["foot_jacobian"](q_end)[rows, :]
                 zero = ca.DM.zeros(n)
@@ -475,9 +544,13 @@ class GaitProblem:
 
     # ------------------------------------------------------------------ evaluation helpers
     def bounds(self):
+        """(x0, lbx, ubx, lbg, ubg), scaled; the speed variable is fixed at :attr:`speed`."""
         b = self.b
-        return (np.concatenate(b.x0), np.concatenate(b.lbx), np.concatenate(b.ubx),
-                np.concatenate(b.lbg), np.concatenate(b.ubg))
+        x0 = np.concatenate(b.x0) if self._x0 is None else self._x0.copy()
+        lbx, ubx = np.concatenate(b.lbx), np.concatenate(b.ubx)
+        i = b.index(self._speed_name)
+        x0[i] = lbx[i] = ubx[i] = self.speed
+        return x0, lbx, ubx, np.concatenate(b.lbg), np.concatenate(b.ubg)
 
     def unscale(self, x):
         return np.asarray(x).ravel() * np.concatenate(self.b.scale)

@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import OptionsError
-from ..hybrid import builtin_cycle
+from ..hybrid import builtin_cycle, gait_defaults
 from ..io.gaitfile import Gait, contact_summary
 from ..model.bezier import fit_bezier
 from ..model.robot import FOOT_ROWS, LEGS
@@ -38,10 +38,14 @@ class _Progress(ca.Callback):
         ca.Callback.__init__(self)
         self.nx, self.ng = problem.x.shape[0], problem.g.shape[0]
         _, _, _, self.lbg, self.ubg = problem.bounds()
+        self.start(label, emit, t0)
+        self.construct("progress_" + label.replace("-", "_"), {})
+
+    def start(self, label, emit, t0):
+        """A new solve: events go to ``emit`` under ``label``, times count from ``t0``."""
         self.emit, self.label, self.t0 = emit, label, t0
         self.iteration = 0
         self.t_first = None  # time of the first iterate: solver construction + derivative generation
-        self.construct("progress_" + label.replace("-", "_"), {})
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -163,6 +167,59 @@ WARM_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.warm_start_init_point": "yes",
                 "ipopt.bound_push": 1e-6}
 
 
+class _Ipopt:
+    """Ipopt (through ``nlpsol``) for the structure of one :class:`GaitProblem`: built once, it
+    solves that problem and every :meth:`GaitProblem.retarget` of it (same variables and rows,
+    other bounds and initial point)."""
+
+    def __init__(self, problem, solver: SolverOptions, label, emit, timing=False, warm=False):
+        self.t_build0 = time.perf_counter()
+        self.callback = _Progress(problem, label, emit, self.t_build0)
+        opts = _ipopt_options(solver, problem, self.callback, timing)
+        if warm:
+            opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in solver.ipopt})
+        self.derivatives = "automatic (CasADi, whole NLP)"
+        nlp = {"x": problem.x, "f": problem.f, "g": problem.g}
+        if solver.derivatives == "structured":
+            sd = problem.structured(solver.compile, lambda text: emit(Note(label, text)))
+            g_fun = ca.Function("nlp_g", [problem.x], [problem.g]).expand()
+            opts["grad_f"] = sd.grad_f()
+            opts["jac_g"] = sd.jac_g(g_fun)
+            opts["hess_lag"] = sd.hess_lag()
+            # f and g are calls of their expanded SX functions, so the solver need not expand the
+            # NLP again (0.5 s of its setup) and evaluates exactly what it would after expanding
+            nlp = {"x": problem.x, "f": sd.cost(problem.x), "g": g_fun(problem.x)}
+            opts["expand"] = bool(solver.ipopt.get("expand", False))
+            n_fun = 2 * len(sd.functions)
+            self.derivatives = (f"per point, compiled C ({len(sd.compiled)} of {n_fun} functions)"
+                                if sd.compiled else "per point, CasADi virtual machine")
+        self.nlpsol = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", nlp, opts)
+        self.threads = solver.threads
+        self.runs = 0
+
+    def run(self, problem, label, emit):
+        """Solve ``problem``; returns (x (unscaled), g, SolveStats).  The first run's times count
+        from the construction of the solver (its setup included), later runs' from their start."""
+        t0 = self.t_build0 if self.runs == 0 else time.perf_counter()
+        self.runs += 1
+        self.callback.start(label, emit, t0)
+        x0, lbx, ubx, lbg, ubg = problem.bounds()
+        with _solver_threads(self.threads):
+            sol = self.nlpsol(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        stats = self.nlpsol.stats()
+        wall = time.perf_counter() - t0
+        t_fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))
+        g = np.array(sol["g"]).ravel()
+        worst = [b for b in problem.block_violations(g) if b[1] > 0][:8]
+        t_setup = self.callback.t_first if self.callback.t_first is not None else wall
+        result = SolveStats(label, stats.get("return_status", "unknown"), bool(stats.get("success", False)),
+                            int(stats.get("iter_count", 0)), wall, t_setup, t_fun,
+                            max(0.0, wall - t_setup - t_fun), _cost(problem, sol),
+                            problem.x.shape[0], problem.g.shape[0], worst, self.derivatives)
+        emit(StageDone(label, result))
+        return problem.unscale(sol["x"]), g, result
+
+
 def solve_problem(problem, solver: SolverOptions | None = None, label="solve", callbacks=None,
                   timing=False, warm=False):
     """Run Ipopt on a :class:`GaitProblem`; returns (x (unscaled), g, SolveStats).
@@ -173,42 +230,7 @@ def solve_problem(problem, solver: SolverOptions | None = None, label="solve", c
     """
     solver = solver if solver is not None else SolverOptions()
     emit = emitter(callbacks)
-    t0 = time.perf_counter()
-    callback = _Progress(problem, label, emit, t0)
-    opts = _ipopt_options(solver, problem, callback, timing)
-    if warm:
-        opts.update({k: v for k, v in WARM_OPTIONS.items() if k not in solver.ipopt})
-    derivs = "automatic (CasADi, whole NLP)"
-    nlp = {"x": problem.x, "f": problem.f, "g": problem.g}
-    if solver.derivatives == "structured":
-        sd = problem.structured(solver.compile, lambda text: emit(Note(label, text)))
-        g_fun = ca.Function("nlp_g", [problem.x], [problem.g]).expand()
-        opts["grad_f"] = sd.grad_f()
-        opts["jac_g"] = sd.jac_g(g_fun)
-        opts["hess_lag"] = sd.hess_lag()
-        # f and g are calls of their expanded SX functions, so the solver need not expand the NLP
-        # again (0.5 s of its setup) and evaluates exactly what it would after expanding
-        nlp = {"x": problem.x, "f": sd.cost(problem.x), "g": g_fun(problem.x)}
-        opts["expand"] = bool(solver.ipopt.get("expand", False))
-        n_fun = 2 * len(sd.functions)
-        derivs = (f"per point, compiled C ({len(sd.compiled)} of {n_fun} functions)" if sd.compiled
-                  else "per point, CasADi virtual machine")
-    nlpsol = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", nlp, opts)
-    x0, lbx, ubx, lbg, ubg = problem.bounds()
-    with _solver_threads(solver.threads):
-        sol = nlpsol(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    stats = nlpsol.stats()
-    wall = time.perf_counter() - t0
-    t_fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))
-    g = np.array(sol["g"]).ravel()
-    worst = [b for b in problem.block_violations(g) if b[1] > 0][:8]
-    t_setup = callback.t_first if callback.t_first is not None else wall
-    result = SolveStats(label, stats.get("return_status", "unknown"), bool(stats.get("success", False)),
-                        int(stats.get("iter_count", 0)), wall, t_setup, t_fun,
-                        max(0.0, wall - t_setup - t_fun), _cost(problem, sol),
-                        problem.x.shape[0], problem.g.shape[0], worst, derivs)
-    emit(StageDone(label, result))
-    return problem.unscale(sol["x"]), g, result
+    return _Ipopt(problem, solver, label, emit, timing, warm).run(problem, label, emit)
 
 
 def _cost(problem, sol):
@@ -312,6 +334,99 @@ class OptimizationResult:
         return self.stats[-1].status
 
 
+class GaitSolver:
+    """One robot, gait cycle and problem options, solved at any target speed.
+
+    The NLP and its Ipopt instance are built on the first :meth:`solve` and reused by the next
+    ones: the speed is a fixed variable of the NLP (:meth:`GaitProblem.retarget`), so another
+    speed changes only bounds and the initial point.  This is what a speed sweep wants (a
+    continuation solves each speed from its neighbour's gait): on the Vision 60 trot with 4
+    nodes per domain, building is about 1 s of a 1.5-2.5 s warm-started solve.
+
+    ``options.speed`` is only the default speed of :meth:`solve`; the other options are fixed.
+    Seeds and warm starts use separate Ipopt instances (their Ipopt options differ).  The
+    open-loop-first strategy (``solver.open_loop_first``, from seeds) builds its two problems
+    per solve.
+    """
+
+    def __init__(self, robot, gait="trot", options: ProblemOptions | None = None,
+                 solver: SolverOptions | None = None, *, cycle=None, timing=False):
+        options = options if options is not None else ProblemOptions()
+        solver = solver if solver is not None else SolverOptions()
+        for name, value, kind in (("options", options, ProblemOptions), ("solver", solver, SolverOptions)):
+            if not isinstance(value, kind):
+                raise TypeError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
+        self.robot, self.options, self.solver, self.timing = robot, options, solver, timing
+        self.cycle = cycle or builtin_cycle(gait)
+        self.label = "closed-loop" if options.closed_loop else "open-loop"
+        self._problem = None  # the first problem built: its structure is every solve's
+        self._ipopt = {}  # warm? -> _Ipopt
+
+    def _taus(self):
+        from .transcription import get_transcription
+
+        cycle, nodes = self.cycle, self.options.nodes
+        tr = get_transcription(self.options.transcription)
+        nodes = [nodes] * len(cycle.domains) if isinstance(nodes, int) else list(nodes)
+        if len(nodes) != len(cycle.domains):
+            raise OptionsError("nodes", f"nodes: expected one count per domain of {cycle.name} "
+                               f"({len(cycle.domains)}), got {len(nodes)}")
+        return [tr.taus(n) for n in nodes]
+
+    def problem(self, speed=None, warm=None):
+        """The :class:`GaitProblem` at ``speed`` (None: the options' or the gait's default) from
+        ``warm`` (a :class:`Gait`; None: the built-in seed)."""
+        options = self.options if speed is None else replace(self.options, speed=float(speed))
+        guess = None if warm is None else warm_start_from_gait(warm, self.cycle, self._taus())
+        if self._problem is None:
+            self._problem = GaitProblem(self.robot, self.cycle, options, warm=guess, seed=self.solver.seed)
+            return self._problem
+        base = self._problem
+        speed = options.speed if options.speed is not None else gait_defaults(self.cycle)[1]
+        return base.retarget(options, guess if guess is not None else base.seed_guess(float(speed)))
+
+    def solve(self, speed=None, warm=None, *, callbacks=None) -> OptimizationResult:
+        """The gait at ``speed`` from ``warm`` (a solved :class:`Gait` of this robot and cycle,
+        e.g. a neighbouring speed's) or from the built-in seed (directly, or open loop first
+        when ``solver.open_loop_first``)."""
+        emit = emitter(callbacks)
+        if warm is None and self.solver.open_loop_first and self.options.closed_loop:
+            return self._open_loop_first(speed, emit)
+        problem = self.problem(speed, warm)
+        emit(Note(self.label, f"quadhzd: {self.robot.name} {self.cycle.name}: {self.label} stage, "
+                              f"{problem.x.shape[0]} variables, {problem.g.shape[0]} constraints"))
+        key = warm is not None
+        if key not in self._ipopt:
+            self._ipopt[key] = _Ipopt(self._problem, self.solver, self.label, emit, self.timing, warm=key)
+        x, _, st = self._ipopt[key].run(problem, self.label, emit)
+        gait_obj = to_gait(problem, extract(problem, x), [st], solver=self.solver)
+        gait_obj.meta["solver"]["success"] = bool(st.success)
+        return OptimizationResult(gait_obj, st.success, [st], st.worst)
+
+    def _open_loop_first(self, speed, emit):
+        """The paper's heuristic: an open-loop stage from the seed, then the closed loop from its
+        solution (two problems of their own, built for this solve)."""
+        robot, cycle, solver = self.robot, self.cycle, self.solver
+        options = self.options if speed is None else replace(self.options, speed=float(speed))
+        stats = []
+
+        def stage(opts, initial, label):
+            problem = GaitProblem(robot, cycle, opts, warm=initial, seed=solver.seed)
+            emit(Note(label, f"quadhzd: {robot.name} {cycle.name}: {label} stage, "
+                             f"{problem.x.shape[0]} variables, {problem.g.shape[0]} constraints"))
+            x, _, st = solve_problem(problem, solver, label, emit, self.timing)
+            stats.append(st)
+            return problem, extract(problem, x), st
+
+        final_problem, parts, st = stage(replace(options, closed_loop=False), None, "open-loop")
+        if st.success:
+            final_problem, parts, st = stage(options, _warm_from(final_problem, parts), "closed-loop")
+        success = st.success and final_problem.options.closed_loop
+        gait_obj = to_gait(final_problem, parts, stats, solver=solver)
+        gait_obj.meta["solver"]["success"] = bool(success)
+        return OptimizationResult(gait_obj, success, stats, st.worst)
+
+
 def optimize(robot, gait="trot", options: ProblemOptions | None = None,
              solver: SolverOptions | None = None, *, callbacks=None, timing=False, cycle=None,
              warm=None) -> OptimizationResult:
@@ -327,45 +442,10 @@ def optimize(robot, gait="trot", options: ProblemOptions | None = None,
     solved; the default durations and speed are those of the built-in gait of the cycle's name
     when it has as many domains, else 0.2 s per domain at 0.3 m/s (``ProblemOptions.durations``
     and ``speed`` override them).  The gait file is named after the cycle and stores it.
+    Many speeds of one gait: :class:`GaitSolver` builds the NLP once.
     """
-    options = options if options is not None else ProblemOptions()
-    solver = solver if solver is not None else SolverOptions()
-    for name, value, kind in (("options", options, ProblemOptions), ("solver", solver, SolverOptions)):
-        if not isinstance(value, kind):
-            raise TypeError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
-    emit = emitter(callbacks)
-    cycle = cycle or builtin_cycle(gait)
-    stats = []
-
-    def stage(opts, initial, label, warm_solver=False):
-        problem = GaitProblem(robot, cycle, opts, warm=initial, seed=solver.seed)
-        emit(Note(label, f"quadhzd: {robot.name} {cycle.name}: {label} stage, "
-                         f"{problem.x.shape[0]} variables, {problem.g.shape[0]} constraints"))
-        x, _, st = solve_problem(problem, solver, label, emit, timing, warm=warm_solver)
-        stats.append(st)
-        return problem, extract(problem, x), st
-
-    final_label = "closed-loop" if options.closed_loop else "open-loop"
-    if warm is not None:
-        from .transcription import get_transcription
-
-        tr = get_transcription(options.transcription)
-        nodes = [options.nodes] * len(cycle.domains) if isinstance(options.nodes, int) else options.nodes
-        if len(nodes) != len(cycle.domains):
-            raise OptionsError("nodes", f"nodes: expected one count per domain of {cycle.name} "
-                               f"({len(cycle.domains)}), got {len(nodes)}")
-        initial = warm_start_from_gait(warm, cycle, [tr.taus(n) for n in nodes])
-        final_problem, parts, st = stage(options, initial, final_label, warm_solver=True)
-    elif options.closed_loop and not solver.open_loop_first:
-        final_problem, parts, st = stage(options, None, final_label)
-    else:
-        final_problem, parts, st = stage(replace(options, closed_loop=False), None, "open-loop")
-        if options.closed_loop and st.success:
-            final_problem, parts, st = stage(options, _warm_from(final_problem, parts), "closed-loop")
-    success = st.success and (final_problem.options.closed_loop == options.closed_loop)
-    gait_obj = to_gait(final_problem, parts, stats, solver=solver)
-    gait_obj.meta["solver"]["success"] = bool(success)
-    return OptimizationResult(gait_obj, success, stats, st.worst)
+    solver_ = GaitSolver(robot, gait, options, solver, cycle=cycle, timing=timing)
+    return solver_.solve(solver_.options.speed, warm, callbacks=callbacks)
 
 
 def warm_start_from_gait(gait, cycle, taus):
