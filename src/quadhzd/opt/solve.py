@@ -128,38 +128,52 @@ def _ipopt_options(options: SolverOptions, problem, callback, timing):
 
 
 @functools.lru_cache(maxsize=1)
-def _openmp():
-    """CasADi's bundled OpenMP runtime (used by the OpenBLAS under MUMPS), or None."""
+def _thread_pools():
+    """CasADi's bundled thread pools under Ipopt: [(get, set)] for the OpenBLAS that MUMPS calls
+    (its own pthreads, not OpenMP) and the OpenMP runtime; those not found are left out."""
     import ctypes
     import glob
     import os
 
-    libs = sorted(glob.glob(os.path.join(os.path.dirname(ca.__file__), "libgomp*.so*")))
-    try:
-        return ctypes.CDLL(libs[0]) if libs else None
-    except OSError:
-        return None
+    here = os.path.dirname(ca.__file__)
+    pools = []
+    # the wheel holds three copies of OpenBLAS (.so, .so.0, .so.0.3: files, not links); MUMPS
+    # loads the one named by its soname, libcasadi-tp-openblas.so.0, so that is the one to open
+    # (opened under another name it is another copy with threads of its own, and the setting
+    # reaches MUMPS only if ours was loaded first)
+    for pattern, get, put in (("libcasadi-tp-openblas.so.[0-9]", "openblas_get_num_threads",
+                               "openblas_set_num_threads"),
+                              ("libgomp*.so*", "omp_get_max_threads", "omp_set_num_threads")):
+        for path in sorted(glob.glob(os.path.join(here, pattern))):
+            try:
+                lib = ctypes.CDLL(path)
+                pools.append((getattr(lib, get), getattr(lib, put)))
+                break
+            except (OSError, AttributeError):
+                continue
+    return pools
 
 
 @contextlib.contextmanager
 def _solver_threads(n):
-    """Run Ipopt with n OpenMP threads in its linear algebra (then restore the previous count).
+    """Run Ipopt with n threads in its linear algebra (then restore the previous counts).
 
-    On these KKT systems (4,000-8,000 rows) extra threads cost more than they give: the sparse
-    factorizations are small, and the idle threads spin (measured: as much system time as user
-    time).  One thread is as fast or faster, and makes the iterates independent of the machine's
-    core count (floating-point reductions in another order lead Ipopt down another path).
+    On these KKT systems (3,000-8,000 rows) extra threads cost far more than they give: the
+    sparse factorizations are small, and the idle OpenBLAS threads spin in the kernel (measured
+    on the trot, 2 cores: 9 s of system time in 13 s of linear algebra with OpenBLAS's default 2
+    threads, 0.6 s with 1).  One thread is faster, and makes the iterates independent of the
+    machine's core count: floating-point reductions in another order lead Ipopt down another
+    path (the trot: 100 iterations to cost 157.64 with 2 threads, 70 to 155.97 with 1).
     """
-    lib = _openmp() if n else None
-    if lib is None:
-        yield
-        return
-    before = lib.omp_get_max_threads()
-    lib.omp_set_num_threads(int(n))
+    pools = _thread_pools() if n else []
+    before = [get() for get, _ in pools]
+    for _, put in pools:
+        put(int(n))
     try:
         yield
     finally:
-        lib.omp_set_num_threads(before)
+        for (_, put), b in zip(pools, before):
+            put(int(b))
 
 
 WARM_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.warm_start_init_point": "yes",
