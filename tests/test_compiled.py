@@ -63,6 +63,33 @@ def test_compiled_derivatives_equal_the_virtual_machine_and_are_cached(problem, 
     assert sorted(p.name for p in cache.glob("*.so")) == libs
 
 
+def test_background_compilation_serves_the_next_solve_and_never_builds_twice(problem, compile_on, monkeypatch,
+                                                                            tmp_path):
+    import time
+
+    cache = tmp_path / "bg-cache"
+    monkeypatch.setenv("QUADHZD_CACHE", str(cache))
+    said = []
+    sd = problem.structured("background", said.append)  # returns at once, on the virtual machine
+    assert sd.compiled == [] and len(sd.background) == 4, said
+    assert any("in the background" in s for s in said), said
+    assert compiled.pending(sd.background) or all(compiled.library_path(n).exists() for n in sd.background)
+    again = problem.structured("background")  # while it builds: not started twice
+    assert again.background == [] and again.compiled == []
+    J_v, H_v = _evaluate(sd, problem)
+    deadline = time.monotonic() + 240
+    while compiled.pending(sd.background) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert all(compiled.library_path(n).exists() for n in sd.background), \
+        (cache / ".background.log").read_text() if (cache / ".background.log").exists() else "no log"
+    assert not list(cache.glob(".job-*")) and not list(cache.glob("*.claim"))
+    later = problem.structured("background", said.append)  # the next solve: compiled
+    assert sorted(later.compiled) == sorted(sd.background) and later.background == []
+    J_c, H_c = _evaluate(later, problem)
+    np.testing.assert_allclose(J_c, J_v, rtol=1e-12, atol=1e-12 * np.abs(J_v).max())
+    np.testing.assert_allclose(H_c, H_v, rtol=1e-12, atol=1e-12 * np.abs(H_v).max())
+
+
 def test_a_solve_with_compiled_code_matches_the_virtual_machine(compile_on):
     robot = load_robot("vision60")
     options = ProblemOptions(duration_range=None, **OPEN)
@@ -101,6 +128,6 @@ def test_compile_never_and_the_environment_switch(problem, compile_on, monkeypat
     assert problem.structured("never").compiled == []
     monkeypatch.setenv("QUADHZD_COMPILE", "0")
     assert not compiled.enabled("auto")
-    with pytest.raises(ValueError, match="compile: expected one of 'auto', 'never'"):
+    with pytest.raises(ValueError, match="compile: expected one of 'background', 'auto', 'never'"):
         SolverOptions(compile="yes")
 

@@ -13,8 +13,17 @@ Where no compiler is found (``$CC`` if it is set, else ``cc``, ``gcc``, ``clang`
 a library does not load, or a loaded library disagrees with CasADi's virtual machine at a test
 point, the function stays on the virtual machine: the solve is the same, only slower.
 
-Settings: ``SolverOptions.compile`` ("auto" | "never"), ``$QUADHZD_COMPILE=0`` (never),
-``$QUADHZD_CACHE`` (the cache directory; default ``~/.cache/quadhzd``), ``$CC``.
+A first solve does not wait for the compiler (``SolverOptions.compile="background"``, the
+default): the libraries it lacks are compiled by one detached, low-priority process
+(:func:`compile_in_background`) while it runs on CasADi's virtual machine, and the solves
+that start after they are written use them.  The virtual machine computes the same
+derivatives, so the iterates are the same, only slower (the trot: 30 s instead of 18 s
+when compiled, while compiling first costs about 25-40 s).  Each library being built has a
+claim file next to it, so concurrent runs do not build it twice.  ``"auto"`` compiles first
+and waits (for long runs on a fresh cache).
+
+Settings: ``SolverOptions.compile`` ("background" | "auto" | "never"), ``$QUADHZD_COMPILE=0``
+(never), ``$QUADHZD_CACHE`` (the cache directory; default ``~/.cache/quadhzd``), ``$CC``.
 """
 
 from __future__ import annotations
@@ -23,6 +32,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -154,3 +164,96 @@ def compile_functions(funs, option="auto", say=None):
     if missing:
         say(f"quadhzd: compiled in {time.perf_counter() - t0:.1f} s")
     return out
+
+
+# ---------------------------------------------------------------------- background compilation
+def _claim_path(name: str) -> Path:
+    path = library_path(name)
+    return path.with_name(path.name + ".claim")
+
+
+def _claimed(name: str) -> bool:
+    """Another process is building this library now (a claim younger than the timeout)."""
+    claim = _claim_path(name)
+    try:
+        return time.time() - claim.stat().st_mtime < TIMEOUT
+    except FileNotFoundError:
+        return False
+
+
+def _claim(name: str) -> bool:
+    """Claim the library ``name`` for this process (False: someone else builds it)."""
+    claim = _claim_path(name)
+    if claim.exists() and not _claimed(name):
+        claim.unlink(missing_ok=True)  # stale: its builder died
+    try:
+        fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        return False
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    return True
+
+
+def pending(names) -> list:
+    """Those of the libraries ``names`` that are being built in the background now."""
+    return [n for n in names if not library_path(n).exists() and _claimed(n)]
+
+
+def compile_in_background(funs, option="background", say=None):
+    """Start one detached process that compiles the libraries of ``funs`` missing from the cache;
+    returns the names it builds (none when compiling is off or every library exists or is
+    being built).  The caller goes on with the virtual machine."""
+    say = say or (lambda *_: None)
+    if not enabled(option):
+        return []
+    directory = cache_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    todo = [f for f in funs if not library_path(f.name()).exists() and _claim(f.name())]
+    if not todo:
+        return []
+    fd, job = tempfile.mkstemp(dir=directory, prefix=".job-", suffix=".casadi")
+    with os.fdopen(fd, "w") as fh:
+        for f in todo:
+            fh.write(f.serialize() + "\n")  # one function per line (the text has no newlines)
+    log = open(directory / ".background.log", "a")  # noqa: SIM115 (the child owns it)
+    try:
+        entry = "import sys; from quadhzd.opt.compiled import _background_main; sys.exit(_background_main(sys.argv[1]))"
+        subprocess.Popen([sys.executable, "-c", entry, job], stdin=subprocess.DEVNULL,
+                         stdout=log, stderr=log, start_new_session=True, close_fds=True)
+    except OSError as exc:
+        for f in todo:
+            _claim_path(f.name()).unlink(missing_ok=True)
+        os.unlink(job)
+        say(f"quadhzd: could not start the background compiler ({exc}); staying on CasADi's virtual machine")
+        return []
+    finally:
+        log.close()
+    say(f"quadhzd: compiling {len(todo)} point function(s) in the background with "
+        f"{Path(find_compiler()).name} (once per machine and problem form; cached in {directory}); "
+        "this solve runs on CasADi's virtual machine, the next ones use the libraries")
+    return [f.name() for f in todo]
+
+
+def _background_main(job: str) -> int:
+    """The background compiler: build, check and cache the functions of a job file, then remove
+    the job and the claims (its lines go to the cache's .background.log)."""
+    try:
+        os.nice(10)  # the solve that started us keeps its core
+    except OSError:
+        pass
+    names = []
+    try:
+        with open(job) as fh:
+            funs = [ca.Function.deserialize(line.rstrip("\n")) for line in fh if line.strip()]
+        names = [f.name() for f in funs]
+        t0 = time.perf_counter()
+        done = compile_functions(funs, "auto", say=lambda text: print(text, flush=True))
+        print(f"quadhzd background compile (pid {os.getpid()}): {len(done)} of {len(funs)} libraries "
+              f"in {time.perf_counter() - t0:.1f} s", flush=True)
+        return 0 if len(done) == len(funs) else 1
+    finally:
+        for n in names:
+            _claim_path(n).unlink(missing_ok=True)
+        Path(job).unlink(missing_ok=True)
+

@@ -30,7 +30,7 @@ from .transcription import TRANSCRIPTIONS, Transcription
 SEEDS = ("sketch", "stand")
 OUTPUT_FORMS = ("exact", "dynamics")
 DERIVATIVES = ("structured", "automatic")
-COMPILE = ("auto", "never")
+COMPILE = ("background", "auto", "never")
 
 
 def _fail(name, expected, got):
@@ -166,7 +166,10 @@ class SolverOptions:
     seed: str = "sketch"  # initial guess: "sketch" (the cycle's contact sequence) or "stand"
     open_loop_first: bool = False  # the paper's heuristic: an open-loop solve warm starts it
     derivatives: str = "structured"  # "structured": assembled per point; "automatic": CasADi's, whole NLP
-    compile: str = "auto"  # "auto": point derivatives in compiled C where a compiler is present; "never"
+    # "background": point derivatives in compiled C where a compiler is present, the libraries
+    # a solve lacks compiled by a background process for the next solves; "auto": compile
+    # first and wait; "never": CasADi's virtual machine
+    compile: str = "background"
     threads: int | None = 1  # OpenMP threads in Ipopt's linear algebra; None: the runtime's default
     max_iter: int = 1500
     tol: float = 1e-6

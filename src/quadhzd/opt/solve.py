@@ -207,6 +207,8 @@ class _Ipopt:
             n_fun = 2 * len(sd.functions)
             self.derivatives = (f"per point, compiled C ({len(sd.compiled)} of {n_fun} functions)"
                                 if sd.compiled else "per point, CasADi virtual machine")
+            if sd.background:
+                self.derivatives += f" ({len(sd.background)} compiling in the background)"
         self.nlpsol = ca.nlpsol("gait_" + label.replace("-", "_"), "ipopt", nlp, opts)
         self.threads = solver.threads
         self.runs = 0

@@ -86,7 +86,9 @@ class StructuredDerivatives:
     x: the NLP's MX decision vector; f: the cost; rest: [(expression, positions in g)] of the
     rows that are not point blocks; blocks: the placed point blocks; ng: the number of rows.
     ``compile``: "auto" compiles the per-point derivative functions to C where a compiler is
-    present (:mod:`quadhzd.opt.compiled`), "never" keeps CasADi's virtual machine.
+    present (:mod:`quadhzd.opt.compiled`) and waits for it, "background" uses the libraries
+    already cached and compiles the others in the background for later solves (this one runs
+    them on the virtual machine), "never" keeps CasADi's virtual machine.
     """
 
     def __init__(self, x, f, rest, blocks, ng, compile="never", say=None):
@@ -108,7 +110,10 @@ class StructuredDerivatives:
             else:
                 self.compiled += [f"{name}_jac", f"{name}_hess"]
             self.functions[name] = pair
-        if build and compile != "never":
+        self.background = []  # names compiled in the background for later solves
+        if build and compile == "background":
+            self.background = compiled.compile_in_background(build, compile, say)
+        elif build and compile != "never":
             done = compiled.compile_functions(build, compile, say)
             self.functions = {k: tuple(done.get(fn.name(), fn) for fn in pair) for k, pair in self.functions.items()}
             self.compiled += sorted(done)
