@@ -6,9 +6,14 @@ solver and its derivatives), function evaluations inside Ipopt, and Ipopt's own 
 and line search; against the paper's times (FROST + Mathematica, 2016 laptop): walk 262.13 s,
 amble 42.69 s, trot 116.05 s.
 
-Derivative modes: ``compiled`` (per-point derivatives in C; the cache is a fresh temporary
-directory, so the first run of each row compiles: its wall time is the *cold* column) and ``vm``
-(CasADi's virtual machine).  ``automatic`` (CasADi's derivatives of the whole NLP, the method
+Derivative modes: ``compiled`` (per-point derivatives in C, compiled first: the cache is a fresh
+temporary directory, so the first run of each row compiles and waits: its wall time is the
+*cold* column), ``background`` (the default since the libraries compile in the background: the
+cold column is a first run into an empty cache of its own, on the virtual machine while a
+background process compiles; the timed runs start after it finished) and ``vm`` (CasADi's
+virtual machine).  ``--baseline REV`` (default ``benchmarks/BASELINE``) runs that version's copy
+of this benchmark with the same arguments afterwards, in the same run.  ``automatic`` (CasADi's
+derivatives of the whole NLP, the method
 before per-point assembly) is available as a same-run baseline.
 
     python benchmarks/bench_gaits.py [--repeats 3] [--gaits walk amble trot pace bound gallop pronk] [--nodes 8]
@@ -18,15 +23,29 @@ before per-point assembly) is available as a same-run baseline.
 import argparse
 import os
 import statistics
+import sys
 import tempfile
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baseline  # noqa: E402 (next to this script)
 
 from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 
 PAPER = {"walk": 262.13, "amble": 42.69, "trot": 116.05}
-MODES = {"compiled": dict(compile="auto"), "vm": dict(compile="never"),
-         "automatic": dict(derivatives="automatic", compile="never")}
+MODES = {"compiled": dict(compile="auto"), "background": dict(compile="background"),
+         "vm": dict(compile="never"), "automatic": dict(derivatives="automatic", compile="never")}
+
+
+def _wait_for_background(timeout=900):
+    """Until no point-function library is being compiled in the background (or the timeout)."""
+    from quadhzd.opt import compiled
+
+    deadline = time.monotonic() + timeout
+    while list(compiled.cache_dir().glob("*.claim")) and time.monotonic() < deadline:
+        time.sleep(1.0)
 
 
 def run(robot, gait, nodes, direct, mode):
@@ -47,7 +66,9 @@ def main():
     ap.add_argument("--nodes", type=int, default=8)
     ap.add_argument("--strategies", nargs="+", default=["heuristic", "direct"])
     ap.add_argument("--modes", nargs="+", default=["compiled", "vm"], choices=sorted(MODES))
+    baseline.add_argument(ap)
     args = ap.parse_args()
+    load0 = os.getloadavg()
     os.environ["QUADHZD_COMPILE"] = "1"
     os.environ["QUADHZD_CACHE"] = tempfile.mkdtemp(prefix="quadhzd-bench-cache-")
     robot = load_robot("vision60")
@@ -55,7 +76,12 @@ def main():
     for gait in args.gaits:
         for strategy in args.strategies:
             for mode in args.modes:
-                cold = run(robot, gait, args.nodes, strategy == "direct", mode)["wall"] if mode == "compiled" else None
+                cold = None
+                if mode == "background":  # the default: a first run into an empty cache of its own
+                    os.environ["QUADHZD_CACHE"] = tempfile.mkdtemp(prefix="quadhzd-bench-cache-")
+                if mode in ("compiled", "background"):
+                    cold = run(robot, gait, args.nodes, strategy == "direct", mode)["wall"]
+                    _wait_for_background()  # the timed runs use the libraries
                 runs = [run(robot, gait, args.nodes, strategy == "direct", mode) for _ in range(args.repeats)]
                 med = {k: statistics.median(r[k] for r in runs)
                        for k in ("wall", "iters", "setup", "fun", "ipopt", "cost")}
@@ -71,9 +97,14 @@ def main():
               + (f"{PAPER[gait]:10.2f} {PAPER[gait] / m['wall']:8.1f}x" if gait in PAPER
                  else f"{'-':>10} {'-':>9}"))  # pace, bound, gallop, pronk: no figure in the paper
     print(f"\nmedians of {args.repeats} runs, {args.nodes} Hermite-Simpson intervals per domain; cold = the first "
-          "compiled run (compiling into an empty cache); setup = until the first iterate (building the solver "
-          "and its derivatives); f-eval = function evaluations inside Ipopt; ipopt = the rest (its linear "
+          "run into an empty cache (compiled: compiling first; background: on the VM while compiling); "
+          "setup = until the first iterate (building the solver and its derivatives); f-eval = function "
+          "evaluations inside Ipopt; ipopt = the rest (its linear "
           "algebra and line search).")
+    print(f"load average {load0[0]:.2f} before, {os.getloadavg()[0]:.2f} after ({os.cpu_count()} cores)")
+    argv = ["--repeats", args.repeats, "--gaits", *args.gaits, "--nodes", args.nodes,
+            "--strategies", *args.strategies, "--modes", *[m for m in args.modes if m != "background"]]
+    baseline.report(args, "bench_gaits.py", argv)
 
 
 if __name__ == "__main__":

@@ -21,9 +21,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from quadhzd.library import build, parse_speeds
-from quadhzd.model.robot import load_robot
-from quadhzd.opt import ProblemOptions, optimize
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baseline  # noqa: E402 (next to this script)
+
+from quadhzd.library import build, parse_speeds  # noqa: E402
+from quadhzd.model.robot import load_robot  # noqa: E402
+from quadhzd.opt import ProblemOptions, optimize  # noqa: E402
 
 
 def _median(xs):
@@ -54,6 +57,7 @@ def main(argv=None):
     ap.add_argument("--nodes", type=int, default=4)
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--modes", default="cold,continuation")
+    baseline.add_argument(ap)
     args = ap.parse_args(argv)
     speeds = parse_speeds(args.speeds)
     load0 = os.getloadavg()
@@ -81,6 +85,8 @@ def main(argv=None):
     for r in rows:
         for speed, reason in r["failures"]:
             print(f"failed ({r['mode']}, {r['workers']} w) {speed:g} m/s: {reason}")
+    baseline.report(args, "bench_library.py", ["--gait", args.gait, "--speeds", args.speeds, "--nodes", args.nodes,
+                                               "--workers", args.workers, "--modes", args.modes])
 
 
 if __name__ == "__main__":

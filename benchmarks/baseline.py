@@ -1,0 +1,60 @@
+"""The previous version's figures for the same benchmark, measured in the same run.
+
+``previous_table(script, argv, rev)`` checks out ``rev`` into a temporary git worktree, runs
+that version's copy of the benchmark script with the same arguments on that version's package
+(``PYTHONPATH``), and returns what it printed; the worktree is removed afterwards.  The
+default revision is the one in ``benchmarks/BASELINE`` (the last released state; update it at
+each release).  Both tables then come from one machine under one load.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def default_revision() -> str:
+    return (HERE / "BASELINE").read_text().split()[0]
+
+
+def previous_table(script: str, argv: list, rev: str) -> str:
+    """stdout of ``benchmarks/<script> argv`` at git revision ``rev`` (or a line saying why not)."""
+    root = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--show-toplevel"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    wt = Path(tempfile.mkdtemp(prefix="quadhzd-baseline-")) / "tree"
+    add = subprocess.run(["git", "-C", root, "worktree", "add", "--detach", "-q", str(wt), rev],
+                         capture_output=True, text=True)
+    if add.returncode != 0:
+        return f"(baseline {rev}: git worktree failed: {add.stderr.strip()})\n"
+    try:
+        if not (wt / "benchmarks" / script).exists():
+            return f"(baseline {rev}: has no benchmarks/{script})\n"
+        env = {**os.environ, "PYTHONPATH": str(wt / "src")}
+        proc = subprocess.run([sys.executable, str(wt / "benchmarks" / script), *map(str, argv)], cwd=wt, env=env,
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            tail = proc.stderr.strip().splitlines()[-1:] or ["no message"]
+            return f"(baseline {rev}: the benchmark failed: {tail[0]})\n"
+        return proc.stdout
+    finally:
+        subprocess.run(["git", "-C", root, "worktree", "remove", "--force", str(wt)], capture_output=True)
+
+
+def add_argument(parser):
+    parser.add_argument("--baseline", default=None, metavar="REV",
+                        help="also run this benchmark at git revision REV, in the same run (default: "
+                             "benchmarks/BASELINE; 'none' skips it)")
+
+
+def report(args, script, argv):
+    """Print the previous version's table after ours (unless --baseline none)."""
+    rev = args.baseline or default_revision()
+    if rev == "none":
+        return
+    print(f"\nprevious version ({rev}), same arguments, measured just after the table above:", flush=True)
+    print(previous_table(script, argv, rev), end="", flush=True)
