@@ -297,6 +297,38 @@ def _warm_from(problem, parts):
     return warm
 
 
+@functools.lru_cache(maxsize=1)
+def _versions():
+    import glob
+    import os
+    import platform
+    import re
+
+    import pinocchio
+
+    from .. import __version__
+
+    ipopt = [re.search(r"libipopt\.so\.(\d+\.\d+\.\d+)$", p) for p in glob.glob(os.path.join(
+        os.path.dirname(ca.__file__), "libipopt.so.*"))]
+    return {"quadhzd": __version__, "casadi": ca.__version__, "ipopt": next((m[1] for m in ipopt if m), None),
+            "pinocchio": pinocchio.__version__, "numpy": np.__version__, "python": platform.python_version(),
+            "platform": platform.platform()}
+
+
+def provenance(solver: SolverOptions, problem, stats) -> dict:
+    """What produced a gait, for reproducing it: versions, the Ipopt options, the derivative route
+    and the thread settings (the linear algebra's thread count and the environment's)."""
+    import os
+
+    ipopt = {k: v for k, v in _ipopt_options(solver, problem, None, False).items()
+             if isinstance(v, (str, int, float, bool))}
+    env = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                      "QUADHZD_COMPILE") if k in os.environ}
+    return {"versions": _versions(), "ipopt_options": ipopt,
+            "derivatives": [s.derivatives for s in stats], "linear_algebra_threads": solver.threads,
+            "environment": env}
+
+
 def to_gait(problem, parts, stats, robot_name=None, solver=None):
     robot, cycle, opt = problem.robot, problem.cycle, problem.options
     solver = solver if solver is not None else SolverOptions()
@@ -332,6 +364,7 @@ def to_gait(problem, parts, stats, robot_name=None, solver=None):
         "summary": {"max_abs_u": {g: float(np.abs(u[:, idx]).max()) for g, idx in groups.items()},
                     "min_normal_force": min_normal, "max_friction_ratio": max_ratio},
         "cycle": cycle.to_dict(), "foot_frames": robot.foot_frame_names,
+        "provenance": provenance(solver, problem, stats),
     }
     return Gait(robot=robot_name or robot.name, gait=cycle.name, urdf_sha256=robot.urdf_sha256, t=t,
                 q=q, dq=cat("dq"), ddq=cat("ddq"), u=u, domain=domain, lam=lam,
