@@ -108,7 +108,7 @@ def _check(options, solver, target, rounds, stabilize_options):
 
 
 def optimize_stable(robot, gait="trot", options=None, solver=None, *, target=0.9, rounds=None,
-                    callbacks=None, stabilize_options=None, cycle=None) -> StableDesign:
+                    callbacks=None, stabilize_options=None, cycle=None, warm=None) -> StableDesign:
     """A gait whose stabilized controller meets ``target`` and converges in the simulator.
 
     ``options``: :class:`quadhzd.opt.ProblemOptions` of the first round (``solver``: its
@@ -118,7 +118,8 @@ def optimize_stable(robot, gait="trot", options=None, solver=None, *, target=0.9
     ``max_iter``, ``region``, ``check_steps``).  Nothing is written.  Bad arguments raise
     :class:`QuadhzdError` before any solve.  Returns a :class:`StableDesign`; ``success``
     False if no round passed.  ``cycle`` (a :class:`quadhzd.hybrid.GaitCycle`) replaces the
-    built-in cycle of ``gait``, as in :func:`quadhzd.opt.optimize`.  ``callbacks`` receive the
+    built-in cycle of ``gait``, as in :func:`quadhzd.opt.optimize`; ``warm`` (a :class:`Gait` of
+    this robot and cycle) starts the first round instead of the seed.  ``callbacks`` receive the
     events of every NLP solve (:mod:`quadhzd.opt.callbacks`) and this function's own lines as
     :class:`~quadhzd.opt.callbacks.Note` s of stage ``"stable"`` (the stabilizer's as stage
     ``"stabilize"``).
@@ -137,7 +138,7 @@ def optimize_stable(robot, gait="trot", options=None, solver=None, *, target=0.9
     kw.update(stabilize_options)
     margins = {n: float(getattr(options, n)) for n in MARGINS}
     log = []
-    warm = None  # the nominal gait of the last round whose NLP succeeded
+    # the nominal gait of the last round whose NLP succeeded (first: the caller's warm start)
     best = None  # (result, report) of that round
     res = None
     for k in range(n_rounds + 1):
