@@ -239,6 +239,26 @@ def test_plan_skips_what_is_there_and_redoes_a_missing_file(resumed, tmp_path):
     assert sum(len(c.todo) for c in chains) == 6  # other options: other entries
 
 
+def test_plan_of_several_robots_is_one_chain_per_robot_and_gait_and_keys_on_the_robot(resumed, tmp_path):
+    """Robots run in parallel like gaits: a second robot gets chains of its own, and the entries of
+    the first (same gait, speed and options) do not count for it."""
+    import shutil
+
+    from quadhzd.library import plan
+    from quadhzd.model.robot import load_robot
+    from quadhzd.opt import SolverOptions
+
+    folder, _ = resumed
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    _, chains, total, skipped = plan(copy, ["vision60", "go2"], GAITS, SPEEDS, OPTIONS, SolverOptions())
+    assert total == 12 and skipped == 6  # vision60's six entries are there, go2's are not
+    go2 = load_robot("go2")
+    assert sorted((c.robot_name, c.gait, tuple(c.todo)) for c in chains) == [
+        ("go2", g, tuple(SPEEDS)) for g in sorted(GAITS)]
+    assert all(c.urdf_sha256 == go2.urdf_sha256 and c.known == {} for c in chains)
+
+
 def test_build_on_an_existing_scheduler(resumed, tmp_path, capsys):
     """--scheduler: the same command on a cluster it did not start (here a local one)."""
     import logging
