@@ -271,3 +271,28 @@ def test_stabilize_hybrid_cycle_end_to_end():
     # the new controller keeps the same periodic orbit and is certified faster
     np.testing.assert_allclose(return_map(invariant_cycle(res.xi)[0], xs), xs, atol=1e-9)
     assert rel_err(res.A_final, jacobian_fd(invariant_cycle(res.xi)[0], xs)) < 1e-6
+
+
+def test_a_diverging_closed_loop_is_a_flow_error_not_a_linear_algebra_traceback():
+    """A Newton step of a strongly unstable gain can land where the contact system cannot be
+    solved: that is a HybridFlowError (which stabilize's gain scan reports and skips), not
+    numpy's LinAlgError from deep inside the vector field (the shipped trot's scan crashed on it
+    at epsilon 40)."""
+    import numpy as np
+
+    from quadhzd.stability.core import hybrid_flow as hf
+
+    def singular(s, x):
+        if s > 0.05:
+            raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")
+        return -x
+
+    ident = lambda x: x  # noqa: E731
+    ph = hf.Phase("p", f=singular, dfdx=lambda s, x: -np.eye(x.size), reset=ident,
+                  dreset=lambda x: np.eye(x.size), duration=0.1)
+    with pytest.raises(hf.HybridFlowError, match="dynamics failed"):
+        hf.flow([ph], np.ones(2))
+    runaway = hf.Phase("q", f=lambda s, x: x * np.inf, dfdx=lambda s, x: np.eye(x.size), reset=ident,
+                       dreset=lambda x: np.eye(x.size), duration=0.1)
+    with pytest.raises(hf.HybridFlowError, match="non-finite"):
+        hf.flow([runaway], np.ones(2))

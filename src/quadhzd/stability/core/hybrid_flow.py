@@ -219,7 +219,13 @@ class _Budget:
         if self.n > self.limit:
             raise HybridFlowError(f"integration stopped after {self.limit} evaluations at "
                                   f"s = {s:.6g} (the step size collapsed)")
-        return self.fun(s, x)
+        if not np.all(np.isfinite(x)):
+            raise HybridFlowError(f"the state became non-finite at s = {s:.6g} (the closed loop diverged)")
+        try:
+            out = self.fun(s, x)
+        except (np.linalg.LinAlgError, FloatingPointError) as exc:  # e.g. a singular contact system
+            raise HybridFlowError(f"the closed-loop dynamics failed at s = {s:.6g} ({exc})") from None
+        return out
 
 
 def _solve(fun, s0, s1, x0, method, rtol, atol, events=None, dense=True):
@@ -511,6 +517,11 @@ def fixed_point(phases: Sequence[Phase], x_guess, tol=1e-10, max_iter=30, rtol=1
             return FixedPoint(x, res, it, True, hist)
         if it == max_iter or not math.isfinite(res):
             break
-        dx = np.linalg.lstsq(lin.A - np.eye(x.size), -r, rcond=None)[0]
+        try:
+            dx = np.linalg.lstsq(lin.A - np.eye(x.size), -r, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(dx)):
+            break
         x = x + dx
     return FixedPoint(x, res, it, False, hist)
