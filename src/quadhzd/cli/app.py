@@ -8,6 +8,8 @@ on stderr, never a traceback.
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 
 from .. import __version__
@@ -17,6 +19,49 @@ from ..errors import OptionsError, QuadhzdError
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, like every other bad-input path
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def number(low=None, high=None, *, above=False):
+    """An argparse type: a finite number >= ``low`` (> ``low`` with ``above``) and <= ``high``;
+    anything else (nan, inf, 1e300, -1, text) is refused by the parser with one line naming the
+    flag."""
+    parts = ([] if low is None else [f"{'>' if above else '>='} {low:g}"]) + (
+        [] if high is None else [f"<= {high:g}"])
+    expected = "a finite number" + (" " + " and ".join(parts) if parts else "")
+
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {expected}, got {text!r}") from None
+        if (not math.isfinite(v) or low is not None and (v <= low if above else v < low)
+                or high is not None and v > high):
+            raise argparse.ArgumentTypeError(f"must be {' and '.join(parts) or 'finite'}, got {text!r}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def count(low, high):
+    """An argparse type: an integer in ``[low, high]``."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            v = None
+        if v is None or not low <= v <= high:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low} and <= {high}, got {text!r}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+# bounds of the CLI's own numeric options (the optimizer's are ProblemOptions'/SolverOptions')
+MAX_SECONDS = 3600.0  # a playback or robustness run [s]
+MAX_GAIN = 1e6  # PD gains, IO gains
+MAX_STEPS = 10000  # half cycles of a simulation or check
 
 
 def _feet_option(text):
@@ -47,38 +92,52 @@ def cmd_robot_info(args):
     return 0
 
 
-def _output_path(path, option, default=False):
-    """``path`` as an output file: not a directory; its folder must exist (the default
-    ``gaits/`` folder is created when the gait is written)."""
+def _is_file_input(text):
+    """``text`` (e.g. ``--robot``'s value) as an input file, or None for a built-in name."""
     from pathlib import Path
 
-    out = Path(path)
-    if out.is_dir():
-        raise QuadhzdError(f"{option}: {out} is a directory")
-    if not default and not out.resolve().parent.is_dir():
-        raise QuadhzdError(f"{option}: folder {out.parent} does not exist")
-    if default and out.parent.exists() and not out.parent.is_dir():
-        raise QuadhzdError(f"{option}: {out.parent} is not a folder")
-    return out
+    return text if text is not None and Path(text).is_file() else None
+
+
+def check_out(args, path, option, inputs, *, explicit=True, nameable=True):
+    """``path`` as an output file of this command, checked before any work
+    (:func:`quadhzd.io.files.check_output`; ``--force`` replaces an existing default file)."""
+    from ..io.files import check_output
+
+    return check_output(path, option, inputs, explicit=explicit, nameable=nameable,
+                        force=bool(getattr(args, "force", False)))
+
+
+def check_dir(args, path, option, inputs, contents=(), *, explicit=True):
+    """``path`` as an output folder of this command (:func:`quadhzd.io.files.check_folder`)."""
+    from ..io.files import check_folder
+
+    return check_folder(path, option, inputs, contents, explicit=explicit,
+                        force=bool(getattr(args, "force", False)))
 
 
 def _optimize_outputs(args, robot_name):
     """The files optimize may write, checked before any work: (gait, stable gait or None,
-    --save-failed or None)."""
-    from pathlib import Path
+    --save-failed or None).  The default gait file is ``./<robot>_<gait>.npz`` in the current
+    folder (never a shipped gait under ``gaits/``); ``robot_name`` None checks only the paths
+    named on the command line (before the robot is loaded)."""
+    from ..io.files import check_distinct
 
-    out = _output_path(args.output or f"gaits/{robot_name}_{args.gait_name}.npz", "-o/--output",
-                       default=args.output is None)
+    inputs = [args.cycle, _is_file_input(args.robot)]
+    explicit = args.output is not None
+    if not explicit and robot_name is None:
+        out = None
+    else:
+        out = check_out(args, args.output or f"{robot_name}_{args.gait_name}.npz", "-o/--output",
+                        inputs, explicit=explicit)
     stable = None
-    if args.stable:
-        stable = _output_path(out.with_name(out.stem + "_stable.npz"), "-o/--output (its _stable.npz)",
-                              default=args.output is None)
+    if args.stable and out is not None:
+        stable = check_out(args, out.with_name(out.stem + "_stable.npz"), "-o/--output (its _stable.npz)",
+                           inputs, explicit=False, nameable=False)
     failed = None
     if args.save_failed:
-        failed = _output_path(args.save_failed, "--save-failed")
-        for other, what in ((out, "-o/--output"), (stable, "the stable gait file")):
-            if other is not None and failed.resolve() == Path(other).resolve():
-                raise QuadhzdError(f"--save-failed: {failed} is also {what}; choose another path")
+        failed = check_out(args, args.save_failed, "--save-failed", inputs)
+    check_distinct([("--save-failed", failed), ("-o/--output", out), ("the stable gait file", stable)])
     return out, stable, failed
 
 
@@ -143,8 +202,7 @@ def cmd_optimize(args):
         for flag, value in (("--target", args.target), ("--stable-rounds", args.stable_rounds)):
             if value is not None:
                 raise QuadhzdError(f"{flag}: only with --stable")
-    if args.output is not None:  # explicit paths: checked before loading the robot
-        _optimize_outputs(args, None)
+    _optimize_outputs(args, None)  # the paths named: checked before loading the robot
     robot = load_robot(args.robot)
     out, stable_out, failed = _optimize_outputs(args, robot.name)
     # with --json, stdout carries the one JSON object only
@@ -159,6 +217,7 @@ def cmd_optimize(args):
         result = design.result
     else:
         result = optimize(robot, args.gait, options, solver, callbacks=callbacks, cycle=cycle)
+    check_interrupt()  # Ctrl-C inside Ipopt comes back as a failed solve: exit 130, write nothing
     if result is not None:
         for line in summary_lines(result):
             echo(line)
@@ -168,7 +227,6 @@ def cmd_optimize(args):
     ok = design.success if args.stable else result.success
     written = {}
     if ok:
-        out.parent.mkdir(parents=True, exist_ok=True)
         result.gait.save(out)
         written["output"] = str(out)
         echo(f"wrote        {out}")
@@ -237,15 +295,19 @@ def _register_opt(sub):
     p.add_argument("--no-compile", dest="no_compile", action="store_true",
                    help="keep the derivatives on CasADi's virtual machine (default: compile them to C where a "
                         "compiler is present, once per machine, cached)")
-    p.add_argument("-o", "--output", help="gait file to write (default gaits/<robot>_<gait or cycle "
-                                          "name>.npz)")
+    p.add_argument("-o", "--output", help="gait file to write (default ./<robot>_<gait or cycle "
+                                          "name>.npz in the current folder; an existing file there "
+                                          "only with --force)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the default output (or the derived _stable.npz) if it exists")
     p.add_argument("--save-failed", metavar="FILE",
                    help="on failure, write the last iterate here (marked failed); with --stable the last "
                         "solved nominal gait (not stabilized)")
     p.add_argument("--stable", action="store_true",
                    help="then stabilize the gait (quadhzd stabilize) and, if that fails, re-solve with "
                         "stronger margins, warm-started; writes the gait and <stem>_stable.npz next to it")
-    p.add_argument("--target", type=float, help="with --stable: spectral radius to reach (default 0.9)")
+    p.add_argument("--target", type=number(0, 1, above=True),
+                   help="with --stable: spectral radius to reach (default 0.9)")
     p.add_argument("--stable-rounds", dest="stable_rounds", type=int, metavar="K",
                    help="with --stable: re-solves with stronger margins after a failed stabilization "
                         "(0-2, default 2)")
@@ -283,7 +345,7 @@ def _register_cycle(sub):
     show.add_argument("--json", action="store_true",
                       help="one JSON object (GaitCycle.to_dict; `optimize --cycle` reads it)")
     show.set_defaults(func=cmd_cycle_show)
-    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
+    p.set_defaults(func=lambda a, p=p: _need_command(p))
 
 
 def _load_gait_and_robot(path):
@@ -298,22 +360,19 @@ def _load_gait_and_robot(path):
     return gait, robot
 
 
-def _outdir(path, default):
+def _stem(path):
     from pathlib import Path
 
-    out = Path(path or default)
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+    return Path(path).with_suffix("").name
 
 
 def cmd_plot(args):
-    from pathlib import Path
-
     from ..io.gaitfile import Gait
     from ..viz.plots import save_all
 
+    out = check_dir(args, args.output or _stem(args.file) + "_plots", "-o/--output", [args.file],
+                    explicit=args.output is not None)
     gait = Gait.load(args.file)
-    out = _outdir(args.output, Path(args.file).with_suffix("").name + "_plots")
     paths = save_all(gait, out, fmt=args.format)
     for p in paths:
         print(p)
@@ -323,22 +382,31 @@ def cmd_plot(args):
 def cmd_animate(args):
     from ..viz.animate import animate
 
-    if args.half_cycles < 1:
-        raise QuadhzdError(f"--half-cycles: must be >= 1, got {args.half_cycles}")
+    _positive_count("--half-cycles", args.half_cycles, 1000)
+    _positive_count("--fps", args.fps, 1000)
+    out = check_out(args, args.output, "-o/--output", [args.file])
     gait, robot = _load_gait_and_robot(args.file)
-    print(animate(gait, robot, args.output, half_cycles=args.half_cycles, fps=args.fps))
+    print(animate(gait, robot, out, half_cycles=args.half_cycles, fps=args.fps))
     return 0
+
+
+def _positive_count(flag, value, high):
+    if not 1 <= value <= high:
+        raise QuadhzdError(f"{flag}: must be >= 1 and <= {high}, got {value}")
 
 
 def cmd_simulate(args):
     import json
-    from pathlib import Path
 
     from ..stability.gait_stability import run_gait
 
-    gait, robot = _load_gait_and_robot(args.file)
     if args.nominal and args.controller != "io":
         raise QuadhzdError("--nominal: only with --controller io (the PD law has no stabilized form)")
+    out = None
+    if not args.json or args.output:
+        out = check_dir(args, args.output or _stem(args.file) + "_sim", "-o/--output", [args.file],
+                        ["compare_phase.png"], explicit=args.output is not None)
+    gait, robot = _load_gait_and_robot(args.file)
     try:
         run = run_gait(robot, gait, steps=args.steps, perturb=args.perturb, controller=args.controller,
                        seed=args.seed, switching=args.switching, nominal=args.nominal)
@@ -350,11 +418,11 @@ def cmd_simulate(args):
         print(f"quadhzd: note: {note}", file=sys.stderr)
     tr = run.trajectory
     paths = []
-    if not args.json or args.output:
+    if out is not None:
         from ..viz.plots import compare_phase_portraits, save_figure
 
         phys = tr.physical()
-        out = _outdir(args.output, Path(args.file).with_suffix("").name + "_sim")
+        out.mkdir(exist_ok=True)
         figs = compare_phase_portraits(gait, [(phys.x[:, :18], phys.x[:, 18:])])
         figs = figs if isinstance(figs, dict) else {"compare_phase": figs}
         paths = [str(save_figure(fig, out / f"{name}.png")) for name, fig in figs.items()]
@@ -380,19 +448,19 @@ def cmd_simulate(args):
 def cmd_playback(args):
     import json
 
+    from ..io.files import check_distinct
     from ..playback import playback
 
-    if args.seconds <= 0:
-        raise QuadhzdError(f"--seconds: must be > 0, got {args.seconds}")
+    stem = _stem(args.file)
+    csv_path = png_path = None
+    if args.csv is not None or not args.json:  # --json: files only when asked for
+        csv_path = check_out(args, args.csv or f"{stem}_playback.csv", "--csv", [args.file],
+                             explicit=args.csv is not None)
+    if args.png is not None or not args.json:
+        png_path = check_out(args, args.png or f"{stem}_playback.png", "--png", [args.file],
+                             explicit=args.png is not None)
+    check_distinct([("--png", png_path), ("--csv", csv_path)])
     gait, robot = _load_gait_and_robot(args.file)
-    from pathlib import Path
-
-    stem = Path(args.file).with_suffix("").name
-    if args.json:  # one JSON object on stdout, files only when asked for
-        csv_path, png_path = args.csv, args.png
-    else:
-        csv_path = args.csv or f"{stem}_playback.csv"
-        png_path = args.png or f"{stem}_playback.png"
     res = playback(gait, robot, seconds=args.seconds, kp=args.kp, kd=args.kd, engine=args.engine,
                    log_csv=csv_path, plot_png=png_path, feedforward=args.feedforward,
                    controller=args.controller, switching=args.switching, rate=args.rate,
@@ -410,34 +478,25 @@ def _names(text):
 
 def cmd_robustness(args):
     import json
-    from pathlib import Path
 
     from ..playback.robustness import check_controllers, run_suite, select_scenarios
 
-    if args.seconds <= 0:
-        raise QuadhzdError(f"--seconds: must be > 0, got {args.seconds}")
-    if args.workers < 1:
-        raise QuadhzdError(f"--workers: must be >= 1, got {args.workers}")
     controllers = check_controllers(_names(args.controller), option="--controller")
     scenarios = (None if args.scenarios is None
                  else select_scenarios(_names(args.scenarios), option="--scenarios"))
-    stem = Path(args.file).with_suffix("").name
+    stem = _stem(args.file)
     paths = []
     if not args.json or args.output:  # --json: files only when asked for
-        out = Path(args.output or f"{stem}_robustness")
-        if out.exists() and not out.is_dir():
-            raise QuadhzdError(f"-o/--output: {out} is not a folder")
-        paths = [out / f"{stem}_robustness.csv", out / f"{stem}_robustness.png"]
-        source = Path(args.file).resolve()
-        for p in paths:
-            if p.resolve() == source:
-                raise QuadhzdError(f"-o/--output: {p} is the input file; choose another folder")
+        names = [f"{stem}_robustness.csv", f"{stem}_robustness.png"]
+        out = check_dir(args, args.output or f"{stem}_robustness", "-o/--output", [args.file], names,
+                        explicit=args.output is not None)
+        paths = [out / n for n in names]
     gait, robot = _load_gait_and_robot(args.file)
     res = run_suite(gait, robot, controllers=controllers, scenarios=scenarios,
                     seconds=args.seconds, workers=args.workers,
                     progress=lambda line: print(line, file=sys.stderr, flush=True))
     if paths:
-        paths[0].parent.mkdir(parents=True, exist_ok=True)
+        paths[0].parent.mkdir(exist_ok=True)
         res.write_csv(paths[0])
         res.plot(paths[1])
     if args.json:
@@ -454,8 +513,9 @@ def cmd_robustness(args):
 def _register_pictures(sub):
     p = sub.add_parser("plot", help="phase portraits, torques, contact forces, footfalls, body states")
     p.add_argument("file")
-    p.add_argument("-o", "--output", help="output folder (default <gait>_plots)")
+    p.add_argument("-o", "--output", help="output folder (default <gait>_plots in the current folder)")
     p.add_argument("--format", default="png", choices=["png", "pdf"])
+    p.add_argument("--force", action="store_true", help="write into the default folder even if it is not empty")
     p.set_defaults(func=cmd_plot)
     p = sub.add_parser("animate", help="a 3-D stick-figure GIF of the gait")
     p.add_argument("file")
@@ -466,8 +526,8 @@ def _register_pictures(sub):
     p = sub.add_parser("simulate", help="closed-loop run of the file's controller in the hybrid simulator "
                                         "from the fixed point, phase portraits vs design")
     p.add_argument("file")
-    p.add_argument("--steps", type=int, default=50, help="half cycles (default 50)")
-    p.add_argument("--perturb", type=float, default=0.0,
+    p.add_argument("--steps", type=count(1, MAX_STEPS), default=50, help="half cycles (default 50)")
+    p.add_argument("--perturb", type=number(0, 10), default=0.0,
                    help="push: a shove of the base, resolved through the stance feet, of "
                         "relative size P: |d dq| = P max(|dq|, 1) (e.g. 0.01)")
     p.add_argument("--controller", default="io", choices=["io", "pd"],
@@ -475,11 +535,12 @@ def _register_pictures(sub):
     p.add_argument("--nominal", action="store_true",
                    help="the Bezier IO controller even if the file stores a stabilized one")
     p.add_argument("--switching", default="state", choices=["state", "time"])
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=count(0, 2**32 - 1), default=0)
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (controller, status, reason, half_cycles, errors, ...); "
                         "plots only with -o")
-    p.add_argument("-o", "--output", help="output folder (default <gait>_sim)")
+    p.add_argument("-o", "--output", help="output folder (default <gait>_sim in the current folder)")
+    p.add_argument("--force", action="store_true", help="write into the default folder even if it is not empty")
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("playback", help="the gait's controller in an independent physics engine")
     p.add_argument("file")
@@ -496,15 +557,17 @@ def _register_pictures(sub):
                         "stance forces kept in their friction cones (qp, default), the same "
                         "equations solved exactly (rigid), or MuJoCo's own torque response "
                         "(engine)")
-    p.add_argument("--rate", type=float, default=1000.0,
+    p.add_argument("--rate", type=number(0, 1e5, above=True), default=1000.0,
                    help="control rate [Hz] of vc/io (default 1000; torque held between updates)")
     p.add_argument("--json", action="store_true", help="print one JSON object, nothing else")
-    p.add_argument("--seconds", type=float, default=20.0)
-    p.add_argument("--kp", type=float, help="joint stiffness [N m/rad] (default: one formula for all gaits)")
-    p.add_argument("--kd", type=float, help="joint damping [N m s/rad]")
+    p.add_argument("--seconds", type=number(0, MAX_SECONDS, above=True), default=20.0)
+    p.add_argument("--kp", type=number(0, MAX_GAIN),
+                   help="joint stiffness [N m/rad] (default: one formula for all gaits)")
+    p.add_argument("--kd", type=number(0, MAX_GAIN), help="joint damping [N m s/rad]")
     p.add_argument("--feedforward", action="store_true", help="add the gait's torques to the PD law")
-    p.add_argument("--csv", help="log file (default <gait>_playback.csv)")
-    p.add_argument("--png", help="plot file (default <gait>_playback.png)")
+    p.add_argument("--csv", help="log file (default <gait>_playback.csv in the current folder)")
+    p.add_argument("--png", help="plot file (default <gait>_playback.png in the current folder)")
+    p.add_argument("--force", action="store_true", help="replace existing default log and plot files")
     p.set_defaults(func=cmd_playback)
     p = sub.add_parser("robustness", help="the fixed MuJoCo robustness suite: pushes, ground steps, "
                                           "payload, friction, mass mismatch, sensor noise")
@@ -513,12 +576,14 @@ def _register_pictures(sub):
                    help="comma-separated playback controllers (default pd,vc,io)")
     p.add_argument("--scenarios", help="comma-separated scenario names (default: the whole suite, "
                                        "see quadhzd.playback.robustness)")
-    p.add_argument("--seconds", type=float, default=20.0, help="length of every run (default 20)")
-    p.add_argument("--workers", type=int, default=1, help="parallel runs (processes, default 1)")
+    p.add_argument("--seconds", type=number(0, MAX_SECONDS, above=True), default=20.0,
+                   help="length of every run (default 20)")
+    p.add_argument("--workers", type=count(1, 256), default=1, help="parallel runs (processes, default 1)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (rows, scenarios, files); files only with -o")
     p.add_argument("-o", "--output", help="folder for <gait>_robustness.csv and .png "
                                           "(default <gait>_robustness)")
+    p.add_argument("--force", action="store_true", help="write into the default folder even if it is not empty")
     p.set_defaults(func=cmd_robustness)
 
 
@@ -558,7 +623,7 @@ def build_parser():
     info.add_argument("robot", help="built-in name (see `quadhzd robots`) or path to a URDF")
     info.add_argument("--feet", help="foot frames for a URDF: FL=frame,FR=frame,RL=frame,RR=frame")
     info.set_defaults(func=cmd_robot_info)
-    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
+    p.set_defaults(func=lambda a, p=p: _need_command(p))
 
     for register in COMMANDS.values():
         register(sub)
@@ -593,28 +658,124 @@ def _flag_message(parser, args, exc):
     return message
 
 
+class _PipeSafeStdout:
+    """sys.stdout for a command: when the reader goes away (``quadhzd ... | head -1``), the
+    rest of the output is discarded (file descriptor 1 onto os.devnull, the recipe of the Python
+    docs' "Note on SIGPIPE") and the command goes on: its files are still written.  ``closed``
+    records that it happened; main() then exits with 141 (128 + SIGPIPE, what a shell reports
+    for a command killed by the closed pipe)."""
+
+    def __init__(self, stream):
+        self._stream, self.closed_pipe = stream, False
+
+    def _discard(self):
+        self.closed_pipe = True
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass
+        self._stream = open(os.devnull, "w")  # noqa: SIM115 (lives as long as the command)
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._discard()
+            return len(text)
+
+    def flush(self):
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._discard()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+class _Interrupts:
+    """Records a Ctrl-C (SIGINT) even where a library swallows the KeyboardInterrupt: CasADi
+    turns one inside Ipopt into a failed solve ("User_Requested_Stop").  Commands call
+    :func:`check_interrupt` after such calls; main() exits 130 either way."""
+
+    seen = False
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.installed = False
+        _Interrupts.seen = False
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            def handler(signum, frame):
+                _Interrupts.seen = True
+                raise KeyboardInterrupt
+            signal.signal(signal.SIGINT, handler)
+            self.installed = True
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.installed:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        return False
+
+
+def check_interrupt():
+    """Raise KeyboardInterrupt if Ctrl-C was pressed during the command (even if swallowed)."""
+    if _Interrupts.seen:
+        raise KeyboardInterrupt
+
+
+def _need_command(parser):
+    """A command group run without its command: usage on stderr (one line), exit 2."""
+    choices = next((a.choices for a in parser._actions if isinstance(a, argparse._SubParsersAction)), {})
+    print(f"{parser.prog}: error: a command is required; usage: {parser.prog} "
+          f"{{{','.join(choices)}}} ... (--help explains each)", file=sys.stderr)
+    return 2
+
+
 def main(argv=None) -> int:
+    """Run one command; returns its exit code: 0 ok, 1 a computation that did not succeed, 2 bad
+    input (one line on stderr), 130 interrupted (Ctrl-C), 141 stdout closed early (the command
+    still finished and wrote its files)."""
+    from ..io.files import protect
+
     parser = build_parser()
+    if argv is None:
+        argv = sys.argv[1:]
+    if not argv:  # usage on stderr, one line like any other bad invocation
+        return _need_command(parser)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
+        return _need_command(parser)
+    saved, out = sys.stdout, _PipeSafeStdout(sys.stdout)
+    sys.stdout = out
     try:
-        return int(args.func(args) or 0)
+        with _Interrupts(), protect():
+            code = int(args.func(args) or 0)
+            check_interrupt()
     except OptionsError as exc:  # a library field: name it by this command's flag
         print(f"quadhzd: error: {_flag_message(parser, args, exc)}", file=sys.stderr)
-        return 2
+        code = 2
     except QuadhzdError as exc:
         print(f"quadhzd: error: {exc}", file=sys.stderr)
-        return 2
+        code = 2
     except KeyboardInterrupt:
         print("quadhzd: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+        code = 130
+    finally:
+        try:
+            out.flush()
+        finally:
+            sys.stdout = saved
+    if out.closed_pipe:
+        return 141 if code in (0, 141) else code
+    return code
 
 
 if __name__ == "__main__":

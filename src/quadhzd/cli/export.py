@@ -10,10 +10,11 @@ from pathlib import Path
 
 
 def cmd_export(args):
-    from ..io.export import SUFFIX, check_output, export_gait
+    from ..io.export import SUFFIX, export_gait
+    from .app import check_out
 
-    output = args.output or Path(args.file).with_suffix("").name + SUFFIX[args.format]
-    check_output(output, args.file)  # before any work
+    output = check_out(args, args.output or Path(args.file).with_suffix("").name + SUFFIX[args.format],
+                       "-o/--output", [args.file], explicit=args.output is not None)  # before any work
     out, doc = export_gait(args.file, output, fmt=args.format)
     print(f"wrote {out} ({args.format}, {doc['controller']} controller, "
           f"{len(doc['domains'])} domains, Bezier degree {doc['bezier']['degree']})")
@@ -30,5 +31,7 @@ def register(subparsers):
                    help="json (default; documented in quadhzd.io.export), csv (one row per "
                         "number) or c-header (static const arrays and #defines)")
     p.add_argument("-o", "--output", help="file to write (default <gait>.json, .csv or .h in "
-                                          "the current folder); never the input")
+                                          "the current folder; an existing one only with --force); "
+                                          "never the input")
+    p.add_argument("--force", action="store_true", help="replace the default output if it exists")
     p.set_defaults(func=cmd_export)

@@ -37,8 +37,12 @@ def _progress_printer():
 def cmd_build(args):
     from ..library import build, parse_speeds
     from ..opt import ProblemOptions, SolverOptions
+    from ..opt.options import MAX
+    from .app import _is_file_input, check_dir
 
     speeds = parse_speeds(args.speeds)  # bad ranges: exit 2 before any work
+    if max(speeds) > MAX["speed"]:
+        raise QuadhzdError(f"--speeds: at most {MAX['speed']:g} m/s, got {max(speeds):g}")
     kw = {} if args.nodes is None else {"nodes": args.nodes}
     options = ProblemOptions(**kw)
     solver = SolverOptions(**({} if args.max_iter is None else {"max_iter": args.max_iter}))
@@ -47,9 +51,8 @@ def cmd_build(args):
     stabilize = None
     if args.stabilize:
         stabilize = {} if args.target is None else {"target": args.target}
-    out = Path(args.directory)
-    if out.exists() and not out.is_dir():
-        raise QuadhzdError(f"-o/--output: {out} is not a folder")
+    # a library folder is resumed, not replaced: its entries are kept and its index extended
+    out = check_dir(args, args.directory, "-o/--output", [_is_file_input(r) for r in _list(args.robots)])
     rep = build(out, robots=_list(args.robots), gaits=_list(args.gaits), speeds=speeds, options=options,
                 solver=solver, start=args.start, stabilize=stabilize, scheduler=args.scheduler,
                 workers=args.workers, retry_failed=args.retry_failed, continuation=not args.cold,
@@ -74,16 +77,21 @@ def cmd_info(args):
     return 0
 
 
+def _library_inputs(directory):
+    """The files of a library folder (its index and entries): inputs no output may replace."""
+    folder = Path(directory)
+    return sorted(folder.iterdir()) if folder.is_dir() else []
+
+
 def cmd_plot(args):
     from ..library import Library
     from ..viz.library import save_library_figure
+    from .app import check_out
 
-    lib = Library(args.directory)
+    lib = Library(args.directory)  # a bad folder is named as such first
     path = Path(args.output) if args.output else lib.directory / f"library.{args.format}"
-    if path.is_dir():
-        raise QuadhzdError(f"-o/--output: {path} is a directory")
-    if not path.resolve().parent.is_dir():
-        raise QuadhzdError(f"-o/--output: folder {path.parent} does not exist")
+    inputs = [p for p in _library_inputs(args.directory) if p.suffix in (".csv", ".npz")]
+    path = check_out(args, path, "-o/--output", inputs, explicit=args.output is not None)
     save_library_figure(lib.rows, path, fmt=args.format, title=str(lib.directory))
     print(json.dumps({"files": [str(path)]}) if args.json else path)
     return 0
@@ -91,12 +99,11 @@ def cmd_plot(args):
 
 def cmd_interpolate(args):
     from ..library import Library
+    from .app import check_out
 
-    lib = Library(args.directory)
     if args.output is not None:
-        out = Path(args.output)
-        if out.is_dir() or not out.resolve().parent.is_dir():
-            raise QuadhzdError(f"-o/--output: {out} is a directory or its folder does not exist")
+        check_out(args, args.output, "-o/--output", _library_inputs(args.directory))
+    lib = Library(args.directory)
     rep = lib.feasibility(args.gait, args.speed, robot=args.robot, direct=not args.no_direct)
     doc = rep.as_dict()
     if args.output is not None:
@@ -113,7 +120,8 @@ def cmd_interpolate(args):
 
 
 def register(subparsers):
-    from .app import _Parser
+    from ..opt.options import MAX
+    from .app import _need_command, _Parser, number
     from .stability import _positive_int
 
     p = subparsers.add_parser("library", help="gait libraries: speed sweeps on Dask, info, plots, "
@@ -126,7 +134,7 @@ def register(subparsers):
     b.add_argument("--gaits", default="trot", help="comma-separated gaits (default trot)")
     b.add_argument("--speeds", required=True, metavar="START:STOP:STEP",
                    help="target speeds [m/s]: START:STOP:STEP (both ends included) or S1,S2,...")
-    b.add_argument("--start", type=float,
+    b.add_argument("--start", type=number(0, MAX["speed"]),
                    help="speed each gait's chain starts from, solved from the seed (default: the "
                         "gait preset's speed, rounded to the sweep)")
     b.add_argument("--nodes", type=int, help="collocation intervals per domain (default 8)")
@@ -134,7 +142,8 @@ def register(subparsers):
     b.add_argument("--stabilize", action="store_true",
                    help="stabilize every solved entry (quadhzd stabilize; minutes per entry) and "
                         "record rho")
-    b.add_argument("--target", type=float, help="with --stabilize: spectral radius to reach (default 0.9)")
+    b.add_argument("--target", type=number(0, 1, above=True),
+                   help="with --stabilize: spectral radius to reach (default 0.9)")
     b.add_argument("-o", "--output", dest="directory", default="library",
                    help="library folder (default ./library); a re-run skips what is there")
     where = b.add_mutually_exclusive_group()
@@ -157,7 +166,9 @@ def register(subparsers):
     i.set_defaults(func=cmd_info)
     pl = lsub.add_parser("plot", help="cost of transport, solve time and rho against speed per gait")
     pl.add_argument("directory", help="library folder")
-    pl.add_argument("-o", "--output", help="picture file (default DIR/library.png)")
+    pl.add_argument("-o", "--output", help="picture file (default DIR/library.png; an existing one only "
+                                           "with --force)")
+    pl.add_argument("--force", action="store_true", help="replace the default picture if it exists")
     pl.add_argument("--format", default="png", choices=["png", "pdf"])
     pl.add_argument("--json", action="store_true", help="print one JSON object (files)")
     pl.set_defaults(func=cmd_plot)
@@ -165,11 +176,11 @@ def register(subparsers):
                                              "entries, and how far from feasible it is")
     it.add_argument("directory", help="library folder")
     it.add_argument("--gait", required=True)
-    it.add_argument("--speed", type=float, required=True, help="m/s, between two entries")
+    it.add_argument("--speed", type=number(0, MAX["speed"]), required=True, help="m/s, between two entries")
     it.add_argument("--robot", help="robot name (when the library has several)")
     it.add_argument("--no-direct", dest="no_direct", action="store_true",
                     help="skip the direct solve at that speed (only the blend's residuals)")
     it.add_argument("-o", "--output", help="write the blended gait file here")
     it.add_argument("--json", action="store_true", help="print one JSON object")
     it.set_defaults(func=cmd_interpolate)
-    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
+    p.set_defaults(func=lambda a, p=p: _need_command(p))

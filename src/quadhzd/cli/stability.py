@@ -46,17 +46,32 @@ def cmd_analyze(args):
     return 0
 
 
-def cmd_stabilize(args):
-    from ..stability.gait_stability import stabilize
+def stable_output(gait_path):
+    """The default output of ``stabilize GAIT``: ``<stem>_stable.npz`` in the current folder (not
+    next to the input, so that a shipped gait's folder is never written)."""
+    return Path(Path(gait_path).stem + "_stable.npz")
 
+
+def cmd_stabilize(args):
+    from ..io.files import check_distinct
+    from ..stability.gait_stability import stabilize
+    from .app import check_dir, check_out
+
+    inputs = [args.gait]  # every output checked before any work
+    output = check_out(args, args.output or stable_output(args.gait), "-o/--output", inputs,
+                       explicit=args.output is not None)
+    failed = None if args.save_failed is None else check_out(args, args.save_failed, "--save-failed", inputs)
+    check_distinct([("--save-failed", failed), ("-o/--output", output)])
+    if args.plot is not None:
+        if not Path(args.plot).is_dir():
+            raise QuadhzdError(f"--plot: folder {args.plot} does not exist")
+        check_dir(args, args.plot, "--plot", inputs)
     g = _load(args.gait)  # bad file -> exit 2 before any computation
-    if args.plot is not None and not Path(args.plot).is_dir():
-        raise QuadhzdError(f"--plot: folder {args.plot} does not exist")
     rep = stabilize(args.gait, target=args.target, max_iter=args.max_iter, epsilon=args.epsilon,
-                    output=args.output, record=args.plot is not None, liftoff=args.liftoff,
+                    output=output, record=args.plot is not None, liftoff=args.liftoff,
                     structure=args.structure, log=_err if args.json else print,
                     check_steps=args.check_steps, region=not args.no_region,
-                    region_directions=args.region_directions, save_failed=args.save_failed)
+                    region_directions=args.region_directions, save_failed=failed)
     if args.plot is not None and rep.checks:
         from ..viz.plots import convergence_plots
 
@@ -81,16 +96,22 @@ def _positive_int(text):
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    if not 1 <= v <= MAX_COUNT:
+        raise argparse.ArgumentTypeError(f"expected a positive integer <= {MAX_COUNT}, got {text!r}")
     return v
 
 
+MAX_COUNT = 10000  # half cycles, directions, workers: far above any real use
+
+
 def register(subparsers):
+    from .app import MAX_GAIN, count, number
+
     p = subparsers.add_parser("analyze", help="Poincare fixed point and spectrum of a gait's "
                                               "closed loop")
     p.add_argument("gait", help="gait file (.npz)")
-    p.add_argument("--epsilon", type=float, help="IO controller gain (default: the gait's)")
+    p.add_argument("--epsilon", type=number(0, MAX_GAIN, above=True),
+                   help="IO controller gain (default: the gait's)")
     p.add_argument("--liftoff", choices=["force", "time"], default="force",
                    help="lift-off guard: the lifting foot's normal force reaching 0 (default, "
                         "the hybrid model's guard) or the designed duration (time-triggered)")
@@ -106,11 +127,11 @@ def register(subparsers):
     p = subparsers.add_parser("stabilize", help="iterative BMI stabilization of a gait, checked "
                                                 "in the nonlinear closed loop")
     p.add_argument("gait", help="gait file (.npz)")
-    p.add_argument("--target", type=float, default=0.9,
+    p.add_argument("--target", type=number(0, 1, above=True), default=0.9,
                    help="spectral radius to reach (default 0.9)")
-    p.add_argument("--max-iter", dest="max_iter", type=int, default=20,
+    p.add_argument("--max-iter", dest="max_iter", type=count(0, 1000), default=20,
                    help="BMI iterations (default 20)")
-    p.add_argument("--epsilon", type=float,
+    p.add_argument("--epsilon", type=number(0, MAX_GAIN, above=True),
                    help="IO controller gain (default: of 10, 20, 40, 70, 100 and the gait's "
                         "own, the smallest that meets the target, else the most stable)")
     p.add_argument("--liftoff", choices=["force", "time"], default="force",
@@ -118,7 +139,9 @@ def register(subparsers):
     p.add_argument("--structure", choices=["body+leg", "body"], default="body+leg",
                    help="H0(xi) structure: outputs mix in pitch, roll (+ the other joints of "
                         "the leg)")
-    p.add_argument("-o", "--output", help="output gait file (default <name>_stable.npz)")
+    p.add_argument("-o", "--output", help="output gait file (default <name>_stable.npz in the current "
+                                          "folder; an existing one only with --force)")
+    p.add_argument("--force", action="store_true", help="replace the default output if it exists")
     p.add_argument("--save-failed", dest="save_failed", metavar="FILE",
                    help="if the check fails, write the controller here anyway (its metadata "
                         "says it did not converge)")

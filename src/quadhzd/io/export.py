@@ -150,16 +150,12 @@ ORBIT_INTERPOLATION = ("q*: cubic Hermite of q with slopes dq; dq*: cubic Hermit
 
 
 def check_output(output, source=None):
-    """``output`` as an export target, checked before any work: not a directory, its folder
-    exists, not the input file ``source``.  Raises :class:`OptionsError` (field ``output``)."""
-    out = Path(output)
-    if out.is_dir():
-        raise OptionsError("output", f"output: {out} is a directory")
-    if not out.resolve().parent.is_dir():
-        raise OptionsError("output", f"output: folder {out.parent} does not exist")
-    if source is not None and out.resolve() == Path(source).resolve():
-        raise OptionsError("output", f"output: {out} is the input file; choose another name")
-    return out
+    """``output`` as an export target, checked before any work
+    (:func:`quadhzd.io.files.check_output`): not a directory, its folder exists and is writable,
+    not the input file ``source``.  Raises :class:`OptionsError` (field ``output``)."""
+    from .files import check_output as check
+
+    return check(output, "output", [source])
 
 
 def _floats(a):

@@ -84,6 +84,13 @@ field              dtype, shape     meaning
 - the JSON is strict (no NaN/Infinity: non-finite numbers are stored as ``null``); key order is
   kept as written.
 
+Every number in the file must be finite (``t``, ``q``, ``dq``, ``ddq``, ``u``, ``lam``, ``alpha``,
+every numeric extra such as ``H0`` or ``x_star``) and ``epsilon`` positive; a file that breaks
+this is refused on loading, the message naming the field and the index of its first bad value.
+Before any array is read, the shape and dtype each ``.npy`` member declares in its header are
+checked against :data:`MAX_ARRAY_BYTES` (and their sum against :data:`MAX_FILE_BYTES`), so a
+small archive that claims a huge array costs nothing to refuse.
+
 Any other array in the archive is an *extra* (e.g. ``xi``, ``H0``, ``eig_before``,
 ``eig_after``, ``bmi_log_json``): numeric (complex allowed), boolean or string arrays of any
 shape, kept in :attr:`Gait.extras` and written back unchanged.
@@ -96,6 +103,7 @@ and by the half cycle's forward displacement ``q[-1, 0] - q[0, 0]`` in ``x``
 import datetime
 import json
 import re
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -117,6 +125,11 @@ REQUIRED_META = ("q_names", "actuated", "feet", "joint_groups", "domains", "edge
                  "speed", "mean_speed", "step_period", "mu", "solver", "transcription",
                  "quadhzd_version", "created")
 _EXTRA_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+# Caps on what a gait file may declare, checked on the .npy headers before reading: the largest
+# shipped file (vision60_trot_stable.npz) holds 0.44 MB in all, 115 kB in its largest array;
+# a trot at the option bound of 100 nodes per domain would hold about 1.5 MB per (K, 18) array.
+MAX_ARRAY_BYTES = 64 * 2**20
+MAX_FILE_BYTES = 256 * 2**20
 
 
 def _fail(src, msg):
@@ -128,6 +141,57 @@ def _real_array(src, name, value, kinds="biuf"):
     if arr.dtype.kind not in kinds:
         _fail(src, f"field '{name}' has dtype {arr.dtype}, expected a real number array")
     return arr
+
+
+def _check_finite(src, name, arr):
+    """Every value of ``arr`` finite; else the field and the index of its first bad value."""
+    if arr.dtype.kind not in "fc":
+        return
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0]) if arr.ndim else ()
+        where = f" at index [{', '.join(map(str, idx))}]" if idx else ""
+        _fail(src, f"field '{name}' has a non-finite value ({arr[idx]}){where}; every number must "
+                   "be finite")
+
+
+def _declared_sizes(src, path):
+    """Refuse an archive whose members declare (in their .npy headers) more than
+    MAX_ARRAY_BYTES each or MAX_FILE_BYTES in all, before any array is read."""
+    import zipfile
+
+    from numpy.lib import format as npformat
+
+    total = 0
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for info in zf.infolist():
+                name = info.filename.removesuffix(".npy")
+                if info.filename.endswith(".npy"):
+                    with zf.open(info) as fh:
+                        version = npformat.read_magic(fh)
+                        read = {(1, 0): npformat.read_array_header_1_0,
+                                (2, 0): npformat.read_array_header_2_0}.get(version)
+                        if read is None:  # version 3.0 (utf-8 field names): not written by numpy for us
+                            _fail(src, f"field '{name}' has .npy format {version[0]}.{version[1]}, "
+                                       "expected 1.0 or 2.0")
+                        shape, _, dtype = read(fh)
+                    size = int(np.prod(shape, dtype=object)) * max(dtype.itemsize, 1)
+                else:
+                    size = info.file_size
+                if size > MAX_ARRAY_BYTES:
+                    _fail(src, f"field '{name}' declares {size:,} bytes (shape "
+                               f"{shape if info.filename.endswith('.npy') else '?'}), over the cap of "
+                               f"{MAX_ARRAY_BYTES:,} bytes per field")
+                total += size
+                if total > MAX_FILE_BYTES:
+                    _fail(src, f"the archive declares over {MAX_FILE_BYTES:,} bytes in all")
+    except GaitFileError:
+        raise
+    except Exception as exc:  # corrupt zip or .npy header: np.load below names it
+        if isinstance(exc, (MemoryError, RecursionError)):
+            raise
+        return
 
 
 def _check_shape(src, name, arr, expected, label):
@@ -142,6 +206,31 @@ def _check_extra(src, name, value):
     if arr.dtype.kind not in "biufcUS":
         _fail(src, f"field '{name}' has dtype {arr.dtype} (object/structured arrays not allowed)")
     return arr
+
+
+def _json_kind(obj):
+    return {list: "list", str: "string", int: "number", float: "number", bool: "boolean",
+            type(None): "null"}.get(type(obj), type(obj).__name__)
+
+
+_STABILIZED = ("H0", "orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")  # sim.runs
+
+
+def _check_stabilized_extras(src, extras, n_domains):
+    """The shapes of a stabilized controller's extras (a file holding all of ``_STABILIZED``):
+    ``H0`` (V, 12, 18), ``x_star`` (36,), ``xi`` a vector.  Other files' extras may have any
+    shape."""
+    if not all(k in extras for k in _STABILIZED):
+        return
+    for name, shape in (("H0", (n_domains, NU, NQ)), ("x_star", (2 * NQ,))):
+        if name in extras:
+            arr = extras[name]
+            if arr.dtype.kind not in "biuf":
+                _fail(src, f"field '{name}' has dtype {arr.dtype}, expected a real number array")
+            _check_shape(src, name, arr, shape, str(shape))
+    if "xi" in extras and (extras["xi"].ndim > 1 or extras["xi"].dtype.kind not in "biuf"):
+        _fail(src, f"field 'xi' has dtype {extras['xi'].dtype} and shape {extras['xi'].shape}, "
+                   "expected a real vector")
 
 
 def _json_default(obj):
@@ -258,7 +347,9 @@ def _check_meta(src, meta, n_feet, n_domains):
             _fail(src, f"meta 'relabel.{perm}'/'{sign}' is not an involution")
     for key in ("speed", "mean_speed", "step_period", "mu"):
         if not isinstance(meta[key], (int, float)) or isinstance(meta[key], bool):
-            _fail(src, f"meta '{key}' must be a number")
+            _fail(src, f"meta '{key}' must be a finite number, got {meta[key]!r}")
+    if not meta["mu"] > 0:
+        _fail(src, f"meta 'mu' must be a friction coefficient > 0, got {meta['mu']!r}")
     if not isinstance(meta["solver"], dict) or not {"status", "success"} <= set(meta["solver"]):
         _fail(src, "meta 'solver' must be an object with at least 'status' and 'success'")
     for key in ("transcription", "quadhzd_version", "created"):
@@ -342,11 +433,14 @@ class Gait:
         if self.t.ndim != 1 or self.t.size < 2:
             _fail(src, f"field 't' has shape {self.t.shape}, expected (K,) with K >= 2")
         k = self.t.size
-        if not np.all(np.isfinite(self.t)) or np.any(np.diff(self.t) < 0):
-            _fail(src, "field 't' must be finite and non-decreasing")
+        _check_finite(src, "t", self.t)
+        if np.any(np.diff(self.t) < 0):
+            i = int(np.flatnonzero(np.diff(self.t) < 0)[0])
+            _fail(src, f"field 't' must be finite and non-decreasing (t[{i}] > t[{i + 1}])")
         for name, val, ncol in (("q", q, NQ), ("dq", dq, NQ), ("ddq", ddq, NQ), ("u", u, NU)):
             arr = _real_array(src, name, val).astype(float)
             _check_shape(src, name, arr, (k, ncol), f"(K={k}, {ncol})")
+            _check_finite(src, name, arr)
             setattr(self, name, arr)
         dom = _real_array(src, "domain", domain, "biu")
         _check_shape(src, "domain", dom, (k,), f"(K={k},)")
@@ -354,18 +448,24 @@ class Gait:
         lam = _real_array(src, "lam", lam).astype(float)
         if lam.ndim != 2 or lam.shape[0] != k or lam.shape[1] % 3 or lam.shape[1] == 0:
             _fail(src, f"field 'lam' has shape {lam.shape}, expected (K={k}, 3*feet)")
+        _check_finite(src, "lam", lam)
         self.lam = lam
         alpha = _real_array(src, "alpha", alpha).astype(float)
         if alpha.ndim != 3 or alpha.shape[0] < 1 or alpha.shape[1] != NU or alpha.shape[2] < 1:
             _fail(src, f"field 'alpha' has shape {alpha.shape}, expected (V, {NU}, M+1)")
+        _check_finite(src, "alpha", alpha)
         self.alpha = alpha
         eps = _real_array(src, "epsilon", epsilon)
         if eps.shape != ():
             _fail(src, f"field 'epsilon' has shape {eps.shape}, expected a scalar")
+        if not (np.isfinite(eps) and eps > 0):
+            _fail(src, f"field 'epsilon' is {float(eps)}, expected a finite number > 0")
         self.epsilon = float(eps)
         n_dom = alpha.shape[0]
         if self.domain.min() < 0 or self.domain.max() >= n_dom:
             _fail(src, f"field 'domain' has indices outside 0..{n_dom - 1}")
+        if not isinstance(meta, Mapping):
+            _fail(src, f"field 'meta_json' is a JSON {_json_kind(meta)}, expected a JSON object")
         try:  # normalise to plain JSON types so that a saved-and-loaded meta compares equal
             meta = _finite_json(json.loads(json.dumps(dict(meta), default=_json_default)))
         except (TypeError, ValueError) as exc:
@@ -391,6 +491,8 @@ class Gait:
         self.extras = {}
         for name, val in (extras or {}).items():
             self.extras[name] = _check_extra(src, name, val)
+            _check_finite(src, name, self.extras[name])
+        _check_stabilized_extras(src, self.extras, n_dom)
 
     # ------------------------------------------------------------------ file I/O
     def _fields(self):
@@ -418,14 +520,22 @@ class Gait:
         """Read and validate a gait file; raise a one-line GaitFileError on any problem."""
         src = str(path)
         path = Path(path)
-        if not path.is_file():
+        if not path.exists():
             _fail(src, "no such file")
-        with open(path, "rb") as fh:
-            magic = fh.read(6)
+        if path.is_dir():
+            _fail(src, "is a directory, not a gait file")
+        if not path.is_file():
+            _fail(src, "is not a regular file (a FIFO, device or socket), not a gait file")
+        try:
+            with open(path, "rb") as fh:
+                magic = fh.read(6)
+        except OSError as exc:
+            _fail(src, f"cannot be read ({exc.strerror or type(exc).__name__})")
         if magic == b"\x93NUMPY":
             _fail(src, "is a single .npy array, not an .npz gait file")
         if not magic.startswith(b"PK"):
             _fail(src, "is not an .npz archive (no zip header)")
+        _declared_sizes(src, path)
         try:
             archive = np.load(path, allow_pickle=False)
         except Exception as exc:  # truncated (no central directory) or corrupt zip
@@ -466,6 +576,8 @@ class Gait:
             meta = json.loads(str(data["meta_json"]))
         except json.JSONDecodeError as exc:
             _fail(src, f"field 'meta_json' is not valid JSON ({exc.msg} at char {exc.pos})")
+        except RecursionError:
+            _fail(src, "field 'meta_json' is nested too deeply")
         extras = {n: a for n, a in data.items() if n not in REQUIRED_FIELDS}
         return cls(robot=str(data["robot"]), gait=str(data["gait"]),
                    urdf_sha256=str(data["urdf_sha256"]), t=data["t"], q=data["q"],

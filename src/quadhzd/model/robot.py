@@ -15,8 +15,13 @@ Only this module (and :mod:`quadhzd.model.symbolic`) imports Pinocchio.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.metadata
+import math
+import os
+import sys
+import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -115,6 +120,8 @@ def _prepare_urdf(path: Path) -> str:
         text = path.read_text()
     except OSError as exc:
         raise RobotModelError(f"{path}: cannot read URDF ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise RobotModelError(f"{path}: not a URDF (not UTF-8 text: {exc.reason} at byte {exc.start})") from None
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
@@ -448,6 +455,47 @@ def _standing_pose(model, data, foot_frames, leg_joints, guess, height):
     return q
 
 
+@contextlib.contextmanager
+def _captured_fd2():
+    """Collect what C++ code (urdfdom inside Pinocchio) prints on file descriptor 2 within the
+    block, instead of letting it reach the terminal; yields the list its lines are added to."""
+    lines = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable fd 2: nothing to capture
+        yield lines
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(x.strip() for x in tmp.read().decode(errors="replace").splitlines()
+                         if x.strip() and not x.strip().startswith("at line "))
+
+
+def _check_height(height):
+    if isinstance(height, bool) or not isinstance(height, (int, float, np.integer, np.floating)) or not (
+            math.isfinite(height) and 0 < height <= 10):
+        raise RobotModelError(f"height: expected a standing body height > 0 and <= 10 m, got {height!r}")
+    return float(height)
+
+
+def _check_leg_guess(leg_guess):
+    try:
+        guess = tuple(float(v) for v in leg_guess)
+    except (TypeError, ValueError):
+        guess = ()
+    if len(guess) != 3 or not all(math.isfinite(v) for v in guess):
+        raise RobotModelError(f"leg_guess: expected three finite angles (hip roll, hip pitch, knee) "
+                              f"[rad], got {leg_guess!r}")
+    return guess
+
+
 def robot_names() -> list:
     return list(BUILTINS)
 
@@ -459,7 +507,16 @@ def load_robot(name_or_path="vision60", feet=None, height=None, leg_guess=None) 
     feet are named like ``FL_foot``.  ``height`` is the nominal standing body height [m] and
     ``leg_guess`` the initial (hip roll, hip pitch, knee) of the standing-pose IK.
     """
-    name_or_path = str(name_or_path)
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise RobotModelError(f"robot: expected a built-in name or a URDF path, got {name_or_path!r}")
+    name_or_path = os.fspath(name_or_path)
+    if height is not None:
+        height = _check_height(height)
+    if leg_guess is not None:
+        leg_guess = _check_leg_guess(leg_guess)
+    if feet is not None and (not isinstance(feet, dict) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in feet.items())):
+        raise RobotModelError(f"feet: expected a mapping of legs to frame names, got {feet!r}")
     if name_or_path in BUILTINS:
         spec = BUILTINS[name_or_path]
         path = _resolve_urdf(spec)
@@ -472,6 +529,8 @@ def load_robot(name_or_path="vision60", feet=None, height=None, leg_guess=None) 
         path = Path(name_or_path)
         if not path.exists():
             raise RobotModelError(f"{path}: no such URDF file")
+        if not path.is_file():
+            raise RobotModelError(f"{path}: is a directory or special file, not a URDF file")
         name = path.stem
         feet = dict(feet or {leg: f"{leg}_foot" for leg in LEGS})
         leg_guess = leg_guess or (0.0, 0.8, -1.6)
@@ -483,11 +542,15 @@ def load_robot(name_or_path="vision60", feet=None, height=None, leg_guess=None) 
     if missing:
         raise RobotModelError(f"feet: no frame given for leg(s) {', '.join(missing)}")
     text = _prepare_urdf(path)
-    try:
-        model = pin.buildModelFromXML(text, floating_base_joint())
+    try:  # urdfdom prints its reasons on fd 2: they go into the one-line message instead
+        with _captured_fd2() as printed:
+            model = pin.buildModelFromXML(text, floating_base_joint())
     except Exception as exc:  # Pinocchio raises bare RuntimeErrors / ValueErrors
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise RobotModelError(f"{path}: Pinocchio cannot build a model from this URDF ({msg})") from None
+        msg = msg.rstrip(".")
+        why = "; ".join(x.removeprefix("Error:").strip() for x in printed[:2])
+        raise RobotModelError(f"{path}: Pinocchio cannot build a model from this URDF ({msg}"
+                              + (f": {why})" if why else ")")) from None
     if model.nq != model.nv:
         raise RobotModelError(f"{path}: unsupported joints (nq={model.nq} != nv={model.nv})")
     frames = {leg: _find_frame(model, feet[leg], path) for leg in LEGS}

@@ -37,14 +37,35 @@ def _fail(name, expected, got):
     raise OptionsError(name, f"{name}: expected {expected}, got {got!r}")
 
 
+# Upper bounds: far above anything meaningful for a legged robot, low enough that a typo
+# (1e300, 1000000) is refused at once instead of overflowing or building an NLP that never
+# finishes (the NLP grows linearly in the nodes: 8 per domain is the default, 100 is 12 times
+# the trot's 4 x 8 intervals).  MAX[field] is the bound of each bounded field.
+MAX = {"speed": 10.0, "durations": 10.0, "duration_range": 10.0, "nodes": 100, "mu": 10.0,
+       "clearance": 1.0, "torque_limit": 1e4, "epsilon": 1e4, "degree": 20, "height_range": 3.0,
+       "joint_margin": math.pi, "posture_range": 2 * math.pi, "max_tilt": math.pi / 2,
+       "strike_speed": 10.0, "liftoff_rate": 1e3, "min_normal_force": 10.0,
+       "touchdown_speed": 100.0, "velocity_weight": 1e6,
+       "threads": 1024, "max_iter": 1_000_000, "tol": 1.0}
+
+
+def _range(low, strict, high, none):
+    parts = [] if low is None else [f"{'>' if strict else '>='} {low:g}"]
+    if high is not None:
+        parts.append(f"<= {high:g}" if isinstance(high, float) else f"<= {high}")
+    return (" " + " and ".join(parts) if parts else "") + (" or None" if none else "")
+
+
 def _number(name, value, low=None, strict=True, none=False):
-    """A finite real number (> low, or >= low when not ``strict``); None only if ``none``."""
+    """A finite real number (> low, or >= low when not ``strict``; <= MAX[name]); None only if
+    ``none``."""
     if value is None and none:
         return None
-    bound = "" if low is None else f" {'>' if strict else '>='} {low:g}"
+    high = MAX.get(name)
+    bound = _range(low, strict, high, none)
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        _fail(name, f"a finite number{bound}{' or None' if none else ''}", value)
-    if low is not None and (value <= low if strict else value < low):
+        _fail(name, f"a finite number{bound}", value)
+    if low is not None and (value <= low if strict else value < low) or high is not None and value > high:
         _fail(name, f"a number{bound}", value)
     return float(value)
 
@@ -52,10 +73,11 @@ def _number(name, value, low=None, strict=True, none=False):
 def _integer(name, value, low, none=False):
     if value is None and none:
         return None
+    bound = _range(low, False, MAX.get(name), none)
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        _fail(name, f"an integer >= {low}{' or None' if none else ''}", value)
-    if int(value) < low:
-        _fail(name, f"an integer >= {low}{' or None' if none else ''}", value)
+        _fail(name, f"an integer{bound}", value)
+    if int(value) < low or name in MAX and int(value) > MAX[name]:
+        _fail(name, f"an integer{bound}", value)
     return int(value)
 
 
@@ -66,15 +88,15 @@ def _choice(name, value, choices):
 
 
 def _pair(name, value, low=0.0, none=False):
-    """(a, b) with low < a <= b."""
+    """(a, b) with low < a <= b <= MAX[name]."""
     if value is None and none:
         return None
     try:
         a, b = (float(v) for v in value)
     except (TypeError, ValueError):
         _fail(name, f"two numbers (low, high){' or None' if none else ''}", value)
-    if not (math.isfinite(a) and math.isfinite(b) and low < a <= b):
-        _fail(name, f"two finite numbers {low:g} < low <= high", value)
+    if not (math.isfinite(a) and math.isfinite(b) and low < a <= b <= MAX[name]):
+        _fail(name, f"two finite numbers {low:g} < low <= high <= {MAX[name]:g}", value)
     return (a, b)
 
 
@@ -117,13 +139,14 @@ class ProblemOptions:
                 durations = tuple(float(d) for d in self.durations)
             except (TypeError, ValueError):
                 _fail("durations", "a sequence of durations [s]", self.durations)
-            if not durations or not all(math.isfinite(d) and d > 0 for d in durations):
-                _fail("durations", "durations > 0 s, one per domain", self.durations)
+            if not durations or not all(math.isfinite(d) and 0 < d <= MAX["durations"] for d in durations):
+                _fail("durations", f"durations > 0 and <= {MAX['durations']:g} s, one per domain",
+                      self.durations)
             put("durations", durations)
         put("duration_range", _pair("duration_range", self.duration_range, none=True))
         if isinstance(self.nodes, (list, tuple)):
             if not self.nodes:
-                _fail("nodes", "at least 2 intervals per domain", self.nodes)
+                _fail("nodes", f"2 to {MAX['nodes']} intervals per domain", self.nodes)
             put("nodes", tuple(_integer("nodes", n, 2) for n in self.nodes))
         else:
             put("nodes", _integer("nodes", self.nodes, 2))

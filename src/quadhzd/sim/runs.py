@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import OptionsError
+from ..errors import GaitFileError, OptionsError
 from ..model.contact import ContactModel
 from ..model.section import DROPPED
 from .control import BezierOutputs, IOController, PDController
@@ -63,7 +63,7 @@ def controller_kind(gait, kind="io", nominal=False):
         return "nominal"
     if len(present) < len(STABILIZED_EXTRAS):
         missing = [k for k in STABILIZED_EXTRAS if k not in gait.extras]
-        raise ValueError(f"gait file: has the stabilized controller's {', '.join(present)} but not "
+        raise GaitFileError(f"gait file: has the stabilized controller's {', '.join(present)} but not "
                          f"{', '.join(missing)}; rewrite it with `quadhzd stabilize` or run the "
                          f"Bezier controller with --nominal")
     return "stabilized"
@@ -84,20 +84,20 @@ class StoredOrbit:
         nq = gait.q.shape[1]
         for name, a in (("orbit_q", q), ("orbit_dq", dq), ("orbit_ddq", ddq)):
             if a.shape != (t.size, nq):
-                raise ValueError(f"gait file: extra '{name}' has shape {a.shape}, expected "
+                raise GaitFileError(f"gait file: extra '{name}' has shape {a.shape}, expected "
                                  f"({t.size}, {nq}) (one row per orbit_t sample)")
         if dom.shape != t.shape:
-            raise ValueError(f"gait file: extra 'orbit_domain' has {dom.size} entries, expected "
+            raise GaitFileError(f"gait file: extra 'orbit_domain' has {dom.size} entries, expected "
                              f"{t.size}")
         self.q, self.dq, self.ddq, self.s_end = [], [], [], []
         for v in range(n_domains):
             sel = np.flatnonzero(dom == v)
             if sel.size < 4:
-                raise ValueError(f"gait file: the recorded orbit has {sel.size} samples of domain "
+                raise GaitFileError(f"gait file: the recorded orbit has {sel.size} samples of domain "
                                  f"{v}, need at least 4")
             s = t[sel] - t[sel[0]]
             if np.any(np.diff(s) <= 0):
-                raise ValueError(f"gait file: orbit_t of domain {v} is not increasing")
+                raise GaitFileError(f"gait file: orbit_t of domain {v} is not increasing")
             self.q.append(CubicHermiteSpline(s, q[sel], dq[sel], axis=0, extrapolate=True))
             self.dq.append(CubicHermiteSpline(s, dq[sel], ddq[sel], axis=0, extrapolate=True))
             self.ddq.append(CubicSpline(s, ddq[sel], axis=0, extrapolate=True))
@@ -117,7 +117,7 @@ def stabilized_controller(robot, gait, cycle, epsilon=None):
     n = robot.nq
     H0 = np.asarray(ex["H0"], float)
     if H0.shape != (V, robot.nu, n):
-        raise ValueError(f"gait file: extra 'H0' has shape {H0.shape}, expected ({V}, {robot.nu}, {n})")
+        raise GaitFileError(f"gait file: extra 'H0' has shape {H0.shape}, expected ({V}, {robot.nu}, {n})")
     masks = [d.motor_mask() for d in cycle.domains]
     H0s = [H0[v][masks[v]] for v in range(V)]
     orbit = StoredOrbit(gait, V)
@@ -125,7 +125,7 @@ def stabilized_controller(robot, gait, cycle, epsilon=None):
     if "Gamma" in ex:
         G = np.asarray(ex["Gamma"], float)
         if G.shape != (V, robot.nu, 2 * n):
-            raise ValueError(f"gait file: extra 'Gamma' has shape {G.shape}, expected "
+            raise GaitFileError(f"gait file: extra 'Gamma' has shape {G.shape}, expected "
                              f"({V}, {robot.nu}, {2 * n})")
         cols = list(_NOT_INVARIANT) + [n, n + 1]
         if np.any(G[:, :, cols]):
