@@ -725,6 +725,22 @@ class _Interrupts:
         return False
 
 
+class _QuietAfterInterrupt:
+    """sys.stderr for a command: once Ctrl-C was pressed, what the libraries still print (CasADi:
+    ``WARNING("KeyboardInterruptException")``) is dropped, so the one line is main()'s."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        if _Interrupts.seen:
+            return len(text)
+        return self._stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def check_interrupt():
     """Raise KeyboardInterrupt if Ctrl-C was pressed during the command (even if swallowed)."""
     if _Interrupts.seen:
@@ -754,7 +770,8 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         return _need_command(parser)
     saved, out = sys.stdout, _PipeSafeStdout(sys.stdout)
-    sys.stdout = out
+    saved_err = sys.stderr
+    sys.stdout, sys.stderr = out, _QuietAfterInterrupt(saved_err)
     try:
         with _Interrupts(), protect():
             code = int(args.func(args) or 0)
@@ -766,13 +783,13 @@ def main(argv=None) -> int:
         print(f"quadhzd: error: {exc}", file=sys.stderr)
         code = 2
     except KeyboardInterrupt:
-        print("quadhzd: interrupted", file=sys.stderr)
+        print("quadhzd: interrupted", file=saved_err)
         code = 130
     finally:
         try:
             out.flush()
         finally:
-            sys.stdout = saved
+            sys.stdout, sys.stderr = saved, saved_err
     if out.closed_pipe:
         return 141 if code in (0, 141) else code
     return code

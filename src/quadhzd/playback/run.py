@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import QuadhzdError
+from ..errors import OptionsError, QuadhzdError
 from ..io.files import atomic_write
 from ..sim.control import G, default_gains
 from .laws import (
@@ -348,6 +348,21 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
                 switches=switches, timeouts=timeouts, source=out.kind)
 
 
+MAX_SECONDS = 3600.0  # the longest run accepted [s]
+MAX_GAIN = 1e6  # the largest PD or IO gain accepted
+
+
+def _check_number(name, value, high, zero=False):
+    """``value`` a finite number > 0 (>= 0 with ``zero``) and <= ``high``; else OptionsError."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(value, bool) or not math.isfinite(v) or not (v >= 0 if zero else v > 0) or v > high:
+        raise OptionsError(name, f"{name}: expected a finite number {'>=' if zero else '>'} 0 and "
+                                 f"<= {high:g}, got {value!r}")
+
+
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
              log_rate=200.0, controller="pd", switching=None, rate=1000.0, epsilon=None,
@@ -376,9 +391,16 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     """
     if engine != "mujoco":
         raise QuadhzdError(f"engine must be 'mujoco', got {engine!r}")
-    for key, val in (("seconds", seconds), ("timestep", timestep), ("log_rate", log_rate)):
-        if not val > 0:
-            raise QuadhzdError(f"{key} must be positive, got {val}")
+    for key, val, high in (("seconds", seconds, MAX_SECONDS), ("timestep", timestep, 0.1),
+                           ("log_rate", log_rate, 1e5), ("rate", rate, 1e5)):
+        _check_number(key, val, high)
+    for key, val in (("kp", kp), ("kd", kd)):
+        if val is not None:
+            _check_number(key, val, MAX_GAIN, zero=True)
+    if mu is not None:
+        _check_number("mu", mu, 10.0)
+    if epsilon is not None:
+        _check_number("epsilon", epsilon, MAX_GAIN)
     mujoco = _mujoco()
     meta = gait.meta
     name = str(getattr(gait, "robot", robot.name))
@@ -394,8 +416,6 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         raise QuadhzdError(f"switching must be 'time' or 'contact', got {switching!r}")
     if controller == "pd" and switching != "time":
         raise QuadhzdError("the pd law (eq. 10) is time-based: --switching contact needs vc or io")
-    if not rate > 0:
-        raise QuadhzdError(f"rate must be positive, got {rate}")
     if io_model not in IO_LINEARIZATIONS:
         raise QuadhzdError(f"io_model must be one of {', '.join(IO_LINEARIZATIONS)}, got {io_model!r}")
     kp0, kd0 = default_gains(robot)

@@ -16,12 +16,27 @@ CONTACT_SOLREF = (0.002, 1.0)  # contact time constant [s], damping ratio (see b
 CONTACT_SOLIMP = (0.99, 0.999, 0.001)  # contact impedance d0, d_width, width [m] (see build_mjcf)
 
 
+MUJOCO_WARNINGS: list = []  # MuJoCo's warnings of this process (the last 100), see _mujoco
+
+
+def _keep_warning(message):
+    MUJOCO_WARNINGS.append(str(message))
+    del MUJOCO_WARNINGS[:-100]
+
+
 def _mujoco():
+    """The mujoco module, with its warning handler replaced: MuJoCo's default one prints and
+    appends to MUJOCO_LOG.TXT in the working directory (mju_user_warning, MuJoCo's "error and
+    memory" API), which left that file behind in whatever folder a command ran.  The warnings
+    (e.g. "Nan, Inf or huge value in QACC") are kept in :data:`MUJOCO_WARNINGS` instead; the run
+    itself reports a fall or an unstable state."""
     try:
         import mujoco
     except ImportError:
         raise QuadhzdError("MuJoCo playback needs the 'mujoco' package: "
                            "pip install quadhzd[mujoco]") from None
+    if mujoco.get_mju_user_warning() is not _keep_warning:
+        mujoco.set_mju_user_warning(_keep_warning)
     return mujoco
 
 
