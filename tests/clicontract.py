@@ -112,5 +112,5 @@ def stub_work(monkeypatch, cwd, keep=()):
                          (quadhzd.stability.gait_stability, "analyze"),
                          (quadhzd.stability.gait_stability, "stabilize"),
                          (quadhzd.playback, "playback"), (quadhzd.playback.robustness, "run_suite"),
-                         (quadhzd.io.export, "export_gait"), (quadhzd.library, "build")):
+                         (quadhzd.io.export, "controller_doc"), (quadhzd.library, "build")):
         monkeypatch.setattr(module, name, reached)

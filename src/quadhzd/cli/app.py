@@ -202,6 +202,10 @@ def cmd_optimize(args):
         for flag, value in (("--target", args.target), ("--stable-rounds", args.stable_rounds)):
             if value is not None:
                 raise QuadhzdError(f"{flag}: only with --stable")
+    if args.stable:  # --target, --stable-rounds: checked as optimize_stable will, before any work
+        from ..stability.design import _check as check_design
+
+        check_design(options, solver, 0.9 if args.target is None else args.target, args.stable_rounds, {})
     _optimize_outputs(args, None)  # the paths named: checked before loading the robot
     robot = load_robot(args.robot)
     out, stable_out, failed = _optimize_outputs(args, robot.name)
