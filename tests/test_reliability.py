@@ -236,6 +236,9 @@ def test_library_calls_raise_quadhzd_errors_for_user_errors(tmp_path):
     for bad in (dict(leg_guess=(0.0, float("nan"), 1.0)), dict(feet=["FL"]), dict(name_or_path=42)):
         with pytest.raises(RobotModelError):
             load_robot(**{"name_or_path": "vision60", **bad})
+    for bad in (tmp_path / "none" / "g.npz", tmp_path):  # a folder missing, a folder
+        with pytest.raises(QuadhzdError):
+            gait.save(bad)
     (tmp_path / "d.urdf").mkdir()
     with pytest.raises(RobotModelError, match="directory"):
         load_robot(str(tmp_path / "d.urdf"))

@@ -155,7 +155,12 @@ def atomic_write(path, writer, mode="wb", suffix=".tmp", by_name=False):
             raise OptionsError("output", f"{path} is an input file of this command; refusing to "
                                          "overwrite it")
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
+    if path.is_dir():
+        raise OptionsError("output", f"{path}: is a directory; cannot write a file there")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
+    except OSError as exc:  # folder missing or not writable: the caller's path, one line
+        raise OptionsError("output", f"{path}: cannot write here ({exc.strerror or type(exc).__name__})") from None
     try:
         if by_name:
             os.close(fd)
