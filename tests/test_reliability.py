@@ -302,6 +302,11 @@ def test_a_folder_fifo_or_device_given_as_gait_file_gets_its_own_message(tmp_pat
                          (Path("/dev/null"), "not a regular file"), (tmp_path / "none.npz", "no such file")):
         code, _, err = run(["info", path], tmp_path)
         assert_one_line_error(code, err, str(path), needle)
+    (tmp_path / "dir.json").mkdir()
+    (tmp_path / "deep.json").write_text("[" * 100000)
+    for name, needle in (("dir.json", "is a directory or special file"), ("deep.json", "nested too deeply")):
+        code, _, err = run(["optimize", "--cycle", name], tmp_path)  # a cycle file, the same
+        assert_one_line_error(code, err, name, needle)
 
 
 @pytest.mark.parametrize("text, needle", [("[1, 2]", "is a JSON list, expected a JSON object"),

@@ -353,8 +353,10 @@ def load_cycle(path) -> GaitCycle:
     from pathlib import Path
 
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise CycleError(f"{path}: no such file")
+    if not path.is_file():
+        raise CycleError(f"{path}: is a directory or special file (FIFO, device), not a cycle JSON file")
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -364,6 +366,8 @@ def load_cycle(path) -> GaitCycle:
     except json.JSONDecodeError as exc:
         raise CycleError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno} column "
                          f"{exc.colno})") from None
+    except RecursionError:
+        raise CycleError(f"{path}: JSON nested too deeply") from None
     try:
         return GaitCycle.from_dict(data)
     except CycleError as exc:
