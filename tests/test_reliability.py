@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from quadhzd.errors import GaitFileError, OptionsError, QuadhzdError, RobotModelError
-from quadhzd.io.files import check_output
 from quadhzd.io.gaitfile import MAX_ARRAY_BYTES, Gait
+from quadhzd.io.paths import check_output
 from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, SolverOptions
 
@@ -85,7 +85,7 @@ def test_bad_output_paths_are_refused_before_any_work(work, monkeypatch, argv, n
 def test_an_unwritable_output_folder_is_refused_before_any_work(work, monkeypatch):
     """As root a chmod'ed folder stays writable, so the probe's failure is simulated; the real
     chmod case runs for other users."""
-    import quadhzd.io.files as files
+    import quadhzd.io.paths as files
 
     stub_work(monkeypatch, work)
     real = files.tempfile.mkstemp
@@ -122,9 +122,9 @@ def test_a_read_only_folder_really_is_refused(work):
 
 
 def test_atomic_write_refuses_a_protected_input_as_a_last_resort(work):
-    from quadhzd.io.files import atomic_write, protect
+    from quadhzd.io.files import ProtectedInput, atomic_write, protect
 
-    with protect([work / "t.npz"]), pytest.raises(QuadhzdError, match="input file"):
+    with protect([work / "t.npz"]), pytest.raises(ProtectedInput, match="input file"):
         atomic_write(work / "t.npz", lambda fh: fh.write(b"x"))
     assert Gait.load(work / "t.npz").gait == "walk"
     atomic_write(work / "t.npz", lambda fh: fh.write(b"x"))  # outside protect(): a plain write

@@ -101,16 +101,16 @@ def _is_file_input(text):
 
 def check_out(args, path, option, inputs, *, explicit=True, nameable=True):
     """``path`` as an output file of this command, checked before any work
-    (:func:`quadhzd.io.files.check_output`; ``--force`` replaces an existing default file)."""
-    from ..io.files import check_output
+    (:func:`quadhzd.io.paths.check_output`; ``--force`` replaces an existing default file)."""
+    from ..io.paths import check_output
 
     return check_output(path, option, inputs, explicit=explicit, nameable=nameable,
                         force=bool(getattr(args, "force", False)))
 
 
 def check_dir(args, path, option, inputs, contents=(), *, explicit=True):
-    """``path`` as an output folder of this command (:func:`quadhzd.io.files.check_folder`)."""
-    from ..io.files import check_folder
+    """``path`` as an output folder of this command (:func:`quadhzd.io.paths.check_folder`)."""
+    from ..io.paths import check_folder
 
     return check_folder(path, option, inputs, contents, explicit=explicit,
                         force=bool(getattr(args, "force", False)))
@@ -121,7 +121,7 @@ def _optimize_outputs(args, robot_name):
     --save-failed or None).  The default gait file is ``./<robot>_<gait>.npz`` in the current
     folder (never a shipped gait under ``gaits/``); ``robot_name`` None checks only the paths
     named on the command line (before the robot is loaded)."""
-    from ..io.files import check_distinct
+    from ..io.paths import check_distinct
 
     inputs = [args.cycle, _is_file_input(args.robot)]
     explicit = args.output is not None
@@ -452,7 +452,7 @@ def cmd_simulate(args):
 def cmd_playback(args):
     import json
 
-    from ..io.files import check_distinct
+    from ..io.paths import check_distinct
     from ..playback import playback
 
     stem = _stem(args.file)
@@ -763,7 +763,7 @@ def main(argv=None) -> int:
     """Run one command; returns its exit code: 0 ok, 1 a computation that did not succeed, 2 bad
     input (one line on stderr), 130 interrupted (Ctrl-C), 141 stdout closed early (the command
     still finished and wrote its files)."""
-    from ..io.files import protect
+    from ..io.files import ProtectedInput, protect
 
     parser = build_parser()
     if argv is None:
@@ -783,7 +783,7 @@ def main(argv=None) -> int:
     except OptionsError as exc:  # a library field: name it by this command's flag
         print(f"quadhzd: error: {_flag_message(parser, args, exc)}", file=sys.stderr)
         code = 2
-    except QuadhzdError as exc:
+    except (QuadhzdError, ProtectedInput) as exc:
         print(f"quadhzd: error: {exc}", file=sys.stderr)
         code = 2
     except KeyboardInterrupt:

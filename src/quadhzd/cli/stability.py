@@ -53,7 +53,7 @@ def stable_output(gait_path):
 
 
 def cmd_stabilize(args):
-    from ..io.files import check_distinct
+    from ..io.paths import check_distinct
     from ..stability.gait_stability import stabilize
     from .app import check_dir, check_out
 

@@ -151,9 +151,9 @@ ORBIT_INTERPOLATION = ("q*: cubic Hermite of q with slopes dq; dq*: cubic Hermit
 
 def check_output(output, source=None):
     """``output`` as an export target, checked before any work
-    (:func:`quadhzd.io.files.check_output`): not a directory, its folder exists and is writable,
+    (:func:`quadhzd.io.paths.check_output`): not a directory, its folder exists and is writable,
     not the input file ``source``.  Raises :class:`OptionsError` (field ``output``)."""
-    from .files import check_output as check
+    from .paths import check_output as check
 
     return check(output, "output", [source])
 

@@ -110,7 +110,7 @@ import numpy as np
 
 from ..errors import GaitFileError
 from ..model.bezier import bezier, bezier_time
-from .files import atomic_write
+from .files import ProtectedInput, atomic_write
 
 FORMAT_VERSION = 2  # written; read: SUPPORTED_VERSIONS
 SUPPORTED_VERSIONS = (1, 2)
@@ -512,7 +512,14 @@ class Gait:
         ``os.replace``); returns the path.  On any error the previous file is left intact."""
         path = Path(path)
         fields = self._fields()
-        atomic_write(path, lambda fh: np.savez(fh, allow_pickle=False, **fields))
+        if path.is_dir():
+            _fail(str(path), "is a directory; cannot write a gait file there")
+        try:
+            atomic_write(path, lambda fh: np.savez(fh, allow_pickle=False, **fields))
+        except (FileNotFoundError, NotADirectoryError, PermissionError) as exc:
+            if isinstance(exc, ProtectedInput):
+                raise
+            _fail(str(path), f"cannot write here ({exc.strerror or type(exc).__name__})")
         return path
 
     @classmethod
