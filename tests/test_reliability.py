@@ -48,21 +48,21 @@ def work(tmp_path):
 
 # ------------------------------------------------------------------ 1-2: output paths
 OUTPUT_CASES = [  # (argv, needle); T = the input gait t.npz, folders made by the fixture
-    (["playback", "T", "--seconds", "0.5", "--csv", "T"], "--csv: t.npz is an input file"),
-    (["playback", "T", "--seconds", "0.5", "--png", "T"], "--png: t.npz is an input file"),
-    (["playback", "T", "--seconds", "0.5", "--png", "link.npz"], "is an input file"),  # symlink
-    (["playback", "T", "--seconds", "0.5", "--png", "hard.npz"], "is an input file"),  # hard link
+    (["playback", "T", "--seconds", "0.5", "--csv", "T"], "--csv: t.npz is the input file"),
+    (["playback", "T", "--seconds", "0.5", "--png", "T"], "--png: t.npz is the input file"),
+    (["playback", "T", "--seconds", "0.5", "--png", "link.npz"], "is the input file"),  # symlink
+    (["playback", "T", "--seconds", "0.5", "--png", "hard.npz"], "is the input file"),  # hard link
     (["playback", "T", "--seconds", "0.5", "--csv", "no_such_dir/x.csv"], "folder no_such_dir does not exist"),
     (["playback", "T", "--seconds", "0.5", "--csv", "x.out", "--png", "x.out"], "also the output of"),
     (["optimize", "--gait", "walk", "--nodes", "3", "-q", "-o", "folder"], "folder is a directory"),
     (["optimize", "--gait", "walk", "--nodes", "3", "-q", "-o", "folder/../t.npz", "--robot", "T"],
-     "is an input file"),
+     "is the input file"),
     (["simulate", "T", "--steps", "2", "-o", "T"], "t.npz exists and is not a folder"),
     (["plot", "T", "-o", "T"], "t.npz exists and is not a folder"),
-    (["animate", "T", "-o", "T"], "is an input file"),
-    (["export", "T", "-o", "./folder/../t.npz"], "is an input file"),
-    (["stabilize", "T", "-o", "T"], "is an input file"),
-    (["stabilize", "T", "--save-failed", "T"], "--save-failed: t.npz is an input file"),
+    (["animate", "T", "-o", "T"], "is the input file"),
+    (["export", "T", "-o", "./folder/../t.npz"], "is the input file"),
+    (["stabilize", "T", "-o", "T"], "is the input file"),
+    (["stabilize", "T", "--save-failed", "T"], "--save-failed: t.npz is the input file"),
     (["stabilize", "T", "-o", "x.npz", "--save-failed", "x.npz"], "also the output of"),
     (["robustness", "T", "-o", "T"], "not a folder"),
     (["optimize", "--gait", "walk", "-o", "fifo"], "not a regular file"),

@@ -59,5 +59,7 @@ def test_unknown_derivatives_option_is_one_clear_error(robot):
 def test_threads_option_is_validated():
     assert SolverOptions(threads=None).threads is None
     assert SolverOptions(threads=2).threads == 2
-    with pytest.raises(ValueError, match="threads: expected an integer >= 1 or None"):
+    with pytest.raises(ValueError, match="threads: expected an integer >= 1 and <= 1024 or None"):
         SolverOptions(threads=0)
+    with pytest.raises(ValueError, match="threads: expected an integer >= 1 and <= 1024 or None"):
+        SolverOptions(threads=10**6)

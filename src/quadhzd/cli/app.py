@@ -485,6 +485,8 @@ def cmd_robustness(args):
 
     from ..playback.robustness import check_controllers, run_suite, select_scenarios
 
+    if not 1 <= args.workers <= 256:
+        raise QuadhzdError(f"--workers: must be >= 1 and <= 256, got {args.workers}")
     controllers = check_controllers(_names(args.controller), option="--controller")
     scenarios = (None if args.scenarios is None
                  else select_scenarios(_names(args.scenarios), option="--scenarios"))
@@ -582,7 +584,7 @@ def _register_pictures(sub):
                                        "see quadhzd.playback.robustness)")
     p.add_argument("--seconds", type=number(0, MAX_SECONDS, above=True), default=20.0,
                    help="length of every run (default 20)")
-    p.add_argument("--workers", type=count(1, 256), default=1, help="parallel runs (processes, default 1)")
+    p.add_argument("--workers", type=int, default=1, help="parallel runs (processes, default 1)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (rows, scenarios, files); files only with -o")
     p.add_argument("-o", "--output", help="folder for <gait>_robustness.csv and .png "
@@ -770,7 +772,10 @@ def main(argv=None) -> int:
         argv = sys.argv[1:]
     if not argv:  # usage on stderr, one line like any other bad invocation
         return _need_command(parser)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a bad flag (one line on stderr, 2), --help or --version (0)
+        return exc.code if isinstance(exc.code, int) else 2
     if not getattr(args, "func", None):
         return _need_command(parser)
     saved, out = sys.stdout, _PipeSafeStdout(sys.stdout)

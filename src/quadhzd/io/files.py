@@ -68,7 +68,7 @@ def atomic_write(path, writer, mode="wb", suffix=".tmp", by_name=False):
     path = Path(path)
     for src in _PROTECTED or ():
         if same_file(path, src):
-            raise ProtectedInput(f"{path} is an input file of this command; refusing to overwrite it")
+            raise ProtectedInput(f"{path} is the input file of this command; refusing to overwrite it")
     folder = path.parent if str(path.parent) else Path(".")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
     try:

@@ -46,7 +46,7 @@ def _writable_folder(option, folder):
 def _check_inputs(option, path, inputs):
     for src in inputs:
         if src is not None and same_file(path, src):
-            _fail(option, f"{path} is an input file of this command ({src}); refusing to overwrite it, "
+            _fail(option, f"{path} is the input file {src} of this command; refusing to overwrite it, "
                           "choose another path")
     register(inputs)
 
