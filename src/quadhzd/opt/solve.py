@@ -303,15 +303,20 @@ def _versions():
     import os
     import platform
     import re
-
-    import pinocchio
+    from importlib import metadata
 
     from .. import __version__
+
+    def dist(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return None
 
     ipopt = [re.search(r"libipopt\.so\.(\d+\.\d+\.\d+)$", p) for p in glob.glob(os.path.join(
         os.path.dirname(ca.__file__), "libipopt.so.*"))]
     return {"quadhzd": __version__, "casadi": ca.__version__, "ipopt": next((m[1] for m in ipopt if m), None),
-            "pinocchio": pinocchio.__version__, "numpy": np.__version__, "python": platform.python_version(),
+            "pinocchio": dist("pin"), "numpy": np.__version__, "python": platform.python_version(),
             "platform": platform.platform()}
 
 
