@@ -185,3 +185,21 @@ def test_gait_solver_reuses_its_nlp_across_speeds_and_matches_a_fresh_solve(robo
         np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="speed only"):
         base.retarget(replace(options, mu=0.5), guess)
+
+
+def test_ctrl_c_during_a_solve_raises_keyboard_interrupt_in_python():
+    """CasADi catches a Ctrl-C inside Ipopt and ends the solve as failed; a Python caller gets the
+    KeyboardInterrupt back, not a failed OptimizationResult."""
+    code = (
+        "import os, signal, threading\n"
+        "from quadhzd.model.robot import load_robot\n"
+        "from quadhzd.opt import ProblemOptions, optimize\n"
+        "r = load_robot('vision60')\n"
+        "threading.Timer(4.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()\n"
+        "try:\n"
+        "    res = optimize(r, 'trot', ProblemOptions(nodes=8))\n"
+        "    print('returned', res.status)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('KeyboardInterrupt')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.stdout.strip().splitlines()[-1] == "KeyboardInterrupt", (out.stdout, out.stderr[-500:])

@@ -224,7 +224,8 @@ def test_normalization_is_a_symmetry(an):
 
 
 # --------------------------------------------------------------------------- API paths
-def test_stabilize_api_paths(tmp_path, gait, an):
+def test_stabilize_api_paths(tmp_path, gait, an, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default output is <stem>_stable.npz in the current folder
     src = tmp_path / "g.npz"
     gait.save(src)
     quick = dict(analysis=an, log=None, epsilons=(), region=False, check_steps=2)
@@ -299,6 +300,7 @@ def test_stabilize_then_simulate_converges(tmp_path, monkeypatch, capsys, gait):
 
     src = tmp_path / "trot.npz"
     gait.save(src)
+    monkeypatch.chdir(tmp_path)  # the default output is <stem>_stable.npz in the current folder
     rep = stabilize(src, target=0.9, epsilons=(20.0,), structure="body", region=False, log=None)
     assert rep.status == "stabilized", (rep.status, rep.rho_after)
     assert rep.rho_xi0 > 1 and rep.rho_after < 0.9

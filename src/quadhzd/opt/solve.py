@@ -45,6 +45,7 @@ class _Progress(ca.Callback):
         """A new solve: events go to ``emit`` under ``label``, times count from ``t0``."""
         self.emit, self.label, self.t0 = emit, label, t0
         self.iteration = 0
+        self.interrupted = False
         self.t_first = None  # time of the first iterate: solver construction + derivative generation
 
     def get_n_in(self):
@@ -70,14 +71,18 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        if self.t_first is None:
-            self.t_first = time.perf_counter() - self.t0
-        if self.emit.active:
-            g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
-            viol = float(np.max(np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0), initial=0.0))
-            f = float(arg[ca.nlpsol_out().index("f")])
-            self.emit(Iteration(self.label, self.iteration, f, viol, time.perf_counter() - self.t0))
-        self.iteration += 1
+        try:
+            if self.t_first is None:
+                self.t_first = time.perf_counter() - self.t0
+            if self.emit.active:
+                g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+                viol = float(np.max(np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0), initial=0.0))
+                f = float(arg[ca.nlpsol_out().index("f")])
+                self.emit(Iteration(self.label, self.iteration, f, viol, time.perf_counter() - self.t0))
+            self.iteration += 1
+        except KeyboardInterrupt:  # Ctrl-C arrives here (Python runs between iterations)
+            self.interrupted = True
+            return [1]  # stop Ipopt; the solve re-raises it
         return [0]
 
 
@@ -176,6 +181,33 @@ def _solver_threads(n):
             put(int(b))
 
 
+@contextlib.contextmanager
+def _recording_interrupts():
+    """Note every SIGINT while Ipopt runs (then let the handler before ours act on it): CasADi
+    catches the KeyboardInterrupt and ends the solve as "failed", so the caller re-raises it."""
+    import signal
+    import threading
+
+    seen = []
+    if threading.current_thread() is not threading.main_thread():
+        yield seen
+        return
+    before = signal.getsignal(signal.SIGINT)
+
+    def handler(signum, frame):
+        seen.append(signum)
+        if callable(before):
+            before(signum, frame)  # the default raises KeyboardInterrupt (so does the CLI's)
+        elif before != signal.SIG_IGN:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield seen
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 WARM_OPTIONS = {"ipopt.mu_init": 1e-4, "ipopt.warm_start_init_point": "yes",
                 "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
                 "ipopt.bound_push": 1e-6}
@@ -220,8 +252,10 @@ class _Ipopt:
         self.runs += 1
         self.callback.start(label, emit, t0)
         x0, lbx, ubx, lbg, ubg = problem.bounds()
-        with _solver_threads(self.threads):
+        with _solver_threads(self.threads), _recording_interrupts() as seen:
             sol = self.nlpsol(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        if seen or self.callback.interrupted:  # CasADi reports a Ctrl-C as a failed solve: not one
+            raise KeyboardInterrupt
         stats = self.nlpsol.stats()
         wall = time.perf_counter() - t0
         t_fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))

@@ -318,8 +318,9 @@ def _num(x):
 
 
 def default_output(path):
-    path = Path(path)
-    return path.with_name(path.stem + "_stable.npz")
+    """``<stem>_stable.npz`` in the current folder (never next to the input: a shipped gait's
+    folder is not where results go)."""
+    return Path.cwd() / (Path(path).stem + "_stable.npz")
 
 
 def _check_output(src, out, option="output"):
@@ -439,8 +440,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     ``record`` keeps the check runs' trajectories (``rep.checks[i].q``, ``.dq``) for pictures
     (:func:`quadhzd.viz.plots.convergence_plots`; ``quadhzd stabilize --plot DIR``).
 
-    Writes ``output`` (default ``<name>_stable.npz`` next to the input; never the input) only
-    when 3 and 4 succeed.
+    Writes ``output`` (default ``<name>_stable.npz`` in the current folder; never the input)
+    only when 3 and 4 succeed.
     """
     say = log or (lambda _m: None)
     if not (np.isfinite(target) and target > 0):
