@@ -203,3 +203,25 @@ def test_ctrl_c_during_a_solve_raises_keyboard_interrupt_in_python():
         "    print('KeyboardInterrupt')\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.stdout.strip().splitlines()[-1] == "KeyboardInterrupt", (out.stdout, out.stderr[-500:])
+
+
+def test_warm_start_flag_starts_from_a_stored_gait_and_refuses_another_cycle(tmp_path, monkeypatch, capsys):
+    from quadhzd.cli.app import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["optimize", "--gait", "walk", "--nodes", "3", "-q", "-o", "w1.npz"]) == 0
+    assert main(["optimize", "--gait", "walk", "--nodes", "3", "--speed", "0.25", "--warm-start", "w1.npz",
+                 "-q", "-o", "w2.npz", "--json"]) == 0
+    capsys.readouterr()
+    cold, warm = Gait.load(tmp_path / "w1.npz"), Gait.load(tmp_path / "w2.npz")
+    assert abs(warm.meta["mean_speed"] - 0.25) < 1e-6
+    assert warm.meta["solver"]["iterations"] < cold.meta["solver"]["iterations"]
+    before = (tmp_path / "w1.npz").read_bytes()
+    for argv, words in ((["--gait", "trot", "--warm-start", "w1.npz"], "expected trot"),
+                        (["--gait", "walk", "--warm-start", "w1.npz", "-o", "w1.npz"], "input"),
+                        (["--gait", "walk", "--warm-start", "w1.npz", "--open-loop-first"], "not with"),
+                        (["--gait", "walk", "--warm-start", "missing.npz"], "missing.npz")):
+        assert main(["optimize", *argv, "-q"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
+    assert (tmp_path / "w1.npz").read_bytes() == before

@@ -123,7 +123,7 @@ def _optimize_outputs(args, robot_name):
     named on the command line (before the robot is loaded)."""
     from ..io.paths import check_distinct
 
-    inputs = [args.cycle, _is_file_input(args.robot)]
+    inputs = [args.cycle, _is_file_input(args.robot), args.warm_start]
     explicit = args.output is not None
     if not explicit and robot_name is None:
         out = None
@@ -139,6 +139,19 @@ def _optimize_outputs(args, robot_name):
         failed = check_out(args, args.save_failed, "--save-failed", inputs)
     check_distinct([("--save-failed", failed), ("-o/--output", out), ("the stable gait file", stable)])
     return out, stable, failed
+
+
+def _warm_start(path, cycle):
+    """The gait of ``--warm-start``: a stored gait of the same cycle (its domains in the same
+    order), checked before any work."""
+    from ..io.gaitfile import Gait
+
+    warm = Gait.load(path)
+    domains = [d.get("name") for d in warm.meta.get("domains", [])]
+    if warm.gait != cycle.name or domains != [d.name for d in cycle.domains]:
+        raise QuadhzdError(f"--warm-start: {path} is a {warm.gait} gait with domains {domains}; expected "
+                           f"{cycle.name} with {[d.name for d in cycle.domains]}")
+    return warm
 
 
 def _round_line(r):
@@ -206,8 +219,14 @@ def cmd_optimize(args):
         from ..stability.design import _check as check_design
 
         check_design(options, solver, 0.9 if args.target is None else args.target, args.stable_rounds, {})
+    if args.warm_start and args.open_loop_first:
+        raise QuadhzdError("--warm-start: not with --open-loop-first (a warm start replaces the seed "
+                           "and the open-loop stage)")
     _optimize_outputs(args, None)  # the paths named: checked before loading the robot
+    warm = _warm_start(args.warm_start, cycle) if args.warm_start else None
     robot = load_robot(args.robot)
+    if warm is not None and warm.robot != robot.name:
+        raise QuadhzdError(f"--warm-start: {args.warm_start} is a gait of {warm.robot}, not of {robot.name}")
     out, stable_out, failed = _optimize_outputs(args, robot.name)
     # with --json, stdout carries the one JSON object only
     echo = (lambda m: print(m, file=sys.stderr)) if args.json else print
@@ -217,10 +236,10 @@ def cmd_optimize(args):
 
         target = 0.9 if args.target is None else args.target
         design = optimize_stable(robot, args.gait, options, solver, target=target,
-                                 rounds=args.stable_rounds, callbacks=callbacks, cycle=cycle)
+                                 rounds=args.stable_rounds, callbacks=callbacks, cycle=cycle, warm=warm)
         result = design.result
     else:
-        result = optimize(robot, args.gait, options, solver, callbacks=callbacks, cycle=cycle)
+        result = optimize(robot, args.gait, options, solver, callbacks=callbacks, cycle=cycle, warm=warm)
     check_interrupt()  # Ctrl-C inside Ipopt comes back as a failed solve: exit 130, write nothing
     if result is not None:
         for line in summary_lines(result):
@@ -294,6 +313,9 @@ def _register_opt(sub):
     strategy = p.add_mutually_exclusive_group()
     strategy.add_argument("--direct", action="store_true",
                           help="solve the closed-loop problem directly from the built-in seed (the default)")
+    p.add_argument("--warm-start", dest="warm_start", metavar="FILE.npz",
+                   help="start from a stored gait of the same robot and gait (e.g. a solve at a nearby speed or "
+                        "with other nodes: interpolated onto this grid) instead of the built-in seed")
     strategy.add_argument("--open-loop-first", dest="open_loop_first", action="store_true",
                           help="the paper's heuristic: an open-loop solve warm starts the closed-loop one")
     p.add_argument("--no-compile", dest="no_compile", action="store_true",
