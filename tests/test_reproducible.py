@@ -1,5 +1,5 @@
 """The same command gives the same gait: under other thread settings of the linear algebra and
-the environment, and with compiled or virtual-machine derivatives (issue 16).
+the environment, other hash seeds, and with compiled or virtual-machine derivatives (issue 16).
 
 Each solve runs in a fresh process, as a user's would (thread pools are set up when the
 libraries load).  The problem is the reduced open-loop amble of test_compiled.py: its point
@@ -44,14 +44,15 @@ def _solve(tmp_path, name, compile_mode, env, threads="1"):
 def test_the_same_gait_under_any_thread_setting_and_derivative_route(tmp_path):
     cache = {"QUADHZD_CACHE": str(tmp_path / "cache"), "QUADHZD_COMPILE": "1"}
     runs = {
-        "one thread everywhere, VM": _solve(tmp_path, "a", "never",
-                                            {**cache, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}),
-        "library defaults (2+ threads), VM": _solve(tmp_path, "b", "never",
-                                                    {**cache, "OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "4"}),
+        # other hash seeds too: no set or dict of strings may order the NLP's variables or rows
+        "one thread everywhere, VM": _solve(tmp_path, "a", "never", {
+            **cache, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}),
+        "library defaults (2+ threads), VM": _solve(tmp_path, "b", "never", {
+            **cache, "OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "4", "PYTHONHASHSEED": "1"}),
     }
     if compiled.find_compiler() is not None:
-        runs["four threads in the environment, compiled"] = _solve(
-            tmp_path, "c", "auto", {**cache, "OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "4"})
+        runs["four threads in the environment, compiled"] = _solve(tmp_path, "c", "auto", {
+            **cache, "OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "4", "PYTHONHASHSEED": "2"})
         assert "compiled C" in runs["four threads in the environment, compiled"][1]["derivatives"]
     (ref, ref_info), *others = runs.values()
     for (arrays, info), name in zip(others, list(runs)[1:]):
