@@ -199,7 +199,8 @@ def test_cli_stable_options_need_stable(capsys, no_solve):
 
 
 def _fake_design(trot, success):
-    def fake(robot_, gait, options, solver, *, target, rounds, callbacks, cycle=None):
+    def fake(robot_, gait, options, solver, *, target, rounds, callbacks, cycle=None, warm=None):
+        assert warm is None  # no --warm-start given
         assert gait == "walk" and options.nodes == 4 and target == 0.8 and rounds == 1
         res = SimpleNamespace(gait=copy.deepcopy(trot), success=True, status="Solve_Succeeded",
                               worst=[])

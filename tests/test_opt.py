@@ -192,6 +192,8 @@ def test_ctrl_c_during_a_solve_raises_keyboard_interrupt_in_python():
     KeyboardInterrupt back, not a failed OptimizationResult."""
     code = (
         "import os, signal, threading\n"
+        # as in a terminal (a background job starts with SIGINT ignored, and Python keeps that)
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "from quadhzd.model.robot import load_robot\n"
         "from quadhzd.opt import ProblemOptions, optimize\n"
         "r = load_robot('vision60')\n"

@@ -42,18 +42,19 @@ def _solve(tmp_path, name, compile_mode, env, threads="1"):
 
 
 def test_the_same_gait_under_any_thread_setting_and_derivative_route(tmp_path):
-    cache = {"QUADHZD_CACHE": str(tmp_path / "cache"), "QUADHZD_COMPILE": "1"}
+    # two processes that differ in every setting at once (threads in the environment, hash seed:
+    # no set or dict of names may order the NLP's variables or rows; derivative route); the
+    # compiled libraries of this small problem go to the user's cache (seconds, once per machine)
+    on = {"QUADHZD_COMPILE": "1"}
     runs = {
-        # other hash seeds too: no set or dict of strings may order the NLP's variables or rows
         "one thread everywhere, VM": _solve(tmp_path, "a", "never", {
-            **cache, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}),
-        "library defaults (2+ threads), VM": _solve(tmp_path, "b", "never", {
-            **cache, "OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "4", "PYTHONHASHSEED": "1"}),
+            **on, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}),
     }
-    if compiled.find_compiler() is not None:
-        runs["four threads in the environment, compiled"] = _solve(tmp_path, "c", "auto", {
-            **cache, "OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "4", "PYTHONHASHSEED": "2"})
-        assert "compiled C" in runs["four threads in the environment, compiled"][1]["derivatives"]
+    route = "auto" if compiled.find_compiler() is not None else "never"
+    runs[f"four threads in the environment, {route} derivatives"] = _solve(tmp_path, "b", route, {
+        **on, "OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "4", "PYTHONHASHSEED": "1"})
+    if route == "auto":
+        assert "compiled C" in runs["four threads in the environment, auto derivatives"][1]["derivatives"]
     (ref, ref_info), *others = runs.values()
     for (arrays, info), name in zip(others, list(runs)[1:]):
         assert info["iterations"] == ref_info["iterations"], name
@@ -62,7 +63,7 @@ def test_the_same_gait_under_any_thread_setting_and_derivative_route(tmp_path):
     prov = ref_info["provenance"]
     assert prov["versions"]["casadi"] and prov["versions"]["pinocchio"] and prov["versions"]["numpy"]
     assert prov["ipopt_options"]["ipopt.linear_solver"] == "mumps" and prov["linear_algebra_threads"] == 1
-    assert runs["library defaults (2+ threads), VM"][1]["provenance"]["environment"]["OMP_NUM_THREADS"] == "4"
+    assert list(runs.values())[1][1]["provenance"]["environment"]["OMP_NUM_THREADS"] == "4"
 
 
 def test_thread_settings_reach_the_blas_that_mumps_uses():
