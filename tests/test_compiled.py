@@ -63,28 +63,36 @@ def test_compiled_derivatives_equal_the_virtual_machine_and_are_cached(problem, 
     assert sorted(p.name for p in cache.glob("*.so")) == libs
 
 
-def test_background_compilation_serves_the_next_solve_and_never_builds_twice(problem, compile_on, monkeypatch,
-                                                                            tmp_path):
+def test_background_compilation_serves_the_next_solve_and_never_builds_twice(problem, compile_on, cache,
+                                                                            monkeypatch, tmp_path):
+    """A cache that lacks one library (the first test filled ``cache``; one Jacobian is taken
+    out): a solve uses the whole pairs it has, starts one background build of the missing
+    library, is not held up by it, and the next solve uses all four."""
+    import shutil
     import time
 
-    cache = tmp_path / "bg-cache"
-    monkeypatch.setenv("QUADHZD_CACHE", str(cache))
+    partial = tmp_path / "partial"
+    shutil.copytree(cache, partial)
+    monkeypatch.setenv("QUADHZD_CACHE", str(partial))
+    missing = min(partial.glob("*_jac_*.so"), key=lambda p: p.stat().st_size)
+    missing.unlink()
     said = []
-    sd = problem.structured("background", said.append)  # returns at once, on the virtual machine
-    assert sd.compiled == [] and len(sd.background) == 4, said
+    sd = problem.structured("background", said.append)  # returns at once
+    # a point function's Jacobian and Hessian are used as a pair: its Hessian waits with it
+    assert len(sd.compiled) == 2 and len(sd.background) == 1, said
+    assert compiled.library_path(sd.background[0]) == missing
     assert any("in the background" in s for s in said), said
-    assert compiled.pending(sd.background) or all(compiled.library_path(n).exists() for n in sd.background)
     again = problem.structured("background")  # while it builds: not started twice
-    assert again.background == [] and again.compiled == []
-    J_v, H_v = _evaluate(sd, problem)
+    assert again.background == [] and len(again.compiled) == 2
+    J_v, H_v = _evaluate(problem.structured("never"), problem)
     deadline = time.monotonic() + 240
     while compiled.pending(sd.background) and time.monotonic() < deadline:
-        time.sleep(0.5)
-    assert all(compiled.library_path(n).exists() for n in sd.background), \
-        (cache / ".background.log").read_text() if (cache / ".background.log").exists() else "no log"
-    assert not list(cache.glob(".job-*")) and not list(cache.glob("*.claim"))
-    later = problem.structured("background", said.append)  # the next solve: compiled
-    assert sorted(later.compiled) == sorted(sd.background) and later.background == []
+        time.sleep(0.2)
+    log = partial / ".background.log"
+    assert missing.exists(), log.read_text() if log.exists() else "no log"
+    assert not list(partial.glob(".job-*")) and not list(partial.glob("*.claim"))
+    later = problem.structured("background", said.append)  # the next solve: all compiled
+    assert len(later.compiled) == 4 and later.background == []
     J_c, H_c = _evaluate(later, problem)
     np.testing.assert_allclose(J_c, J_v, rtol=1e-12, atol=1e-12 * np.abs(J_v).max())
     np.testing.assert_allclose(H_c, H_v, rtol=1e-12, atol=1e-12 * np.abs(H_v).max())
