@@ -46,19 +46,13 @@ def cmd_analyze(args):
     return 0
 
 
-def stable_output(gait_path):
-    """The default output of ``stabilize GAIT``: ``<stem>_stable.npz`` in the current folder (not
-    next to the input, so that a shipped gait's folder is never written)."""
-    return Path(Path(gait_path).stem + "_stable.npz")
-
-
 def cmd_stabilize(args):
     from ..io.paths import check_distinct
-    from ..stability.gait_stability import stabilize
+    from ..stability.gait_stability import default_output, stabilize
     from .app import check_dir, check_out
 
     inputs = [args.gait]  # every output checked before any work
-    output = check_out(args, args.output or stable_output(args.gait), "-o/--output", inputs,
+    output = check_out(args, args.output or default_output(args.gait), "-o/--output", inputs,
                        explicit=args.output is not None)
     failed = None if args.save_failed is None else check_out(args, args.save_failed, "--save-failed", inputs)
     check_distinct([("--save-failed", failed), ("-o/--output", output)])

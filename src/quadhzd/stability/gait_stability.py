@@ -320,20 +320,16 @@ def _num(x):
 def default_output(path):
     """``<stem>_stable.npz`` in the current folder (never next to the input: a shipped gait's
     folder is not where results go)."""
-    return Path.cwd() / (Path(path).stem + "_stable.npz")
+    return Path(Path(path).stem + "_stable.npz")
 
 
 def _check_output(src, out, option="output"):
-    if out is None:
-        return
-    out = Path(out)
-    if src is not None and out.resolve() == Path(src).resolve():
-        raise OptionsError(option, f"{option}: {out} is the input gait file; refusing to "
-                           "overwrite it (choose another path)")
-    if out.is_dir():
-        raise OptionsError(option, f"{option}: {out} is a directory")
-    if not out.resolve().parent.is_dir():
-        raise OptionsError(option, f"{option}: folder {out.parent} does not exist")
+    """The one output check of every command (:func:`quadhzd.io.paths.check_output`): never the
+    input, not a folder, in a writable folder; an existing file named here is replaced."""
+    if out is not None:
+        from ..io.paths import check_output
+
+        check_output(out, option, [src])
 
 
 def converged(errors, steps):
@@ -454,7 +450,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         raise OptionsError("check_steps", f"check_steps: must be >= 1, got {check_steps}")
     g, src = load_gait(gait)
     if output is None and src is not None and save:
-        output = default_output(src)
+        output = Path.cwd() / default_output(src)
     _check_output(src, output)
     _check_output(src, save_failed, "save_failed")
     t_all = time.perf_counter()
