@@ -82,6 +82,17 @@ def swing_phases(cycle, durations, taus_per_domain):
     return out
 
 
+def collocation(cycle, options):
+    """(nodes per domain, transcription, collocation phases per domain) of ``options`` on ``cycle``."""
+    nodes = options.nodes
+    nodes = [int(nodes)] * len(cycle.domains) if isinstance(nodes, (int, np.integer)) else list(nodes)
+    if len(nodes) != len(cycle.domains):
+        raise OptionsError("nodes", f"nodes: expected one count per domain of {cycle.name} "
+                           f"({len(cycle.domains)}), got {len(nodes)}")
+    tr = get_transcription(options.transcription)
+    return nodes, tr, [tr.taus(n) for n in nodes]
+
+
 def _check_outputs(robot, cycle, domain):
     """The closed loop's outputs (one per acting motor) must not over-determine the motion: the
     stance feet leave nq - 3k degrees of freedom, and more outputs than that ask the Bezier
@@ -114,13 +125,7 @@ class GaitProblem:
             raise OptionsError("durations", f"durations: expected {len(cycle.domains)} values (one "
                                f"per domain of {cycle.name}), got {len(self.durations0)}")
         self.speed = float(opt.speed if opt.speed is not None else speed_default)
-        nodes = opt.nodes
-        self.nodes = [int(nodes)] * len(cycle.domains) if isinstance(nodes, (int, np.integer)) else list(nodes)
-        if len(self.nodes) != len(cycle.domains):
-            raise OptionsError("nodes", f"nodes: expected one count per domain of {cycle.name} "
-                               f"({len(cycle.domains)}), got {len(self.nodes)}")
-        self.tr = get_transcription(opt.transcription)
-        self.taus = [self.tr.taus(n) for n in self.nodes]
+        self.nodes, self.tr, self.taus = collocation(cycle, opt)
         self.weights = [self.tr.weights(n) for n in self.nodes]
         self.torque_limit = (robot.effort_limit if opt.torque_limit is None
                              else np.full(robot.nu, float(opt.torque_limit)))
@@ -342,11 +347,11 @@ class GaitProblem:
         values[self._speed_name] = self.speed
         return b.pack(values)
 
-    def retarget(self, options, guess):
+    def retarget(self, options, guess=None):
         """This NLP with ``options`` (that may differ from this problem's in the speed only) from
-        another initial guess, sharing every symbolic structure: the speed is a fixed variable,
-        so the solver built for this problem solves the new one (only its bounds and initial
-        point change)."""
+        another initial guess (None: the built-in seed at its speed), sharing every symbolic
+        structure: the speed is a fixed variable, so the solver built for this problem solves
+        the new one (only its bounds and initial point change)."""
         import copy
         from dataclasses import replace
 
@@ -355,8 +360,8 @@ class GaitProblem:
         new = copy.copy(self)
         new.options = options
         new.speed = float(options.speed if options.speed is not None else gait_defaults(self.cycle)[1])
-        new._seed = guess
-        new._x0 = new.initial_point(guess)
+        new._seed = guess if guess is not None else new.seed_guess(new.speed)
+        new._x0 = new.initial_point(new._seed)
         return new
 
     def _domain_stage(self, v, domain, bounds, mg):

@@ -20,14 +20,13 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from ..errors import OptionsError
-from ..hybrid import builtin_cycle, gait_defaults
+from ..hybrid import builtin_cycle
 from ..io.gaitfile import Gait, contact_summary
 from ..model.bezier import fit_bezier
 from ..model.robot import FOOT_ROWS, LEGS
 from .callbacks import Iteration, Note, StageDone, emitter
 from .options import ProblemOptions, SolverOptions
-from .problem import GaitProblem
+from .problem import GaitProblem, collocation
 
 
 class _Progress(ca.Callback):
@@ -450,28 +449,16 @@ class GaitSolver:
         self._problem = None  # the first problem built: its structure is every solve's
         self._ipopt = {}  # warm? -> _Ipopt
 
-    def _taus(self):
-        from .transcription import get_transcription
-
-        cycle, nodes = self.cycle, self.options.nodes
-        tr = get_transcription(self.options.transcription)
-        nodes = [nodes] * len(cycle.domains) if isinstance(nodes, int) else list(nodes)
-        if len(nodes) != len(cycle.domains):
-            raise OptionsError("nodes", f"nodes: expected one count per domain of {cycle.name} "
-                               f"({len(cycle.domains)}), got {len(nodes)}")
-        return [tr.taus(n) for n in nodes]
-
     def problem(self, speed=None, warm=None):
         """The :class:`GaitProblem` at ``speed`` (None: the options' or the gait's default) from
         ``warm`` (a :class:`Gait`; None: the built-in seed)."""
         options = self.options if speed is None else replace(self.options, speed=float(speed))
-        guess = None if warm is None else warm_start_from_gait(warm, self.cycle, self._taus())
+        taus = collocation(self.cycle, self.options)[2]
+        guess = None if warm is None else warm_start_from_gait(warm, self.cycle, taus)
         if self._problem is None:
             self._problem = GaitProblem(self.robot, self.cycle, options, warm=guess, seed=self.solver.seed)
             return self._problem
-        base = self._problem
-        speed = options.speed if options.speed is not None else gait_defaults(self.cycle)[1]
-        return base.retarget(options, guess if guess is not None else base.seed_guess(float(speed)))
+        return self._problem.retarget(options, guess)
 
     def solve(self, speed=None, warm=None, *, callbacks=None) -> OptimizationResult:
         """The gait at ``speed`` from ``warm`` (a solved :class:`Gait` of this robot and cycle,
