@@ -111,7 +111,7 @@ def test_gamma_feedback_vanishes_on_the_orbit(setup, tmp_path):
     assert tr.ok and section_errors(tr, x_star, 2).max() < 1e-6
     x0 = push_state(rp.robot, cycle, x_star, 1e-3, seed=3)
     _, plain = gait_controller(rp.robot, stable)
-    e = [section_errors(simulate(rp.robot, cycle, c, x0, steps=1), x_star, 1) for c in (ctl, plain)]
+    e = [section_errors(simulate(rp.robot, cycle, c, x0, steps=4), x_star, 1) for c in (ctl, plain)]
     assert abs(e[0][1] - e[1][1]) > 1e-6  # the feedback acts off the orbit
     bad = dict(extras)
     bad["Gamma"] = gamma.copy()
@@ -208,3 +208,33 @@ def test_cli_simulate_bad_options(setup, tmp_path):
     res = _cli("simulate", str(tmp_path / "broken.npz"), "--json")
     assert res.returncode == 2 and "orbit_q" in res.stderr and res.stdout == ""
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+SHIPPED_WALK = Path(__file__).resolve().parents[1] / "gaits" / "vision60_walk_stable.npz"
+
+
+def test_region_estimate_in_worker_processes_matches_one_process():
+    """The region estimate's directions run in spawned worker processes (the robot loaded there
+    by name) with the same runs as in this process: same errors, same per-direction result.
+    Runs of 4 half cycles of the shipped stabilized walk: a 1 % push converges (its error falls
+    tenfold), a 50 % push does not."""
+    g = Gait.load(SHIPPED_WALK)
+    xs = np.asarray(g.extras["x_star"], float)
+    kw = dict(directions=2, sizes=(0.01, 0.5), steps=4)
+    lines = {1: [], 2: []}
+    one = gs.region_estimate(g, xs, workers=1, log=lines[1].append, **kw)
+    two = gs.region_estimate(g, xs, workers=2, log=lines[2].append, **kw)
+    assert one["per_direction"] == two["per_direction"] == [0.01, 0.01]
+    assert one["estimate"] == two["estimate"] == 0.01
+    assert sorted(lines[1]) == sorted(lines[2]) and len(lines[1]) == 4
+    with gs.ClosedLoopRuns(g, xs, workers=2) as runs:
+        far = runs.submit(0.01, seed=100, steps=4).result()
+    near = gs.run_stored(g, xs, 0.01, seed=100, steps=4)
+    assert far.errors == near.errors and far.converged
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
+def test_closed_loop_runs_reject_bad_workers(bad):
+    g = Gait.load(SHIPPED_WALK)
+    with pytest.raises(gs.OptionsError, match="workers"):
+        gs.ClosedLoopRuns(g, np.zeros(36), workers=bad)

@@ -65,7 +65,8 @@ def cmd_stabilize(args):
                     output=output, record=args.plot is not None, liftoff=args.liftoff,
                     structure=args.structure, log=_err if args.json else print,
                     check_steps=args.check_steps, region=not args.no_region,
-                    region_directions=args.region_directions, save_failed=failed)
+                    region_directions=args.region_directions, save_failed=failed,
+                    workers=args.workers)
     if args.plot is not None and rep.checks:
         from ..viz.plots import convergence_plots
 
@@ -146,6 +147,9 @@ def register(subparsers):
                    help="skip the region-of-attraction estimate")
     p.add_argument("--region-directions", dest="region_directions", type=_positive_int,
                    default=3, help="random push directions of the region estimate (default 3)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="processes for the check runs and the region's directions (default: one "
+                        "per usable core, at most one per run; 1: none)")
     p.add_argument("--plot", metavar="DIR",
                    help="save phase portraits of the check runs and the convergence plot (PNG) "
                         "in DIR")

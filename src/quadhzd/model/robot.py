@@ -255,9 +255,14 @@ class Robot:
         return self.model.createData()
 
     # ----------------------------------------------------------------- numeric (Pinocchio)
+    @cached_property
+    def _lower(self):
+        return np.tril_indices(self.nq, -1)
+
     def mass_matrix(self, q) -> np.ndarray:
-        d = pin.crba(self.model, self._data, np.asarray(q, float))
-        return np.triu(d) + np.triu(d, 1).T
+        d = pin.crba(self.model, self._data, np.asarray(q, float)).copy()
+        d[self._lower] = d.T[self._lower]  # crba fills the upper triangle
+        return d
 
     def bias(self, q, dq) -> np.ndarray:
         return pin.nonLinearEffects(self.model, self._data, np.asarray(q, float), np.asarray(dq, float)).copy()
@@ -498,6 +503,13 @@ def _check_leg_guess(leg_guess):
 
 def robot_names() -> list:
     return list(BUILTINS)
+
+
+def robot_ref(robot) -> str:
+    """What :func:`load_robot` needs to load ``robot`` again in another process: its built-in
+    name, else its URDF path (a robot loaded with non-default ``feet``/``height`` options is
+    loaded again with the defaults)."""
+    return robot.name if robot.name in BUILTINS else str(robot.urdf_path)
 
 
 def load_robot(name_or_path="vision60", feet=None, height=None, leg_guess=None) -> Robot:

@@ -97,6 +97,7 @@ import numpy as np
 
 from ..errors import QuadhzdError
 from ..io.files import atomic_write
+from ..model.robot import robot_ref
 
 CONTROLLERS = ("pd", "vc", "io")
 PUSH_TIME = 5.0  # s
@@ -524,12 +525,6 @@ class RobustnessResult:
 _CACHE = {}
 
 
-def _robot_ref(robot):
-    from ..model.robot import robot_names
-
-    return robot.name if robot.name in robot_names() else str(robot.urdf_path)
-
-
 def _task(gait_path, robot_ref, scenario, controller, seconds):
     """One run in a worker process (the gait and robot loaded once per process)."""
     from ..io.gaitfile import Gait
@@ -593,7 +588,7 @@ def run_suite(gait, robot, controllers=CONTROLLERS, scenarios=None, seconds=20.0
         with tempfile.TemporaryDirectory(prefix="quadhzd_robustness_") as tmp:
             if path is None:
                 path = gait_obj.save(Path(tmp) / "gait.npz")
-            ref = _robot_ref(robot)
+            ref = robot_ref(robot)
             with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
                 futures = {pool.submit(_task, str(path), ref, s, c, float(seconds)): (s, c)
                            for s, c in tasks}

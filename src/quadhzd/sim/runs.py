@@ -75,7 +75,7 @@ class StoredOrbit:
     ``state(v, s)`` -> x*(s) (2 nq), ``desired(v, s, H0)`` -> (H0 q*, H0 dq*, H0 ddq*)."""
 
     def __init__(self, gait, n_domains):
-        from scipy.interpolate import CubicHermiteSpline, CubicSpline
+        from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 
         ex = gait.extras
         t = np.asarray(ex["orbit_t"], float).reshape(-1)
@@ -102,12 +102,20 @@ class StoredOrbit:
             self.dq.append(CubicHermiteSpline(s, dq[sel], ddq[sel], axis=0, extrapolate=True))
             self.ddq.append(CubicSpline(s, ddq[sel], axis=0, extrapolate=True))
             self.s_end.append(float(s[-1]))
+        # the three splines share their breakpoints: one piecewise polynomial of (q, dq, ddq)
+        # columns evaluates them in one call (the same numbers; the closed loop asks for them at
+        # every evaluation of its vector field)
+        self._all = [PPoly(np.concatenate([a.c, b.c, c.c], axis=2), a.x, extrapolate=True)
+                     for a, b, c in zip(self.q, self.dq, self.ddq)]
+        self.nq = nq
 
     def state(self, v, s):
-        return np.concatenate([self.q[v](s), self.dq[v](s)])
+        return self._all[v](s)[:2 * self.nq]
 
     def desired(self, v, s, H0):
-        return H0 @ self.q[v](s), H0 @ self.dq[v](s), H0 @ self.ddq[v](s)
+        n = self.nq
+        z = self._all[v](s)
+        return H0 @ z[:n], H0 @ z[n:2 * n], H0 @ z[2 * n:]
 
 
 def stabilized_controller(robot, gait, cycle, epsilon=None):

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .blas import single_threaded
 from ..errors import OptionsError, QuadhzdError
 from ..sim.runs import GaitRun, check_run, gait_controller, push_state, section_errors
 from ..sim.simulate import simulate
@@ -48,6 +49,8 @@ __all__ = [
     "analyze",
     "converged",
     "region_estimate",
+    "ClosedLoopRuns",
+    "default_workers",
     "run_stored",
     "default_output",
     "find_fixed_point",
@@ -159,6 +162,7 @@ def _linearize(gait, phases, x, rtol):
                                f"computed ({exc})") from None
 
 
+@single_threaded
 def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=False, tol=1e-10,
             max_newton=20, rtol=1e-10, log=None, robot=None, nominal=False,
             x_guess=None) -> Analysis:
@@ -231,6 +235,7 @@ def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20):
                            "`quadhzd stabilize`") from None
 
 
+@single_threaded
 def find_fixed_point(gait, *, robot=None, tol=1e-10, max_newton=20):
     """The fixed point of the half-cycle map of ``gait``'s nominal closed loop, in section
     coordinates (just after the relabeling, x = y = yaw = 0): the stored ``x_star`` of a
@@ -288,6 +293,7 @@ class StabilizeReport:
     checks: list = field(default_factory=list)  # Run per push of the nonlinear check
     region: dict = field(default_factory=dict)  # region-of-attraction estimate
     gait: object = None  # the gait written (or that would be written)
+    workers: int = 1  # processes of the check and region runs
 
     @property
     def ok(self):
@@ -308,6 +314,7 @@ class StabilizeReport:
                                  self.eig_after[np.argsort(-np.abs(self.eig_after))]]),
                 "checks": [r.as_dict() for r in self.checks], "region": self.region,
                 "output": None if self.output is None else str(self.output),
+                "workers": self.workers,
                 "times": {k: v for k, v in self.times.items() if not isinstance(v, list)}}
 
 
@@ -383,38 +390,126 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
     return run
 
 
+class ClosedLoopRuns:
+    """Runs of ``gait``'s stored controller from pushes of ``x_star`` (:func:`run_stored`), done
+    here (``workers=1``) or in ``workers`` spawned processes, which load the robot once each by
+    name or URDF path (:func:`quadhzd.model.robot.robot_ref`; the gait goes to them pickled).
+    ``submit(push, seed, steps, early_stop, record)`` returns a
+    :class:`concurrent.futures.Future` of the :class:`Run`.  Use it as a context manager."""
+
+    def __init__(self, gait, x_star, robot=None, workers=1):
+        from ..model.robot import load_robot
+
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+            raise OptionsError("workers", f"workers: expected an integer >= 1, got {workers!r}")
+        self.gait, self.x_star = gait, np.asarray(x_star, float)
+        self.robot = robot or load_robot(gait.robot)
+        self.workers, self._pool = int(workers), None
+        if self.workers > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            from ..model.robot import robot_ref
+
+            self._ref = robot_ref(self.robot)
+            # spawned, not forked: the parent's BLAS and CasADi thread pools do not survive a fork
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+
+    def submit(self, push, seed=0, steps=20, early_stop=None, record=False):
+        from concurrent.futures import Future
+
+        if self._pool is not None:
+            return self._pool.submit(_worker_run, self.gait, self._ref, self.x_star, push, seed,
+                                     steps, early_stop, record)
+        fut = Future()
+        fut.set_result(run_stored(self.gait, self.x_star, push, seed=seed, steps=steps,
+                                  robot=self.robot, early_stop=early_stop, record=record))
+        return fut
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+_WORKER_ROBOTS: dict = {}
+
+
+def _worker_run(gait, ref, x_star, push, seed, steps, early_stop, record):
+    """One :func:`run_stored` in a worker process of :class:`ClosedLoopRuns`."""
+    from ..model.robot import load_robot
+
+    if ref not in _WORKER_ROBOTS:
+        _WORKER_ROBOTS[ref] = load_robot(ref)
+    return run_stored(gait, x_star, push, seed=seed, steps=steps, robot=_WORKER_ROBOTS[ref],
+                      early_stop=early_stop, record=record)
+
+
+def default_workers(tasks):
+    """Processes for ``tasks`` independent runs: one per core this process may use, at most
+    ``tasks``."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(int(tasks), cores or 1))
+
+
 def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
-                    robot=None, log=None):
+                    robot=None, log=None, workers=1, runs: ClosedLoopRuns | None = None):
     """The largest push (relative size, :func:`quadhzd.sim.runs.push_state`) from which ``steps``
     half cycles converge, for each of ``directions`` seeded random directions (sizes tried in
     increasing order until one fails; a run stops early, as converged, at 1 % of its initial
     error).  Returns ``{"sizes_tried", "per_direction", "estimate" (the smallest over the
-    directions), "steps", "rule"}``."""
+    directions), "steps", "rule"}``.
+
+    The directions are independent: with ``workers > 1`` (or ``runs``, a
+    :class:`ClosedLoopRuns` of this gait and ``x_star``) they run side by side in worker
+    processes; each still tries its sizes in order, so the result is the same."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
     say = log or (lambda _m: None)
-    best = []
-    for seed in range(directions):
-        largest = 0.0
-        for size in sizes:
-            r = run_stored(gait, x_star, size, seed=100 + seed, steps=steps, robot=robot,
-                           early_stop=0.01)
-            say(f"[region] direction {seed}: push {100 * size:g} % -> "
-                f"{'converged' if r.converged else r.status + ' ' + r.reason}"
-                f" ({len(r.errors) - 1} half cycles)")
-            if not r.converged:
-                break
-            largest = size
-        best.append(largest)
-    return {"sizes_tried": list(sizes), "per_direction": best, "estimate": float(min(best)),
+    sizes = list(sizes)
+    best = [0.0] * directions
+    own = runs is None
+    runs = runs or ClosedLoopRuns(gait, x_star, robot, min(workers, directions))
+    try:
+        def submit(d, k):
+            return runs.submit(sizes[k], seed=100 + d, steps=steps, early_stop=0.01)
+        pending = {submit(d, 0): (d, 0) for d in range(directions)}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=lambda f: pending[f]):
+                d, k = pending.pop(fut)
+                r = fut.result()
+                say(f"[region] direction {d}: push {100 * sizes[k]:g} % -> "
+                    f"{'converged' if r.converged else r.status + ' ' + r.reason}"
+                    f" ({len(r.errors) - 1} half cycles)")
+                if r.converged:
+                    best[d] = sizes[k]
+                    if k + 1 < len(sizes):
+                        pending[submit(d, k + 1)] = (d, k + 1)
+    finally:
+        if own:
+            runs.close()
+    return {"sizes_tried": sizes, "per_direction": best, "estimate": float(min(best)),
             "steps": steps, "directions": directions,
             "rule": f"largest push converging over {steps} half cycles (stopped early at 1 % of "
                     "the initial error); 0 means below the smallest size tried"}
 
 
+@single_threaded
 def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS, output=None,
               record=False, liftoff="force", structure="body+leg", radius0=0.5, scale=1.0,
               log=print, check_steps=20, check_pushes=(0.001, 0.01),
               region=True, region_directions=3, analysis: Analysis | None = None,
-              bmi_options=None, save=True, save_failed=None, robot=None) -> StabilizeReport:
+              bmi_options=None, save=True, save_failed=None, robot=None,
+              workers=None) -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait): spectral radius < ``target`` *and* convergence of the
     nonlinear closed loop (see module doc).
 
@@ -433,6 +528,10 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
        claims stability is written (``save_failed`` may name a file whose metadata says so).
     5. ``region``: :func:`region_estimate`, stored in the file.
 
+    The check runs and the region's directions are independent closed-loop runs: they go to
+    ``workers`` processes (default: one per usable core, at most one per run; 1 runs them
+    here), with the same results (:class:`ClosedLoopRuns`).
+
     ``record`` keeps the check runs' trajectories (``rep.checks[i].q``, ``.dq``) for pictures
     (:func:`quadhzd.viz.plots.convergence_plots`; ``quadhzd stabilize --plot DIR``).
 
@@ -448,6 +547,9 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         raise OptionsError("epsilon", f"epsilon: must be a number > 0, got {epsilon}")
     if check_steps < 1:
         raise OptionsError("check_steps", f"check_steps: must be >= 1, got {check_steps}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise OptionsError("workers", f"workers: expected an integer >= 1, got {workers!r}")
     g, src = load_gait(gait)
     if output is None and src is not None and save:
         output = Path.cwd() / default_output(src)
@@ -583,28 +685,33 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     out = _stable_gait(g, rp, an, xi, rho, eig, res, rep)
     rep.gait = out
     # 4. the nonlinear check, on the controller exactly as it would be written
-    t = time.perf_counter()
-    for push in check_pushes:
-        run = run_stored(out, xs, push, seed=0, steps=check_steps, robot=rp.robot,
-                         record=record)
-        rep.checks.append(run)
-        e = run.errors
-        say(f"[check] push {100 * push:g} %: {run.status} {run.reason}; error at the section "
-            f"{e[0]:.3e} -> {e[-1]:.3e} after {len(e) - 1} half cycles: "
-            f"{'converged' if run.converged else 'NOT converged'}")
-    rep.times["check"] = time.perf_counter() - t
-    if not all(r.converged for r in rep.checks):
-        rep.status = "not_converged"
-        say(f"FAILED: spectral radius {rho:.5f}, but the nonlinear closed loop did not converge "
-            f"from every push; no stable gait written")
-    elif region:
+    if workers is None:
+        workers = default_workers(max(len(check_pushes), region_directions if region else 1))
+    with ClosedLoopRuns(out, xs, rp.robot, workers) as runs:
         t = time.perf_counter()
-        rep.region = region_estimate(out, xs, directions=region_directions, robot=rp.robot,
-                                     log=say)
-        rep.times["region"] = time.perf_counter() - t
-        say(f"region of attraction: pushes up to {100 * rep.region['estimate']:g} % converge "
-            f"over {rep.region['steps']} half cycles in all {region_directions} directions "
-            f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
+        futures = [runs.submit(push, seed=0, steps=check_steps, record=record)
+                   for push in check_pushes]
+        for push, fut in zip(check_pushes, futures):
+            run = fut.result()
+            rep.checks.append(run)
+            e = run.errors
+            say(f"[check] push {100 * push:g} %: {run.status} {run.reason}; error at the section "
+                f"{e[0]:.3e} -> {e[-1]:.3e} after {len(e) - 1} half cycles: "
+                f"{'converged' if run.converged else 'NOT converged'}")
+        rep.times["check"] = time.perf_counter() - t
+        if not all(r.converged for r in rep.checks):
+            rep.status = "not_converged"
+            say(f"FAILED: spectral radius {rho:.5f}, but the nonlinear closed loop did not "
+                f"converge from every push; no stable gait written")
+        elif region:
+            t = time.perf_counter()
+            rep.region = region_estimate(out, xs, directions=region_directions, log=say,
+                                         runs=runs)
+            rep.times["region"] = time.perf_counter() - t
+            say(f"region of attraction: pushes up to {100 * rep.region['estimate']:g} % converge "
+                f"over {rep.region['steps']} half cycles in all {region_directions} directions "
+                f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
+    rep.workers = workers
     _record_checks(out, rep)
     if rep.ok and save and output is not None:
         out.save(output)

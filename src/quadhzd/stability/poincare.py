@@ -121,6 +121,30 @@ KEEP = _keep(18)  # for nq = 18
 
 
 # --------------------------------------------------------------------------- vector field
+class _Buffered:
+    """A CasADi Function of dense inputs and outputs called through its evaluation buffer
+    (``Function.buffer``): no DM conversion on the way in or out, which costs more than the
+    evaluation itself for these small matrices.  Returns fresh numpy arrays."""
+
+    def __init__(self, f: ca.Function):
+        self.f = f
+        self._buf, self._trigger = f.buffer()
+        self._ins = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self._outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        self._shapes = [(f.size2_out(i), f.size1_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self._ins):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._outs):
+            self._buf.set_res(i, memoryview(a))
+
+    def __call__(self, *args):
+        for a, x in zip(self._ins, args):
+            a[:] = np.asarray(x, float).reshape(-1, order="F")
+        self._trigger()
+        # CasADi stores column-major: the transpose of a C-order reshape
+        return [o.reshape(shape).T.copy() for o, shape in zip(self._outs, self._shapes)]
+
+
 class ClosedLoopField:
     """Closed-loop field of the IO controller, its Jacobian and its xi-sensitivity (see module
     docstring).  ``eval(v, x, H0, b, bd, bdd, jac)`` -> dict with f, J, qdd, lam, u (+ Kinv_out
@@ -142,8 +166,8 @@ class ClosedLoopField:
                 ff[rr] = lam[i]
             tau, acc = F["contact_dynamics"](q, dq, qdd, ff)
             R = ca.vertcat(tau, acc[rows]) if rows else tau
-            G = ca.jacobian(R, ca.vertcat(q, dq))
-            self._grad.append(ca.Function(f"dR_{d.name}", [q, dq, qdd, lam], [G]))
+            G = ca.densify(ca.jacobian(R, ca.vertcat(q, dq)))
+            self._grad.append(_Buffered(ca.Function(f"dR_{d.name}", [q, dq, qdd, lam], [G])))
             self.masks.append(model.mask)
             self.Ba.append(model.Ba)
             self.legs.append(list(d.stance))
@@ -163,7 +187,7 @@ class ClosedLoopField:
         qdd, lam, u = model.io(data, H0, bdd - 2 * eps * (H0 @ dq - bd) - eps**2 * (H0 @ q - b))
         out = dict(f=np.concatenate([dq, qdd]), qdd=qdd, lam=lam, u=u, k=k, m=m)
         if jac:
-            Gd = np.asarray(self._grad[v](q, dq, qdd, lam))
+            Gd = self._grad[v](q, dq, qdd, lam)[0]
             Go = H0 @ np.hstack([eps**2 * np.eye(n), 2 * eps * np.eye(n)])
             dz = -model.io_solve(data, np.vstack([Gd, Go]))  # the LU of the io solve, reused
             Jcl = np.zeros((2 * n, 2 * n))
