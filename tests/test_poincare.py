@@ -215,6 +215,22 @@ def test_sensitivity_matches_fd_in_xi(an, orbit_model):
         assert rel(dA[j], fd) < 5e-3, (j, st.domain[j], rel(dA[j], fd))
 
 
+def test_adjoint_sensitivity_matches_the_forward_variational_one(an, orbit_model):
+    """dA/dxi by quadrature of the adjoint transition matrices (the default) equals the one from
+    the forward variational equations of (1 + p_k) n^2 states, parameter by parameter, at a
+    random xi (both at rtol 1e-10)."""
+    rp = orbit_model
+    p = rp.xi_structure.size
+    xi = 0.02 * np.random.default_rng(3).standard_normal(p)
+    A1, d1 = rp.eval_xi(an.x_star, xi, method="adjoint")
+    A2, d2 = rp.eval_xi(an.x_star, xi, method="forward")
+    np.testing.assert_array_equal(A1, A2)  # the same Jacobian (one orbit, one integration)
+    worst = max(rel(d1[j], d2[j]) for j in range(p) if np.linalg.norm(d2[j]) > 0)
+    assert worst < 1e-7, worst
+    with pytest.raises(ValueError, match="method"):
+        rp.eval_xi(an.x_star, xi, method="reverse")
+
+
 def test_normalization_is_a_symmetry(an):
     x = an.x_star.copy()
     x[[0, 1, 3]] = [0.3, -0.2, 0.4]

@@ -214,8 +214,8 @@ SHIPPED_WALK = Path(__file__).resolve().parents[1] / "gaits" / "vision60_walk_st
 
 
 def test_region_estimate_in_worker_processes_matches_one_process():
-    """The region estimate's directions run in spawned worker processes (the robot loaded there
-    by name) with the same runs as in this process: same errors, same per-direction result.
+    """The region estimate's directions run in worker processes (the robot loaded there by
+    name) with the same runs as in this process: same errors, same per-direction result.
     Runs of 4 half cycles of the shipped stabilized walk: a 1 % push converges (its error falls
     tenfold), a 50 % push does not."""
     g = Gait.load(SHIPPED_WALK)

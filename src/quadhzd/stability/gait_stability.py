@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .blas import single_threaded
 from ..errors import OptionsError, QuadhzdError
 from ..sim.runs import GaitRun, check_run, gait_controller, push_state, section_errors
 from ..sim.simulate import simulate
+from .blas import single_threaded
 from .core import hybrid_flow as hf
 from .core.bmi import spectral_radius
 from .core.bmi import stabilize as bmi_stabilize
@@ -392,8 +392,8 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
 
 class ClosedLoopRuns:
     """Runs of ``gait``'s stored controller from pushes of ``x_star`` (:func:`run_stored`), done
-    here (``workers=1``) or in ``workers`` spawned processes, which load the robot once each by
-    name or URDF path (:func:`quadhzd.model.robot.robot_ref`; the gait goes to them pickled).
+    here (``workers=1``) or in ``workers`` processes (forked where the platform forks), which load
+    the robot once each by name or URDF path (:func:`quadhzd.model.robot.robot_ref`; the gait goes to them pickled).
     ``submit(push, seed, steps, early_stop, record)`` returns a
     :class:`concurrent.futures.Future` of the :class:`Run`.  Use it as a context manager."""
 
@@ -412,8 +412,7 @@ class ClosedLoopRuns:
             from ..model.robot import robot_ref
 
             self._ref = robot_ref(self.robot)
-            # spawned, not forked: the parent's BLAS and CasADi thread pools do not survive a fork
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=_worker_context(mp))
 
     def submit(self, push, seed=0, steps=20, early_stop=None, record=False):
         from concurrent.futures import Future
@@ -439,6 +438,14 @@ class ClosedLoopRuns:
 
 
 _WORKER_ROBOTS: dict = {}
+
+
+def _worker_context(mp):
+    """Forked workers where the platform forks (Linux): a spawned worker imports the caller's
+    main module again, which re-runs a script without an ``if __name__ == "__main__"`` guard
+    (and fails).  The workers only simulate (numpy, scipy, Pinocchio: OpenBLAS re-creates its
+    threads after a fork; no OpenMP or CasADi thread pool is used there).  Elsewhere spawned."""
+    return mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
 
 
 def _worker_run(gait, ref, x_star, push, seed, steps, early_stop, record):

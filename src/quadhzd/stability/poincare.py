@@ -80,6 +80,7 @@ state-triggered with ``dg/ds = 0`` (a strike, e.g. the amble) ``A_red`` has one 
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -145,6 +146,47 @@ class _Buffered:
         return [o.reshape(shape).T.copy() for o, shape in zip(self._outs, self._shapes)]
 
 
+def contact_residual_gradient(robot, stance):
+    """CasADi Function ``(q, dq, qdd, lam) -> d R_dyn / d(q, dq)`` (dense, (nq + 3 |stance|) x
+    2 nq) of the contact residual ``R_dyn = [D qdd + H - J^T lam; J qdd + Jdot dq]``, built once
+    per robot and stance.  Its name carries the hash of its content, and it is compiled like the
+    NLP's point functions (:mod:`quadhzd.opt.compiled`): the cached library when there is one,
+    else CasADi's virtual machine while one is built in the background for the next runs."""
+    from ..opt import compiled
+
+    key = tuple(stance)
+    cache = robot.__dict__.setdefault("_contact_residual_gradients", {})
+    if key in cache:
+        return cache[key]
+    n = robot.nq
+    q, dq, qdd = (ca.SX.sym(s, n) for s in ("q", "dq", "qdd"))
+    rows = stance_rows(stance).tolist()
+    lam = ca.SX.sym("lam", len(rows))
+    ff = ca.SX.zeros(FOOT_ROWS)
+    for i, rr in enumerate(rows):
+        ff[rr] = lam[i]
+    tau, acc = robot.functions["contact_dynamics"](q, dq, qdd, ff)
+    R = ca.vertcat(tau, acc[rows]) if rows else tau
+    G = ca.densify(ca.jacobian(R, ca.vertcat(q, dq)))
+    digest = hashlib.sha256(ca.Function("dR", [q, dq, qdd, lam], [G]).serialize().encode())
+    fun = ca.Function(f"dR_{digest.hexdigest()[:16]}", [q, dq, qdd, lam], [G])
+    lib = compiled.load(fun.name(), "background")
+    cache[key] = lib or fun
+    if lib is None:
+        cache.setdefault("missing", []).append(fun)
+    return cache[key]
+
+
+def compile_contact_gradients(robot):
+    """Start one background build (:func:`quadhzd.opt.compiled.compile_in_background`) of the
+    :func:`contact_residual_gradient` functions of ``robot`` that have no library yet."""
+    from ..opt import compiled
+
+    missing = robot.__dict__.get("_contact_residual_gradients", {}).pop("missing", [])
+    if missing:
+        compiled.compile_in_background(missing, "background")
+
+
 class ClosedLoopField:
     """Closed-loop field of the IO controller, its Jacobian and its xi-sensitivity (see module
     docstring).  ``eval(v, x, H0, b, bd, bdd, jac)`` -> dict with f, J, qdd, lam, u (+ Kinv_out
@@ -152,25 +194,16 @@ class ClosedLoopField:
 
     def __init__(self, robot, cycle, epsilon):
         self.robot, self.cycle, self.eps = robot, cycle, float(epsilon)
-        n = self.n = robot.nq
-        F = robot.functions
-        q, dq, qdd = (ca.SX.sym(s, n) for s in ("q", "dq", "qdd"))
+        self.n = robot.nq
         self.masks, self.Ba, self.legs, self._grad = [], [], [], []
         self.contact = [ContactModel.of(robot, d) for d in cycle.domains]
         self._contact_data = [m.create_data() for m in self.contact]
         for d, model in zip(cycle.domains, self.contact):
-            rows = stance_rows(d.stance).tolist()
-            lam = ca.SX.sym("lam", len(rows))
-            ff = ca.SX.zeros(FOOT_ROWS)
-            for i, rr in enumerate(rows):
-                ff[rr] = lam[i]
-            tau, acc = F["contact_dynamics"](q, dq, qdd, ff)
-            R = ca.vertcat(tau, acc[rows]) if rows else tau
-            G = ca.densify(ca.jacobian(R, ca.vertcat(q, dq)))
-            self._grad.append(_Buffered(ca.Function(f"dR_{d.name}", [q, dq, qdd, lam], [G])))
+            self._grad.append(_Buffered(contact_residual_gradient(robot, d.stance)))
             self.masks.append(model.mask)
             self.Ba.append(model.Ba)
             self.legs.append(list(d.stance))
+        compile_contact_gradients(robot)
         self.n_calls = 0
 
     def default_H0(self, v):
@@ -196,17 +229,24 @@ class ClosedLoopField:
             out.update(J=Jcl, dz=dz, lu=data.io_lu)
         return out
 
+    def dJ_factors(self, ev):
+        """``(Kinv_out, C)`` of an :meth:`eval` result (``jac=True``) on the orbit: the
+        derivative of ``dqdd/dx`` w.r.t. the ``(r, c)`` entry of ``H0`` is the rank-one
+        ``-Kinv_out[:, r] C[c, :]`` (``Kinv_out`` n x m, ``C`` n x 2n; module docstring)."""
+        n, eps = self.n, self.eps
+        k, m = ev["k"], ev["m"]
+        E = np.zeros((n + k + m, m))
+        E[n + k:] = np.eye(m)
+        Kinv_out = sla.lu_solve(ev["lu"], E, check_finite=False)[:n]  # (n, m)
+        C = ev["dz"][:n] + np.hstack([eps**2 * np.eye(n), 2 * eps * np.eye(n)])  # (n, 2n)
+        return Kinv_out, C
+
     def dJ_dxi(self, v, ev, rows, cols):
         """``(p, 2n, 2n)`` derivative of ``df/dx`` w.r.t. single-entry parameters ``(rows[j],
         cols[j])`` of ``H0_v``, from an :meth:`eval` result ``ev`` (with ``jac=True``) on the
         orbit."""
-        n, eps = self.n, self.eps
-        k, m = ev["k"], ev["m"]
-        N = n + k + m
-        E = np.zeros((N, m))
-        E[n + k:] = np.eye(m)
-        Kinv_out = sla.lu_solve(ev["lu"], E, check_finite=False)[:n]  # (n, m)
-        C = ev["dz"][:n] + np.hstack([eps**2 * np.eye(n), 2 * eps * np.eye(n)])  # (n, 2n)
+        n = self.n
+        Kinv_out, C = self.dJ_factors(ev)
         out = np.zeros((len(rows), 2 * n, 2 * n))
         out[:, n:, :] = -Kinv_out[:, rows].T[:, :, None] * C[cols][:, None, :]
         return out
@@ -521,22 +561,46 @@ class RobotPoincare:
         k = self.keep
         return A[..., k[:, None], k[None, :]]
 
-    def eval_xi(self, x_star, xi, sensitivities=True, rtol=1e-10, atol=1e-10, per_domain=True):
+    def eval_xi(self, x_star, xi, sensitivities=True, rtol=1e-10, atol=1e-10, per_domain=True,
+                method="adjoint"):
         """``(A_red, dA_red)`` at parameters xi along the fixed orbit (``dA_red`` None if not
-        asked).  ``per_domain``: integrate each domain's Psi only for its own parameters."""
-        phases = self.phases(xi, with_dJ=not per_domain)
+        asked).  ``method`` of ``dA``: ``"adjoint"`` (default) by quadrature of the transition
+        matrices (:meth:`_sensitivity_adjoint`), ``"forward"`` by integrating each domain's Psi
+        for its own parameters (``per_domain``; else all parameters in every domain, by
+        :func:`~quadhzd.stability.core.hybrid_flow.linearize`)."""
+        if method not in ("adjoint", "forward"):
+            raise ValueError(f"method: expected 'adjoint' or 'forward', got {method!r}")
+        phases = self.phases(xi, with_dJ=not per_domain and method == "forward")
+        orbit = self._orbit_flow(x_star, rtol, atol)
         if not sensitivities:
-            lin = hf.linearize(phases, x_star, rtol=rtol, atol=atol)
+            lin = hf.linearize(phases, x_star, rtol=rtol, atol=atol, orbit=orbit)
             return self.reduce(lin.A), None
-        if not per_domain:
-            lin = hf.linearize(phases, x_star, sensitivities=True, rtol=rtol, atol=atol)
+        if method == "forward" and not per_domain:
+            lin = hf.linearize(phases, x_star, sensitivities=True, rtol=rtol, atol=atol,
+                               orbit=orbit)
             return self.reduce(lin.A), self.reduce(lin.dA)
-        lin = hf.linearize(phases, x_star, rtol=rtol, atol=atol)
-        dA = self._sensitivity(phases, lin, xi, rtol, atol)
+        lin = hf.linearize(phases, x_star, rtol=rtol, atol=atol, orbit=orbit)
+        psi = self._psi_adjoint if method == "adjoint" else self._psi_forward
+        dA = self._sensitivity(phases, lin, xi, rtol, atol, psi)
         return self.reduce(lin.A), self.reduce(dA)
 
-    def _sensitivity(self, phases, lin, xi, rtol, atol, method="DOP853"):
-        """dA/dxi by the product rule with per-domain Psi (see hybrid_flow docstring)."""
+    def _orbit_flow(self, x_star, rtol, atol):
+        """The flow of the half cycle from ``x_star`` under the orbit controller, integrated once
+        and reused for every xi: the outputs ``H0(xi)(q - q*(s))`` vanish on the recorded orbit
+        whatever xi, so the states, event times and pre-event states are the same for all of
+        them (``tests/test_poincare.py`` checks it) and only the variational equations depend
+        on xi."""
+        key = (np.asarray(x_star, float).tobytes(), float(rtol), float(atol), id(self.orbit))
+        if getattr(self, "_orbit_flow_key", None) != key:
+            self._orbit_flow_res = hf.flow(self.phases(np.zeros(self.xi_structure.size),
+                                                       with_dJ=False),
+                                           x_star, rtol=rtol, atol=atol)
+            self._orbit_flow_key = key
+        return self._orbit_flow_res
+
+    def _sensitivity(self, phases, lin, xi, rtol, atol, psi):
+        """dA/dxi by the product rule with per-domain Psi (see hybrid_flow docstring);
+        ``psi(k, ph, pf, ev, rows, cols, rtol, atol)`` -> Psi_k (p_k, 2n, 2n)."""
         n2 = 2 * self.n
         st = self.xi_structure
         Ms = [D @ P @ F for D, P, F in zip(lin.DDelta, lin.Pi, lin.Phi)]
@@ -555,17 +619,74 @@ class RobotPoincare:
             if not sel.size:
                 continue
             ev = self._evaluator(k, xi)
-            rows, cols = st.row[sel], st.col[sel]
-            from dataclasses import replace
-
-            phk = replace(ph, dJdxi=lambda s, x, ev=ev, k=k, rows=rows, cols=cols:
-                          self.field.dJ_dxi(k, ev(s, x), rows, cols))
-            _, Psi = hf._variational(phk, pf, n2, True, sel.size, method, rtol, atol, False)
+            Psi = psi(k, ph, pf, ev, st.row[sel], st.col[sel], rtol, atol)
             dM = np.matmul(lin.DDelta[k] @ lin.Pi[k], Psi)
             if self._xi_guard(k, pf):
                 dM = dM + np.matmul(lin.DDelta[k] @ self._dPi(k, ph, pf, xi, sel), lin.Phi[k])
             dA[sel] = np.matmul(np.matmul(left[k], dM), right[k])
         return dA
+
+    def _psi_forward(self, k, ph, pf, ev, rows, cols, rtol, atol, method="DOP853"):
+        """Psi_k by the variational equations ``Psi' = J Psi + dJ Phi`` (p_k n^2 states)."""
+        from dataclasses import replace
+
+        phk = replace(ph, dJdxi=lambda s, x: self.field.dJ_dxi(k, ev(s, x), rows, cols))
+        _, Psi = hf._variational(phk, pf, 2 * self.n, True, len(rows), method, rtol, atol, False)
+        return Psi
+
+    def _psi_adjoint(self, k, ph, pf, ev, rows, cols, rtol, atol, method="DOP853", nodes=4):
+        """Psi_k by quadrature: ``Psi_j(tau) = int_0^tau Phi(tau, s) dJ_j(s) Phi(s) ds`` (the
+        variation of constants), with the transition ``Lam(s) = Phi(tau, s)`` from one backward
+        integration of ``Lam' = -Lam J`` (``Lam(tau) = I``; stable: the closed loop's fast
+        decaying modes decay backwards too, no inverse of Phi) and ``Phi(s)`` from one forward
+        one, both dense.  ``dJ_j = -[0; Kinv_out[:, r_j] C[c_j, :]]`` is rank one
+        (:meth:`ClosedLoopField.dJ_factors`), so the integrand is
+        ``-(Lam[:, n:] Kinv_out[:, r_j]) (C[c_j, :] Phi)^T``: two small products per node for all
+        ``p_k`` parameters.  Gauss-Legendre with ``nodes`` points on every step of the backward
+        integration (its steps follow the variation of J).  Two n^2 integrations whatever
+        ``p_k``, against one of (1 + p_k) n^2 states for :meth:`_psi_forward`."""
+        n = self.n
+        n2 = 2 * n
+
+        def J(s):
+            return ev(s, pf.dense(s))["J"]
+
+        def fwd(s, z):
+            return (J(s) @ z.reshape(n2, n2)).reshape(-1)
+
+        def bwd(s, z):
+            return -(z.reshape(n2, n2) @ J(s)).reshape(-1)
+
+        eye = np.eye(n2).reshape(-1)
+        phi_pieces, lam_pieces, z = [], [], eye
+        for s0, s1 in pf.segments:
+            if s1 > s0:
+                sol = hf._solve(fwd, s0, s1, z, method, rtol, atol)
+                phi_pieces.append((s0, s1, sol.sol))
+                z = sol.y[:, -1]
+        z = eye
+        for s0, s1 in reversed(pf.segments):
+            if s1 > s0:
+                sol = hf._solve(bwd, s1, s0, z, method, rtol, atol)
+                lam_pieces.append((s0, s1, sol.sol, sol.t))
+                z = sol.y[:, -1]
+        x_gl, w_gl = np.polynomial.legendre.leggauss(nodes)
+        phi_of = hf._Piecewise(phi_pieces)
+        ss, ws = [], []
+        for _s0, _s1, _sol, t in lam_pieces:
+            t = np.sort(t)
+            a, b = t[:-1], t[1:]
+            ss.append(0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * x_gl[None, :])
+            ws.append(0.5 * (b - a)[:, None] * w_gl[None, :])
+        ss, ws = np.concatenate(ss, axis=None), np.concatenate(ws, axis=None)
+        lam_of = hf._Piecewise([piece[:3] for piece in reversed(lam_pieces)])
+        U = np.empty((ss.size, n2, len(rows)))
+        W = np.empty((ss.size, len(rows), n2))
+        for i, s in enumerate(ss):
+            Kinv_out, C = self.field.dJ_factors(ev(s, pf.dense(s)))
+            U[i] = lam_of(s).reshape(n2, n2)[:, n:] @ Kinv_out[:, rows]
+            W[i] = C[cols] @ phi_of(s).reshape(n2, n2)
+        return -np.einsum("i,iaj,ijb->jab", ws, U, W, optimize=True)
 
     def _xi_guard(self, k, pf=None):
         d = self.cycle.domains[k]

@@ -148,6 +148,13 @@ def _linear_model(A, dA, mask):
     return A, dA, n, p, mask, np.flatnonzero(mask)
 
 
+SCS_EPS = 1e-3  # SCS's absolute and relative tolerance (cvxpy's default: 1e-5)
+# Every certified rate is recomputed exactly from the returned Delta and P, so the tolerance
+# only decides how good a step is, not what is certified.  Measured on the Vision 60 trot's model
+# (n = 33, p = 80, three trust radii): 1e-3 gives the same model spectral radius as 1e-5 to
+# within 2e-3, in 2.5-3x less time (21 SDPs per model descent: 4.6-5.6 s against 12.6-15.5 s).
+
+
 def _pick(solver, n):
     """Resolve ``solver="auto"``: interior-point Clarabel forms a dense KKT block of size
     ~(2n)^2/2 for the 2n x 2n LMI (about 20 s per solve at n = 36, p = 100), SCS solves the
@@ -165,7 +172,8 @@ def _solve(prob, solver, verbose=False):
         try:
             with warnings.catch_warnings():  # "solution may be inaccurate": status says so
                 warnings.simplefilter("ignore", UserWarning)
-                prob.solve(solver=name, verbose=verbose)
+                opts = dict(eps_abs=SCS_EPS, eps_rel=SCS_EPS) if name == "SCS" else {}
+                prob.solve(solver=name, verbose=verbose, **opts)
         except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
             status, used = f"error: {exc}".splitlines()[0][:120], name
             continue
