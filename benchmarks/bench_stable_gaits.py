@@ -8,21 +8,30 @@ cycles of the *stored* controller in quadhzd.sim.simulate from 0.1 %, 1 % and 3 
 estimate of ``stabilize``.
 
     python benchmarks/bench_stable_gaits.py [GAIT.npz ...] [--steps 50] [--directions 3]
+        [--workers N] [--baseline REV]
 
 Default: the shipped ``gaits/vision60_{walk,amble,trot}.npz``.  Writes nothing to ``gaits/``.
+``--baseline REV`` (default ``benchmarks/BASELINE``) then runs that version's copy of this
+benchmark with the same arguments, in the same run (``benchmarks/baseline.py``).  The paper's
+figure: about 3 hours for the stabilization of the Vision 60 trot (MATLAB, one BMI design).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
 
 from quadhzd.model.robot import load_robot
 from quadhzd.stability.gait_stability import load_gait, run_stored, stabilize
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baseline  # noqa: E402 (next to this script)
+
 ROOT = Path(__file__).resolve().parents[1]
+PAPER_HOURS = 3.0  # the paper's stabilization of the trot, about 3 h
 
 
 def main(argv=None):
@@ -32,6 +41,9 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--directions", type=int, default=3)
     ap.add_argument("--pushes", default="0.001,0.01,0.03")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="processes of stabilize's check and region runs (default: one per core)")
+    baseline.add_argument(ap)
     args = ap.parse_args(argv)
     pushes = [float(p) for p in args.pushes.split(",")]
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start")
@@ -40,7 +52,9 @@ def main(argv=None):
         g, _ = load_gait(path)
         robot = load_robot(g.robot)
         t = time.perf_counter()
-        rep = stabilize(g, log=print, save=False, region_directions=args.directions, robot=robot)
+        kw = {} if args.workers is None else dict(workers=args.workers)
+        rep = stabilize(g, log=print, save=False, region_directions=args.directions, robot=robot,
+                        **kw)
         wall = time.perf_counter() - t
         runs = []
         if rep.gait is not None and rep.status != "failed":
@@ -61,7 +75,11 @@ def main(argv=None):
     print("\n| " + " | ".join(head) + " |\n|" + "---|" * len(head))
     for r in rows:
         print("| " + " | ".join(r) + " |")
-    print(f"\nload average {os.getloadavg()[0]:.2f} at the end")
+    print(f"\nload average {os.getloadavg()[0]:.2f} at the end; the paper: about {PAPER_HOURS:g} h "
+          "for the trot's stabilization")
+    old = ["--steps", args.steps, "--directions", args.directions, "--pushes", args.pushes,
+           *args.gaits]
+    baseline.report(args, "bench_stable_gaits.py", old)
 
 
 if __name__ == "__main__":

@@ -116,19 +116,25 @@ class _Monitor:
         return g
 
 
+CACHE_LIMIT = 20_000  # closed-loop evaluations kept per domain (a few thousand per half cycle)
+
+
 def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, max_time, rtol, atol,
-                fall_height, force_tol, method, max_step, mirrored=False):
+                fall_height, force_tol, method, max_step, mirrored=False, evaluations=None):
     """Integrate domain ``v`` from ``x0``; returns (s, X, stop) with ``stop`` None when the
     domain ended at its guard (or its duration), else a dict with status, reason, foot."""
     n = robot.nq
     domain = cycle.domains[v]
     edge = cycle.edge_from(domain.name)
-    cache = {}
+    cache = {} if evaluations is None else evaluations
 
     def evaluate(s, x):
-        key = (s, x.tobytes())
+        # kept for the whole domain (bounded): the points the solver returns are stage points
+        # (RK45 evaluates its last stage at the new step), so the closed-loop quantities of the
+        # trajectory are read back from here instead of being computed again
+        key = (float(s), np.asarray(x, float).tobytes())
         if key not in cache:
-            if len(cache) > 64:
+            if len(cache) > CACHE_LIMIT:
                 cache.clear()
             cache[key] = controller.closed_loop(v, s, x[:n], x[n:])
         return cache[key]
@@ -258,12 +264,15 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
     relabels = cycle.relabels
     while half < steps:
         domain = cycle.domains[v]
+        seen = {}
         s_pts, x_pts, stop = _domain_run(robot, controller, cycle, v, x, t, durations[v], switching,
                                          max_time_factor * durations[v], rtol, atol, fall_height,
-                                         force_tol, method, max_step, mirrored=relabels and half % 2 == 1)
+                                         force_tol, method, max_step, mirrored=relabels and half % 2 == 1,
+                                         evaluations=seen)
         stance = list(domain.stance)
         for s, xi in zip(s_pts, x_pts):
-            qdd, lam, u = controller.closed_loop(v, s, xi[:n], xi[n:])
+            hit = seen.get((float(s), np.asarray(xi, float).tobytes()))
+            qdd, lam, u = hit if hit is not None else controller.closed_loop(v, s, xi[:n], xi[n:])
             full = np.zeros(FOOT_ROWS)
             for i, leg in enumerate(stance):
                 full[3 * LEGS.index(leg): 3 * LEGS.index(leg) + 3] = lam[3 * i: 3 * i + 3]

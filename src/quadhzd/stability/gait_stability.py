@@ -412,6 +412,8 @@ class ClosedLoopRuns:
             from ..model.robot import robot_ref
 
             self._ref = robot_ref(self.robot)
+            # forked workers find this very robot here (no second load); spawned ones load it
+            _WORKER_ROBOTS.setdefault(self._ref, self.robot)
             self._pool = ProcessPoolExecutor(self.workers, mp_context=_worker_context(mp))
 
     def submit(self, push, seed=0, steps=20, early_stop=None, record=False):

@@ -33,6 +33,15 @@ every xi, so the fixed point, period and event times do not depend on xi.  On th
 the terms dropped off the orbit are proportional to ``w`` (and are never needed: the
 sensitivity is evaluated along the orbit).
 
+Because the orbit does not depend on xi it is integrated once (:meth:`RobotPoincare._orbit_flow`)
+and every BMI iteration only integrates the variational equations along it.  The sensitivity of
+each domain's transition matrix is the variation-of-constants integral
+``Psi_j(tau) = int_0^tau Phi(tau, s) dJ_j(s) Phi(s) ds``; with the rank-one ``dJ_j`` it is computed
+by Gauss-Legendre quadrature from one forward integration of ``Phi`` and one backward (adjoint)
+integration of ``Phi(tau, s)``, whatever the number of parameters
+(:meth:`RobotPoincare._psi_adjoint`, the default; ``eval_xi(method="forward")`` integrates
+the ``(1 + p_v) n^2`` variational states instead, for checking).
+
 Phases, guards, section
 -----------------------
 One :class:`~quadhzd.stability.core.hybrid_flow.Phase` per domain of the half cycle, each with its
@@ -565,7 +574,7 @@ class RobotPoincare:
                 method="adjoint"):
         """``(A_red, dA_red)`` at parameters xi along the fixed orbit (``dA_red`` None if not
         asked).  ``method`` of ``dA``: ``"adjoint"`` (default) by quadrature of the transition
-        matrices (:meth:`_sensitivity_adjoint`), ``"forward"`` by integrating each domain's Psi
+        matrices (:meth:`_psi_adjoint`), ``"forward"`` by integrating each domain's Psi
         for its own parameters (``per_domain``; else all parameters in every domain, by
         :func:`~quadhzd.stability.core.hybrid_flow.linearize`)."""
         if method not in ("adjoint", "forward"):
