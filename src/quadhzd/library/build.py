@@ -335,7 +335,10 @@ def _stabilize(gait, robot, chain, msg, speed):
     from ..stability.gait_stability import stabilize
 
     try:
-        rep = stabilize(gait, save=False, robot=robot, log=None, **chain.stabilize)
+        # this already runs in one of the library's worker processes (one per core): its
+        # check and region runs stay in it unless the caller asked for more
+        rep = stabilize(gait, save=False, robot=robot, log=None,
+                        **{"workers": 1, **chain.stabilize})
     except Exception as exc:
         return {"stability": f"error: {_one_line(exc)}"}
     out = {"stability": rep.status, "rho": float(rep.rho_after)}

@@ -462,9 +462,12 @@ def _worker_run(gait, ref, x_star, push, seed, steps, early_stop, record):
 
 def default_workers(tasks):
     """Processes for ``tasks`` independent runs: one per core this process may use, at most
-    ``tasks``."""
+    ``tasks``; 1 in a daemonic process (a pool's worker, which may not have children)."""
+    import multiprocessing as mp
     import os
 
+    if mp.current_process().daemon:
+        return 1
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return max(1, min(int(tasks), cores or 1))
 

@@ -500,23 +500,30 @@ class FixedPoint:
 
 
 def fixed_point(phases: Sequence[Phase], x_guess, tol=1e-10, max_iter=30, rtol=1e-12,
-                atol=1e-12, method="DOP853") -> FixedPoint:
+                atol=1e-12, method="DOP853", jacobian_rtol=1e-9) -> FixedPoint:
     """Newton's method on ``P(x) - x = 0`` with the variational Jacobian.
 
     The step solves ``(A - I) dx = -(P(x) - x)`` in the least-squares sense (``lstsq``), so
     neutral directions (eigenvalue 1 of ``A``) are left alone.  Stops at ``||P(x)-x|| < tol``.
+    The residual comes from the flow at ``rtol``/``atol``; the Jacobian of each step from the
+    variational equations along that flow at ``max(rtol, jacobian_rtol)`` (a step needs the
+    Jacobian to a few digits only: Newton stays quadratic until the residual is near the
+    Jacobian's error, far below ``tol`` here), and not at all once the residual meets ``tol``.
     """
     x = np.asarray(x_guess, dtype=float).reshape(-1).copy()
     hist = []
+    jrtol = max(rtol, jacobian_rtol)
+    jatol = max(atol, jacobian_rtol)
     for it in range(max_iter + 1):
-        lin = linearize(phases, x, rtol=rtol, atol=atol, method=method)
-        r = lin.orbit.x_final - x
+        orbit = flow(phases, x, rtol=rtol, atol=atol, method=method)
+        r = orbit.x_final - x
         res = float(np.linalg.norm(r))
         hist.append(res)
         if res < tol:
             return FixedPoint(x, res, it, True, hist)
         if it == max_iter or not math.isfinite(res):
             break
+        lin = linearize(phases, x, rtol=jrtol, atol=jatol, method=method, orbit=orbit)
         try:
             dx = np.linalg.lstsq(lin.A - np.eye(x.size), -r, rcond=None)[0]
         except np.linalg.LinAlgError:
