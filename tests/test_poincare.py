@@ -226,7 +226,7 @@ def test_adjoint_sensitivity_matches_the_forward_variational_one(an, orbit_model
     A2, d2 = rp.eval_xi(an.x_star, xi, method="forward")
     np.testing.assert_array_equal(A1, A2)  # the same Jacobian (one orbit, one integration)
     worst = max(rel(d1[j], d2[j]) for j in range(p) if np.linalg.norm(d2[j]) > 0)
-    assert worst < 1e-7, worst
+    assert worst < 1e-8, worst
     with pytest.raises(ValueError, match="method"):
         rp.eval_xi(an.x_star, xi, method="reverse")
 

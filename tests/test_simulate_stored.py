@@ -238,3 +238,34 @@ def test_closed_loop_runs_reject_bad_workers(bad):
     g = Gait.load(SHIPPED_WALK)
     with pytest.raises(gs.OptionsError, match="workers"):
         gs.ClosedLoopRuns(g, np.zeros(36), workers=bad)
+
+
+def test_a_bad_push_in_a_worker_is_the_same_one_line_error():
+    """An OptionsError raised in a worker process reaches the caller as itself (it pickles with
+    its field), not as a broken pool."""
+    import pickle
+
+    e = gs.OptionsError("perturb", "perturb: must be >= 0")
+    back = pickle.loads(pickle.dumps(e))
+    assert type(back) is gs.OptionsError and back.field == "perturb" and str(back) == str(e)
+    g = Gait.load(SHIPPED_WALK)
+    xs = np.asarray(g.extras["x_star"], float)
+    for workers in (1, 2):
+        with gs.ClosedLoopRuns(g, xs, workers=workers) as runs:
+            with pytest.raises(gs.OptionsError) as info:
+                runs.submit(-1.0, steps=1).result()
+        assert info.value.field == "perturb"
+
+
+def test_robot_ref_names_a_builtin_only_for_its_own_urdf(tmp_path):
+    """A user's URDF that happens to be called vision60.urdf is referred to by its path, so a
+    worker process loads that file and not the built-in robot."""
+    import shutil
+
+    from quadhzd.model.robot import load_robot, robot_ref
+
+    builtin = load_robot("vision60")
+    assert robot_ref(builtin) == "vision60"
+    copy = tmp_path / "vision60.urdf"
+    shutil.copy(builtin.urdf_path, copy)
+    assert robot_ref(load_robot(str(copy))) == str(copy)

@@ -31,3 +31,6 @@ class OptionsError(QuadhzdError):
     def __init__(self, field, message):
         super().__init__(message)
         self.field = field
+
+    def __reduce__(self):  # rebuilt with both arguments (e.g. raised in a worker process)
+        return (type(self), (self.field, str(self)))

@@ -507,9 +507,13 @@ def robot_names() -> list:
 
 def robot_ref(robot) -> str:
     """What :func:`load_robot` needs to load ``robot`` again in another process: its built-in
-    name, else its URDF path (a robot loaded with non-default ``feet``/``height`` options is
-    loaded again with the defaults)."""
-    return robot.name if robot.name in BUILTINS else str(robot.urdf_path)
+    name when it is that built-in's URDF, else its URDF path (a robot loaded with non-default
+    ``feet``/``height`` options is loaded again with the defaults; compare ``urdf_sha256`` and
+    the feet to be sure)."""
+    spec = BUILTINS.get(robot.name)
+    if spec is not None and Path(robot.urdf_path).resolve() == Path(_resolve_urdf(spec)).resolve():
+        return robot.name
+    return str(robot.urdf_path)
 
 
 def load_robot(name_or_path="vision60", feet=None, height=None, leg_guess=None) -> Robot:

@@ -10,7 +10,10 @@ Vision 60 trot with one other busy process on 2 cores: one sensitivity dA/dxi (8
 
 :func:`single_threaded` limits every loaded BLAS to one thread (``threadpoolctl``) for the
 duration of a call and restores the previous counts afterwards.  The results do not depend on the
-thread count beyond the last bits of a floating-point reduction.
+thread count beyond the last bits of a floating-point reduction.  The limit is process-wide: two
+threads of one process that run the stability layer at once share it (the first to finish
+restores the count while the other still runs); run such work in processes instead, as the
+library builds do (one thread per worker).
 """
 
 from __future__ import annotations

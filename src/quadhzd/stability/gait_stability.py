@@ -390,47 +390,58 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
     return run
 
 
+def _check_workers(workers, option="workers"):
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise OptionsError(option, f"{option}: expected an integer >= 1, got {workers!r}")
+    return int(workers)
+
+
 class ClosedLoopRuns:
     """Runs of ``gait``'s stored controller from pushes of ``x_star`` (:func:`run_stored`), done
-    here (``workers=1``) or in ``workers`` processes (forked where the platform forks), which load
-    the robot once each by name or URDF path (:func:`quadhzd.model.robot.robot_ref`; the gait goes to them pickled).
+    here (``workers=1``) or in ``workers`` processes, with the same results.  On Linux the
+    workers are forked and use this process's robot object itself; elsewhere they are spawned and
+    load the robot again from its URDF, feet and standing height (:func:`_worker_robot`, which
+    checks the URDF's hash).  The gait goes to them pickled.
     ``submit(push, seed, steps, early_stop, record)`` returns a
     :class:`concurrent.futures.Future` of the :class:`Run`.  Use it as a context manager."""
 
     def __init__(self, gait, x_star, robot=None, workers=1):
         from ..model.robot import load_robot
 
-        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-            raise OptionsError("workers", f"workers: expected an integer >= 1, got {workers!r}")
+        self.workers, self._pool = _check_workers(workers), None
         self.gait, self.x_star = gait, np.asarray(x_star, float)
         self.robot = robot or load_robot(gait.robot)
-        self.workers, self._pool = int(workers), None
         if self.workers > 1:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
             from ..model.robot import robot_ref
 
-            self._ref = robot_ref(self.robot)
-            # forked workers find this very robot here (no second load); spawned ones load it
-            _WORKER_ROBOTS.setdefault(self._ref, self.robot)
+            rb = self.robot
+            self._key = f"{id(self)}"
+            _WORKER_ROBOTS[self._key] = rb  # what a forked worker finds (overwritten, never stale)
+            self._spec = (robot_ref(rb), rb.foot_frame_names, rb.standing_height, rb.urdf_sha256)
             self._pool = ProcessPoolExecutor(self.workers, mp_context=_worker_context(mp))
 
     def submit(self, push, seed=0, steps=20, early_stop=None, record=False):
         from concurrent.futures import Future
 
         if self._pool is not None:
-            return self._pool.submit(_worker_run, self.gait, self._ref, self.x_star, push, seed,
-                                     steps, early_stop, record)
+            return self._pool.submit(_worker_run, self.gait, self._key, self._spec, self.x_star,
+                                     push, seed, steps, early_stop, record)
         fut = Future()
-        fut.set_result(run_stored(self.gait, self.x_star, push, seed=seed, steps=steps,
-                                  robot=self.robot, early_stop=early_stop, record=record))
+        try:
+            fut.set_result(run_stored(self.gait, self.x_star, push, seed=seed, steps=steps,
+                                      robot=self.robot, early_stop=early_stop, record=record))
+        except Exception as exc:  # as a worker's would be: raised by result()
+            fut.set_exception(exc)
         return fut
 
     def close(self):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+            _WORKER_ROBOTS.pop(self._key, None)
 
     def __enter__(self):
         return self
@@ -443,20 +454,35 @@ _WORKER_ROBOTS: dict = {}
 
 
 def _worker_context(mp):
-    """Forked workers where the platform forks (Linux): a spawned worker imports the caller's
-    main module again, which re-runs a script without an ``if __name__ == "__main__"`` guard
-    (and fails).  The workers only simulate (numpy, scipy, Pinocchio: OpenBLAS re-creates its
-    threads after a fork; no OpenMP or CasADi thread pool is used there).  Elsewhere spawned."""
-    return mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    """Forked workers on Linux: a spawned worker imports the caller's main module again, which
+    re-runs a script without an ``if __name__ == "__main__"`` guard (and fails).  The workers
+    only simulate (numpy, scipy, Pinocchio: OpenBLAS re-creates its threads after a fork; no
+    OpenMP or CasADi thread pool is used there).  Elsewhere (macOS, where forking a process
+    with system frameworks loaded is unsafe, and Windows) spawned: a script that calls
+    :func:`stabilize` there needs the guard."""
+    import sys
+
+    return mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
 
 
-def _worker_run(gait, ref, x_star, push, seed, steps, early_stop, record):
-    """One :func:`run_stored` in a worker process of :class:`ClosedLoopRuns`."""
+def _worker_robot(key, spec):
+    """The robot of a worker: the parent's object when forked, else loaded from ``spec`` (its
+    reference, feet, height and URDF hash) once per process."""
     from ..model.robot import load_robot
 
-    if ref not in _WORKER_ROBOTS:
-        _WORKER_ROBOTS[ref] = load_robot(ref)
-    return run_stored(gait, x_star, push, seed=seed, steps=steps, robot=_WORKER_ROBOTS[ref],
+    if key not in _WORKER_ROBOTS:
+        ref, feet, height, sha = spec
+        rb = load_robot(ref, feet=feet, height=height)
+        if rb.urdf_sha256 != sha:
+            raise QuadhzdError(f"worker process: the robot loaded from {ref} is not the caller's "
+                               "(its URDF differs); run with workers=1")
+        _WORKER_ROBOTS[key] = rb
+    return _WORKER_ROBOTS[key]
+
+
+def _worker_run(gait, key, spec, x_star, push, seed, steps, early_stop, record):
+    """One :func:`run_stored` in a worker process of :class:`ClosedLoopRuns`."""
+    return run_stored(gait, x_star, push, seed=seed, steps=steps, robot=_worker_robot(key, spec),
                       early_stop=early_stop, record=record)
 
 
@@ -487,9 +513,10 @@ def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0
 
     say = log or (lambda _m: None)
     sizes = list(sizes)
+    directions = _check_workers(directions, "directions")
     best = [0.0] * directions
     own = runs is None
-    runs = runs or ClosedLoopRuns(gait, x_star, robot, min(workers, directions))
+    runs = runs or ClosedLoopRuns(gait, x_star, robot, min(_check_workers(workers), directions))
     try:
         def submit(d, k):
             return runs.submit(sizes[k], seed=100 + d, steps=steps, early_stop=0.01)
@@ -559,9 +586,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         raise OptionsError("epsilon", f"epsilon: must be a number > 0, got {epsilon}")
     if check_steps < 1:
         raise OptionsError("check_steps", f"check_steps: must be >= 1, got {check_steps}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers < 1):
-        raise OptionsError("workers", f"workers: expected an integer >= 1, got {workers!r}")
+    if workers is not None:
+        workers = _check_workers(workers)
     g, src = load_gait(gait)
     if output is None and src is not None and save:
         output = Path.cwd() / default_output(src)
@@ -697,8 +723,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     out = _stable_gait(g, rp, an, xi, rho, eig, res, rep)
     rep.gait = out
     # 4. the nonlinear check, on the controller exactly as it would be written
-    if workers is None:
-        workers = default_workers(max(len(check_pushes), region_directions if region else 1))
+    n_runs = max(len(check_pushes), region_directions if region else 1)
+    workers = default_workers(n_runs) if workers is None else min(workers, n_runs)
     with ClosedLoopRuns(out, xs, rp.robot, workers) as runs:
         t = time.perf_counter()
         futures = [runs.submit(push, seed=0, steps=check_steps, record=record)

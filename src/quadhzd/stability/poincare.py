@@ -599,13 +599,13 @@ class RobotPoincare:
         whatever xi, so the states, event times and pre-event states are the same for all of
         them (``tests/test_poincare.py`` checks it) and only the variational equations depend
         on xi."""
-        key = (np.asarray(x_star, float).tobytes(), float(rtol), float(atol), id(self.orbit))
-        if getattr(self, "_orbit_flow_key", None) != key:
-            self._orbit_flow_res = hf.flow(self.phases(np.zeros(self.xi_structure.size),
-                                                       with_dJ=False),
-                                           x_star, rtol=rtol, atol=atol)
-            self._orbit_flow_key = key
-        return self._orbit_flow_res
+        key = (np.asarray(x_star, float).tobytes(), float(rtol), float(atol))
+        cached = getattr(self, "_orbit_flow_cache", None)
+        if cached is None or cached[0] != key or cached[1] is not self.orbit:
+            res = hf.flow(self.phases(np.zeros(self.xi_structure.size), with_dJ=False), x_star,
+                          rtol=rtol, atol=atol)
+            self._orbit_flow_cache = cached = (key, self.orbit, res)
+        return cached[2]
 
     def _sensitivity(self, phases, lin, xi, rtol, atol, psi):
         """dA/dxi by the product rule with per-domain Psi (see hybrid_flow docstring);
@@ -651,8 +651,8 @@ class RobotPoincare:
         one, both dense.  ``dJ_j = -[0; Kinv_out[:, r_j] C[c_j, :]]`` is rank one
         (:meth:`ClosedLoopField.dJ_factors`), so the integrand is
         ``-(Lam[:, n:] Kinv_out[:, r_j]) (C[c_j, :] Phi)^T``: two small products per node for all
-        ``p_k`` parameters.  Gauss-Legendre with ``nodes`` points on every step of the backward
-        integration (its steps follow the variation of J).  Two n^2 integrations whatever
+        ``p_k`` parameters.  Gauss-Legendre with ``nodes`` points on every step of either integration
+        (their steps follow the variation of ``Phi`` and of ``Lam``).  Two n^2 integrations whatever
         ``p_k``, against one of (1 + p_k) n^2 states for :meth:`_psi_forward`."""
         n = self.n
         n2 = 2 * n
@@ -667,28 +667,30 @@ class RobotPoincare:
             return -(z.reshape(n2, n2) @ J(s)).reshape(-1)
 
         eye = np.eye(n2).reshape(-1)
-        phi_pieces, lam_pieces, z = [], [], eye
+        phi_pieces, lam_pieces, steps, z = [], [], {}, eye
         for s0, s1 in pf.segments:
             if s1 > s0:
                 sol = hf._solve(fwd, s0, s1, z, method, rtol, atol)
                 phi_pieces.append((s0, s1, sol.sol))
+                steps[(s0, s1)] = [sol.t]
                 z = sol.y[:, -1]
         z = eye
         for s0, s1 in reversed(pf.segments):
             if s1 > s0:
                 sol = hf._solve(bwd, s1, s0, z, method, rtol, atol)
-                lam_pieces.append((s0, s1, sol.sol, sol.t))
+                lam_pieces.append((s0, s1, sol.sol))
+                steps[(s0, s1)].append(sol.t)
                 z = sol.y[:, -1]
         x_gl, w_gl = np.polynomial.legendre.leggauss(nodes)
         phi_of = hf._Piecewise(phi_pieces)
         ss, ws = [], []
-        for _s0, _s1, _sol, t in lam_pieces:
-            t = np.sort(t)
+        for ts in steps.values():  # the panels: every step of either integration
+            t = np.unique(np.concatenate(ts))
             a, b = t[:-1], t[1:]
             ss.append(0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * x_gl[None, :])
             ws.append(0.5 * (b - a)[:, None] * w_gl[None, :])
         ss, ws = np.concatenate(ss, axis=None), np.concatenate(ws, axis=None)
-        lam_of = hf._Piecewise([piece[:3] for piece in reversed(lam_pieces)])
+        lam_of = hf._Piecewise(lam_pieces[::-1])
         U = np.empty((ss.size, n2, len(rows)))
         W = np.empty((ss.size, len(rows), n2))
         for i, s in enumerate(ss):
