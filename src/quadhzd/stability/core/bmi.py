@@ -152,7 +152,7 @@ SCS_EPS = 1e-3  # SCS's absolute and relative tolerance (cvxpy's default: 1e-5)
 # Every certified rate is recomputed exactly from the returned Delta and P, so the tolerance
 # only decides how good a step is, not what is certified.  Measured on the Vision 60 trot's model
 # (n = 33, p = 80, three trust radii): 1e-3 gives the same model spectral radius as 1e-5 to
-# within 2e-3, in 2.5-3x less time (21 SDPs per model descent: 4.6-5.6 s against 12.6-15.5 s).
+# within 2e-3, in 2.6-3.3x less time (21 SDPs per model descent: 4.6-5.6 s against 12.6-15.5 s).
 
 
 def _pick(solver, n):
