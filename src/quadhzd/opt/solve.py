@@ -116,6 +116,10 @@ def _ipopt_options(options: SolverOptions, problem, callback, timing):
         "ipopt.mu_strategy": "adaptive",
         "ipopt.linear_solver": "mumps",
         "ipopt.mumps_pivot_order": 5,  # METIS: the fastest ordering measured on these KKT systems
+        # no MUMPS scaling (Ipopt's default 77 lets MUMPS choose one each factorization): the
+        # trot 58 iterations instead of 70, Ipopt's own time 4.7-7.7 s against 8.6-11.7 s (3 runs
+        # each, 2 cores), walk 37 (38), amble 48 (47), the same optima (cost to 1e-4)
+        "ipopt.mumps_scaling": 0,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "print_time": False,
