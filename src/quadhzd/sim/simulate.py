@@ -119,6 +119,11 @@ class _Monitor:
 CACHE_LIMIT = 20_000  # closed-loop evaluations kept per domain (a few thousand per half cycle)
 
 
+def _eval_key(s, x):
+    """Key of one closed-loop evaluation at (s, x) in a domain's evaluation cache."""
+    return float(s), np.asarray(x, float).tobytes()
+
+
 def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, max_time, rtol, atol,
                 fall_height, force_tol, method, max_step, mirrored=False, evaluations=None):
     """Integrate domain ``v`` from ``x0``; returns (s, X, stop) with ``stop`` None when the
@@ -132,7 +137,7 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
         # kept for the whole domain (bounded): the points the solver returns are stage points
         # (RK45 evaluates its last stage at the new step), so the closed-loop quantities of the
         # trajectory are read back from here instead of being computed again
-        key = (float(s), np.asarray(x, float).tobytes())
+        key = _eval_key(s, x)
         if key not in cache:
             if len(cache) > CACHE_LIMIT:
                 cache.clear()
@@ -271,7 +276,7 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
                                          evaluations=seen)
         stance = list(domain.stance)
         for s, xi in zip(s_pts, x_pts):
-            hit = seen.get((float(s), np.asarray(xi, float).tobytes()))
+            hit = seen.get(_eval_key(s, xi))
             qdd, lam, u = hit if hit is not None else controller.closed_loop(v, s, xi[:n], xi[n:])
             full = np.zeros(FOOT_ROWS)
             for i, leg in enumerate(stance):

@@ -390,10 +390,11 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
     return run
 
 
-def _check_workers(workers, option="workers"):
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise OptionsError(option, f"{option}: expected an integer >= 1, got {workers!r}")
-    return int(workers)
+def _positive_int(value, option):
+    """``value`` as an int >= 1, else an OptionsError naming ``option``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise OptionsError(option, f"{option}: expected an integer >= 1, got {value!r}")
+    return int(value)
 
 
 class ClosedLoopRuns:
@@ -408,7 +409,7 @@ class ClosedLoopRuns:
     def __init__(self, gait, x_star, robot=None, workers=1):
         from ..model.robot import load_robot
 
-        self.workers, self._pool = _check_workers(workers), None
+        self.workers, self._pool = _positive_int(workers, "workers"), None
         self.gait, self.x_star = gait, np.asarray(x_star, float)
         self.robot = robot or load_robot(gait.robot)
         if self.workers > 1:
@@ -513,10 +514,10 @@ def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0
 
     say = log or (lambda _m: None)
     sizes = list(sizes)
-    directions = _check_workers(directions, "directions")
+    directions = _positive_int(directions, "directions")
     best = [0.0] * directions
     own = runs is None
-    runs = runs or ClosedLoopRuns(gait, x_star, robot, min(_check_workers(workers), directions))
+    runs = runs or ClosedLoopRuns(gait, x_star, robot, min(_positive_int(workers, "workers"), directions))
     try:
         def submit(d, k):
             return runs.submit(sizes[k], seed=100 + d, steps=steps, early_stop=0.01)
@@ -587,7 +588,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     if check_steps < 1:
         raise OptionsError("check_steps", f"check_steps: must be >= 1, got {check_steps}")
     if workers is not None:
-        workers = _check_workers(workers)
+        workers = _positive_int(workers, "workers")
     g, src = load_gait(gait)
     if output is None and src is not None and save:
         output = Path.cwd() / default_output(src)

@@ -137,7 +137,7 @@ class _Buffered:
     evaluation itself for these small matrices.  Returns fresh numpy arrays."""
 
     def __init__(self, f: ca.Function):
-        self.f = f
+        self.f = f  # the buffer points into this Function: it must stay alive with it
         self._buf, self._trigger = f.buffer()
         self._ins = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
         self._outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
@@ -182,7 +182,7 @@ def contact_residual_gradient(robot, stance):
     lib = compiled.load(fun.name(), "background")
     cache[key] = lib or fun
     if lib is None:
-        cache.setdefault("missing", []).append(fun)
+        robot.__dict__.setdefault("_contact_residual_gradients_missing", []).append(fun)
     return cache[key]
 
 
@@ -191,7 +191,7 @@ def compile_contact_gradients(robot):
     :func:`contact_residual_gradient` functions of ``robot`` that have no library yet."""
     from ..opt import compiled
 
-    missing = robot.__dict__.get("_contact_residual_gradients", {}).pop("missing", [])
+    missing = robot.__dict__.pop("_contact_residual_gradients_missing", [])
     if missing:
         compiled.compile_in_background(missing, "background")
 
