@@ -124,7 +124,8 @@ def test_mirrored_trajectory_is_a_trajectory_of_the_mirrored_cycle(robot):
     x0[:18] = robot.q_nominal
     x0[18:] = null @ rng.normal(0, 0.02, null.shape[1])
     x0[18 + 6: 18 + 9] += rng.normal(0, 0.5, 3)
-    kw = dict(steps=1, switching="time", rtol=1e-10, atol=1e-10, max_step=0.01)
+    # samples every 0.1 ms: the comparison interpolates one run at the other's times
+    kw = dict(steps=1, switching="time", rtol=1e-10, atol=1e-10, max_step=0.01, sample_dt=1e-4)
     tr = simulate(robot, cycle, ctl, x0, **kw)
     mcycle = mirror_cycle(cycle)
     mctl = IOController(robot, mcycle, BezierOutputs(robot.mirror.outputs(outputs.alpha), outputs.durations),
@@ -318,3 +319,48 @@ def test_io_controller_state_feedback_term(robot):
         IOController(robot, cycle, outputs, eps, gamma=gamma)
     with pytest.raises(ValueError, match=r"gamma\[0\]: expected shape"):
         IOController(robot, cycle, outputs, eps, gamma=[np.zeros((m, 35))], x_star=lambda v, s: x_ref)
+
+
+def test_an_event_inside_one_step_is_not_stepped_over():
+    """A function that dips below 0 and comes back between two step ends (a constant field:
+    the solver takes the whole interval in one step).  solve_ivp, which compares the step ends
+    only, misses it; integrate finds its first root."""
+    from scipy.integrate import solve_ivp
+
+    from quadhzd.sim.simulate import integrate
+
+    def dip(t, x):
+        return (x[0] - 0.5) ** 2 - 0.1 ** 2
+    dip.terminal, dip.direction = True, -1
+
+    def rhs(t, x):
+        return np.ones(1)
+
+    missed = solve_ivp(rhs, (0.0, 1.0), np.zeros(1), events=[dip], method="DOP853")
+    # the premise: no step ends inside the dip (steps of 0, 1e-4, ..., 0.111, 1)
+    assert missed.t_events[0].size == 0 and not np.any(np.abs(missed.t - 0.5) < 0.1)
+    t, x, failed, fired = integrate(rhs, 0.0, np.zeros(1), 1.0, [dip])
+    assert failed is None and fired is not None and fired[1] == 0
+    assert fired[0] == pytest.approx(0.4, abs=1e-12) and t[-1] == fired[0]
+    assert x[-1, 0] == pytest.approx(0.4, abs=1e-12)
+    # a function farther from its level than its margin at both ends of a step is not sampled
+    dip.margin = 0.01
+    t, x, failed, fired = integrate(rhs, 0.0, np.zeros(1), 1.0, [dip])
+    assert fired is None and t[-1] == 1.0
+
+
+def test_pushed_trot_lift_off_inside_a_step():
+    """The shipped stabilized trot pushed by 1 % (seed 101): in D2 the lifting foot FL's force
+    reaches 0 a little after the designed end, dips to about -2.7 N and comes back within 1 ms.
+    Compared at step ends only, DOP853's 3 ms steps stepped over it and the run stopped later
+    with "stance foot FR unloaded in D2".  The lift-off guard now fires."""
+    from quadhzd.model.robot import load_robot
+    from quadhzd.stability.gait_stability import find_fixed_point, load_gait, run_stored
+
+    g, _ = load_gait(Path(__file__).parents[1] / "src" / "quadhzd" / "data" / "gaits"
+                     / "vision60_trot_stable.npz")
+    robot = load_robot(g.robot)
+    x_star = find_fixed_point(g, robot=robot)
+    run = run_stored(g, x_star, 0.01, seed=101, steps=2, robot=robot)
+    assert run.status == "completed", run.reason
+    assert run.errors[-1] < run.errors[0]

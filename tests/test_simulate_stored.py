@@ -85,7 +85,11 @@ def test_stored_and_in_memory_controllers_agree_off_the_orbit(setup):
     rp, x_star = setup.rp, setup.an.x_star
     cycle, ctl = gait_controller(rp.robot, setup.stable)
     x0 = push_state(rp.robot, cycle, x_star, 1e-3, seed=3)
-    runs = [simulate(rp.robot, cycle, c, x0, steps=3) for c in (ctl, setup.memory)]
+    # integrated tightly (RK45 at 1e-10: 8e-8 apart after 3 half cycles; DOP853 at the default
+    # 1e-8, which steps across the kinks of the piecewise-polynomial orbits in larger steps,
+    # leaves 2e-6): the comparison is of the controllers, not of the integrator
+    runs = [simulate(rp.robot, cycle, c, x0, steps=3, method="RK45", rtol=1e-10, atol=1e-11)
+            for c in (ctl, setup.memory)]
     assert all(tr.ok for tr in runs), [tr.reason for tr in runs]
     e_file, e_mem = (section_errors(tr, x_star, 3) for tr in runs)
     assert e_file[0] > 1e-3

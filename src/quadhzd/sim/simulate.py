@@ -2,8 +2,9 @@
 
 ``simulate(robot, cycle, controller, x0, steps=...)`` runs ``steps`` half cycles (each ends at
 the relabeling edge; for a cycle without relabeling, whole cycles).  Each domain is integrated
-with scipy's ``solve_ivp`` from local time s = 0 (the controllers' phase restarts at every
-domain start, as in FROST's time-based outputs):
+by :func:`integrate` (scipy's DOP853 by default, stepped here so that an event inside a step is
+not missed) from local time s = 0 (the controllers' phase restarts at every domain start, as
+in FROST's time-based outputs):
 
 * ``switching="state"`` — the domain ends at its edge's guard, :func:`quadhzd.hybrid.edge_guard`
   (the one guard definition shared with the NLP and the Poincare map): the striking foot's
@@ -47,13 +48,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import DOP853, RK23, RK45
+from scipy.optimize import brentq
 
 from ..hybrid import apply_edge, edge_guard, mirror_feet
 from ..model.robot import FOOT_ROWS, LEGS
 
 HEIGHT_ARM = 1e-3  # [m] a foot is off the ground once it has been this high
 FORCE_ARM = 1e-2  # [fraction of the weight] a foot is loaded once its normal force exceeded this
+# a step is also searched for events inside (see integrate) when a force is within this fraction
+# of the weight, or a height within this many metres, of its level at either end of the step
+EVENT_FORCE_MARGIN = 0.1
+EVENT_HEIGHT_MARGIN = 0.01
 
 
 @dataclass
@@ -100,20 +106,100 @@ class _Monitor:
     floor: float = 0.0
     arm_time: float = np.inf
     armed: bool = False
+    margin: float = np.inf  # a step is also checked inside when g is this close to its level
 
     def crossing(self):
         off = self.floor if self.armed else self.slack
 
         def g(s, x):
             return self.value(s, x) + off
-        g.terminal, g.direction = True, -1
+        g.terminal, g.direction, g.margin = True, -1, self.margin
         return g
 
     def arming(self):
         def g(s, x):
             return self.value(s, x) - self.arm
-        g.terminal, g.direction = True, 1
+        g.terminal, g.direction, g.margin = True, 1, self.margin
         return g
+
+
+METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
+SAMPLE_DT = 1e-3  # [s] the longest interval between two stored samples of a trajectory (1 kHz)
+EVENT_SAMPLES = 3  # interior points at which a step near an event's level is checked too
+EPS = np.finfo(float).eps
+
+
+def integrate(rhs, t0, x0, t_end, events, method="DOP853", rtol=1e-8, atol=1e-9, max_step=np.inf,
+              sample_dt=None):
+    """Integrate ``x' = rhs(t, x)`` from ``(t0, x0)`` to ``t_end`` or the first of the terminal
+    ``events`` (functions ``g(t, x)`` with a ``direction``, as :func:`scipy.integrate.solve_ivp`'s),
+    with one of scipy's explicit Runge-Kutta solvers (``method``: RK45, DOP853, RK23).
+
+    Returns ``(t, X, failed, fired)``: the step points after ``t0`` (the last one the event's
+    root, if one fired; with ``sample_dt``, points of the dense output in between, so that no
+    two are farther apart than ``sample_dt``), the message of a failed step (else None) and
+    ``(t_event, index)`` (else None).
+
+    Unlike ``solve_ivp``, which looks for a sign change of each event function between step
+    ends only, the functions are also evaluated at ``EVENT_SAMPLES`` interior points of a step
+    (on the solver's dense output) whenever one of them is within its ``margin`` (an attribute
+    of the function; none: always) of its level at either end of the step: a contact force
+    that dips below zero and comes back within one step (seen on a pushed trot: a lifting
+    foot's force down to -2.7 N and back within 1 ms of a 3.3 ms step) fires its event instead
+    of being stepped over, whatever step size the tolerances allow.  The root is then found by
+    Brent's method on the dense output, in the sub-interval of the first sign change."""
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got '{method}'")
+    solver = METHODS[method](rhs, t0, np.asarray(x0, float), t_end, rtol=rtol, atol=atol,
+                             max_step=max_step)
+    direction = np.array([getattr(g, "direction", 0) for g in events], float)
+    margin = np.array([getattr(g, "margin", np.inf) for g in events], float)
+    g_old = np.array([g(t0, solver.y) for g in events])
+    ts, xs = [], []
+    fracs = np.arange(1, EVENT_SAMPLES + 1) / (EVENT_SAMPLES + 1)
+    while solver.status == "running":
+        message = solver.step()
+        if solver.status == "failed":
+            return np.array(ts), np.array(xs).reshape(-1, len(x0)), message, None
+        t_a, t_b = solver.t_old, solver.t
+        sol = None
+        g_new = np.array([g(t_b, solver.y) for g in events])
+        # the values along the step: start, interior samples (dense output), end
+        grid, values = [t_a], [g_old]
+        if np.any(np.minimum(np.abs(g_old), np.abs(g_new)) < margin):
+            sol = solver.dense_output()
+            for tm in t_a + fracs * (t_b - t_a):
+                xm = sol(tm)
+                grid.append(tm), values.append(np.array([g(tm, xm) for g in events]))
+        grid.append(t_b), values.append(g_new)
+        first = None
+        for j in range(len(grid) - 1):
+            ga, gb = values[j], values[j + 1]
+            up, down = (ga <= 0) & (gb >= 0), (ga >= 0) & (gb <= 0)
+            hit = np.flatnonzero((up & (direction > 0)) | (down & (direction < 0))
+                                 | ((up | down) & (direction == 0)))
+            if hit.size:
+                sol = solver.dense_output() if sol is None else sol
+                roots = []
+                for k in hit:
+                    g = events[k]
+                    roots.append((brentq(lambda t, g=g, sol=sol: g(t, sol(t)), grid[j], grid[j + 1],
+                                         xtol=4 * EPS, rtol=4 * EPS), int(k)))
+                first = min(roots)
+                break
+        t_stop = t_b if first is None else first[0]
+        if sample_dt is not None and t_stop - t_a > sample_dt:
+            sol = solver.dense_output() if sol is None else sol
+            m = int(np.ceil((t_stop - t_a) / sample_dt))
+            for tm in t_a + (t_stop - t_a) * np.arange(1, m) / m:
+                ts.append(tm), xs.append(sol(tm))
+        if first is not None:
+            ts.append(first[0]), xs.append(sol(first[0]))
+            return np.array(ts), np.array(xs), None, first
+        ts.append(t_b), xs.append(solver.y.copy())
+        g_old = g_new
+    return np.array(ts), np.array(xs).reshape(-1, len(x0)), None, None
+
 
 
 CACHE_LIMIT = 20_000  # closed-loop evaluations kept per domain (a few thousand per half cycle)
@@ -125,7 +211,8 @@ def _eval_key(s, x):
 
 
 def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, max_time, rtol, atol,
-                fall_height, force_tol, method, max_step, mirrored=False, evaluations=None):
+                fall_height, force_tol, method, max_step, mirrored=False, evaluations=None,
+                sample_dt=None):
     """Integrate domain ``v`` from ``x0``; returns (s, X, stop) with ``stop`` None when the
     domain ended at its guard (or its duration), else a dict with status, reason, foot."""
     n = robot.nq
@@ -135,7 +222,7 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
 
     def evaluate(s, x):
         # kept for the whole domain (bounded): the points the solver returns are stage points
-        # (RK45 evaluates its last stage at the new step), so the closed-loop quantities of the
+        # (every Runge-Kutta step evaluates the field at its new point), so the quantities of the
         # trajectory are read back from here instead of being computed again
         key = _eval_key(s, x)
         if key not in cache:
@@ -176,9 +263,12 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
         else:
             monitors.append(_Monitor(leg, "height", "broken", height(leg), HEIGHT_ARM, HEIGHT_ARM))
 
+    for mon in monitors:
+        mon.margin = EVENT_FORCE_MARGIN * weight if mon.kind == "force" else EVENT_HEIGHT_MARGIN
+
     def fall(s, x):
         return x[2] - fall_height
-    fall.terminal, fall.direction = True, -1
+    fall.terminal, fall.direction, fall.margin = True, -1, EVENT_HEIGHT_MARGIN
 
     def stop_at(kind, s, reason, leg=None):
         return dict(status=kind, reason=reason, foot=leg, s=float(s))
@@ -210,16 +300,15 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
             if not mon.armed:
                 events.append(mon.arming())
                 labels.append(("arm", mon))
-        sol = solve_ivp(rhs, (s, seg_end), x, method=method, events=events, rtol=rtol, atol=atol,
-                        max_step=max_step)
-        ss.append(sol.t[1:]), xs.append(sol.y.T[1:])
-        s, x = float(sol.t[-1]), sol.y[:, -1]
-        if sol.status == -1:
+        t_pts, x_pts, failed, fired = integrate(rhs, s, x, seg_end, events, method, rtol, atol,
+                                                max_step, sample_dt)
+        ss.append(t_pts), xs.append(x_pts)
+        s, x = float(t_pts[-1]) if len(t_pts) else s, x_pts[-1] if len(t_pts) else x
+        if failed is not None:
             return (np.concatenate(ss), np.concatenate(xs),
-                    stop_at("integration_failed", s, f"integration failed in {domain.name}: {sol.message}"))
-        fired = [(te[0], k) for k, te in enumerate(sol.t_events) if len(te)]
-        if fired:
-            te, k = min(fired)
+                    stop_at("integration_failed", s, f"integration failed in {domain.name}: {failed}"))
+        if fired is not None:
+            te, k = fired
             kind, mon = labels[k]
             if kind == "arm":
                 mon.armed = True
@@ -249,8 +338,15 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
 
 def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, switching="state",
              durations=None, max_time_factor=3.0, fall_height=None, force_tol=1e-6, rtol=1e-8,
-             atol=1e-9, method="RK45", max_step=np.inf) -> Trajectory:
-    """Simulate the closed-loop hybrid system for ``steps`` half cycles (see module doc)."""
+             atol=1e-9, method="DOP853", max_step=np.inf, sample_dt=SAMPLE_DT) -> Trajectory:
+    """Simulate the closed-loop hybrid system for ``steps`` half cycles (see module doc).
+
+    The trajectory holds the solver's step points and, where a step is longer than
+    ``sample_dt`` seconds, points of its dense output in between (for plots, animations and
+    comparisons); ``sample_dt=None`` keeps the step points only (fewer evaluations of the
+    closed loop, for runs of which only the section crossings are read)."""
+    if sample_dt is not None and not sample_dt > 0:
+        raise ValueError(f"sample_dt: expected a number of seconds > 0 or None, got {sample_dt}")
     if switching not in ("state", "time"):
         raise ValueError(f"switching: expected 'state' or 'time', got '{switching}'")
     durations = controller.durations if durations is None else np.asarray(durations, float)
@@ -273,7 +369,7 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
         s_pts, x_pts, stop = _domain_run(robot, controller, cycle, v, x, t, durations[v], switching,
                                          max_time_factor * durations[v], rtol, atol, fall_height,
                                          force_tol, method, max_step, mirrored=relabels and half % 2 == 1,
-                                         evaluations=seen)
+                                         evaluations=seen, sample_dt=sample_dt)
         stance = list(domain.stance)
         for s, xi in zip(s_pts, x_pts):
             hit = seen.get(_eval_key(s, xi))

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import OptionsError, QuadhzdError
 from ..sim.runs import GaitRun, check_run, gait_controller, push_state, section_errors
-from ..sim.simulate import simulate
+from ..sim.simulate import SAMPLE_DT, simulate
 from .blas import single_threaded
 from .core import hybrid_flow as hf
 from .core.bmi import spectral_radius
@@ -368,7 +368,8 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
     done = 0
     while done < steps:
         n = min(chunk, steps - done)
-        tr = simulate(robot, cycle, ctl, x, steps=n, switching="state")
+        tr = simulate(robot, cycle, ctl, x, steps=n, switching="state",
+                      sample_dt=SAMPLE_DT if record else None)
         if record and len(tr.t):
             ph_x = tr.physical().x
             if done % 2:  # odd start: the chunk's labels are mirrored with respect to the gait's
