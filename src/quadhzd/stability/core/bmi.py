@@ -208,7 +208,8 @@ def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="auto",
     delta = np.zeros(p)
     status, used, s_val = "no_free_parameters", "none", float(np.linalg.norm(N0, 2))
     if free.size:
-        Nl = np.einsum("ij,ljk,km->lim", W, dA[free], Wi)  # (q, n, n)
+        Nl = W @ dA[free] @ Wi  # (q, n, n): W dA_l W^-1 (batched matmul; einsum of three
+        # operands without a contraction order took 0.2 s here at n = 33, q = 160)
         d = cp.Variable(free.size)
         s = cp.Variable()
         N = N0 + cp.reshape(Nl.reshape(free.size, -1).T @ d, (n, n), order="C")
@@ -266,7 +267,7 @@ def ccp_step(A, dA, P, radius, r_goal=0.0, delta0=None, mask=None, bisect=7, mu=
     status, used, n_solves = "no_improvement", "none", 0
     if free.size:
         N0 = W @ A @ Wi
-        Nl = np.einsum("ij,ljk,km->lim", W, dA[free], Wi).reshape(free.size, -1).T
+        Nl = (W @ dA[free] @ Wi).reshape(free.size, -1).T
         d = cp.Variable(free.size)
         X = cp.Variable((n, n), symmetric=True)
         lam = cp.Variable()
