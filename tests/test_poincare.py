@@ -239,6 +239,62 @@ def test_normalization_is_a_symmetry(an):
     np.testing.assert_allclose(np.hypot(z[18], z[19]), np.hypot(x[18], x[19]))
 
 
+# --------------------------------------------------------------------------- gain scan
+@pytest.mark.parametrize("radii, tried, kept", [
+    # the amble's shape: 40 meets the target, 20 does not: 10 is not tried
+    ({100: 0.30, 70: 0.29, 40: 0.50, 20: 7.8, 10: 106.0}, [100, 70, 40, 20], 40),
+    # the walk's: only the lowest gain meets it: every gain is tried
+    ({100: 1.37, 70: 1.37, 40: 1.36, 20: 1.27, 10: 0.73}, [100, 70, 40, 20, 10], 10),
+    # none meets it: every gain is tried, the smallest radius kept
+    ({100: 1.5, 70: 1.2, 40: 1.3, 20: 1.9, 10: 2.5}, [100, 70, 40, 20, 10], 70),
+])
+def test_gain_scan_stops_below_the_gentlest_gain_that_meets_the_target(gait, monkeypatch,
+                                                                        radii, tried, kept):
+    """The scan of stabilize from the largest gain down, with the Poincare pieces replaced by
+    a table of spectral radii: it stops at the first gain that misses the target after a
+    higher one met it, and keeps the smallest gain that meets it."""
+    from types import SimpleNamespace
+
+    from quadhzd.stability import gait_stability as gs
+
+    class Kept(Exception):
+        pass
+
+    n = 4
+
+    class FakePoincare:
+        def __init__(self, robot, cycle, alpha, durations, eps, **_kw):
+            self.eps = eps
+
+        def phases(self, _xi):
+            return self.eps
+
+        def reduce(self, A):
+            return A
+
+    def fake_analyze(_g, epsilon=None, x_guess=None, **_kw):
+        if x_guess is not None:  # the analysis at the gain kept: the scan is over
+            raise Kept(epsilon)
+        model = SimpleNamespace(eps=epsilon, robot=None, cycle=None, alpha=None, durations=None)
+        return SimpleNamespace(model=model, x_star=np.zeros(n), rho=radii[epsilon],
+                               newton_iterations=0)
+
+    monkeypatch.setattr(gs, "analyze", fake_analyze)
+    monkeypatch.setattr(gs, "RobotPoincare", FakePoincare)
+    monkeypatch.setattr(gs, "_fixed_point", lambda g, ph, x, **kw: SimpleNamespace(
+        x=np.zeros(n), residual=0.0, iterations=1))
+    monkeypatch.setattr(gs, "_linearize", lambda g, ph, x, rtol: SimpleNamespace(
+        A=np.diag([radii[ph]] + [0.0] * (n - 1))))
+    lines = []
+    with pytest.raises(Kept) as exc:
+        stabilize(gait, target=0.9, epsilons=tuple(float(e) for e in radii), log=lines.append,
+                  region=False)
+    assert exc.value.args[0] == kept
+    seen = [float(ln.split()[1].rstrip(":")) for ln in lines
+            if ln.startswith("[epsilon]") and "spectral radius" in ln and "->" not in ln]
+    assert seen == tried
+
+
 # --------------------------------------------------------------------------- API paths
 def test_stabilize_api_paths(tmp_path, gait, an, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the default output is <stem>_stable.npz in the current folder

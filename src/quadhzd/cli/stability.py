@@ -128,7 +128,8 @@ def register(subparsers):
                    help="BMI iterations (default 20)")
     p.add_argument("--epsilon", type=number(0, MAX_GAIN, above=True),
                    help="IO controller gain (default: of 10, 20, 40, 70, 100 and the gait's "
-                        "own, the smallest that meets the target, else the most stable)")
+                        "own, tried from the largest down until one misses the target after "
+                        "one met it, the smallest that meets it, else the most stable)")
     p.add_argument("--liftoff", choices=["force", "time"], default="force",
                    help="lift-off guard (default force; see analyze --help)")
     p.add_argument("--structure", choices=["body+leg", "body"], default="body+leg",

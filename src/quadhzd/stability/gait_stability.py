@@ -557,9 +557,10 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     1. Fixed point and spectrum (:func:`analyze`, nominal outputs).
     2. The IO gain: with ``epsilon`` None, the fixed point and reduced Jacobian of the nominal
        controller at each of ``epsilons`` (the designed orbit is a closed-loop solution only up
-       to the collocation error, so the fixed point moves slightly with epsilon); the smallest
-       gain whose spectral radius meets ``target`` is kept (the gentlest feedback), else the
-       one with the smallest spectral radius.
+       to the collocation error, so the fixed point moves slightly with epsilon), from the
+       largest gain down, until a gain does not meet ``target`` after a higher one did; the
+       smallest gain whose spectral radius meets ``target`` is kept (the gentlest feedback),
+       else the one with the smallest spectral radius.
     3. If that is below ``target``: xi = 0 ("already_stable").  Otherwise the iterative BMI on
        ``y = H0(xi)(q - q*(s))``.
     4. The nonlinear check: the controller as it would be written runs in
@@ -641,6 +642,13 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                 rho_file = rho_e
             say(f"[epsilon] {e:g}: spectral radius {rho_e:.4f} ({steps} Newton step(s), "
                 f"{time.perf_counter() - t_e:.1f} s)")
+            if rho_e >= target and any(r < target for _, r in scan):
+                # a higher gain met the target and this one does not: the gentlest gain that
+                # meets it is found (on the Vision 60 amble, 40 meets it, 20 gives 7.8 and 10
+                # gives 106, whose Newton steps along the unstable loop took 15 s)
+                say(f"[epsilon] {e:g} does not meet the target that a higher gain met: gains "
+                    f"below {e:g} not tried")
+                break
         if not scan:
             raise QuadhzdError(f"gait '{g.gait}': no IO gain of {gains} gives a closed loop "
                                "that completes a half cycle")
