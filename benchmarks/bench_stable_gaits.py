@@ -2,10 +2,10 @@
 
 For each gait file: the spectral radius of the file's own (nominal) controller, the IO gain
 chosen, the radius with xi = 0 at that gain, the radius after the BMI and its iterations, the
-stabilizer's wall time split (gain scan, BMI, nonlinear check, region estimate), then 50 half
-cycles of the *stored* controller in quadhzd.sim.simulate from 0.1 %, 1 % and 3 % pushes
-(quadhzd.sim.runs.push_state, seed 0) with the section error first -> last, and the region
-estimate of ``stabilize``.
+stabilizer's wall and CPU time (this process and its workers) and the wall time split (gain
+scan, BMI, nonlinear check, region estimate), then 50 half cycles of the *stored* controller
+in quadhzd.sim.simulate from 0.1 %, 1 % and 3 % pushes (quadhzd.sim.runs.push_state, seed 0)
+with the section error first -> last, and the region estimate of ``stabilize``.
 
     python benchmarks/bench_stable_gaits.py [GAIT.npz ...] [--steps 50] [--directions 3]
         [--workers N] [--baseline REV]
@@ -34,6 +34,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER_HOURS = 3.0  # the paper's stabilization of the trot, about 3 h
 
 
+def _cpu():
+    """CPU seconds of this process and of its ended children (the worker processes of the
+    check and region runs): a figure that another tenant's load on a shared machine inflates
+    less than the wall time."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("gaits", nargs="*",
@@ -51,11 +59,11 @@ def main(argv=None):
     for path in args.gaits:
         g, _ = load_gait(path)
         robot = load_robot(g.robot)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), _cpu()
         kw = {} if args.workers is None else dict(workers=args.workers)
         rep = stabilize(g, log=print, save=False, region_directions=args.directions, robot=robot,
                         **kw)
-        wall = time.perf_counter() - t
+        wall, cpu = time.perf_counter() - t, _cpu() - c
         runs = []
         if rep.gait is not None and rep.status != "failed":
             for p in pushes:
@@ -67,11 +75,12 @@ def main(argv=None):
         region = rep.region.get("estimate") if rep.region else None
         rows.append((g.gait, f"{rep.rho_before:.3f} (eps {g.epsilon:g})", f"{rep.epsilon:g}",
                      f"{rep.rho_xi0:.3f}", f"{rep.rho_after:.3f}", str(rep.iterations), rep.status,
-                     *runs, "-" if region is None else f"{100 * region:g} %", f"{wall:.0f}", split))
+                     *runs, "-" if region is None else f"{100 * region:g} %", f"{wall:.0f}",
+                     f"{cpu:.0f}", split))
         print(f"{g.gait}: {rep.status} in {wall:.0f} s", flush=True)
     head = ["gait", "rho nominal", "eps", "rho xi=0", "rho stabilized", "BMI it", "status",
             *[f"{args.steps} half cycles from {100 * p:g} %" for p in pushes], "region",
-            "wall [s]", "fixed pt / eps scan / BMI / check / region [s]"]
+            "wall [s]", "CPU [s]", "fixed pt / eps scan / BMI / check / region [s]"]
     print("\n| " + " | ".join(head) + " |\n|" + "---|" * len(head))
     for r in rows:
         print("| " + " | ".join(r) + " |")
