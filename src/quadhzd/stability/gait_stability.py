@@ -364,10 +364,11 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
     x = push_state(robot, cycle, np.asarray(x_star, float), push, seed)
     errors = [float(np.linalg.norm((normalize_state(x) - x_star)[_keep(robot.nq)]))]
     status, reason, qs, dqs = "completed", "", [], []
-    chunk = steps if early_stop is None else 5
     done = 0
     while done < steps:
-        n = min(chunk, steps - done)
+        # with early_stop: the first 10 half cycles, then one at a time (a run stops at the
+        # first half cycle below the threshold)
+        n = steps - done if early_stop is None else min(10 if done == 0 else 1, steps - done)
         tr = simulate(robot, cycle, ctl, x, steps=n, switching="state",
                       sample_dt=SAMPLE_DT if record else None)
         if record and len(tr.t):
