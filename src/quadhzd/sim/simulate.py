@@ -201,7 +201,6 @@ def integrate(rhs, t0, x0, t_end, events, method="DOP853", rtol=1e-8, atol=1e-9,
     return np.array(ts), np.array(xs).reshape(-1, len(x0)), None, None
 
 
-
 CACHE_LIMIT = 20_000  # closed-loop evaluations kept per domain (a few thousand per half cycle)
 
 
