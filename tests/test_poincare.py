@@ -247,6 +247,8 @@ def test_normalization_is_a_symmetry(an):
     ({100: 1.37, 70: 1.37, 40: 1.36, 20: 1.27, 10: 0.73}, [100, 70, 40, 20, 10], 10),
     # none meets it: every gain is tried, the smallest radius kept
     ({100: 1.5, 70: 1.2, 40: 1.3, 20: 1.9, 10: 2.5}, [100, 70, 40, 20, 10], 70),
+    # only the largest meets it (the trot's shape): kept without a second analysis
+    ({100: 0.86, 70: 935.0, 40: 2.0, 20: 3.0, 10: 4.0}, [100, 70], 100),
 ])
 def test_gain_scan_stops_below_the_gentlest_gain_that_meets_the_target(gait, monkeypatch,
                                                                         radii, tried, kept):
@@ -276,8 +278,11 @@ def test_gain_scan_stops_below_the_gentlest_gain_that_meets_the_target(gait, mon
         if x_guess is not None:  # the analysis at the gain kept: the scan is over
             raise Kept(epsilon)
         model = SimpleNamespace(eps=epsilon, robot=None, cycle=None, alpha=None, durations=None)
+
+        def lines():  # the first gain is kept: the scan is over too
+            raise Kept(epsilon)
         return SimpleNamespace(model=model, x_star=np.zeros(n), rho=radii[epsilon],
-                               newton_iterations=0)
+                               newton_iterations=0, lines=lines)
 
     monkeypatch.setattr(gs, "analyze", fake_analyze)
     monkeypatch.setattr(gs, "RobotPoincare", FakePoincare)

@@ -140,14 +140,17 @@ def integrate(rhs, t0, x0, t_end, events, method="DOP853", rtol=1e-8, atol=1e-9,
     two are farther apart than ``sample_dt``), the message of a failed step (else None) and
     ``(t_event, index)`` (else None).
 
+    Every event is terminal (the integration stops at the first root).
+
     Unlike ``solve_ivp``, which looks for a sign change of each event function between step
     ends only, the functions are also evaluated at ``EVENT_SAMPLES`` interior points of a step
     (on the solver's dense output) whenever one of them is within its ``margin`` (an attribute
     of the function; none: always) of its level at either end of the step: a contact force
     that dips below zero and comes back within one step (seen on a pushed trot: a lifting
     foot's force down to -2.7 N and back within 1 ms of a 3.3 ms step) fires its event instead
-    of being stepped over, whatever step size the tolerances allow.  The root is then found by
-    Brent's method on the dense output, in the sub-interval of the first sign change."""
+    of being stepped over.  A dip narrower than the spacing of those points (a quarter of the
+    step) can still be missed.  The root is found by Brent's method on the dense output, in the
+    sub-interval of the first sign change."""
     if method not in METHODS:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got '{method}'")
     solver = METHODS[method](rhs, t0, np.asarray(x0, float), t_end, rtol=rtol, atol=atol,
@@ -309,17 +312,14 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
         if fired is not None:
             te, k = fired
             kind, mon = labels[k]
-            if kind == "arm":
-                mon.armed = True
-                continue
             out = np.concatenate(ss), np.concatenate(xs)
             if kind == "fall":
                 return (*out, stop_at("fall", te, f"fall: body height below {fall_height:.3f} m in "
                                                   f"{where}{t_start + te:.4f} s"))
-            if mon.role == "guard":
-                return (*out, None)
-            return (*out, broken(mon, te))
-        if s >= t_end:
+            if kind == "cross":
+                return (*out, None) if mon.role == "guard" else (*out, broken(mon, te))
+            mon.armed = True  # an arming event: on to the arming by time below (its time may be now)
+        elif s >= t_end:
             out = np.concatenate(ss), np.concatenate(xs)
             if not state:
                 return (*out, None)
@@ -340,6 +340,7 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
              atol=1e-9, method="DOP853", max_step=np.inf, sample_dt=SAMPLE_DT) -> Trajectory:
     """Simulate the closed-loop hybrid system for ``steps`` half cycles (see module doc).
 
+    ``method``: DOP853 (default), RK45 or RK23 (explicit Runge-Kutta, see :func:`integrate`).
     The trajectory holds the solver's step points and, where a step is longer than
     ``sample_dt`` seconds, points of its dense output in between (for plots, animations and
     comparisons); ``sample_dt=None`` keeps the step points only (fewer evaluations of the

@@ -173,8 +173,9 @@ def optimize_stable(robot, gait="trot", options=None, solver=None, *, target=0.9
                      epsilon=rep.epsilon, checks=[r.as_dict() for r in rep.checks],
                      region=rep.region)
         log.append(_plain(entry))
-        say(f"[stable] round {k}: {rep.status}, spectral radius {rep.rho_before:.4f} -> "
-            f"{rep.rho_after:.4f}")
+        before = (f"{rep.rho_before:.4f}" if np.isfinite(rep.rho_before)
+                  else "not computed")  # the gain scan stopped above the gait's own gain
+        say(f"[stable] round {k}: {rep.status}, spectral radius {before} -> {rep.rho_after:.4f}")
         if rep.ok:
             st = rep.gait.meta.setdefault("stability", {})
             st["design_round"] = k

@@ -280,7 +280,8 @@ class StabilizeReport:
     xi: np.ndarray | None = None
     epsilon: float = float("nan")
     epsilon_scan: list = field(default_factory=list)  # [(epsilon, rho)] of the nominal outputs
-    rho_before: float = float("nan")  # the file's own IO gain, nominal outputs
+    rho_before: float = float("nan")  # the file's own IO gain, nominal outputs (NaN: not
+    # computed, when the gain scan stopped above the file's gain or that gain failed)
     rho_xi0: float = float("nan")  # the chosen IO gain, nominal outputs (xi = 0)
     rho_after: float = float("nan")
     eig_after: np.ndarray | None = None
