@@ -139,3 +139,30 @@ def test_compile_never_and_the_environment_switch(problem, compile_on, monkeypat
     with pytest.raises(ValueError, match="compile: expected one of 'background', 'auto', 'never'"):
         SolverOptions(compile="yes")
 
+
+
+def test_a_background_compiler_that_cannot_start_releases_its_claims(monkeypatch, tmp_path):
+    """The job is written and the compiler started by a thread (the solve does not wait for
+    the serialization): when the process cannot start, the claims are released (a later solve
+    compiles the library), no job file is left and the solve is told it stays on the VM."""
+    import subprocess
+    import threading
+
+    import casadi as ca
+
+    monkeypatch.setenv("QUADHZD_COMPILE", "1")
+    monkeypatch.setenv("QUADHZD_CACHE", str(tmp_path))
+
+    def no_process(*_a, **_k):
+        raise OSError("no such file")
+    monkeypatch.setattr(subprocess, "Popen", no_process)
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("claims_test_f", [x], [ca.sin(x)])
+    said = []
+    assert compiled.compile_in_background([f], "background", said.append) == ["claims_test_f"]
+    for th in threading.enumerate():
+        if th.name == "quadhzd-compile-job":
+            th.join(30)
+    assert not list(tmp_path.glob("*.claim")) and not list(tmp_path.glob(".job-*"))
+    assert any("could not start the background compiler (no such file)" in s for s in said), said
+    assert not compiled.pending(["claims_test_f"])

@@ -34,6 +34,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -203,7 +204,12 @@ def pending(names) -> list:
 def compile_in_background(funs, option="background", say=None):
     """Start one detached process that compiles the libraries of ``funs`` missing from the cache;
     returns the names it builds (none when compiling is off or every library exists or is
-    being built).  The caller goes on with the virtual machine."""
+    being built).  The caller goes on with the virtual machine.
+
+    The functions are handed over by CasADi's serialization, written by a thread of this
+    process (``serialize`` releases the GIL; for the Vision 60 trot it takes 0.8 s that the
+    solve no longer waits for), which then starts the process.  The thread is not a daemon: a
+    script that ends first still hands its job over."""
     say = say or (lambda *_: None)
     if not enabled(option):
         return []
@@ -212,27 +218,36 @@ def compile_in_background(funs, option="background", say=None):
     todo = [f for f in funs if not library_path(f.name()).exists() and _claim(f.name())]
     if not todo:
         return []
-    fd, job = tempfile.mkstemp(dir=directory, prefix=".job-", suffix=".casadi")
-    with os.fdopen(fd, "w") as fh:
-        for f in todo:
-            fh.write(f.serialize() + "\n")  # one function per line (the text has no newlines)
-    log = open(directory / ".background.log", "a")  # noqa: SIM115 (the child owns it)
-    try:
-        entry = "import sys; from quadhzd.opt.compiled import _background_main; sys.exit(_background_main(sys.argv[1]))"
-        subprocess.Popen([sys.executable, "-c", entry, job], stdin=subprocess.DEVNULL,
-                         stdout=log, stderr=log, start_new_session=True, close_fds=True)
-    except OSError as exc:
-        for f in todo:
-            _claim_path(f.name()).unlink(missing_ok=True)
-        os.unlink(job)
-        say(f"quadhzd: could not start the background compiler ({exc}); staying on CasADi's virtual machine")
-        return []
-    finally:
-        log.close()
+    threading.Thread(target=_hand_over, args=(todo, directory, say), name="quadhzd-compile-job",
+                     daemon=False).start()
     say(f"quadhzd: compiling {len(todo)} point function(s) in the background with "
         f"{Path(find_compiler()).name} (once per machine and problem form; cached in {directory}); "
         "this solve runs on CasADi's virtual machine, the next ones use the libraries")
     return [f.name() for f in todo]
+
+
+def _hand_over(todo, directory, say):
+    """Write the job file of ``todo`` and start the background compiler on it (in a thread of
+    :func:`compile_in_background`); on any failure the claims are released, so that a later
+    solve compiles them, and the solve stays on the virtual machine."""
+    job = None
+    try:
+        fd, job = tempfile.mkstemp(dir=directory, prefix=".job-", suffix=".casadi")
+        with os.fdopen(fd, "w") as fh:
+            for f in todo:
+                fh.write(f.serialize() + "\n")  # one function per line (the text has no newlines)
+        with open(directory / ".background.log", "a") as log:  # the child keeps its own copy
+            entry = ("import sys; from quadhzd.opt.compiled import _background_main; "
+                     "sys.exit(_background_main(sys.argv[1]))")
+            subprocess.Popen([sys.executable, "-c", entry, job], stdin=subprocess.DEVNULL,
+                             stdout=log, stderr=log, start_new_session=True, close_fds=True)
+    except OSError as exc:
+        for f in todo:
+            _claim_path(f.name()).unlink(missing_ok=True)
+        if job is not None:
+            Path(job).unlink(missing_ok=True)
+        say(f"quadhzd: could not start the background compiler ({exc}); staying on CasADi's "
+            "virtual machine")
 
 
 def _background_main(job: str) -> int:
