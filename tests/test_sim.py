@@ -364,3 +364,28 @@ def test_pushed_trot_lift_off_inside_a_step():
     run = run_stored(g, x_star, 0.01, seed=101, steps=2, robot=robot)
     assert run.status == "completed", run.reason
     assert run.errors[-1] < run.errors[0]
+
+
+def test_a_diverging_trot_ends_where_a_tight_integration_ends():
+    """The shipped trot under its own (unstable, epsilon 10) controller from a 1 % push: in the
+    first D2 the lifting foot FL's force goes from 28 N to 817 N within one 7 ms DOP853 step and
+    dips to -3 N on the way.  Both step ends are far from 0, but the change across the step is
+    larger than the distance: the step is searched inside, the lift-off guard fires, and the run
+    stops where RK45 at 1e-10 stops it (FR unloading in the next half cycle), not at an
+    unloading of FR that only follows the missed lift-off."""
+    from quadhzd.model.robot import load_robot
+    from quadhzd.model.section import normalize_state
+    from quadhzd.sim.runs import push_state
+    from quadhzd.stability.gait_stability import load_gait
+
+    g, _ = load_gait(Path(__file__).parents[1] / "src" / "quadhzd" / "data" / "gaits"
+                     / "vision60_trot.npz")
+    robot = load_robot(g.robot)
+    cycle, ctl = gait_controller(robot, g)
+    # no fixed point at this gain: from the gait's first state, as `quadhzd simulate` starts
+    x0 = push_state(robot, cycle, normalize_state(np.concatenate([g.q[0], g.dq[0]])), 0.01, 0)
+    runs = [simulate(robot, cycle, ctl, x0, steps=2, sample_dt=None, **kw)
+            for kw in ({}, dict(method="RK45", rtol=1e-10, atol=1e-11))]
+    assert [tr.status for tr in runs] == ["contact_sequence_broken"] * 2
+    assert runs[0].reason == runs[1].reason, [tr.reason for tr in runs]
+    assert [e["event"] for e in runs[0].events][:2] == ["impact", "liftoff"]

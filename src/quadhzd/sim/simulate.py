@@ -144,8 +144,9 @@ def integrate(rhs, t0, x0, t_end, events, method="DOP853", rtol=1e-8, atol=1e-9,
 
     Unlike ``solve_ivp``, which looks for a sign change of each event function between step
     ends only, the functions are also evaluated at ``EVENT_SAMPLES`` interior points of a step
-    (on the solver's dense output) whenever one of them is within its ``margin`` (an attribute
-    of the function; none: always) of its level at either end of the step: a contact force
+    (on the solver's dense output) whenever one of them is, at an end of the step, within its
+    ``margin`` (an attribute of the function; none: always) of its level or closer to it than
+    its change across the step: a contact force
     that dips below zero and comes back within one step (seen on a pushed trot: a lifting
     foot's force down to -2.7 N and back within 1 ms of a 3.3 ms step) fires its event instead
     of being stepped over.  A dip narrower than the spacing of those points (a quarter of the
@@ -169,7 +170,10 @@ def integrate(rhs, t0, x0, t_end, events, method="DOP853", rtol=1e-8, atol=1e-9,
         g_new = np.array([g(t_b, solver.y) for g in events])
         # the values along the step: start, interior samples (dense output), end
         grid, values = [t_a], [g_old]
-        if np.any(np.minimum(np.abs(g_old), np.abs(g_new)) < margin):
+        # near its level at an end of the step, or changing by more than that distance across
+        # the step (a force from 28 N to 817 N within 7 ms of a diverging trot dipped to -3 N)
+        if np.any(np.minimum(np.abs(g_old), np.abs(g_new))
+                  < np.maximum(margin, np.abs(g_new - g_old))):
             sol = solver.dense_output()
             for tm in t_a + fracs * (t_b - t_a):
                 xm = sol(tm)
