@@ -241,7 +241,7 @@ def _hand_over(todo, directory, say):
                      "sys.exit(_background_main(sys.argv[1]))")
             subprocess.Popen([sys.executable, "-c", entry, job], stdin=subprocess.DEVNULL,
                              stdout=log, stderr=log, start_new_session=True, close_fds=True)
-    except OSError as exc:
+    except Exception as exc:  # in a thread: whatever failed, the solve goes on on the VM
         for f in todo:
             _claim_path(f.name()).unlink(missing_ok=True)
         if job is not None:
