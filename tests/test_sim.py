@@ -15,6 +15,7 @@ from quadhzd.sim.runs import gait_controller
 from quadhzd.sim.simulate import HEIGHT_ARM, simulate
 
 TROT = Path(__file__).parent / "data" / "vision60_trot_n6.npz"
+SHIPPED = Path(__file__).parents[1] / "src" / "quadhzd" / "data" / "gaits"  # the package's gaits
 
 
 @pytest.fixture(scope="module")
@@ -357,8 +358,7 @@ def test_pushed_trot_lift_off_inside_a_step():
     from quadhzd.model.robot import load_robot
     from quadhzd.stability.gait_stability import find_fixed_point, load_gait, run_stored
 
-    g, _ = load_gait(Path(__file__).parents[1] / "src" / "quadhzd" / "data" / "gaits"
-                     / "vision60_trot_stable.npz")
+    g, _ = load_gait(SHIPPED / "vision60_trot_stable.npz")
     robot = load_robot(g.robot)
     x_star = find_fixed_point(g, robot=robot)
     run = run_stored(g, x_star, 0.01, seed=101, steps=2, robot=robot)
@@ -378,8 +378,7 @@ def test_a_diverging_trot_ends_where_a_tight_integration_ends():
     from quadhzd.sim.runs import push_state
     from quadhzd.stability.gait_stability import load_gait
 
-    g, _ = load_gait(Path(__file__).parents[1] / "src" / "quadhzd" / "data" / "gaits"
-                     / "vision60_trot.npz")
+    g, _ = load_gait(SHIPPED / "vision60_trot.npz")
     robot = load_robot(g.robot)
     cycle, ctl = gait_controller(robot, g)
     # no fixed point at this gain: from the gait's first state, as `quadhzd simulate` starts

@@ -309,7 +309,8 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
         t_pts, x_pts, failed, fired = integrate(rhs, s, x, seg_end, events, method, rtol, atol,
                                                 max_step, sample_dt)
         ss.append(t_pts), xs.append(x_pts)
-        s, x = float(t_pts[-1]) if len(t_pts) else s, x_pts[-1] if len(t_pts) else x
+        if len(t_pts):  # (none when the first step failed)
+            s, x = float(t_pts[-1]), x_pts[-1]
         if failed is not None:
             return (np.concatenate(ss), np.concatenate(xs),
                     stop_at("integration_failed", s, f"integration failed in {domain.name}: {failed}"))
