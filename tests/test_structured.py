@@ -5,6 +5,7 @@ from the whole (expanded) NLP, for every form of the problem, and a solve with e
 the same optimum.
 """
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -12,7 +13,7 @@ from quadhzd.hybrid import builtin_cycle
 from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, SolverOptions, optimize
 from quadhzd.opt.problem import GaitProblem
-from quadhzd.opt.structured import check_derivatives
+from quadhzd.opt.structured import block_derivative_functions, check_derivatives
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +32,25 @@ def test_assembled_derivatives_equal_casadi_automatic(robot, kw):
     dj, dh, sj, sh = check_derivatives(problem, seed=1)
     assert dj <= 1e-11 * max(sj, 1.0), (dj, sj)
     assert dh <= 1e-11 * max(sh, 1.0), (dh, sh)
+
+
+def test_chain_rule_hessian_equals_the_direct_one():
+    """A lift with curvature (a division by a duration T, products of coefficients and bases)
+    into a nonlinear inner function: the chain-rule Hessian equals CasADi's of the composition."""
+    w, c = ca.SX.sym("w", 4), ca.SX.sym("c", 2)
+    lift = ca.Function("lift", [w, c], [ca.vertcat(w[0] * c[0] + w[1] * c[1], (w[0] - w[1]) / w[3], w[2])])
+    z = ca.SX.sym("z", 3)
+    inner = ca.Function("inner", [z], [ca.vertcat(ca.sin(z[0]) * z[1] ** 2, z[2] * ca.exp(z[0] * z[1]))])
+    fun = ca.Function("f_test", [w, c], [inner(lift(w, c))])
+    _, direct = block_derivative_functions(fun)
+    _, chained = block_derivative_functions(fun, (lift, inner))
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        args = rng.uniform(0.3, 1.2, 4), rng.uniform(-1, 1, 2), rng.standard_normal(2)
+        d, h = np.array(ca.densify(direct(*args))), np.array(ca.densify(chained(*args)))
+        assert np.abs(d).max() > 0.1  # the test point has curvature
+        np.testing.assert_allclose(h, d, rtol=0, atol=1e-12 * np.abs(d).max())
+    assert chained.name() == direct.name() == "f_test_hess"
 
 
 def test_trot_blocks_shared_variables_are_summed(robot):

@@ -215,14 +215,20 @@ class GaitProblem:
         else:
             c = ca.SX.sym("c", 0)
             q, dq, ddq = qf, dqf, ddqf
-        res = self._point_functions(domain)(q, dq, ddq, u, lam) / (mg / 10)
+        dyn = self._point_functions(domain)
+        res = dyn(q, dq, ddq, u, lam) / (mg / 10)
         tag = "exact" if exact else "free"
         fun = ca.Function("dyn", [w, c], [res], ["w", "c"], ["r"])
         # named by content: equal domains share one function (and one compiled library)
         digest = hashlib.sha256(fun.serialize().encode()).hexdigest()[:12]
         fun = ca.Function(f"dyn_{tag}_{digest}", [w, c], [res], ["w", "c"], ["r"])
+        # the same rows as (w, c) -> z = (q, dq, ddq, u, lam) -> r: the Hessian is taken in z
+        lift = ca.Function("lift", [w, c], [ca.vertcat(q, dq, ddq, u, lam)])
+        z = ca.SX.sym("z", lift.size1_out(0))
+        zs = ca.vertsplit(z, np.cumsum([0, n, n, n, u.shape[0], lam.shape[0]]).tolist())
+        inner = ca.Function("inner", [z], [dyn(*zs) / (mg / 10)])
         C = np.vstack(consts) if consts else np.zeros((0, P))
-        block = PointBlock(f"{pre}/dynamics", fun, index, C)
+        block = PointBlock(f"{pre}/dynamics", fun, index, C, parts=(lift, inner))
         return block, fun.map(P)(W, ca.DM(C))
 
     def _feet_functions(self):
