@@ -22,8 +22,13 @@ def default_revision() -> str:
     return (HERE / "BASELINE").read_text().split()[0]
 
 
-def previous_table(script: str, argv: list, rev: str) -> str:
-    """stdout of ``benchmarks/<script> argv`` at git revision ``rev`` (or a line saying why not)."""
+def previous_table(script: str, argv: list, rev: str, adapt=None) -> str:
+    """stdout of ``benchmarks/<script> argv`` at git revision ``rev`` (or a line saying why not).
+
+    ``adapt(text, argv)``: the arguments for that version's script (its source ``text``), e.g.
+    without a mode it does not have yet.  A version that runs baselines itself is told not to
+    (``--baseline none``): one previous version per table.
+    """
     root = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--show-toplevel"], capture_output=True,
                           text=True, check=True).stdout.strip()
     wt = Path(tempfile.mkdtemp(prefix="quadhzd-baseline-")) / "tree"
@@ -34,6 +39,10 @@ def previous_table(script: str, argv: list, rev: str) -> str:
     try:
         if not (wt / "benchmarks" / script).exists():
             return f"(baseline {rev}: has no benchmarks/{script})\n"
+        text = (wt / "benchmarks" / script).read_text()
+        argv = [str(a) for a in (adapt(text, list(argv)) if adapt else argv)]
+        if "baseline.add_argument" in text and "--baseline" not in argv:
+            argv += ["--baseline", "none"]
         env = {**os.environ, "PYTHONPATH": str(wt / "src")}
         proc = subprocess.run([sys.executable, str(wt / "benchmarks" / script), *map(str, argv)], cwd=wt, env=env,
                               capture_output=True, text=True)
@@ -51,10 +60,10 @@ def add_argument(parser):
                              "benchmarks/BASELINE; 'none' skips it)")
 
 
-def report(args, script, argv):
+def report(args, script, argv, adapt=None):
     """Print the previous version's table after ours (unless --baseline none)."""
     rev = args.baseline or default_revision()
     if rev == "none":
         return
     print(f"\nprevious version ({rev}), same arguments, measured just after the table above:", flush=True)
-    print(previous_table(script, argv, rev), end="", flush=True)
+    print(previous_table(script, argv, rev, adapt), end="", flush=True)

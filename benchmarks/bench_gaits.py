@@ -103,8 +103,13 @@ def main():
           "algebra and line search).")
     print(f"load average {load0[0]:.2f} before, {os.getloadavg()[0]:.2f} after ({os.cpu_count()} cores)")
     argv = ["--repeats", args.repeats, "--gaits", *args.gaits, "--nodes", args.nodes,
-            "--strategies", *args.strategies, "--modes", *[m for m in args.modes if m != "background"]]
-    baseline.report(args, "bench_gaits.py", argv)
+            "--strategies", *args.strategies, "--modes", *args.modes]
+    baseline.report(args, "bench_gaits.py", argv, _modes_it_has)
+
+
+def _modes_it_has(text, argv):
+    """``argv`` without the modes an older copy of this script (source ``text``) lacks."""
+    return [a for a in argv if a not in MODES or f'"{a}":' in text]
 
 
 if __name__ == "__main__":
