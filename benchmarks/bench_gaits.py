@@ -22,6 +22,7 @@ before per-point assembly) is available as a same-run baseline.
 
 import argparse
 import os
+import shutil
 import statistics
 import sys
 import tempfile
@@ -70,7 +71,8 @@ def main():
     args = ap.parse_args()
     load0 = os.getloadavg()
     os.environ["QUADHZD_COMPILE"] = "1"
-    os.environ["QUADHZD_CACHE"] = tempfile.mkdtemp(prefix="quadhzd-bench-cache-")
+    caches = [tempfile.mkdtemp(prefix="quadhzd-bench-cache-")]  # removed at the end
+    os.environ["QUADHZD_CACHE"] = caches[0]
     robot = load_robot("vision60")
     rows = []
     for gait in args.gaits:
@@ -78,7 +80,8 @@ def main():
             for mode in args.modes:
                 cold = None
                 if mode == "background":  # the default: a first run into an empty cache of its own
-                    os.environ["QUADHZD_CACHE"] = tempfile.mkdtemp(prefix="quadhzd-bench-cache-")
+                    caches.append(tempfile.mkdtemp(prefix="quadhzd-bench-cache-"))
+                    os.environ["QUADHZD_CACHE"] = caches[-1]
                 if mode in ("compiled", "background"):
                     cold = run(robot, gait, args.nodes, strategy == "direct", mode)["wall"]
                     _wait_for_background()  # the timed runs use the libraries
@@ -102,6 +105,8 @@ def main():
           "evaluations inside Ipopt; ipopt = the rest (its linear "
           "algebra and line search).")
     print(f"load average {load0[0]:.2f} before, {os.getloadavg()[0]:.2f} after ({os.cpu_count()} cores)")
+    for path in caches:
+        shutil.rmtree(path, ignore_errors=True)
     argv = ["--repeats", args.repeats, "--gaits", *args.gaits, "--nodes", args.nodes,
             "--strategies", *args.strategies, "--modes", *args.modes]
     baseline.report(args, "bench_gaits.py", argv, _modes_it_has)
