@@ -17,8 +17,8 @@ A first solve does not wait for the compiler (``SolverOptions.compile="backgroun
 default): the libraries it lacks are compiled by one detached, low-priority process
 (:func:`compile_in_background`) while it runs on CasADi's virtual machine, and the solves
 that start after they are written use them.  The virtual machine computes the same
-derivatives, so the iterates are the same, only slower (the trot: 30 s instead of 18 s
-when compiled, while compiling first costs about 25-40 s).  Each library being built has a
+derivatives, so the iterates are the same, only slower (the Vision 60 trot: 10 s on the virtual
+machine instead of 7 s compiled, while compiling first costs 20 s in all).  Each library being built has a
 claim file next to it, so concurrent runs do not build it twice.  ``"auto"`` compiles first
 and waits (for long runs on a fresh cache).
 
