@@ -120,6 +120,13 @@ def _ipopt_options(options: SolverOptions, problem, callback, timing):
         # trot 58 iterations instead of 70, Ipopt's own time 4.7-7.7 s against 8.6-11.7 s (3 runs
         # each, 2 cores), walk 37 (38), amble 48 (47), the same optima (cost to 1e-4)
         "ipopt.mumps_scaling": 0,
+        # fewer pivoting delays (Ipopt raises the tolerance again when a solve is inaccurate):
+        # factorizations, default 1e-6 -> 1e-8, Vision 60 from the seeds: walk 70 -> 72, amble
+        # 92 -> 97, trot 129 -> 91, pace 70 -> 69, bound 341 -> 190, gallop 84 -> 85, pronk
+        # 530 -> 371, the same optima; walk/amble/trot at 0.8x and 1.2x their speeds 514 -> 534
+        # (the trot at 0.8x reaches a lower optimum); Go2 / A1 / Solo-12 trots 219 -> 189,
+        # 115 -> 181, 123 -> 137: 2277 -> 2016 factorizations in all
+        "ipopt.mumps_pivtol": 1e-8,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "print_time": False,
