@@ -44,7 +44,7 @@ import numpy as np
 
 FLAGS = ("-Og", "-fPIC", "-shared")
 TIMEOUT = 600.0  # seconds per library
-RECIPE = "structured-2"  # bump when structured.block_derivative_functions changes
+RECIPE = "structured-3"  # bump when structured.block_derivative_functions changes
 
 
 def cache_dir() -> Path:

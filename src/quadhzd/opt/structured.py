@@ -62,8 +62,8 @@ def block_derivative_functions(fun, parts=None):
     rows z = (q, dq, ddq, u, lam) and the lift puts the Bezier outputs into the actuated joints:
     differentiating the whole composition twice lets the Bezier coefficients into every
     intermediate of the dynamics (the Vision 60 trot's stance domain: 146,737 instructions),
-    the chain rule keeps them out (72,318, the same values to 1e-14): half the compiled code,
-    and 0.48 ms instead of 0.83 ms per point on the virtual machine.
+    the chain rule keeps them out (72,052, the same values to 1e-14): half the compiled code,
+    and 0.43-0.51 ms instead of 0.80-0.85 ms per point on the virtual machine.
     """
     name = fun.name()
     w = ca.SX.sym("w", fun.size1_in(0))
@@ -75,10 +75,10 @@ def block_derivative_functions(fun, parts=None):
         hw = ca.hessian(ca.dot(mu, r), w)[0]
     else:
         lift, inner = parts
-        z_sym = ca.SX.sym("z", lift.size1_out(0))
-        hz, gz = ca.hessian(ca.dot(mu, inner(z_sym)), z_sym)
-        hz, gz = ca.Function("inner_hess", [z_sym, mu], [hz, gz])(lift(w, c), mu)
         z = lift(w, c)
+        z_sym = ca.SX.sym("z", z.shape[0])
+        hz, gz = ca.hessian(ca.dot(mu, inner(z_sym)), z_sym)  # and the gradient dL/dz
+        hz, gz = ca.Function("inner_hess", [z_sym, mu], [hz, gz])(z, mu)
         g_sym = ca.SX.sym("g", z.shape[0])
         curvature = ca.Function("lift_curvature", [w, c, g_sym], [ca.hessian(ca.dot(g_sym, z), w)[0]])
         a = ca.jacobian(z, w)
@@ -120,7 +120,7 @@ class StructuredDerivatives:
         self.functions = {}  # point function name -> (jacobian, hessian)
         self.compiled = []
         names = list(dict.fromkeys(blk.fun.name() for blk in blocks))  # equal blocks share functions
-        funs = {blk.fun.name(): blk for blk in blocks}
+        block_of = {blk.fun.name(): blk for blk in blocks}
         build = []
         for name in names:
             pair = None
@@ -128,7 +128,7 @@ class StructuredDerivatives:
                 pair = (compiled.load(f"{name}_jac", compile), compiled.load(f"{name}_hess", compile))
                 pair = pair if None not in pair else None
             if pair is None:
-                pair = block_derivative_functions(funs[name].fun, funs[name].parts)
+                pair = block_derivative_functions(block_of[name].fun, block_of[name].parts)
                 build += list(pair)
             else:
                 self.compiled += [f"{name}_jac", f"{name}_hess"]
