@@ -44,7 +44,7 @@ def previous_table(script: str, argv: list, rev: str, adapt=None) -> str:
         if "baseline.add_argument" in text and "--baseline" not in argv:
             argv += ["--baseline", "none"]
         env = {**os.environ, "PYTHONPATH": str(wt / "src")}
-        proc = subprocess.run([sys.executable, str(wt / "benchmarks" / script), *map(str, argv)], cwd=wt, env=env,
+        proc = subprocess.run([sys.executable, str(wt / "benchmarks" / script), *argv], cwd=wt, env=env,
                               capture_output=True, text=True)
         if proc.returncode != 0:
             tail = proc.stderr.strip().splitlines()[-1:] or ["no message"]
