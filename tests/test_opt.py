@@ -115,6 +115,27 @@ def test_named_blocks_and_swing_windows(robot):
     assert phases[(0, 0, "FR")][1] == phases[(2, 0, "FL")][1]  # one window up to the mirror
 
 
+def test_the_solution_carries_ipopts_own_cost_and_constraint_values(robot):
+    """The solver skips CasADi's recomputation of f, g and the multipliers after the solve
+    (``no_nlp_grad``): what it returns must still be the NLP's values at the returned x."""
+    import casadi as ca
+
+    from quadhzd.opt.solve import _Ipopt, emitter
+
+    p = GaitProblem(robot, builtin_cycle("amble"), ProblemOptions(nodes=3))
+    solver = _Ipopt(p, SolverOptions(max_iter=4, compile="never"), "t", emitter(None))
+    x0, lbx, ubx, lbg, ubg = p.bounds()
+    sol = solver.nlpsol(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    x = np.array(sol["x"]).ravel()
+    assert np.abs(x - x0).max() > 1e-6  # it moved
+    f_g = ca.Function("fg", [p.x], [p.f, p.g])
+    f, g = (np.array(v).ravel() for v in f_g(x))
+    np.testing.assert_allclose(np.array(sol["g"]).ravel(), g, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(float(sol["f"]), f[0], rtol=1e-12)
+    lam_x = np.array(sol["lam_x"]).ravel()  # Ipopt's bound multipliers: zero on free variables
+    assert np.all(lam_x[np.isinf(lbx) & np.isinf(ubx)] == 0.0) and np.abs(lam_x).max() > 0.0
+
+
 def run_cli(*args):
     return subprocess.run([sys.executable, "-m", "quadhzd.cli", *args], capture_output=True, text=True)
 

@@ -127,6 +127,10 @@ def _ipopt_options(options: SolverOptions, problem, callback, timing):
         # (the trot at 0.8x reaches a lower optimum); Go2 / A1 / Solo-12 trots 219 -> 189,
         # 115 -> 181, 123 -> 137: 2277 -> 2016 factorizations in all
         "ipopt.mumps_pivtol": 1e-8,
+        # Ipopt returns f, g and the multipliers itself: CasADi's "nlp_grad" (the Lagrangian's
+        # gradient, for multipliers it would recompute) costs a reverse sweep of the whole
+        # expanded g when the solver is built, 0.36 s of the Vision 60 trot's 1.45 s setup
+        "no_nlp_grad": True, "calc_f": False, "calc_g": False, "calc_lam_x": False, "calc_lam_p": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "print_time": False,
