@@ -49,10 +49,14 @@ def _evaluate(sd, problem, seed=0):
 def test_compiled_derivatives_equal_the_virtual_machine_and_are_cached(problem, compile_on, cache):
     said = []
     sd = problem.structured("auto", said.append)
-    assert len(sd.compiled) == 4, said  # two domains: a Jacobian and a Hessian each
-    assert any("compiling 4 point function" in s for s in said), said
+    # a Jacobian and a Hessian for each point function: two domains' dynamics, and the foot
+    # heights of the three legs that swing (clearance and apex rows)
+    kinds = sorted(name.split("_")[0] for name in {blk.fun.name() for blk in problem.b.points})
+    assert kinds == ["dyn"] * 2 + ["foot"] * 3
+    assert len(sd.compiled) == 10, said
+    assert any("compiling 10 point function" in s for s in said), said
     libs = sorted(p.name for p in cache.glob("*.so"))
-    assert len(libs) == 4
+    assert len(libs) == 10
     J_c, H_c = _evaluate(sd, problem)
     J_v, H_v = _evaluate(problem.structured("never"), problem)
     np.testing.assert_allclose(J_c, J_v, rtol=1e-12, atol=1e-12 * np.abs(J_v).max())
@@ -67,7 +71,7 @@ def test_background_compilation_serves_the_next_solve_and_never_builds_twice(pro
                                                                             monkeypatch, tmp_path):
     """A cache that lacks one library (the first test filled ``cache``; one Jacobian is taken
     out): a solve uses the whole pairs it has, starts one background build of the missing
-    library, is not held up by it, and the next solve uses all four."""
+    library, is not held up by it, and the next solve uses all ten."""
     import shutil
     import time
 
@@ -79,11 +83,11 @@ def test_background_compilation_serves_the_next_solve_and_never_builds_twice(pro
     said = []
     sd = problem.structured("background", said.append)  # returns at once
     # a point function's Jacobian and Hessian are used as a pair: its Hessian waits with it
-    assert len(sd.compiled) == 2 and len(sd.background) == 1, said
+    assert len(sd.compiled) == 8 and len(sd.background) == 1, said
     assert compiled.library_path(sd.background[0]) == missing
     assert any("in the background" in s for s in said), said
     again = problem.structured("background")  # while it builds: not started twice
-    assert again.background == [] and len(again.compiled) == 2
+    assert again.background == [] and len(again.compiled) == 8
     J_v, H_v = _evaluate(problem.structured("never"), problem)
     deadline = time.monotonic() + 240
     while compiled.pending(sd.background) and time.monotonic() < deadline:
@@ -92,7 +96,7 @@ def test_background_compilation_serves_the_next_solve_and_never_builds_twice(pro
     assert missing.exists(), log.read_text() if log.exists() else "no log"
     assert not list(partial.glob(".job-*")) and not list(partial.glob("*.claim"))
     later = problem.structured("background", said.append)  # the next solve: all compiled
-    assert len(later.compiled) == 4 and later.background == []
+    assert len(later.compiled) == 10 and later.background == []
     J_c, H_c = _evaluate(later, problem)
     np.testing.assert_allclose(J_c, J_v, rtol=1e-12, atol=1e-12 * np.abs(J_v).max())
     np.testing.assert_allclose(H_c, H_v, rtol=1e-12, atol=1e-12 * np.abs(H_v).max())
@@ -127,7 +131,7 @@ def test_a_failing_compiler_falls_back_with_a_note_and_leaves_no_library(problem
     sd = problem.structured("auto", said.append)
     assert sd.compiled == []
     notes = [s for s in said if "stays on CasADi's virtual machine" in s]
-    assert len(notes) == 4 and "internal compiler error" in notes[0], said
+    assert len(notes) == 10 and "internal compiler error" in notes[0], said
     assert list((tmp_path / "cache").glob("*.so")) == []
     assert list((tmp_path / "cache").glob(".build-*")) == []
 

@@ -106,7 +106,7 @@ def test_named_blocks_and_swing_windows(robot):
     p = GaitProblem(robot, builtin_cycle("trot"), ProblemOptions(nodes=3))
     names = {name for name, _, _ in p.b.gblocks}
     for block in ("trot/D1/dynamics", "trot/D2/friction", "trot/D1/guard", "trot/D2/apex_RL",
-                  "trot/D1->D2/impact", "trot/D4->D1/periodic", "trot/D3/clearance"):
+                  "trot/D1->D2/impact", "trot/D4->D1/periodic", "trot/D3/clearance_FL"):
         assert block in names
     phases = swing_phases(builtin_cycle("trot"), [0.15, 0.05, 0.15, 0.05], p.taus)
     # FR swings from the FL lift-off mirrored (D3, D4) into D1 and strikes at the end of D1

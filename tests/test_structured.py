@@ -57,7 +57,8 @@ def test_trot_blocks_shared_variables_are_summed(robot):
     """The trot has four domains, impacts and a relabeling: shared alpha/T entries get sums."""
     problem = GaitProblem(robot, builtin_cycle("trot"), ProblemOptions(nodes=2))
     sd = problem.structured()
-    assert len(sd.blocks) == 4 and all(b.name.endswith("/dynamics") for b in sd.blocks)
+    kinds = sorted(b.name.rsplit("/", 1)[-1].split("_")[0] for b in sd.blocks)
+    assert kinds == ["apex"] * 2 + ["clearance"] * 6 + ["dynamics"] * 4, kinds
     dj, dh, sj, sh = check_derivatives(problem, seed=2)
     assert dj <= 1e-11 * sj and dh <= 1e-11 * sh, (dj, dh)
 

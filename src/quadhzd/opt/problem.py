@@ -157,6 +157,45 @@ class GaitProblem:
                           ["q", "dq", "ddq", "u", "lam"], ["residual"])
         return dyn
 
+    def _gather(self, names, P):
+        """The raw variables ``names`` of one domain at each of its P points, for a point
+        function: (W, index, w, parts).  W (MX, nw x P) and index (positions in x) hold them
+        point by point as stored in x (scaled; ``alpha`` and ``T`` are shared by every point);
+        w is the SX symbol of one column, parts its pieces by name, unscaled."""
+        b = self.b
+        all_scales = np.concatenate(b.scale)
+        raws, index, scales = [], [], []
+        for nm in names:
+            sym, idx = b.raw[nm]
+            sc = all_scales[idx]
+            if nm.endswith(("/alpha", "/T")):  # shared by every point of the domain
+                sym, idx, sc = ca.vec(sym), idx.ravel(order="F")[:, None], sc.ravel(order="F")[:, None]
+                sym, idx = ca.repmat(sym, 1, P), np.repeat(idx, P, axis=1)
+            raws.append(sym)
+            index.append(idx)
+            scales.append(sc[:, 0])
+        index = np.vstack(index)
+        w = ca.SX.sym("w", index.shape[0])
+        parts = ca.vertsplit(w * ca.DM(np.concatenate(scales)), np.cumsum([0] + [r.shape[0] for r in raws]).tolist())
+        return ca.vertcat(*raws), index, w, parts
+
+    @staticmethod
+    def _content_named(kind, tag, w, c, res):
+        """The point function (w, c) -> res named ``{kind}_{tag}_{hash of its graph}``: equal
+        domains share one function (and one compiled library)."""
+        fun = ca.Function(kind, [w, c], [res], ["w", "c"], ["r"])
+        digest = hashlib.sha256(fun.serialize().encode()).hexdigest()[:12]
+        return ca.Function(f"{kind}_{tag}_{digest}", [w, c], [res], ["w", "c"], ["r"])
+
+    def _joints(self, free, act, fr, ac):
+        """The full joint vector from the free joints' values and the actuated ones'."""
+        out = ca.SX.zeros(self.robot.nq)
+        for j, i in enumerate(free):
+            out[i] = fr[j]
+        for j, i in enumerate(act):
+            out[i] = ac[j]
+        return out
+
     def _dynamics_block(self, domain, pre, v, free, act, exact, mg):
         """The dynamics rows of domain v as a :class:`PointBlock` over the raw variables.
 
@@ -172,22 +211,7 @@ class GaitProblem:
             if var_T:
                 names.append(f"{pre}/T")
         P = len(self.taus[v])
-        all_scales = np.concatenate(b.scale)
-        raws, index, scales = [], [], []
-        for nm in names:
-            sym, idx = b.raw[nm]
-            sc = all_scales[idx]
-            if nm.endswith(("/alpha", "/T")):  # shared by every point of the domain
-                sym, idx, sc = ca.vec(sym), idx.ravel(order="F")[:, None], sc.ravel(order="F")[:, None]
-                sym, idx = ca.repmat(sym, 1, P), np.repeat(idx, P, axis=1)
-            raws.append(sym)
-            index.append(idx)
-            scales.append(sc[:, 0])
-        W = ca.vertcat(*raws)
-        index = np.vstack(index)
-        scale = np.concatenate(scales)
-        w = ca.SX.sym("w", index.shape[0])
-        ws = ca.vertsplit(w * ca.DM(scale), np.cumsum([0] + [r.shape[0] for r in raws]).tolist())
+        W, index, w, ws = self._gather(names, P)
         qf, dqf, ddqf, u, lam = ws[:5]
         consts = []
         if exact:
@@ -203,25 +227,13 @@ class GaitProblem:
             consts = [b0.T, b1.T, b2.T]
             if not var_T:
                 consts.append(np.full((1, P), float(self.durations0[v])))
-
-            def full(fr, ac):
-                out = ca.SX.zeros(n)
-                for j, i in enumerate(free):
-                    out[i] = fr[j]
-                for j, i in enumerate(act):
-                    out[i] = ac[j]
-                return out
-            q, dq, ddq = full(qf, bq), full(dqf, bdq), full(ddqf, bddq)
+            q, dq, ddq = (self._joints(free, act, fr, ac) for fr, ac in ((qf, bq), (dqf, bdq), (ddqf, bddq)))
         else:
             c = ca.SX.sym("c", 0)
             q, dq, ddq = qf, dqf, ddqf
         dyn = self._point_functions(domain)
         res = dyn(q, dq, ddq, u, lam) / (mg / 10)
-        tag = "exact" if exact else "free"
-        fun = ca.Function("dyn", [w, c], [res], ["w", "c"], ["r"])
-        # named by content: equal domains share one function (and one compiled library)
-        digest = hashlib.sha256(fun.serialize().encode()).hexdigest()[:12]
-        fun = ca.Function(f"dyn_{tag}_{digest}", [w, c], [res], ["w", "c"], ["r"])
+        fun = self._content_named("dyn", "exact" if exact else "free", w, c, res)
         # the same rows as (w, c) -> z = (q, dq, ddq, u, lam) -> r: the Hessian is taken in z
         lift = ca.Function("lift", [w, c], [ca.vertcat(q, dq, ddq, u, lam)])
         z = ca.SX.sym("z", lift.size1_out(0))
@@ -230,6 +242,34 @@ class GaitProblem:
         C = np.vstack(consts) if consts else np.zeros((0, P))
         block = PointBlock(f"{pre}/dynamics", fun, index, C, parts=(lift, inner))
         return block, fun.map(P)(W, ca.DM(C))
+
+    def _foot_height_block(self, v, leg, name, points):
+        """Rows z_leg(q) at the given points of domain v as a :class:`PointBlock` (the swing
+        clearance and the apex).  w = (q_free[, alpha]) at one point, c = B(tau) there; the
+        Hessian is taken in q (the chain rule through the Bezier outputs, as for the dynamics):
+        differentiating the rows as part of the whole NLP cost 0.3 s of the trot's setup."""
+        domain = self.cycle.domains[v]
+        pre = f"{self.cycle.name}/{domain.name}"
+        act, free, exact = self._free(domain)
+        P = len(self.taus[v])
+        W, index, w, ws = self._gather([f"{pre}/q"] + ([f"{pre}/alpha"] if exact else []), P)
+        if exact:
+            deg = self.options.degree
+            c = ca.SX.sym("c", deg + 1)
+            q = self._joints(free, act, ws[0], ca.mtimes(ca.reshape(ws[1], len(act), deg + 1), c))
+            C = bezier_matrices(self.taus[v], deg)[0].T
+        else:
+            c = ca.SX.sym("c", 0)
+            q = ws[0]
+            C = np.zeros((0, P))
+        i = LEGS.index(leg)
+        qs = ca.SX.sym("q", self.robot.nq)
+        inner = ca.Function("inner", [qs], [self.feet_fun(qs)[i]])
+        lift = ca.Function("lift", [w, c], [q])
+        fun = self._content_named("foot_z", leg, w, c, inner(q))
+        points = list(points)
+        block = PointBlock(name, fun, index[:, points], C[:, points], parts=(lift, inner))
+        return block, fun.map(len(points))(W[:, points], ca.DM(C[:, points]))
 
     def _feet_functions(self):
         f = self.robot.functions
@@ -459,17 +499,17 @@ class GaitProblem:
         pre = f"{gname}/{domain.name}"
         edge = cycle.edge_from(domain.name)
         z = feet_fun.map(P)(V["q"])
-        rows, lows = [], []
         for leg in domain.swing:
-            i = LEGS.index(leg)
+            points, lows = [], []
             for k_pt in range(P):
                 sigma = phases.get((v, k_pt, leg), (None, None))[0]
                 if sigma is None or sigma <= 1e-9 or sigma >= 1 - 1e-9:
                     continue  # the lift-off and strike points are pinned elsewhere
-                rows.append(z[i, k_pt])
+                points.append(k_pt)
                 lows.append(0.5 * opt.clearance * np.sin(np.pi * sigma))
-        if rows:
-            b.con(f"{pre}/clearance", ca.vertcat(*rows), np.array(lows), np.inf)
+            if points:
+                b.point_con(*self._foot_height_block(v, leg, f"{pre}/clearance_{leg}", points),
+                            np.array(lows), np.inf)
         for leg in edge.strike:
             i = LEGS.index(leg)
             vel_foot = ca.mtimes(self.robot.functions["foot_jacobian"](V["q"][:, P - 1]), V["dq"][:, P - 1])
@@ -492,7 +532,7 @@ class GaitProblem:
 
     def _apex_stage(self, phases):
         """Each swing window's point nearest mid-swing is at least ``clearance`` high."""
-        cycle, opt, b, feet_fun = self.cycle, self.options, self.b, self.feet_fun
+        cycle, opt, b = self.cycle, self.options, self.b
         gname = cycle.name
         best = {}
         for (v, k_pt, foot), (sigma, window) in phases.items():
@@ -501,9 +541,8 @@ class GaitProblem:
                 best[window] = cand
         best = {(v, k_pt, foot): None for _, v, k_pt, foot in best.values()}
         for (v, k_pt, foot) in sorted(best):
-            V = self.vars[v]
-            z = feet_fun(V["q"][:, k_pt])
-            b.con(f"{gname}/{cycle.domains[v].name}/apex_{foot}", z[LEGS.index(foot)], opt.clearance, np.inf)
+            name = f"{gname}/{cycle.domains[v].name}/apex_{foot}"
+            b.point_con(*self._foot_height_block(v, foot, name, [k_pt]), opt.clearance, np.inf)
 
     def _edges(self, b, mg):
         robot, cycle = self.robot, self.cycle
