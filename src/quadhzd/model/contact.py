@@ -49,9 +49,10 @@ is used by duck typing (``.stance``, ``.motor_mask()``), so it needs nothing of
 
 from __future__ import annotations
 
+import functools
+
 import casadi as ca
 import numpy as np
-from scipy.linalg import lapack
 
 from .robot import LEGS
 
@@ -65,7 +66,16 @@ __all__ = [
     "stance_rows",
 ]
 
-_getrf, _getrs = lapack.dgetrf, lapack.dgetrs
+
+
+@functools.lru_cache(maxsize=1)
+def _lapack():
+    """LAPACK's (dgetrf, dgetrs), imported on first use: scipy.linalg costs 0.3 s of every
+    command's start, and building a gait NLP never factors a matrix here."""
+    from scipy.linalg import lapack
+
+    return lapack.dgetrf, lapack.dgetrs
+
 IO_QP_REGULARIZATION = 1e-6  # weight of |lam|^2 and |u_a|^2 against |H qdd - acc|^2 (io_qp)
 
 
@@ -77,14 +87,14 @@ def stance_rows(stance) -> np.ndarray:
 def _factor(a):
     """(lu, piv) of ``a`` by LAPACK getrf, or None when ``a`` is exactly singular (a zero pivot,
     the condition under which ``numpy.linalg.solve`` raises)."""
-    lu, piv, info = _getrf(a)
+    lu, piv, info = _lapack()[0](a)
     if info < 0:  # pragma: no cover - an argument error, never for a finite square matrix
         raise ValueError(f"getrf: illegal argument {-info}")
     return None if info > 0 else (lu, piv)
 
 
 def _solve(lu_piv, rhs):
-    x, info = _getrs(lu_piv[0], lu_piv[1], rhs)
+    x, info = _lapack()[1](lu_piv[0], lu_piv[1], rhs)
     if info != 0:  # pragma: no cover
         raise ValueError(f"getrs: illegal argument {-info}")
     return x

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sps
 
 from . import compiled
 
@@ -97,10 +96,9 @@ def _scatter(n_rows, n_cols, rows, cols, sum_duplicates):
     ucols, urows = np.divmod(uniq, n_rows)
     colind = np.searchsorted(ucols, np.arange(n_cols + 1)).tolist()
     sp = ca.Sparsity(n_rows, n_cols, colind, urows.tolist())
-    A = sps.csc_matrix((np.ones(len(key)), (inverse, np.arange(len(key)))), shape=(len(uniq), len(key)))
-    A.sort_indices()
-    scatter = ca.DM(ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist()), A.data.tolist())
-    return sp, scatter
+    # one 1 per column j, in row inverse[j]: the column pointers are 0, 1, ..., len(key)
+    pattern = ca.Sparsity(len(uniq), len(key), list(range(len(key) + 1)), inverse.ravel().tolist())
+    return sp, ca.DM(pattern, 1.0)
 
 
 class StructuredDerivatives:
