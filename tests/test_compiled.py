@@ -49,14 +49,14 @@ def _evaluate(sd, problem, seed=0):
 def test_compiled_derivatives_equal_the_virtual_machine_and_are_cached(problem, compile_on, cache):
     said = []
     sd = problem.structured("auto", said.append)
-    # a Jacobian and a Hessian for each point function: two domains' dynamics, and the foot
-    # heights of the three legs that swing (clearance and apex rows)
+    # a Jacobian and a Hessian for each point function: two domains' dynamics, the foot heights
+    # of the three legs that swing (clearance and apex rows) and the two impacts
     kinds = sorted(name.split("_")[0] for name in {blk.fun.name() for blk in problem.b.points})
-    assert kinds == ["dyn"] * 2 + ["foot"] * 3
-    assert len(sd.compiled) == 10, said
-    assert any("compiling 10 point function" in s for s in said), said
+    assert kinds == ["dyn"] * 2 + ["foot"] * 3 + ["impact"] * 2
+    assert len(sd.compiled) == 14, said
+    assert any("compiling 14 point function" in s for s in said), said
     libs = sorted(p.name for p in cache.glob("*.so"))
-    assert len(libs) == 10
+    assert len(libs) == 14
     J_c, H_c = _evaluate(sd, problem)
     J_v, H_v = _evaluate(problem.structured("never"), problem)
     np.testing.assert_allclose(J_c, J_v, rtol=1e-12, atol=1e-12 * np.abs(J_v).max())
@@ -71,7 +71,7 @@ def test_background_compilation_serves_the_next_solve_and_never_builds_twice(pro
                                                                             monkeypatch, tmp_path):
     """A cache that lacks one library (the first test filled ``cache``; one Jacobian is taken
     out): a solve uses the whole pairs it has, starts one background build of the missing
-    library, is not held up by it, and the next solve uses all ten."""
+    library, is not held up by it, and the next solve uses all fourteen."""
     import shutil
     import time
 
@@ -83,11 +83,11 @@ def test_background_compilation_serves_the_next_solve_and_never_builds_twice(pro
     said = []
     sd = problem.structured("background", said.append)  # returns at once
     # a point function's Jacobian and Hessian are used as a pair: its Hessian waits with it
-    assert len(sd.compiled) == 8 and len(sd.background) == 1, said
+    assert len(sd.compiled) == 12 and len(sd.background) == 1, said
     assert compiled.library_path(sd.background[0]) == missing
     assert any("in the background" in s for s in said), said
     again = problem.structured("background")  # while it builds: not started twice
-    assert again.background == [] and len(again.compiled) == 8
+    assert again.background == [] and len(again.compiled) == 12
     J_v, H_v = _evaluate(problem.structured("never"), problem)
     deadline = time.monotonic() + 240
     while compiled.pending(sd.background) and time.monotonic() < deadline:
@@ -96,7 +96,7 @@ def test_background_compilation_serves_the_next_solve_and_never_builds_twice(pro
     assert missing.exists(), log.read_text() if log.exists() else "no log"
     assert not list(partial.glob(".job-*")) and not list(partial.glob("*.claim"))
     later = problem.structured("background", said.append)  # the next solve: all compiled
-    assert len(later.compiled) == 10 and later.background == []
+    assert len(later.compiled) == 14 and later.background == []
     J_c, H_c = _evaluate(later, problem)
     np.testing.assert_allclose(J_c, J_v, rtol=1e-12, atol=1e-12 * np.abs(J_v).max())
     np.testing.assert_allclose(H_c, H_v, rtol=1e-12, atol=1e-12 * np.abs(H_v).max())
@@ -131,7 +131,7 @@ def test_a_failing_compiler_falls_back_with_a_note_and_leaves_no_library(problem
     sd = problem.structured("auto", said.append)
     assert sd.compiled == []
     notes = [s for s in said if "stays on CasADi's virtual machine" in s]
-    assert len(notes) == 10 and "internal compiler error" in notes[0], said
+    assert len(notes) == 14 and "internal compiler error" in notes[0], said
     assert list((tmp_path / "cache").glob("*.so")) == []
     assert list((tmp_path / "cache").glob(".build-*")) == []
 

@@ -58,7 +58,7 @@ def test_trot_blocks_shared_variables_are_summed(robot):
     problem = GaitProblem(robot, builtin_cycle("trot"), ProblemOptions(nodes=2))
     sd = problem.structured()
     kinds = sorted(b.name.rsplit("/", 1)[-1].split("_")[0] for b in sd.blocks)
-    assert kinds == ["apex"] * 2 + ["clearance"] * 6 + ["dynamics"] * 4, kinds
+    assert kinds == ["apex"] * 2 + ["clearance"] * 6 + ["dynamics"] * 4 + ["impact"] * 2, kinds
     dj, dh, sj, sh = check_derivatives(problem, seed=2)
     assert dj <= 1e-11 * sj and dh <= 1e-11 * sh, (dj, dh)
 

@@ -196,41 +196,58 @@ class GaitProblem:
             out[i] = ac[j]
         return out
 
-    def _dynamics_block(self, domain, pre, v, free, act, exact, mg):
-        """The dynamics rows of domain v as a :class:`PointBlock` over the raw variables.
+    def _lift(self, v, keys, extra=()):
+        """The inputs of a point function of domain v: the full joint vectors ``keys`` (of "q",
+        "dq", "ddq") at one point from the raw variables (in the exact closed loop the actuated
+        joints are the Bezier outputs, evaluated inside the point function) and the raw
+        variables ``extra`` (e.g. "u", "lam").
 
-        w = (q_free, dq_free, ddq_free, u, lam[, alpha][, T]) at one point, as stored in x
-        (scaled); c = (B(tau), B'(tau), B''(tau)[, T]) there.  In the exact closed loop the
-        actuated joints are the Bezier outputs, evaluated inside the point function.
-        """
-        b, n, opt = self.b, self.robot.nq, self.options
-        names = [f"{pre}/{key}" for key in ("q", "dq", "ddq", "u", "lam")]
-        var_T = f"{pre}/T" in b.raw
+        Returns (W, index, w, c, C, joints, extras): W, index and w as :meth:`_gather` (w =
+        (the keys' free joints, extras[, alpha][, T])), c the SX constants of one point
+        (B(tau), B'(tau), B''(tau) for the keys[, the fixed duration]) and C their values at
+        every point (nc x P), joints {key: SX joint vector}, extras the SX extra variables."""
+        b, opt = self.b, self.options
+        domain = self.cycle.domains[v]
+        pre = f"{self.cycle.name}/{domain.name}"
+        act, free, exact = self._free(domain)
+        P = len(self.taus[v])
+        orders = [{"q": 0, "dq": 1, "ddq": 2}[k] for k in keys]
+        var_T = f"{pre}/T" in b.raw and max(orders) > 0
+        names = [f"{pre}/{k}" for k in (*keys, *extra)]
         if exact:
             names.append(f"{pre}/alpha")
             if var_T:
                 names.append(f"{pre}/T")
-        P = len(self.taus[v])
-        W, index, w, ws = self._gather(names, P)
-        qf, dqf, ddqf, u, lam = ws[:5]
+        W, index, w, parts = self._gather(names, P)
+        joints = dict(zip(keys, parts[:len(keys)]))
+        extras = parts[len(keys):len(keys) + len(extra)]
+        if not exact:
+            return W, index, w, ca.SX.sym("c", 0), np.zeros((0, P)), joints, extras
+        deg = opt.degree
+        alpha = ca.reshape(parts[len(keys) + len(extra)], len(act), deg + 1)
+        need_T = max(orders) > 0 and not var_T
+        c = ca.SX.sym("c", len(keys) * (deg + 1) + (1 if need_T else 0))
+        T = parts[-1] if var_T else c[-1]
+        basis = bezier_matrices(self.taus[v], deg)
         consts = []
-        if exact:
-            deg = opt.degree
-            m = len(act)
-            alpha = ca.reshape(ws[5], m, deg + 1)
-            c = ca.SX.sym("c", 3 * (deg + 1) + (0 if var_T else 1))
-            T = ws[6] if var_T else c[-1]
-            bq = ca.mtimes(alpha, c[:deg + 1])
-            bdq = ca.mtimes(alpha, c[deg + 1:2 * deg + 2]) / T
-            bddq = ca.mtimes(alpha, c[2 * deg + 2:3 * deg + 3]) / T**2
-            b0, b1, b2 = bezier_matrices(self.taus[v], deg)
-            consts = [b0.T, b1.T, b2.T]
-            if not var_T:
-                consts.append(np.full((1, P), float(self.durations0[v])))
-            q, dq, ddq = (self._joints(free, act, fr, ac) for fr, ac in ((qf, bq), (dqf, bdq), (ddqf, bddq)))
-        else:
-            c = ca.SX.sym("c", 0)
-            q, dq, ddq = qf, dqf, ddqf
+        for j, (key, order) in enumerate(zip(keys, orders)):
+            out = ca.mtimes(alpha, c[j * (deg + 1):(j + 1) * (deg + 1)])
+            out = out / T if order == 1 else out / T**2 if order == 2 else out
+            joints[key] = self._joints(free, act, joints[key], out)
+            consts.append(basis[order].T)
+        if need_T:
+            consts.append(np.full((1, P), float(self.durations0[v])))
+        return W, index, w, c, np.vstack(consts), joints, extras
+
+    def _dynamics_block(self, v, mg):
+        """The dynamics rows of domain v as a :class:`PointBlock` over the raw variables:
+        w = (q_free, dq_free, ddq_free, u, lam[, alpha][, T]) at one point, as stored in x
+        (scaled); c = (B(tau), B'(tau), B''(tau)[, T]) there (see :meth:`_lift`)."""
+        n = self.robot.nq
+        domain = self.cycle.domains[v]
+        exact = self._free(domain)[2]
+        W, index, w, c, C, joints, (u, lam) = self._lift(v, ("q", "dq", "ddq"), ("u", "lam"))
+        q, dq, ddq = joints["q"], joints["dq"], joints["ddq"]
         dyn = self._point_functions(domain)
         res = dyn(q, dq, ddq, u, lam) / (mg / 10)
         fun = self._content_named("dyn", "exact" if exact else "free", w, c, res)
@@ -239,37 +256,60 @@ class GaitProblem:
         z = ca.SX.sym("z", lift.size1_out(0))
         zs = ca.vertsplit(z, np.cumsum([0, n, n, n, u.shape[0], lam.shape[0]]).tolist())
         inner = ca.Function("inner", [z], [dyn(*zs) / (mg / 10)])
-        C = np.vstack(consts) if consts else np.zeros((0, P))
-        block = PointBlock(f"{pre}/dynamics", fun, index, C, parts=(lift, inner))
-        return block, fun.map(P)(W, ca.DM(C))
+        name = f"{self.cycle.name}/{domain.name}/dynamics"
+        block = PointBlock(name, fun, index, C, parts=(lift, inner))
+        return block, fun.map(index.shape[1])(W, ca.DM(C))
 
     def _foot_height_block(self, v, leg, name, points):
         """Rows z_leg(q) at the given points of domain v as a :class:`PointBlock` (the swing
         clearance and the apex).  w = (q_free[, alpha]) at one point, c = B(tau) there; the
         Hessian is taken in q (the chain rule through the Bezier outputs, as for the dynamics):
         differentiating the rows as part of the whole NLP cost 0.3 s of the trot's setup."""
-        domain = self.cycle.domains[v]
-        pre = f"{self.cycle.name}/{domain.name}"
-        act, free, exact = self._free(domain)
-        P = len(self.taus[v])
-        W, index, w, ws = self._gather([f"{pre}/q"] + ([f"{pre}/alpha"] if exact else []), P)
-        if exact:
-            deg = self.options.degree
-            c = ca.SX.sym("c", deg + 1)
-            q = self._joints(free, act, ws[0], ca.mtimes(ca.reshape(ws[1], len(act), deg + 1), c))
-            C = bezier_matrices(self.taus[v], deg)[0].T
-        else:
-            c = ca.SX.sym("c", 0)
-            q = ws[0]
-            C = np.zeros((0, P))
+        W, index, w, c, C, joints, _ = self._lift(v, ("q",))
         i = LEGS.index(leg)
         qs = ca.SX.sym("q", self.robot.nq)
         inner = ca.Function("inner", [qs], [self.feet_fun(qs)[i]])
-        lift = ca.Function("lift", [w, c], [q])
-        fun = self._content_named("foot_z", leg, w, c, inner(q))
+        lift = ca.Function("lift", [w, c], [joints["q"]])
+        fun = self._content_named("foot_z", leg, w, c, inner(joints["q"]))
         points = list(points)
         block = PointBlock(name, fun, index[:, points], C[:, points], parts=(lift, inner))
         return block, fun.map(len(points))(W[:, points], ca.DM(C[:, points]))
+
+    def _impact_block(self, v, w_dom, name, stance_rows_, relabel):
+        """The plastic impact at the strike ending domain v, into domain w_dom, as a
+        :class:`PointBlock` of one point: M(q-) (dq+ - dq-) = J' Lambda and J dq+ = 0, with q-,
+        dq- domain v's last point, dq+ (relabeled) domain w_dom's first and Lambda the impulse;
+        the Hessian is taken in (q-, dq-, dq+, Lambda) (0.24 s of the trot's setup inside the
+        whole NLP).  Returns None when the two domains are one (w would hold a variable twice)."""
+        if v == w_dom:
+            return None
+        f, n, mir = self.robot.functions, self.robot.nq, self.robot.mirror
+        Ws, Is, ws, cs, Cs, js, _ = self._lift(v, ("q", "dq"))
+        Wd, Id, wd, cd, Cd, jd, _ = self._lift(w_dom, ("dq",))
+        imp_sym, imp_idx = self.b.raw[f"{name.rsplit('/', 1)[0]}/impulse"]
+        wi = ca.SX.sym("imp", imp_idx.size)
+        imp = wi * ca.DM(np.concatenate(self.b.scale)[imp_idx.ravel(order="F")])
+        w, c = ca.vertcat(ws, wd, wi), ca.vertcat(cs, cd)
+        k = len(stance_rows_)
+        z = ca.SX.sym("z", 3 * n + k)
+        q, dq_minus, dq_next, lam = ca.vertsplit(z, [0, n, 2 * n, 3 * n, 3 * n + k])
+        dq_plus = mir.q(dq_next) if relabel else dq_next
+        jac = f["foot_jacobian"](q)[stance_rows_, :]
+        zero = ca.DM.zeros(n)
+        d_dv = f["inverse_dynamics"](q, zero, dq_plus - dq_minus) - f["inverse_dynamics"](q, zero, zero)
+        inner = ca.Function("inner", [z], [ca.vertcat(d_dv - ca.mtimes(jac.T, lam), ca.mtimes(jac, dq_plus))])
+        last = Is.shape[1] - 1
+        # one point: its Bezier values are constants of the function, so that the coefficients
+        # they zero out (B(1) reads the last one only) are not structural nonzeros of the KKT
+        # matrix (as inputs c they were: 3,000 more Hessian entries for the trot)
+        values = ca.DM(np.concatenate([Cs[:, last], Cd[:, 0]]))
+        z_w = ca.Function("z", [w, c], [ca.vertcat(js["q"], js["dq"], jd["dq"], imp)])(w, values)
+        c = ca.SX.sym("c", 0)
+        lift = ca.Function("lift", [w, c], [z_w])
+        fun = self._content_named("impact", "relabel" if relabel else "plain", w, c, inner(z_w))
+        index = np.concatenate([Is[:, last], Id[:, 0], imp_idx.ravel(order="F")])[:, None]
+        W = ca.vertcat(Ws[:, last], Wd[:, 0], ca.vec(imp_sym))
+        return PointBlock(name, fun, index, np.zeros((0, 1)), parts=(lift, inner)), fun(W, ca.DM(0, 1))
 
     def _feet_functions(self):
         f = self.robot.functions
@@ -463,7 +503,7 @@ class GaitProblem:
         L = b.var(f"{pre}/lam", (k, P), lam_lb, np.inf, init["lam"], scale=mg / 4)
         self.vars.append({"q": Q, "dq": DQ, "ddq": DDQ, "u": U, "lam": L, "T": T, "alpha": alpha})
         # C1 dynamics at every point: one point function of the variables it reads
-        b.point_con(*self._dynamics_block(domain, pre, v, free, act, exact, mg))
+        b.point_con(*self._dynamics_block(v, mg))
         b.con(f"{pre}/defects", self.tr.defects(ca.vertcat(Qf, DQf), ca.vertcat(DQf, DDQf), T))
         if opt.closed_loop and not exact:  # the paper's literal form: output dynamics
             y = Q[act, :] - bq
@@ -568,10 +608,15 @@ class GaitProblem:
                 rows = stance_rows(target.stance).tolist()
                 imp0 = self._impulse_initial(v, target, self._seed)
                 lam_imp = b.var(f"{pre}/impulse", (len(rows), 1), -np.inf, np.inf, imp0, scale=1.0)
-                jac = f["foot_jacobian"](q_end)[rows, :]
-                zero = ca.DM.zeros(n)
-                d_dv = f["inverse_dynamics"](q_end, zero, dq_phys - dq_end) - f["inverse_dynamics"](q_end, zero, zero)
-                b.con(f"{pre}/impact", ca.vertcat(d_dv - ca.mtimes(jac.T, lam_imp), ca.mtimes(jac, dq_phys)))
+                block = self._impact_block(v, w, f"{pre}/impact", rows, edge.relabel)
+                if block is not None:
+                    b.point_con(*block)
+                else:
+                    jac = f["foot_jacobian"](q_end)[rows, :]
+                    zero = ca.DM.zeros(n)
+                    d_dv = (f["inverse_dynamics"](q_end, zero, dq_phys - dq_end)
+                            - f["inverse_dynamics"](q_end, zero, zero))
+                    b.con(f"{pre}/impact", ca.vertcat(d_dv - ca.mtimes(jac.T, lam_imp), ca.mtimes(jac, dq_phys)))
                 if edge.lift:  # the lifting foot leaves the ground moving up
                     vz = ca.mtimes(f["foot_jacobian"](q_end), dq_phys)[2::3]
                     b.con(f"{pre}/lift_velocity", ca.vertcat(*[vz[LEGS.index(leg)] for leg in edge.lift]), 0.0, np.inf)
