@@ -22,12 +22,14 @@ def default_revision() -> str:
     return (HERE / "BASELINE").read_text().split()[0]
 
 
-def previous_table(script: str, argv: list, rev: str, adapt=None) -> str:
+def previous_table(script: str, argv: list, rev: str, adapt=None, this_script=False) -> str:
     """stdout of ``benchmarks/<script> argv`` at git revision ``rev`` (or a line saying why not).
 
     ``adapt(text, argv)``: the arguments for that version's script (its source ``text``), e.g.
     without a mode it does not have yet.  A version that runs baselines itself is told not to
-    (``--baseline none``): one previous version per table.
+    (``--baseline none``): one previous version per table.  ``this_script``: run today's copy
+    of the script on that version's package instead (for a benchmark newer than ``rev`` that
+    uses only the public API both have).
     """
     root = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--show-toplevel"], capture_output=True,
                           text=True, check=True).stdout.strip()
@@ -37,14 +39,15 @@ def previous_table(script: str, argv: list, rev: str, adapt=None) -> str:
     if add.returncode != 0:
         return f"(baseline {rev}: git worktree failed: {add.stderr.strip()})\n"
     try:
-        if not (wt / "benchmarks" / script).exists():
+        path = HERE / script if this_script else wt / "benchmarks" / script
+        if not path.exists():
             return f"(baseline {rev}: has no benchmarks/{script})\n"
-        text = (wt / "benchmarks" / script).read_text()
+        text = path.read_text()
         argv = [str(a) for a in (adapt(text, list(argv)) if adapt else argv)]
         if "baseline.add_argument" in text and "--baseline" not in argv:
             argv += ["--baseline", "none"]
         env = {**os.environ, "PYTHONPATH": str(wt / "src")}
-        proc = subprocess.run([sys.executable, str(wt / "benchmarks" / script), *argv], cwd=wt, env=env,
+        proc = subprocess.run([sys.executable, str(path), *argv], cwd=wt, env=env,
                               capture_output=True, text=True)
         if proc.returncode != 0:
             tail = proc.stderr.strip().splitlines()[-1:] or ["no message"]
@@ -60,10 +63,11 @@ def add_argument(parser):
                              "benchmarks/BASELINE; 'none' skips it)")
 
 
-def report(args, script, argv, adapt=None):
+def report(args, script, argv, adapt=None, this_script=False):
     """Print the previous version's table after ours (unless --baseline none)."""
     rev = args.baseline or default_revision()
     if rev == "none":
         return
-    print(f"\nprevious version ({rev}), same arguments, measured just after the table above:", flush=True)
-    print(previous_table(script, argv, rev, adapt), end="", flush=True)
+    what = "this script on its package" if this_script else "same arguments"
+    print(f"\nprevious version ({rev}), {what}, measured just after the table above:", flush=True)
+    print(previous_table(script, argv, rev, adapt, this_script), end="", flush=True)
