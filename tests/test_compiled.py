@@ -57,6 +57,12 @@ def test_compiled_derivatives_equal_the_virtual_machine_and_are_cached(problem, 
     assert any("compiling 14 point function" in s for s in said), said
     libs = sorted(p.name for p in cache.glob("*.so"))
     assert len(libs) == 14
+    # the impacts (one point each) are built without optimization, the rest with FLAGS
+    assert sorted(sd.quick) == sorted(f"{blk.fun.name()}_{kind}" for blk in problem.b.points
+                                      if "impact" in blk.name for kind in ("jac", "hess"))
+    for name in sd.compiled:
+        assert compiled.library_path(name, name in sd.quick).exists()
+        assert not compiled.library_path(name, name not in sd.quick).exists()
     J_c, H_c = _evaluate(sd, problem)
     J_v, H_v = _evaluate(problem.structured("never"), problem)
     np.testing.assert_allclose(J_c, J_v, rtol=1e-12, atol=1e-12 * np.abs(J_v).max())
@@ -78,19 +84,20 @@ def test_background_compilation_serves_the_next_solve_and_never_builds_twice(pro
     partial = tmp_path / "partial"
     shutil.copytree(cache, partial)
     monkeypatch.setenv("QUADHZD_CACHE", str(partial))
-    missing = min(partial.glob("*_jac_*.so"), key=lambda p: p.stat().st_size)
+    # an impact's Jacobian: built without optimization, which the job file must carry over
+    missing = min(partial.glob("impact_*_jac_*.so"), key=lambda p: p.stat().st_size)
     missing.unlink()
     said = []
     sd = problem.structured("background", said.append)  # returns at once
     # a point function's Jacobian and Hessian are used as a pair: its Hessian waits with it
     assert len(sd.compiled) == 12 and len(sd.background) == 1, said
-    assert compiled.library_path(sd.background[0]) == missing
+    assert sd.background[0] in sd.quick and compiled.library_path(sd.background[0], True) == missing
     assert any("in the background" in s for s in said), said
     again = problem.structured("background")  # while it builds: not started twice
     assert again.background == [] and len(again.compiled) == 12
     J_v, H_v = _evaluate(problem.structured("never"), problem)
     deadline = time.monotonic() + 240
-    while compiled.pending(sd.background) and time.monotonic() < deadline:
+    while compiled.pending(sd.background, sd.quick) and time.monotonic() < deadline:
         time.sleep(0.2)
     log = partial / ".background.log"
     assert missing.exists(), log.read_text() if log.exists() else "no log"

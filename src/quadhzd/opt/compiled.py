@@ -4,7 +4,8 @@ The hot spots of every Ipopt iteration are the per-point Jacobian and Hessian fu
 :mod:`quadhzd.opt.structured`.  They are fixed for a (robot, domain, options) combination, not
 for a node count, a speed or a friction coefficient, so they are compiled once per machine:
 CasADi generates C, the system compiler builds a shared library (``-Og``: on these long
-straight-line functions it runs as fast as ``-O1``/``-O2`` and compiles several times faster),
+straight-line functions it runs as fast as ``-O1``/``-O2`` and compiles several times faster;
+functions evaluated at one point per iteration, the impacts, get ``-O0``: :data:`QUICK_FLAGS`),
 and the library is kept in a cache directory keyed by the function's content, CasADi's version
 and the compiler flags.  Libraries are built in parallel, written to a temporary name and
 renamed, so a crash or a concurrent run never leaves a broken library behind.
@@ -43,6 +44,10 @@ import casadi as ca
 import numpy as np
 
 FLAGS = ("-Og", "-fPIC", "-shared")
+# functions evaluated once per iteration (the impact map: one point) are built without
+# optimization: 5x faster to compile (the trot's two impacts: 2.7 s instead of 15 s), 3x slower
+# to run, which is microseconds per solve
+QUICK_FLAGS = ("-O0", "-fPIC", "-shared")
 TIMEOUT = 600.0  # seconds per library
 RECIPE = "structured-3"  # bump when structured.block_derivative_functions changes
 
@@ -71,22 +76,24 @@ def enabled(option="auto") -> bool:
     return find_compiler() is not None
 
 
-def library_path(name: str) -> Path:
+def library_path(name: str, quick=False) -> Path:
     """Where the library of the function ``name`` lives in the cache.
 
     Function names carry the hash of their content (the point functions are named by the hash of
     their serialized graph, and their derivatives derive from the name); CasADi's version and
     the flags complete the key.
     """
-    h = hashlib.sha256(f"{ca.__version__} {' '.join(FLAGS)} {RECIPE}".encode()).hexdigest()[:10]
+    flags = QUICK_FLAGS if quick else FLAGS
+    h = hashlib.sha256(f"{ca.__version__} {' '.join(flags)} {RECIPE}".encode()).hexdigest()[:10]
     return cache_dir() / f"{name}_{h}.so"
 
 
-def load(name: str, option="auto"):
-    """The cached compiled function ``name``, or None (not built yet, disabled, unloadable)."""
+def load(name: str, option="auto", quick=False):
+    """The cached compiled function ``name``, or None (not built yet, disabled, unloadable);
+    ``quick``: the library built with :data:`QUICK_FLAGS`."""
     if not enabled(option):
         return None
-    path = library_path(name)
+    path = library_path(name, quick)
     if not path.exists():
         return None
     try:
@@ -95,9 +102,9 @@ def load(name: str, option="auto"):
         return None
 
 
-def _library(fun, compiler):
+def _library(fun, compiler, quick=False):
     """Build (or find) the shared library of one function; returns its path or raises."""
-    path = library_path(fun.name())
+    path = library_path(fun.name(), quick)
     directory = path.parent
     if path.exists():
         return path
@@ -108,7 +115,8 @@ def _library(fun, compiler):
         cg.add(fun)
         src.write_text(cg.dump())
         out = Path(tmp) / "lib.so"
-        proc = subprocess.run([compiler, *FLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, check=False,
+        proc = subprocess.run([compiler, *(QUICK_FLAGS if quick else FLAGS), str(src), "-o", str(out), "-lm"],
+                              capture_output=True, check=False,
                               text=True, timeout=TIMEOUT)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "compiler failed")
@@ -130,8 +138,9 @@ def _agrees(ext, fun, rng):
     return True
 
 
-def compile_functions(funs, option="auto", say=None):
-    """{name: compiled Function} for those of ``funs`` (CasADi SX Functions) that could be compiled.
+def compile_functions(funs, option="auto", say=None, quick=()):
+    """{name: compiled Function} for those of ``funs`` (CasADi SX Functions) that could be compiled
+    (those named in ``quick`` with :data:`QUICK_FLAGS`).
 
     Each new library is checked against the virtual machine at a random point before it is used.
     Functions that cannot be compiled are left out (the caller keeps the virtual machine for
@@ -142,7 +151,7 @@ def compile_functions(funs, option="auto", say=None):
     if not funs or not enabled(option):
         return {}
     compiler = find_compiler()
-    missing = [n for n in funs if not library_path(n).exists()]
+    missing = [n for n in funs if not library_path(n, n in quick).exists()]
     if missing:
         say(f"quadhzd: compiling {len(missing)} point function(s) with {Path(compiler).name} "
             f"(once per machine and problem form; cached in {cache_dir()})")
@@ -151,7 +160,7 @@ def compile_functions(funs, option="auto", say=None):
     rng = np.random.default_rng(0)
     workers = max(1, min(len(funs), os.cpu_count() or 1))
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        jobs = {name: pool.submit(_library, f, compiler) for name, f in funs.items()}
+        jobs = {name: pool.submit(_library, f, compiler, name in quick) for name, f in funs.items()}
         for name, job in jobs.items():
             try:
                 path = job.result()
@@ -168,24 +177,24 @@ def compile_functions(funs, option="auto", say=None):
 
 
 # ---------------------------------------------------------------------- background compilation
-def _claim_path(name: str) -> Path:
-    path = library_path(name)
+def _claim_path(name: str, quick=False) -> Path:
+    path = library_path(name, quick)
     return path.with_name(path.name + ".claim")
 
 
-def _claimed(name: str) -> bool:
+def _claimed(name: str, quick=False) -> bool:
     """Another process is building this library now (a claim younger than the timeout)."""
-    claim = _claim_path(name)
+    claim = _claim_path(name, quick)
     try:
         return time.time() - claim.stat().st_mtime < TIMEOUT
     except FileNotFoundError:
         return False
 
 
-def _claim(name: str) -> bool:
+def _claim(name: str, quick=False) -> bool:
     """Claim the library ``name`` for this process (False: someone else builds it)."""
-    claim = _claim_path(name)
-    if claim.exists() and not _claimed(name):
+    claim = _claim_path(name, quick)
+    if claim.exists() and not _claimed(name, quick):
         claim.unlink(missing_ok=True)  # stale: its builder died
     try:
         fd = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -196,12 +205,12 @@ def _claim(name: str) -> bool:
     return True
 
 
-def pending(names) -> list:
+def pending(names, quick=()) -> list:
     """Those of the libraries ``names`` that are being built in the background now."""
-    return [n for n in names if not library_path(n).exists() and _claimed(n)]
+    return [n for n in names if not library_path(n, n in quick).exists() and _claimed(n, n in quick)]
 
 
-def compile_in_background(funs, option="background", say=None):
+def compile_in_background(funs, option="background", say=None, quick=()):
     """Start one detached process that compiles the libraries of ``funs`` missing from the cache;
     returns the names it builds (none when compiling is off or every library exists or is
     being built).  The caller goes on with the virtual machine.
@@ -215,10 +224,11 @@ def compile_in_background(funs, option="background", say=None):
         return []
     directory = cache_dir()
     directory.mkdir(parents=True, exist_ok=True)
-    todo = [f for f in funs if not library_path(f.name()).exists() and _claim(f.name())]
+    todo = [f for f in funs if not library_path(f.name(), f.name() in quick).exists()
+            and _claim(f.name(), f.name() in quick)]
     if not todo:
         return []
-    threading.Thread(target=_hand_over, args=(todo, directory, say), name="quadhzd-compile-job",
+    threading.Thread(target=_hand_over, args=(todo, directory, say, set(quick)), name="quadhzd-compile-job",
                      daemon=False).start()
     say(f"quadhzd: compiling {len(todo)} point function(s) in the background with "
         f"{Path(find_compiler()).name} (once per machine and problem form; cached in {directory}); "
@@ -226,7 +236,7 @@ def compile_in_background(funs, option="background", say=None):
     return [f.name() for f in todo]
 
 
-def _hand_over(todo, directory, say):
+def _hand_over(todo, directory, say, quick=frozenset()):
     """Write the job file of ``todo`` and start the background compiler on it (in a thread of
     :func:`compile_in_background`); on any failure the claims are released, so that a later
     solve compiles them, and the solve stays on the virtual machine."""
@@ -234,8 +244,8 @@ def _hand_over(todo, directory, say):
     try:
         fd, job = tempfile.mkstemp(dir=directory, prefix=".job-", suffix=".casadi")
         with os.fdopen(fd, "w") as fh:
-            for f in todo:
-                fh.write(f.serialize() + "\n")  # one function per line (the text has no newlines)
+            for f in todo:  # one function per line (the text has no newlines), after its flags
+                fh.write(("quick" if f.name() in quick else "full") + "\t" + f.serialize() + "\n")
         with open(directory / ".background.log", "a") as log:  # the child keeps its own copy
             entry = ("import sys; from quadhzd.opt.compiled import _background_main; "
                      "sys.exit(_background_main(sys.argv[1]))")
@@ -243,7 +253,7 @@ def _hand_over(todo, directory, say):
                              stdout=log, stderr=log, start_new_session=True, close_fds=True)
     except Exception as exc:  # in a thread: whatever failed, the solve goes on on the VM
         for f in todo:
-            _claim_path(f.name()).unlink(missing_ok=True)
+            _claim_path(f.name(), f.name() in quick).unlink(missing_ok=True)
         if job is not None:
             Path(job).unlink(missing_ok=True)
         say(f"quadhzd: could not start the background compiler ({exc}); staying on CasADi's "
@@ -257,18 +267,24 @@ def _background_main(job: str) -> int:
         os.nice(10)  # the solve that started us keeps its core
     except OSError:
         pass
-    names = []
+    names, quick = [], set()
     try:
+        funs = []
         with open(job) as fh:
-            funs = [ca.Function.deserialize(line.rstrip("\n")) for line in fh if line.strip()]
+            for line in fh:
+                if line.strip():
+                    kind, text = line.rstrip("\n").split("\t", 1)
+                    funs.append(ca.Function.deserialize(text))
+                    if kind == "quick":
+                        quick.add(funs[-1].name())
         names = [f.name() for f in funs]
         t0 = time.perf_counter()
-        done = compile_functions(funs, "auto", say=lambda text: print(text, flush=True))
+        done = compile_functions(funs, "auto", say=lambda text: print(text, flush=True), quick=quick)
         print(f"quadhzd background compile (pid {os.getpid()}): {len(done)} of {len(funs)} libraries "
               f"in {time.perf_counter() - t0:.1f} s", flush=True)
         return 0 if len(done) == len(funs) else 1
     finally:
         for n in names:
-            _claim_path(n).unlink(missing_ok=True)
+            _claim_path(n, n in quick).unlink(missing_ok=True)
         Path(job).unlink(missing_ok=True)
 

@@ -119,11 +119,15 @@ class StructuredDerivatives:
         self.compiled = []
         names = list(dict.fromkeys(blk.fun.name() for blk in blocks))  # equal blocks share functions
         block_of = {blk.fun.name(): blk for blk in blocks}
+        # a function evaluated at one point per iteration is compiled for compile time
+        most = {name: max(blk.n_points for blk in blocks if blk.fun.name() == name) for name in names}
+        self.quick = {f"{name}_{kind}" for name in names if most[name] == 1 for kind in ("jac", "hess")}
         build = []
         for name in names:
             pair = None
             if compile != "never":
-                pair = (compiled.load(f"{name}_jac", compile), compiled.load(f"{name}_hess", compile))
+                pair = tuple(compiled.load(f"{name}_{kind}", compile, f"{name}_{kind}" in self.quick)
+                             for kind in ("jac", "hess"))
                 pair = pair if None not in pair else None
             if pair is None:
                 pair = block_derivative_functions(block_of[name].fun, block_of[name].parts)
@@ -133,9 +137,9 @@ class StructuredDerivatives:
             self.functions[name] = pair
         self.background = []  # names compiled in the background for later solves
         if build and compile == "background":
-            self.background = compiled.compile_in_background(build, compile, say)
+            self.background = compiled.compile_in_background(build, compile, say, self.quick)
         elif build and compile != "never":
-            done = compiled.compile_functions(build, compile, say)
+            done = compiled.compile_functions(build, compile, say, self.quick)
             self.functions = {k: tuple(done.get(fn.name(), fn) for fn in pair) for k, pair in self.functions.items()}
             self.compiled += sorted(done)
         # the other rows, group by group (one Hessian of the whole rest costs more than the
