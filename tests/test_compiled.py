@@ -177,3 +177,30 @@ def test_a_background_compiler_that_cannot_start_releases_its_claims(monkeypatch
     assert not list(tmp_path.glob("*.claim")) and not list(tmp_path.glob(".job-*"))
     assert any("could not start the background compiler (no such file)" in s for s in said), said
     assert not compiled.pending(["claims_test_f"])
+
+
+def test_the_background_compiler_reads_flagged_jobs_and_those_of_older_versions(compile_on, monkeypatch, tmp_path):
+    """A job line is ``quick|full <tab> function``; a line without flags (written by an older
+    version while it was upgraded) is built with the default flags.  Each library lands under
+    its own flags' key and the claims are released."""
+    import subprocess
+    import sys
+
+    import casadi as ca
+
+    monkeypatch.setenv("QUADHZD_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    fast, plain, old = (ca.Function(name, [x], [ca.sin(x) * k]) for k, name in
+                        enumerate(("job_quick_f", "job_full_f", "job_old_f"), 1))
+    for f, quick in ((fast, True), (plain, False), (old, False)):
+        assert compiled._claim(f.name(), quick)
+    job = tmp_path / ".job-test.casadi"
+    job.write_text(f"quick\t{fast.serialize()}\nfull\t{plain.serialize()}\n{old.serialize()}\n")
+    entry = "import sys; from quadhzd.opt.compiled import _background_main; sys.exit(_background_main(sys.argv[1]))"
+    proc = subprocess.run([sys.executable, "-c", entry, str(job)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert compiled.library_path("job_quick_f", quick=True).exists()
+    assert not compiled.library_path("job_quick_f").exists()
+    assert compiled.library_path("job_full_f").exists() and compiled.library_path("job_old_f").exists()
+    assert not list(tmp_path.glob("*.claim")) and not job.exists()
+    assert float(compiled.load("job_old_f")([0.5, 1.0])[1]) == pytest.approx(3 * np.sin(1.0))

@@ -273,7 +273,9 @@ def _background_main(job: str) -> int:
         with open(job) as fh:
             for line in fh:
                 if line.strip():
-                    kind, text = line.rstrip("\n").split("\t", 1)
+                    kind, _, text = line.rstrip("\n").partition("\t")
+                    if kind not in ("quick", "full"):  # a job of an older version: no flags
+                        kind, text = "full", line.rstrip("\n")
                     funs.append(ca.Function.deserialize(text))
                     if kind == "quick":
                         quick.add(funs[-1].name())
