@@ -443,7 +443,7 @@ class GaitSolver:
     ones: the speed is a fixed variable of the NLP (:meth:`GaitProblem.retarget`), so another
     speed changes only bounds and the initial point.  This is what a speed sweep wants (a
     continuation solves each speed from its neighbour's gait): on the Vision 60 trot with 4
-    nodes per domain, building is about 1 s of a 1.5-2.5 s warm-started solve.
+    nodes per domain, building is 0.3-0.4 s of a 0.9-1.1 s warm-started solve.
 
     ``options.speed`` is only the default speed of :meth:`solve`; the other options are fixed.
     Seeds and warm starts use separate Ipopt instances (their Ipopt options differ).  The
