@@ -10,8 +10,9 @@ from the seed as it is and from ``--samples`` copies of it perturbed by a relati
 median and range, the optima reached and the median wall time (compiled derivatives, warm
 cache: every library is built before the timed runs).
 
-``--baseline REV`` runs this same script on the package of revision REV (a git worktree), in
-the same run: both versions are sampled alike.
+``--baseline REV`` runs this same script on the package of revision REV (a git worktree, on
+``PYTHONPATH``), in the same run: both versions are sampled alike.  Without ``PYTHONPATH`` the
+script measures the package of its own checkout (``../src``), whatever else is installed.
 
     python benchmarks/bench_seed_spread.py [--gaits walk amble trot] [--samples 8] [--scale 1e-9]
 """
@@ -27,12 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-import quadhzd
-from quadhzd.hybrid import builtin_cycle
-from quadhzd.model.robot import load_robot
-from quadhzd.opt import ProblemOptions, SolverOptions
-from quadhzd.opt.problem import GaitProblem
-from quadhzd.opt.solve import solve_problem
+if __name__ == "__main__" and "PYTHONPATH" not in os.environ:  # this checkout's package, not another install
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "src"))
+import quadhzd  # noqa: E402
+from quadhzd.hybrid import builtin_cycle  # noqa: E402
+from quadhzd.model.robot import load_robot  # noqa: E402
+from quadhzd.opt import ProblemOptions, SolverOptions  # noqa: E402
+from quadhzd.opt.problem import GaitProblem  # noqa: E402
+from quadhzd.opt.solve import solve_problem  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baseline  # noqa: E402 (next to this script)
@@ -73,7 +76,8 @@ def main():
     rows = []
     for gait in args.gaits:
         base = GaitProblem(robot, builtin_cycle(gait), ProblemOptions(nodes=args.nodes))
-        seed = base.seed_guess(base.speed)
+        # the built-in seed it starts from (versions before 0751c76 have no seed_guess)
+        seed = base.seed_guess(base.speed) if hasattr(base, "seed_guess") else base._seed
         solve(robot, gait, args.nodes, seed)  # builds and caches the libraries (not counted)
         runs = [solve(robot, gait, args.nodes, seed)]  # the seed as it is: sample 0
         runs += [solve(robot, gait, args.nodes, perturbed(seed, args.scale, k)) for k in range(1, args.samples + 1)]

@@ -204,3 +204,21 @@ def test_the_background_compiler_reads_flagged_jobs_and_those_of_older_versions(
     assert compiled.library_path("job_full_f").exists() and compiled.library_path("job_old_f").exists()
     assert not list(tmp_path.glob("*.claim")) and not job.exists()
     assert float(compiled.load("job_old_f")([0.5, 1.0])[1]) == pytest.approx(3 * np.sin(1.0))
+
+
+def test_a_job_that_fails_to_parse_releases_the_claims_of_the_lines_before(compile_on, monkeypatch, tmp_path):
+    import subprocess
+    import sys
+
+    import casadi as ca
+
+    monkeypatch.setenv("QUADHZD_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    good = ca.Function("job_good_f", [x], [ca.cos(x)])
+    assert compiled._claim("job_good_f")
+    job = tmp_path / ".job-bad.casadi"
+    job.write_text(f"full\t{good.serialize()}\nfull\tnot a serialized function\n")
+    entry = "import sys; from quadhzd.opt.compiled import _background_main; sys.exit(_background_main(sys.argv[1]))"
+    proc = subprocess.run([sys.executable, "-c", entry, str(job)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert not list(tmp_path.glob("*.claim")) and not job.exists()

@@ -67,14 +67,14 @@ __all__ = [
 ]
 
 
-
 @functools.lru_cache(maxsize=1)
 def _lapack():
-    """LAPACK's (dgetrf, dgetrs), imported on first use: scipy.linalg costs 0.3 s of every
-    command's start, and building a gait NLP never factors a matrix here."""
+    """LAPACK's (dgetrf, dgetrs), imported on first use: importing scipy.linalg is 0.2-0.3 s,
+    which commands that never factor a matrix here (info, export, plots) need not pay."""
     from scipy.linalg import lapack
 
     return lapack.dgetrf, lapack.dgetrs
+
 
 IO_QP_REGULARIZATION = 1e-6  # weight of |lam|^2 and |u_a|^2 against |H qdd - acc|^2 (io_qp)
 

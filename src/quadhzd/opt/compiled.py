@@ -44,7 +44,7 @@ import casadi as ca
 import numpy as np
 
 FLAGS = ("-Og", "-fPIC", "-shared")
-# functions evaluated once per iteration (the impact map: one point) are built without
+# functions evaluated at one point per iteration (the impacts; an apex-only foot height) are built without
 # optimization: 5x faster to compile (the trot's two impacts: 2.7 s instead of 15 s), 3x slower
 # to run, which is microseconds per solve
 QUICK_FLAGS = ("-O0", "-fPIC", "-shared")
@@ -277,9 +277,9 @@ def _background_main(job: str) -> int:
                     if kind not in ("quick", "full"):  # a job of an older version: no flags
                         kind, text = "full", line.rstrip("\n")
                     funs.append(ca.Function.deserialize(text))
+                    names.append(funs[-1].name())  # released in the end, even if a later line fails
                     if kind == "quick":
                         quick.add(funs[-1].name())
-        names = [f.name() for f in funs]
         t0 = time.perf_counter()
         done = compile_functions(funs, "auto", say=lambda text: print(text, flush=True), quick=quick)
         print(f"quadhzd background compile (pid {os.getpid()}): {len(done)} of {len(funs)} libraries "

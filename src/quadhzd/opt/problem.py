@@ -18,13 +18,14 @@ Constraints (each block has a stable id ``<gait>/<domain>/<what>``):
   last state, except the forward position, which advances by speed * (half period): the target
   mean forward speed.
 * C3 ``friction``: |lam_x|, |lam_y| <= mu/sqrt(2) lam_z (inner pyramid); lam_z >= 0, torque,
-  joint, state bounds are variable bounds; ``clearance``: swing feet above the ground at every
-  point; ``apex``: each swing foot at least ``clearance`` high at mid-swing; ``guard``: the
+  joint, state bounds are variable bounds; ``clearance_<leg>``: swing feet above the ground at
+  every point; ``apex_<leg>``: each swing foot at least ``clearance`` high at mid-swing; ``guard``: the
   striking foot at the ground, moving down, at the domain end; ``liftoff``: the lifting foot's
   normal force is 0 at the domain end.
 
-The dynamics rows are :class:`~quadhzd.opt.structured.PointBlock` s (one small function of the
-variables of one point); the solver's Jacobian and Hessian are assembled from their per-point
+The dynamics, clearance, apex and impact rows are :class:`~quadhzd.opt.structured.PointBlock` s
+(one small function of the variables of one point, an impact's point reading two domains); the
+solver's Jacobian and Hessian are assembled from their per-point
 derivatives (:mod:`quadhzd.opt.structured`), compiled to C where possible (:mod:`.compiled`).
 
 Stance-foot positions are pinned once, at the strike (the guard), and kept by the
@@ -280,7 +281,8 @@ class GaitProblem:
         :class:`PointBlock` of one point: M(q-) (dq+ - dq-) = J' Lambda and J dq+ = 0, with q-,
         dq- domain v's last point, dq+ (relabeled) domain w_dom's first and Lambda the impulse;
         the Hessian is taken in (q-, dq-, dq+, Lambda) (0.24 s of the trot's setup inside the
-        whole NLP).  Returns None when the two domains are one (w would hold a variable twice)."""
+        whole NLP).  Returns None when the two domains are one (w could hold a variable twice:
+        alpha or T); the caller then writes the rows as before."""
         if v == w_dom:
             return None
         f, n, mir = self.robot.functions, self.robot.nq, self.robot.mirror

@@ -7,8 +7,9 @@ instruction Hessian and takes about 25 s, two thirds of the solve.  Here each su
 differentiated once, per domain, as a function of the decision variables it reads (its
 Jacobian and the Hessian of mu' F), and the per-point results are scattered into the NLP's
 sparse Jacobian and Lagrangian Hessian by constant sparse matrices (shared variables such as
-the Bezier coefficients and the duration receive sums).  The rest of the NLP (cost, edges,
-clearance, ...) is small and goes CasADi's automatic route.
+the Bezier coefficients and the duration receive sums).  The swing clearance, apex and impact
+rows are point blocks too (with one point or a few); the rest of the NLP (cost, defects,
+guards, periodicity, ...) is small and goes CasADi's automatic route.
 
 The per-point Jacobian and Hessian functions are the hot spots of every iteration, and they are
 small and fixed per (robot, domain, options): :mod:`quadhzd.opt.compiled` compiles them to C
