@@ -179,13 +179,19 @@ def test_a_background_compiler_that_cannot_start_releases_its_claims(monkeypatch
     assert not compiled.pending(["claims_test_f"])
 
 
+def _run_background_job(job):
+    """The background compiler on a job file, as compile_in_background starts it."""
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", compiled.BACKGROUND_ENTRY, str(job)], capture_output=True,
+                          text=True, timeout=300)
+
+
 def test_the_background_compiler_reads_flagged_jobs_and_those_of_older_versions(compile_on, monkeypatch, tmp_path):
     """A job line is ``quick|full <tab> function``; a line without flags (written by an older
     version while it was upgraded) is built with the default flags.  Each library lands under
     its own flags' key and the claims are released."""
-    import subprocess
-    import sys
-
     import casadi as ca
 
     monkeypatch.setenv("QUADHZD_CACHE", str(tmp_path))
@@ -196,8 +202,7 @@ def test_the_background_compiler_reads_flagged_jobs_and_those_of_older_versions(
         assert compiled._claim(f.name(), quick)
     job = tmp_path / ".job-test.casadi"
     job.write_text(f"quick\t{fast.serialize()}\nfull\t{plain.serialize()}\n{old.serialize()}\n")
-    entry = "import sys; from quadhzd.opt.compiled import _background_main; sys.exit(_background_main(sys.argv[1]))"
-    proc = subprocess.run([sys.executable, "-c", entry, str(job)], capture_output=True, text=True, timeout=300)
+    proc = _run_background_job(job)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert compiled.library_path("job_quick_f", quick=True).exists()
     assert not compiled.library_path("job_quick_f").exists()
@@ -207,9 +212,6 @@ def test_the_background_compiler_reads_flagged_jobs_and_those_of_older_versions(
 
 
 def test_a_job_that_fails_to_parse_releases_the_claims_of_the_lines_before(compile_on, monkeypatch, tmp_path):
-    import subprocess
-    import sys
-
     import casadi as ca
 
     monkeypatch.setenv("QUADHZD_CACHE", str(tmp_path))
@@ -218,7 +220,6 @@ def test_a_job_that_fails_to_parse_releases_the_claims_of_the_lines_before(compi
     assert compiled._claim("job_good_f")
     job = tmp_path / ".job-bad.casadi"
     job.write_text(f"full\t{good.serialize()}\nfull\tnot a serialized function\n")
-    entry = "import sys; from quadhzd.opt.compiled import _background_main; sys.exit(_background_main(sys.argv[1]))"
-    proc = subprocess.run([sys.executable, "-c", entry, str(job)], capture_output=True, text=True, timeout=120)
+    proc = _run_background_job(job)
     assert proc.returncode != 0
     assert not list(tmp_path.glob("*.claim")) and not job.exists()

@@ -76,6 +76,10 @@ def enabled(option="auto") -> bool:
     return find_compiler() is not None
 
 
+def _flags(quick):
+    return QUICK_FLAGS if quick else FLAGS
+
+
 def library_path(name: str, quick=False) -> Path:
     """Where the library of the function ``name`` lives in the cache.
 
@@ -83,8 +87,7 @@ def library_path(name: str, quick=False) -> Path:
     their serialized graph, and their derivatives derive from the name); CasADi's version and
     the flags complete the key.
     """
-    flags = QUICK_FLAGS if quick else FLAGS
-    h = hashlib.sha256(f"{ca.__version__} {' '.join(flags)} {RECIPE}".encode()).hexdigest()[:10]
+    h = hashlib.sha256(f"{ca.__version__} {' '.join(_flags(quick))} {RECIPE}".encode()).hexdigest()[:10]
     return cache_dir() / f"{name}_{h}.so"
 
 
@@ -115,9 +118,8 @@ def _library(fun, compiler, quick=False):
         cg.add(fun)
         src.write_text(cg.dump())
         out = Path(tmp) / "lib.so"
-        proc = subprocess.run([compiler, *(QUICK_FLAGS if quick else FLAGS), str(src), "-o", str(out), "-lm"],
-                              capture_output=True, check=False,
-                              text=True, timeout=TIMEOUT)
+        proc = subprocess.run([compiler, *_flags(quick), str(src), "-o", str(out), "-lm"], capture_output=True,
+                              check=False, text=True, timeout=TIMEOUT)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "compiler failed")
         os.replace(out, path)  # atomic: another run sees the whole library or none
@@ -236,6 +238,11 @@ def compile_in_background(funs, option="background", say=None, quick=()):
     return [f.name() for f in todo]
 
 
+# the background compiler's command line: python -c BACKGROUND_ENTRY JOB_FILE
+BACKGROUND_ENTRY = ("import sys; from quadhzd.opt.compiled import _background_main; "
+                    "sys.exit(_background_main(sys.argv[1]))")
+
+
 def _hand_over(todo, directory, say, quick=frozenset()):
     """Write the job file of ``todo`` and start the background compiler on it (in a thread of
     :func:`compile_in_background`); on any failure the claims are released, so that a later
@@ -247,9 +254,7 @@ def _hand_over(todo, directory, say, quick=frozenset()):
             for f in todo:  # one function per line (the text has no newlines), after its flags
                 fh.write(("quick" if f.name() in quick else "full") + "\t" + f.serialize() + "\n")
         with open(directory / ".background.log", "a") as log:  # the child keeps its own copy
-            entry = ("import sys; from quadhzd.opt.compiled import _background_main; "
-                     "sys.exit(_background_main(sys.argv[1]))")
-            subprocess.Popen([sys.executable, "-c", entry, job], stdin=subprocess.DEVNULL,
+            subprocess.Popen([sys.executable, "-c", BACKGROUND_ENTRY, job], stdin=subprocess.DEVNULL,
                              stdout=log, stderr=log, start_new_session=True, close_fds=True)
     except Exception as exc:  # in a thread: whatever failed, the solve goes on on the VM
         for f in todo:

@@ -276,6 +276,14 @@ class GaitProblem:
         block = PointBlock(name, fun, index[:, points], C[:, points], parts=(lift, inner))
         return block, fun.map(len(points))(W[:, points], ca.DM(C[:, points]))
 
+    def _impact_rows(self, q, dq_minus, dq_plus, lam, stance_rows_):
+        """The plastic impact's rows, M(q) (dq+ - dq-) - J' Lambda and J dq+, J the rows
+        ``stance_rows_`` of the foot Jacobian (SX or MX)."""
+        f, zero = self.robot.functions, ca.DM.zeros(self.robot.nq)
+        jac = f["foot_jacobian"](q)[stance_rows_, :]
+        d_dv = f["inverse_dynamics"](q, zero, dq_plus - dq_minus) - f["inverse_dynamics"](q, zero, zero)
+        return ca.vertcat(d_dv - ca.mtimes(jac.T, lam), ca.mtimes(jac, dq_plus))
+
     def _impact_block(self, v, w_dom, name, stance_rows_, relabel):
         """The plastic impact at the strike ending domain v, into domain w_dom, as a
         :class:`PointBlock` of one point: M(q-) (dq+ - dq-) = J' Lambda and J dq+ = 0, with q-,
@@ -285,21 +293,16 @@ class GaitProblem:
         alpha or T); the caller then writes the rows as before."""
         if v == w_dom:
             return None
-        f, n, mir = self.robot.functions, self.robot.nq, self.robot.mirror
+        n, mir = self.robot.nq, self.robot.mirror
         Ws, Is, ws, cs, Cs, js, _ = self._lift(v, ("q", "dq"))
         Wd, Id, wd, cd, Cd, jd, _ = self._lift(w_dom, ("dq",))
-        imp_sym, imp_idx = self.b.raw[f"{name.rsplit('/', 1)[0]}/impulse"]
-        wi = ca.SX.sym("imp", imp_idx.size)
-        imp = wi * ca.DM(np.concatenate(self.b.scale)[imp_idx.ravel(order="F")])
+        Wi, Ii, wi, (imp,) = self._gather([f"{name.rsplit('/', 1)[0]}/impulse"], 1)
         w, c = ca.vertcat(ws, wd, wi), ca.vertcat(cs, cd)
         k = len(stance_rows_)
         z = ca.SX.sym("z", 3 * n + k)
         q, dq_minus, dq_next, lam = ca.vertsplit(z, [0, n, 2 * n, 3 * n, 3 * n + k])
         dq_plus = mir.q(dq_next) if relabel else dq_next
-        jac = f["foot_jacobian"](q)[stance_rows_, :]
-        zero = ca.DM.zeros(n)
-        d_dv = f["inverse_dynamics"](q, zero, dq_plus - dq_minus) - f["inverse_dynamics"](q, zero, zero)
-        inner = ca.Function("inner", [z], [ca.vertcat(d_dv - ca.mtimes(jac.T, lam), ca.mtimes(jac, dq_plus))])
+        inner = ca.Function("inner", [z], [self._impact_rows(q, dq_minus, dq_plus, lam, stance_rows_)])
         last = Is.shape[1] - 1
         # one point: its Bezier values are constants of the function, so that the coefficients
         # they zero out (B(1) reads the last one only) are not structural nonzeros of the KKT
@@ -309,8 +312,8 @@ class GaitProblem:
         c = ca.SX.sym("c", 0)
         lift = ca.Function("lift", [w, c], [z_w])
         fun = self._content_named("impact", "relabel" if relabel else "plain", w, c, inner(z_w))
-        index = np.concatenate([Is[:, last], Id[:, 0], imp_idx.ravel(order="F")])[:, None]
-        W = ca.vertcat(Ws[:, last], Wd[:, 0], ca.vec(imp_sym))
+        index = np.concatenate([Is[:, last], Id[:, 0], Ii[:, 0]])[:, None]
+        W = ca.vertcat(Ws[:, last], Wd[:, 0], Wi)
         return PointBlock(name, fun, index, np.zeros((0, 1)), parts=(lift, inner)), fun(W, ca.DM(0, 1))
 
     def _feet_functions(self):
@@ -614,11 +617,7 @@ class GaitProblem:
                 if block is not None:
                     b.point_con(*block)
                 else:
-                    jac = f["foot_jacobian"](q_end)[rows, :]
-                    zero = ca.DM.zeros(n)
-                    d_dv = (f["inverse_dynamics"](q_end, zero, dq_phys - dq_end)
-                            - f["inverse_dynamics"](q_end, zero, zero))
-                    b.con(f"{pre}/impact", ca.vertcat(d_dv - ca.mtimes(jac.T, lam_imp), ca.mtimes(jac, dq_phys)))
+                    b.con(f"{pre}/impact", self._impact_rows(q_end, dq_end, dq_phys, lam_imp, rows))
                 if edge.lift:  # the lifting foot leaves the ground moving up
                     vz = ca.mtimes(f["foot_jacobian"](q_end), dq_phys)[2::3]
                     b.con(f"{pre}/lift_velocity", ca.vertcat(*[vz[LEGS.index(leg)] for leg in edge.lift]), 0.0, np.inf)
