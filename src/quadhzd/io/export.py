@@ -112,12 +112,22 @@ C header
 ``qhzd_duration[V]``, ``qhzd_t0[V]``, ``qhzd_stance[V][F]``, ``qhzd_active[V][J]``,
 ``qhzd_edge_source/target/kind/relabel[E]`` (kind ``QHZD_EDGE_IMPACT`` 0 or
 ``QHZD_EDGE_LIFTOFF`` 1), ``qhzd_q_perm``, ``qhzd_q_sign``, ``qhzd_u_perm``, ``qhzd_u_sign``,
-``qhzd_foot_perm``, ``qhzd_effort_limit``, ``qhzd_joint_q_column``, names as strings); when
+``qhzd_foot_perm``, ``qhzd_effort_limit``, ``qhzd_joint_q_column``; the names as strings:
+``qhzd_gait_name``, ``qhzd_robot_name``, ``qhzd_source_file``, ``qhzd_source_sha256``,
+``qhzd_q_names``, ``qhzd_joint_names``, ``qhzd_foot_names``, ``qhzd_domain_names``); when
 stabilized ``qhzd_H0[V][J][NQ]``, ``QHZD_ORBIT_SAMPLES``, ``qhzd_orbit_start[V]``,
 ``qhzd_orbit_count[V]`` (the samples of domain v are rows ``start .. start+count-1``),
 ``qhzd_orbit_s``, ``qhzd_orbit_q/dq/ddq[QHZD_ORBIT_SAMPLES][NQ]`` and, with ``Gamma``,
 ``QHZD_HAS_GAMMA`` and ``qhzd_Gamma[V][J][2 NQ]``.  Numbers are printed with 17 significant
-digits (they read back exactly).
+digits (they read back exactly).  Names are UTF-8 (a lone surrogate as its ``surrogatepass``
+bytes, a non-UTF-8 file name as its own bytes) in string literals where every byte outside
+printable ASCII is a three-digit octal escape and backslash, quote and ``?`` are escaped, so the
+header is pure ASCII and valid C99 (also with trigraphs on) whatever the names; its comments
+show them with every character outside ``[A-Za-z0-9 _.,:+-]`` replaced by ``_``.
+
+The JSON is pure ASCII (``\\uXXXX`` escapes).  The CSV is UTF-8 (a character that has none, a
+lone surrogate, is written as its ``\\uXXXX`` text); a cell with a comma, quote or line break is
+quoted (every cell of a row that has a carriage return).
 """
 
 from __future__ import annotations
@@ -286,11 +296,14 @@ def to_json(doc):
 def to_csv(doc):
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
+    # the minimal quoting does not quote a lone carriage return (not in the line terminator)
+    quoted = csv.writer(buf, lineterminator="\n", quoting=csv.QUOTE_ALL)
     w.writerow(["field", "domain", "name", "i", "k", "value"])
 
     def row(field, value, domain="", name="", i="", k=""):
-        w.writerow([field, domain, name, i, k, repr(value) if isinstance(value, float) else
-                    int(value) if isinstance(value, bool) else value])
+        cells = [field, domain, name, i, k, repr(value) if isinstance(value, float) else
+                 int(value) if isinstance(value, bool) else value]
+        (quoted if any(isinstance(c, str) and "\r" in c for c in cells) else w).writerow(cells)
 
     src = doc["source"]
     for field, value in (("format", doc["format"]), ("format_version", doc["format_version"]),
@@ -366,24 +379,74 @@ def _c_init(value):
     return _c_num(value)
 
 
+def text_bytes(s):
+    """``s`` as UTF-8 bytes, whatever it holds: the characters a non-UTF-8 file name was
+    decoded to (``surrogateescape``) give back its bytes, other lone surrogates their
+    ``surrogatepass`` bytes.  ``bytes.decode("utf-8", "surrogatepass")`` (or, when that fails,
+    ``"surrogateescape"``) gives ``s`` back."""
+    s = str(s)
+    try:
+        return s.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:
+        return s.encode("utf-8", "surrogatepass")
+
+
+_C_PLAIN = frozenset(range(0x20, 0x7F)) - {ord("\\"), ord('"'), ord("?")}
+
+
 def _c_str(s):
-    return '"' + str(s).replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A C99 string literal of ``s`` (:func:`text_bytes`): printable ASCII as is, backslash,
+    quote and ``?`` escaped (no trigraph can form), every other byte a three-digit octal escape
+    (which cannot run into the next character).  The literal is pure ASCII."""
+    out = []
+    for b in text_bytes(s):
+        if b in _C_PLAIN:
+            out.append(chr(b))
+        elif b in (ord("\\"), ord('"'), ord("?")):
+            out.append("\\" + chr(b))
+        else:
+            out.append(f"\\{b:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def _c_comment(s):
+    """``s`` for a C comment: every character outside ``[A-Za-z0-9 _.,:+-]`` becomes ``_``, so
+    no ``*/``, line break, trigraph or non-ASCII byte reaches the header (the exact text is in a
+    string constant)."""
+    return re.sub(r"[^A-Za-z0-9 _.,:+-]", "_", str(s)) or "_"
+
+
+_C_DEFINES = ("QHZD_FORMAT_VERSION", "QHZD_N_DOMAINS", "QHZD_N_JOINTS", "QHZD_NQ", "QHZD_N_FEET",
+              "QHZD_N_EDGES", "QHZD_BEZIER_DEGREE", "QHZD_N_COEFFS", "QHZD_EDGE_IMPACT",
+              "QHZD_EDGE_LIFTOFF", "QHZD_STABILIZED", "QHZD_EPSILON", "QHZD_KP", "QHZD_KD",
+              "QHZD_HALF_PERIOD", "QHZD_HAS_GAMMA", "QHZD_ORBIT_SAMPLES")
 
 
 def to_c_header(doc, guard="QHZD_CONTROLLER_H"):
+    """The C99 header of ``doc``.  Every name reaches it as an escaped string literal
+    (:func:`_c_str`); comments hold only sanitized text (:func:`_c_comment`).  ``guard`` must be
+    a C identifier other than the header's macros."""
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", str(guard)) or guard in _C_DEFINES:
+        raise OptionsError("guard", f"guard: expected a C identifier other than the header's "
+                                    f"macros, got {guard!r}")
     lines = []
     src = doc["source"]
     V, J, nq, F = len(doc["domains"]), len(doc["joints"]), len(doc["q_names"]), len(doc["feet"])
-    M = doc["bezier"]["degree"]
-    lines += [f"/* quadhzd controller export (format {doc['format']} version "
-              f"{doc['format_version']}): gait {src['gait']!r} on robot {src['robot']!r}, from "
-              f"{src['file'] or '-'} (sha256 {src['sha256'] or '-'}). */",
+    M = int(doc["bezier"]["degree"])
+    lines += [f"/* quadhzd controller export (format {_c_comment(doc['format'])} version "
+              f"{int(doc['format_version'])}): gait {_c_comment(src['gait'])} on robot "
+              f"{_c_comment(src['robot'])}, from {_c_comment(src['file'] or '-')} (sha256 "
+              f"{_c_comment(src['sha256'] or '-')}); the exact names are the qhzd_*_name "
+              "strings. */",
               "/* Layout and rules: the module docstring of quadhzd.io.export; " +
               BEZIER_BASIS + ", " + BEZIER_TAU + ". */",
               f"#ifndef {guard}", f"#define {guard}", ""]
 
     def define(name, value):
         lines.append(f"#define {name} {value}")
+
+    def string(name, value):
+        lines.append(f"static const char {name}[] = {_c_str(value)};")
 
     def array(ctype, name, dims, value):
         lines.append(f"static const {ctype} {name}{''.join(f'[{d}]' for d in dims)} = "
@@ -399,11 +462,15 @@ def to_c_header(doc, guard="QHZD_CONTROLLER_H"):
                         ("QHZD_N_COEFFS", M + 1), ("QHZD_EDGE_IMPACT", 0),
                         ("QHZD_EDGE_LIFTOFF", 1),
                         ("QHZD_STABILIZED", int(doc["controller"] == "stabilized"))):
-        define(name, value)
+        define(name, int(value))
     for name, value in (("QHZD_EPSILON", doc["epsilon"]), ("QHZD_KP", doc["pd"]["kp"]),
                         ("QHZD_KD", doc["pd"]["kd"]), ("QHZD_HALF_PERIOD", doc["half_period"])):
         define(name, f"({_c_num(value)})")
     lines.append("")
+    string("qhzd_gait_name", src["gait"])
+    string("qhzd_robot_name", src["robot"])
+    string("qhzd_source_file", src["file"] or "")
+    string("qhzd_source_sha256", src["sha256"] or "")
     strings("qhzd_q_names", doc["q_names"])
     strings("qhzd_joint_names", doc["joints"])
     strings("qhzd_foot_names", doc["feet"])
@@ -453,7 +520,13 @@ def to_c_header(doc, guard="QHZD_CONTROLLER_H"):
 
 
 def _guard(path):
-    return "QHZD_" + re.sub(r"[^A-Za-z0-9]", "_", Path(path).name).upper()
+    """The include guard of a header written to ``path``: ``QHZD_`` and its file name, every
+    character outside ``[A-Za-z0-9]`` an underscore (``_H`` appended when that is one of the
+    header's macros)."""
+    guard = "QHZD_" + re.sub(r"[^A-Za-z0-9]", "_", Path(path).name).upper()
+    while guard in _C_DEFINES:
+        guard += "_H"
+    return guard
 
 
 def render(doc, fmt, output="controller.h"):
@@ -476,6 +549,6 @@ def export_gait(source, output, fmt="json", robot=None):
     out = check_output(output, source)
     gait = Gait.load(source)
     doc = controller_doc(gait, robot=robot, source=source)
-    text = render(doc, fmt, out)
-    atomic_write(out, lambda fh: fh.write(text), mode="w")
+    data = render(doc, fmt, out).encode("utf-8", "backslashreplace")  # lone surrogates as text
+    atomic_write(out, lambda fh: fh.write(data))
     return out, doc
