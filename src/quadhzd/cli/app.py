@@ -505,34 +505,69 @@ def _names(text):
 def cmd_robustness(args):
     import json
 
-    from ..playback.robustness import check_controllers, run_suite, select_scenarios
+    from ..playback.margins import check_families, find_margins, parse_scenarios, plot_margins, write_margins_csv
+    from ..playback.robustness import check_controllers, run_suite
 
     if not 1 <= args.workers <= 256:
         raise QuadhzdError(f"--workers: must be >= 1 and <= 256, got {args.workers}")
+    if len(args.file) > 2:
+        raise QuadhzdError(f"robustness: at most two gait files (e.g. nominal and stabilized), "
+                           f"got {len(args.file)}")
     controllers = check_controllers(_names(args.controller), option="--controller")
-    scenarios = (None if args.scenarios is None
-                 else select_scenarios(_names(args.scenarios), option="--scenarios"))
-    stem = _stem(args.file)
+    families = None
+    if args.margins:
+        families = (None if args.scenarios is None
+                    else check_families(_names(args.scenarios), option="--scenarios"))
+    stem = _stem(args.file[0])
+    kind = "margins" if args.margins else "robustness"
+    stems = [stem] if args.margins else [_stem(f) for f in args.file]
+    names = [f"{s}_{kind}.{ext}" for s in stems for ext in ("csv", "png")]
     paths = []
     if not args.json or args.output:  # --json: files only when asked for
-        names = [f"{stem}_robustness.csv", f"{stem}_robustness.png"]
-        out = check_dir(args, args.output or f"{stem}_robustness", "-o/--output", [args.file], names,
+        out = check_dir(args, args.output or f"{stem}_robustness", "-o/--output", args.file, names,
                         explicit=args.output is not None)
         paths = [out / n for n in names]
-    gait, robot = _load_gait_and_robot(args.file)
-    res = run_suite(gait, robot, controllers=controllers, scenarios=scenarios,
-                    seconds=args.seconds, workers=args.workers,
-                    progress=lambda line: print(line, file=sys.stderr, flush=True))
+    loaded = [_load_gait_and_robot(f) for f in args.file]
+
+    def progress(line):
+        print(line, file=sys.stderr, flush=True)
+
+    results = []
+    for file, (gait, robot) in zip(args.file, loaded):
+        if args.margins:
+            res = find_margins(file, robot, controllers=controllers, families=families,
+                               seconds=args.seconds, workers=args.workers, progress=progress)
+        else:
+            scenarios = (None if args.scenarios is None else
+                         parse_scenarios(_names(args.scenarios), gait, args.seconds,
+                                         option="--scenarios"))
+            res = run_suite(gait, robot, controllers=controllers, scenarios=scenarios,
+                            seconds=args.seconds, workers=args.workers, progress=progress)
+        results.append(res)
     if paths:
         paths[0].parent.mkdir(exist_ok=True)
-        res.write_csv(paths[0])
-        res.plot(paths[1])
+        if args.margins:
+            write_margins_csv(results, paths[0])
+            plot_margins(results, paths[1])
+        else:
+            for k, res in enumerate(results):
+                res.write_csv(paths[2 * k])
+                res.plot(paths[2 * k + 1])
     if args.json:
-        doc = res.as_dict()
+        docs = [res.as_dict() for res in results]
+        if len(docs) == 1:
+            doc = docs[0]
+        else:
+            doc = {"results": docs,
+                   "rows": [dict(r, file=f) for d, f in zip(docs, args.file) for r in d["rows"]]}
+            if args.margins:
+                doc["margins"] = [dict(m, file=f) for d, f in zip(docs, args.file)
+                                  for m in d["margins"]]
         doc["files"] = [str(p) for p in paths]
         print(json.dumps(doc))
     else:
-        print(res.table())
+        for res in results:
+            print(res.table())
         for p in paths:
             print(p)
     return 0
@@ -597,20 +632,28 @@ def _register_pictures(sub):
     p.add_argument("--png", help="plot file (default <gait>_playback.png in the current folder)")
     p.add_argument("--force", action="store_true", help="replace existing default log and plot files")
     p.set_defaults(func=cmd_playback)
-    p = sub.add_parser("robustness", help="the fixed MuJoCo robustness suite: pushes, ground steps, "
-                                          "payload, friction, mass mismatch, sensor noise")
-    p.add_argument("file")
+    p = sub.add_parser("robustness", help="MuJoCo robustness: the fixed suite (pushes, ground steps, "
+                                          "payload, friction, mass mismatch, sensor noise), or with "
+                                          "--margins the largest disturbance of each family survived")
+    p.add_argument("file", nargs="+", help="gait file; a second one (e.g. its stabilized file) is run "
+                                           "the same way and drawn beside it")
+    p.add_argument("--margins", action="store_true",
+                   help="bisect each family (push_forward, push_backward, push_lateral, step_up, "
+                        "step_down, friction, payload, noise, mass_mismatch) to its resolution: the "
+                        "largest magnitude survived for the whole run (see quadhzd.playback.margins)")
     p.add_argument("--controller", default="pd,vc,io",
                    help="comma-separated playback controllers (default pd,vc,io)")
-    p.add_argument("--scenarios", help="comma-separated scenario names (default: the whole suite, "
-                                       "see quadhzd.playback.robustness)")
+    p.add_argument("--scenarios", help="comma-separated: suite scenario names or FAMILY=MAGNITUDE "
+                                       "(push_forward=20, step_up=0.03, friction=0.35, a push may "
+                                       "take @PHASE of the cycle: push_lateral=8@0.5); with "
+                                       "--margins the families to bisect (default all)")
     p.add_argument("--seconds", type=number(0, MAX_SECONDS, above=True), default=20.0,
                    help="length of every run (default 20)")
     p.add_argument("--workers", type=int, default=1, help="parallel runs (processes, default 1)")
     p.add_argument("--json", action="store_true",
-                   help="print one JSON object (rows, scenarios, files); files only with -o")
-    p.add_argument("-o", "--output", help="folder for <gait>_robustness.csv and .png "
-                                          "(default <gait>_robustness)")
+                   help="print one JSON object (rows, margins, scenarios, files); files only with -o")
+    p.add_argument("-o", "--output", help="folder for <gait>_robustness.csv and .png, or "
+                                          "<gait>_margins.csv and .png (default <gait>_robustness)")
     p.add_argument("--force", action="store_true", help="write into the default folder even if it is not empty")
     p.set_defaults(func=cmd_robustness)
 
