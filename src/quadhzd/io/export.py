@@ -225,8 +225,11 @@ def controller_doc(gait, robot=None, source=None):
     from ..sim.control import default_gains
 
     if robot is None:
-        from ..model.robot import load_robot
+        from ..model.robot import BUILTINS, load_robot
 
+        if gait.robot not in BUILTINS:  # its name may hold anything (a line break, a path)
+            raise QuadhzdError(f"{gait.source}: robot {gait.robot!r} is not a built-in robot "
+                               f"({', '.join(BUILTINS)}); export needs the gait's robot model")
         robot = load_robot(gait.robot)
     meta = gait.meta
     V, nu, ncoef = gait.alpha.shape
