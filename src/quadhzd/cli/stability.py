@@ -49,6 +49,7 @@ def cmd_analyze(args):
 def cmd_stabilize(args):
     from ..io.paths import check_distinct
     from ..stability.gait_stability import default_output, stabilize
+    from ..stability.validate import default_mode
     from .app import check_dir, check_out
 
     inputs = [args.gait]  # every output checked before any work
@@ -66,7 +67,8 @@ def cmd_stabilize(args):
                     structure=args.structure, log=_err if args.json else print,
                     check_steps=args.check_steps, region=not args.no_region,
                     region_directions=args.region_directions, save_failed=failed,
-                    workers=args.workers)
+                    workers=args.workers, validate=args.validate or default_mode(),
+                    validate_seconds=args.validate_seconds, allow_worse=args.allow_worse)
     if args.plot is not None and rep.checks:
         from ..viz.plots import convergence_plots
 
@@ -79,6 +81,11 @@ def cmd_stabilize(args):
     elif rep.status == "not_converged":
         _err(f"quadhzd: spectral radius {rep.rho_after:.5f} < {args.target}, but the nonlinear "
              f"closed loop did not converge from every push; no stable gait file written")
+    elif rep.status == "worse_in_physics":
+        a, b = rep.physics.score()
+        _err(f"quadhzd: the stabilized controller measures less robust in MuJoCo than its input "
+             f"({'scenarios survived' if rep.physics.mode == 'quick' else 'families worse/better'}"
+             f" {a} vs {b}); no stable gait file written (--allow-worse writes it)")
     for p in rep.plots:
         (_err if args.json else print)(f"wrote {p}")
     return rep.exit_code
@@ -154,6 +161,16 @@ def register(subparsers):
     p.add_argument("--plot", metavar="DIR",
                    help="save phase portraits of the check runs and the convergence plot (PNG) "
                         "in DIR")
+    p.add_argument("--validate", choices=["quick", "margins", "none"], default=None,
+                   help="play the input and the result side by side in MuJoCo under the result's "
+                        "law before writing: quick (default when MuJoCo is installed) a fixed "
+                        "set of 7 scenarios, margins the full bisection of robustness --margins, "
+                        "none nothing (and no robustness claimed)")
+    p.add_argument("--validate-seconds", dest="validate_seconds",
+                   type=number(0, 3600, above=True), default=None,
+                   help="length of every validation run (default 10)")
+    p.add_argument("--allow-worse", dest="allow_worse", action="store_true",
+                   help="write the result even if it measures less robust in MuJoCo than its input")
     p.add_argument("--json", action="store_true",
-                   help="print one JSON object (status, rho, epsilon, checks, region, output)")
+                   help="print one JSON object (status, rho, epsilon, checks, region, physics, output)")
     p.set_defaults(func=cmd_stabilize)

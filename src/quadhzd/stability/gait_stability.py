@@ -274,7 +274,8 @@ class Run:
 @dataclass
 class StabilizeReport:
     # "already_stable" (xi = 0 suffices), "stabilized", "failed" (BMI budget ran out),
-    # "not_converged" (the linear result did not hold in the nonlinear closed loop)
+    # "not_converged" (the linear result did not hold in the nonlinear closed loop),
+    # "worse_in_physics" (it held, but the result measured less robust in MuJoCo than its input)
     status: str
     analysis: Analysis
     xi: np.ndarray | None = None
@@ -295,6 +296,7 @@ class StabilizeReport:
     region: dict = field(default_factory=dict)  # region-of-attraction estimate
     gait: object = None  # the gait written (or that would be written)
     workers: int = 1  # processes of the check and region runs
+    physics: object = None  # quadhzd.stability.validate.PhysicsCheck (None: not run)
 
     @property
     def ok(self):
@@ -316,6 +318,7 @@ class StabilizeReport:
                 "checks": [r.as_dict() for r in self.checks], "region": self.region,
                 "output": None if self.output is None else str(self.output),
                 "workers": self.workers,
+                "physics": None if self.physics is None else self.physics.as_dict(),
                 "times": {k: v for k, v in self.times.items() if not isinstance(v, list)}}
 
 
@@ -552,7 +555,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
               log=print, check_steps=20, check_pushes=(0.001, 0.01),
               region=True, region_directions=3, analysis: Analysis | None = None,
               bmi_options=None, save=True, save_failed=None, robot=None,
-              workers=None) -> StabilizeReport:
+              workers=None, validate="none", validate_seconds=None,
+              allow_worse=False) -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait): spectral radius < ``target`` *and* convergence of the
     nonlinear closed loop (see module doc).
 
@@ -571,6 +575,11 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
        (:func:`converged`).  If one does not, the status is "not_converged" and nothing that
        claims stability is written (``save_failed`` may name a file whose metadata says so).
     5. ``region``: :func:`region_estimate`, stored in the file.
+    6. ``validate`` (``"quick"``, ``"margins"``, ``"none"``): the input and the result played
+       side by side in MuJoCo under the result's law (:func:`quadhzd.stability.validate.
+       physics_check`, ``validate_seconds`` per run), stored in ``meta["stability"]["physics"]``.
+       A result that measures worse than its input gets the status "worse_in_physics" and is
+       not written as stabilized, unless ``allow_worse``.
 
     The check runs and the region's directions are independent closed-loop runs: they go to
     ``workers`` processes (default: one per usable core, at most one per run; 1 runs them
@@ -593,6 +602,9 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         raise OptionsError("check_steps", f"check_steps: must be >= 1, got {check_steps}")
     if workers is not None:
         workers = _positive_int(workers, "workers")
+    from .validate import check_mode
+
+    validate = check_mode(validate)
     g, src = load_gait(gait)
     if output is None and src is not None and save:
         output = Path.cwd() / default_output(src)
@@ -763,15 +775,36 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                 f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
     rep.workers = workers
     _record_checks(out, rep)
+    if rep.ok:
+        _validate(g, out, rep, rp.robot, validate, validate_seconds, allow_worse, say)
     if rep.ok and save and output is not None:
         out.save(output)
         rep.output = Path(output)
         say(f"wrote {output}")
     elif not rep.ok and save_failed is not None:
         out.save(save_failed)
-        say(f"wrote {save_failed} (its metadata says: not converged, not stable)")
+        what = ("measured worse in MuJoCo than its input" if rep.status == "worse_in_physics"
+                else "not converged, not stable")
+        say(f"wrote {save_failed} (its metadata says: {what})")
     rep.times["total"] = time.perf_counter() - t_all
     return rep
+
+
+def _validate(g, out, rep, robot, mode, seconds, allow_worse, say):
+    """Step 6 of :func:`stabilize`: the physics check of ``out`` against its input ``g``."""
+    from .validate import physics_check
+
+    chk = physics_check(g, out, robot, mode=mode, law=str(out.meta.get("law", "io")),
+                        seconds=seconds, workers=rep.workers or 1, log=say)
+    for line in chk.lines():
+        say(line)
+    rep.physics = chk
+    st = out.meta["stability"]
+    st["physics"] = chk.as_dict()
+    if chk.worse and not allow_worse:
+        rep.status = st["status"] = "worse_in_physics"
+        say("FAILED: the stabilized controller measures less robust in MuJoCo than its input; "
+            "not written as stabilized (allow_worse writes it)")
 
 
 def _record_checks(out, rep):

@@ -1,0 +1,70 @@
+"""stabilize's physics check (quadhzd.stability.validate): the input and the result played side
+by side in MuJoCo, stored in the file, and a result measured worse is not written as stabilized."""
+
+import copy
+
+import pytest
+
+from quadhzd.errors import OptionsError
+from quadhzd.io.gaitfile import Gait
+from quadhzd.model.robot import load_robot
+from quadhzd.stability import gait_stability as gs
+from quadhzd.stability import validate as va
+
+from clicontract import GAITS
+
+pytest.importorskip("mujoco")
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("vision60")
+
+
+@pytest.fixture(scope="module")
+def walks():
+    return Gait.load(GAITS / "vision60_walk.npz"), Gait.load(GAITS / "vision60_walk_stable.npz")
+
+
+def test_quick_check_plays_both_files_on_the_fixed_set(robot, walks):
+    chk = va.physics_check(*walks, robot, mode="quick", law="vc", seconds=0.4)
+    names = ["nominal", "push_forward=10@0", "push_lateral=10@0", "step_up=0.02",
+             "step_down=0.02", "friction=0.4", "noise=0.005"]
+    assert list(chk.before) == names and list(chk.after) == names
+    assert chk.worse == (sum(chk.after.values()) < sum(chk.before.values()))
+    assert [r["controller"] for r in chk.detail["input"]] == ["vc"] * 7
+    d = chk.as_dict()
+    assert d["mode"] == "quick" and d["law"] == "vc" and d["seconds"] == 0.4
+    assert any("input survives" in line for line in chk.lines())
+
+
+def test_none_claims_nothing(robot, walks):
+    chk = va.physics_check(*walks, robot, mode="none")
+    assert chk.before == {} and not chk.worse and "no robustness is claimed" in chk.lines()[0]
+    with pytest.raises(OptionsError, match="validate: expected one of quick, margins, none"):
+        va.check_mode("fast")
+
+
+def _fake(worse):
+    def check(before, after, robot, **kw):
+        c = va.PhysicsCheck("quick", kw["law"], 10.0, {"nominal": True, "step_up=0.02": True},
+                            {"nominal": True, "step_up=0.02": not worse}, worse=worse)
+        return c
+    return check
+
+
+@pytest.mark.parametrize("worse, allow, status", [(True, False, "worse_in_physics"),
+                                                  (True, True, "stabilized"),
+                                                  (False, False, "stabilized")])
+def test_a_result_measured_worse_is_not_stabilized(robot, walks, monkeypatch, worse, allow, status):
+    monkeypatch.setattr(va, "physics_check", _fake(worse))
+    out = copy.deepcopy(walks[1])
+    rep = gs.StabilizeReport(status="stabilized", analysis=None)
+    lines = []
+    gs._validate(walks[0], out, rep, robot, "quick", None, allow, lines.append)
+    assert rep.status == status and rep.ok == (status == "stabilized")
+    assert out.meta["stability"]["physics"]["worse"] is worse
+    assert rep.as_dict()["physics"]["after"]["step_up=0.02"] is (not worse)
+    if status == "worse_in_physics":
+        assert out.meta["stability"]["status"] == "worse_in_physics"
+        assert any("measures WORSE" in x for x in lines) and rep.exit_code == 1
