@@ -24,6 +24,11 @@ class CycleError(QuadhzdError):
     cycle, contact bookkeeping that does not add up."""
 
 
+class LibraryIndexError(QuadhzdError):
+    """A gait library's ``index.csv`` cannot be used: malformed, or a row names a file that is
+    not inside the library folder (absolute, ``..``, a symlink out of it, an empty cell)."""
+
+
 class OptionsError(QuadhzdError):
     """An option has a bad value.  ``field`` names the option's field (e.g. ``"nodes"``), so a
     program can report it under its own name for it (the CLI names its flag)."""

@@ -77,10 +77,12 @@ def cmd_info(args):
     return 0
 
 
-def _library_inputs(directory):
-    """The files of a library folder (its index and entries): inputs no output may replace."""
+def _library_inputs(directory, lib=None):
+    """The files of a library folder and, given its :class:`Library`, every file its index
+    names (in subfolders too): inputs no output may replace."""
     folder = Path(directory)
-    return sorted(folder.iterdir()) if folder.is_dir() else []
+    files = sorted(folder.iterdir()) if folder.is_dir() else []
+    return files + (lib.index.files() if lib is not None else [])
 
 
 def cmd_plot(args):
@@ -90,7 +92,7 @@ def cmd_plot(args):
 
     lib = Library(args.directory)  # a bad folder is named as such first
     path = Path(args.output) if args.output else lib.directory / f"library.{args.format}"
-    inputs = [p for p in _library_inputs(args.directory) if p.suffix in (".csv", ".npz")]
+    inputs = [p for p in _library_inputs(args.directory, lib) if p.suffix in (".csv", ".npz")]
     path = check_out(args, path, "-o/--output", inputs, explicit=args.output is not None)
     save_library_figure(lib.rows, path, fmt=args.format, title=str(lib.directory))
     print(json.dumps({"files": [str(path)]}) if args.json else path)
@@ -103,7 +105,9 @@ def cmd_interpolate(args):
 
     if args.output is not None:
         check_out(args, args.output, "-o/--output", _library_inputs(args.directory))
-    lib = Library(args.directory)
+    lib = Library(args.directory)  # its index names only files inside the folder
+    if args.output is not None:  # nor any of them, wherever in the folder (before any work)
+        check_out(args, args.output, "-o/--output", _library_inputs(args.directory, lib))
     rep = lib.feasibility(args.gait, args.speed, robot=args.robot, direct=not args.no_direct)
     doc = rep.as_dict()
     if args.output is not None:

@@ -22,7 +22,7 @@ the costs of a failed entry):
 ``min_normal_force``   smallest stance-foot normal force [N]
 ``rho``                spectral radius of the Poincare map after stabilization (``--stabilize``)
 ``solve_time``         wall time of the solve that produced the entry [s]
-``file``               gait file name, relative to the library folder
+``file``               gait file name, relative to the library folder and inside it (see below)
 ``options_digest``     :meth:`ProblemOptions.digest` of the options without the speed: the
                        entries of one build share it
 ``nodes``              collocation intervals per domain
@@ -43,6 +43,11 @@ the costs of a failed entry):
 
 An entry is identified by ``(robot, urdf_sha256, gait, speed, options_digest)``
 (:func:`entry_key`); a build skips every entry already in the table under that key.
+
+A library folder is closed: ``file`` and ``stable_file`` name files inside it (a relative path
+without ``..`` that, symlinks resolved, stays in the folder), and an ``ok`` row has a ``file``.
+:meth:`Index.load` refuses any other row with a :class:`~quadhzd.errors.LibraryIndexError`, so
+no command reads (or writes) a file outside the folder through its index.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import QuadhzdError
+from ..errors import LibraryIndexError, QuadhzdError
 from ..io.files import atomic_write
 
 INDEX_NAME = "index.csv"
@@ -141,6 +146,30 @@ def _parse(name, text):
     return text
 
 
+FILE_COLUMNS = ("file", "stable_file")
+
+
+def _outside(directory, value):
+    """Why the index cell ``value`` does not name a file inside ``directory``, or None."""
+    if value is None or not str(value).strip():
+        return "is empty"
+    if "\0" in value:
+        return "holds a NUL"
+    path = Path(value)
+    if path.is_absolute():
+        return "is an absolute path"
+    if ".." in path.parts:
+        return "goes up with '..'"
+    root = Path(directory).resolve()
+    try:
+        resolved = (root / path).resolve()
+    except (OSError, RuntimeError) as exc:  # a symlink loop
+        return f"cannot be resolved ({exc})"
+    if root not in resolved.parents:
+        return f"resolves to {str(resolved)!r}, outside the folder (a symlink?)"
+    return None
+
+
 class Index:
     """The rows of ``DIR/index.csv`` by :func:`entry_key` (the last row of a key wins)."""
 
@@ -170,10 +199,36 @@ class Index:
                         raise QuadhzdError(f"{idx.path}: line {n}: {exc}") from None
                     if row["speed"] is None:
                         raise QuadhzdError(f"{idx.path}: line {n}: no speed")
+                    idx.check_files(row, f"line {n}")
                     idx.rows[entry_key(row)] = row
         except (OSError, UnicodeDecodeError, csv.Error) as exc:
             raise QuadhzdError(f"{idx.path}: cannot be read ({exc})") from None
         return idx
+
+    def check_files(self, row, where=None):
+        """Raise :class:`LibraryIndexError` unless the ``file`` and ``stable_file`` of ``row``
+        are files inside the folder (and an ``ok`` row has a ``file``); ``where`` names the row
+        (default: its gait and speed)."""
+        where = where or "row"
+        for column in FILE_COLUMNS:
+            value = row.get(column)
+            if value is None and (column != "file" or row.get("status") != "ok"):
+                continue
+            why = _outside(self.directory, value)
+            if why:
+                raise LibraryIndexError(
+                    f"{self.path}: {where} ({row.get('gait')} at {speed_label(row['speed'])} m/s): "
+                    f"{column} {value or ''!r} {why}; expected a file inside {self.directory}")
+
+    def file(self, row, column="file"):
+        """The path of ``row``'s ``column`` (checked: inside the folder), or None if empty."""
+        self.check_files(row)
+        return None if row.get(column) is None else self.directory / row[column]
+
+    def files(self) -> list:
+        """The index and every file its rows name: what a command on the library reads."""
+        return [self.path] + [self.directory / r[c] for r in self.rows.values()
+                              for c in FILE_COLUMNS if r.get(c)]
 
     def put(self, row):
         self.rows[entry_key(row)] = {c: row.get(c) for c in COLUMNS}

@@ -97,7 +97,7 @@ class Library:
     def load(self, row):
         from ..io.gaitfile import Gait
 
-        return Gait.load(self.directory / row["file"])
+        return Gait.load(self.index.file(row))
 
     def summary(self) -> dict:
         """Per robot and gait: entries, failures, speed range, the cheapest speed, times."""
