@@ -9,6 +9,7 @@ import numpy as np
 
 from ..errors import QuadhzdError
 from ..model.contact import ContactModel
+from ..sim.control import CONTACT_MAX_FRAC, CONTACT_MIN_FRAC, LIFT_FORCE_FRAC  # noqa: F401
 from .scene import MjcfLayout, _mujoco, euler_rate_matrix, euler_rate_matrix_dot
 
 
@@ -123,17 +124,9 @@ ENGINE_PROBE = 1.0  # N m: the unit torque of the engine probes (the response is
 IO_CONTACT_MODEL = False  # io: MuJoCo's rolling sphere contact (True) or the pinned point foot
 
 
-# contact switching: a touchdown edge switches when the striking foot's force exceeds
-# STRIKE_FORCE, not before CONTACT_MIN_FRAC T_v and at CONTACT_MAX_FRAC T_v at the latest (a
-# timeout); a pure lift-off edge when the lifting foot's force falls below LIFT_FORCE_FRAC of
-# the weight, and on time (T_v) at the latest: a loaded foot the law stops pinning is lifted by
-# its swing outputs, while waiting for it (to 1.5 T_v) ran the 35 ms three-foot phases of the
-# trot 50 % long and tipped it over at 3.9 s.
-CONTACT_MIN_FRAC = 0.5
-
-
-CONTACT_MAX_FRAC = 1.5
-LIFT_FORCE_FRAC = 0.02
+# contact switching (CONTACT_MIN_FRAC, CONTACT_MAX_FRAC, LIFT_FORCE_FRAC: the rule of
+# quadhzd.sim.control, shared with the laws' Poincare maps): a touchdown edge switches when the
+# striking foot's force exceeds STRIKE_FORCE
 STRIKE_FORCE = 1.0  # N: a striking foot touches when its contact force exceeds this
 
 

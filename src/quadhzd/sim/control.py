@@ -12,6 +12,9 @@ act in domain v, so the decoupling matrix is square.
   (qdd, lam, u_active), solved exactly (least squares if a domain has more outputs than free
   degrees of freedom, e.g. four feet down).
 * :class:`PDController` — ``u = -Kp (q_a - B) - Kd (dq_a - dB)`` (eq. 10), for hardware-like runs.
+* :class:`OutputPD` — the PD laws that run in MuJoCo (``vc`` on the file's outputs, ``pd`` on
+  the joints): ``u = clip(-Kp y - Kd dy)`` on every motor, with the saturation pattern the
+  stability layer needs for the law's Jacobian.
 * :class:`ZeroTorque` — u = 0 (passive tests).
 
 Every controller offers ``closed_loop(v, s, q, dq) -> (qdd, lam, u)``.
@@ -121,6 +124,61 @@ class PDController(_Base):
         return qdd, lam, u
 
 
+class OutputPD(_Base):
+    """``u = clip(-Kp (H_v q - b_v(s)) - Kd (H_v dq - db_v(s)), -lim, lim)`` on all 12 motors.
+
+    The deployed PD laws of :mod:`quadhzd.playback` in the cycle's (relabeled) coordinates:
+    ``vc`` (:class:`quadhzd.playback.laws.VCController`, PD on the file's outputs, ``H_v`` the
+    file's output matrix with the rows of the motors that are off selecting their joints) and
+    ``pd`` (eq. 10 on every joint, ``H_v`` the joint selection, ``b_v`` the Bezier desired).
+    Unlike :class:`PDController` (the simulator's eq. 10, torque on the domain's active motors
+    only) every motor acts, as in MuJoCo, so the contact model of each domain has all motors on
+    (``B_v = B``).  ``desired(v, s) -> (b, db)`` (12 rows each); ``H`` (V, 12, nq).
+
+    :meth:`law` returns the torque and the rows where the clip is not active; there ``du/dx =
+    -[Kp H_v, Kd H_v]`` (:meth:`torque_jacobian`), elsewhere 0.
+    """
+
+    def __init__(self, robot, cycle, outputs, H, desired, kp, kd, lim=None, label="vc"):
+        super().__init__(robot, cycle, outputs)
+        n, nu = robot.nq, robot.nu
+        self.H = np.asarray(H, float)
+        if self.H.shape != (len(cycle.domains), nu, n):
+            raise ValueError(f"H: expected shape ({len(cycle.domains)}, {nu}, {n}), got "
+                             f"{self.H.shape}")
+        self.kp = np.broadcast_to(np.asarray(kp, float), (nu,)).copy()
+        self.kd = np.broadcast_to(np.asarray(kd, float), (nu,)).copy()
+        lim = robot.effort_limit if lim is None else lim
+        self.lim = np.broadcast_to(np.asarray(lim, float), (nu,)).copy()
+        self._desired = desired
+        self.label = label
+        self.contact = [ContactModel(robot, d.stance) for d in cycle.domains]  # every motor on
+        self._contact_data = [m.create_data() for m in self.contact]
+
+    def law(self, v, s, q, dq):
+        """(u, free): the torque and the motors whose clip is not active."""
+        b, bd = self._desired(v, s)
+        h = self.H[v]
+        raw = -self.kp * (h @ q - b) - self.kd * (h @ dq - bd)
+        u = np.clip(raw, -self.lim, self.lim)
+        return u, np.abs(raw) < self.lim
+
+    def torque(self, v, s, q, dq):
+        return self.law(v, s, q, dq)[0]
+
+    def torque_jacobian(self, v, free):
+        """``du/d(q, dq)`` (nu x 2 nq) with the clip pattern ``free`` of :meth:`law`."""
+        h = self.H[v]
+        out = -np.hstack([self.kp[:, None] * h, self.kd[:, None] * h])
+        out[~free] = 0.0
+        return out
+
+    def closed_loop(self, v, s, q, dq):
+        u = self.torque(v, s, q, dq)
+        qdd, lam = self._forward(v, q, dq, u)
+        return qdd, lam, u
+
+
 class IOController(_Base):
     """Input-output linearizing controller (eq. 6) so that ydd = -2 eps yd - eps^2 y.
 
@@ -191,6 +249,19 @@ class IOController(_Base):
         u = np.zeros(self.robot.nu)
         u[self.masks[v]] = ua
         return qdd, lam, u
+
+
+# --------------------------------------------------------------------------- switching of vc, io
+# The output-feedback laws in MuJoCo switch on contact (quadhzd.playback.run), and their Poincare
+# maps (quadhzd.stability.poincare.LawPoincare) follow the same rule: a touchdown edge when the
+# striking foot touches, not before CONTACT_MIN_FRAC T_v and at CONTACT_MAX_FRAC T_v at the
+# latest (a timeout); a pure lift-off edge when the lifting foot's force falls below
+# LIFT_FORCE_FRAC of the weight, and on time (T_v) at the latest: a loaded foot the law stops
+# pinning is lifted by its swing outputs, while waiting for it (to 1.5 T_v) ran the 35 ms
+# three-foot phases of the trot 50 % long and tipped it over at 3.9 s.
+CONTACT_MIN_FRAC = 0.5
+CONTACT_MAX_FRAC = 1.5
+LIFT_FORCE_FRAC = 0.02
 
 
 # --------------------------------------------------------------------------- the PD gain rule

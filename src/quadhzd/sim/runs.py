@@ -40,7 +40,7 @@ import numpy as np
 from ..errors import GaitFileError, OptionsError
 from ..model.contact import ContactModel
 from ..model.section import DROPPED
-from .control import BezierOutputs, IOController, PDController
+from .control import BezierOutputs, IOController, OutputPD, PDController
 from .simulate import simulate
 
 ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
@@ -170,6 +170,65 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
         ctl = PDController(robot, cycle, outputs, kp, kd)
     ctl.label = label
     return cycle, ctl
+
+
+PD_LAWS = ("vc", "pd")
+
+
+def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False):
+    """The deployed PD law ``law`` of ``gait`` (:class:`~quadhzd.sim.control.OutputPD`), as
+    :mod:`quadhzd.playback` runs it in MuJoCo, in the cycle's coordinates:
+
+    * ``"vc"`` (:class:`quadhzd.playback.laws.VCController` on
+      :class:`quadhzd.playback.reference.GaitOutputs`): a stabilized file's ``H0`` with the rows
+      of the motors that are off selecting their joints, desired ``H_v q*(s)`` along the
+      recorded orbit; a nominal file's joint selection and Bezier desired; past a domain's
+      duration the desired continues linearly (``b(T) + db(T) (s - T)``, ``db(T)``: a late
+      touchdown under contact switching); the effort limit of the file's metadata.
+    * ``"pd"`` (playback's time-based eq. 10): the joint selection and the Bezier desired, the
+      robot's effort limit.
+
+    ``kp``, ``kd`` default to :func:`~quadhzd.sim.control.default_gains` (playback's);
+    ``nominal`` runs ``vc`` on the nominal outputs of a stabilized file."""
+    from ..model.bezier import bezier_time
+    from .control import default_gains
+
+    if law not in PD_LAWS:
+        raise OptionsError("law", f"law: expected one of {', '.join(PD_LAWS)}, got {law!r}")
+    cycle = cycle or gait.cycle
+    V, n = len(cycle.domains), robot.nq
+    durations = np.array([float(d["duration"]) for d in gait.meta["domains"]])
+    outputs = BezierOutputs(gait.alpha, durations)
+    kp0, kd0 = default_gains(robot)
+    kp, kd = (kp0 if kp is None else kp), (kd0 if kd is None else kd)
+    H = np.tile(np.eye(n)[robot.actuated], (V, 1, 1))
+    orbit = None
+    if law == "vc" and controller_kind(gait, nominal=nominal) == "stabilized":
+        H = np.array(gait.extras["H0"], float)
+        if H.shape != (V, robot.nu, n):
+            raise GaitFileError(f"gait file: extra 'H0' has shape {H.shape}, expected "
+                                f"({V}, {robot.nu}, {n})")
+        for v, d in enumerate(cycle.domains):  # a motor that is off: vc holds its joint
+            off = ~d.motor_mask()
+            H[v][off] = np.eye(n)[robot.actuated[off]]
+        orbit = StoredOrbit(gait, V)
+
+    def nominal(v, s):
+        if orbit is not None:
+            b, bd, _ = orbit.desired(v, s, H[v])
+            return b, bd
+        b, bd, _ = bezier_time(outputs.alpha[v], s, durations[v])
+        return b, bd
+
+    def desired(v, s):
+        tv = durations[v]
+        if s > tv:
+            b, bd = nominal(v, tv)
+            return b + bd * (s - tv), bd
+        return nominal(v, s)
+
+    lim = gait.meta.get("effort_limit", robot.effort_limit) if law == "vc" else robot.effort_limit
+    return OutputPD(robot, cycle, outputs, H, desired, kp, kd, lim, label=law)
 
 
 def push_state(robot, cycle, x, size, seed=0):

@@ -7,6 +7,14 @@ Bezier IO controller; section just after the relabeling, planar symmetry removed
 reduced map (33 x 33) by the variational equations (and, with ``fd=True``, by central finite
 differences of the return map) with its spectrum.
 
+``law`` picks the feedback law whose map is analyzed: ``"io"`` (the IO linearization above),
+or one of the PD laws that run in MuJoCo (:func:`quadhzd.sim.runs.law_controller`): ``"vc"``
+(PD on the file's outputs, contact switching) and ``"pd"`` (eq. 10 on the joints, time
+switching), on :class:`~quadhzd.stability.poincare.LawPoincare`.  A PD law does not track its
+outputs exactly, so its orbit is not the designed one: its fixed point is found by Newton's
+method from the gait's first state (a stabilized file's ``x_star`` for ``vc``).  The default
+law is the file's ``meta["law"]`` when it records one, else ``"io"``.
+
 Guards: those of :class:`quadhzd.hybrid.Guard`, the same in the NLP, the simulator and here:
 a strike at the striking foot's height reaching 0, a lift-off at the lifting foot's normal
 force reaching 0 (``liftoff="force"``, default; ``"time"`` is time-triggered switching).  The
@@ -100,25 +108,41 @@ class Analysis:
     times: dict = field(default_factory=dict)
     controller: str = "nominal"  # or "stabilized" (the file's y = H0(xi)(q - q*(s)))
     xi: np.ndarray | None = None
+    law: str = "io"  # or "vc", "pd" (LawPoincare)
+    switching: list = field(default_factory=list)  # PD laws: LawPoincare.branches per domain
 
     def as_dict(self):
         """What ``quadhzd analyze --json`` prints."""
         order = np.argsort(-np.abs(self.eig))
-        return {"rho": float(self.rho),
+        return {"law": self.law, "rho": float(self.rho),
                 "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eig[order]],
                 "controller": self.controller, "liftoff": self.model.liftoff,
                 "epsilon": self.model.eps, "linearly_stable": bool(self.rho < 1),
                 "fixed_point_residual": float(self.residual_after),
                 "event_times": [float(t) for t in self.event_times],
                 "rho_fd": None if self.rho_fd is None else float(self.rho_fd),
-                "fd_rel_error": None if self.fd_rel_error is None else float(self.fd_rel_error)}
+                "fd_rel_error": None if self.fd_rel_error is None else float(self.fd_rel_error),
+                "switching": [{k: (_num(v) if isinstance(v, float) else v) for k, v in b.items()}
+                              for b in self.switching]}
 
     def lines(self):
-        out = [f"controller: {self.controller} (epsilon {self.model.eps:g}); section: just after "
-               f"the relabeling, planar symmetry (x, y, yaw) removed: {self.A.shape[0]} "
-               f"coordinates; lift-off guard: {self.model.liftoff}",
-               f"fixed point: |P(x0) - x0| = {self.residual_before:.3e} at the gait's first "
-               f"state, {self.residual_after:.3e} after {self.newton_iterations} Newton "
+        section = (f"section: just after the relabeling, planar symmetry (x, y, yaw) removed: "
+                   f"{self.A.shape[0]} coordinates")
+        if self.law == "io":
+            out = [f"law: io, controller: {self.controller} (epsilon {self.model.eps:g}); "
+                   f"{section}; lift-off guard: {self.model.liftoff}"]
+        else:
+            lw = self.model.law
+            out = [f"law: {self.law} ({self.controller} outputs, kp {lw.kp[0]:g}, kd "
+                   f"{lw.kd[0]:g}, clip {lw.lim.max():g} N m); {section}; switching: "
+                   f"{self.model.switching}"]
+            out += [f"  {b['domain']}: ends by {b['rule']} at {b['end']:.5f} s"
+                    + ("" if b["rule"] == "time" and not np.isfinite(b["margin"]) else
+                       f" (distance to the corner with the other rule: {b['margin']:.2e} T_v)")
+                    for b in self.switching]
+        out += [
+               f"fixed point: |P(x0) - x0| = {self.residual_before:.3e} at the initial guess, "
+               f"{self.residual_after:.3e} after {self.newton_iterations} Newton "
                f"iteration(s)",
                f"event times [s]: {np.array2string(self.event_times, precision=5)} "
                f"(period {self.event_times.sum():.5f} s)",
@@ -162,15 +186,31 @@ def _linearize(gait, phases, x, rtol):
                                f"computed ({exc})") from None
 
 
+LAWS = ("io", "vc", "pd")
+
+
 @single_threaded
-def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=False, tol=1e-10,
-            max_newton=20, rtol=1e-10, log=None, robot=None, nominal=False,
+def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg", fd=False,
+            tol=1e-10, max_newton=20, rtol=1e-10, log=None, robot=None, nominal=False,
             x_guess=None) -> Analysis:
     """Fixed point and spectrum of the reduced half-cycle Poincare map of ``gait`` (path or
-    :class:`~quadhzd.io.gaitfile.Gait`) under the file's own controller: the stabilized one
-    (``y = H0(xi)(q - q*(s))``, the file's ``xi`` and epsilon) when the file stores it, else
-    (or with ``nominal=True``) the Bezier IO controller."""
+    :class:`~quadhzd.io.gaitfile.Gait`) under the feedback law ``law`` (default: the file's
+    ``meta["law"]``, else ``"io"``; see the module docstring) on the file's own outputs: the
+    stabilized ones (``y = H0(xi)(q - q*(s))``, the file's ``xi`` and, for io, epsilon) when the
+    file stores them, else (or with ``nominal=True``) the Bezier ones.  ``epsilon`` and
+    ``liftoff`` (default "force") belong to the io law; the PD laws switch as in MuJoCo."""
     gait, _ = load_gait(gait)
+    law = law or gait.meta.get("law") or "io"
+    if law not in LAWS:
+        raise OptionsError("law", f"law: expected one of {', '.join(LAWS)}, got {law!r}")
+    if law != "io":
+        for name, val in (("epsilon", epsilon), ("liftoff", liftoff)):
+            if val is not None:
+                raise OptionsError(name, f"{name}: an option of the io law; the {law} law has "
+                                         "the PD gains of playback and switches as in MuJoCo")
+        return _analyze_law(gait, law, fd=fd, tol=tol, max_newton=max_newton, rtol=rtol,
+                            log=log, robot=robot, nominal=nominal, x_guess=x_guess)
+    liftoff = liftoff or "force"
     if liftoff == "min":
         raise OptionsError("liftoff", "liftoff 'min': the corner rule min(force zero, designed duration) is "
                            "not differentiable at an orbit whose lift-off force vanishes at the "
@@ -215,7 +255,7 @@ def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=Fal
                    residual_after=fp.residual, newton_iterations=fp.iterations,
                    converged=fp.converged, A=A, eig=eig, rho=spectral_radius(A),
                    event_times=lin.orbit.event_times, A_full=lin.A, times=times,
-                   controller="nominal" if xi is None else "stabilized", xi=xi)
+                   controller="nominal" if xi is None else "stabilized", xi=xi, law="io")
     if fd:
         t = time.perf_counter()
         A_fd = rp.reduce(hf.jacobian_fd(phases, fp.x, h=1e-5, rtol=1e-12, atol=1e-12))
@@ -225,14 +265,68 @@ def analyze(gait, *, epsilon=None, liftoff="force", structure="body+leg", fd=Fal
     return res
 
 
-def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20):
+def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20, rtol=1e-12, law="io"):
     try:
-        return hf.fixed_point(phases, x0, tol=tol, max_iter=max_newton, rtol=1e-12, atol=1e-12)
+        return hf.fixed_point(phases, x0, tol=tol, max_iter=max_newton, rtol=rtol, atol=rtol)
     except hf.HybridFlowError as exc:
-        raise QuadhzdError(f"gait '{gait.gait}': the closed loop does not complete a half "
-                           f"cycle from the gait's first state ({exc}); its IO gain may be too "
-                           "low: try --epsilon (e.g. 100) or the file written by "
-                           "`quadhzd stabilize`") from None
+        hint = ("its IO gain may be too low: try --epsilon (e.g. 100) or the file written by "
+                "`quadhzd stabilize`") if law == "io" else "under its PD gains"
+        raise QuadhzdError(f"gait '{gait.gait}': the {law} closed loop does not complete a half "
+                           f"cycle from the initial guess or a Newton step from it ({exc}); "
+                           f"{hint}") from None
+
+
+LAW_RTOL = 1e-10  # the PD laws' flows: DOP853 at 1e-10 is within 1e-12 of 1e-13 on the trot
+
+
+def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x_guess):
+    """:func:`analyze` for the PD laws ``vc`` and ``pd`` (:class:`LawPoincare`)."""
+    from ..sim.runs import controller_kind
+    from .poincare import CORNER_TOL, LawPoincare
+
+    say = log or (lambda _m: None)
+    lp = LawPoincare.from_gait(gait, law, robot=robot, nominal=nominal)
+    outputs = "nominal" if law == "pd" else controller_kind(gait, nominal=nominal)
+    if x_guess is not None:
+        x0 = np.asarray(x_guess, float)
+    elif law == "vc" and outputs == "stabilized":
+        x0 = np.asarray(gait.extras["x_star"], float)
+    else:
+        x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+    phases = lp.phases()
+    times = {}
+    frtol = min(rtol, LAW_RTOL)
+    t = time.perf_counter()
+    fp = _fixed_point(gait, phases, x0, tol, max_newton, rtol=frtol, law=law)
+    times["fixed_point"] = time.perf_counter() - t
+    say(f"[analyze] {law} fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in "
+        f"{fp.iterations} Newton iteration(s) ({times['fixed_point']:.1f} s)")
+    if not fp.converged:
+        say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
+    t = time.perf_counter()
+    lin = _linearize(gait, phases, fp.x, rtol)
+    times["jacobian_variational"] = time.perf_counter() - t
+    branches = lp.branches(lin.orbit)
+    for b in branches:
+        if b["margin"] < CORNER_TOL:
+            raise QuadhzdError(
+                f"gait '{gait.gait}': under the {law} law domain {b['domain']} ends by "
+                f"{b['rule']} within {b['margin']:.1e} T_v of the corner where its contact guard "
+                "and its time rule fire together: the map is not differentiable there")
+    A = lp.reduce(lin.A)
+    eig = np.linalg.eigvals(A)
+    res = Analysis(model=lp, x_guess=x0, x_star=fp.x, residual_before=fp.history[0],
+                   residual_after=fp.residual, newton_iterations=fp.iterations,
+                   converged=fp.converged, A=A, eig=eig, rho=spectral_radius(A),
+                   event_times=lin.orbit.event_times, A_full=lin.A, times=times,
+                   controller=outputs, law=law, switching=branches)
+    if fd:
+        t = time.perf_counter()
+        A_fd = lp.reduce(hf.jacobian_fd(phases, fp.x, h=1e-5, rtol=frtol, atol=frtol))
+        times["jacobian_fd"] = time.perf_counter() - t
+        res.A_fd, res.rho_fd = A_fd, spectral_radius(A_fd)
+        res.fd_rel_error = float(np.linalg.norm(A - A_fd) / np.linalg.norm(A_fd))
+    return res
 
 
 @single_threaded
@@ -618,7 +712,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     # can be so unstable that Newton from the gait's first state crawls).
     file_eps = float(g.epsilon)
     if epsilon is not None or not epsilons or analysis is not None:
-        an = analysis or analyze(g, epsilon=epsilon, liftoff=liftoff, structure=structure,
+        an = analysis or analyze(g, law="io", epsilon=epsilon, liftoff=liftoff, structure=structure,
                                  log=say, robot=robot, nominal=True)
         scan, rho_file = [(an.model.eps, an.rho)], (an.rho if an.model.eps == file_eps else np.nan)
     else:
@@ -629,7 +723,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
             t_e = time.perf_counter()
             try:
                 if an is None:
-                    an = analyze(g, epsilon=e, liftoff=liftoff, structure=structure, log=say,
+                    an = analyze(g, law="io", epsilon=e, liftoff=liftoff, structure=structure, log=say,
                                  robot=robot, nominal=True)
                     fx, rho_e, steps = an.x_star, an.rho, an.newton_iterations
                 else:
@@ -675,7 +769,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         say("[epsilon] spectral radius of the nominal outputs: "
             + ", ".join(f"{e:g}: {r:.4f}" for e, r in scan) + f" -> epsilon {e_best:g}")
         if e_best != an.model.eps:
-            an = analyze(g, epsilon=e_best, liftoff=liftoff, structure=structure, robot=robot,
+            an = analyze(g, law="io", epsilon=e_best, liftoff=liftoff, structure=structure, robot=robot,
                          nominal=True, x_guess=x_of[e_best])
         rep_times = {"epsilon_scan": time.perf_counter() - t}
     for line in an.lines():

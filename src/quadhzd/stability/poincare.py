@@ -109,8 +109,10 @@ __all__ = [
     "DROPPED",
     "KEEP",
     "ClosedLoopField",
+    "LawPoincare",
     "Orbit",
     "RobotPoincare",
+    "TorqueLawField",
     "XiStructure",
     "casadi_field",
     "normalize_state",
@@ -363,8 +365,58 @@ class Orbit:
                 np.concatenate(dds), np.concatenate(ks))
 
 
+# --------------------------------------------------------------------------- the edge maps
+class _EdgeMaps:
+    """The reset maps of the half cycle and the section's reduction, shared by the maps of
+    every law (:class:`RobotPoincare`, :class:`LawPoincare`); needs ``robot``, ``cycle``,
+    ``n``, ``keep`` and ``_impact_jac``."""
+
+    def _impact_fun(self, legs):
+        key = tuple(legs)
+        if key not in self._impact_jac:
+            n = self.n
+            x = ca.MX.sym("x", 2 * n)
+            q, dq = x[:n], x[n:]
+            dq_plus, _ = casadi_impulse(self.robot, legs, q, dq)
+            xp = ca.vertcat(q, dq_plus)
+            self._impact_jac[key] = ca.Function("impact", [x], [xp, ca.jacobian(xp, x)])
+        return self._impact_jac[key]
+
+    def _reset(self, edge, last):
+        rb, n = self.robot, self.n
+        phys = self.cycle.physical_target(edge)
+        Mir = rb.mirror.matrix(state=True)
+
+        def reset(x):
+            x = np.asarray(x, float).reshape(-1)
+            if edge.strike:
+                dqp, _ = rb.impact(x[:n], x[n:], list(phys.stance))
+                x = np.concatenate([x[:n], dqp])
+            if edge.relabel:
+                x = rb.mirror.x(x)
+            return normalize_state(x) if last else x
+
+        def dreset(x):
+            x = np.asarray(x, float).reshape(-1)
+            Dm = np.eye(2 * n)
+            if edge.strike:
+                fx, jx = self._impact_fun(list(phys.stance))(x)
+                Dm, x = np.asarray(jx), np.asarray(fx).reshape(-1)
+            if edge.relabel:
+                Dm, x = Mir @ Dm, rb.mirror.x(x)
+            if last:
+                Dm = _normalize_jac(x) @ Dm
+            return Dm
+        return reset, dreset
+
+    def reduce(self, A):
+        A = np.asarray(A)
+        k = self.keep
+        return A[..., k[:, None], k[None, :]]
+
+
 # --------------------------------------------------------------------------- the map
-class RobotPoincare:
+class RobotPoincare(_EdgeMaps):
     """Phases of the robot's half cycle for :mod:`.hybrid_flow` (see module docstring).
 
     ``alpha`` (V, 12, M+1) and ``durations`` (V,) define the nominal (Bezier) controller;
@@ -443,45 +495,6 @@ class RobotPoincare:
             cache[key] = out
             return out
         return ev
-
-    # ---------------------------------------------------------------- resets
-    def _impact_fun(self, legs):
-        key = tuple(legs)
-        if key not in self._impact_jac:
-            n = self.n
-            x = ca.MX.sym("x", 2 * n)
-            q, dq = x[:n], x[n:]
-            dq_plus, _ = casadi_impulse(self.robot, legs, q, dq)
-            xp = ca.vertcat(q, dq_plus)
-            self._impact_jac[key] = ca.Function("impact", [x], [xp, ca.jacobian(xp, x)])
-        return self._impact_jac[key]
-
-    def _reset(self, edge, last):
-        rb, n = self.robot, self.n
-        phys = self.cycle.physical_target(edge)
-        Mir = rb.mirror.matrix(state=True)
-
-        def reset(x):
-            x = np.asarray(x, float).reshape(-1)
-            if edge.strike:
-                dqp, _ = rb.impact(x[:n], x[n:], list(phys.stance))
-                x = np.concatenate([x[:n], dqp])
-            if edge.relabel:
-                x = rb.mirror.x(x)
-            return normalize_state(x) if last else x
-
-        def dreset(x):
-            x = np.asarray(x, float).reshape(-1)
-            Dm = np.eye(2 * n)
-            if edge.strike:
-                fx, jx = self._impact_fun(list(phys.stance))(x)
-                Dm, x = np.asarray(jx), np.asarray(fx).reshape(-1)
-            if edge.relabel:
-                Dm, x = Mir @ Dm, rb.mirror.x(x)
-            if last:
-                Dm = _normalize_jac(x) @ Dm
-            return Dm
-        return reset, dreset
 
     # ---------------------------------------------------------------- phases
     def phases(self, xi=None, with_dJ=True):
@@ -565,11 +578,6 @@ class RobotPoincare:
         return self.orbit
 
     # ---------------------------------------------------------------- reduced quantities
-    def reduce(self, A):
-        A = np.asarray(A)
-        k = self.keep
-        return A[..., k[:, None], k[None, :]]
-
     def eval_xi(self, x_star, xi, sensitivities=True, rtol=1e-10, atol=1e-10, per_domain=True,
                 method="adjoint"):
         """``(A_red, dA_red)`` at parameters xi along the fixed orbit (``dA_red`` None if not
@@ -747,6 +755,212 @@ class RobotPoincare:
         out = -fm[None, :, None] * dgrad[:, None, :] / den
         out += (np.outer(fm, grad)[None] * (dden / den**2)[:, None, None])
         return out
+
+
+# --------------------------------------------------------------------------- torque laws
+class TorqueLawField:
+    """Closed-loop field of a torque law ``u(s, x)`` (the PD laws ``vc`` and ``pd``,
+    :class:`quadhzd.sim.control.OutputPD`) and its Jacobian.
+
+    In domain ``v`` ``z = (qdd, lam)`` solves ``[[D, -J^T], [J, 0]] z = [B u(x, s) - H;
+    -Jdot dq]`` (every motor on: ``B``, not the domain's ``B_v``).  With the residual
+    ``R = R_dyn - [B u; 0]`` (``R_dyn`` the one of :func:`contact_residual_gradient`, the same
+    CasADi ``contact_dynamics`` as the IO field) the implicit function theorem gives
+    ``dz/dx = -K^-1 (dR_dyn/dx - [B du/dx; 0])``, ``K = [[D, -J^T], [J, 0]]``, with
+    ``du/dx = -[Kp H_v, Kd H_v]`` on the motors whose clip is not active and 0 on the others
+    (the clip makes the field only piecewise smooth: the Jacobian is that of the side the state
+    is on).  ``eval(v, s, x, jac)`` -> dict with f, qdd, lam, u, free (+ J, dz)."""
+
+    def __init__(self, robot, cycle, law):
+        self.robot, self.cycle, self.law = robot, cycle, law
+        self.n = robot.nq
+        self.contact = list(law.contact)
+        self._contact_data = [m.create_data() for m in self.contact]
+        self._grad = [_Buffered(contact_residual_gradient(robot, d.stance)) for d in cycle.domains]
+        compile_contact_gradients(robot)
+        self.n_calls = 0
+
+    def eval(self, v, s, x, jac=True):
+        self.n_calls += 1
+        n = self.n
+        x = np.asarray(x, float).reshape(-1)
+        q, dq = x[:n], x[n:]
+        model = self.contact[v]
+        data = model.calc(self._contact_data[v], q, dq)
+        u, free = self.law.law(v, s, q, dq)
+        qdd, lam = model.forward(data, u)
+        out = dict(f=np.concatenate([dq, qdd]), qdd=qdd, lam=lam, u=u, free=free)
+        if jac:
+            G = self._grad[v](q, dq, qdd, lam)[0]
+            G[:n] -= model.Bv @ self.law.torque_jacobian(v, free)
+            dz = -model.solve(data, G)
+            Jcl = np.zeros((2 * n, 2 * n))
+            Jcl[:n, n:] = np.eye(n)
+            Jcl[n:] = dz[:n]
+            out.update(J=Jcl, dz=dz)
+        return out
+
+
+LAW_SWITCHING = {"vc": "contact", "pd": "time"}
+CORNER_TOL = 1e-6  # fraction of T_v: closer to the corner of a guard and its time rule is refused
+
+
+class LawPoincare(_EdgeMaps):
+    """Phases of the half cycle under a PD law (:class:`TorqueLawField`), switched as in MuJoCo.
+
+    ``switching="contact"`` (the ``vc`` law, :func:`quadhzd.playback.playback` with contact
+    switching; the constants of :mod:`quadhzd.sim.control`): an edge that strikes a foot ends
+    at the striking foot's height reaching 0 moving down, searched from ``CONTACT_MIN_FRAC
+    T_v`` on, at ``CONTACT_MAX_FRAC T_v`` at the latest (the timeout); a pure lift-off at the
+    lifting foot's normal force falling to ``LIFT_FORCE_FRAC m g`` (from ``CONTACT_MIN_FRAC
+    T_v`` on), at ``T_v`` at the latest; a guard already crossed at ``CONTACT_MIN_FRAC T_v``
+    (a swing foot below the ground, a force already low) fires there.  Each such end is
+    ``min(g(s, x), cap - s)`` reaching 0: on an orbit one of the two is active and the map is
+    smooth there (the state-triggered end with its event-time correction, or the time-triggered
+    one with none); :meth:`branches` says which, and how far the orbit is from the corner where
+    both fire at once (where the map is not differentiable).  ``switching="time"`` (the ``pd``
+    law, eq. 10): every domain lasts its designed duration, a strike applies its impact then
+    (the simulator's ``switching="time"``, playback's time-based pd).  Resets and section:
+    those of :class:`RobotPoincare`.
+    """
+
+    def __init__(self, robot, cycle, law, switching=None, normalize=True):
+        switching = switching or LAW_SWITCHING.get(law.label, "contact")
+        if switching not in ("contact", "time"):
+            raise ValueError(f"switching: expected 'contact' or 'time', got {switching!r}")
+        self.robot, self.cycle, self.law, self.switching = robot, cycle, law, switching
+        self.durations = np.asarray(law.durations, float)
+        self.normalize = bool(normalize)
+        self.field = TorqueLawField(robot, cycle, law)
+        self.n = robot.nq
+        self.keep = _keep(self.n)
+        self.eps = None
+        self.liftoff = "time" if switching == "time" else "force"
+        self._impact_jac = {}
+
+    @classmethod
+    def from_gait(cls, gait, law, robot=None, nominal=False, **kw):
+        from ..model.robot import load_robot
+        from ..sim.runs import law_controller
+
+        robot = robot or load_robot(gait.robot)
+        return cls(robot, gait.cycle, law_controller(robot, gait, law, nominal=nominal), **kw)
+
+    def _evaluator(self, v):
+        fld, cache = self.field, {}
+
+        def ev(s, x, jac=True):
+            key = (float(s), np.asarray(x, float).tobytes())
+            hit = cache.get(key)
+            if hit is not None and (not jac or "J" in hit):
+                return hit
+            if len(cache) > 8:
+                cache.clear()
+            out = fld.eval(v, s, x, jac=jac)
+            cache[key] = out
+            return out
+        return ev
+
+    def rules(self):
+        """Per domain ``(kind, min_time, cap)``: kind "strike", "liftoff" or "time"."""
+        from ..sim.control import CONTACT_MAX_FRAC, CONTACT_MIN_FRAC
+
+        out = []
+        for v, d in enumerate(self.cycle.domains):
+            edge, T = self.cycle.edge_from(d.name), float(self.durations[v])
+            if self.switching == "time" or not (edge.strike or edge.lift):
+                out.append(("time", 0.0, T))
+            elif edge.strike:
+                out.append(("strike", CONTACT_MIN_FRAC * T, CONTACT_MAX_FRAC * T))
+            else:
+                out.append(("liftoff", CONTACT_MIN_FRAC * T, T))
+        return out
+
+    def _guard(self, v, ev):
+        """(g, dg/dx, dg/ds) of domain ``v``'s contact guard (without its time rule)."""
+        from ..sim.control import LIFT_FORCE_FRAC, G
+
+        rb, n, d = self.robot, self.n, self.cycle.domains[v]
+        guard = edge_guard(self.cycle.edge_from(d.name))
+        if guard.kind == "strike":
+            li, leg = LEGS.index(guard.foot), guard.foot
+            return (lambda s, x: float(rb.foot_positions(x[:n])[li, 2]),
+                    lambda s, x: np.concatenate([rb.foot_jacobians(x[:n], [leg])[2], np.zeros(n)]),
+                    lambda s, x: 0.0)
+        row = 3 * list(d.stance).index(guard.foot) + 2
+        level = LIFT_FORCE_FRAC * rb.mass * G
+        h = 1e-4 * float(self.durations[v])
+
+        def g(s, x):
+            return float(ev(s, x, jac=False)["lam"][row]) - level
+
+        def gs(s, x):  # the force depends on s through the desired outputs
+            return (g(s + h, x) - g(s - h, x)) / (2 * h)
+        return g, (lambda s, x: ev(s, x)["dz"][n + row]), gs
+
+    def phases(self):
+        out = []
+        V = len(self.cycle.domains)
+        for v, (d, (kind, tmin, cap)) in enumerate(zip(self.cycle.domains, self.rules())):
+            edge = self.cycle.edge_from(d.name)
+            ev = self._evaluator(v)
+            reset, dreset = self._reset(edge, last=(v == V - 1 and self.normalize))
+            kw = dict(name=d.name, f=lambda s, x, ev=ev: ev(s, x, jac=False)["f"],
+                      dfdx=lambda s, x, ev=ev: ev(s, x)["J"], reset=reset, dreset=dreset)
+            if kind == "time":
+                kw.update(duration=cap)
+            else:
+                g, gx, gs = self._guard(v, ev)
+                tol = 1e-9 * float(self.durations[v])
+
+                def on_time(s, cap=cap, tol=tol):
+                    return cap - s <= tol
+                kw.update(guard=lambda s, x, g=g, cap=cap: min(g(s, x), cap - s),
+                          dguard_dx=lambda s, x, gx=gx, on_time=on_time: (
+                              np.zeros(2 * self.n) if on_time(s) else gx(s, x)),
+                          dguard_ds=lambda s, x, gs=gs, on_time=on_time: (
+                              -1.0 if on_time(s) else gs(s, x)),
+                          min_time=tmin, max_time=cap + 0.25 * float(self.durations[v]),
+                          fire_at_min_time=True)
+            out.append(hf.Phase(**kw))
+        return out
+
+    def branches(self, flow_result):
+        """Per domain: ``{"domain", "rule", "end", "cap", "margin"}`` on the flow
+        ``flow_result`` (:func:`~quadhzd.stability.core.hybrid_flow.flow` of :meth:`phases`):
+        ``rule`` "strike"/"liftoff" (the contact guard fired first), "time" (the time rule
+        did, or the domain is time-triggered), "early" (the guard had crossed by the time it
+        is first checked); ``margin`` the distance to the corner as a
+        fraction of ``T_v`` (the time the other rule is away, to first order; inf for a
+        time-triggered domain)."""
+        out = []
+        for v, (pf, (kind, _tmin, cap)) in enumerate(zip(flow_result.phases, self.rules())):
+            T = float(self.durations[v])
+            entry = dict(domain=self.cycle.domains[v].name, rule="time", end=pf.s_end, cap=cap,
+                         margin=math.inf)
+            if kind != "time" and pf.time_triggered:  # fired at CONTACT_MIN_FRAC T_v
+                entry.update(rule="early", margin=self._early_margin(v, pf))
+            elif kind != "time":
+                if cap - pf.s_end > 1e-9 * T:
+                    entry.update(rule=kind, margin=(cap - pf.s_end) / T)
+                else:
+                    g, gx, gs = self._guard(v, self._evaluator(v))
+                    xm = pf.x_minus
+                    ev = self._evaluator(v)(pf.s_end, xm, jac=True)
+                    rate = float(gx(pf.s_end, xm) @ ev["f"]) + float(gs(pf.s_end, xm))
+                    gv = g(pf.s_end, xm)
+                    entry["margin"] = gv / (-rate * T) if rate < 0 else math.inf
+            out.append(entry)
+        return out
+
+    def _early_margin(self, v, pf):
+        """How far (fraction of T_v, to first order) the guard of a domain that fired at its
+        first check is from not having crossed yet: ``-g / (dg/ds along the flow)``."""
+        g, gx, gs = self._guard(v, self._evaluator(v))
+        s, xm = pf.s_end, pf.x_minus
+        ev = self._evaluator(v)(s, xm, jac=True)
+        rate = float(gx(s, xm) @ ev["f"]) + float(gs(s, xm))
+        return -g(s, xm) / (abs(rate) * float(self.durations[v])) if rate != 0 else math.inf
 
 
 def structural_generators(x, nq=18):

@@ -105,7 +105,9 @@ class Phase:
     Exactly one of ``duration`` (time-triggered end at ``s = duration``) and ``guard``
     (state-triggered end at the first zero crossing of ``g(s, x)`` from > 0 to < 0 in
     ``[min_time, max_time]``) must be given.  ``g`` must be positive at ``s = min_time``
-    (zero is tolerated; negative raises).  ``dguard_dx`` defaults to central finite
+    (zero is tolerated; negative raises, unless ``fire_at_min_time``: then the phase ends at
+    ``min_time`` at once, a time-triggered end with ``Pi = I``, as a switch that checks its
+    guard only from ``min_time`` on and finds it already crossed).  ``dguard_dx`` defaults to central finite
     differences of ``guard``, ``dguard_ds`` to 0.  ``dJdxi(s, x)`` returns the ``(p, n, n)``
     derivative of ``dfdx`` w.r.t. the controller parameters, or the same blocks stacked
     vertically as ``(p * n, n)`` (reshaped in C order; a CasADi ``vertcat`` of the ``p``
@@ -126,6 +128,7 @@ class Phase:
     min_time: float = 0.0
     max_time: float = 10.0
     dJdxi: Callable[[float, np.ndarray], np.ndarray] | None = None
+    fire_at_min_time: bool = False
 
     def __post_init__(self):
         if (self.duration is None) == (self.guard is None):
@@ -180,7 +183,7 @@ class PhaseFlow:
     y: np.ndarray  # (n, len(t)) states at those steps
     dense: Callable[[float], np.ndarray]  # x(s) for s in [0, s_end]
     segments: list  # [(s0, s1)] integration segments (split at min_time)
-    time_triggered: bool
+    time_triggered: bool  # the end did not depend on a guard (a duration, or fire_at_min_time)
 
     def sample(self, num: int = 101) -> tuple[np.ndarray, np.ndarray]:
         """``(s, X)`` with ``num`` equally spaced local times and ``X`` of shape (n, num)."""
@@ -252,6 +255,14 @@ def _flow_phase(ph: Phase, x0, method, rtol, atol) -> PhaseFlow:
             ts.append(sol.t), ys.append(sol.y)
             x = sol.y[:, -1]
         g0 = float(ph.guard(ph.min_time, x))
+        if g0 < 0 and ph.fire_at_min_time and ph.min_time > 0:
+            s_end, x_minus = float(ph.min_time), np.asarray(x, dtype=float).copy()
+            x_plus = np.asarray(ph.reset(x_minus), dtype=float).reshape(-1)
+            return PhaseFlow(
+                name=ph.name, s_end=s_end, x_start=np.array(x0, dtype=float), x_minus=x_minus,
+                x_plus=x_plus, t=np.concatenate(ts), y=np.concatenate(ys, axis=1),
+                dense=_Piecewise(pieces), segments=[(a, b) for a, b, _ in pieces],
+                time_triggered=True)
         if g0 < 0:
             raise HybridFlowError(
                 f"phase {ph.name!r}: guard is already negative ({g0:.3e}) at s = min_time = "
@@ -356,7 +367,7 @@ def _variational(ph: Phase, pf: PhaseFlow, n, with_psi, p, method, rtol, atol, j
 
 
 def _projection(ph: Phase, pf: PhaseFlow, n) -> np.ndarray:
-    if ph.time_triggered:
+    if pf.time_triggered:
         return np.eye(n)
     s, xm = pf.s_end, pf.x_minus
     fm = np.asarray(ph.f(s, xm), dtype=float).reshape(-1)
