@@ -45,9 +45,11 @@ def _escaping(tmp_path, case):
         shutil.copy(WALK, p)
     cell = {"up": "../outside.npz", "up_to_output": "../../F.npz", "absolute": str(outside),
             "inner_up": "sub/../../outside.npz", "symlink": "link.npz", "symlinked_folder": "out/outside.npz",
-            "the_folder": ".", "empty": ""}[case]
+            "the_folder": ".", "symlink_loop": "loop.npz", "empty": ""}[case]
     if case == "symlink":
         (lib / "link.npz").symlink_to(outside)
+    if case == "symlink_loop":
+        (lib / "loop.npz").symlink_to("loop.npz")
     if case == "symlinked_folder":
         (lib / "out").symlink_to(outside.parent)
     _library(lib, files=("a.npz", cell), copy=False)
@@ -55,7 +57,8 @@ def _escaping(tmp_path, case):
     return lib, cell, target
 
 
-CASES = ["up", "up_to_output", "absolute", "inner_up", "symlink", "symlinked_folder", "the_folder", "empty"]
+CASES = ["up", "up_to_output", "absolute", "inner_up", "symlink", "symlinked_folder", "the_folder", "symlink_loop",
+         "empty"]
 COMMANDS = {
     "interpolate": lambda lib, target: ["library", "interpolate", lib, "--gait", "walk", "--speed", "0.25",
                                         "--no-direct", "-o", target],

@@ -163,8 +163,8 @@ def _outside(directory, value):
     root = Path(directory).resolve()
     try:
         resolved = (root / path).resolve()
-    except (OSError, RuntimeError) as exc:  # a symlink loop
-        return f"cannot be resolved ({exc})"
+    except (OSError, RuntimeError):  # RuntimeError: a symlink loop (OSError from Python 3.13)
+        return "cannot be resolved (a symlink loop?)"
     if root not in resolved.parents:
         return f"resolves to {str(resolved)!r}, outside the folder (a symlink?)"
     return None
