@@ -31,7 +31,7 @@ def cmd_analyze(args):
 
     gait = _load(args.gait)
     quiet = args.quiet or args.json
-    res = analyze(gait, epsilon=args.epsilon, liftoff=args.liftoff, fd=args.fd,
+    res = analyze(gait, law=args.law, epsilon=args.epsilon, liftoff=args.liftoff, fd=args.fd,
                   nominal=args.nominal, log=None if quiet else print)
     if args.json:
         print(json.dumps(res.as_dict()))
@@ -112,18 +112,23 @@ def register(subparsers):
     p = subparsers.add_parser("analyze", help="Poincare fixed point and spectrum of a gait's "
                                               "closed loop")
     p.add_argument("gait", help="gait file (.npz)")
+    p.add_argument("--law", choices=["io", "vc", "pd"], default=None,
+                   help="feedback law: io (IO linearization), vc (PD on the file's outputs, "
+                        "contact switching) or pd (eq. 10 on the joints, time switching), as "
+                        "playback runs them (default: the file's meta law, else io)")
     p.add_argument("--epsilon", type=number(0, MAX_GAIN, above=True),
-                   help="IO controller gain (default: the gait's)")
-    p.add_argument("--liftoff", choices=["force", "time"], default="force",
-                   help="lift-off guard: the lifting foot's normal force reaching 0 (default, "
-                        "the hybrid model's guard) or the designed duration (time-triggered)")
+                   help="IO controller gain (default: the gait's; io only)")
+    p.add_argument("--liftoff", choices=["force", "time"], default=None,
+                   help="lift-off guard of io: the lifting foot's normal force reaching 0 "
+                        "(default, the hybrid model's guard) or the designed duration "
+                        "(time-triggered)")
     p.add_argument("--nominal", action="store_true",
-                   help="analyze the Bezier controller even if the file stores a stabilized one")
+                   help="analyze the Bezier outputs even if the file stores stabilized ones")
     p.add_argument("--fd", action="store_true",
                    help="also compute the Jacobian by central finite differences")
     p.add_argument("--all", action="store_true", help="print every eigenvalue")
     p.add_argument("--json", action="store_true",
-                   help="print one JSON object (rho, eigenvalues, controller, liftoff, ...)")
+                   help="print one JSON object (law, rho, eigenvalues, controller, liftoff, ...)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_analyze)
     p = subparsers.add_parser("stabilize", help="iterative BMI stabilization of a gait, checked "

@@ -17,6 +17,13 @@ in FROST's time-based outputs):
   and comes down through 0.  A foot that has just lifted (height 0) or just struck (force about
   0) therefore does not fire a guard spuriously.
 * ``switching="time"`` — every domain lasts its nominal duration (the paper's experiment).
+* ``switching="contact"`` — the rule of the output-feedback laws in MuJoCo (the constants of
+  :mod:`quadhzd.sim.control`, the rule of :class:`quadhzd.stability.poincare.LawPoincare`): a
+  strike at the striking foot's height reaching 0, a pure lift-off at the lifting foot's
+  normal force falling to ``LIFT_FORCE_FRAC`` of the weight, neither searched before
+  ``CONTACT_MIN_FRAC`` of the designed duration (a guard already crossed then fires at once),
+  and on time at the latest (``CONTACT_MAX_FRAC`` of the duration for a strike, the duration
+  for a lift-off).
 
 **Unplanned contacts** stop the run with ``status="contact_sequence_broken"`` and a reason
 naming the foot, the domain and the time, e.g. ``"contact sequence broken: swing foot RL
@@ -53,6 +60,7 @@ from scipy.optimize import brentq
 
 from ..hybrid import apply_edge, edge_guard, mirror_feet
 from ..model.robot import FOOT_ROWS, LEGS
+from .control import CONTACT_MAX_FRAC, CONTACT_MIN_FRAC, LIFT_FORCE_FRAC
 
 HEIGHT_ARM = 1e-3  # [m] a foot is off the ground once it has been this high
 FORCE_ARM = 1e-2  # [fraction of the weight] a foot is loaded once its normal force exceeded this
@@ -252,16 +260,31 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
     f_arm = FORCE_ARM * weight
     guard = edge_guard(edge) if (edge.strike or edge.lift) else None
     min_time = guard.min_time_frac * duration if guard is not None else 0.0
-    state = switching == "state"
+    contact = switching == "contact" and guard is not None
+    state = switching == "state" or contact
+    if contact:  # armed by time only, at its level from then on; on time at the latest
+        min_time = CONTACT_MIN_FRAC * duration
+        max_time = (CONTACT_MAX_FRAC if guard.kind == "strike" else 1.0) * duration
+        level = LIFT_FORCE_FRAC * weight
+    def force_above(i, level):
+        f = force(i)
+        return lambda s, x: f(s, x) - level
+
     monitors = []
     for i, leg in enumerate(domain.stance):
-        if state and guard is not None and guard.kind == "liftoff" and leg == guard.foot:
+        if contact and guard.kind == "liftoff" and leg == guard.foot:
+            monitors.append(_Monitor(leg, "force", "guard", force_above(i, level), np.inf, np.inf,
+                                     0.0, min_time))
+        elif state and guard is not None and guard.kind == "liftoff" and leg == guard.foot:
             monitors.append(_Monitor(leg, "force", "guard", force(i), f_arm, f_arm, 0.0, min_time))
         else:
             floor = 0.02 * weight if (not state and leg in edge.lift) else force_tol
             monitors.append(_Monitor(leg, "force", "broken", force(i), f_arm, f_arm, floor))
     for leg in domain.swing:
-        if state and guard is not None and guard.kind == "strike" and leg == guard.foot:
+        if contact and guard.kind == "strike" and leg == guard.foot:
+            monitors.append(_Monitor(leg, "height", "guard", height(leg), np.inf, np.inf, 0.0,
+                                     min_time))
+        elif state and guard is not None and guard.kind == "strike" and leg == guard.foot:
             monitors.append(_Monitor(leg, "height", "guard", height(leg), HEIGHT_ARM, HEIGHT_ARM,
                                      0.0, min_time))
         elif not state and leg in edge.strike:
@@ -326,7 +349,7 @@ def _domain_run(robot, controller, cycle, v, x0, t_start, duration, switching, m
             mon.armed = True  # an arming event: on to the arming by time below (its time may be now)
         elif s >= t_end:
             out = np.concatenate(ss), np.concatenate(xs)
-            if not state:
+            if not state or contact:
                 return (*out, None)
             return (*out, stop_at("guard_never_fired", s,
                                   f"guard of edge {edge.source}->{edge.target} never fired within "
@@ -352,8 +375,8 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
     closed loop, for runs of which only the section crossings are read)."""
     if sample_dt is not None and not sample_dt > 0:
         raise ValueError(f"sample_dt: expected a number of seconds > 0 or None, got {sample_dt}")
-    if switching not in ("state", "time"):
-        raise ValueError(f"switching: expected 'state' or 'time', got '{switching}'")
+    if switching not in ("state", "time", "contact"):
+        raise ValueError(f"switching: expected 'state', 'time' or 'contact', got '{switching}'")
     durations = controller.durations if durations is None else np.asarray(durations, float)
     if durations is None:
         raise ValueError("durations: the controller has none; pass durations=[...] (one per domain)")

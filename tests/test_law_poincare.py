@@ -1,0 +1,227 @@
+"""The Poincare map of the PD laws that run in MuJoCo (``analyze --law vc|pd``).
+
+* the law of the field is playback's (``vc``: :class:`quadhzd.playback.laws.VCController` on
+  :class:`quadhzd.playback.reference.GaitOutputs`; ``pd``: the time-based eq. 10 on
+  :class:`quadhzd.playback.reference.Reference`), compared torque for torque;
+* the field's Jacobian (implicit function theorem, clip included) against central differences
+  of the field;
+* the map's Jacobian (variational equations, guards, time rules, resets) against central
+  differences of the return map along random directions (relative error < 1e-4), on the
+  5-node trot (strike and force lift-off edges) from its first state;
+* the CLI: ``--law`` reaches the analysis and refuses the io options.
+
+Slow (``-m slow``): the whole 33 x 33 Jacobian at the vc and pd fixed points against finite
+differences, the CLI's ``--json``, and the vc fixed point re-simulated in
+:func:`quadhzd.sim.simulate.simulate` (``switching="contact"``, the same rule) from a 1 % push.
+"""
+
+import contextlib
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdcheck import central_jacobian
+from quadhzd.cli.app import main
+from quadhzd.io.gaitfile import Gait
+from quadhzd.model.robot import load_robot
+from quadhzd.sim.control import default_gains
+from quadhzd.sim.runs import law_controller, push_state, section_errors
+from quadhzd.sim.simulate import simulate
+from quadhzd.stability.core import hybrid_flow as hf
+from quadhzd.stability.gait_stability import analyze
+from quadhzd.stability.poincare import LawPoincare, normalize_state
+
+DATA = Path(__file__).parent / "data" / "vision60_trot_n5.npz"
+STABLE = Path(__file__).parents[1] / "gaits" / "vision60_trot_stable.npz"
+RTOL = 1e-10  # the flows of the finite differences and of the variational equations
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("vision60")
+
+
+@pytest.fixture(scope="module")
+def trot():
+    return Gait.load(DATA)
+
+
+def first_state(gait):
+    return normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+
+
+def random_states(gait, robot, k, seed=0):
+    rng = np.random.default_rng(seed)
+    x0 = np.concatenate([gait.q[0], gait.dq[0]])
+    return [x0 + np.concatenate([0.02 * rng.standard_normal(robot.nq),
+                                 0.3 * rng.standard_normal(robot.nq)]) for _ in range(k)]
+
+
+# --------------------------------------------------------------------------- the law
+@pytest.mark.parametrize("path", [DATA, STABLE], ids=["nominal", "stabilized"])
+def test_vc_law_is_playbacks(path, robot):
+    """The torque of the field's vc law is the one MuJoCo's actuators apply under
+    VCController (``clip(ctrl - kp q_j - kd dq_j)``), inside a domain and past its end."""
+    from quadhzd.playback.laws import VCController
+    from quadhzd.playback.reference import GaitOutputs
+
+    gait = Gait.load(path)
+    law = law_controller(robot, gait, "vc")
+    out = GaitOutputs(gait, robot)
+    kp, kd = default_gains(robot)
+    lim = np.broadcast_to(np.asarray(gait.meta.get("effort_limit", robot.effort_limit)),
+                          (robot.nu,))
+    vc = VCController("vc", out, robot, None, lim, kp, kd)
+    n, seen_clip = robot.nq, False
+    for x in random_states(gait, robot, 4):
+        q, dq = x[:n], x[n:]
+        for v, T in enumerate(out.durations):
+            for s in (0.1 * T, 0.7 * T, 1.3 * T):
+                ctrl, _ = vc.torque(None, v, s, 0, q, dq)
+                deployed = np.clip(ctrl - kp * q[6:] - kd * dq[6:], -lim, lim)
+                u, free = law.law(v, s, q, dq)
+                np.testing.assert_allclose(u, deployed, rtol=1e-9, atol=1e-9)
+                seen_clip |= not free.all()
+    assert seen_clip  # the states reach the clip somewhere: its branch is compared too
+
+
+def test_pd_law_is_playbacks(trot, robot):
+    """pd: eq. 10 on every joint with playback's time-based reference (first half cycle)."""
+    from quadhzd.playback.reference import Reference
+
+    ref = Reference(trot, robot, "auto")
+    assert ref.source == "bezier"
+    law = law_controller(robot, trot, "pd")
+    kp, kd = default_gains(robot)
+    n = robot.nq
+    for x in random_states(trot, robot, 3, seed=1):
+        q, dq = x[:n], x[n:]
+        for v, T in enumerate(ref.durations):
+            t = ref.starts[v] + 0.4 * T
+            qd, dqd, _, half, dom = ref.sample([t])
+            assert half[0] == 0 and dom[0] == v
+            want = np.clip(kp * (qd[0] - q[6:]) + kd * (dqd[0] - dq[6:]), -robot.effort_limit,
+                           robot.effort_limit)
+            np.testing.assert_allclose(law.torque(v, 0.4 * T, q, dq), want, rtol=1e-9, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- the field
+@pytest.mark.parametrize("law", ["vc", "pd"])
+def test_torque_law_field_jacobian_matches_fd(trot, robot, law):
+    """df/dx of the field (IFT on the contact residual, -B du/dx with the clip) against central
+    differences of the field, in every domain, saturated motors included."""
+    lp = LawPoincare.from_gait(trot, law, robot=robot)
+    fld = lp.field
+    clipped = 0
+    for x in random_states(trot, robot, 2, seed=2):
+        for v, T in enumerate(lp.durations):
+            s = 0.3 * T
+            ev = fld.eval(v, s, x)
+            clipped += int((~ev["free"]).sum())
+            fd = central_jacobian(lambda y, v=v, s=s: fld.eval(v, s, y, jac=False)["f"], x, 1e-6)
+            err = np.linalg.norm(ev["J"] - fd) / np.linalg.norm(fd)
+            assert err < 1e-6, (law, v, err)
+    assert clipped > 0
+
+
+# --------------------------------------------------------------------------- the map
+@pytest.mark.parametrize("law", ["vc", "pd"])
+def test_law_poincare_jacobian_matches_fd_directions(trot, robot, law):
+    """A v (variational) against (P(x + h v) - P(x - h v)) / 2h along two random directions,
+    relative error < 1e-4, from the trot's first state (vc: its strikes and force lift-offs,
+    pd: time switching with impacts at the designed times)."""
+    lp = LawPoincare.from_gait(trot, law, robot=robot)
+    phases = lp.phases()
+    x0 = first_state(trot)
+    lin = hf.linearize(phases, x0, rtol=RTOL, atol=RTOL)
+    rules = {b["rule"] for b in lp.branches(lin.orbit)}
+    assert rules == ({"time"} if law == "pd" else rules - {"time"}) and rules
+    rng = np.random.default_rng(4)
+    h = 1e-5
+    for _ in range(2):
+        d = rng.standard_normal(x0.size) * np.maximum(1.0, np.abs(x0))
+        d /= np.linalg.norm(d)
+        fd = (hf.return_map(phases, x0 + h * d, rtol=RTOL, atol=RTOL)
+              - hf.return_map(phases, x0 - h * d, rtol=RTOL, atol=RTOL)) / (2 * h)
+        Ad = lin.A @ d
+        err = np.linalg.norm(lp.reduce(np.outer(Ad - fd, d))) / np.linalg.norm(
+            lp.reduce(np.outer(fd, d)))
+        assert err < 1e-4, (law, err)
+
+
+# --------------------------------------------------------------------------- CLI
+def run(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.mark.parametrize("extra", [["--epsilon", "10"], ["--liftoff", "time"]])
+def test_cli_law_refuses_io_options(extra):
+    code, out, err = run(["analyze", str(DATA), "--law", "vc", *extra] + ["--json"])
+    assert code == 2 and out == ""
+    assert "io law" in err
+
+
+def test_cli_law_choices():
+    code, out, err = run(["analyze", str(DATA), "--law", "lqr"])
+    assert code == 2 and "invalid choice: 'lqr'" in err
+
+
+@pytest.mark.slow
+def test_cli_analyze_vc_json():
+    code, out, err = run(["analyze", str(DATA), "--law", "vc", "--json"])
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["law"] == "vc" and doc["rho"] > 0 and doc["epsilon"] is None
+    assert len(doc["eigenvalues"]) == 33
+    assert [b["domain"] for b in doc["switching"]] == ["D1", "D2", "D3", "D4"]
+
+
+# --------------------------------------------------------------------------- fixed points
+@pytest.fixture(scope="module")
+def analyses(trot, robot):
+    return {law: analyze(trot, law=law, robot=robot, fd=True) for law in ("vc", "pd")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", ["vc", "pd"])
+def test_law_fixed_point_jacobian_matches_fd(analyses, law):
+    """At the law's own fixed point (Newton on the return map; not the designed orbit): the
+    33 x 33 reduced Jacobian against central differences, relative error < 1e-4."""
+    an = analyses[law]
+    assert an.converged and an.residual_after < 1e-9 and an.law == law
+    assert an.residual_before > 1e-4  # the PD law does not run the designed orbit
+    assert an.fd_rel_error < 1e-4
+    assert abs(an.rho - an.rho_fd) < 1e-3 * an.rho
+
+
+@pytest.mark.slow
+def test_vc_fixed_point_resimulated(analyses, trot, robot):
+    """The vc fixed point in the simulator with the same law and switching: it is a fixed
+    point there too, and from a 1 % push the error per half cycle behaves as the spectrum
+    says (converges if rho < 1; else grows at about |lambda_max| per half cycle)."""
+    an = analyses["vc"]
+    law = law_controller(robot, trot, "vc")
+    x = an.x_star
+    tr = simulate(robot, trot.cycle, law, x, steps=1, switching="contact", rtol=1e-10,
+                  atol=1e-10, sample_dt=None)
+    assert tr.ok, tr.reason
+    assert np.linalg.norm((normalize_state(tr.x_final) - x)[an.model.keep]) < 1e-6
+    steps = 12
+    x0 = push_state(robot, trot.cycle, x, 0.01, seed=0)
+    tr = simulate(robot, trot.cycle, law, x0, steps=steps, switching="contact", sample_dt=None)
+    errs = section_errors(tr, x, steps)
+    if an.rho < 1:
+        assert tr.ok and errs[-1] < 0.1 * errs[0], errs
+    else:
+        k = min(len(errs) - 1, 8)
+        growth = (errs[k] / errs[k // 2]) ** (1.0 / (k - k // 2))
+        assert growth == pytest.approx(an.rho, rel=0.2), (errs, an.rho)
