@@ -80,6 +80,9 @@ class PlaybackResult:
     epsilon: float | None = None
     switches: int = 0  # domain switches made
     timeouts: int = 0  # contact switching: domains ended by the 1.5 T_v timeout
+    # [s] ends of the half cycles (the switches whose edge relabels; pd: multiples of the half
+    # period), for section-by-section comparisons of two runs
+    section_times: list = field(repr=False, default_factory=list)
 
     def as_json(self):
         """The ``--json`` object (plain floats; NaN drifts when the robot did not travel)."""
@@ -203,7 +206,8 @@ def _fallen(qpos, fq, h_min, sin_tilt):
 
 def _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_time, fall_reason,
             lim, *, kp, kd, feedforward, desired_source, bezier_error, timestep, mu,
-            controller="pd", switching="time", rate=None, epsilon=None, switches=0, timeouts=0):
+            controller="pd", switching="time", rate=None, epsilon=None, switches=0, timeouts=0,
+            section_times=()):
     """The :class:`PlaybackResult` of a run's chunked logs (shared by every controller)."""
     ua, err = np.concatenate(applied), np.concatenate(errors)
     yaw_prev, qs, dqs = float(q0[3]), [], []
@@ -246,7 +250,8 @@ def _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_tim
         t=lt, q=qs, dq=np.array(dqs), u=np.concatenate([x[3] for x in logs]),
         q_names=list(robot.q_names), actuated_names=list(robot.actuated_names),
         joint_groups=groups, controller=controller, switching=switching, rate=rate,
-        epsilon=epsilon, switches=switches, timeouts=timeouts)
+        epsilon=epsilon, switches=switches, timeouts=timeouts,
+        section_times=[float(x) for x in section_times])
     return result
 
 
@@ -279,6 +284,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     lift_force = LIFT_FORCE_FRAC * robot.mass * G
     v, half, t_start = 0, 0, 0.0  # domain, half-cycle parity, time the domain began
     switches = timeouts = 0
+    sections = []
     yaw = float(q0[3])
     ts, qps, qvs, us, ys = [], [], [], [], []
     fall_time, fall_reason = None, ""
@@ -319,6 +325,8 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
                 target, relabel, _, _ = out.edge(v)
                 t_start = t if switching == "contact" else t_start + tv
                 v, half = target, half ^ int(relabel)
+                if relabel:
+                    sections.append(t)
                 switches += 1
                 timeouts += new == "timeout"
                 s = t - t_start
@@ -345,7 +353,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     errors = [np.array(ys[:-1]) if len(ys) > 1 else np.zeros((0, robot.nu))]
     return dict(q0=q0, lay=lay, applied=[ua], errors=errors, logs=logs, fall_time=fall_time,
                 fall_reason=fall_reason, lim=lim, epsilon=ctl.eps if controller == "io" else None,
-                switches=switches, timeouts=timeouts, source=out.kind)
+                switches=switches, timeouts=timeouts, source=out.kind, sections=sections)
 
 
 MAX_SECONDS = 3600.0  # the longest run accepted [s]
@@ -429,7 +437,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
                          kp=kp, kd=kd, feedforward=False, desired_source=r["source"],
                          bezier_error=float("nan"), timestep=timestep, mu=mu_run,
                          controller=controller, switching=switching, rate=float(rate),
-                         epsilon=r["epsilon"], switches=r["switches"], timeouts=r["timeouts"])
+                         epsilon=r["epsilon"], switches=r["switches"], timeouts=r["timeouts"],
+                         section_times=r["sections"])
         if log_csv is not None:
             result.write_csv(log_csv)
         if plot_png is not None:
@@ -483,10 +492,13 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         if stop:
             break
 
+    t_end = float(logs[-1][0][-1])
+    half = ref.half_period  # time switching: a half cycle ends every half period
     result = _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_time,
                      fall_reason, lim, kp=kp, kd=kd, feedforward=feedforward,
                      desired_source=ref.source, bezier_error=ref.bezier_error,
-                     timestep=timestep, mu=mu_run)
+                     timestep=timestep, mu=mu_run,
+                     section_times=half * np.arange(1, int(t_end / half + 1e-9) + 1))
     if log_csv is not None:
         result.write_csv(log_csv)
     if plot_png is not None:
