@@ -62,7 +62,7 @@ from .robustness import CONTROLLERS, SCENARIOS, Scenario, check_controllers
 MARGIN_PUSH_WINDOW = 0.1  # s: a margin push acts over 0.1 s
 MARGIN_PUSH_START = 5.0  # s: the first push phase (at most a quarter of the run)
 PUSH_PHASES = (0.0, 0.25, 0.5, 0.75)  # fractions of the full cycle
-MU_MIN = 0.05  # the lowest ground friction tried
+MU_MIN = 0.01  # the lowest ground friction tried
 DESIGN_MU = 0.6  # a gait file without meta["mu"]
 
 
@@ -84,16 +84,16 @@ class Family:
 
 
 FAMILIES = {f.name: f for f in (
-    Family("push_forward", "N s", 64.0, 2.0, "shove of the base forward over 0.1 s, 4 phases"),
-    Family("push_backward", "N s", 64.0, 2.0, "shove of the base backward over 0.1 s, 4 phases"),
-    Family("push_lateral", "N s", 64.0, 2.0, "shove of the base to the left over 0.1 s, 4 phases"),
-    Family("step_up", "m", 0.08, 0.005, "unseen step up 0.3 m ahead of the front feet"),
-    Family("step_down", "m", 0.08, 0.005, "unseen step down 0.3 m ahead of the front feet"),
+    Family("push_forward", "N s", 128.0, 2.0, "shove of the base forward over 0.1 s, 4 phases"),
+    Family("push_backward", "N s", 128.0, 2.0, "shove of the base backward over 0.1 s, 4 phases"),
+    Family("push_lateral", "N s", 128.0, 2.0, "shove of the base to the left over 0.1 s, 4 phases"),
+    Family("step_up", "m", 0.12, 0.005, "unseen step up 0.3 m ahead of the front feet"),
+    Family("step_down", "m", 0.16, 0.005, "unseen step down 0.3 m ahead of the front feet"),
     Family("friction", "", MU_MIN, 0.025, "ground friction mu (lowest survived)",
            lower_is_harder=True),
-    Family("payload", "body mass", 1.0, 0.05, "payload on the body, fraction of its mass"),
-    Family("noise", "rad", 0.064, 0.002, "sensor noise std on joints, roll and pitch"),
-    Family("mass_mismatch", "", 0.8, 0.05, "link masses and inertias x (1 + U(-m, m))"),
+    Family("payload", "body mass", 3.0, 0.1, "payload on the body, fraction of its mass"),
+    Family("noise", "rad", 0.256, 0.004, "sensor noise std on joints, roll and pitch"),
+    Family("mass_mismatch", "", 0.95, 0.05, "link masses and inertias x (1 + U(-m, m))"),
 )}
 
 
