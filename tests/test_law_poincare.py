@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fdcheck import central_jacobian
 from quadhzd.cli.app import main
 from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
@@ -33,6 +32,8 @@ from quadhzd.sim.simulate import simulate
 from quadhzd.stability.core import hybrid_flow as hf
 from quadhzd.stability.gait_stability import analyze
 from quadhzd.stability.poincare import LawPoincare, normalize_state
+
+from fdcheck import central_jacobian
 
 DATA = Path(__file__).parent / "data" / "vision60_trot_n5.npz"
 STABLE = Path(__file__).parents[1] / "gaits" / "vision60_trot_stable.npz"
