@@ -37,7 +37,7 @@ from fdcheck import central_jacobian
 
 DATA = Path(__file__).parent / "data" / "vision60_trot_n5.npz"
 STABLE = Path(__file__).parents[1] / "gaits" / "vision60_trot_stable.npz"
-RTOL = 1e-10  # the flows of the finite differences and of the variational equations
+FAST_RTOL = 1e-9  # flows of the fast directional check (flow error ~1e-11, / h = 1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -130,27 +130,26 @@ def test_torque_law_field_jacobian_matches_fd(trot, robot, law):
 
 # --------------------------------------------------------------------------- the map
 @pytest.mark.parametrize("law", ["vc", "pd"])
-def test_law_poincare_jacobian_matches_fd_directions(trot, robot, law):
-    """A v (variational) against (P(x + h v) - P(x - h v)) / 2h along two random directions,
-    relative error < 1e-4, from the trot's first state (vc: its strikes and force lift-offs,
-    pd: time switching with impacts at the designed times)."""
+def test_law_poincare_jacobian_matches_fd_direction(trot, robot, law):
+    """A d (variational) against (P(x + h d) - P(x - h d)) / 2h along a random direction d,
+    relative error < 1e-4 on the 33 reduced coordinates, from the trot's first state (vc: its
+    strikes by contact, its lift-offs by the time rule; pd: time switching with the impacts
+    at the designed times).  The whole matrix at the fixed points: the slow test below."""
     lp = LawPoincare.from_gait(trot, law, robot=robot)
     phases = lp.phases()
     x0 = first_state(trot)
-    lin = hf.linearize(phases, x0, rtol=RTOL, atol=RTOL)
-    rules = {b["rule"] for b in lp.branches(lin.orbit)}
-    assert rules == ({"time"} if law == "pd" else rules - {"time"}) and rules
+    lin = hf.linearize(phases, x0, rtol=FAST_RTOL, atol=FAST_RTOL)
+    rules = [b["rule"] for b in lp.branches(lin.orbit)]
+    assert rules == (["time"] * 4 if law == "pd" else ["strike", "time", "strike", "time"])
     rng = np.random.default_rng(4)
     h = 1e-5
-    for _ in range(2):
-        d = rng.standard_normal(x0.size) * np.maximum(1.0, np.abs(x0))
-        d /= np.linalg.norm(d)
-        fd = (hf.return_map(phases, x0 + h * d, rtol=RTOL, atol=RTOL)
-              - hf.return_map(phases, x0 - h * d, rtol=RTOL, atol=RTOL)) / (2 * h)
-        Ad = lin.A @ d
-        err = np.linalg.norm(lp.reduce(np.outer(Ad - fd, d))) / np.linalg.norm(
-            lp.reduce(np.outer(fd, d)))
-        assert err < 1e-4, (law, err)
+    d = rng.standard_normal(x0.size) * np.maximum(1.0, np.abs(x0))
+    d /= np.linalg.norm(d)
+    fd = (hf.return_map(phases, x0 + h * d, rtol=FAST_RTOL, atol=FAST_RTOL)
+          - hf.return_map(phases, x0 - h * d, rtol=FAST_RTOL, atol=FAST_RTOL)) / (2 * h)
+    keep = lp.keep
+    err = np.linalg.norm((lin.A @ d - fd)[keep]) / np.linalg.norm(fd[keep])
+    assert err < 1e-4, (law, err)
 
 
 # --------------------------------------------------------------------------- CLI

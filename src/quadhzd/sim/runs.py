@@ -190,7 +190,7 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
 
     ``kp``, ``kd`` default to :func:`~quadhzd.sim.control.default_gains` (playback's);
     ``nominal`` runs ``vc`` on the nominal outputs of a stabilized file."""
-    from ..model.bezier import bezier_time
+    from ..model.bezier import bezier, derivative_coefficients
     from .control import default_gains
 
     if law not in PD_LAWS:
@@ -213,12 +213,14 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
             H[v][off] = np.eye(n)[robot.actuated[off]]
         orbit = StoredOrbit(gait, V)
 
+    dalpha = [derivative_coefficients(a) for a in outputs.alpha]  # once: called per evaluation
+
     def nominal(v, s):
         if orbit is not None:
             b, bd, _ = orbit.desired(v, s, H[v])
             return b, bd
-        b, bd, _ = bezier_time(outputs.alpha[v], s, durations[v])
-        return b, bd
+        tau = s / durations[v]
+        return bezier(outputs.alpha[v], tau), bezier(dalpha[v], tau) / durations[v]
 
     def desired(v, s):
         tv = durations[v]

@@ -20,6 +20,18 @@ Jdot dq), one LU of ``K`` and one SX evaluation of ``d R_dyn / dx`` per call (ab
 :func:`casadi_field` builds the same field as one CasADi MX Function (``ca.solve`` of the KKT
 system, derivatives by AD) for reference and timing.
 
+The PD laws (:class:`TorqueLawField`, :class:`LawPoincare`)
+-----------------------------------------------------------
+The laws that run in MuJoCo, ``vc`` (PD on the file's outputs) and ``pd`` (eq. 10 on the
+joints), are torque laws ``u = clip(-Kp y - Kd dy)`` on every motor
+(:class:`quadhzd.sim.control.OutputPD`): ``z = (qdd, lam)`` solves the forward dynamics
+``[[D, -J^T], [J, 0]] z = [B u - H; -Jdot dq]`` and, with the same residual ``R_dyn`` minus
+``[B u; 0]``, ``dz/dx = -K^-1 (dR_dyn/dx - [B du/dx; 0])`` (``du/dx = -[Kp H, Kd H]`` where the
+clip is not active, 0 where it is).  A PD law does not track its outputs exactly: its orbit is
+not the designed one, and its fixed point comes from Newton's method on its own return map.
+Its phases switch as playback switches them (contact switching for ``vc``, time for ``pd``;
+:class:`LawPoincare`).
+
 Controller parameters xi (:class:`XiStructure`)
 -----------------------------------------------
 Outputs ``y = H0_v(xi) (q - q*(s))`` with ``q*(s)`` the recorded closed-loop orbit of domain ``v``
