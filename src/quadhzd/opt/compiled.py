@@ -14,6 +14,16 @@ Where no compiler is found (``$CC`` if it is set, else ``cc``, ``gcc``, ``clang`
 a library does not load, or a loaded library disagrees with CasADi's virtual machine at a test
 point, the function stays on the virtual machine: the solve is the same, only slower.
 
+A library is verified before it is loaded: its size and sha256 are recorded at build in a
+sidecar file next to it (``NAME.so.sha256``, written atomically once the library is complete
+and before the library is renamed into place), and a library whose sidecar is missing or
+malformed, whose size or digest differs (a copy cut short, a full disk: loading such a file
+kills the process with SIGBUS) or that does not load is removed, so that it is rebuilt, or
+bypassed where it cannot be removed; the run goes on on the virtual machine for it.  A cache
+folder that cannot be used (``$QUADHZD_CACHE`` naming a regular file, a folder that cannot be
+written) means the virtual machine for whatever it lacks.  Each of these prints one warning
+line (``quadhzd: warning: ...`` on stderr), once per process and cache folder.
+
 A first solve does not wait for the compiler (``SolverOptions.compile="background"``, the
 default): the libraries it lacks are compiled by one detached, low-priority process
 (:func:`compile_in_background`) while it runs on CasADi's virtual machine, and the solves
@@ -32,6 +42,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
@@ -91,25 +102,149 @@ def library_path(name: str, quick=False) -> Path:
     return cache_dir() / f"{name}_{h}.so"
 
 
+# --------------------------------------------------------------------- verified libraries
+SIDECAR = ".sha256"  # NAME.so.sha256: "<sha256 hex> <size in bytes>"
+_warned = set()  # cache folders this process has warned about (one warning line each)
+_writable = {}  # cache folder -> None (usable) or why not, probed once per process
+
+
+def _warn(directory, text):
+    """One warning line on stderr, the first time something goes wrong with ``directory``."""
+    key = str(directory)
+    if key in _warned:
+        return
+    _warned.add(key)
+    print(f"quadhzd: warning: {text}", file=sys.stderr, flush=True)
+
+
+def sidecar_path(path: Path) -> Path:
+    return path.with_name(path.name + SIDECAR)
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _write_sidecar(library: Path, target: Path):
+    """Record the size and sha256 of the complete library file ``library`` for ``target``,
+    atomically (a temporary file in the cache, then a rename)."""
+    text = f"{_digest(library)} {library.stat().st_size}\n"
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".sidecar-")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, sidecar_path(target))
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def damage(path: Path):
+    """Why the library ``path`` must not be loaded (a string), or None when it is the file its
+    sidecar describes.  Never maps the file: only reads it."""
+    try:
+        st = path.stat()
+    except OSError as exc:
+        return f"it cannot be read ({exc.strerror or exc})"
+    if not stat.S_ISREG(st.st_mode):
+        return "it is not a regular file"
+    try:
+        fields = sidecar_path(path).read_text(encoding="ascii", errors="strict").split()
+    except FileNotFoundError:
+        return f"it has no checksum file {sidecar_path(path).name}"
+    except (OSError, UnicodeError) as exc:
+        return f"its checksum file cannot be read ({getattr(exc, 'strerror', None) or exc})"
+    if (len(fields) != 2 or len(fields[0]) != 64 or any(c not in "0123456789abcdef" for c in fields[0])
+            or not fields[1].isdigit() or len(fields[1]) > 15):
+        return "its checksum file is malformed"
+    if st.st_size != int(fields[1]):
+        return f"it holds {st.st_size} bytes, {fields[1]} were written"
+    try:
+        if _digest(path) != fields[0]:
+            return "its sha256 differs from the one recorded when it was built"
+    except OSError as exc:
+        return f"it cannot be read ({exc.strerror or exc})"
+    return None
+
+
+def _discard(path: Path, why: str):
+    """Warn (once) about the damaged library ``path`` and remove it with its sidecar so that it is
+    rebuilt; where it cannot be removed it stays and is bypassed."""
+    try:
+        path.unlink(missing_ok=True)
+        sidecar_path(path).unlink(missing_ok=True)
+        fate = "it is removed and rebuilt"
+    except OSError as exc:
+        fate = f"it cannot be removed ({exc.strerror or exc}) and is bypassed"
+    _warn(path.parent, f"the compiled library {path} is damaged ({why}): {fate}; this run uses "
+          "CasADi's virtual machine for it (same results, slower)")
+
+
+def _open(name: str, path: Path):
+    """``ca.external`` of a verified library, or None (the library discarded, one warning)."""
+    why = damage(path)
+    if why is None:
+        try:
+            return ca.external(name, str(path))
+        except RuntimeError as exc:
+            text = str(exc).strip().splitlines()
+            why = f"it does not load: {text[-1] if text else 'dlopen failed'}"
+    _discard(path, why)
+    return None
+
+
+def writable_cache():
+    """The cache folder (created if missing) when libraries can be written to it, else None
+    after one warning line (a regular file, a folder that cannot be written)."""
+    directory = cache_dir()
+    key = str(directory)
+    if key not in _writable:
+        why = None
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            why = "it is not a folder"
+        except OSError as exc:
+            why = f"it cannot be created: {exc.strerror or exc}"
+        if why is None:
+            try:
+                fd, probe = tempfile.mkstemp(dir=directory, prefix=".probe-")
+                os.close(fd)
+                os.unlink(probe)
+            except OSError as exc:
+                why = f"it cannot be written: {exc.strerror or exc}"
+        _writable[key] = why
+    if _writable[key] is not None:
+        _warn(directory, f"the compiled-code cache {directory} (QUADHZD_CACHE) cannot be used "
+              f"({_writable[key]}); CasADi's virtual machine is used instead (same results, slower)")
+        return None
+    return directory
+
+
 def load(name: str, option="auto", quick=False):
-    """The cached compiled function ``name``, or None (not built yet, disabled, unloadable);
-    ``quick``: the library built with :data:`QUICK_FLAGS`."""
+    """The cached compiled function ``name``, or None (not built yet, disabled, damaged or
+    unloadable: see the module docstring); ``quick``: the library built with
+    :data:`QUICK_FLAGS`."""
     if not enabled(option):
         return None
     path = library_path(name, quick)
-    if not path.exists():
-        return None
     try:
-        return ca.external(name, str(path))
-    except RuntimeError:
+        path.lstat()
+    except OSError:  # not built (or the cache is not a folder)
         return None
+    return _open(name, path)
 
 
 def _library(fun, compiler, quick=False):
-    """Build (or find) the shared library of one function; returns its path or raises."""
+    """Build (or find, verified) the shared library of one function; returns its path or
+    raises."""
     path = library_path(fun.name(), quick)
     directory = path.parent
-    if path.exists():
+    if damage(path) is None:
         return path
     directory.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=directory, prefix=".build-") as tmp:
@@ -122,6 +257,9 @@ def _library(fun, compiler, quick=False):
                               check=False, text=True, timeout=TIMEOUT)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "compiler failed")
+        # the sidecar first: a library in place always has one (a later build of the same
+        # function rewrites both)
+        _write_sidecar(out, path)
         os.replace(out, path)  # atomic: another run sees the whole library or none
     return path
 
@@ -150,7 +288,7 @@ def compile_functions(funs, option="auto", say=None, quick=()):
     """
     say = say or (lambda *_: None)
     funs = {f.name(): f for f in funs}
-    if not funs or not enabled(option):
+    if not funs or not enabled(option) or writable_cache() is None:
         return {}
     compiler = find_compiler()
     missing = [n for n in funs if not library_path(n, n in quick).exists()]
@@ -166,9 +304,12 @@ def compile_functions(funs, option="auto", say=None, quick=()):
         for name, job in jobs.items():
             try:
                 path = job.result()
-                ext = ca.external(name, str(path))
+                ext = _open(name, path)
+                if ext is None:
+                    raise RuntimeError(f"the library {path.name} is damaged")
                 if not _agrees(ext, funs[name], rng):
                     path.unlink(missing_ok=True)
+                    sidecar_path(path).unlink(missing_ok=True)
                     raise RuntimeError("the compiled function disagrees with CasADi's virtual machine")
                 out[name] = ext
             except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
@@ -224,10 +365,24 @@ def compile_in_background(funs, option="background", say=None, quick=()):
     say = say or (lambda *_: None)
     if not enabled(option):
         return []
-    directory = cache_dir()
-    directory.mkdir(parents=True, exist_ok=True)
-    todo = [f for f in funs if not library_path(f.name(), f.name() in quick).exists()
-            and _claim(f.name(), f.name() in quick)]
+    todo = [f for f in funs if not library_path(f.name(), f.name() in quick).exists()]
+    if not todo:
+        return []
+    directory = writable_cache()
+    if directory is None:
+        return []
+    claimed = []
+    try:
+        for f in todo:
+            if _claim(f.name(), f.name() in quick):
+                claimed.append(f)
+    except OSError as exc:  # the folder changed under us: stay on the virtual machine
+        for f in claimed:
+            _claim_path(f.name(), f.name() in quick).unlink(missing_ok=True)
+        _warn(directory, f"the compiled-code cache {directory} cannot be used ({exc.strerror or exc}); "
+              "CasADi's virtual machine is used instead (same results, slower)")
+        return []
+    todo = claimed
     if not todo:
         return []
     threading.Thread(target=_hand_over, args=(todo, directory, say, set(quick)), name="quadhzd-compile-job",
