@@ -20,6 +20,7 @@ import hashlib
 import importlib.metadata
 import math
 import os
+import re
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
@@ -114,6 +115,96 @@ def floating_base_joint():
     return joint
 
 
+INERTIA = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _owner(root, element):
+    """'link 'NAME'' / 'joint 'NAME'' of the top-level element that holds ``element``."""
+    for child in root:
+        if child is element or any(e is element for e in child.iter()):
+            return f"{child.tag} '{child.get('name')}'"
+    return f"<{root.tag}>"
+
+
+XACRO = re.compile(r"\$[{(][^})]*[})]?")
+
+
+def _check_unexpanded(path: Path, root):
+    """No xacro left: no ``${...}`` or ``$(...)`` in an attribute or element text (urdfdom reads
+    ``${body_mass}`` as 0), no ``<xacro:...>`` element.  Comments may hold anything."""
+    for element in root.iter():
+        tag = element.tag if isinstance(element.tag, str) else ""
+        if tag.startswith("{") and "xacro" in tag.split("}")[0]:
+            raise RobotModelError(f"{path}: {_owner(root, element)}: a <xacro:{tag.split('}')[1]}> element "
+                                  "(expected a URDF: run xacro on the file first)")
+        places = [(f"<{tag} {attr}=\"{value[:60]}\">", value) for attr, value in element.attrib.items()]
+        places += [(f"the text of <{tag}>", t) for t in (element.text, element.tail) if t]
+        for where, value in places:
+            m = XACRO.search(value)
+            if m:
+                raise RobotModelError(
+                    f"{path}: {_owner(root, element)}: {where} holds the unexpanded xacro expression "
+                    f"'{m.group(0)[:60]}' (expected a URDF of numbers: run xacro on the file first)")
+
+
+def _check_inertials(path: Path, root):
+    """Every <inertial> of the file holds a finite mass >= 0 and a finite inertia: urdfdom
+    turns text into 0 and takes inf and negative masses."""
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        name = link.get("name")
+        mass = inertial.find("mass")
+        value = None if mass is None else mass.get("value")
+        try:
+            m = float(value)
+        except (TypeError, ValueError):
+            m = None
+        if value is None:
+            raise RobotModelError(f"{path}: link '{name}': <inertial> has no <mass value> (expected a mass in kg)")
+        if m is None or not np.isfinite(m) or m < 0:
+            raise RobotModelError(f"{path}: link '{name}': <mass value> expected a finite mass >= 0 kg, "
+                                  f"got {value[:40]!r}")
+        inertia = inertial.find("inertia")
+        for key in INERTIA if inertia is not None else ():
+            raw = inertia.get(key, "0")
+            try:
+                ok = np.isfinite(float(raw))
+            except ValueError:
+                ok = False
+            if not ok:
+                raise RobotModelError(f"{path}: link '{name}': <inertia {key}> expected a finite number "
+                                      f"(kg m^2), got {raw[:40]!r}")
+
+
+def _body_link(model, joint):
+    """The name of the link that the joint ``joint`` of ``model`` moves."""
+    for f in model.frames:
+        if f.type == pin.FrameType.BODY and f.parentJoint == joint:
+            return f.name
+    return model.names[joint]
+
+
+def _check_bodies(model, path):
+    """Every moving body (a link moved by a joint, with the links fixed to it: massless leaf
+    frames such as feet are fine) has a positive finite mass and a positive-definite finite
+    rotational inertia: the mass matrix is singular otherwise."""
+    for j in range(1, model.njoints):
+        inertia = model.inertias[j]
+        mass, rot = float(inertia.mass), np.array(inertia.inertia, dtype=float)
+        what = (f"{path}: link '{_body_link(model, j)}' (moved by joint "
+                f"'{'floating base' if j == 1 else model.names[j]}', with the links fixed to it)")
+        if not (np.isfinite(mass) and mass > 0):
+            raise RobotModelError(f"{what}: expected a positive finite mass, got {mass:g} kg (a missing "
+                                  "<inertial>, or a mass that is not a number)")
+        eig = np.linalg.eigvalsh(rot) if np.isfinite(rot).all() else None
+        if eig is None or eig.min() <= 1e-12 * max(1.0, eig.max()):
+            shown = "non-finite" if eig is None else "eigenvalues " + ", ".join(f"{e:.3g}" for e in eig)
+            raise RobotModelError(f"{what}: expected a positive-definite rotational inertia, got {shown} "
+                                  "kg m^2")
+
+
 def _prepare_urdf(path: Path) -> str:
     """Read a URDF, check it, and turn continuous joints into unbounded one-DOF revolutes."""
     try:
@@ -128,6 +219,8 @@ def _prepare_urdf(path: Path) -> str:
         raise RobotModelError(f"{path}: malformed URDF (XML error: {exc})") from None
     if root.tag != "robot":
         raise RobotModelError(f"{path}: not a URDF (root element is <{root.tag}>, expected <robot>)")
+    _check_unexpanded(path, root)
+    _check_inertials(path, root)
     changed = False
     for joint in root.iter("joint"):
         jtype = joint.get("type")
@@ -571,6 +664,7 @@ def load_robot(name_or_path="vision60", feet=None, height=None, leg_guess=None) 
         raise RobotModelError(f"{path}: unsupported joints (nq={model.nq} != nv={model.nv})")
     frames = {leg: _find_frame(model, feet[leg], path) for leg in LEGS}
     leg_joints = _leg_joints(model, frames, path)
+    _check_bodies(model, path)
     data = model.createData()
     if height is None:
         q0 = pin.neutral(model)
