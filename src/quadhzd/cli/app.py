@@ -8,7 +8,6 @@ on stderr, never a traceback.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 
@@ -23,36 +22,33 @@ class _Parser(argparse.ArgumentParser):
 
 def number(low=None, high=None, *, above=False):
     """An argparse type: a finite number >= ``low`` (> ``low`` with ``above``) and <= ``high``;
-    anything else (nan, inf, 1e300, -1, text) is refused by the parser with one line naming the
-    flag."""
-    parts = ([] if low is None else [f"{'>' if above else '>='} {low:g}"]) + (
-        [] if high is None else [f"<= {high:g}"])
-    expected = "a finite number" + (" " + " and ".join(parts) if parts else "")
+    anything else (nan, inf, 1e300, -1, text, 401 digits) is refused by the parser with one line
+    naming the flag (the rules of :func:`quadhzd.io.numbers.parse_number`)."""
+    from ..io.numbers import NumberError, bounds, expectation, parse_number, shown
+
+    expected = expectation(low, high, above=above)
 
     def parse(text):
         try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {expected}, got {text!r}") from None
-        if (not math.isfinite(v) or low is not None and (v <= low if above else v < low)
-                or high is not None and v > high):
-            raise argparse.ArgumentTypeError(f"must be {' and '.join(parts) or 'finite'}, got {text!r}")
-        return v
+            return parse_number(text, low, high, above=above)
+        except NumberError as exc:
+            what = expected if exc.syntax else (bounds(low, high, above=above) or "finite")
+            raise argparse.ArgumentTypeError(f"must be {what}, got {shown(text)}") from None
 
     parse.__name__ = "number"
     return parse
 
 
 def count(low, high):
-    """An argparse type: an integer in ``[low, high]``."""
+    """An argparse type: an integer in ``[low, high]`` (:func:`quadhzd.io.numbers.parse_number`)."""
+    from ..io.numbers import NumberError, expectation, parse_number, shown
+
     def parse(text):
         try:
-            v = int(text)
-        except ValueError:
-            v = None
-        if v is None or not low <= v <= high:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {low} and <= {high}, got {text!r}")
-        return v
+            return parse_number(text, low, high, integer=True)
+        except NumberError:
+            raise argparse.ArgumentTypeError(f"must be {expectation(low, high, integer=True)}, "
+                                             f"got {shown(text)}") from None
 
     parse.__name__ = "integer"
     return parse
@@ -489,8 +485,8 @@ def cmd_playback(args):
     gait, robot = _load_gait_and_robot(args.file)
     res = playback(gait, robot, seconds=args.seconds, kp=args.kp, kd=args.kd, engine=args.engine,
                    log_csv=csv_path, plot_png=png_path, feedforward=args.feedforward,
-                   controller=args.controller, switching=args.switching, rate=args.rate,
-                   io_model=args.io_model)
+                   controller=args.controller or gait.law or "pd", switching=args.switching,
+                   rate=args.rate, io_model=args.io_model)
     if args.json:
         print(json.dumps(res.as_json()))
     else:
@@ -513,6 +509,10 @@ def cmd_robustness(args):
     if len(args.file) > 2:
         raise QuadhzdError(f"robustness: at most two gait files (e.g. nominal and stabilized), "
                            f"got {len(args.file)}")
+    loaded = [_load_gait_and_robot(f) for f in args.file]
+    if args.controller is None:  # what was certified is what is run
+        laws = [g.law for g, _ in loaded]
+        args.controller = ",".join(dict.fromkeys(laws)) if all(laws) else "pd,vc,io"
     controllers = check_controllers(_names(args.controller), option="--controller")
     families = None
     if args.margins:
@@ -527,7 +527,6 @@ def cmd_robustness(args):
         out = check_dir(args, args.output or f"{stem}_robustness", "-o/--output", args.file, names,
                         explicit=args.output is not None)
         paths = [out / n for n in names]
-    loaded = [_load_gait_and_robot(f) for f in args.file]
 
     def progress(line):
         print(line, file=sys.stderr, flush=True)
@@ -608,10 +607,11 @@ def _register_pictures(sub):
     p = sub.add_parser("playback", help="the gait's controller in an independent physics engine")
     p.add_argument("file")
     p.add_argument("--engine", default="mujoco", choices=["mujoco"])
-    p.add_argument("--controller", default="pd", choices=["pd", "vc", "io"],
+    p.add_argument("--controller", default=None, choices=["pd", "vc", "io"],
                    help="pd: joint PD on the Bezier outputs (eq. 10); vc: the same PD on the "
                         "file's outputs (stabilized H0 and orbit when stored); io: the file's "
-                        "IO-linearizing controller from MuJoCo's own model quantities")
+                        "IO-linearizing controller from MuJoCo's own model quantities (default: "
+                        "the law the file is certified for, else pd)")
     p.add_argument("--switching", default=None, choices=["time", "contact"],
                    help="domain switching by the designed durations or by MuJoCo's contacts "
                         "(vc, io); default: time for pd (eq. 10), contact for vc and io")
@@ -641,8 +641,9 @@ def _register_pictures(sub):
                    help="bisect each family (push_forward, push_backward, push_lateral, step_up, "
                         "step_down, friction, payload, noise, mass_mismatch) to its resolution: the "
                         "largest magnitude survived for the whole run (see quadhzd.playback.margins)")
-    p.add_argument("--controller", default="pd,vc,io",
-                   help="comma-separated playback controllers (default pd,vc,io)")
+    p.add_argument("--controller", default=None,
+                   help="comma-separated playback controllers (default: the law each file is "
+                        "certified for, else pd,vc,io)")
     p.add_argument("--scenarios", help="comma-separated: suite scenario names or FAMILY=MAGNITUDE "
                                        "(push_forward=20, step_up=0.03, friction=0.35, a push may "
                                        "take @PHASE of the cycle: push_lateral=8@0.5); with "

@@ -111,6 +111,7 @@ import numpy as np
 from ..errors import GaitFileError
 from ..model.bezier import bezier, bezier_time
 from .files import ProtectedInput, atomic_write
+from .numbers import MAX_MAGNITUDE, NumberError, first_out_of_range, json_loads, parse_number
 
 FORMAT_VERSION = 2  # written; read: SUPPORTED_VERSIONS
 SUPPORTED_VERSIONS = (1, 2)
@@ -130,6 +131,12 @@ _EXTRA_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 # a trot at the option bound of 100 nodes per domain would hold about 1.5 MB per (K, 18) array.
 MAX_ARRAY_BYTES = 64 * 2**20
 MAX_FILE_BYTES = 256 * 2**20
+# Ranges of the scalars (far above the shipped gaits': 0.2-0.4 m/s, mu 0.6, epsilon 10-100); the
+# CLI's analyze/stabilize take --epsilon up to 1e6
+MAX_SPEED = 100.0  # m/s, |speed| and |mean_speed|
+MAX_MU = 10.0
+MAX_EPSILON = 1e6
+MAX_EFFORT = 1e6  # N m
 
 
 def _fail(src, msg):
@@ -144,15 +151,25 @@ def _real_array(src, name, value, kinds="biuf"):
 
 
 def _check_finite(src, name, arr):
-    """Every value of ``arr`` finite; else the field and the index of its first bad value."""
-    if arr.dtype.kind not in "fc":
-        return
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0]) if arr.ndim else ()
+    """Every value of ``arr`` finite and at most :data:`~quadhzd.io.numbers.MAX_MAGNITUDE` in
+    magnitude; else the field and the index of its first bad value."""
+    bad = first_out_of_range(arr)
+    if bad is not None:
+        idx, value = bad
         where = f" at index [{', '.join(map(str, idx))}]" if idx else ""
-        _fail(src, f"field '{name}' has a non-finite value ({arr[idx]}){where}; every number must "
+        if np.isfinite(value):
+            _fail(src, f"field '{name}' has the value {value:.3g}{where}, over the bound of "
+                       f"{MAX_MAGNITUDE:g} in magnitude; every number must be finite and at most {MAX_MAGNITUDE:g}")
+        _fail(src, f"field '{name}' has a non-finite value ({value}){where}; every number must "
                    "be finite")
+
+
+def _meta_number(src, where, value, low=None, high=None, above=False):
+    """A number of meta_json (:func:`~quadhzd.io.numbers.parse_number`), or a one-line error."""
+    try:
+        return parse_number(value, low, high, above=above)
+    except NumberError as exc:
+        _fail(src, f"{where} must be {exc.expected}, got {exc.got}")
 
 
 def _declared_sizes(src, path):
@@ -302,10 +319,8 @@ def _check_meta(src, meta, n_feet, n_domains):
                 _fail(src, f"{where} lacks key '{key}'")
         if not isinstance(d["stance"], list) or not all(f in feet for f in d["stance"]):
             _fail(src, f"{where}.stance must list names from meta 'feet' {feet}")
-        if not isinstance(d["duration"], (int, float)) or not d["duration"] > 0:
-            _fail(src, f"{where}.duration must be a positive number")
-        if not isinstance(d["t0"], (int, float)):
-            _fail(src, f"{where}.t0 must be a number")
+        _meta_number(src, f"{where}.duration", d["duration"], 0.0, MAX_MAGNITUDE, above=True)
+        _meta_number(src, f"{where}.t0", d["t0"], -MAX_MAGNITUDE, MAX_MAGNITUDE)
         act = d["actuated"]
         if not isinstance(act, list) or len(act) != NU or not all(isinstance(a, bool) for a in act):
             _fail(src, f"{where}.actuated must be a list of {NU} booleans")
@@ -345,11 +360,18 @@ def _check_meta(src, meta, n_feet, n_domains):
         s = np.asarray(s, dtype=float)
         if not (np.array_equal(p[p], np.arange(n)) and np.all(s * s[p] == 1)):
             _fail(src, f"meta 'relabel.{perm}'/'{sign}' is not an involution")
-    for key in ("speed", "mean_speed", "step_period", "mu"):
-        if not isinstance(meta[key], (int, float)) or isinstance(meta[key], bool):
-            _fail(src, f"meta '{key}' must be a finite number, got {meta[key]!r}")
-    if not meta["mu"] > 0:
-        _fail(src, f"meta 'mu' must be a friction coefficient > 0, got {meta['mu']!r}")
+    for key in ("speed", "mean_speed"):
+        _meta_number(src, f"meta '{key}'", meta[key], -MAX_SPEED, MAX_SPEED)
+    _meta_number(src, "meta 'step_period'", meta["step_period"], -MAX_MAGNITUDE, MAX_MAGNITUDE)
+    try:
+        parse_number(meta["mu"], 0.0, MAX_MU, above=True)
+    except NumberError as exc:
+        _fail(src, f"meta 'mu' must be a friction coefficient > 0 and <= {MAX_MU:g}, got {exc.got}")
+    if "effort_limit" in meta:
+        lim = meta["effort_limit"]
+        for j, x in enumerate(lim if isinstance(lim, list) and len(lim) == NU else [lim]):
+            _meta_number(src, "meta 'effort_limit'" + (f"[{j}]" if isinstance(lim, list) else "")
+                         + f" (a number or {NU} numbers, N m)", x, 0.0, MAX_EFFORT, above=True)
     if not isinstance(meta["solver"], dict) or not {"status", "success"} <= set(meta["solver"]):
         _fail(src, "meta 'solver' must be an object with at least 'status' and 'success'")
     for key in ("transcription", "quadhzd_version", "created"):
@@ -458,16 +480,19 @@ class Gait:
         eps = _real_array(src, "epsilon", epsilon)
         if eps.shape != ():
             _fail(src, f"field 'epsilon' has shape {eps.shape}, expected a scalar")
-        if not (np.isfinite(eps) and eps > 0):
-            _fail(src, f"field 'epsilon' is {float(eps)}, expected a finite number > 0")
-        self.epsilon = float(eps)
+        try:
+            self.epsilon = parse_number(eps.item(), 0.0, MAX_EPSILON, above=True)
+        except NumberError as exc:
+            _fail(src, f"field 'epsilon' is {exc.got}, expected {exc.expected}")
         n_dom = alpha.shape[0]
         if self.domain.min() < 0 or self.domain.max() >= n_dom:
             _fail(src, f"field 'domain' has indices outside 0..{n_dom - 1}")
         if not isinstance(meta, Mapping):
             _fail(src, f"field 'meta_json' is a JSON {_json_kind(meta)}, expected a JSON object")
         try:  # normalise to plain JSON types so that a saved-and-loaded meta compares equal
-            meta = _finite_json(json.loads(json.dumps(dict(meta), default=_json_default)))
+            meta = _finite_json(json_loads(json.dumps(dict(meta), default=_json_default)))
+        except NumberError as exc:
+            _fail(src, f"field 'meta_json': {exc}")
         except (TypeError, ValueError) as exc:
             _fail(src, f"field 'meta_json' cannot be written as JSON ({exc})")
         meta.setdefault("step_period", float(self.t[-1] - self.t[0]))
@@ -580,7 +605,9 @@ class Gait:
             if arr.shape != () or arr.dtype.kind not in ok:
                 _fail(src, f"field '{name}' must be a {kind} scalar, got {arr.dtype} {arr.shape}")
         try:
-            meta = json.loads(str(data["meta_json"]))
+            meta = json_loads(str(data["meta_json"]))
+        except NumberError as exc:
+            _fail(src, f"field 'meta_json': {exc}")
         except json.JSONDecodeError as exc:
             _fail(src, f"field 'meta_json' is not valid JSON ({exc.msg} at char {exc.pos})")
         except RecursionError:
@@ -626,6 +653,16 @@ class Gait:
     @property
     def success(self):
         return bool(self.meta["solver"].get("success", False))
+
+    @property
+    def law(self):
+        """The feedback law this file's controller is certified for (``"io"``, ``"vc"``,
+        ``"pd"``): ``meta["law"]``, or ``"io"`` for a stabilized file that predates the field
+        (the stabilizer certified the IO law only); None for a file that certifies nothing."""
+        law = self.meta.get("law")
+        if law in ("io", "vc", "pd"):
+            return law
+        return "io" if "stability" in self.meta and "H0" in self.extras else None
 
     def stance(self):
         """(K, F) bool: which feet stand in each row (from the row's domain)."""
