@@ -10,8 +10,12 @@
   5-node trot (strike and force lift-off edges) from its first state;
 * the CLI: ``--law`` reaches the analysis and refuses the io options.
 
-Slow (``-m slow``): the whole 33 x 33 Jacobian at the vc and pd fixed points against finite
-differences, the CLI's ``--json``, and the vc fixed point re-simulated in
+The time-switched pd map has an exact eigenvalue 1 (vertical translation), checked here; so
+it has no fixed point (the robot climbs or sinks by the strike heights every half cycle) and
+``analyze`` refuses it (slow test).
+
+Slow (``-m slow``): the whole 33 x 33 Jacobian at the vc fixed point against finite
+differences, the pd refusal, the CLI's ``--json``, and the vc fixed point re-simulated in
 :func:`quadhzd.sim.simulate.simulate` (``switching="contact"``, the same rule) from a 1 % push.
 """
 
@@ -24,6 +28,7 @@ import numpy as np
 import pytest
 
 from quadhzd.cli.app import main
+from quadhzd.errors import QuadhzdError
 from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
 from quadhzd.sim.control import default_gains
@@ -150,6 +155,11 @@ def test_law_poincare_jacobian_matches_fd_direction(trot, robot, law):
     keep = lp.keep
     err = np.linalg.norm((lin.A @ d - fd)[keep]) / np.linalg.norm(fd[keep])
     assert err < 1e-4, (law, err)
+    # time switching: moving the robot vertically is a symmetry of the pd map (eigenvalue 1,
+    # why analyze refuses it), not of the contact-switched vc map (strikes at height 0)
+    eig = np.linalg.eigvals(lp.reduce(lin.A))
+    gap = float(np.min(np.abs(eig - 1)))
+    assert gap < 1e-7 if law == "pd" else gap > 1e-3, (law, gap)
 
 
 # --------------------------------------------------------------------------- CLI
@@ -187,28 +197,34 @@ def test_cli_analyze_vc_json():
 
 # --------------------------------------------------------------------------- fixed points
 @pytest.fixture(scope="module")
-def analyses(trot, robot):
-    return {law: analyze(trot, law=law, robot=robot, fd=True) for law in ("vc", "pd")}
+def vc_analysis(trot, robot):
+    return analyze(trot, law="vc", robot=robot, fd=True)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("law", ["vc", "pd"])
-def test_law_fixed_point_jacobian_matches_fd(analyses, law):
-    """At the law's own fixed point (Newton on the return map; not the designed orbit): the
-    33 x 33 reduced Jacobian against central differences, relative error < 1e-4."""
-    an = analyses[law]
-    assert an.converged and an.residual_after < 1e-9 and an.law == law
+def test_vc_fixed_point_jacobian_matches_fd(vc_analysis):
+    """At the vc law's own fixed point (Newton on the return map; not the designed orbit):
+    the 33 x 33 reduced Jacobian against central differences, relative error < 1e-4."""
+    an = vc_analysis
+    assert an.converged and an.residual_after < 1e-9 and an.law == "vc"
     assert an.residual_before > 1e-4  # the PD law does not run the designed orbit
     assert an.fd_rel_error < 1e-4
     assert abs(an.rho - an.rho_fd) < 1e-3 * an.rho
 
 
 @pytest.mark.slow
-def test_vc_fixed_point_resimulated(analyses, trot, robot):
+def test_pd_time_switching_is_refused(trot, robot):
+    """The time-switched pd map has no fixed point (vertical drift along its eigenvalue 1)."""
+    with pytest.raises(QuadhzdError, match="eigenvalue 1.*mm per half cycle"):
+        analyze(trot, law="pd", robot=robot)
+
+
+@pytest.mark.slow
+def test_vc_fixed_point_resimulated(vc_analysis, trot, robot):
     """The vc fixed point in the simulator with the same law and switching: it is a fixed
     point there too, and from a 1 % push the error per half cycle behaves as the spectrum
     says (converges if rho < 1; else grows at about |lambda_max| per half cycle)."""
-    an = analyses["vc"]
+    an = vc_analysis
     law = law_controller(robot, trot, "vc")
     x = an.x_star
     tr = simulate(robot, trot.cycle, law, x, steps=1, switching="contact", rtol=1e-10,

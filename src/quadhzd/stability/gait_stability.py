@@ -13,7 +13,7 @@ or one of the PD laws that run in MuJoCo (:func:`quadhzd.sim.runs.law_controller
 switching), on :class:`~quadhzd.stability.poincare.LawPoincare`.  A PD law does not track its
 outputs exactly, so its orbit is not the designed one: its fixed point is found by Newton's
 method from the gait's first state (a stabilized file's ``x_star`` for ``vc``).  The default
-law is the file's ``meta["law"]`` when it records one, else ``"io"``.
+law is the one the file is certified for (:attr:`quadhzd.io.gaitfile.Gait.law`), else ``"io"``.
 
 Guards: those of :class:`quadhzd.hybrid.Guard`, the same in the NLP, the simulator and here:
 a strike at the striking foot's height reaching 0, a lift-off at the lifting foot's normal
@@ -200,7 +200,7 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
     file stores them, else (or with ``nominal=True``) the Bezier ones.  ``epsilon`` and
     ``liftoff`` (default "force") belong to the io law; the PD laws switch as in MuJoCo."""
     gait, _ = load_gait(gait)
-    law = law or gait.meta.get("law") or "io"
+    law = law or getattr(gait, "law", None) or "io"  # the certified law (Gait.law), else io
     if law not in LAWS:
         raise OptionsError("law", f"law: expected one of {', '.join(LAWS)}, got {law!r}")
     if law != "io":
@@ -266,14 +266,48 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
 
 
 def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20, rtol=1e-12, law="io"):
+    """Newton's method on the return map (:func:`hf.fixed_point`; damped for the PD laws,
+    whose maps switch between a guard and its time rule far from their fixed points);
+    QuadhzdError if a flow fails."""
     try:
-        return hf.fixed_point(phases, x0, tol=tol, max_iter=max_newton, rtol=rtol, atol=rtol)
+        return hf.fixed_point(phases, x0, tol=tol, max_iter=max_newton, rtol=rtol, atol=rtol,
+                              damped=law != "io")
     except hf.HybridFlowError as exc:
         hint = ("its IO gain may be too low: try --epsilon (e.g. 100) or the file written by "
                 "`quadhzd stabilize`") if law == "io" else "under its PD gains"
         raise QuadhzdError(f"gait '{gait.gait}': the {law} closed loop does not complete a half "
                            f"cycle from the initial guess or a Newton step from it ({exc}); "
                            f"{hint}") from None
+
+
+def _refuse_time_drift(gait, lp, phases, fp, rtol):
+    """The time-switched map of a law that does not track exactly has no fixed point: with every
+    domain ended by time, the flow, the impacts and the joint outputs do not change when the
+    whole robot is moved vertically (an exact eigenvalue 1 of the reduced map), and a swing
+    foot that is not at the ground at its designed touchdown time strikes in the air (or below
+    the ground): the robot climbs (or sinks) by that much every half cycle, along the neutral
+    direction, where Newton's method cannot close the residual.  Raise, saying by how much."""
+    from ..hybrid import edge_guard
+    from ..model.robot import LEGS
+
+    res = hf.flow(phases, fp.x, rtol=rtol, atol=rtol)
+    n = lp.n
+    heights = []
+    for d, pf in zip(lp.cycle.domains, res.phases):
+        edge = lp.cycle.edge_from(d.name)
+        if edge.strike:
+            foot = edge_guard(edge).foot
+            z = float(lp.robot.foot_positions(pf.x_minus[:n])[LEGS.index(foot), 2])
+            heights.append(f"{foot} at {1e3 * z:+.2f} mm in {d.name}")
+    dz = float(res.x_final[2] - fp.x[2])
+    raise QuadhzdError(
+        f"gait '{gait.gait}': the {lp.law.label} law with time switching has no periodic orbit "
+        f"in the rigid model: every domain ends by time, so moving the robot vertically is a "
+        f"symmetry (eigenvalue 1) and the swing feet strike at the designed times at heights "
+        f"{', '.join(heights) or '(no strike)'}: the body height moves by {1e3 * dz:+.2f} mm per "
+        f"half cycle (|P(x) - x| = {fp.residual:.2e} after {fp.iterations} Newton "
+        "iterations).  In MuJoCo the feet touch the ground when they reach it; here only a "
+        "contact-switched law (--law vc) has a fixed point")
 
 
 LAW_RTOL = 1e-10  # the PD laws' flows: DOP853 at 1e-10 is within 1e-12 of 1e-13 on the trot
@@ -296,11 +330,15 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
     phases = lp.phases()
     times = {}
     frtol = min(rtol, LAW_RTOL)
+    if lp.switching == "time":  # structurally without a fixed point (_refuse_time_drift):
+        max_newton = min(max_newton, 3)  # a few steps to measure the drift, then the refusal
     t = time.perf_counter()
     fp = _fixed_point(gait, phases, x0, tol, max_newton, rtol=frtol, law=law)
     times["fixed_point"] = time.perf_counter() - t
     say(f"[analyze] {law} fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in "
         f"{fp.iterations} Newton iteration(s) ({times['fixed_point']:.1f} s)")
+    if not fp.converged and lp.switching == "time":
+        _refuse_time_drift(gait, lp, phases, fp, frtol)
     if not fp.converged:
         say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
     t = time.perf_counter()

@@ -511,8 +511,13 @@ class FixedPoint:
 
 
 def fixed_point(phases: Sequence[Phase], x_guess, tol=1e-10, max_iter=30, rtol=1e-12,
-                atol=1e-12, method="DOP853", jacobian_rtol=1e-9) -> FixedPoint:
+                atol=1e-12, method="DOP853", jacobian_rtol=1e-9, damped=False) -> FixedPoint:
     """Newton's method on ``P(x) - x = 0`` with the variational Jacobian.
+
+    ``damped``: a step that does not reduce the residual is halved (up to 6 times, and a flow
+    that fails counts as no reduction); the last trial is taken anyway.  For a map that is
+    only piecewise smooth (a guard or its time rule firing, a clipped torque) from a guess far
+    from the fixed point, where a full step can land on another branch.
 
     The step solves ``(A - I) dx = -(P(x) - x)`` in the least-squares sense (``lstsq``), so
     neutral directions (eigenvalue 1 of ``A``) are left alone.  Stops at ``||P(x)-x|| < tol``.
@@ -541,5 +546,16 @@ def fixed_point(phases: Sequence[Phase], x_guess, tol=1e-10, max_iter=30, rtol=1
             break
         if not np.all(np.isfinite(dx)):
             break
+        if damped:
+            step = 1.0
+            for _ in range(6):
+                try:
+                    trial = flow(phases, x + step * dx, rtol=rtol, atol=atol, method=method)
+                    if np.linalg.norm(trial.x_final - x - step * dx) < res:
+                        break
+                except HybridFlowError:
+                    pass
+                step *= 0.5
+            dx = step * dx
         x = x + dx
     return FixedPoint(x, res, it, False, hist)
