@@ -7,11 +7,11 @@ Exit codes: 0 (built, every entry solved; or reported), 1 (some entries failed o
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from ..errors import QuadhzdError
+from ..io.numbers import strict_dumps
 
 
 def _err(message):
@@ -58,7 +58,7 @@ def cmd_build(args):
                 workers=args.workers, retry_failed=args.retry_failed, continuation=not args.cold,
                 progress=None if args.quiet else _progress_printer())
     if args.json:
-        print(json.dumps(rep.as_dict()))
+        print(strict_dumps(rep.as_dict()))
     else:
         for line in rep.lines():
             print(line)
@@ -70,7 +70,7 @@ def cmd_info(args):
 
     lib = Library(args.directory)
     if args.json:
-        print(json.dumps(lib.summary()))
+        print(strict_dumps(lib.summary()))
     else:
         for line in lib.lines():
             print(line)
@@ -95,7 +95,7 @@ def cmd_plot(args):
     inputs = [p for p in _library_inputs(args.directory, lib) if p.suffix in (".csv", ".npz")]
     path = check_out(args, path, "-o/--output", inputs, explicit=args.output is not None)
     save_library_figure(lib.rows, path, fmt=args.format, title=str(lib.directory))
-    print(json.dumps({"files": [str(path)]}) if args.json else path)
+    print(strict_dumps({"files": [str(path)]}) if args.json else path)
     return 0
 
 
@@ -114,7 +114,7 @@ def cmd_interpolate(args):
         lib.gait_at(args.gait, args.speed, robot=args.robot).save(args.output)
         doc["output"] = str(args.output)
     if args.json:
-        print(json.dumps(doc))
+        print(strict_dumps(doc))
     else:
         for line in rep.lines():
             print(line)

@@ -336,7 +336,8 @@ def _cycle_from_dict(d) -> GaitCycle:
         if "kind" in ed and ed["kind"] != edge.kind:
             fail(f"'{where}.kind'", f"is {ed['kind']!r} but the edge is {edge.kind!r} "
                  f"(strike {list(strike)}, lift {list(lift)})")
-        if "feet" in ed and list(ed["feet"]) != list(strike) + list(lift):
+        if "feet" in ed and (not isinstance(ed["feet"], (list, tuple))
+                             or list(ed["feet"]) != list(strike) + list(lift)):
             fail(f"'{where}.feet'", f"is {ed['feet']!r}, expected strike then lift "
                  f"{list(strike) + list(lift)}")
         edges.append(edge)
@@ -361,8 +362,12 @@ def load_cycle(path) -> GaitCycle:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise CycleError(f"{path}: cannot be read ({type(exc).__name__})") from None
+    from ..io.numbers import NumberError, json_loads
+
     try:
-        data = json.loads(text)
+        data = json_loads(text)
+    except NumberError as exc:
+        raise CycleError(f"{path}: {exc}") from None
     except json.JSONDecodeError as exc:
         raise CycleError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno} column "
                          f"{exc.colno})") from None

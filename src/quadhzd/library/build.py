@@ -41,6 +41,8 @@ from ..opt import ProblemOptions, SolverOptions
 from .index import Index, entry_key, gait_file_name, gait_numbers, speed_key, speed_label
 
 QUEUE_POLL = 0.2  # s between looks at the result queue
+MAX_SPEEDS = 10001  # speeds of one sweep
+MIN_SPEED_STEP = 1e-6  # m/s: the resolution of speed_key
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -50,14 +52,15 @@ def parse_speeds(text) -> list:
     text = str(text).strip()
 
     def number(s):
+        from ..io.numbers import NumberError, parse_number, shown
+
         try:
-            v = float(s)
-        except ValueError:
-            raise OptionsError("speeds", f"speeds: expected a number, got {s.strip()!r} in {text!r} "
-                                         "(START:STOP:STEP or S1,S2,...)") from None
-        if not math.isfinite(v) or v < 0:
-            raise OptionsError("speeds", f"speeds: expected finite speeds >= 0 m/s, got {s.strip()!r}")
-        return v
+            return parse_number(s, 0.0)
+        except NumberError as exc:
+            if exc.syntax:
+                raise OptionsError("speeds", f"speeds: expected a number, got {shown(s.strip())} in "
+                                             f"{shown(text)} (START:STOP:STEP or S1,S2,...)") from None
+            raise OptionsError("speeds", f"speeds: expected finite speeds >= 0 m/s, got {shown(s.strip())}") from None
 
     if ":" in text:
         parts = text.split(":")
@@ -66,11 +69,15 @@ def parse_speeds(text) -> list:
         a, b, h = (number(p) for p in parts)
         if h <= 0:
             raise OptionsError("speeds", f"speeds: the step must be > 0, got {parts[2].strip()!r}")
+        if h < MIN_SPEED_STEP:  # speeds are keyed at 1e-6 m/s: a finer step makes duplicates
+            raise OptionsError("speeds", f"speeds: the step must be >= {MIN_SPEED_STEP:g} m/s, got "
+                                         f"{parts[2].strip()!r}")
         if a > b:
             raise OptionsError("speeds", f"speeds: START {a:g} is above STOP {b:g} in {text!r}")
-        n = int(math.floor((b - a) / h + 1e-9))
-        if n > 10000:
-            raise OptionsError("speeds", f"speeds: {n + 1} speeds in {text!r}; at most 10001")
+        steps = (b - a) / h + 1e-9  # may be huge: compared before int()
+        if not steps <= MAX_SPEEDS - 1:
+            raise OptionsError("speeds", f"speeds: {steps + 1:.4g} speeds in {text!r}; at most {MAX_SPEEDS}")
+        n = int(math.floor(steps))
         values = [a + k * h for k in range(n + 1)]
     else:
         values = [number(p) for p in text.split(",") if p.strip()]

@@ -136,13 +136,27 @@ def _cell(value):
     return str(value)
 
 
+NONNEGATIVE = {"speed", "cost", "cost_of_transport", "max_abs_u", "rho", "solve_time", "total_time"}
+REQUIRED_CELLS = ("robot", "urdf_sha256", "gait", "status", "options_digest")  # never empty
+
+
 def _parse(name, text):
+    """The value of the cell ``text`` of column ``name`` (None if empty); a number is checked by
+    :func:`quadhzd.io.numbers.parse_number` (finite, in range, bounded digits): a
+    :class:`~quadhzd.io.numbers.NumberError` names what was expected."""
+    from ..io.numbers import parse_number
+
     if text == "":
         return None
     if name in FLOATS:
-        return float(text)
+        high = None
+        if name == "speed":
+            from ..opt.options import MAX
+
+            high = MAX["speed"]
+        return parse_number(text, 0.0 if name in NONNEGATIVE else None, high)
     if name in INTS:
-        return int(float(text))
+        return parse_number(text, 0, integer=True, integral_floats=True)
     return text
 
 
@@ -193,12 +207,18 @@ class Index:
                 if missing:
                     raise QuadhzdError(f"{idx.path}: not a library index (no column {missing[0]!r})")
                 for n, raw in enumerate(reader, start=2):
-                    try:
-                        row = {c: _parse(c, raw.get(c) or "") for c in COLUMNS}
-                    except ValueError as exc:
-                        raise QuadhzdError(f"{idx.path}: line {n}: {exc}") from None
+                    row = {}
+                    for c in COLUMNS:
+                        try:
+                            row[c] = _parse(c, raw.get(c) or "")
+                        except ValueError as exc:  # NumberError
+                            raise LibraryIndexError(f"{idx.path}: line {n}: column '{c}': {exc}") from None
                     if row["speed"] is None:
-                        raise QuadhzdError(f"{idx.path}: line {n}: no speed")
+                        raise LibraryIndexError(f"{idx.path}: line {n}: no speed")
+                    for c in REQUIRED_CELLS:
+                        if row[c] is None or not row[c].strip():
+                            raise LibraryIndexError(f"{idx.path}: line {n}: column '{c}' is empty (expected "
+                                                    f"the entry's {c.replace('_', ' ')})")
                     idx.check_files(row, f"line {n}")
                     idx.rows[entry_key(row)] = row
         except (OSError, UnicodeDecodeError, csv.Error) as exc:
