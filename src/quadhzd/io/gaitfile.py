@@ -31,7 +31,7 @@ field              dtype, shape     meaning
 ``robot``          str, ()          robot name, e.g. ``"vision60"``
 ``urdf_sha256``    str, ()          sha256 (hex) of the URDF the gait was designed on
 ``gait``           str, ()          gait name, e.g. ``"trot"``
-``t``              float, (K,)      time [s], non-decreasing
+``t``              float, (K,)      time [s], strictly increasing within a domain
 ``q``              float, (K, 18)   x, y, z [m], yaw, pitch, roll [rad], 12 joints [rad]
 ``dq``             float, (K, 18)   time derivative of ``q``
 ``ddq``            float, (K, 18)   second time derivative of ``q``
@@ -84,9 +84,16 @@ field              dtype, shape     meaning
 - the JSON is strict (no NaN/Infinity: non-finite numbers are stored as ``null``); key order is
   kept as written.
 
-Every number in the file must be finite (``t``, ``q``, ``dq``, ``ddq``, ``u``, ``lam``, ``alpha``,
-every numeric extra such as ``H0`` or ``x_star``) and ``epsilon`` positive; a file that breaks
-this is refused on loading, the message naming the field and the index of its first bad value.
+Every number in the file must be finite and at most 1e9 in magnitude (``t``, ``q``, ``dq``,
+``ddq``, ``u``, ``lam``, ``alpha``, every numeric extra such as ``H0`` or ``x_star``), ``epsilon``
+> 0 and <= 1e6, and the numbers of ``meta_json`` in range (``speed``, ``mean_speed`` within
+100 m/s, ``mu`` > 0 and <= 10, a literal of at most 30 digits: :mod:`quadhzd.io.numbers`); a
+file that breaks this is refused on loading, the message naming the field and the index of its
+first bad value.  The grid and the domains must agree: the rows of each domain are one block of
+at least two rows, the blocks in cycle order ``0..V-1`` (the edge out of domain ``v`` goes to
+``v + 1``, the last back to 0), ``t`` strictly increasing within a block and equal at a
+boundary's two rows, and each domain's ``t0`` and ``duration`` those of its block, so that the
+durations sum to ``t[-1] - t[0]``.
 Before any array is read, the shape and dtype each ``.npy`` member declares in its header are
 checked against :data:`MAX_ARRAY_BYTES` (and their sum against :data:`MAX_FILE_BYTES`), so a
 small archive that claims a huge array costs nothing to refuse.
@@ -384,6 +391,62 @@ def _check_meta(src, meta, n_feet, n_domains):
             _fail(src, f"meta 'foot_frames' must map each of meta 'feet' {feet} to a frame name")
 
 
+def _rows(a, b):
+    return f"row {a}" if a == b else f"rows {a}-{b}"
+
+
+def _check_grid(src, t, domain, meta):
+    """The time grid and the domains agree: each domain's rows are one block of at least two rows
+    (both endpoints), the blocks in cycle order 0, 1, ..., V-1 (the edge out of domain v goes to
+    v + 1, the last back to 0), time strictly increasing within a block (equal only at a
+    boundary's two rows), and each domain's ``t0`` and ``duration`` those of its block, so that
+    the durations sum to ``t[-1] - t[0]``."""
+    doms = meta["domains"]
+    n = len(doms)
+    starts = np.concatenate(([0], np.flatnonzero(np.diff(domain) != 0) + 1))
+    ends = np.concatenate((starts[1:] - 1, [domain.size - 1]))
+    order = [int(domain[i]) for i in starts]
+    for k, v in enumerate(order):
+        if v in order[:k]:
+            first = order.index(v)
+            _fail(src, f"field 'domain': domain {v} has two blocks of rows ({_rows(starts[first], ends[first])} "
+                       f"and {_rows(starts[k], ends[k])}); expected the rows of each domain together")
+    for k, v in enumerate(order):
+        if v != k:
+            if k < n and k not in order:
+                _fail(src, f"field 'domain': domain {k} has no rows; expected every domain of meta 'domains' "
+                           f"with at least two rows, in cycle order 0..{n - 1}")
+            _fail(src, f"field 'domain': domain {v} comes where domain {k} should ({_rows(starts[k], ends[k])}); "
+                       f"expected the domains in cycle order 0..{n - 1}")
+    if len(order) < n:
+        _fail(src, f"field 'domain': domain {len(order)} has no rows; expected every domain of meta 'domains' "
+                   f"with at least two rows, in cycle order 0..{n - 1}")
+    for e, edge in enumerate(meta["edges"]):
+        if edge["target"] != (edge["source"] + 1) % n:
+            _fail(src, f"meta 'edges[{e}]' goes from domain {edge['source']} to {edge['target']}; expected "
+                       f"{(edge['source'] + 1) % n}, the next domain of the cycle")
+    for v, (a, b) in enumerate(zip(starts, ends)):
+        if b == a:
+            _fail(src, f"field 'domain': domain {v} has one row ({a}); expected at least two (its endpoints)")
+    tol = 1e-9 * max(1.0, float(np.abs(t).max()))
+    for v, (a, b) in enumerate(zip(starts, ends)):
+        dt = np.diff(t[a:b + 1])
+        if (dt <= 0).any():
+            i = a + int(np.flatnonzero(dt <= 0)[0])
+            _fail(src, f"field 't': t[{i}] = {t[i]:.6g} and t[{i + 1}] = {t[i + 1]:.6g} inside domain {v}; "
+                       "expected time strictly increasing within a domain")
+        span = float(t[b] - t[a])
+        if abs(float(doms[v]["duration"]) - span) > tol:
+            _fail(src, f"meta 'domains[{v}]'.duration {doms[v]['duration']:.6g} s differs from its rows' time "
+                       f"span t[{b}] - t[{a}] = {span:.6g} s; expected the durations to sum to the time grid")
+        if abs(float(doms[v]["t0"]) - float(t[a])) > tol:
+            _fail(src, f"meta 'domains[{v}]'.t0 {doms[v]['t0']:.6g} s differs from its first row's time "
+                       f"t[{a}] = {float(t[a]):.6g} s")
+        if v + 1 < len(starts) and t[starts[v + 1]] != t[b]:
+            _fail(src, f"field 't': t[{b}] = {t[b]:.6g} ends domain {v} but domain {v + 1} starts at "
+                       f"t[{b + 1}] = {t[b + 1]:.6g}; expected a boundary's two rows at one time")
+
+
 def _parse_cycle(src, data):
     """The :class:`~quadhzd.hybrid.GaitCycle` of meta ``cycle`` (GaitFileError naming the file)."""
     from ..hybrid import GaitCycle
@@ -506,6 +569,7 @@ class Gait:
 
             meta["quadhzd_version"] = __version__
         _check_meta(src, meta, self.lam.shape[1] // 3, n_dom)
+        _check_grid(src, self.t, self.domain, meta)
         _check_cycle(src, meta, self.gait)
         _default_foot_frames(meta, self.robot)
         span = float(self.t[-1] - self.t[0])
