@@ -246,6 +246,8 @@ class GaitCycle:
         return lines
 
 
+MAX_DOMAINS = 64  # domains of one cycle (the built-in ones have 1 to 4; an NLP grows with them)
+MAX_NAME = 100  # characters of a cycle's or a domain's name (it goes into file names)
 _CYCLE_KEYS = {"name", "allow_flight", "domains", "edges"}
 _DOMAIN_KEYS = {"name", "stance", "motors", "actuated"}
 _EDGE_KEYS = {"source", "target", "strike", "lift", "relabel", "kind", "feet"}
@@ -269,6 +271,9 @@ def _cycle_from_dict(d) -> GaitCycle:
             fail(f"'{key}'", "missing")
     if not isinstance(name, str) or not name.strip():
         fail("'name'", f"must be a non-empty string, got {name!r}")
+    if len(name) > MAX_NAME:
+        label = f" '{name[:24]}...'"
+        fail("'name'", f"is {len(name)} characters long; at most {MAX_NAME}")
     flight = d.get("allow_flight", False)
     if not isinstance(flight, bool):
         fail("'allow_flight'", f"must be true or false, got {flight!r}")
@@ -300,12 +305,17 @@ def _cycle_from_dict(d) -> GaitCycle:
     for key in ("domains", "edges"):
         if not isinstance(d[key], (list, tuple)) or not d[key]:
             fail(f"'{key}'", "must be a non-empty list")
+        if len(d[key]) > MAX_DOMAINS:
+            fail(f"'{key}'", f"{len(d[key])} {key}; a cycle has at most {MAX_DOMAINS} domains (and one edge out "
+                             "of each)")
     domains = []
     for i, dd in enumerate(d["domains"]):
         where = f"domains[{i}]"
         entry(dd, where, _DOMAIN_KEYS, ("name", "stance"))
         if not isinstance(dd["name"], str) or not dd["name"]:
             fail(f"'{where}.name'", f"must be a non-empty string, got {dd['name']!r}")
+        if len(dd["name"]) > MAX_NAME:
+            fail(f"'{where}.name'", f"is {len(dd['name'])} characters long; at most {MAX_NAME}")
         stance = feet(dd["stance"], f"{where}.stance")
         motors = dd.get("motors")
         if motors is not None:
@@ -383,6 +393,9 @@ def _validate_cycle(cycle: GaitCycle):
     names = [d.name for d in cycle.domains]
     if not names:
         raise ValueError(f"cycle {cycle.name}: has no domains")
+    if len(names) > MAX_DOMAINS or len(cycle.edges) > MAX_DOMAINS:
+        raise ValueError(f"cycle {str(cycle.name)[:40]}: {len(names)} domains and {len(cycle.edges)} edges; "
+                         f"at most {MAX_DOMAINS} domains")
     if len(set(names)) != len(names):
         raise ValueError(f"cycle {cycle.name}: duplicate domain names {names}")
     if not cycle.allow_flight:

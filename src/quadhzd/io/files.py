@@ -63,6 +63,19 @@ def register(inputs):
         _PROTECTED.extend(Path(p) for p in inputs if p is not None)
 
 
+# atomic_write's temporary file is ".NAME.XXXXXXXX<suffix>" (mkstemp's 8 random characters; the
+# longest suffix used is animate's ".tmp.gif"): a name fits when it fits with these bytes
+TEMP_OVERHEAD = len(".") + len(".") + 8 + len(".tmp.gif")
+
+
+def name_max(folder) -> int:
+    """The longest file name (bytes) the file system of ``folder`` takes (255 if unknown)."""
+    try:
+        return int(os.pathconf(folder, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError, TypeError):
+        return 255
+
+
 def atomic_write(path, writer, mode="wb", suffix=".tmp", by_name=False):
     """Call ``writer(fh)`` (or ``writer(tmp_path)`` with ``by_name``) and rename onto ``path``."""
     path = Path(path)

@@ -538,6 +538,10 @@ class Gait:
         alpha = _real_array(src, "alpha", alpha).astype(float)
         if alpha.ndim != 3 or alpha.shape[0] < 1 or alpha.shape[1] != NU or alpha.shape[2] < 1:
             _fail(src, f"field 'alpha' has shape {alpha.shape}, expected (V, {NU}, M+1)")
+        from ..hybrid.cycle import MAX_DOMAINS
+
+        if alpha.shape[0] > MAX_DOMAINS:
+            _fail(src, f"field 'alpha' has V={alpha.shape[0]} domains; a cycle has at most {MAX_DOMAINS}")
         _check_finite(src, "alpha", alpha)
         self.alpha = alpha
         eps = _real_array(src, "epsilon", epsilon)

@@ -21,11 +21,26 @@ import tempfile
 from pathlib import Path
 
 from ..errors import OptionsError
-from .files import register, same_file
+from .files import TEMP_OVERHEAD, name_max, register, same_file
 
 
 def _fail(option, message):
     raise OptionsError(option, f"{option}: {message}")
+
+
+def _name_fits(option, path, overhead=TEMP_OVERHEAD, what="file"):
+    """The last component of ``path`` fits the file system's name length with ``overhead`` bytes
+    more (the temporary file of :func:`~quadhzd.io.files.atomic_write`), checked before any work:
+    too long a name would fail with ENAMETOOLONG after it."""
+    name = Path(path).name
+    folder = Path(path).parent if str(Path(path).parent) else Path(".")
+    size = len(os.fsencode(name))
+    most = name_max(folder if folder.exists() else Path(".")) - overhead
+    if size > most:
+        shown = name if len(name) <= 40 else f"{name[:24]}...{name[-8:]}"
+        _fail(option, f"the {what} name '{shown}' is {size} bytes long; at most {most} bytes (the file "
+                      f"system takes {most + overhead}" + (f", and the temporary file written first adds {overhead})"
+                                                           if overhead else ")"))
 
 
 def _writable_folder(option, folder):
@@ -59,6 +74,7 @@ def check_output(path, option="output", inputs=(), *, explicit=True, force=False
     if path is None or not str(path).strip():
         _fail(option, "empty output path")
     out = Path(path)
+    _name_fits(option, out)
     if out.is_dir():
         _fail(option, f"{out} is a directory")
     if out.exists() and not stat.S_ISREG(out.stat().st_mode):
@@ -79,6 +95,9 @@ def check_folder(path, option="output", inputs=(), contents=(), *, explicit=True
     if path is None or not str(path).strip():
         _fail(option, "empty output folder")
     out = Path(path)
+    _name_fits(option, out, 0, "folder")
+    for name in contents:
+        _name_fits(option, out / name)
     if out.exists():
         if not out.is_dir():
             _fail(option, f"{out} exists and is not a folder")
