@@ -8,8 +8,8 @@ import pytest
 from quadhzd.errors import OptionsError
 from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
+from quadhzd.playback import validate as va
 from quadhzd.stability import gait_stability as gs
-from quadhzd.stability import validate as va
 
 from clicontract import GAITS
 
@@ -38,6 +38,12 @@ def test_quick_check_plays_both_files_on_the_fixed_set(robot, walks):
     assert any("input survives" in line for line in chk.lines())
 
 
+def test_physics_for():
+    assert va.physics_for("none") is None
+    f = va.physics_for("margins", 3.0)
+    assert f.func is va.physics_check and f.keywords == {"mode": "margins", "seconds": 3.0}
+
+
 def test_none_claims_nothing(robot, walks):
     chk = va.physics_check(*walks, robot, mode="none")
     assert chk.before == {} and not chk.worse and "no robustness is claimed" in chk.lines()[0]
@@ -46,7 +52,7 @@ def test_none_claims_nothing(robot, walks):
 
 
 def _fake(worse):
-    def check(before, after, robot, **kw):
+    def check(before, after, robot, **kw):  # the signature stabilize calls
         c = va.PhysicsCheck("quick", kw["law"], 10.0, {"nominal": True, "step_up=0.02": True},
                             {"nominal": True, "step_up=0.02": not worse}, worse=worse)
         return c
@@ -57,11 +63,10 @@ def _fake(worse):
                                                   (True, True, "stabilized"),
                                                   (False, False, "stabilized")])
 def test_a_result_measured_worse_is_not_stabilized(robot, walks, monkeypatch, worse, allow, status):
-    monkeypatch.setattr(va, "physics_check", _fake(worse))
     out = copy.deepcopy(walks[1])
     rep = gs.StabilizeReport(status="stabilized", analysis=None)
     lines = []
-    gs._validate(walks[0], out, rep, robot, "quick", None, allow, lines.append)
+    gs._validate(walks[0], out, rep, robot, _fake(worse), allow, lines.append)
     assert rep.status == status and rep.ok == (status == "stabilized")
     assert out.meta["stability"]["physics"]["worse"] is worse
     assert rep.as_dict()["physics"]["after"]["step_up=0.02"] is (not worse)

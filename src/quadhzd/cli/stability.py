@@ -48,8 +48,8 @@ def cmd_analyze(args):
 
 def cmd_stabilize(args):
     from ..io.paths import check_distinct
+    from ..playback.validate import default_mode, physics_for
     from ..stability.gait_stability import default_output, stabilize
-    from ..stability.validate import default_mode
     from .app import check_dir, check_out
 
     inputs = [args.gait]  # every output checked before any work
@@ -67,8 +67,9 @@ def cmd_stabilize(args):
                     structure=args.structure, log=_err if args.json else print,
                     check_steps=args.check_steps, region=not args.no_region,
                     region_directions=args.region_directions, save_failed=failed,
-                    workers=args.workers, validate=args.validate or default_mode(),
-                    validate_seconds=args.validate_seconds, allow_worse=args.allow_worse)
+                    workers=args.workers,
+                    physics=physics_for(args.validate or default_mode(), args.validate_seconds),
+                    allow_worse=args.allow_worse)
     if args.plot is not None and rep.checks:
         from ..viz.plots import convergence_plots
 

@@ -428,7 +428,7 @@ class StabilizeReport:
     region: dict = field(default_factory=dict)  # region-of-attraction estimate
     gait: object = None  # the gait written (or that would be written)
     workers: int = 1  # processes of the check and region runs
-    physics: object = None  # quadhzd.stability.validate.PhysicsCheck (None: not run)
+    physics: object = None  # quadhzd.playback.validate.PhysicsCheck (None: not run)
 
     @property
     def ok(self):
@@ -687,8 +687,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
               log=print, check_steps=20, check_pushes=(0.001, 0.01),
               region=True, region_directions=3, analysis: Analysis | None = None,
               bmi_options=None, save=True, save_failed=None, robot=None,
-              workers=None, validate="none", validate_seconds=None,
-              allow_worse=False) -> StabilizeReport:
+              workers=None, physics=None, allow_worse=False) -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait): spectral radius < ``target`` *and* convergence of the
     nonlinear closed loop (see module doc).
 
@@ -707,11 +706,13 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
        (:func:`converged`).  If one does not, the status is "not_converged" and nothing that
        claims stability is written (``save_failed`` may name a file whose metadata says so).
     5. ``region``: :func:`region_estimate`, stored in the file.
-    6. ``validate`` (``"quick"``, ``"margins"``, ``"none"``): the input and the result played
-       side by side in MuJoCo under the result's law (:func:`quadhzd.stability.validate.
-       physics_check`, ``validate_seconds`` per run), stored in ``meta["stability"]["physics"]``.
-       A result that measures worse than its input gets the status "worse_in_physics" and is
-       not written as stabilized, unless ``allow_worse``.
+    6. ``physics``: a check of the result against its input in an engine we did not write,
+       ``physics(input, result, robot, law=, workers=, log=)`` returning an object with
+       ``worse``, ``lines()`` and ``as_dict()`` (:func:`quadhzd.playback.validate.physics_for`:
+       both played side by side in MuJoCo under the result's law), stored in
+       ``meta["stability"]["physics"]``.  A result that measures worse than its input gets the
+       status "worse_in_physics" and is not written as stabilized, unless ``allow_worse``.
+       None: nothing measured, nothing claimed.
 
     The check runs and the region's directions are independent closed-loop runs: they go to
     ``workers`` processes (default: one per usable core, at most one per run; 1 runs them
@@ -734,9 +735,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         raise OptionsError("check_steps", f"check_steps: must be >= 1, got {check_steps}")
     if workers is not None:
         workers = _positive_int(workers, "workers")
-    from .validate import check_mode
-
-    validate = check_mode(validate)
+    if physics is not None and not callable(physics):
+        raise OptionsError("physics", f"physics: expected a function or None, got {physics!r}")
     g, src = load_gait(gait)
     if output is None and src is not None and save:
         output = Path.cwd() / default_output(src)
@@ -907,8 +907,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                 f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
     rep.workers = workers
     _record_checks(out, rep)
-    if rep.ok:
-        _validate(g, out, rep, rp.robot, validate, validate_seconds, allow_worse, say)
+    if rep.ok and physics is not None:
+        _validate(g, out, rep, rp.robot, physics, allow_worse, say)
     if rep.ok and save and output is not None:
         out.save(output)
         rep.output = Path(output)
@@ -922,12 +922,10 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     return rep
 
 
-def _validate(g, out, rep, robot, mode, seconds, allow_worse, say):
+def _validate(g, out, rep, robot, physics, allow_worse, say):
     """Step 6 of :func:`stabilize`: the physics check of ``out`` against its input ``g``."""
-    from .validate import physics_check
-
-    chk = physics_check(g, out, robot, mode=mode, law=str(out.meta.get("law", "io")),
-                        seconds=seconds, workers=rep.workers or 1, log=say)
+    chk = physics(g, out, robot, law=str(out.meta.get("law", "io")), workers=rep.workers or 1,
+                  log=say)
     for line in chk.lines():
         say(line)
     rep.physics = chk

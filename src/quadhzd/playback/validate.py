@@ -10,11 +10,13 @@ played side by side in MuJoCo under the law the result certifies (``stabilize --
 
 The outcome (:class:`PhysicsCheck`) is stored in the stabilized file's
 ``meta["stability"]["physics"]`` and printed; a result that measures worse than its input is
-not written as stabilized unless the caller allows it.
+not written as stabilized unless the caller allows it.  The stabilizer (a lower layer) takes the
+check as a function: ``stabilize(gait, physics=physics_for("quick"))``.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -118,8 +120,8 @@ def physics_check(before, after, robot, *, mode="quick", law="io", seconds=None,
                   log=None):
     """Play ``before`` (the input) and ``after`` (the stabilized gait) in MuJoCo under ``law``;
     a :class:`PhysicsCheck` (``mode`` of :data:`MODES`)."""
-    from ..playback.margins import find_margins, parse_scenarios
-    from ..playback.robustness import run_suite
+    from .margins import find_margins, parse_scenarios
+    from .robustness import run_suite
 
     mode = check_mode(mode)
     say = log or (lambda _m: None)
@@ -159,5 +161,14 @@ def physics_check(before, after, robot, *, mode="quick", law="io", seconds=None,
     return chk
 
 
-__all__ = ["MODES", "QUICK_SCENARIOS", "QUICK_SECONDS", "PhysicsCheck", "physics_check",
+def physics_for(mode="quick", seconds=None):
+    """The ``physics`` argument of :func:`quadhzd.stability.gait_stability.stabilize` for
+    ``mode`` (None for ``"none"``): ``check(before, after, robot, law=, workers=, log=)``."""
+    mode = check_mode(mode)
+    if mode == "none":
+        return None
+    return functools.partial(physics_check, mode=mode, seconds=seconds)
+
+
+__all__ = ["physics_for", "MODES", "QUICK_SCENARIOS", "QUICK_SECONDS", "PhysicsCheck", "physics_check",
            "default_mode", "check_mode", "mujoco_available"]
