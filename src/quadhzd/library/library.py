@@ -218,7 +218,7 @@ class Library:
         rep.durations = {"interpolated": [d["duration"] for d in g.meta["domains"]]}
         if direct:
             near = self.load(lo if w <= 0.5 else hi)
-            options = replace(ProblemOptions(**near.meta["options"]), speed=float(speed))
+            options = replace(ProblemOptions.from_dict(near.meta.get("options", {})), speed=float(speed))
             t0 = time.perf_counter()
             res = optimize(robot_obj, gait, options, solver or SolverOptions(), warm=near)
             rep.direct_time = time.perf_counter() - t0

@@ -176,6 +176,20 @@ class ProblemOptions:
             out["transcription"] = self.transcription.name
         return out
 
+    @classmethod
+    def from_dict(cls, data) -> ProblemOptions:
+        """The options of a gait file's ``meta["options"]`` (:meth:`as_dict`).  Files written
+        before ``seed`` moved to :class:`SolverOptions` carry it there: a field of
+        SolverOptions is left out; any other unknown key is an :class:`OptionsError`."""
+        if not isinstance(data, Mapping):
+            _fail("options", "an object of ProblemOptions fields", data)
+        known = {f.name for f in fields(cls)}
+        solver = {f.name for f in fields(SolverOptions)}
+        for key in data:
+            if key not in known and key not in solver:
+                raise OptionsError(str(key)[:40], f"options: unknown ProblemOptions field {str(key)[:40]!r}")
+        return cls(**{k: v for k, v in data.items() if k in known})
+
     def digest(self) -> str:
         """SHA-256 (hex, 16 characters) of :meth:`as_dict`: equal options, equal digest."""
         text = json.dumps(self.as_dict(), sort_keys=True, separators=(",", ":"))

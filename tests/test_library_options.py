@@ -1,0 +1,47 @@
+"""``library interpolate`` over entries made from the shipped gaits (issue 30): their
+``meta["options"]`` were written when ``seed`` was a ProblemOptions field, and
+``ProblemOptions(**meta["options"])`` raised a TypeError (a traceback).  The direct solve is
+stubbed: the command must get to it."""
+
+import json
+
+import pytest
+
+from quadhzd.errors import OptionsError
+from quadhzd.opt import ProblemOptions
+
+from clicontract import GAITS, run, snapshot, stub_work
+from test_library_index import _library
+
+
+@pytest.mark.parametrize("path", sorted(GAITS.glob("*.npz")), ids=lambda p: p.name)
+def test_the_options_of_every_shipped_gait_are_its_problem_again(path):
+    import numpy as np
+
+    with np.load(path) as f:
+        meta = json.loads(str(f["meta_json"]))
+    options = ProblemOptions.from_dict(meta["options"])
+    assert options.nodes == tuple(meta["options"]["nodes"]) and options.degree == meta["options"]["degree"]
+    with pytest.raises(OptionsError, match="unknown ProblemOptions field 'nodez'"):
+        ProblemOptions.from_dict({**meta["options"], "nodez": 3})
+    with pytest.raises(OptionsError, match="nodes"):
+        ProblemOptions.from_dict({**meta["options"], "nodes": 1})
+
+
+def test_library_interpolate_over_the_shipped_walk_gets_to_the_direct_solve(tmp_path, monkeypatch):
+    lib = _library(tmp_path / "lib")
+    stub_work(monkeypatch, tmp_path)
+    import quadhzd.opt
+
+    seen = {}
+
+    def direct(robot, gait, options, solver=None, warm=None, **kw):
+        seen["options"] = options
+        from clicontract import Reached
+        raise Reached
+    monkeypatch.setattr(quadhzd.opt, "optimize", direct)
+    before = snapshot(lib)
+    code, out, err = run(["library", "interpolate", "lib", "--gait", "walk", "--speed", "0.25"], tmp_path)
+    assert code == "reached", err
+    assert seen["options"].speed == 0.25 and seen["options"].nodes == (8, 8)
+    assert snapshot(lib) == before
