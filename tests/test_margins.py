@@ -74,6 +74,14 @@ def test_bisection_returns_known_thresholds_to_the_resolution(robot, trot):
     assert "push_lateral" in res.table() and ">= 128 N s" in res.table()
 
 
+def test_a_run_that_stops_walking_has_not_survived():
+    row = SuiteRow("step_up=0.1", "vc", True, 20.0, 0.3, 0.0, 0.0)  # stood in front of the step
+    assert not mg.kept_walking(row)
+    assert mg.kept_walking(SuiteRow("x", "vc", True, 20.0, 0.5, 0.0, 0.0))
+    assert mg.kept_walking(SuiteRow("x", "vc", True, 20.0, float("nan"), 0.0, 0.0))  # standing gait
+    assert not mg.kept_walking(SuiteRow("x", "vc", False, 3.0, 1.0, 0.0, 0.0))
+
+
 def test_same_margins_on_one_and_two_workers(robot, trot):
     ev = functools.partial(synthetic, THRESHOLDS)
     kw = dict(controllers=("pd", "vc"), families=("push_forward", "friction", "noise"), evaluate=ev)

@@ -26,6 +26,9 @@ The pushes act at ``t_k = t0 + (k / 4) T`` for ``k = 0..3``, ``T`` the full cycl
 cycles for a gait that relabels left/right, else one), ``t0 = min(5 s, seconds / 4)``.  Random
 draws (noise, mass mismatch) use seed 0, so a run is a pure function of its scenario.
 
+**Survived** means: did not fall for the whole run *and* kept at least half the designed mean
+forward speed (:func:`kept_walking`).
+
 **Search.**  Each family's magnitude lives on a grid ``m_k = k r`` (friction: ``mu_k =
 mu_design - k r``), ``k = 0..N``, with the resolution ``r`` and the range of :class:`Family`.
 ``k = 0`` is the undisturbed run.  The search runs ``k = N``; if that survives the margin is
@@ -63,6 +66,7 @@ MARGIN_PUSH_WINDOW = 0.1  # s: a margin push acts over 0.1 s
 MARGIN_PUSH_START = 5.0  # s: the first push phase (at most a quarter of the run)
 PUSH_PHASES = (0.0, 0.25, 0.5, 0.75)  # fractions of the full cycle
 MU_MIN = 0.01  # the lowest ground friction tried
+MIN_SPEED_RATIO = 0.5  # a run that does not fall but keeps less of its designed speed fails
 DESIGN_MU = 0.6  # a gait file without meta["mu"]
 
 
@@ -367,6 +371,15 @@ def plot_margins(results, path):
 
 
 # ============================================================================ search
+def kept_walking(row):
+    """A run counts as survived for a margin if it did not fall *and* kept at least
+    :data:`MIN_SPEED_RATIO` of its designed mean forward speed (a robot stopped in front of a
+    step it cannot climb, or crushed to a crawl by a payload, has not survived it); a gait
+    designed to stand still is judged by the fall alone."""
+    r = row.speed_ratio
+    return bool(row.survived) and (not np.isfinite(r) or r >= MIN_SPEED_RATIO)
+
+
 def _search(family, grid_top, survive_at):
     """Bisection over grid points 0..grid_top of one family (a generator of run requests).
 
@@ -418,7 +431,7 @@ class _Spec:
     def survive_at(self, k):
         for s in self.scenarios(k):
             row = yield (self.controller, s)
-            if not row.survived:
+            if not kept_walking(row):
                 return False, s.name
         return True, ""
 
@@ -530,6 +543,6 @@ def find_margins(gait, robot, controllers=CONTROLLERS, families=None, seconds=20
                          time.perf_counter() - t0, workers)
 
 
-__all__ = ["FAMILIES", "Family", "Margin", "MarginsResult", "find_margins", "plot_margins",
-           "write_margins_csv",
-           "parse_scenarios", "check_families", "family_scenario", "push_times", "cycle_period"]
+__all__ = ["FAMILIES", "Family", "Margin", "MarginsResult", "MIN_SPEED_RATIO", "find_margins",
+           "kept_walking", "plot_margins", "write_margins_csv", "parse_scenarios", "check_families",
+           "family_scenario", "push_times", "cycle_period"]
