@@ -45,3 +45,30 @@ def test_a_shove_decays_in_the_walk_under_pd(robot, walk):
     d = c.as_dict()
     assert d["law"] == "pd" and d["push"] == 2.0 and len(d["ratios"]) == 3
     assert all(t > 1.1 for t in d["section_times"])  # after the shove's window
+
+
+def test_cli_analyze_reports_the_measured_contraction_beside_rho(monkeypatch, tmp_path):
+    """``analyze --measure mujoco --json``: "measured" beside "rho", from the analysis's law."""
+    import json
+
+    from quadhzd.playback import measure
+
+    from clicontract import run
+
+    seen = []
+
+    def fake(gait, robot, law, push):
+        seen.append((law, push))
+        return measure.Contraction(law, push, 3.0, errors=[0.1, 0.05, 0.025],
+                                   contraction=0.5)
+
+    monkeypatch.setattr(measure, "measure_contraction", fake)
+    code, out, err = run(["analyze", GAITS / "vision60_walk_stable.npz", "--measure", "mujoco",
+                          "--measure-push", "3", "--json"], tmp_path)
+    assert code == 0, err
+    doc = json.loads(out)
+    assert seen == [("io", 3.0)] and doc["law"] == "io"
+    assert doc["measured"]["contraction"] == 0.5 and doc["measured"]["ratios"] == [0.5, 0.5]
+    code, out, err = run(["analyze", GAITS / "vision60_walk_stable.npz", "--measure", "mujoco"],
+                         tmp_path)
+    assert code == 0 and "shrinks by 0.500 per half cycle" in out and "predicted" in out

@@ -31,13 +31,36 @@ def cmd_analyze(args):
 
     gait = _load(args.gait)
     quiet = args.quiet or args.json
+    if args.measure == "mujoco":
+        from ..playback.validate import check_mode
+
+        check_mode("quick", option="--measure mujoco")  # MuJoCo importable, before the work
     res = analyze(gait, law=args.law, epsilon=args.epsilon, liftoff=args.liftoff, fd=args.fd,
                   nominal=args.nominal, log=None if quiet else print)
+    measured = None
+    if args.measure == "mujoco":
+        from ..model.robot import load_robot
+        from ..playback.measure import measure_contraction
+
+        measured = measure_contraction(gait, load_robot(gait.robot), res.law,
+                                       push=args.measure_push)
     if args.json:
-        print(json.dumps(res.as_dict()))
+        doc = res.as_dict()
+        if measured is not None:
+            doc["measured"] = measured.as_dict()
+        print(json.dumps(doc))
         return 0
     for line in res.lines():
         print(line)
+    if measured is not None:
+        c = measured.contraction
+        if measured.fell or c != c:
+            print(f"measured in MuJoCo ({res.law}, {measured.push:g} N s shove): no contraction "
+                  f"factor ({'the ' + measured.fell + ' run fell' if measured.fell else 'too few half cycles'})")
+        else:
+            print(f"measured in MuJoCo ({res.law}, {measured.push:g} N s shove): the error shrinks "
+                  f"by {c:.3f} per half cycle over {len(measured.errors)} half cycles; "
+                  f"predicted |lambda_max| {res.rho:.3f} (difference {c - res.rho:+.3f})")
     if args.all:
         import numpy as np
 
@@ -113,6 +136,12 @@ def register(subparsers):
     p = subparsers.add_parser("analyze", help="Poincare fixed point and spectrum of a gait's "
                                               "closed loop")
     p.add_argument("gait", help="gait file (.npz)")
+    p.add_argument("--measure", choices=["mujoco"], default=None,
+                   help="also measure the contraction per half cycle in MuJoCo after a small shove "
+                        "(two runs under the same law, compared half cycle by half cycle; see "
+                        "quadhzd.playback.measure) and print it beside the spectral radius")
+    p.add_argument("--measure-push", dest="measure_push", type=number(0, 100, above=True),
+                   default=2.0, help="the shove of --measure [N s] (default 2)")
     p.add_argument("--law", choices=["io", "vc", "pd"], default=None,
                    help="feedback law: io (IO linearization), vc (PD on the file's outputs, "
                         "contact switching) or pd (eq. 10 on the joints, time switching), as "
