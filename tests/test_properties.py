@@ -145,6 +145,8 @@ def test_random_byte_damage_never_crashes_a_cheap_command(tmp_path_factory, edit
     work = tmp_path_factory.mktemp("bytes")
     data = bytearray(WALK.read_bytes())
     for pos, value, delete in sorted(edits, reverse=True):
+        if pos >= len(data):  # an earlier edit deleted the last byte
+            continue
         if delete:
             del data[pos]
         else:
