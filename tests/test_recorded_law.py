@@ -43,3 +43,55 @@ def test_a_file_without_a_law_keeps_the_defaults(tmp_path):
     code, out, err = run(["playback", GAITS / "vision60_walk.npz", "--seconds", "0.2", "--json"],
                          tmp_path)
     assert json.loads(out)["controller"] == "pd"
+
+
+def test_simulate_runs_the_recorded_vc_law(tmp_path):
+    path = _with_law(tmp_path, "vc")
+    code, out, err = run(["simulate", path, "--steps", "1", "--json"], tmp_path)
+    doc = json.loads(out)
+    assert doc["controller"] == "vc", err
+    assert "stores no fixed point of the vc law" in err  # this file was not certified for vc
+
+
+def test_certify_vc_refuses_a_radius_above_the_target(tmp_path, monkeypatch):
+    """stabilize --law vc: no BMI for the PD laws, so a radius at or above the target fails
+    (exit 1) and writes nothing."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from quadhzd.stability import gait_stability as gs
+
+    def fake(gait, **kw):
+        assert kw["law"] == "vc"
+        return SimpleNamespace(rho=1.3, eig=np.array([1.3, 0.2]), x_star=None, law="vc")
+
+    monkeypatch.setattr(gs, "analyze", fake)
+    code, out, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "--json",
+                          "--validate", "none"], tmp_path)
+    assert code == 1, err
+    doc = json.loads(out)
+    assert doc["status"] == "failed" and doc["rho_after"] == 1.3 and doc["output"] is None
+    assert "BMI over the vc law's parameters is not built" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_certified_vc_walk_is_what_runs(tmp_path):
+    """stabilize --law vc on the shipped walk: the vc law's own fixed point has rho < 0.9, the
+    check runs converge, the file records law vc and its fixed point; simulate, playback and
+    robustness then run vc."""
+    out = tmp_path / "walk_vc.npz"
+    code, o, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "-o", out,
+                        "--json", "--validate", "quick", "--validate-seconds", "4"], tmp_path)
+    assert code == 0, err
+    doc = json.loads(o)
+    assert doc["status"] == "already_stable" and doc["rho_after"] < 0.9
+    assert all(c["converged"] for c in doc["checks"])
+    assert doc["physics"]["law"] == "vc" and not doc["physics"]["worse"]
+    g = Gait.load(out)
+    assert g.law == "vc" and g.meta["stability"]["law"] == "vc" and "law_x_star" in g.extras
+    code, o, err = run(["simulate", out, "--steps", "6", "--perturb", "0.01", "--json"], tmp_path)
+    sim = json.loads(o)
+    assert code == 0 and sim["controller"] == "vc" and sim["start"] == "fixed_point", err
+    assert sim["errors"][-1] < sim["errors"][0]

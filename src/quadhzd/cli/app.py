@@ -422,13 +422,16 @@ def cmd_simulate(args):
 
     from ..stability.gait_stability import run_gait
 
-    if args.nominal and args.controller != "io":
-        raise QuadhzdError("--nominal: only with --controller io (the PD law has no stabilized form)")
+    gait, robot = _load_gait_and_robot(args.file)
+    if args.controller is None:  # what was certified is what is run
+        args.controller = gait.law if gait.law in ("io", "vc") else "io"
+    if args.nominal and args.controller == "pd":
+        raise QuadhzdError("--nominal: only with --controller io or vc (the PD law has no "
+                           "stabilized form)")
     out = None
     if not args.json or args.output:
         out = check_dir(args, args.output or _stem(args.file) + "_sim", "-o/--output", [args.file],
                         ["compare_phase.png"], explicit=args.output is not None)
-    gait, robot = _load_gait_and_robot(args.file)
     try:
         run = run_gait(robot, gait, steps=args.steps, perturb=args.perturb, controller=args.controller,
                        seed=args.seed, switching=args.switching, nominal=args.nominal)
@@ -592,8 +595,10 @@ def _register_pictures(sub):
     p.add_argument("--perturb", type=number(0, 10), default=0.0,
                    help="push: a shove of the base, resolved through the stance feet, of "
                         "relative size P: |d dq| = P max(|dq|, 1) (e.g. 0.01)")
-    p.add_argument("--controller", default="io", choices=["io", "pd"],
-                   help="io: the file's IO controller (the stabilized one if stored), pd: eq. 10")
+    p.add_argument("--controller", default=None, choices=["io", "vc", "pd"],
+                   help="io: the file's IO controller (the stabilized one if stored), vc: the PD "
+                        "on the file's outputs with contact switching, pd: eq. 10 (default: the "
+                        "law the file is certified for, else io)")
     p.add_argument("--nominal", action="store_true",
                    help="the Bezier IO controller even if the file stores a stabilized one")
     p.add_argument("--switching", default="state", choices=["state", "time"])

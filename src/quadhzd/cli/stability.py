@@ -92,7 +92,7 @@ def cmd_stabilize(args):
                     region_directions=args.region_directions, save_failed=failed,
                     workers=args.workers,
                     physics=physics_for(args.validate or default_mode(), args.validate_seconds),
-                    allow_worse=args.allow_worse)
+                    allow_worse=args.allow_worse, law=args.law)
     if args.plot is not None and rep.checks:
         from ..viz.plots import convergence_plots
 
@@ -196,6 +196,11 @@ def register(subparsers):
     p.add_argument("--plot", metavar="DIR",
                    help="save phase portraits of the check runs and the convergence plot (PNG) "
                         "in DIR")
+    p.add_argument("--law", choices=["io", "vc", "pd"], default="io",
+                   help="the law to certify: io (gain scan and BMI, default), or vc (the PD on "
+                        "the outputs that playback runs, with its contact switching: its own "
+                        "fixed point, spectrum and check runs; no BMI); the file records it and "
+                        "simulate, playback and robustness then run it")
     p.add_argument("--validate", choices=["quick", "margins", "none"], default=None,
                    help="play the input and the result side by side in MuJoCo under the result's "
                         "law before writing: quick (default when MuJoCo is installed) a fixed "

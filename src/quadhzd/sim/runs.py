@@ -51,11 +51,11 @@ _NOT_INVARIANT = DROPPED
 
 
 def controller_kind(gait, kind="io", nominal=False):
-    """"stabilized", "nominal" or "pd": which controller :func:`gait_controller` builds."""
-    if kind == "pd":
-        return "pd"
+    """"stabilized", "nominal", "vc" or "pd": which controller :func:`gait_controller` builds."""
+    if kind in ("pd", "vc"):
+        return kind
     if kind != "io":
-        raise OptionsError("controller", f"controller: expected 'io' or 'pd', got '{kind}'")
+        raise OptionsError("controller", f"controller: expected 'io', 'vc' or 'pd', got '{kind}'")
     if nominal:
         return "nominal"
     present = [k for k in STABILIZED_EXTRAS if k in gait.extras]
@@ -154,12 +154,16 @@ def stabilized_controller(robot, gait, cycle, epsilon=None):
 
 def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=None):
     """``(cycle, controller)`` of ``gait``: the stored stabilized controller when the file has
-    one (unless ``nominal``), else the Bezier IO controller; ``kind="pd"`` the PD law.  The
-    controller's ``label`` says which ("stabilized", "nominal", "pd")."""
+    one (unless ``nominal``), else the Bezier IO controller; ``kind="pd"`` the PD law,
+    ``kind="vc"`` the deployed PD on the file's outputs (:func:`law_controller`, ``nominal`` its
+    Bezier outputs).  The controller's ``label`` says which ("stabilized", "nominal", "vc",
+    "pd")."""
     cycle = cycle or gait.cycle
     label = controller_kind(gait, kind, nominal)
     outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
-    if label == "stabilized":
+    if label == "vc":
+        ctl = law_controller(robot, gait, "vc", cycle, nominal=nominal)
+    elif label == "stabilized":
         ctl = stabilized_controller(robot, gait, cycle, epsilon)
     elif label == "nominal":
         ctl = IOController(robot, cycle, outputs, epsilon or gait.epsilon)

@@ -687,7 +687,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
               log=print, check_steps=20, check_pushes=(0.001, 0.01),
               region=True, region_directions=3, analysis: Analysis | None = None,
               bmi_options=None, save=True, save_failed=None, robot=None,
-              workers=None, physics=None, allow_worse=False) -> StabilizeReport:
+              workers=None, physics=None, allow_worse=False, law="io") -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait): spectral radius < ``target`` *and* convergence of the
     nonlinear closed loop (see module doc).
 
@@ -713,6 +713,13 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
        ``meta["stability"]["physics"]``.  A result that measures worse than its input gets the
        status "worse_in_physics" and is not written as stabilized, unless ``allow_worse``.
        None: nothing measured, nothing claimed.
+
+    ``law="vc"`` certifies the deployed PD on the outputs instead (:func:`_certify_law`): its
+    own fixed point and spectrum (:func:`analyze`), the check runs of step 4 under that law with
+    playback's contact switching, step 6, and ``meta["law"] = "vc"`` in the file; no gain scan,
+    no BMI (the BMI over the vc law's parameters is not built: a spectral radius at or above
+    ``target`` fails), no region estimate.  ``"pd"`` has no fixed point in the rigid model
+    (:func:`analyze` says why).
 
     The check runs and the region's directions are independent closed-loop runs: they go to
     ``workers`` processes (default: one per usable core, at most one per run; 1 runs them
@@ -742,6 +749,13 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         output = Path.cwd() / default_output(src)
     _check_output(src, output)
     _check_output(src, save_failed, "save_failed")
+    if law not in ("io", "vc", "pd"):
+        raise OptionsError("law", f"law: expected one of io, vc, pd, got {law!r}")
+    if law != "io":
+        return _certify_law(g, law, target=target, output=output, check_steps=check_steps,
+                            check_pushes=check_pushes, save=save, save_failed=save_failed,
+                            robot=robot, physics=physics, allow_worse=allow_worse, say=say,
+                            workers=workers)
     t_all = time.perf_counter()
     # 1-2. fixed point, spectrum and the IO gain.  The designed orbit solves the closed loop
     # only up to the collocation error, so the true fixed point (with its small output errors)
@@ -922,6 +936,74 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     return rep
 
 
+LAW_X_STAR = "law_x_star"  # extras: the fixed point of a file certified for a PD law
+
+
+def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
+                 physics, allow_worse, say, workers):
+    """:func:`stabilize` for a deployed PD law (``vc``): analysis, check runs, physics, file."""
+    from ..sim.runs import law_controller
+
+    t_all = time.perf_counter()
+    an = analyze(g, law=law, robot=robot, log=say, nominal=True)
+    rep = StabilizeReport(status="failed", analysis=an, rho_before=an.rho, rho_xi0=an.rho,
+                          rho_after=an.rho, eig_after=an.eig, workers=1)
+    rep.times["analysis"] = time.perf_counter() - t_all
+    say(f"[{law}] spectral radius {an.rho:.5f} at the law's own fixed point (target {target:g})")
+    if not an.rho < target:
+        say(f"FAILED: the {law} law's spectral radius {an.rho:.5f} is not below {target:g}; the "
+            f"BMI over the {law} law's parameters is not built, so nothing is certified")
+        rep.times["total"] = time.perf_counter() - t_all
+        return rep
+    robot = an.model.robot
+    ctl = law_controller(robot, g, law, nominal=True)
+    t = time.perf_counter()
+    for push in check_pushes:
+        x0 = push_state(robot, g.cycle, an.x_star, push, 0)
+        tr = simulate(robot, g.cycle, ctl, x0, steps=check_steps, switching="contact")
+        errors = section_errors(tr, an.x_star, check_steps)
+        run = Run(float(push), 0, tr.status, tr.reason, errors, converged(errors, check_steps))
+        rep.checks.append(run)
+        say(f"[check] {law}, push {100 * push:g} %: {run.status} {run.reason}; error at the "
+            f"section {errors[0]:.3e} -> {errors[-1]:.3e} after {len(errors) - 1} half cycles: "
+            f"{'converged' if run.converged else 'NOT converged'}")
+    rep.times["check"] = time.perf_counter() - t
+    ok = all(r.converged for r in rep.checks)
+    rep.status = "already_stable" if ok else "not_converged"
+    if not ok:
+        say(f"FAILED: spectral radius {an.rho:.5f}, but the {law} closed loop did not converge "
+            f"from every push; no stable gait written")
+    from ..io.gaitfile import Gait
+
+    meta = dict(g.meta)
+    meta["law"] = law
+    meta["stability"] = {
+        "law": law, "section": "after the relabeling; x, y, yaw removed (normalized)",
+        "switching": "contact (playback's rule)", "rho_after": float(an.rho),
+        "rho_before": float(an.rho), "iterations": 0, "xi_zero": True,
+        "outputs": "the file's Bezier outputs, PD gains of default_gains",
+        "branches": an.switching, "status": rep.status, "stable": ok,
+        "checks": [r.as_dict() for r in rep.checks], "region": {},
+    }
+    extras = dict(g.extras)
+    extras.update({LAW_X_STAR: an.x_star, "eig_after": np.asarray(an.eig, complex)})
+    out = Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
+               ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
+               meta=meta, extras=extras)
+    rep.gait = out
+    if rep.ok and physics is not None:
+        _validate(g, out, rep, robot, physics, allow_worse, say)
+    if rep.ok and save and output is not None:
+        out.save(output)
+        rep.output = Path(output)
+        say(f"wrote {output}")
+    elif not rep.ok and save_failed is not None:
+        out.save(save_failed)
+        say(f"wrote {save_failed} (its metadata says: {rep.status}, not stable)")
+    rep.times["total"] = time.perf_counter() - t_all
+    return rep
+
+
 def _validate(g, out, rep, robot, physics, allow_worse, say):
     """Step 6 of :func:`stabilize`: the physics check of ``out`` against its input ``g``."""
     chk = physics(g, out, robot, law=str(out.meta.get("law", "io")), workers=rep.workers or 1,
@@ -989,6 +1071,16 @@ def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switch
     check_run(steps, perturb, epsilon)
     cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
     notes, start = [], "fixed_point"
+    if controller == "vc":
+        if switching == "state":  # the deployed rule of the vc law
+            switching = "contact"
+        if x_star is None and gait.law == "vc" and LAW_X_STAR in gait.extras:
+            x_star = gait.extras[LAW_X_STAR]
+        elif x_star is None:
+            x_star = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+            start = "first_state"
+            notes.append("the file stores no fixed point of the vc law (quadhzd stabilize --law "
+                         "vc finds and stores it); starting from the gait's first state")
     if x_star is None:
         try:
             x_star = find_fixed_point(gait, robot=robot)
