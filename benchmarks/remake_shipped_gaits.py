@@ -1,0 +1,93 @@
+"""Re-make the shipped gaits from today's code and defaults, the one documented way:
+
+    python benchmarks/remake_shipped_gaits.py [--gaits walk,amble,trot] [--out DIR] [--install]
+
+For each gait: ``quadhzd optimize --gait G`` (the built-in seed and defaults, the main job's
+command) into ``DIR/vision60_G.npz``, then ``quadhzd stabilize`` of that file (the defaults: the
+IO law's gain scan and BMI, the nonlinear check, the region estimate and the quick physics check
+in MuJoCo) into ``DIR/vision60_G_stable.npz`` with ``--allow-worse``: the shipped stabilized
+files are the certified IO law whatever MuJoCo measures, and each stores the verdict of its
+physics check (``meta["stability"]["physics"]``).  Prints a table (cost, iterations, the
+stabilizer's status, rho, epsilon, the physics check's scenarios survived, wall times).
+
+``--install`` then copies the files into ``gaits/`` and ``src/quadhzd/data/gaits/`` (the two
+shipped copies).  DIR defaults to a new temporary folder; nothing under ``gaits/`` is written
+without ``--install``.  ``tests/test_shipped_gaits.py`` (slow) checks that a fresh solve
+reproduces the shipped nominal gaits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = (ROOT / "gaits", ROOT / "src" / "quadhzd" / "data" / "gaits")
+
+
+def _quadhzd(*argv):
+    """(exit code, JSON stdout, wall s) of ``quadhzd ARGV --json`` (its log goes to stderr)."""
+    t = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "quadhzd.cli", *map(str, argv), "--json"],
+                          stdout=subprocess.PIPE, text=True)
+    doc = json.loads(proc.stdout) if proc.stdout.strip() else {}
+    return proc.returncode, doc, time.perf_counter() - t
+
+
+def remake(gait, out):
+    nominal, stable = out / f"vision60_{gait}.npz", out / f"vision60_{gait}_stable.npz"
+    code, opt, t_opt = _quadhzd("optimize", "--gait", gait, "-o", nominal, "--force")
+    if code != 0:
+        raise SystemExit(f"optimize --gait {gait} failed (exit {code})")
+    code, st, t_st = _quadhzd("stabilize", nominal, "-o", stable, "--force", "--allow-worse")
+    if code != 0:
+        raise SystemExit(f"stabilize {nominal} failed (exit {code}, status {st.get('status')})")
+    from quadhzd.io.gaitfile import Gait
+
+    solver = Gait.load(nominal).meta["solver"]
+    opt = {"cost": solver.get("cost", float("nan")), "iterations": solver.get("iterations", "?")}
+    ph = st.get("physics") or {}
+    quick = (f"{sum(ph['before'].values())} -> {sum(ph['after'].values())} of {len(ph['before'])}"
+             + (" (worse)" if ph.get("worse") else "")) if ph.get("mode") == "quick" else "-"
+    return [gait, f"{opt.get('cost', float('nan')):.4f}", str(opt.get("iterations", "?")),
+            st["status"], f"{st['rho_before'] or float('nan'):.3f} -> {st['rho_after']:.3f}",
+            f"{st['epsilon']:g}", quick, f"{t_opt:.0f}", f"{t_st:.0f}"], (nominal, stable)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--gaits", default="walk,amble,trot")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--install", action="store_true")
+    args = ap.parse_args(argv)
+    out = Path(args.out or tempfile.mkdtemp(prefix="quadhzd_shipped_"))
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; into {out}",
+          flush=True)
+    rows, files = [], []
+    for g in args.gaits.split(","):
+        row, made = remake(g.strip(), out)
+        rows.append(row)
+        files += made
+        print(" | ".join(row), flush=True)
+    head = ["gait", "cost", "NLP it", "stabilize", "rho (file eps -> result)", "eps",
+            "quick physics (input -> result)", "optimize [s]", "stabilize [s]"]
+    print("\n| " + " | ".join(head) + " |\n|" + "---|" * len(head))
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+    if args.install:
+        for f in files:
+            for d in SHIPPED:
+                shutil.copyfile(f, d / f.name)
+        print(f"installed {len(files)} files into " + " and ".join(str(d) for d in SHIPPED))
+
+
+if __name__ == "__main__":
+    main()
