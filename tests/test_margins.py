@@ -69,7 +69,7 @@ def test_bisection_returns_known_thresholds_to_the_resolution(robot, trot):
             gap = (m.value - th) if fam == "friction" else (th - m.value)
             assert 0 <= gap <= m.resolution + 1e-12, fam
         none = res.margin("io", fam)
-        assert none.value is None and none.bound == "none" and none.text() == "falls undisturbed"
+        assert none.value is None and none.bound == "none" and none.text() == "fails undisturbed"
     assert res.margin("vc", "push_forward").weakest.endswith("@0.25")  # phase 0.25 set it
     assert "push_lateral" in res.table() and ">= 128 N s" in res.table()
 
@@ -96,6 +96,10 @@ def test_push_phases_span_the_full_cycle(trot):
     t = mg.push_times(trot, 20.0)
     assert t[0] == 5.0 and np.allclose(np.diff(t), 2 * trot.step_period / 4)
     assert mg.push_times(trot, 8.0)[0] == 2.0  # a quarter of a short run
+    with pytest.raises(QuadhzdError, match="too short for a push"):  # would act after the run
+        mg.push_times(trot, 1.2)
+    with pytest.raises(QuadhzdError, match="--scenarios: runs of 0.5 s are too short"):
+        mg.parse_scenarios(["push_forward=500@0.75"], trot, 0.5, option="--scenarios")
 
 
 def test_margin_push_delivers_its_impulse_in_mujoco(robot):

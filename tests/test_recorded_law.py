@@ -2,6 +2,7 @@
 records (``Gait.law``); a file that certifies nothing keeps the old defaults."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -76,22 +77,38 @@ def test_certify_vc_refuses_a_radius_above_the_target(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_certify_vc_refuses_an_orbit_that_pulls_on_the_ground(tmp_path, monkeypatch):
+    """The vc law on the shipped walk (PD without feedforward) has a fixed point in the rigid
+    model (rho 0.871; tests/data holds it, from ``analyze(walk, law="vc")``) whose stance foot
+    FR pulls with about -98 N at the start of D1: stabilize --law vc refuses it (exit 1)."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from quadhzd.model.robot import load_robot
+    from quadhzd.stability import gait_stability as gs
+
+    x_star = np.load(Path(__file__).parent / "data" / "vision60_walk_vc_fixed_point.npy")
+    robot = load_robot("vision60")
+
+    def fake(gait, **kw):
+        return SimpleNamespace(rho=0.8714, eig=np.array([0.8714]), x_star=x_star, law="vc",
+                               model=SimpleNamespace(robot=robot))
+
+    monkeypatch.setattr(gs, "analyze", fake)
+    code, out, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "--json",
+                          "--validate", "none"], tmp_path)
+    assert code == 1, err
+    assert json.loads(out)["status"] == "not_physical"
+    assert "pulls on the ground at the start of D1 (FR -9" in err
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.slow
-def test_certified_vc_walk_is_what_runs(tmp_path):
-    """stabilize --law vc on the shipped walk: the vc law's own fixed point has rho < 0.9, the
-    check runs converge, the file records law vc and its fixed point; simulate, playback and
-    robustness then run vc."""
-    out = tmp_path / "walk_vc.npz"
-    code, o, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "-o", out,
-                        "--json", "--validate", "quick", "--validate-seconds", "4"], tmp_path)
-    assert code == 0, err
+def test_certify_vc_on_the_shipped_walk(tmp_path):
+    """The real analysis behind the test above: the vc fixed point of the shipped walk is found
+    (rho < 1) and refused as not physical."""
+    code, o, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "--json",
+                        "--validate", "none"], tmp_path)
     doc = json.loads(o)
-    assert doc["status"] == "already_stable" and doc["rho_after"] < 0.9
-    assert all(c["converged"] for c in doc["checks"])
-    assert doc["physics"]["law"] == "vc" and not doc["physics"]["worse"]
-    g = Gait.load(out)
-    assert g.law == "vc" and g.meta["stability"]["law"] == "vc" and "law_x_star" in g.extras
-    code, o, err = run(["simulate", out, "--steps", "6", "--perturb", "0.01", "--json"], tmp_path)
-    sim = json.loads(o)
-    assert code == 0 and sim["controller"] == "vc" and sim["start"] == "fixed_point", err
-    assert sim["errors"][-1] < sim["errors"][0]
+    assert code == 1 and doc["status"] == "not_physical" and doc["rho_after"] < 1, err

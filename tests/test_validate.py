@@ -1,4 +1,4 @@
-"""stabilize's physics check (quadhzd.stability.validate): the input and the result played side
+"""stabilize's physics check (quadhzd.playback.validate): the input and the result played side
 by side in MuJoCo, stored in the file, and a result measured worse is not written as stabilized."""
 
 import copy
@@ -27,14 +27,14 @@ def walks():
 
 
 def test_quick_check_plays_both_files_on_the_fixed_set(robot, walks):
-    chk = va.physics_check(*walks, robot, mode="quick", law="vc", seconds=0.4)
+    chk = va.physics_check(*walks, robot, mode="quick", law="vc", seconds=1.5)
     names = ["nominal", "push_forward=10@0", "push_lateral=10@0", "step_up=0.02",
              "step_down=0.02", "friction=0.4", "noise=0.005"]
     assert list(chk.before) == names and list(chk.after) == names
     assert chk.worse == (sum(chk.after.values()) < sum(chk.before.values()))
     assert [r["controller"] for r in chk.detail["input"]] == ["vc"] * 7
     d = chk.as_dict()
-    assert d["mode"] == "quick" and d["law"] == "vc" and d["seconds"] == 0.4
+    assert d["mode"] == "quick" and d["law"] == "vc" and d["seconds"] == 1.5
     assert any("input survives" in line for line in chk.lines())
 
 
@@ -72,4 +72,5 @@ def test_a_result_measured_worse_is_not_stabilized(robot, walks, monkeypatch, wo
     assert rep.as_dict()["physics"]["after"]["step_up=0.02"] is (not worse)
     if status == "worse_in_physics":
         assert out.meta["stability"]["status"] == "worse_in_physics"
+        assert out.meta["stability"]["stable"] is False and out.law is None  # certifies nothing
         assert any("measures WORSE" in x for x in lines) and rep.exit_code == 1

@@ -522,6 +522,9 @@ def cmd_robustness(args):
         families = (None if args.scenarios is None
                     else check_families(_names(args.scenarios), option="--scenarios"))
     stem = _stem(args.file[0])
+    if len(args.file) == 2 and _stem(args.file[1]) == stem:
+        raise QuadhzdError(f"robustness: the two gait files have the same name {stem!r}; their "
+                           f"outputs would collide (copy one under another name)")
     kind = "margins" if args.margins else "robustness"
     stems = [stem] if args.margins else [_stem(f) for f in args.file]
     names = [f"{s}_{kind}.{ext}" for s in stems for ext in ("csv", "png")]

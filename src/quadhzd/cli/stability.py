@@ -32,9 +32,12 @@ def cmd_analyze(args):
     gait = _load(args.gait)
     quiet = args.quiet or args.json
     if args.measure == "mujoco":
-        from ..playback.validate import check_mode
+        from ..playback.validate import require_mujoco
 
-        check_mode("quick", option="--measure mujoco")  # MuJoCo importable, before the work
+        require_mujoco("--measure mujoco")  # before the work
+        if args.epsilon is not None or args.nominal:
+            raise QuadhzdError("--measure mujoco: measures the file's own controller as playback "
+                               "runs it; not with --epsilon or --nominal")
     res = analyze(gait, law=args.law, epsilon=args.epsilon, liftoff=args.liftoff, fd=args.fd,
                   nominal=args.nominal, log=None if quiet else print)
     measured = None
@@ -84,6 +87,15 @@ def cmd_stabilize(args):
         if not Path(args.plot).is_dir():
             raise QuadhzdError(f"--plot: folder {args.plot} does not exist")
         check_dir(args, args.plot, "--plot", inputs)
+    if args.law != "io":
+        given = [flag for flag, on in (("--epsilon", args.epsilon is not None),
+                                       ("--structure", args.structure != "body+leg"),
+                                       ("--liftoff", args.liftoff != "force"),
+                                       ("--no-region", args.no_region),
+                                       ("--max-iter", args.max_iter != 20)) if on]
+        if given:
+            raise QuadhzdError(f"--law {args.law}: {', '.join(given)} belong to the io law's gain "
+                               f"scan, BMI and region estimate, which --law {args.law} does not run")
     g = _load(args.gait)  # bad file -> exit 2 before any computation
     rep = stabilize(args.gait, target=args.target, max_iter=args.max_iter, epsilon=args.epsilon,
                     output=output, record=args.plot is not None, liftoff=args.liftoff,
@@ -105,6 +117,9 @@ def cmd_stabilize(args):
     elif rep.status == "not_converged":
         _err(f"quadhzd: spectral radius {rep.rho_after:.5f} < {args.target}, but the nonlinear "
              f"closed loop did not converge from every push; no stable gait file written")
+    elif rep.status == "not_physical":
+        _err(f"quadhzd: the {args.law} law's fixed point in the rigid model pulls on the ground; "
+             f"no stable gait file written")
     elif rep.status == "worse_in_physics":
         a, b = rep.physics.score()
         _err(f"quadhzd: the stabilized controller measures less robust in MuJoCo than its input "

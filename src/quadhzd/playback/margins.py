@@ -73,7 +73,8 @@ DESIGN_MU = 0.6  # a gait file without meta["mu"]
 @dataclass(frozen=True)
 class Family:
     """A disturbance family: ``high`` the largest magnitude tried, ``resolution`` the grid step
-    (friction: the grid runs down from the design mu to :data:`MU_MIN`)."""
+    (friction: the grid runs down from the design mu in steps of ``resolution`` to its last
+    point at or above :data:`MU_MIN`)."""
 
     name: str
     unit: str
@@ -115,11 +116,25 @@ def cycle_period(gait):
     return 2.0 * half if relabels else half
 
 
-def push_times(gait, seconds):
-    """The push start times [s] of the four phases of a run of ``seconds``."""
-    t0 = min(MARGIN_PUSH_START, 0.25 * float(seconds))
-    period = cycle_period(gait)
-    return tuple(t0 + p * period for p in PUSH_PHASES)
+PUSH_SETTLE = 1.0  # s: a run goes on at least this long after a push's window
+
+
+def push_time(gait, seconds, phase, option="seconds"):
+    """[s] the start of a push at ``phase`` (a fraction of the cycle) in a run of ``seconds``:
+    ``t0 + phase T``, ``t0 = min(5 s, seconds / 4)``; a push that would not end
+    :data:`PUSH_SETTLE` before the run does raises a :class:`QuadhzdError` naming ``option``.
+    (Times, not the gait's own phase: under contact switching its phase drifts from them.)"""
+    t = min(MARGIN_PUSH_START, 0.25 * float(seconds)) + float(phase) * cycle_period(gait)
+    if t + MARGIN_PUSH_WINDOW + PUSH_SETTLE > float(seconds):
+        raise QuadhzdError(f"{option}: runs of {float(seconds):g} s are too short for a push at "
+                           f"{t:.3f} s (phase {float(phase):g} of the cycle): it must end "
+                           f"{PUSH_SETTLE:g} s before the run does")
+    return t
+
+
+def push_times(gait, seconds, option="seconds"):
+    """The push start times [s] of the four phases of a run of ``seconds`` (:func:`push_time`)."""
+    return tuple(push_time(gait, seconds, p, option) for p in PUSH_PHASES)
 
 
 def family_scenario(family, magnitude, push_time=MARGIN_PUSH_START, phase=None):
@@ -189,9 +204,10 @@ def parse_scenarios(names, gait=None, seconds=20.0, option="scenarios"):
             p = None
             if FAMILIES[family].phased:
                 p = 0.0 if not phase else _phase(phase.strip(), text, option)
-                t0 = min(MARGIN_PUSH_START, 0.25 * float(seconds))
-                period = cycle_period(gait) if gait is not None else 0.0
-                s = family_scenario(family, m, push_time=t0 + p * period, phase=p)
+                if gait is None:
+                    raise QuadhzdError(f"{option}: {text!r}: a push needs the gait (its cycle)")
+                s = family_scenario(family, m, push_time=push_time(gait, seconds, p, option),
+                                    phase=p)
             else:
                 s = family_scenario(family, m)
         else:
@@ -230,10 +246,10 @@ def check_families(names=None, option="scenarios"):
 @dataclass(frozen=True)
 class Margin:
     """One family's margin under one controller.  ``value`` in ``unit`` (None: the controller
-    falls undisturbed); ``bound``: ``"exact"`` (the threshold lies in [value, value +
-    resolution) for friction in (value - resolution, value]), ``"range"`` (survived the whole
-    range: at least ``value``, friction at most), ``"none"``; ``runs`` the playbacks it took,
-    ``wall`` their summed wall time [s]."""
+    fails undisturbed: falls, or keeps less than half its designed speed); ``bound``:
+    ``"exact"`` (the threshold lies in [value, value + resolution), for friction in (value -
+    resolution, value]), ``"range"`` (survived the whole range: at least ``value``, friction at
+    most), ``"none"``; ``runs`` the playbacks it took, ``wall`` their summed wall time [s]."""
 
     controller: str
     family: str
@@ -253,7 +269,7 @@ class Margin:
 
     def text(self):
         if self.value is None:
-            return "falls undisturbed"
+            return "fails undisturbed"
         sign = {"range": ("<= " if self.family == "friction" else ">= ")}.get(self.bound, "")
         unit = f" {self.unit}" if self.unit else ""
         return f"{sign}{self.value:.4g}{unit}"
@@ -329,7 +345,7 @@ def write_margins_csv(results, path):
 def plot_margins(results, path):
     """One panel per family, bars per controller, the files side by side within a controller
     (e.g. nominal and stabilized); a bar that survived the whole range is hatched, a controller
-    that falls undisturbed is marked x.  PNG, atomic; returns the path."""
+    that fails undisturbed is marked x.  PNG, atomic; returns the path."""
     from matplotlib.figure import Figure
 
     families = list(dict.fromkeys(f for r in results for f in r.families))
@@ -366,7 +382,7 @@ def plot_margins(results, path):
         axes[0].legend(fontsize=7)
     r0 = results[0]
     fig.suptitle(f"{r0.robot} / {r0.gait}: MuJoCo margins, {r0.seconds:g} s runs "
-                 "(hatched: whole range survived, x: falls undisturbed)", fontsize=9)
+                 "(hatched: whole range survived, x: fails undisturbed)", fontsize=9)
     return atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=90), "wb")
 
 
@@ -459,7 +475,9 @@ def _drive(specs, evaluate, workers, progress):
                 cache[req] = (row, wall)
                 order.append(row)
                 if progress is not None:
-                    res = f"survived {row.time:.2f} s" if row.survived else f"fell at {row.time:.2f} s"
+                    res = (f"survived {row.time:.2f} s" if kept_walking(row) else
+                           f"too slow ({100 * row.speed_ratio:.0f} % of design)" if row.survived
+                           else f"fell at {row.time:.2f} s")
                     progress(f"margins [{len(order)} runs] {row.controller} {row.scenario}: {res} "
                              f"({wall:.1f} s)")
             for i in list(want):
@@ -477,24 +495,13 @@ def _drive(specs, evaluate, workers, progress):
     return done, order
 
 
-_CACHE = {}
-
-
 def _evaluate_playback(gait_path, ref, seconds, controller, scenario):
-    """One MuJoCo run (gait and robot loaded once per process): (SuiteRow, wall seconds)."""
-    from ..io.gaitfile import Gait
-    from ..model.robot import load_robot
-    from .robustness import _row
-    from .run import playback
+    """One MuJoCo run (:func:`quadhzd.playback.robustness._task`): (SuiteRow, wall seconds)."""
+    from .robustness import _task
 
-    key = (str(gait_path), ref)
-    if key not in _CACHE:
-        _CACHE.clear()
-        _CACHE[key] = (Gait.load(gait_path), load_robot(ref))
-    gait, robot = _CACHE[key]
     t = time.perf_counter()
-    res = playback(gait, robot, seconds=seconds, controller=controller, scenario=scenario)
-    return _row(res, scenario.name, controller), time.perf_counter() - t
+    row = _task(gait_path, ref, scenario, controller, seconds)
+    return row, time.perf_counter() - t
 
 
 def find_margins(gait, robot, controllers=CONTROLLERS, families=None, seconds=20.0, workers=1,
@@ -521,7 +528,8 @@ def find_margins(gait, robot, controllers=CONTROLLERS, families=None, seconds=20
     if design_mu <= MU_MIN:
         raise QuadhzdError(f"gait's design mu {design_mu:g} is not above the lowest mu tried "
                            f"({MU_MIN:g})")
-    times = push_times(gait_obj, seconds)
+    phased = any(FAMILIES[f].phased for f in families)
+    times = push_times(gait_obj, seconds, option="seconds") if phased else ()
     specs = [_Spec(c, f, design_mu, times) for c in controllers for f in families]
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="quadhzd_margins_") as tmp:

@@ -531,7 +531,8 @@ def _task(gait_path, robot_ref, scenario, controller, seconds):
     from ..model.robot import load_robot
     from .run import playback
 
-    key = (str(gait_path), robot_ref)
+    st = os.stat(gait_path)  # a file replaced under the same name is loaded again
+    key = (str(gait_path), st.st_mtime_ns, st.st_size, robot_ref)
     if key not in _CACHE:
         _CACHE.clear()
         _CACHE[key] = (Gait.load(gait_path), load_robot(robot_ref))

@@ -50,6 +50,12 @@ def check_mode(mode, option="validate"):
     return mode
 
 
+def require_mujoco(option):
+    """An :class:`OptionsError` naming ``option`` unless MuJoCo imports."""
+    if not mujoco_available():
+        raise OptionsError(option, f"{option}: MuJoCo is not installed (pip install quadhzd[mujoco])")
+
+
 @dataclass
 class PhysicsCheck:
     """Input and result measured in MuJoCo under ``law``: ``before``/``after`` are, for
@@ -64,6 +70,7 @@ class PhysicsCheck:
     worse: bool = False
     wall: float = 0.0
     detail: dict = field(default_factory=dict)
+    law_before: str = ""  # the input's law, when it is not ``law``
 
     def score(self):
         """(input, result) as printed: scenarios survived, or families better/worse."""
@@ -80,8 +87,10 @@ class PhysicsCheck:
         if self.mode == "quick":
             a, b = self.score()
             n = len(self.before)
-            out.append(f"[physics] MuJoCo, law {self.law}, {self.seconds:g} s runs: input survives "
-                       f"{a} of {n} scenarios, result {b} of {n} ({self.wall:.0f} s)")
+            was = (f" (input under {self.law_before})" if self.law_before not in ("", self.law)
+                   else "")
+            out.append(f"[physics] MuJoCo, law {self.law}{was}, {self.seconds:g} s runs: input "
+                       f"survives {a} of {n} scenarios, result {b} of {n} ({self.wall:.0f} s)")
             lost = [s for s in self.before if self.before[s] and not self.after[s]]
             gained = [s for s in self.before if self.after[s] and not self.before[s]]
             if lost:
@@ -98,13 +107,14 @@ class PhysicsCheck:
         return out
 
     def as_dict(self):
-        return {"mode": self.mode, "law": self.law, "seconds": float(self.seconds),
+        return {"mode": self.mode, "law": self.law, "law_before": self.law_before or self.law,
+                "seconds": float(self.seconds),
                 "before": dict(self.before), "after": dict(self.after), "worse": bool(self.worse),
                 "wall": float(self.wall), "detail": self.detail}
 
 
 def _txt(v):
-    return "falls undisturbed" if v is None else f"{v:.4g}"
+    return "fails undisturbed" if v is None else f"{v:.4g}"
 
 
 def _better(family, a, b):
@@ -116,45 +126,44 @@ def _better(family, a, b):
     return a < b if family == "friction" else a > b
 
 
-def physics_check(before, after, robot, *, mode="quick", law="io", seconds=None, workers=1,
-                  log=None):
-    """Play ``before`` (the input) and ``after`` (the stabilized gait) in MuJoCo under ``law``;
-    a :class:`PhysicsCheck` (``mode`` of :data:`MODES`)."""
-    from .margins import find_margins, parse_scenarios
+def physics_check(before, after, robot, *, mode="quick", law="io", law_before=None,
+                  seconds=None, workers=1, log=None):
+    """Play ``before`` (the input) and ``after`` (the stabilized gait) in MuJoCo, the result
+    under ``law`` and the input under ``law_before`` (default the same: the io stabilizer
+    changes the controller of one law; a certification of another law compares the law the
+    input ran until now); a :class:`PhysicsCheck` (``mode`` of :data:`MODES`).  A quick
+    scenario is survived as a margin's run is (:func:`~quadhzd.playback.margins.kept_walking`:
+    no fall, at least half the designed speed)."""
+    from .margins import find_margins, kept_walking, parse_scenarios
     from .robustness import run_suite
 
     mode = check_mode(mode)
     say = log or (lambda _m: None)
     seconds = float(QUICK_SECONDS if seconds is None else seconds)
-    chk = PhysicsCheck(mode, law, seconds)
+    chk = PhysicsCheck(mode, law, seconds, law_before=law_before or law)
     if mode == "none":
         return chk
     t = time.perf_counter()
-    if mode == "quick":
-        for name, gait in (("input", before), ("result", after)):
+    for name, gait, lw in (("input", before, law_before or law), ("result", after, law)):
+        if mode == "quick":
             scen = parse_scenarios(QUICK_SCENARIOS, gait, seconds, option="validate")
-            res = run_suite(gait, robot, controllers=(law,), scenarios=scen, seconds=seconds,
+            res = run_suite(gait, robot, controllers=(lw,), scenarios=scen, seconds=seconds,
                             workers=workers)
-            got = {r.scenario: bool(r.survived) for r in res.rows}
-            if name == "input":
-                chk.before = got
-            else:
-                chk.after = got
-            chk.detail[name] = [r.as_dict() for r in res.rows]
+            got = {r.scenario: kept_walking(r) for r in res.rows}
+            detail = [r.as_dict() for r in res.rows]
             say(f"[physics] {name}: survived {sum(got.values())} of {len(got)} quick scenarios "
-                f"under {law}")
+                f"under {lw}")
+        else:
+            res = find_margins(gait, robot, controllers=(lw,), seconds=seconds, workers=workers)
+            got = {m.family: m.value for m in res.margins}
+            detail = [m.as_dict() for m in res.margins]
+            say(f"[physics] {name}: margins under {lw}: "
+                + ", ".join(f"{f} {_txt(v)}" for f, v in got.items()))
+        setattr(chk, "before" if name == "input" else "after", got)
+        chk.detail[name] = detail
+    if mode == "quick":
         chk.worse = sum(chk.after.values()) < sum(chk.before.values())
     else:
-        for name, gait in (("input", before), ("result", after)):
-            res = find_margins(gait, robot, controllers=(law,), seconds=seconds, workers=workers)
-            got = {m.family: m.value for m in res.margins}
-            if name == "input":
-                chk.before = got
-            else:
-                chk.after = got
-            chk.detail[name] = [m.as_dict() for m in res.margins]
-            say(f"[physics] {name}: margins under {law}: "
-                + ", ".join(f"{f} {_txt(v)}" for f, v in got.items()))
         down, up = chk.score()
         chk.worse = down > up
     chk.wall = time.perf_counter() - t
@@ -171,4 +180,4 @@ def physics_for(mode="quick", seconds=None):
 
 
 __all__ = ["physics_for", "MODES", "QUICK_SCENARIOS", "QUICK_SECONDS", "PhysicsCheck", "physics_check",
-           "default_mode", "check_mode", "mujoco_available"]
+           "default_mode", "check_mode", "require_mujoco", "mujoco_available"]

@@ -219,7 +219,7 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
 
     dalpha = [derivative_coefficients(a) for a in outputs.alpha]  # once: called per evaluation
 
-    def nominal(v, s):
+    def within(v, s):  # the desired inside the domain's duration
         if orbit is not None:
             b, bd, _ = orbit.desired(v, s, H[v])
             return b, bd
@@ -229,9 +229,9 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
     def desired(v, s):
         tv = durations[v]
         if s > tv:
-            b, bd = nominal(v, tv)
+            b, bd = within(v, tv)
             return b + bd * (s - tv), bd
-        return nominal(v, s)
+        return within(v, s)
 
     lim = gait.meta.get("effort_limit", robot.effort_limit) if law == "vc" else robot.effort_limit
     return OutputPD(robot, cycle, outputs, H, desired, kp, kd, lim, label=law)

@@ -407,7 +407,8 @@ class Run:
 class StabilizeReport:
     # "already_stable" (xi = 0 suffices), "stabilized", "failed" (BMI budget ran out),
     # "not_converged" (the linear result did not hold in the nonlinear closed loop),
-    # "worse_in_physics" (it held, but the result measured less robust in MuJoCo than its input)
+    # "worse_in_physics" (it held, but the result measured less robust in MuJoCo than its input),
+    # "not_physical" (--law vc: the law's fixed point needs a stance foot to pull on the ground)
     status: str
     analysis: Analysis
     xi: np.ndarray | None = None
@@ -947,7 +948,7 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     t_all = time.perf_counter()
     an = analyze(g, law=law, robot=robot, log=say, nominal=True)
     rep = StabilizeReport(status="failed", analysis=an, rho_before=an.rho, rho_xi0=an.rho,
-                          rho_after=an.rho, eig_after=an.eig, workers=1)
+                          rho_after=an.rho, eig_after=an.eig, workers=workers or 1)
     rep.times["analysis"] = time.perf_counter() - t_all
     say(f"[{law}] spectral radius {an.rho:.5f} at the law's own fixed point (target {target:g})")
     if not an.rho < target:
@@ -957,6 +958,20 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         return rep
     robot = an.model.robot
     ctl = law_controller(robot, g, law, nominal=True)
+    # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground
+    # is no physical orbit (the check runs, unilateral, would stop at once)
+    n = robot.nq
+    _, lam, _ = ctl.closed_loop(0, 0.0, an.x_star[:n], an.x_star[n:])
+    normal = np.asarray(lam, float)[2::3]
+    stance = g.cycle.domains[0].stance
+    if np.any(normal < 0):
+        pulls = ", ".join(f"{leg} {f:+.1f} N" for leg, f in zip(stance, normal) if f < 0)
+        say(f"FAILED: the {law} law's fixed point pulls on the ground at the start of "
+            f"{g.cycle.domains[0].name} ({pulls}): the rigid model's orbit of this law is not "
+            f"physical, so nothing is certified")
+        rep.status = "not_physical"
+        rep.times["total"] = time.perf_counter() - t_all
+        return rep
     t = time.perf_counter()
     for push in check_pushes:
         x0 = push_state(robot, g.cycle, an.x_star, push, 0)
@@ -982,10 +997,15 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         "switching": "contact (playback's rule)", "rho_after": float(an.rho),
         "rho_before": float(an.rho), "iterations": 0, "xi_zero": True,
         "outputs": "the file's Bezier outputs, PD gains of default_gains",
-        "branches": an.switching, "status": rep.status, "stable": ok,
+        "branches": an.as_dict()["switching"], "status": rep.status, "stable": ok,
         "checks": [r.as_dict() for r in rep.checks], "region": {},
     }
-    extras = dict(g.extras)
+    # the certified controller is the Bezier one: an io-stabilized input's outputs and orbit go
+    from ..sim.runs import STABILIZED_EXTRAS
+
+    drop = set(STABILIZED_EXTRAS) | {"xi", "xi_structure", "x_star", "eig_before",
+                                     "bmi_log_json"}
+    extras = {k: v for k, v in g.extras.items() if k not in drop}
     extras.update({LAW_X_STAR: an.x_star, "eig_after": np.asarray(an.eig, complex)})
     out = Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
@@ -1006,8 +1026,9 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
 
 def _validate(g, out, rep, robot, physics, allow_worse, say):
     """Step 6 of :func:`stabilize`: the physics check of ``out`` against its input ``g``."""
-    chk = physics(g, out, robot, law=str(out.meta.get("law", "io")), workers=rep.workers or 1,
-                  log=say)
+    law = str(out.meta.get("law", "io"))
+    before = law if law == "io" else (g.law or "pd")  # vc: the input's law until now (else pd)
+    chk = physics(g, out, robot, law=law, law_before=before, workers=rep.workers or 1, log=say)
     for line in chk.lines():
         say(line)
     rep.physics = chk
@@ -1015,6 +1036,7 @@ def _validate(g, out, rep, robot, physics, allow_worse, say):
     st["physics"] = chk.as_dict()
     if chk.worse and not allow_worse:
         rep.status = st["status"] = "worse_in_physics"
+        st["stable"] = False  # not written as stabilized: a --save-failed file certifies nothing
         say("FAILED: the stabilized controller measures less robust in MuJoCo than its input; "
             "not written as stabilized (allow_worse writes it)")
 
@@ -1040,13 +1062,14 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
     t, q, dq, ddq, dom = rp.orbit.sample(200)
     log = [] if res is None else [{k: (float(v) if isinstance(v, (np.floating, float)) else v)
                                    for k, v in e.items()} for e in res.log]
-    extras = dict(g.extras)
+    extras = {k: v for k, v in g.extras.items() if k != LAW_X_STAR}  # certified for io below
     extras.update(
         xi=np.asarray(xi, float), xi_structure=rp.xi_structure.as_array(), H0=H0,
         eig_before=np.asarray(an.eig, complex), eig_after=np.asarray(eig, complex),
         bmi_log_json=np.array(json.dumps(log, default=str)), x_star=an.x_star,
         orbit_t=t, orbit_q=q, orbit_dq=dq, orbit_ddq=ddq, orbit_domain=dom.astype(np.int64))
     meta = dict(g.meta)
+    meta["law"] = "io"
     meta["stability"] = {
         "section": "after the relabeling; x, y, yaw removed (normalized)",
         "liftoff_guard": rp.liftoff, "structure": rp.xi_structure.kind,
