@@ -39,3 +39,15 @@ class OptionsError(QuadhzdError):
 
     def __reduce__(self):  # rebuilt with both arguments (e.g. raised in a worker process)
         return (type(self), (self.field, str(self)))
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised by the CLI's SIGTERM/SIGHUP handler (``signum`` is the signal), so that every
+    ``with``/``finally`` on the way runs as for Ctrl-C: pools end their worker processes,
+    temporary files and locks are removed.  A subclass of ``KeyboardInterrupt``: code that stops
+    cleanly on Ctrl-C (Ipopt's callback, for one) stops the same way on it; ``main()`` tells
+    the two apart by the signal it recorded and exits 128 + signum."""
+
+    def __init__(self, signum=15):
+        super().__init__(signum)
+        self.signum = signum

@@ -12,7 +12,7 @@ import os
 import sys
 
 from .. import __version__
-from ..errors import OptionsError, QuadhzdError
+from ..errors import OptionsError, QuadhzdError, Terminated
 
 
 class _Parser(argparse.ArgumentParser):
@@ -778,23 +778,49 @@ class _PipeSafeStdout:
 class _Interrupts:
     """Records a Ctrl-C (SIGINT) even where a library swallows the KeyboardInterrupt: CasADi
     turns one inside Ipopt into a failed solve ("User_Requested_Stop").  Commands call
-    :func:`check_interrupt` after such calls; main() exits 130 either way."""
+    :func:`check_interrupt` after such calls; main() exits 130 either way.
+
+    SIGTERM and SIGHUP raise :class:`~quadhzd.errors.Terminated` (a KeyboardInterrupt) the same
+    way, once, so that every ``with``/``finally`` runs (pools end their workers, temporary files
+    and locks are removed; a second signal while that runs is ignored); main() exits 128 +
+    the signal (143 for SIGTERM).  A worker process forked from this one inherits the handlers:
+    there they restore the default and die of the signal, as a plain process would."""
 
     seen = False
+    terminated = None  # the number of the SIGTERM/SIGHUP received, if one was
+    TERMINATING = ("SIGTERM", "SIGHUP")
 
     def __enter__(self):
+        import os
         import signal
         import threading
 
-        self.installed = False
-        _Interrupts.seen = False
-        if threading.current_thread() is threading.main_thread() and \
-                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        self.installed, self.restore = False, {}
+        _Interrupts.seen, _Interrupts.terminated = False, None
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             def handler(signum, frame):
                 _Interrupts.seen = True
                 raise KeyboardInterrupt
             signal.signal(signal.SIGINT, handler)
             self.installed = True
+        owner = os.getpid()
+
+        def terminate(signum, frame):
+            if os.getpid() != owner:  # a forked worker: die of the signal
+                signal.signal(signum, signal.SIG_DFL)
+                os.kill(os.getpid(), signum)
+                return
+            if _Interrupts.terminated is not None:
+                return  # already ending: let the cleanup run
+            _Interrupts.seen, _Interrupts.terminated = True, signum
+            raise Terminated(signum)
+
+        for name in self.TERMINATING:
+            sig = getattr(signal, name, None)
+            if sig is not None and signal.getsignal(sig) == signal.SIG_DFL:
+                self.restore[sig] = signal.signal(sig, terminate)
         return self
 
     def __exit__(self, *exc):
@@ -802,6 +828,8 @@ class _Interrupts:
 
         if self.installed:
             signal.signal(signal.SIGINT, signal.default_int_handler)
+        for sig, before in self.restore.items():
+            signal.signal(sig, before)
         return False
 
 
@@ -821,8 +849,20 @@ class _QuietAfterInterrupt:
         return getattr(self._stream, name)
 
 
+def _signal_name(signum):
+    import signal
+
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
 def check_interrupt():
-    """Raise KeyboardInterrupt if Ctrl-C was pressed during the command (even if swallowed)."""
+    """Raise KeyboardInterrupt if Ctrl-C was pressed during the command (even if swallowed),
+    :class:`~quadhzd.errors.Terminated` if SIGTERM or SIGHUP was received."""
+    if _Interrupts.terminated is not None:
+        raise Terminated(_Interrupts.terminated)
     if _Interrupts.seen:
         raise KeyboardInterrupt
 
@@ -837,8 +877,9 @@ def _need_command(parser):
 
 def main(argv=None) -> int:
     """Run one command; returns its exit code: 0 ok, 1 a computation that did not succeed, 2 bad
-    input (one line on stderr), 130 interrupted (Ctrl-C), 141 stdout closed early (the command
-    still finished and wrote its files)."""
+    input (one line on stderr), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM; 129 SIGHUP:
+    128 + the signal, one line, workers ended, temporary files and locks removed), 141 stdout
+    closed early (the command still finished and wrote its files)."""
     from ..io.files import ProtectedInput, protect
 
     parser = build_parser()
@@ -865,9 +906,14 @@ def main(argv=None) -> int:
     except (QuadhzdError, ProtectedInput) as exc:
         print(f"quadhzd: error: {exc}", file=sys.stderr)
         code = 2
-    except KeyboardInterrupt:
-        print("quadhzd: interrupted", file=saved_err)
-        code = 130
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM/SIGHUP (Terminated, or swallowed and re-raised)
+        if _Interrupts.terminated is not None:
+            print("quadhzd: terminated" if _signal_name(_Interrupts.terminated) == "SIGTERM" else
+                  f"quadhzd: terminated ({_signal_name(_Interrupts.terminated)})", file=saved_err)
+            code = 128 + _Interrupts.terminated
+        else:
+            print("quadhzd: interrupted", file=saved_err)
+            code = 130
     finally:
         try:
             out.flush()

@@ -251,12 +251,33 @@ def _neighbours(solved, speeds, speed):
     return (below[-1] if below else None), (above[0] if above else None)
 
 
+def _quiet_client_teardown():
+    """In a worker: a build that is stopped (SIGTERM, Ctrl-C) closes the cluster while this
+    worker's task still runs; its client's ``__del__`` then finds the event loop closed and
+    prints a traceback at exit.  Drop that one message (every other one is printed)."""
+    import sys
+
+    before = sys.unraisablehook
+    if getattr(before, "quadhzd", False):
+        return
+
+    def hook(unraisable):
+        if isinstance(unraisable.exc_value, RuntimeError) and "IOLoop is closed" in str(unraisable.exc_value) \
+                and "Client.__del__" in repr(unraisable.object):
+            return
+        before(unraisable)
+
+    hook.quadhzd = True
+    sys.unraisablehook = hook
+
+
 def solve_chain(chain: Chain, queue_name: str | None = None, sink=None) -> list:
     """Solve a chain (runs on a Dask worker); every finished entry goes to the Dask queue
     ``queue_name`` (or to ``sink(message)``) as soon as it is done.  Returns the speeds done."""
     if sink is None:
         from distributed import Queue
 
+        _quiet_client_teardown()
         queue = Queue(queue_name)
         sink = queue.put
     from ..opt import GaitSolver
@@ -370,8 +391,9 @@ def _start_speed(gait, speeds, start):
     return min(speeds, key=lambda s: (abs(s - start), -s))
 
 
-def _cluster(client, scheduler, workers):
-    """(client, what to close afterwards, worker count)."""
+def _cluster(client, scheduler, workers, scratch=None):
+    """(client, what to close afterwards, worker count).  A local cluster keeps its scratch
+    files (dask's ``dask-scratch-space``, its locks) in ``scratch``, removed after the build."""
     from distributed import Client
 
     if client is not None:
@@ -387,8 +409,13 @@ def _cluster(client, scheduler, workers):
     from distributed import LocalCluster
 
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           worker_dashboard_address=":0", silence_logs=logging.ERROR)
+    import dask
+
+    # the scheduler's and the workers' scratch space (the scheduler reads the configuration)
+    with dask.config.set({"temporary-directory": scratch} if scratch else {}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               worker_dashboard_address=":0", silence_logs=logging.ERROR,
+                               local_directory=scratch)
     c = Client(cluster)
     return c, [c, cluster], n
 
@@ -550,9 +577,15 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
         return BuildReport(directory, total, skipped, 0, 0, 0, time.perf_counter() - t0, [], [], 0)
     directory.mkdir(parents=True, exist_ok=True)
     lock = _lock(directory)
+    scratch = None
     try:
-        client, closing, n_workers = _cluster(client, scheduler, workers)
+        if client is None and scheduler is None:
+            scratch = tempfile.TemporaryDirectory(prefix="quadhzd-dask-")
+        client, closing, n_workers = _cluster(client, scheduler, workers,
+                                              scratch.name if scratch is not None else None)
     except BaseException:
+        if scratch is not None:
+            scratch.cleanup()
         lock.unlink(missing_ok=True)
         raise
     if split and len(chains) < n_workers:
@@ -602,6 +635,8 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
                 c.close()
             except Exception:  # closing a cluster that is going down anyway
                 pass
+        if scratch is not None:
+            scratch.cleanup()
         lock.unlink(missing_ok=True)
     written = sorted(rows.values(), key=lambda r: (r["robot"], r["gait"], r["speed"]))
     failed = sum(r["status"] != "ok" for r in written)

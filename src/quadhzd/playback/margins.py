@@ -457,6 +457,8 @@ def _drive(specs, evaluate, workers, progress):
     wall)}, rows in the order run)."""
     from concurrent.futures import ProcessPoolExecutor
 
+    from ..sim.pools import shutdown_pool
+
     cache, order = {}, []
     gens = {i: _search(sp.family.name, sp.top, sp.survive_at) for i, sp in enumerate(specs)}
     stats = {i: [0, 0.0] for i in gens}
@@ -489,9 +491,10 @@ def _drive(specs, evaluate, workers, progress):
                 except StopIteration as stop:
                     done[i] = (*stop.value, *stats[i])
                     del want[i]
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+    except BaseException:  # SIGTERM, Ctrl-C, a failed run: end the workers, not wait for them
+        shutdown_pool(pool, abort=True)
+        raise
+    shutdown_pool(pool)
     return done, order
 
 

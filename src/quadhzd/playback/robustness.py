@@ -584,13 +584,16 @@ def run_suite(gait, robot, controllers=CONTROLLERS, scenarios=None, seconds=20.0
             if progress is not None:
                 progress(_progress_line(k, len(tasks), row))
     else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
+
+        from ..sim.pools import process_pool
 
         with tempfile.TemporaryDirectory(prefix="quadhzd_robustness_") as tmp:
             if path is None:
                 path = gait_obj.save(Path(tmp) / "gait.npz")
             ref = robot_ref(robot)
-            with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+            # left through an exception (SIGTERM, Ctrl-C, a failed run) it ends its workers
+            with process_pool(max_workers=min(workers, len(tasks))) as pool:
                 futures = {pool.submit(_task, str(path), ref, s, c, float(seconds)): (s, c)
                            for s, c in tasks}
                 for k, fut in enumerate(as_completed(futures), 1):

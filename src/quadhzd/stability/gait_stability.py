@@ -577,17 +577,23 @@ class ClosedLoopRuns:
             fut.set_exception(exc)
         return fut
 
-    def close(self):
+    def close(self, abort=False):
+        """End the pool: wait for its runs, or (``abort``: an exception is on its way, e.g.
+        SIGTERM) cancel them and end the worker processes now."""
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
-            _WORKER_ROBOTS.pop(self._key, None)
+            from ..sim.pools import shutdown_pool
+
+            pool, self._pool = self._pool, None
+            try:
+                shutdown_pool(pool, abort=abort)
+            finally:
+                _WORKER_ROBOTS.pop(self._key, None)
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, *exc):
+        self.close(abort=exc_type is not None)
 
 
 _WORKER_ROBOTS: dict = {}
@@ -673,9 +679,12 @@ def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0
                     best[d] = sizes[k]
                     if k + 1 < len(sizes):
                         pending[submit(d, k + 1)] = (d, k + 1)
-    finally:
+    except BaseException:
         if own:
-            runs.close()
+            runs.close(abort=True)
+        raise
+    if own:
+        runs.close()
     return {"sizes_tried": sizes, "per_direction": best, "estimate": float(min(best)),
             "steps": steps, "directions": directions,
             "rule": f"largest push converging over {steps} half cycles (stopped early at 1 % of "
