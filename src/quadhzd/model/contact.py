@@ -54,6 +54,7 @@ import functools
 import casadi as ca
 import numpy as np
 
+from .idents import casadi_name
 from .robot import LEGS
 
 __all__ = [
@@ -373,7 +374,7 @@ def casadi_forward(robot, domain) -> ca.Function:
         qdd, lam = sol[:n], sol[n:]
     else:
         qdd, lam = ca.solve(d, ca.mtimes(bv, u) - h), ca.MX.zeros(0)
-    return ca.Function(f"dynamics_{domain.name}", [q, dq, u], [qdd, lam], ["q", "dq", "u"], ["qdd", "lam"])
+    return ca.Function(casadi_name("dynamics", domain.name), [q, dq, u], [qdd, lam], ["q", "dq", "u"], ["qdd", "lam"])
 
 
 def casadi_impulse(robot, stance, q, dq_minus):

@@ -44,6 +44,7 @@ from ..errors import CycleError, OptionsError
 from ..hybrid import foot_intervals, gait_defaults, mirror_feet
 from ..model.bezier import basis_matrix
 from ..model.contact import stance_rows
+from ..model.idents import casadi_name
 from ..model.robot import FOOT_ROWS, LEGS
 from .builder import Builder
 from .options import ProblemOptions
@@ -154,7 +155,7 @@ class GaitProblem:
             bu[int(iq)] = u[i]
         res = tau_net - bu
         acc = acc[rows] if rows else ca.SX.zeros(0)
-        dyn = ca.Function(f"dyn_{domain.name}", [q, dq, ddq, u, lam], [ca.vertcat(res, acc)],
+        dyn = ca.Function(casadi_name("dyn", domain.name), [q, dq, ddq, u, lam], [ca.vertcat(res, acc)],
                           ["q", "dq", "ddq", "u", "lam"], ["residual"])
         return dyn
 
