@@ -41,6 +41,20 @@ class OptionsError(QuadhzdError):
         return (type(self), (self.field, str(self)))
 
 
+class ComputationFailed(QuadhzdError):
+    """A computation that did not succeed on valid input (the closed loop of a gait does not
+    complete a half cycle at any gain tried, ...): the CLI prints its one line and exits 1, not 2.
+    ``reason`` is the message without its ``hint`` (what to try next), e.g. for a log line per
+    attempt; ``str()`` is both."""
+
+    def __init__(self, reason, hint=None):
+        super().__init__(f"{reason}; {hint}" if hint else reason)
+        self.reason, self.hint = reason, hint
+
+    def __reduce__(self):  # rebuilt with both arguments (e.g. raised in a worker process)
+        return (type(self), (self.reason, self.hint))
+
+
 class Terminated(KeyboardInterrupt):
     """Raised by the CLI's SIGTERM/SIGHUP handler (``signum`` is the signal), so that every
     ``with``/``finally`` on the way runs as for Ctrl-C: pools end their worker processes,

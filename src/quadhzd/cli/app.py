@@ -12,7 +12,7 @@ import os
 import sys
 
 from .. import __version__
-from ..errors import OptionsError, QuadhzdError, Terminated
+from ..errors import ComputationFailed, OptionsError, QuadhzdError, Terminated
 
 
 class _Parser(argparse.ArgumentParser):
@@ -900,6 +900,9 @@ def main(argv=None) -> int:
         with _Interrupts(), protect():
             code = int(args.func(args) or 0)
             check_interrupt()
+    except ComputationFailed as exc:  # valid input, a computation that did not succeed
+        print(f"quadhzd: {exc}", file=sys.stderr)
+        code = 1
     except OptionsError as exc:  # a library field: name it by this command's flag
         print(f"quadhzd: error: {_flag_message(parser, args, exc)}", file=sys.stderr)
         code = 2

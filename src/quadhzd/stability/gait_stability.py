@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OptionsError, QuadhzdError
+from ..errors import ComputationFailed, OptionsError, QuadhzdError
 from ..sim.runs import GaitRun, check_run, gait_controller, push_state, section_errors
 from ..sim.simulate import SAMPLE_DT, simulate
 from .blas import single_threaded
@@ -240,7 +240,7 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
               else np.asarray(x_guess, float))
         phases = rp.phases(None)
     t = time.perf_counter()
-    fp = _fixed_point(gait, phases, x0, tol, max_newton)
+    fp = _fixed_point(gait, phases, x0, tol, max_newton, epsilon=rp.eps)
     times["fixed_point"] = time.perf_counter() - t
     say(f"[analyze] fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in {fp.iterations} "
         f"Newton iteration(s) ({times['fixed_point']:.1f} s)")
@@ -265,19 +265,33 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
     return res
 
 
-def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20, rtol=1e-12, law="io"):
+def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20, rtol=1e-12, law="io", epsilon=None):
     """Newton's method on the return map (:func:`hf.fixed_point`; damped for the PD laws,
     whose maps switch between a guard and its time rule far from their fixed points);
-    QuadhzdError if a flow fails."""
+    :class:`ComputationFailed` (exit 1) if a flow fails, with a hint that names a higher IO gain
+    than ``epsilon`` (the one used) only if there is one to try."""
     try:
         return hf.fixed_point(phases, x0, tol=tol, max_iter=max_newton, rtol=rtol, atol=rtol,
                               damped=law != "io")
     except hf.HybridFlowError as exc:
-        hint = ("its IO gain may be too low: try --epsilon (e.g. 100) or the file written by "
-                "`quadhzd stabilize`") if law == "io" else "under its PD gains"
-        raise QuadhzdError(f"gait '{gait.gait}': the {law} closed loop does not complete a half "
-                           f"cycle from the initial guess or a Newton step from it ({exc}); "
-                           f"{hint}") from None
+        raise ComputationFailed(f"gait '{gait.gait}': the {law} closed loop"
+                                f"{'' if epsilon is None else f' (epsilon {epsilon:g})'} does not "
+                                f"complete a half cycle from the initial guess or a Newton step "
+                                f"from it ({exc})", _gain_hint(law, [] if epsilon is None else [epsilon])) from None
+
+
+def _gain_hint(law, tried):
+    """What to try after the io closed loop failed at the gains ``tried``: a higher one of
+    :data:`EPSILONS` if some is left, else a new solve (never a gain already tried)."""
+    if law != "io":
+        return "under its PD gains"
+    higher = [e for e in EPSILONS if not tried or e > max(tried)]
+    if higher:
+        return (f"its IO gain may be too low: try --epsilon {higher[-1]:g} or the file written by "
+                "`quadhzd stabilize`")
+    return (f"the highest gain tried ({max(tried):g}) does not track its orbit: solve the "
+            "gait again (quadhzd optimize, e.g. more --nodes or another speed) or try a higher "
+            "--epsilon")
 
 
 def _refuse_time_drift(gait, lp, phases, fp, rtol):
@@ -793,15 +807,15 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                                          an.model.durations, e, liftoff=liftoff,
                                          structure=structure)
                     ph = rp_e.phases(None)
-                    fp = _fixed_point(g, ph, x_prev, tol=1e-9, max_newton=6)
+                    fp = _fixed_point(g, ph, x_prev, tol=1e-9, max_newton=6, epsilon=e)
                     if not fp.residual < 1e-7:
                         say(f"[epsilon] {e:g}: no fixed point (|P(x) - x| = "
                             f"{fp.residual:.1e}); skipped")
                         continue
                     fx, steps = fp.x, fp.iterations
                     rho_e = spectral_radius(rp_e.reduce(_linearize(g, ph, fx, 1e-10).A))
-            except QuadhzdError as exc:
-                say(f"[epsilon] {e:g}: {exc}")
+            except QuadhzdError as exc:  # the reason only: the hint comes once, at the end
+                say(f"[epsilon] {e:g}: {getattr(exc, 'reason', exc)}")
                 if scan:  # lower gains only get worse: stop the scan here
                     say(f"[epsilon] gains below {e:g} not tried")
                     break
@@ -819,9 +833,10 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                 say(f"[epsilon] {e:g} does not meet the target that a higher gain met: gains "
                     f"below {e:g} not tried")
                 break
-        if not scan:
-            raise QuadhzdError(f"gait '{g.gait}': no IO gain of {gains} gives a closed loop "
-                               "that completes a half cycle")
+        if not scan:  # valid input, a computation that did not succeed: exit 1
+            raise ComputationFailed(f"stabilization failed: gait '{g.gait}': no IO gain of "
+                                    f"{', '.join(f'{e:g}' for e in gains)} gives a closed loop that "
+                                    "completes a half cycle", _gain_hint("io", gains))
         scan.sort()
         # the smallest gain that meets the target (a gentler feedback unloads the stance feet
         # less after a push: on the Vision 60 amble, epsilon 40 (rho 0.50) rather than 70
