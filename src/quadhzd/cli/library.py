@@ -36,11 +36,14 @@ def _progress_printer():
 
 def cmd_build(args):
     from ..library import build, parse_speeds
+    from ..library.build import check_scheduler
     from ..opt import ProblemOptions, SolverOptions
     from ..opt.options import MAX
     from .app import _is_file_input, check_dir
 
     speeds = parse_speeds(args.speeds)  # bad ranges: exit 2 before any work
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
     if max(speeds) > MAX["speed"]:
         raise QuadhzdError(f"--speeds: at most {MAX['speed']:g} m/s, got {max(speeds):g}")
     kw = {} if args.nodes is None else {"nodes": args.nodes}

@@ -391,6 +391,28 @@ def _start_speed(gait, speeds, start):
     return min(speeds, key=lambda s: (abs(s - start), -s))
 
 
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")  # inproc:// exists only inside one process
+
+
+def check_scheduler(address):
+    """``address`` of a Dask scheduler, ``[SCHEME://]HOST:PORT`` with a scheme of
+    :data:`SCHEDULER_SCHEMES` (default tcp) and a port 1 to 65535; else an OptionsError naming
+    ``scheduler`` (before any folder is made or any connection tried)."""
+    expected = f"expected SCHEME://HOST:PORT (SCHEME one of {', '.join(SCHEDULER_SCHEMES)}), e.g. tcp://127.0.0.1:8786"
+    if not isinstance(address, str) or not address.strip() or not address.isprintable():
+        raise OptionsError("scheduler", f"scheduler: {address!r}: {expected}")
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme not in SCHEDULER_SCHEMES:
+        raise OptionsError("scheduler", f"scheduler: {address!r}: unknown scheme {scheme!r}; {expected}")
+    host, colon, port = rest.rpartition(":")
+    if not colon or not host or "/" in host or not (port.isascii() and port.isdigit()) \
+            or len(port) > 5 or not 0 < int(port) < 65536:
+        raise OptionsError("scheduler", f"scheduler: {address!r}: no HOST:PORT with a port 1 to 65535; {expected}")
+    return address
+
+
 def _cluster(client, scheduler, workers, scratch=None):
     """(client, what to close afterwards, worker count).  A local cluster keeps its scratch
     files (dask's ``dask-scratch-space``, its locks) in ``scratch``, removed after the build."""
@@ -400,9 +422,12 @@ def _cluster(client, scheduler, workers, scratch=None):
         return client, [], len(client.scheduler_info().get("workers", {})) or 1
     if scheduler is not None:
         try:
-            c = Client(scheduler, timeout="20s")
+            c = Client(check_scheduler(scheduler), timeout="20s")
         except (OSError, TimeoutError) as exc:
             raise OptionsError("scheduler", f"scheduler: cannot reach {scheduler} ({_one_line(exc)})") from None
+        except (ValueError, MemoryError) as exc:  # e.g. an HTTP server: a "frame" of exabytes
+            raise OptionsError("scheduler", f"scheduler: {scheduler} does not answer as a Dask "
+                                            f"scheduler ({type(exc).__name__})") from None
         return c, [c], len(c.scheduler_info().get("workers", {})) or 1
     import logging
 
@@ -558,6 +583,8 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
         raise OptionsError("workers", f"workers: expected an integer >= 1, got {workers!r}")
     if stabilize is not None and not isinstance(stabilize, dict):
         raise OptionsError("stabilize", "stabilize: expected None or a dict of stabilize() arguments")
+    if client is None and scheduler is not None:
+        check_scheduler(scheduler)
     directory = Path(directory)
     index, chains, total, skipped = plan(directory, list(robots), list(gaits), speeds, options, solver,
                                          start, stabilize, retry_failed, continuation)
@@ -575,6 +602,7 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
     if not chains:
         tell()
         return BuildReport(directory, total, skipped, 0, 0, 0, time.perf_counter() - t0, [], [], 0)
+    made = not directory.exists()
     directory.mkdir(parents=True, exist_ok=True)
     lock = _lock(directory)
     scratch = None
@@ -587,6 +615,11 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
         if scratch is not None:
             scratch.cleanup()
         lock.unlink(missing_ok=True)
+        if made:  # no cluster (e.g. the scheduler is unreachable): leave no empty folder either
+            try:
+                directory.rmdir()
+            except OSError:
+                pass
         raise
     if split and len(chains) < n_workers:
         chains = [part for c in chains for part in split_chain(c)]
