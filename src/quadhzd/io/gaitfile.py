@@ -376,9 +376,14 @@ def _check_meta(src, meta, n_feet, n_domains):
         _fail(src, f"meta 'mu' must be a friction coefficient > 0 and <= {MAX_MU:g}, got {exc.got}")
     if "effort_limit" in meta:
         lim = meta["effort_limit"]
-        for j, x in enumerate(lim if isinstance(lim, list) and len(lim) == NU else [lim]):
-            _meta_number(src, "meta 'effort_limit'" + (f"[{j}]" if isinstance(lim, list) else "")
-                         + f" (a number or {NU} numbers, N m)", x, 0.0, MAX_EFFORT, above=True)
+        what = f"meta 'effort_limit' (a number or a list of {NU} numbers, N m)"
+        if isinstance(lim, list) and len(lim) != NU:
+            _fail(src, f"{what} is a list of {len(lim)}")
+        for j, x in enumerate(lim if isinstance(lim, list) else [lim]):
+            where = what.replace("'effort_limit'", f"'effort_limit'[{j}]") if isinstance(lim, list) else what
+            if isinstance(x, str):  # a JSON number, not a string that reads as one
+                _fail(src, f"{where} must be a number, got the string {x[:40]!r}")
+            _meta_number(src, where, x, 0.0, MAX_EFFORT, above=True)
     if not isinstance(meta["solver"], dict) or not {"status", "success"} <= set(meta["solver"]):
         _fail(src, "meta 'solver' must be an object with at least 'status' and 'success'")
     for key in ("transcription", "quadhzd_version", "created"):
