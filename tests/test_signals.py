@@ -89,18 +89,20 @@ def _assert_terminated(code, err, alive, cwd, before, sig=signal.SIGTERM):
     assert snapshot(cwd) == before, "files written or left behind"
 
 
-CASES = [  # (name, argv, marker printed once the pool works)
+CASES = [  # (name, argv, marker printed once the pool works, worker processes)
     ("robustness", ["robustness", WALK, "--workers", "2", "--seconds", "5",
-                    "--scenarios", "nominal,step_up_1cm", "--controller", "pd,vc"], "robustness ["),
+                    "--scenarios", "nominal,step_up_1cm", "--controller", "pd,vc"], "robustness [", 2),
     ("stabilize", ["stabilize", GAITS / "vision60_walk_stable.npz", "--max-iter", "0", "--workers", "2",
-                   "--validate", "none", "--check-steps", "5", "-o", "s.npz"], "[check] push"),
+                   "--validate", "none", "--check-steps", "5", "-o", "s.npz"], "[check] push", 2),
+    # no pool: inside Ipopt, which turns the signal into a stopped solve (as it does Ctrl-C)
+    ("optimize", ["optimize", "--gait", "trot", "--nodes", "4", "-o", "t.npz"], " iter ", 0),
 ]
 
 
-@pytest.mark.parametrize("argv, marker", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
-def test_sigterm_ends_the_workers_and_exits_143(tmp_path, argv, marker):
+@pytest.mark.parametrize("argv, marker, workers", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_sigterm_ends_the_workers_and_exits_143(tmp_path, argv, marker, workers):
     before = snapshot(tmp_path)
-    code, err, alive = _terminate_while_working(argv, tmp_path, marker)
+    code, err, alive = _terminate_while_working(argv, tmp_path, marker, workers=workers)
     _assert_terminated(code, err, alive, tmp_path, before)
 
 
