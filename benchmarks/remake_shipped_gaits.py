@@ -10,8 +10,8 @@ files are the certified IO law whatever MuJoCo measures, and each stores the ver
 physics check (``meta["stability"]["physics"]``).  Prints a table (cost, iterations, the
 stabilizer's status, rho, epsilon, the physics check's scenarios survived, wall times).
 
-``--install`` then copies the files into ``gaits/`` and ``src/quadhzd/data/gaits/`` (the two
-shipped copies).  DIR defaults to a new temporary folder; nothing under ``gaits/`` is written
+``--install`` then copies the files into ``gaits/`` (``src/quadhzd/data/gaits`` is a link to it,
+so the package ships the same files).  DIR defaults to a new temporary folder; nothing under ``gaits/`` is written
 without ``--install``.  ``tests/test_shipped_gaits.py`` (slow) checks that a fresh solve
 reproduces the shipped nominal gaits.
 """
@@ -83,10 +83,11 @@ def main(argv=None):
     for r in rows:
         print("| " + " | ".join(r) + " |")
     if args.install:
+        folders = list(dict.fromkeys(d.resolve() for d in SHIPPED))  # the package's is a link
         for f in files:
-            for d in SHIPPED:
+            for d in folders:
                 shutil.copyfile(f, d / f.name)
-        print(f"installed {len(files)} files into " + " and ".join(str(d) for d in SHIPPED))
+        print(f"installed {len(files)} files into " + " and ".join(str(d) for d in folders))
 
 
 if __name__ == "__main__":

@@ -9,9 +9,9 @@ import pytest
 
 from quadhzd.errors import OptionsError
 from quadhzd.opt import ProblemOptions
+from test_library_index import _library
 
 from clicontract import GAITS, run, snapshot, stub_work
-from test_library_index import _library
 
 
 @pytest.mark.parametrize("path", sorted(GAITS.glob("*.npz")), ids=lambda p: p.name)
@@ -21,7 +21,9 @@ def test_the_options_of_every_shipped_gait_are_its_problem_again(path):
     with np.load(path) as f:
         meta = json.loads(str(f["meta_json"]))
     options = ProblemOptions.from_dict(meta["options"])
-    assert options.nodes == tuple(meta["options"]["nodes"]) and options.degree == meta["options"]["degree"]
+    nodes = meta["options"]["nodes"]  # a count per domain, or one count for all (today's files)
+    assert options.nodes == (tuple(nodes) if isinstance(nodes, list) else nodes)
+    assert options.degree == meta["options"]["degree"]
     with pytest.raises(OptionsError, match="unknown ProblemOptions field 'nodez'"):
         ProblemOptions.from_dict({**meta["options"], "nodez": 3})
     with pytest.raises(OptionsError, match="nodes"):
@@ -43,5 +45,5 @@ def test_library_interpolate_over_the_shipped_walk_gets_to_the_direct_solve(tmp_
     before = snapshot(lib)
     code, out, err = run(["library", "interpolate", "lib", "--gait", "walk", "--speed", "0.25"], tmp_path)
     assert code == "reached", err
-    assert seen["options"].speed == 0.25 and seen["options"].nodes == (8, 8)
+    assert seen["options"].speed == 0.25 and seen["options"].nodes in ((8, 8), 8)
     assert snapshot(lib) == before

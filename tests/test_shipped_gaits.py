@@ -1,6 +1,6 @@
 """The shipped gaits are what today's code makes: a fresh solve with the defaults (the command of
-benchmarks/remake_shipped_gaits.py) reproduces each shipped nominal gait, and the two shipped
-copies (gaits/ and the package's data) are the same files.  The solves are slow (-m slow)."""
+benchmarks/remake_shipped_gaits.py) reproduces each shipped nominal gait, and the package ships
+the files of gaits/ (its data folder links there).  The solves are slow (-m slow)."""
 
 from pathlib import Path
 
@@ -16,7 +16,7 @@ SHIPPED = ROOT / "gaits"
 PACKAGE = ROOT / "src" / "quadhzd" / "data" / "gaits"
 
 
-def test_the_two_shipped_copies_are_the_same():
+def test_the_package_ships_the_files_of_gaits():
     names = sorted(p.name for p in SHIPPED.glob("*.npz"))
     assert names == sorted(p.name for p in PACKAGE.glob("*.npz")) and names
     for n in names:

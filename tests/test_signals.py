@@ -90,7 +90,8 @@ def _assert_terminated(code, err, alive, cwd, before, sig=signal.SIGTERM):
 
 
 CASES = [  # (name, argv, marker printed once the pool works, worker processes)
-    ("robustness", ["robustness", WALK, "--workers", "2", "--seconds", "5",
+    # runs long enough that the signal, sent after the first one ends, finds the others running
+    ("robustness", ["robustness", WALK, "--workers", "2", "--seconds", "30",
                     "--scenarios", "nominal,step_up_1cm", "--controller", "pd,vc"], "robustness [", 2),
     ("stabilize", ["stabilize", GAITS / "vision60_walk_stable.npz", "--max-iter", "0", "--workers", "2",
                    "--validate", "none", "--check-steps", "5", "-o", "s.npz"], "[check] push", 2),

@@ -367,7 +367,7 @@ def test_pushed_trot_lift_off_inside_a_step():
 
 
 def test_a_diverging_trot_ends_where_a_tight_integration_ends():
-    """The shipped trot under its own (unstable, epsilon 10) controller from a 1 % push: in the
+    """The formerly shipped trot under its own (unstable, epsilon 10) controller from a 1 % push: in the
     first D2 the lifting foot FL's force goes from 28 N to 817 N within one 7 ms DOP853 step and
     dips to -3 N on the way.  Both step ends are far from 0, but the change across the step is
     larger than the distance: the step is searched inside, the lift-off guard fires, and the run
@@ -378,7 +378,8 @@ def test_a_diverging_trot_ends_where_a_tight_integration_ends():
     from quadhzd.sim.runs import push_state
     from quadhzd.stability.gait_stability import load_gait
 
-    g, _ = load_gait(SHIPPED / "vision60_trot.npz")
+    # the trot shipped until the gaits were re-made (cost 157.6): the case that was found on it
+    g, _ = load_gait(Path(__file__).parent / "data" / "vision60_trot_c157.npz")
     robot = load_robot(g.robot)
     cycle, ctl = gait_controller(robot, g)
     # no fixed point at this gain: from the gait's first state, as `quadhzd simulate` starts
