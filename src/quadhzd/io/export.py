@@ -142,7 +142,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OptionsError, QuadhzdError
-from .files import atomic_write
+from .files import atomic_write, same_file
 from .gaitfile import Gait
 
 EXPORT_FORMAT = "quadhzd-controller"
@@ -220,7 +220,9 @@ def _stabilized(gait, n_domains, nq, nu):
 def controller_doc(gait, robot=None, source=None):
     """The export document (a JSON-ready dict, see the module doc) of ``gait``; ``robot``
     (default: the built-in robot of the gait's name) gives the PD gains and effort limits;
-    ``source`` the gait file (its name and sha256 are recorded)."""
+    ``source`` the gait file (its name and sha256 are recorded: of the bytes :meth:`Gait.load`
+    parsed, when ``gait`` was loaded from ``source``); a gait designed on another URDF than
+    ``robot``'s (``urdf_sha256`` differs) is refused with a :class:`QuadhzdError`."""
     from .. import __version__
     from ..sim.control import default_gains
 
@@ -231,6 +233,12 @@ def controller_doc(gait, robot=None, source=None):
             raise QuadhzdError(f"{gait.source}: robot {gait.robot!r} is not a built-in robot "
                                f"({', '.join(BUILTINS)}); export needs the gait's robot model")
         robot = load_robot(gait.robot)
+    if gait.urdf_sha256 and gait.urdf_sha256 != robot.urdf_sha256:
+        # the PD gains and effort limits would be another robot's than the gait was designed on
+        raise QuadhzdError(f"{gait.source}: designed on robot {gait.robot!r} with urdf_sha256 "
+                           f"{gait.urdf_sha256[:64]!r}, but the robot model loaded is "
+                           f"{robot.name!r} with urdf_sha256 {robot.urdf_sha256!r}; refusing to "
+                           "export gains for another robot model")
     meta = gait.meta
     V, nu, ncoef = gait.alpha.shape
     nq = gait.q.shape[1]
@@ -248,8 +256,12 @@ def controller_doc(gait, robot=None, source=None):
               "feet": list(e["feet"]), "relabel": bool(e["relabel"])} for e in meta["edges"]]
     file_info = {"file": None, "sha256": None}
     if source is not None:
-        file_info = {"file": Path(source).name,
-                     "sha256": hashlib.sha256(Path(source).read_bytes()).hexdigest()}
+        # the sha256 of the bytes the gait was parsed from (Gait.load reads the file once), not
+        # of the path read again: a file replaced meanwhile would give the other file's hash
+        sha = getattr(gait, "source_sha256", None)
+        if sha is None or not same_file(source, gait.source):  # a gait not loaded from source
+            sha = hashlib.sha256(Path(source).read_bytes()).hexdigest()
+        file_info = {"file": Path(source).name, "sha256": sha}
     stab = _stabilized(gait, V, nq, nu)
     return {
         "format": EXPORT_FORMAT, "format_version": EXPORT_VERSION,

@@ -108,7 +108,10 @@ and by the half cycle's forward displacement ``q[-1, 0] - q[0, 0]`` in ``x``
 """
 
 import datetime
+import hashlib
+import io
 import json
+import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
@@ -515,6 +518,7 @@ class Gait:
                  urdf_sha256="", extras=None, _source="<Gait>", _version=FORMAT_VERSION):
         src = _source
         self.source = src
+        self.source_sha256 = None  # sha256 of the bytes Gait.load parsed (None: not loaded)
         self.format_version = int(_version)  # of the file read; a new gait is written as 2
         self.robot = str(robot)
         self.urdf_sha256 = str(urdf_sha256)
@@ -631,18 +635,26 @@ class Gait:
             _fail(src, "is a directory, not a gait file")
         if not path.is_file():
             _fail(src, "is not a regular file (a FIFO, device or socket), not a gait file")
+        # the file is read once, into memory: what is parsed is what source_sha256 hashes, even
+        # if the file is replaced while the command runs
         try:
             with open(path, "rb") as fh:
-                magic = fh.read(6)
+                size = os.fstat(fh.fileno()).st_size
+                if size > MAX_FILE_BYTES:
+                    _fail(src, f"is {size:,} bytes, over the cap of {MAX_FILE_BYTES:,} bytes")
+                raw = fh.read(MAX_FILE_BYTES + 1)
         except OSError as exc:
             _fail(src, f"cannot be read ({exc.strerror or type(exc).__name__})")
+        if len(raw) > MAX_FILE_BYTES:  # grew while it was read
+            _fail(src, f"is over the cap of {MAX_FILE_BYTES:,} bytes")
+        magic = raw[:6]
         if magic == b"\x93NUMPY":
             _fail(src, "is a single .npy array, not an .npz gait file")
         if not magic.startswith(b"PK"):
             _fail(src, "is not an .npz archive (no zip header)")
-        _declared_sizes(src, path)
+        _declared_sizes(src, io.BytesIO(raw))
         try:
-            archive = np.load(path, allow_pickle=False)
+            archive = np.load(io.BytesIO(raw), allow_pickle=False)
         except Exception as exc:  # truncated (no central directory) or corrupt zip
             first = str(exc).splitlines()[0] if str(exc) else ""
             _fail(src, f"truncated or corrupt .npz archive ({type(exc).__name__}: {first})")
@@ -686,11 +698,13 @@ class Gait:
         except RecursionError:
             _fail(src, "field 'meta_json' is nested too deeply")
         extras = {n: a for n, a in data.items() if n not in REQUIRED_FIELDS}
-        return cls(robot=str(data["robot"]), gait=str(data["gait"]),
+        gait = cls(robot=str(data["robot"]), gait=str(data["gait"]),
                    urdf_sha256=str(data["urdf_sha256"]), t=data["t"], q=data["q"],
                    dq=data["dq"], ddq=data["ddq"], u=data["u"], domain=data["domain"],
                    lam=data["lam"], alpha=data["alpha"], epsilon=data["epsilon"], meta=meta,
                    extras=extras, _source=src, _version=int(ver))
+        gait.source_sha256 = hashlib.sha256(raw).hexdigest()
+        return gait
 
     # ------------------------------------------------------------------ convenience
     @property
