@@ -876,11 +876,12 @@ def _need_command(parser):
 
 
 def main(argv=None) -> int:
-    """Run one command; returns its exit code: 0 ok, 1 a computation that did not succeed, 2 bad
+    """Run one command; returns its exit code: 0 ok, 1 a computation that did not succeed (or an
+    output that could not be written: a full disk, one line naming the file), 2 bad
     input (one line on stderr), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM; 129 SIGHUP:
     128 + the signal, one line, workers ended, temporary files and locks removed), 141 stdout
     closed early (the command still finished and wrote its files)."""
-    from ..io.files import ProtectedInput, protect
+    from ..io.files import ProtectedInput, WriteFailed, protect
 
     parser = build_parser()
     if argv is None:
@@ -909,6 +910,9 @@ def main(argv=None) -> int:
     except (QuadhzdError, ProtectedInput) as exc:
         print(f"quadhzd: error: {exc}", file=sys.stderr)
         code = 2
+    except WriteFailed as exc:  # a full or failing disk: not bad input, so not 2
+        print(f"quadhzd: error: {exc}", file=sys.stderr)
+        code = 1
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM/SIGHUP (Terminated, or swallowed and re-raised)
         if _Interrupts.terminated is not None:
             print("quadhzd: terminated" if _signal_name(_Interrupts.terminated) == "SIGTERM" else

@@ -8,12 +8,14 @@ never sees a half-written file, and a failed write leaves the previous file inta
 get the usual permissions (0666 minus the umask), not mkstemp's private 0600.  Within
 :func:`protect` (the CLI wraps every command in it) it also refuses to replace any of the
 protected inputs (raising :class:`ProtectedInput`), a last line of defence behind
-:func:`quadhzd.io.paths.check_output`.
+:func:`quadhzd.io.paths.check_output`.  A full or failing device (ENOSPC, EDQUOT, EIO, EFBIG)
+raises :class:`WriteFailed`, naming the output, after the temporary file is removed.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from pathlib import Path
@@ -57,6 +59,25 @@ class ProtectedInput(PermissionError):
     :func:`protect`); the CLI reports it as a one-line error, exit 2."""
 
 
+class WriteFailed(OSError):
+    """:func:`atomic_write` could not write its output for want of room or of a working device
+    (ENOSPC, EDQUOT, EIO, EFBIG): the temporary file is removed, the old file left as it was.  The
+    CLI reports it as one line naming the file, exit 1 (neither bad input nor a computation)."""
+
+    def __init__(self, path, code):
+        super().__init__(code, os.strerror(code), str(path))
+        self.path = Path(path)
+
+    def __str__(self):
+        return (f"cannot write {self.path}: {self.strerror[:1].lower()}{self.strerror[1:]} "
+                "(nothing written; an existing file is left as it was)")
+
+
+# the errors of a full or failing device, not of the path or the data
+DEVICE_ERRORS = frozenset(e for e in (errno.ENOSPC, getattr(errno, "EDQUOT", None), errno.EIO,
+                                      getattr(errno, "EFBIG", None)) if e is not None)
+
+
 def register(inputs):
     """Add ``inputs`` to the protected paths of the running :func:`protect` block (if any)."""
     if _PROTECTED is not None:
@@ -83,7 +104,12 @@ def atomic_write(path, writer, mode="wb", suffix=".tmp", by_name=False):
         if same_file(path, src):
             raise ProtectedInput(f"{path} is the input file of this command; refusing to overwrite it")
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
+    except OSError as exc:
+        if exc.errno in DEVICE_ERRORS:  # no room even for an empty file (no free inode)
+            raise WriteFailed(path, exc.errno) from exc
+        raise
     try:
         if by_name:
             os.close(fd)
@@ -96,10 +122,12 @@ def atomic_write(path, writer, mode="wb", suffix=".tmp", by_name=False):
                 os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(exc, OSError) and not isinstance(exc, WriteFailed) and exc.errno in DEVICE_ERRORS:
+            raise WriteFailed(path, exc.errno) from exc
         raise
     return path
