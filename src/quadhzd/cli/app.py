@@ -875,6 +875,17 @@ def _need_command(parser):
     return 2
 
 
+def _one_line(exc):
+    """The message of ``exc`` on one line: a line break in a name it quotes (a file name, an
+    index cell) is shown as its escape."""
+    return str(exc).translate(_LINE_BREAKS)
+
+
+# what str.splitlines() breaks at, each as its escape
+_LINE_BREAKS = {ord(c): c.encode("unicode_escape").decode("ascii")
+                for c in "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
 def main(argv=None) -> int:
     """Run one command; returns its exit code: 0 ok, 1 a computation that did not succeed (or an
     output that could not be written: a full disk, one line naming the file), 2 bad
@@ -908,10 +919,10 @@ def main(argv=None) -> int:
         print(f"quadhzd: error: {_flag_message(parser, args, exc)}", file=sys.stderr)
         code = 2
     except (QuadhzdError, ProtectedInput) as exc:
-        print(f"quadhzd: error: {exc}", file=sys.stderr)
+        print(f"quadhzd: error: {_one_line(exc)}", file=sys.stderr)
         code = 2
     except WriteFailed as exc:  # a full or failing disk: not bad input, so not 2
-        print(f"quadhzd: error: {exc}", file=sys.stderr)
+        print(f"quadhzd: error: {_one_line(exc)}", file=sys.stderr)
         code = 1
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM/SIGHUP (Terminated, or swallowed and re-raised)
         if _Interrupts.terminated is not None:
