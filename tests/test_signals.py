@@ -14,6 +14,8 @@ import time
 
 import psutil
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from clicontract import GAITS, ROOT, WALK, snapshot
 
@@ -134,3 +136,16 @@ def test_sigterm_of_a_library_build_removes_its_lock(tmp_path):
     assert not alive, f"worker processes left alive: {alive}"
     assert "Traceback" not in text and "leaked" not in text, text[-2000:]
     assert err[-1].split("\r")[-1] == "quadhzd: terminated", text[-2000:]
+
+
+@settings(deadline=None, derandomize=True, database=None, max_examples=3,
+          suppress_health_check=list(HealthCheck))
+@given(delay=st.floats(0.0, 1.5), sig=st.sampled_from([signal.SIGTERM, signal.SIGHUP]))
+def test_a_signal_at_any_moment_of_the_pool_ends_the_tree(tmp_path_factory, delay, sig):
+    """Property: whenever during the pool's work the signal comes (a random delay after the
+    first finished run), the command ends with its code and one line, and leaves nothing."""
+    cwd = tmp_path_factory.mktemp("sig")
+    before = snapshot(cwd)
+    code, err, alive = _terminate_while_working(CASES[0][1], cwd, CASES[0][2], sig=sig,
+                                                at_signal=lambda: time.sleep(delay))
+    _assert_terminated(code, err, alive, cwd, before, sig=sig)
