@@ -113,3 +113,25 @@ def test_other_os_errors_are_not_reported_as_a_full_disk(tmp_path):
         files.atomic_write(tmp_path / "x", writer)
     assert not isinstance(info.value, files.WriteFailed)
     assert os.listdir(tmp_path) == []
+
+
+def test_every_json_on_stdout_is_strict(tmp_path, monkeypatch):
+    """A non-finite number in a command's --json object is written as null (no NaN/Infinity)."""
+    import json as _json
+
+    from quadhzd.stability import gait_stability as gs
+
+    from clicontract import GAITS, run
+
+    real = gs.analyze
+
+    def nan_rho(*a, **k):
+        res = real(*a, **k)
+        res.rho_fd, res.fd_rel_error = float("nan"), float("inf")
+        return res
+
+    monkeypatch.setattr(gs, "analyze", nan_rho)
+    code, out, err = run(["analyze", GAITS / "vision60_walk_stable.npz", "--json"], tmp_path)
+    assert code == 0, err
+    doc = _json.loads(out, parse_constant=lambda c: pytest.fail(f"{c} in --json"))
+    assert doc["rho_fd"] is None and doc["fd_rel_error"] is None

@@ -13,6 +13,7 @@ import sys
 
 from .. import __version__
 from ..errors import ComputationFailed, OptionsError, QuadhzdError, Terminated
+from ..io.numbers import strict_dumps
 
 
 class _Parser(argparse.ArgumentParser):
@@ -175,7 +176,6 @@ def _durations_option(text):
 
 
 def cmd_optimize(args):
-    import json
     import re
 
     from ..hybrid import builtin_cycle, load_cycle
@@ -264,7 +264,7 @@ def cmd_optimize(args):
         if args.stable:
             doc["target"] = target
             doc["rounds"] = design.rounds
-        print(json.dumps(doc))
+        print(strict_dumps(doc))
     if ok:
         return 0
     if args.stable:
@@ -344,13 +344,12 @@ def _register_opt(sub):
 
 
 def cmd_cycle_show(args):
-    import json
 
     from ..hybrid import cycle_from
 
     cycle = cycle_from(args.name)
     if args.json:
-        print(json.dumps(cycle.to_dict()))
+        print(strict_dumps(cycle.to_dict()))
     else:
         print("\n".join(cycle.describe()))
     return 0
@@ -418,7 +417,6 @@ def _positive_count(flag, value, high):
 
 
 def cmd_simulate(args):
-    import json
 
     from ..stability.gait_stability import run_gait
 
@@ -454,7 +452,7 @@ def cmd_simulate(args):
     if args.json:
         doc = run.as_dict()
         doc["plots"] = paths
-        print(json.dumps(doc))
+        print(strict_dumps(doc))
     else:
         print(f"controller {run.controller}"
               + (f" (epsilon {run.epsilon:g})" if run.epsilon is not None else "")
@@ -471,7 +469,6 @@ def cmd_simulate(args):
 
 
 def cmd_playback(args):
-    import json
 
     from ..io.paths import check_distinct
     from ..playback import playback
@@ -491,7 +488,7 @@ def cmd_playback(args):
                    controller=args.controller or gait.law or "pd", switching=args.switching,
                    rate=args.rate, io_model=args.io_model)
     if args.json:
-        print(json.dumps(res.as_json()))
+        print(strict_dumps(res.as_json()))
     else:
         print(res.summary())
     return 0 if res.survived else 1
@@ -502,7 +499,6 @@ def _names(text):
 
 
 def cmd_robustness(args):
-    import json
 
     from ..playback.margins import check_families, find_margins, parse_scenarios, plot_margins, write_margins_csv
     from ..playback.robustness import check_controllers, run_suite
@@ -569,7 +565,7 @@ def cmd_robustness(args):
                 doc["margins"] = [dict(m, file=f) for d, f in zip(docs, args.file)
                                   for m in d["margins"]]
         doc["files"] = [str(p) for p in paths]
-        print(json.dumps(doc))
+        print(strict_dumps(doc))
     else:
         for res in results:
             print(res.table())

@@ -9,11 +9,11 @@ converge: nothing that claims stability is written), 2 (bad input, raised as
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from ..errors import QuadhzdError
+from ..io.numbers import strict_dumps
 
 
 def _load(path):
@@ -51,7 +51,7 @@ def cmd_analyze(args):
         doc = res.as_dict()
         if measured is not None:
             doc["measured"] = measured.as_dict()
-        print(json.dumps(doc))
+        print(strict_dumps(doc))
         return 0
     for line in res.lines():
         print(line)
@@ -110,7 +110,7 @@ def cmd_stabilize(args):
 
         rep.plots = convergence_plots(g, rep.checks, args.plot, args.check_steps)
     if args.json:
-        print(json.dumps(rep.as_dict()))
+        print(strict_dumps(rep.as_dict()))
     if rep.status == "failed":
         _err(f"quadhzd: stabilization failed: best spectral radius {rep.rho_after:.5f} "
              f"(target {args.target}); no stable gait file written")
