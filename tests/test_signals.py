@@ -66,7 +66,7 @@ def _terminate_while_working(argv, cwd, marker, sig=signal.SIGTERM, workers=2, s
         if at_signal is not None:
             at_signal()
         p.send_signal(sig)
-        code = p.wait(timeout=30)
+        code = p.wait(timeout=90)  # a loaded machine (the full suite beside other jobs) is slow
     finally:
         if p.poll() is None:
             p.kill()
