@@ -778,8 +778,8 @@ class _Interrupts:
 
     SIGTERM and SIGHUP raise :class:`~quadhzd.errors.Terminated` (a KeyboardInterrupt) the same
     way, once, so that every ``with``/``finally`` runs (pools end their workers, temporary files
-    and locks are removed; a second signal while that runs is ignored); main() exits 128 +
-    the signal (143 for SIGTERM).  A worker process forked from this one inherits the handlers:
+    and locks are removed; a second signal while that runs is ignored); main() exits 143 for
+    either (the line names SIGHUP).  A worker process forked from this one inherits the handlers:
     there they restore the default and die of the signal, as a plain process would."""
 
     seen = False
@@ -885,8 +885,8 @@ _LINE_BREAKS = {ord(c): c.encode("unicode_escape").decode("ascii")
 def main(argv=None) -> int:
     """Run one command; returns its exit code: 0 ok, 1 a computation that did not succeed (or an
     output that could not be written: a full disk, one line naming the file), 2 bad
-    input (one line on stderr), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM; 129 SIGHUP:
-    128 + the signal, one line, workers ended, temporary files and locks removed), 141 stdout
+    input (one line on stderr), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM or SIGHUP:
+    one line, workers ended, temporary files and locks removed), 141 stdout
     closed early (the command still finished and wrote its files)."""
     from ..io.files import ProtectedInput, WriteFailed, protect
 
@@ -924,7 +924,7 @@ def main(argv=None) -> int:
         if _Interrupts.terminated is not None:
             print("quadhzd: terminated" if _signal_name(_Interrupts.terminated) == "SIGTERM" else
                   f"quadhzd: terminated ({_signal_name(_Interrupts.terminated)})", file=saved_err)
-            code = 128 + _Interrupts.terminated
+            code = 143  # SIGHUP too: one code for "terminated" (issue 30)
         else:
             print("quadhzd: interrupted", file=saved_err)
             code = 130
