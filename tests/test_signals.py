@@ -1,6 +1,6 @@
 """Issue 30, item 4: SIGTERM (and SIGHUP) end the whole process tree.  A command that gets one
 while its worker pool runs ends every worker, removes its temporary files and locks, and exits
-128 + the signal (143 for SIGTERM) with one last line on stderr, ``quadhzd: terminated``, and
+143 with one last line on stderr, ``quadhzd: terminated`` (``(SIGHUP)`` after it for SIGHUP), and
 no traceback or leaked-semaphore warning.  Each case runs the real command in a subprocess,
 waits until its pool works (a line it prints), lists its child processes, sends the signal and
 checks that none of them is left a few seconds later."""
