@@ -38,6 +38,11 @@ class _Lines:
         self._thread.join(timeout)
 
 
+def _default_signals():
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def _terminate_while_working(argv, cwd, marker, sig=signal.SIGTERM, workers=2, start_timeout=90,
                              at_signal=None):
     """Run ``quadhzd ARGV`` in ``cwd`` (temporary files in ``cwd/tmp``), send ``sig`` once a
@@ -47,8 +52,11 @@ def _terminate_while_working(argv, cwd, marker, sig=signal.SIGTERM, workers=2, s
     tmp = cwd / "tmp"
     tmp.mkdir()
     env = dict(ENV, TMPDIR=str(tmp))
+    # as a shell starts a command: the signals at their defaults (a test run under nohup ignores
+    # SIGHUP, and quadhzd rightly leaves an ignored signal ignored)
     p = subprocess.Popen([sys.executable, "-m", "quadhzd.cli", *map(str, argv)], cwd=cwd, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_default_signals)
     out, err = _Lines(p.stdout), _Lines(p.stderr)
     proc = psutil.Process(p.pid)
     kids = []
