@@ -249,20 +249,30 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
     t = time.perf_counter()
     lin = _linearize(gait, phases, fp.x, rtol)
     times["jacobian_variational"] = time.perf_counter() - t
-    A = rp.reduce(lin.A)
-    eig = np.linalg.eigvals(A)
-    res = Analysis(model=rp, x_guess=x0, x_star=fp.x, residual_before=fp.history[0],
-                   residual_after=fp.residual, newton_iterations=fp.iterations,
-                   converged=fp.converged, A=A, eig=eig, rho=spectral_radius(A),
-                   event_times=lin.orbit.event_times, A_full=lin.A, times=times,
-                   controller="nominal" if xi is None else "stabilized", xi=xi, law="io")
+    res = _analysis(rp, x0, fp, lin, times,
+                    controller="nominal" if xi is None else "stabilized", xi=xi, law="io")
     if fd:
-        t = time.perf_counter()
-        A_fd = rp.reduce(hf.jacobian_fd(phases, fp.x, h=1e-5, rtol=1e-12, atol=1e-12))
-        times["jacobian_fd"] = time.perf_counter() - t
-        res.A_fd, res.rho_fd = A_fd, spectral_radius(A_fd)
-        res.fd_rel_error = float(np.linalg.norm(A - A_fd) / np.linalg.norm(A_fd))
+        _add_fd(res, phases, 1e-12)
     return res
+
+
+def _analysis(model, x0, fp, lin, times, **fields):
+    """The :class:`Analysis` of a fixed point ``fp`` and its linearization ``lin``."""
+    A = model.reduce(lin.A)
+    eig = np.linalg.eigvals(A)
+    return Analysis(model=model, x_guess=x0, x_star=fp.x, residual_before=fp.history[0],
+                    residual_after=fp.residual, newton_iterations=fp.iterations,
+                    converged=fp.converged, A=A, eig=eig, rho=spectral_radius(A),
+                    event_times=lin.orbit.event_times, A_full=lin.A, times=times, **fields)
+
+
+def _add_fd(res, phases, rtol):
+    """``res`` with the Jacobian by central differences of the return map beside it."""
+    t = time.perf_counter()
+    A_fd = res.model.reduce(hf.jacobian_fd(phases, res.x_star, h=1e-5, rtol=rtol, atol=rtol))
+    res.times["jacobian_fd"] = time.perf_counter() - t
+    res.A_fd, res.rho_fd = A_fd, spectral_radius(A_fd)
+    res.fd_rel_error = float(np.linalg.norm(res.A - A_fd) / np.linalg.norm(A_fd))
 
 
 def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20, rtol=1e-12, law="io", epsilon=None):
@@ -365,19 +375,9 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
                 f"gait '{gait.gait}': under the {law} law domain {b['domain']} ends by "
                 f"{b['rule']} within {b['margin']:.1e} T_v of the corner where its contact guard "
                 "and its time rule fire together: the map is not differentiable there")
-    A = lp.reduce(lin.A)
-    eig = np.linalg.eigvals(A)
-    res = Analysis(model=lp, x_guess=x0, x_star=fp.x, residual_before=fp.history[0],
-                   residual_after=fp.residual, newton_iterations=fp.iterations,
-                   converged=fp.converged, A=A, eig=eig, rho=spectral_radius(A),
-                   event_times=lin.orbit.event_times, A_full=lin.A, times=times,
-                   controller=outputs, law=law, switching=branches)
+    res = _analysis(lp, x0, fp, lin, times, controller=outputs, law=law, switching=branches)
     if fd:
-        t = time.perf_counter()
-        A_fd = lp.reduce(hf.jacobian_fd(phases, fp.x, h=1e-5, rtol=frtol, atol=frtol))
-        times["jacobian_fd"] = time.perf_counter() - t
-        res.A_fd, res.rho_fd = A_fd, spectral_radius(A_fd)
-        res.fd_rel_error = float(np.linalg.norm(A - A_fd) / np.linalg.norm(A_fd))
+        _add_fd(res, phases, frtol)
     return res
 
 
