@@ -16,6 +16,9 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# the shipped Vision 60 gait files, nominal and stabilized (the default of the gait benchmarks)
+SHIPPED_GAITS = [str(HERE.parent / "gaits" / f"vision60_{g}{s}.npz")
+                 for g in ("walk", "amble", "trot") for s in ("", "_stable")]
 
 
 def default_revision() -> str:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -25,14 +26,13 @@ from quadhzd.model.robot import load_robot
 from quadhzd.playback.measure import measure_contraction
 from quadhzd.stability.gait_stability import analyze
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baseline  # noqa: E402 (next to this script)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("gaits", nargs="*", default=[str(ROOT / "gaits" / f"vision60_{g}{s}.npz")
-                                                 for g in ("walk", "amble", "trot")
-                                                 for s in ("", "_stable")])
+    ap.add_argument("gaits", nargs="*", default=baseline.SHIPPED_GAITS)
     ap.add_argument("--laws", default="io,vc")
     ap.add_argument("--push", type=float, default=2.0)
     ap.add_argument("--no-analysis", default="", help="laws to measure without analyzing")

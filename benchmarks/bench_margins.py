@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -24,14 +25,13 @@ from quadhzd.model.robot import load_robot
 from quadhzd.playback.margins import FAMILIES, check_families, find_margins
 from quadhzd.playback.robustness import check_controllers
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baseline  # noqa: E402 (next to this script)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("gaits", nargs="*", default=[str(ROOT / "gaits" / f"vision60_{g}{s}.npz")
-                                                 for g in ("walk", "amble", "trot")
-                                                 for s in ("", "_stable")])
+    ap.add_argument("gaits", nargs="*", default=baseline.SHIPPED_GAITS)
     ap.add_argument("--controllers", default="pd,vc,io")
     ap.add_argument("--families", default=None)
     ap.add_argument("--seconds", type=float, default=20.0)

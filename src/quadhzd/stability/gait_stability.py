@@ -946,17 +946,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                 f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
     rep.workers = workers
     _record_checks(out, rep)
-    if rep.ok and physics is not None:
-        _validate(g, out, rep, rp.robot, physics, allow_worse, say)
-    if rep.ok and save and output is not None:
-        out.save(output)
-        rep.output = Path(output)
-        say(f"wrote {output}")
-    elif not rep.ok and save_failed is not None:
-        out.save(save_failed)
-        what = ("measured worse in MuJoCo than its input" if rep.status == "worse_in_physics"
-                else "not converged, not stable")
-        say(f"wrote {save_failed} (its metadata says: {what})")
+    _finish(g, out, rep, rp.robot, physics, allow_worse, save, output, save_failed, say)
     rep.times["total"] = time.perf_counter() - t_all
     return rep
 
@@ -1035,6 +1025,14 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
                meta=meta, extras=extras)
     rep.gait = out
+    _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed, say)
+    rep.times["total"] = time.perf_counter() - t_all
+    return rep
+
+
+def _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed, say):
+    """The last steps of both stabilize paths: the physics check of a result that held, then
+    ``output`` if it is stabilized, else ``save_failed`` (its metadata says why)."""
     if rep.ok and physics is not None:
         _validate(g, out, rep, robot, physics, allow_worse, say)
     if rep.ok and save and output is not None:
@@ -1043,9 +1041,10 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         say(f"wrote {output}")
     elif not rep.ok and save_failed is not None:
         out.save(save_failed)
-        say(f"wrote {save_failed} (its metadata says: {rep.status}, not stable)")
-    rep.times["total"] = time.perf_counter() - t_all
-    return rep
+        what = {"worse_in_physics": "measured worse in MuJoCo than its input",
+                "not_converged": "not converged, not stable"}.get(rep.status,
+                                                                  f"{rep.status}, not stable")
+        say(f"wrote {save_failed} (its metadata says: {what})")
 
 
 def _validate(g, out, rep, robot, physics, allow_worse, say):

@@ -145,6 +145,25 @@ KEEP = _keep(18)  # for nq = 18
 
 
 # --------------------------------------------------------------------------- vector field
+def _cached_evaluator(field_at, size=8):
+    """``ev(s, x, jac=True)`` of a domain's field ``field_at(s, x, jac)`` (a dict, with "J" when
+    the Jacobian was computed), remembering the last few points: the integrator, the guards and
+    the variational equations ask for the same point several times."""
+    cache = {}
+
+    def ev(s, x, jac=True):
+        key = (float(s), np.asarray(x, float).tobytes())
+        hit = cache.get(key)
+        if hit is not None and (not jac or "J" in hit):
+            return hit
+        if len(cache) > size:
+            cache.clear()
+        out = field_at(s, x, jac)
+        cache[key] = out
+        return out
+    return ev
+
+
 class _Buffered:
     """A CasADi Function of dense inputs and outputs called through its evaluation buffer
     (``Function.buffer``): no DM conversion on the way in or out, which costs more than the
@@ -493,20 +512,11 @@ class RobotPoincare(_EdgeMaps):
             orb = self.orbit
             def des(s):
                 return orb.desired(v, s, H0)
-        cache = {}
 
-        def ev(s, x, jac=True):
-            key = (float(s), np.asarray(x, float).tobytes())
-            hit = cache.get(key)
-            if hit is not None and (not jac or "J" in hit):
-                return hit
-            if len(cache) > 8:
-                cache.clear()
+        def field_at(s, x, jac):
             b, bd, bdd = des(s)
-            out = fld.eval(v, x, H0, b, bd, bdd, jac=jac)
-            cache[key] = out
-            return out
-        return ev
+            return fld.eval(v, x, H0, b, bd, bdd, jac=jac)
+        return _cached_evaluator(field_at)
 
     # ---------------------------------------------------------------- phases
     def phases(self, xi=None, with_dJ=True):
@@ -859,19 +869,8 @@ class LawPoincare(_EdgeMaps):
         return cls(robot, gait.cycle, law_controller(robot, gait, law, nominal=nominal), **kw)
 
     def _evaluator(self, v):
-        fld, cache = self.field, {}
-
-        def ev(s, x, jac=True):
-            key = (float(s), np.asarray(x, float).tobytes())
-            hit = cache.get(key)
-            if hit is not None and (not jac or "J" in hit):
-                return hit
-            if len(cache) > 8:
-                cache.clear()
-            out = fld.eval(v, s, x, jac=jac)
-            cache[key] = out
-            return out
-        return ev
+        fld = self.field
+        return _cached_evaluator(lambda s, x, jac: fld.eval(v, s, x, jac=jac))
 
     def rules(self):
         """Per domain ``(kind, min_time, cap)``: kind "strike", "liftoff" or "time"."""
