@@ -422,7 +422,7 @@ def cmd_simulate(args):
 
     gait, robot = _load_gait_and_robot(args.file)
     if args.controller is None:  # what was certified is what is run
-        args.controller = gait.law if gait.law in ("io", "vc") else "io"
+        args.controller = gait.law if gait.law in ("io", "vc", "vc+ff") else "io"
     if args.nominal and args.controller == "pd":
         raise QuadhzdError("--nominal: only with --controller io or vc (the PD law has no "
                            "stabilized form)")
@@ -594,10 +594,11 @@ def _register_pictures(sub):
     p.add_argument("--perturb", type=number(0, 10), default=0.0,
                    help="push: a shove of the base, resolved through the stance feet, of "
                         "relative size P: |d dq| = P max(|dq|, 1) (e.g. 0.01)")
-    p.add_argument("--controller", default=None, choices=["io", "vc", "pd"],
+    p.add_argument("--controller", default=None, choices=["io", "vc", "vc+ff", "pd"],
                    help="io: the file's IO controller (the stabilized one if stored), vc: the PD "
-                        "on the file's outputs with contact switching, pd: eq. 10 (default: the "
-                        "law the file is certified for, else io)")
+                        "on the file's outputs with contact switching, vc+ff: vc plus the "
+                        "designed torques, pd: eq. 10 (default: the law the file is certified "
+                        "for, else io)")
     p.add_argument("--nominal", action="store_true",
                    help="the Bezier IO controller even if the file stores a stabilized one")
     p.add_argument("--switching", default="state", choices=["state", "time"])
@@ -611,9 +612,10 @@ def _register_pictures(sub):
     p = sub.add_parser("playback", help="the gait's controller in an independent physics engine")
     p.add_argument("file")
     p.add_argument("--engine", default="mujoco", choices=["mujoco"])
-    p.add_argument("--controller", default=None, choices=["pd", "vc", "io"],
+    p.add_argument("--controller", default=None, choices=["pd", "vc", "vc+ff", "io"],
                    help="pd: joint PD on the Bezier outputs (eq. 10); vc: the same PD on the "
-                        "file's outputs (stabilized H0 and orbit when stored); io: the file's "
+                        "file's outputs (stabilized H0 and orbit when stored); vc+ff: vc plus "
+                        "the designed torques; io: the file's "
                         "IO-linearizing controller from MuJoCo's own model quantities (default: "
                         "the law the file is certified for, else pd)")
     p.add_argument("--switching", default=None, choices=["time", "contact"],

@@ -118,8 +118,8 @@ def cmd_stabilize(args):
         _err(f"quadhzd: spectral radius {rep.rho_after:.5f} < {args.target}, but the nonlinear "
              f"closed loop did not converge from every push; no stable gait file written")
     elif rep.status == "not_physical":
-        _err(f"quadhzd: the {args.law} law's fixed point in the rigid model pulls on the ground; "
-             f"no stable gait file written")
+        _err(f"quadhzd: the {args.law} law's orbit in the rigid model is not physical (its "
+             f"stance feet pull on the ground or slip); no stable gait file written")
     elif rep.status == "worse_in_physics":
         a, b = rep.physics.score()
         _err(f"quadhzd: the stabilized controller measures less robust in MuJoCo than its input "
@@ -157,9 +157,10 @@ def register(subparsers):
                         "quadhzd.playback.measure) and print it beside the spectral radius")
     p.add_argument("--measure-push", dest="measure_push", type=number(0, 100, above=True),
                    default=2.0, help="the shove of --measure [N s] (default 2)")
-    p.add_argument("--law", choices=["io", "vc", "pd"], default=None,
+    p.add_argument("--law", choices=["io", "vc", "vc+ff", "pd"], default=None,
                    help="feedback law: io (IO linearization), vc (PD on the file's outputs, "
-                        "contact switching) or pd (eq. 10 on the joints, time switching), as "
+                        "contact switching), vc+ff (vc plus the designed torques) or pd (eq. 10 "
+                        "on the joints, time switching), as "
                         "playback runs them (default: the file's meta law, else io)")
     p.add_argument("--epsilon", type=number(0, MAX_GAIN, above=True),
                    help="IO controller gain (default: the gait's; io only)")
@@ -211,10 +212,11 @@ def register(subparsers):
     p.add_argument("--plot", metavar="DIR",
                    help="save phase portraits of the check runs and the convergence plot (PNG) "
                         "in DIR")
-    p.add_argument("--law", choices=["io", "vc", "pd"], default="io",
-                   help="the law to certify: io (gain scan and BMI, default), or vc (the PD on "
-                        "the outputs that playback runs, with its contact switching: its own "
-                        "fixed point, spectrum and check runs; no BMI); the file records it and "
+    p.add_argument("--law", choices=["io", "vc", "vc+ff", "pd"], default="io",
+                   help="the law to certify: io (gain scan and BMI, default), or vc / vc+ff (the "
+                        "PD on the outputs that playback runs, without or with the designed "
+                        "torques, with its contact switching: its own fixed point, spectrum and "
+                        "check runs; no BMI); the file records it and "
                         "simulate, playback and robustness then run it")
     p.add_argument("--validate", choices=["quick", "margins", "none"], default=None,
                    help="play the input and the result side by side in MuJoCo under the result's "

@@ -744,14 +744,14 @@ class Gait:
     @property
     def law(self):
         """The feedback law this file's controller is certified for (``"io"``, ``"vc"``,
-        ``"pd"``): ``meta["law"]`` of a file whose ``meta["stability"]`` is not marked unstable,
+        ``"vc+ff"``, ``"pd"``): ``meta["law"]`` of a file whose ``meta["stability"]`` is not marked unstable,
         or ``"io"`` for a stabilized file that predates the field (the stabilizer certified the
         IO law only); None for a file that certifies nothing."""
         st = self.meta.get("stability")
         if not isinstance(st, dict) or st.get("stable") is False:
             return None  # e.g. a --save-failed file: not converged, or worse in physics
         law = self.meta.get("law")
-        if law in ("io", "vc", "pd"):
+        if law in ("io", "vc", "vc+ff", "pd"):
             return law
         return "io" if "H0" in self.extras else None
 

@@ -138,6 +138,8 @@ class VCController:
     mirror (an involution).  Body attitude and rates come from the simulated free joint (an
     IMU), the joints from the encoders.
 
+    * ``vc+ff``: ``vc`` plus the designed torques ``u*(s)`` of the domain (mirrored in odd
+      halves; :class:`quadhzd.sim.runs.FeedForward`, the model's own definition).
     * ``vc``: ``u = mirror(-Kp y - Kd dy)`` on all 12 rows, the one gain rule of
       :func:`default_gains`; the joint part of the PD runs inside the actuators (implicit
       damping, as ``pd``), the rest (desired signal, attitude terms of ``H``) is held between
@@ -236,8 +238,10 @@ class VCController:
         """(u, y) in robot joint order: ``u`` the commanded torque (for ``vc`` the part that
         the actuators' built-in joint PD does not supply: ``u_vc + kp q_j + kd dq_j``)."""
         h, y, yd, bdd = self.outputs(v, s, half, q, dq)
-        if self.kind == "vc":
+        if self.kind in ("vc", "vc+ff"):
             u_rel = -self.kp * y - self.kd * yd
+            if self.kind == "vc+ff":
+                u_rel = u_rel + self.out.feedforward(v, s)
             u = self.mirror.u(u_rel) if half else u_rel
             return u + self.kp * q[6:] + self.kd * dq[6:], y
         stance, mask = self.domain(v, half)

@@ -138,7 +138,7 @@ class GaitOutputs:
     """
 
     def __init__(self, gait, robot):
-        from ..sim.runs import StoredOrbit, controller_kind
+        from ..sim.runs import FeedForward, StoredOrbit, controller_kind
 
         meta = gait.meta
         if list(meta.get("actuated", robot.actuated_names)) != list(robot.actuated_names):
@@ -169,6 +169,7 @@ class GaitOutputs:
         if np.any(self.H[:, :, [0, 1, 3]]):
             raise QuadhzdError("gait file: H0 uses x, y or yaw (outputs must not depend on them)")
         self.q0, self.dq0 = q0, dq0
+        self.feedforward = FeedForward(gait, self.V)  # vc+ff: the designed torques u*(v, s)
 
     def desired(self, v, s):
         """(b, db, ddb) of all 12 rows of domain v at local time s.

@@ -68,8 +68,9 @@ What each disturbance does in the simulation (:class:`Scenario`, :class:`Scenari
   see the contacts of the current state).  ``pd`` and ``vc`` use no model.
 * **Sensor noise** (``noise_joint``, ``noise_attitude`` [rad], ``noise_seed``): Gaussian
   noise on the 12 joint angles and on the body's roll and pitch; velocities, yaw and the
-  contact forces of contact switching are exact.  ``vc``/``io``: the ``(q, dq)`` given to the
-  controller is corrupted, resampled at every control step (1 kHz), and for ``vc`` the
+  contact forces of contact switching are exact.  ``vc``/``vc+ff``/``io``: the ``(q, dq)``
+  given to the controller is corrupted, resampled at every control step (1 kHz), and for
+  ``vc``/``vc+ff`` the
   actuators' built-in joint PD (which reads MuJoCo's true joints) is shifted by ``-kp n`` so
   that it too acts on the noisy encoders.  ``pd``: the whole law runs inside the actuators on
   the true state, so noisy encoders are emulated by ``ctrl - kp n`` (``u = kp (q_d - q - n)
@@ -99,7 +100,8 @@ from ..errors import QuadhzdError
 from ..io.files import atomic_write
 from ..model.robot import robot_ref
 
-CONTROLLERS = ("pd", "vc", "io")
+CONTROLLERS = ("pd", "vc", "io")  # the default set of a suite or a margin search
+KNOWN_CONTROLLERS = ("pd", "vc", "vc+ff", "io")  # every law playback runs
 PUSH_TIME = 5.0  # s
 PUSH_WINDOW = 0.01  # s: the push's force acts over 10 ms
 STEP_AHEAD = 0.3  # m: step line ahead of the foremost foot at t = 0
@@ -377,13 +379,14 @@ def check_controllers(names=CONTROLLERS, option="controllers"):
     out = []
     for n in names:
         n = str(n).strip()
-        if n not in CONTROLLERS:
+        if n not in KNOWN_CONTROLLERS:
             raise QuadhzdError(f"{option}: unknown controller {n!r}; allowed: "
-                               + ", ".join(CONTROLLERS))
+                               + ", ".join(KNOWN_CONTROLLERS))
         if n not in out:
             out.append(n)
     if not out:
-        raise QuadhzdError(f"{option}: no controller given; allowed: " + ", ".join(CONTROLLERS))
+        raise QuadhzdError(f"{option}: no controller given; allowed: "
+                           + ", ".join(KNOWN_CONTROLLERS))
     return tuple(out)
 
 
@@ -456,12 +459,12 @@ class RobustnessResult:
         w = max([8] + [len(s.name) for s in self.scenarios])
         lines = [f"robustness of gait '{self.gait}' on {self.robot} in MuJoCo, "
                  f"{self.seconds:g} s per run",
-                 f"{'scenario':<{w}}  {'ctrl':<4}  {'result':<16}  {'speed':>6}  "
+                 f"{'scenario':<{w}}  {'ctrl':<5}  {'result':<16}  {'speed':>6}  "
                  f"{'lateral':>8}  {'yaw':>8}",
-                 f"{'':<{w}}  {'':<4}  {'':<16}  {'[%]':>6}  {'[m/m]':>8}  {'[deg/m]':>8}"]
+                 f"{'':<{w}}  {'':<5}  {'':<16}  {'[%]':>6}  {'[m/m]':>8}  {'[deg/m]':>8}"]
         for r in self.rows:
             res = f"survived {r.time:.2f} s" if r.survived else f"FELL at {r.time:.2f} s"
-            lines.append(f"{r.scenario:<{w}}  {r.controller:<4}  {res:<16}  "
+            lines.append(f"{r.scenario:<{w}}  {r.controller:<5}  {res:<16}  "
                          f"{f(r.speed_ratio, '.0f', 100.0):>6}  "
                          f"{f(r.lateral_drift_per_m, '+.3f'):>8}  "
                          f"{f(r.yaw_drift_per_m, '+.2f', 180 / math.pi):>8}")
@@ -606,4 +609,5 @@ def run_suite(gait, robot, controllers=CONTROLLERS, scenarios=None, seconds=20.0
 
 
 __all__ = ["Scenario", "ScenarioRun", "StepGeometry", "SUITE", "SCENARIOS", "CONTROLLERS",
+           "KNOWN_CONTROLLERS",
            "SuiteRow", "RobustnessResult", "run_suite", "select_scenarios", "check_controllers"]

@@ -263,7 +263,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     lim = np.asarray(gait.meta.get("effort_limit", robot.effort_limit), float)
     lim = np.broadcast_to(lim, (robot.nu,)).astype(float)
     model = build_mjcf(robot, mu=mu, timestep=timestep,
-                       pd_gains=(kp, kd) if controller == "vc" else None,
+                       pd_gains=(kp, kd) if controller in VC_LAWS else None,
                        scenario=scenario, start=out.q0)
     data = mujoco.MjData(model)
     lay = MjcfLayout.of(model, robot)
@@ -332,12 +332,12 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
                 s = t - t_start
             s = min(max(s, 0.0), CONTACT_MAX_FRAC * out.durations[v])
             ctrl, y = ctl.torque(data, v, s, half, q, dq)
-            if run is not None and controller == "vc":
+            if run is not None and controller in VC_LAWS:
                 ctrl = run.encoders(ctrl)  # the actuators' joint PD reads noisy encoders too
         if stop:
             fall_time = t if fall_reason else None
             u_now = (np.clip(ctrl - kp * data.qpos[jq] - kd * data.qvel[jv], -lim, lim)
-                     if controller == "vc" else ctrl)
+                     if controller in VC_LAWS else ctrl)
             ts.append(t), qps.append(data.qpos.copy()), qvs.append(data.qvel.copy())
             us.append(u_now), ys.append(y)
             break
@@ -356,6 +356,8 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
                 switches=switches, timeouts=timeouts, source=out.kind, sections=sections)
 
 
+VC_LAWS = ("vc", "vc+ff")  # the PD laws on the outputs (the PD runs in the actuators)
+PLAYBACK_CONTROLLERS = ("pd", "vc", "vc+ff", "io")
 MAX_SECONDS = 3600.0  # the longest run accepted [s]
 MAX_GAIN = 1e6  # the largest PD or IO gain accepted
 
@@ -377,7 +379,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
              io_model="qp", scenario=None):
     """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 10).
 
-    ``controller="vc"``/``"io"`` run the file's virtual constraints (:class:`VCController`);
+    ``controller="vc"``/``"vc+ff"``/``"io"`` run the file's virtual constraints
+    (:class:`VCController`; ``vc+ff`` adds the designed torques to ``vc``'s PD);
     ``io_model`` picks how the io law is solved: ``"qp"`` (default: MuJoCo's M, bias and
     stance-foot Jacobians, the stance forces kept in their friction cones,
     :meth:`quadhzd.model.contact.ContactModel.io_qp`),
@@ -416,8 +419,9 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
         raise QuadhzdError(f"gait was designed for robot '{name}' with {np.shape(gait.q)[1:]} "
                            f"coordinates, not for '{robot.name}' ({robot.nq})")
     mu = float(meta.get("mu", 0.6) if mu is None else mu)
-    if controller not in ("pd", "vc", "io"):
-        raise QuadhzdError(f"controller must be 'pd', 'vc' or 'io', got {controller!r}")
+    if controller not in PLAYBACK_CONTROLLERS:
+        raise QuadhzdError(f"controller must be one of {', '.join(PLAYBACK_CONTROLLERS)}, got "
+                           f"{controller!r}")
     if switching is None:  # the paper's time-based pd; the virtual constraints on contact
         switching = "time" if controller == "pd" else "contact"
     if switching not in ("time", "contact"):
@@ -434,7 +438,8 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
                          timestep, log_rate, epsilon, io_model, scenario)
         result = _finish(gait, robot, meta, seconds, r["q0"], r["lay"], r["applied"],
                          r["errors"], r["logs"], r["fall_time"], r["fall_reason"], r["lim"],
-                         kp=kp, kd=kd, feedforward=False, desired_source=r["source"],
+                         kp=kp, kd=kd, feedforward=controller == "vc+ff",
+                         desired_source=r["source"],
                          bezier_error=float("nan"), timestep=timestep, mu=mu_run,
                          controller=controller, switching=switching, rate=float(rate),
                          epsilon=r["epsilon"], switches=r["switches"], timeouts=r["timeouts"],

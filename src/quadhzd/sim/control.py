@@ -135,11 +135,16 @@ class OutputPD(_Base):
     only) every motor acts, as in MuJoCo, so the contact model of each domain has all motors on
     (``B_v = B``).  ``desired(v, s) -> (b, db)`` (12 rows each); ``H`` (V, 12, nq).
 
+    ``u_ff(v, s) -> (nu,)`` (optional) adds a feed-forward torque inside the clip (``vc+ff``:
+    the designed torques, so that the designed orbit, where ``y = dy = 0``, is a solution of
+    the closed loop whatever the gains).
+
     :meth:`law` returns the torque and the rows where the clip is not active; there ``du/dx =
     -[Kp H_v, Kd H_v]`` (:meth:`torque_jacobian`), elsewhere 0.
     """
 
-    def __init__(self, robot, cycle, outputs, H, desired, kp, kd, lim=None, label="vc"):
+    def __init__(self, robot, cycle, outputs, H, desired, kp, kd, lim=None, label="vc",
+                 u_ff=None):
         super().__init__(robot, cycle, outputs)
         n, nu = robot.nq, robot.nu
         self.H = np.asarray(H, float)
@@ -151,6 +156,7 @@ class OutputPD(_Base):
         lim = robot.effort_limit if lim is None else lim
         self.lim = np.broadcast_to(np.asarray(lim, float), (nu,)).copy()
         self._desired = desired
+        self.u_ff = u_ff
         self.label = label
         self.contact = [ContactModel(robot, d.stance) for d in cycle.domains]  # every motor on
         self._contact_data = [m.create_data() for m in self.contact]
@@ -160,6 +166,8 @@ class OutputPD(_Base):
         b, bd = self._desired(v, s)
         h = self.H[v]
         raw = -self.kp * (h @ q - b) - self.kd * (h @ dq - bd)
+        if self.u_ff is not None:
+            raw = raw + self.u_ff(v, s)
         u = np.clip(raw, -self.lim, self.lim)
         return u, np.abs(raw) < self.lim
 

@@ -51,11 +51,13 @@ _NOT_INVARIANT = DROPPED
 
 
 def controller_kind(gait, kind="io", nominal=False):
-    """"stabilized", "nominal", "vc" or "pd": which controller :func:`gait_controller` builds."""
-    if kind in ("pd", "vc"):
+    """"stabilized", "nominal", "vc", "vc+ff" or "pd": which controller :func:`gait_controller`
+    builds."""
+    if kind in PD_LAWS:
         return kind
     if kind != "io":
-        raise OptionsError("controller", f"controller: expected 'io', 'vc' or 'pd', got '{kind}'")
+        raise OptionsError("controller", f"controller: expected 'io', {', '.join(repr(k) for k in PD_LAWS)}, "
+                                         f"got '{kind}'")
     if nominal:
         return "nominal"
     present = [k for k in STABILIZED_EXTRAS if k in gait.extras]
@@ -67,6 +69,32 @@ def controller_kind(gait, kind="io", nominal=False):
                          f"{', '.join(missing)}; rewrite it with `quadhzd stabilize` or run the "
                          f"Bezier controller with --nominal")
     return "stabilized"
+
+
+class FeedForward:
+    """The designed joint torques of a gait per domain, ``u_ff(v, s)`` (robot joint order, the
+    cycle's own labels): linear between the rows of domain ``v`` at local times ``t - t_v``
+    (the collocation's controls), held past the domain's last row (a late touchdown) and before
+    its first.  The one definition of the feed-forward of ``vc+ff`` in our model and in
+    MuJoCo."""
+
+    def __init__(self, gait, n_domains):
+        t, u, dom = (np.asarray(a) for a in (gait.t, gait.u, gait.domain))
+        self.s, self.u = [], []
+        for v in range(n_domains):
+            r = np.flatnonzero(dom == v)
+            if r.size < 2:
+                raise GaitFileError(f"gait file: domain {v} has {r.size} rows, the feed-forward "
+                                    "needs at least 2")
+            self.s.append(np.asarray(t[r], float) - float(t[r[0]]))
+            self.u.append(np.asarray(u[r], float))
+
+    def __call__(self, v, s):
+        sv, uv = self.s[v], self.u[v]
+        k = int(np.clip(np.searchsorted(sv, s, side="right") - 1, 0, sv.size - 2))
+        h = sv[k + 1] - sv[k]
+        w = 0.0 if h <= 0 else min(max((s - sv[k]) / h, 0.0), 1.0)
+        return (1.0 - w) * uv[k] + w * uv[k + 1]
 
 
 class StoredOrbit:
@@ -161,8 +189,8 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
     cycle = cycle or gait.cycle
     label = controller_kind(gait, kind, nominal)
     outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
-    if label == "vc":
-        ctl = law_controller(robot, gait, "vc", cycle, nominal=nominal)
+    if label in ("vc", "vc+ff"):
+        ctl = law_controller(robot, gait, label, cycle, nominal=nominal)
     elif label == "stabilized":
         ctl = stabilized_controller(robot, gait, cycle, epsilon)
     elif label == "nominal":
@@ -176,7 +204,7 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
     return cycle, ctl
 
 
-PD_LAWS = ("vc", "pd")
+PD_LAWS = ("vc", "vc+ff", "pd")
 
 
 def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False):
@@ -189,6 +217,9 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
       recorded orbit; a nominal file's joint selection and Bezier desired; past a domain's
       duration the desired continues linearly (``b(T) + db(T) (s - T)``, ``db(T)``: a late
       touchdown under contact switching); the effort limit of the file's metadata.
+    * ``"vc+ff"``: ``vc`` plus the designed torques (:class:`FeedForward`) inside the clip:
+      on the designed orbit the outputs vanish and the torque is the designed one, so the
+      orbit does not move with the gains (up to the collocation's interpolation error).
     * ``"pd"`` (playback's time-based eq. 10): the joint selection and the Bezier desired, the
       robot's effort limit.
 
@@ -207,7 +238,8 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
     kp, kd = (kp0 if kp is None else kp), (kd0 if kd is None else kd)
     H = np.tile(np.eye(n)[robot.actuated], (V, 1, 1))
     orbit = None
-    if law == "vc" and controller_kind(gait, nominal=nominal) == "stabilized":
+    vc = law in ("vc", "vc+ff")
+    if vc and controller_kind(gait, nominal=nominal) == "stabilized":
         H = np.array(gait.extras["H0"], float)
         if H.shape != (V, robot.nu, n):
             raise GaitFileError(f"gait file: extra 'H0' has shape {H.shape}, expected "
@@ -233,8 +265,9 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
             return b + bd * (s - tv), bd
         return within(v, s)
 
-    lim = gait.meta.get("effort_limit", robot.effort_limit) if law == "vc" else robot.effort_limit
-    return OutputPD(robot, cycle, outputs, H, desired, kp, kd, lim, label=law)
+    lim = gait.meta.get("effort_limit", robot.effort_limit) if vc else robot.effort_limit
+    u_ff = FeedForward(gait, V) if law == "vc+ff" else None
+    return OutputPD(robot, cycle, outputs, H, desired, kp, kd, lim, label=law, u_ff=u_ff)
 
 
 def push_state(robot, cycle, x, size, seed=0):

@@ -36,6 +36,7 @@ the gain scan, the check runs, the region estimate).
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -186,7 +187,7 @@ def _linearize(gait, phases, x, rtol):
                                f"computed ({exc})") from None
 
 
-LAWS = ("io", "vc", "pd")
+LAWS = ("io", "vc", "vc+ff", "pd")
 
 
 @single_threaded
@@ -347,7 +348,7 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
     outputs = "nominal" if law == "pd" else controller_kind(gait, nominal=nominal)
     if x_guess is not None:
         x0 = np.asarray(x_guess, float)
-    elif law == "vc" and outputs == "stabilized":
+    elif law in ("vc", "vc+ff") and outputs == "stabilized":
         x0 = np.asarray(gait.extras["x_star"], float)
     else:
         x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
@@ -773,8 +774,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         output = Path.cwd() / default_output(src)
     _check_output(src, output)
     _check_output(src, save_failed, "save_failed")
-    if law not in ("io", "vc", "pd"):
-        raise OptionsError("law", f"law: expected one of io, vc, pd, got {law!r}")
+    if law not in LAWS:
+        raise OptionsError("law", f"law: expected one of {', '.join(LAWS)}, got {law!r}")
     if law != "io":
         return _certify_law(g, law, target=target, output=output, check_steps=check_steps,
                             check_pushes=check_pushes, save=save, save_failed=save_failed,
@@ -972,17 +973,19 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         return rep
     robot = an.model.robot
     ctl = law_controller(robot, g, law, nominal=True)
-    # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground
-    # is no physical orbit (the check runs, unilateral, would stop at once)
-    n = robot.nq
-    _, lam, _ = ctl.closed_loop(0, 0.0, an.x_star[:n], an.x_star[n:])
-    normal = np.asarray(lam, float)[2::3]
-    stance = g.cycle.domains[0].stance
-    if np.any(normal < 0):
-        pulls = ", ".join(f"{leg} {f:+.1f} N" for leg, f in zip(stance, normal) if f < 0)
-        say(f"FAILED: the {law} law's fixed point pulls on the ground at the start of "
-            f"{g.cycle.domains[0].name} ({pulls}): the rigid model's orbit of this law is not "
-            f"physical, so nothing is certified")
+    # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground,
+    # or need more friction than the ground has, is no physical orbit (the check runs,
+    # unilateral, would stop at once; MuJoCo's feet would lift or slip)
+    contact = orbit_contact(an.model, an.x_star, float(g.meta.get("mu", 0.6)))
+    say(f"[{law}] orbit contact: smallest normal force {contact['min_normal']:+.1f} N "
+        f"({contact['min_normal_at']}), largest |f_t|/f_n {contact['max_friction_ratio']:.3f} "
+        f"(ground mu {contact['mu']:g})")
+    if not contact["physical"]:
+        why = (f"its stance feet pull on the ground ({contact['min_normal']:+.1f} N at "
+               f"{contact['min_normal_at']})" if contact["min_normal"] < 0 else
+               f"it needs friction {contact['max_friction_ratio']:.3f} > mu {contact['mu']:g}")
+        say(f"FAILED: the {law} law's orbit in the rigid model is not physical: {why}, so "
+            "nothing is certified")
         rep.status = "not_physical"
         rep.times["total"] = time.perf_counter() - t_all
         return rep
@@ -1010,8 +1013,10 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         "law": law, "section": "after the relabeling; x, y, yaw removed (normalized)",
         "switching": "contact (playback's rule)", "rho_after": float(an.rho),
         "rho_before": float(an.rho), "iterations": 0, "xi_zero": True,
-        "outputs": "the file's Bezier outputs, PD gains of default_gains",
+        "outputs": "the file's Bezier outputs, PD gains of default_gains"
+                   + (", plus the designed torques" if law == "vc+ff" else ""),
         "branches": an.as_dict()["switching"], "status": rep.status, "stable": ok,
+        "orbit_contact": contact,
         "checks": [r.as_dict() for r in rep.checks], "region": {},
     }
     # the certified controller is the Bezier one: an io-stabilized input's outputs and orbit go
@@ -1028,6 +1033,28 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed, say)
     rep.times["total"] = time.perf_counter() - t_all
     return rep
+
+
+def orbit_contact(lp, x_star, mu, samples=41):
+    """The stance forces along the orbit of a PD law from ``x_star`` (:class:`LawPoincare`
+    ``lp``, bilateral constraints): ``{"min_normal" [N], "min_normal_at" ("FR in D1 at 0.12
+    s"), "max_friction_ratio" (|f_t| / f_n), "mu", "physical"}``, ``physical`` when every
+    normal force is >= 0 and within the friction cone of ``mu``, at ``samples`` points of each
+    domain."""
+    res = hf.flow(lp.phases(), x_star, rtol=LAW_RTOL, atol=LAW_RTOL)
+    worst, where, ratio = math.inf, "", 0.0
+    for v, pf in enumerate(res.phases):
+        stance = lp.cycle.domains[v].stance
+        for s in np.linspace(0.0, pf.s_end, samples):
+            lam = np.asarray(lp.field.eval(v, s, pf.dense(s), jac=False)["lam"], float)
+            f = lam.reshape(-1, 3)
+            for leg, (fx, fy, fz) in zip(stance, f):
+                if fz < worst:
+                    worst, where = float(fz), f"{leg} in {pf.name} at {s:.3f} s"
+                if fz > 0:
+                    ratio = max(ratio, float(math.hypot(fx, fy) / fz))
+    return {"min_normal": worst, "min_normal_at": where, "max_friction_ratio": ratio,
+            "mu": float(mu), "physical": bool(worst >= 0 and ratio <= mu)}
 
 
 def _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed, say):
@@ -1117,16 +1144,17 @@ def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switch
     check_run(steps, perturb, epsilon)
     cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
     notes, start = [], "fixed_point"
-    if controller == "vc":
-        if switching == "state":  # the deployed rule of the vc law
+    if controller in ("vc", "vc+ff"):
+        if switching == "state":  # the deployed rule of the vc laws
             switching = "contact"
-        if x_star is None and gait.law == "vc" and LAW_X_STAR in gait.extras:
+        if x_star is None and gait.law == controller and LAW_X_STAR in gait.extras:
             x_star = gait.extras[LAW_X_STAR]
         elif x_star is None:
             x_star = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
             start = "first_state"
-            notes.append("the file stores no fixed point of the vc law (quadhzd stabilize --law "
-                         "vc finds and stores it); starting from the gait's first state")
+            notes.append(f"the file stores no fixed point of the {controller} law (quadhzd "
+                         f"stabilize --law {controller} finds and stores it); starting from the "
+                         "gait's first state")
     if x_star is None:
         try:
             x_star = find_fixed_point(gait, robot=robot)

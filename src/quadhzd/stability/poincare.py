@@ -823,7 +823,7 @@ class TorqueLawField:
         return out
 
 
-LAW_SWITCHING = {"vc": "contact", "pd": "time"}
+LAW_SWITCHING = {"vc": "contact", "vc+ff": "contact", "pd": "time"}
 CORNER_TOL = 1e-6  # fraction of T_v: closer to the corner of a guard and its time rule is refused
 
 
