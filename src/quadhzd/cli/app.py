@@ -411,6 +411,45 @@ def cmd_animate(args):
     return 0
 
 
+def cmd_view(args):
+    from pathlib import Path
+
+    from ..viz.viewer import page
+
+    _positive_count("--half-cycles", args.half_cycles, 1000)
+    _positive_count("--fps", args.fps, 1000)
+    if args.controller is not None:
+        from ..playback.run import PLAYBACK_CONTROLLERS
+
+        if args.controller not in PLAYBACK_CONTROLLERS:
+            raise QuadhzdError(f"--controller: expected one of {', '.join(PLAYBACK_CONTROLLERS)}, "
+                               f"got {args.controller!r}")
+    library = Path(args.file).is_dir()
+    if library:  # the index and every gait file it names are inputs
+        from ..library import Library
+
+        if args.controller is not None:
+            raise QuadhzdError(f"--controller: plays one gait file, not a library folder ({args.file})")
+        source, robot = Library(args.file), None
+        inputs, default = source.index.files(), Path(args.file).resolve().name + "_view.html"
+    else:
+        inputs, default = [args.file], _stem(args.file) + "_view.html"
+    out = check_out(args, args.output or default, "-o/--output", inputs, explicit=args.output is not None)
+    run = None
+    if not library:
+        source, robot = _load_gait_and_robot(args.file)
+        if args.controller is not None:
+            from ..playback import playback
+
+            run = playback(source, robot, seconds=args.seconds, controller=args.controller)
+    result = page(source, robot, run=run, half_cycles=args.half_cycles, fps=args.fps)
+    result.save(out)
+    n = len(result.entries)
+    print(f"{out}: {result.title}" + (f", {n} entries to pick from" if n > 1 else "")
+          + f" ({len(result.html) / 1e6:.1f} MB, opens without a server)")
+    return 0
+
+
 def _positive_count(flag, value, high):
     if not 1 <= value <= high:
         raise QuadhzdError(f"{flag}: must be >= 1 and <= {high}, got {value}")
@@ -587,6 +626,20 @@ def _register_pictures(sub):
     p.add_argument("--half-cycles", dest="half_cycles", type=int, default=4)
     p.add_argument("--fps", type=int, default=25)
     p.set_defaults(func=cmd_animate)
+    p = sub.add_parser("view", help="a 3-D viewer page (MeshCat): the robot from its URDF playing the gait, "
+                                    "contact forces, swing-foot paths, a time slider")
+    p.add_argument("file", help="gait file, or a library folder (its solved entries, picked on the page)")
+    p.add_argument("--controller", default=None,
+                   help="play a MuJoCo playback run of this law (pd, vc, vc+ff, io; see playback) "
+                        "instead of the designed gait")
+    p.add_argument("--seconds", type=number(0, MAX_SECONDS, above=True), default=4.0,
+                   help="length of the --controller run (default 4)")
+    p.add_argument("--half-cycles", dest="half_cycles", type=int, default=4,
+                   help="half cycles of the designed gait (default 4)")
+    p.add_argument("--fps", type=int, default=30, help="animation frames per second (default 30)")
+    p.add_argument("-o", "--output", help="HTML page to write (default <gait>_view.html in the current folder)")
+    p.add_argument("--force", action="store_true", help="replace an existing default page")
+    p.set_defaults(func=cmd_view)
     p = sub.add_parser("simulate", help="closed-loop run of the file's controller in the hybrid simulator "
                                         "from the fixed point, phase portraits vs design")
     p.add_argument("file")
