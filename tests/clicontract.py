@@ -1,4 +1,4 @@
-"""The CLI's contract, as the reliability tests check it (README: Exit codes and guarantees).
+"""The CLI's contract, as the reliability tests check it (docs/cli.md: Exit codes and guarantees).
 
 :func:`run` calls ``quadhzd.cli.app.main`` in-process in a given working folder, with stdout and
 stderr captured (a subprocess costs 2 s).  :func:`snapshot` records the files of folders (name

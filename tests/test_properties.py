@@ -1,4 +1,4 @@
-"""Property-based tests of the CLI's contract (README: Exit codes and guarantees), with hypothesis.
+"""Property-based tests of the CLI's contract (docs/cli.md: Exit codes and guarantees), with hypothesis.
 
 1. Random corruptions of a shipped gait file, fed to every command: a corruption that always
    breaks the format is refused by each command with exit 2, one stderr line naming the file,
@@ -172,7 +172,7 @@ def test_the_bomb_corruption_really_declares_a_huge_array(tmp_path):
 
 
 # ----------------------------------------------------------------------------- option values
-# flag -> (kind, low, low_open, high, extra argv): the documented ranges (README, --help)
+# flag -> (kind, low, low_open, high, extra argv): the documented ranges (docs/cli.md, --help)
 FLAGS = {
     "optimize": {"--speed": ("float", 0, False, 10, []), "--nodes": ("int", 2, False, 100, []),
                  "--mu": ("float", 0, True, 10, []), "--clearance": ("float", 0, True, 1, []),

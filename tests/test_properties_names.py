@@ -1,4 +1,4 @@
-"""Property-based tests of issue 30's classes (README: Exit codes and guarantees), with hypothesis
+"""Property-based tests of issue 30's classes (docs/cli.md: Exit codes and guarantees), with hypothesis
 and the derandomized profile of tests/test_properties.py:
 
 1. Names: a random gait/robot/domain name (control characters, lone surrogates, ``*/``,
