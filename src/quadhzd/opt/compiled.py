@@ -28,10 +28,9 @@ A first solve does not wait for the compiler (``SolverOptions.compile="backgroun
 default): the libraries it lacks are compiled by one detached, low-priority process
 (:func:`compile_in_background`) while it runs on CasADi's virtual machine, and the solves
 that start after they are written use them.  The virtual machine computes the same
-derivatives, so the iterates are the same, only slower (the Vision 60 trot: 10 s on the virtual
-machine instead of 7 s compiled, while compiling first costs 20 s in all).  Each library being built has a
-claim file next to it, so concurrent runs do not build it twice.  ``"auto"`` compiles first
-and waits (for long runs on a fresh cache).
+derivatives, so the iterates are the same, only slower (docs/performance.md has the times).
+Each library being built has a claim file next to it, so concurrent runs do not build it twice.
+``"auto"`` compiles first and waits (for long runs on a fresh cache).
 
 Settings: ``SolverOptions.compile`` ("background" | "auto" | "never"), ``$QUADHZD_COMPILE=0``
 (never), ``$QUADHZD_CACHE`` (the cache directory; default ``~/.cache/quadhzd``), ``$CC``.
@@ -56,8 +55,7 @@ import numpy as np
 
 FLAGS = ("-Og", "-fPIC", "-shared")
 # functions evaluated at one point per iteration (the impacts; an apex-only foot height) are built without
-# optimization: 5x faster to compile (the trot's two impacts: 2.7 s instead of 15 s), 3x slower
-# to run, which is microseconds per solve
+# optimization: several times faster to compile and slower to run, which is microseconds per solve
 QUICK_FLAGS = ("-O0", "-fPIC", "-shared")
 TIMEOUT = 600.0  # seconds per library
 RECIPE = "structured-3"  # bump when structured.block_derivative_functions changes

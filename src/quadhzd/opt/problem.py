@@ -489,8 +489,7 @@ class GaitProblem:
         DDQf = b.var(f"{pre}/ddq", (len(free), P), -500.0, 500.0, init["ddq"], scale=10.0)
         if exact:
             # the actuated joints ARE the Bezier outputs: y = 0 identically (the exact closed
-            # loop).  (Lifting them to variables tied to alpha by equalities was measured to
-            # construct 2x faster but to converge far worse; substitution it is.)
+            # loop), substituted: as variables tied to alpha by equalities they converge far worse
             where = {i: ("f", free.index(i)) if i in free else ("a", act.index(i)) for i in range(n)}
 
             def interleave(fr, ac, where=where):

@@ -116,20 +116,15 @@ def _ipopt_options(options: SolverOptions, problem, callback, timing):
         "ipopt.mu_strategy": "adaptive",
         "ipopt.linear_solver": "mumps",
         "ipopt.mumps_pivot_order": 5,  # METIS: the fastest ordering measured on these KKT systems
-        # no MUMPS scaling (Ipopt's default 77 lets MUMPS choose one each factorization): the
-        # trot 58 iterations instead of 70, Ipopt's own time 4.7-7.7 s against 8.6-11.7 s (3 runs
-        # each, 2 cores), walk 37 (38), amble 48 (47), the same optima (cost to 1e-4)
+        # no MUMPS scaling (Ipopt's default lets MUMPS choose one each factorization): fewer
+        # iterations and faster KKT solves on these problems, at the same optima
         "ipopt.mumps_scaling": 0,
-        # fewer pivoting delays (Ipopt raises the tolerance again when a solve is inaccurate):
-        # factorizations, default 1e-6 -> 1e-8, Vision 60 from the seeds: walk 70 -> 72, amble
-        # 92 -> 97, trot 129 -> 91, pace 70 -> 69, bound 341 -> 190, gallop 84 -> 85, pronk
-        # 530 -> 371, the same optima; walk/amble/trot at 0.8x and 1.2x their speeds 514 -> 534
-        # (the trot at 0.8x reaches a lower optimum); Go2 / A1 / Solo-12 trots 219 -> 189,
-        # 115 -> 181, 123 -> 137: 2277 -> 2016 factorizations in all
+        # a lower pivot tolerance than Ipopt's 1e-6: fewer delayed pivots, fewer factorizations
+        # in all over the gaits and robots (Ipopt raises it again when a solve is inaccurate)
         "ipopt.mumps_pivtol": 1e-8,
         # Ipopt returns f, g and the multipliers itself: CasADi's "nlp_grad" (the Lagrangian's
         # gradient, for multipliers it would recompute) costs a reverse sweep of the whole
-        # expanded g when the solver is built, 0.36 s of the Vision 60 trot's 1.45 s setup
+        # expanded g when the solver is built, a large part of the setup
         "no_nlp_grad": True, "calc_f": False, "calc_g": False, "calc_lam_x": False, "calc_lam_p": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
@@ -178,11 +173,9 @@ def _solver_threads(n):
     """Run Ipopt with n threads in its linear algebra (then restore the previous counts).
 
     On these KKT systems (3,000-8,000 rows) extra threads cost far more than they give: the
-    sparse factorizations are small, and the idle OpenBLAS threads spin in the kernel (measured
-    on the trot, 2 cores: 9 s of system time in 13 s of linear algebra with OpenBLAS's default 2
-    threads, 0.6 s with 1).  One thread is faster, and makes the iterates independent of the
-    machine's core count: floating-point reductions in another order lead Ipopt down another
-    path (the trot: 100 iterations to cost 157.64 with 2 threads, 70 to 155.97 with 1).
+    sparse factorizations are small, and the idle OpenBLAS threads spin in the kernel.  One
+    thread is faster, and makes the iterates independent of the machine's core count:
+    floating-point reductions in another order lead Ipopt down another path.
     """
     pools = _thread_pools() if n else []
     before = [get() for get, _ in pools]

@@ -61,9 +61,8 @@ def block_derivative_functions(fun, parts=None):
     d2/dw2 = A' H_z A + sum_i (dL/dz_i) d2 z_i/dw2 with A = dz/dw.  For the gait's dynamics
     rows z = (q, dq, ddq, u, lam) and the lift puts the Bezier outputs into the actuated joints:
     differentiating the whole composition twice lets the Bezier coefficients into every
-    intermediate of the dynamics (the Vision 60 trot's stance domain: 146,737 instructions),
-    the chain rule keeps them out (72,052, the same values to 1e-14): half the compiled code,
-    and 0.43-0.51 ms instead of 0.80-0.85 ms per point on the virtual machine.
+    intermediate of the dynamics; the chain rule keeps them out (the same values to 1e-14),
+    with about half the code and half the time per point.
     """
     name = fun.name()
     w = ca.SX.sym("w", fun.size1_in(0))
