@@ -81,8 +81,8 @@ def test_view_command_writes_a_page_and_refuses_bad_input(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["vision60_walk_view.html"]
 
 
-def test_library_folder_gives_its_entries_to_pick_from(tmp_path):
-    lib = tmp_path / "lib"
+def _library(lib):
+    """A library folder of the shipped walk and trot (copies, no solve)."""
     lib.mkdir()
     idx = Index(lib)
     for name, src in (("walk.npz", WALK), ("trot.npz", TROT)):
@@ -91,6 +91,11 @@ def test_library_folder_gives_its_entries_to_pick_from(tmp_path):
         idx.put({"robot": gait.robot, "urdf_sha256": gait.urdf_sha256, "gait": gait.gait,
                  "speed": gait.meta["mean_speed"], "status": "ok", "file": name, "options_digest": "d" * 16})
     idx.save()
+    return lib
+
+
+def test_library_folder_gives_its_entries_to_pick_from(tmp_path):
+    lib = _library(tmp_path / "lib")
     code, out, err = run(["view", lib, "--half-cycles", "1", "-o", "lib.html"], tmp_path)
     assert code == 0, err
     assert "2 entries to pick from" in out
@@ -150,6 +155,9 @@ LINKS_DRAWN = """links => links.map(path => {
 })"""
 
 
+VISIBLE = "() => quadhzdEntries.map(k => viewer.scene_tree.children['meshcat'].children[k].object.visible)"
+
+
 def test_page_renders_in_a_headless_browser(walk_page, tmp_path):
     try:
         from playwright.sync_api import sync_playwright
@@ -157,7 +165,11 @@ def test_page_renders_in_a_headless_browser(walk_page, tmp_path):
         sync_playwright = None
     _need("playwright", sync_playwright)
     browser_path = _need("a Chromium browser", _chromium())
+    from quadhzd.library import Library
+    from quadhzd.viz import page
+
     html = walk_page.save(tmp_path / "walk.html")
+    library_html = page(Library(_library(tmp_path / "lib")), half_cycles=1).save(tmp_path / "lib.html")
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=browser_path, args=CHROMIUM_ARGS)
         try:
@@ -172,6 +184,11 @@ def test_page_renders_in_a_headless_browser(walk_page, tmp_path):
             tab.evaluate("() => { viewer.set_property(['meshcat'], 'visible', false); viewer.set_dirty(); }")
             tab.wait_for_timeout(500)
             empty = _png(tab.screenshot())
+            tab.goto(library_html.resolve().as_uri())  # the entries to pick from: one shown at a time
+            tab.wait_for_function("() => window.quadhzdEntries !== undefined")
+            shown = [tab.evaluate(VISIBLE)]
+            tab.click("text=trot 0.4 m/s")
+            shown.append(tab.evaluate(VISIBLE))
         finally:
             browser.close()
     assert not errors, errors
@@ -180,3 +197,4 @@ def test_page_renders_in_a_headless_browser(walk_page, tmp_path):
     assert len(np.unique(shot.reshape(-1, 3), axis=0)) > 50
     changed = np.abs(shot - empty).sum(axis=2) > 30
     assert changed.mean() > 0.01, changed.mean()
+    assert shown == [[True, False], [False, True]]
