@@ -123,3 +123,61 @@ def test_vc_ff_field_jacobian_matches_fd(walk, robot):
                                   x, 1e-6)
             assert np.linalg.norm(ev["J"] - fd) / np.linalg.norm(fd) < 1e-6
     assert clipped > 0
+
+
+# --------------------------------------------------------------------------- the fixed point
+WALK_FIXED_POINT = Path(__file__).parent / "data" / "vision60_walk_vcff_fixed_point.npy"
+
+
+def test_vc_ff_fixed_point_is_the_designed_orbit(walk, robot):
+    """The stored vc+ff fixed point of the walk (Newton on the return map, slow test below)
+    is a fixed point of today's map (|P(x) - x| small) and lies within 1 % of the designed
+    state (the vc law's lies 20 times further: its orbit sags without the torques)."""
+    from quadhzd.stability.core import hybrid_flow as hf
+    from quadhzd.stability.poincare import normalize_state
+
+    x = np.load(WALK_FIXED_POINT, allow_pickle=False)
+    lp = LawPoincare.from_gait(walk, "vc+ff", robot=robot)
+    res = hf.flow(lp.phases(), x, rtol=1e-8, atol=1e-8)
+    keep = lp.keep
+    assert np.linalg.norm((res.x_final - x)[keep]) < 1e-6
+    design = normalize_state(np.concatenate([walk.q[0], walk.dq[0]]))
+    assert np.linalg.norm((x - design)[keep]) < 0.01 * np.linalg.norm(design[keep])
+
+
+def test_vc_ff_fixed_point_resimulated_converges(walk, robot):
+    """The issue's proof: the fixed point of the vc+ff closed loop, re-simulated in
+    :func:`quadhzd.sim.simulate.simulate` (unilateral contacts, contact switching) from a
+    1 % push, converges (the section error shrinks below a quarter over 6 half cycles;
+    measured: 0.09, and 3e-4 over 20)."""
+    from quadhzd.sim.runs import push_state, section_errors
+    from quadhzd.sim.simulate import simulate
+
+    x = np.load(WALK_FIXED_POINT, allow_pickle=False)
+    law = law_controller(robot, walk, "vc+ff")
+    x0 = push_state(robot, walk.cycle, x, 0.01, 0)
+    tr = simulate(robot, walk.cycle, law, x0, steps=6, switching="contact")
+    assert tr.ok, (tr.status, tr.reason)
+    e = section_errors(tr, x, 6)
+    assert len(e) == 7 and e[-1] < 0.25 * e[0], e
+
+
+@pytest.fixture(scope="module")
+def ff_analysis(walk, robot):
+    from quadhzd.stability.gait_stability import analyze
+
+    return analyze(walk, law="vc+ff", robot=robot, fd=True)
+
+
+@pytest.mark.slow
+def test_vc_ff_analysis_of_the_walk(ff_analysis):
+    """Newton from the designed state: the vc+ff fixed point (stored for the fast tests
+    above), both domains ended by their strikes, stable at the default gains, the 33 x 33
+    Jacobian against central differences of the return map."""
+    an = ff_analysis
+    assert an.converged and an.law == "vc+ff"
+    x = np.load(WALK_FIXED_POINT, allow_pickle=False)
+    assert np.linalg.norm(an.x_star - x) < 1e-6
+    assert [b["rule"] for b in an.switching] == ["strike", "strike"]
+    assert an.rho < 0.9  # measured 0.854
+    assert an.fd_rel_error < 1e-4

@@ -80,27 +80,32 @@ def test_certify_vc_refuses_a_radius_above_the_target(tmp_path, monkeypatch):
 def test_certify_vc_refuses_an_orbit_that_pulls_on_the_ground(tmp_path, monkeypatch):
     """The vc law on the shipped walk (PD without feedforward) has a fixed point in the rigid
     model (rho 0.871; tests/data holds it, from ``analyze(walk, law="vc")``) whose stance foot
-    FR pulls with about -98 N at the start of D1: stabilize --law vc refuses it (exit 1)."""
+    FR pulls with about -98 N at the start of D1: stabilize --law vc refuses it (exit 1).  The
+    analysis is replaced by its stored result; the orbit's forces are the real ones (one flow
+    of the law's map from the fixed point)."""
     from types import SimpleNamespace
 
     import numpy as np
 
+    from quadhzd.io.gaitfile import Gait
     from quadhzd.model.robot import load_robot
     from quadhzd.stability import gait_stability as gs
+    from quadhzd.stability.poincare import LawPoincare
 
     x_star = np.load(Path(__file__).parent / "data" / "vision60_walk_vc_fixed_point.npy")
     robot = load_robot("vision60")
+    model = LawPoincare.from_gait(Gait.load(GAITS / "vision60_walk.npz"), "vc", robot=robot)
 
     def fake(gait, **kw):
         return SimpleNamespace(rho=0.8714, eig=np.array([0.8714]), x_star=x_star, law="vc",
-                               model=SimpleNamespace(robot=robot))
+                               model=model)
 
     monkeypatch.setattr(gs, "analyze", fake)
     code, out, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "--json",
                           "--validate", "none"], tmp_path)
     assert code == 1, err
     assert json.loads(out)["status"] == "not_physical"
-    assert "pulls on the ground at the start of D1 (FR -9" in err
+    assert "its stance feet pull on the ground (-9" in err and "N at FR in D1 at 0.000 s" in err
     assert list(tmp_path.iterdir()) == []
 
 

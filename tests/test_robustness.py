@@ -362,13 +362,13 @@ def test_bad_names_and_outputs(robot, gait, capsys, tmp_path):
     from quadhzd.cli.app import main
 
     with pytest.raises(QuadhzdError,
-                       match="controllers: unknown controller 'lqr'; allowed: pd, vc, io"):
+                       match="controllers: unknown controller 'lqr'; allowed: pd, vc, vc\\+ff, io"):
         rb.run_suite(gait, robot, controllers=("pd", "lqr"), seconds=0.1)
     with pytest.raises(QuadhzdError,
                        match="scenarios: unknown scenario 'quake'; allowed: nominal"):
         rb.run_suite(gait, robot, scenarios=["quake"], seconds=0.1)
     for argv, msg in ((["--controller", "pd,lqr"],
-                       "--controller: unknown controller 'lqr'; allowed: pd, vc, io"),
+                       "--controller: unknown controller 'lqr'; allowed: pd, vc, vc+ff, io"),
                       (["--scenarios", "nominal,quake"],
                        "--scenarios: unknown scenario 'quake'; allowed: nominal, push_fwd_10Ns"),
                       (["--controller", ","], "--controller: no controller given"),

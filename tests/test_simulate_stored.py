@@ -136,7 +136,7 @@ def test_which_controller(setup):
     partial = SimpleNamespace(extras={k: v for k, v in stable.extras.items() if k != "orbit_ddq"})
     with pytest.raises(ValueError, match="orbit_ddq"):
         controller_kind(partial)
-    with pytest.raises(ValueError, match="^controller: expected .io., .vc. or .pd."):
+    with pytest.raises(ValueError, match="^controller: expected 'io', 'vc', 'vc\\+ff', 'pd', got 'lqr'"):
         controller_kind(stable, "lqr")
 
 

@@ -92,7 +92,8 @@ def cmd_stabilize(args):
                                        ("--structure", args.structure != "body+leg"),
                                        ("--liftoff", args.liftoff != "force"),
                                        ("--no-region", args.no_region),
-                                       ("--max-iter", args.max_iter != 20)) if on]
+                                       ("--max-iter", args.max_iter != 20
+                                        and args.law != "vc+ff")) if on]
         if given:
             raise QuadhzdError(f"--law {args.law}: {', '.join(given)} belong to the io law's gain "
                                f"scan, BMI and region estimate, which --law {args.law} does not run")
@@ -216,7 +217,8 @@ def register(subparsers):
                    help="the law to certify: io (gain scan and BMI, default), or vc / vc+ff (the "
                         "PD on the outputs that playback runs, without or with the designed "
                         "torques, with its contact switching: its own fixed point, spectrum and "
-                        "check runs; no BMI); the file records it and "
+                        "check runs; vc+ff runs a BMI on pitch and roll in its outputs when it "
+                        "misses the target, vc has none); the file records it and "
                         "simulate, playback and robustness then run it")
     p.add_argument("--validate", choices=["quick", "margins", "none"], default=None,
                    help="play the input and the result side by side in MuJoCo under the result's "

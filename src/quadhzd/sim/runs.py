@@ -72,20 +72,32 @@ def controller_kind(gait, kind="io", nominal=False):
 
 
 class FeedForward:
-    """The designed joint torques of a gait per domain, ``u_ff(v, s)`` (robot joint order, the
-    cycle's own labels): linear between the rows of domain ``v`` at local times ``t - t_v``
-    (the collocation's controls), held past the domain's last row (a late touchdown) and before
-    its first.  The one definition of the feed-forward of ``vc+ff`` in our model and in
-    MuJoCo."""
+    """The feed-forward torques of ``vc+ff`` per domain, ``u_ff(v, s)`` (robot joint order, the
+    cycle's own labels): a file stabilized for ``vc+ff`` stores the torques along its recorded
+    orbit (extra ``orbit_u`` beside ``orbit_t``, ``orbit_domain``: on that orbit the outputs
+    vanish and the torque is this one, so the orbit is the closed loop's whatever its outputs
+    and gains); otherwise the designed torques, the gait's rows.  Linear between samples at
+    local times ``t - t_v``, held past a domain's last sample (a late touchdown) and before its
+    first.  The one definition of the feed-forward in our model and in MuJoCo."""
 
     def __init__(self, gait, n_domains):
-        t, u, dom = (np.asarray(a) for a in (gait.t, gait.u, gait.domain))
+        ex = gait.extras
+        if "orbit_u" in ex:
+            t, u, dom = (np.asarray(ex[k]) for k in ("orbit_t", "orbit_u", "orbit_domain"))
+            what = "the recorded orbit"
+        else:
+            t, u, dom = (np.asarray(a) for a in (gait.t, gait.u, gait.domain))
+            what = "the gait"
+        t, dom = t.reshape(-1), dom.reshape(-1)
+        if u.ndim != 2 or u.shape[0] != t.size or dom.size != t.size:
+            raise GaitFileError(f"gait file: {what}'s torques have shape {u.shape}, expected "
+                                f"({t.size}, nu) beside its {t.size} times")
         self.s, self.u = [], []
         for v in range(n_domains):
             r = np.flatnonzero(dom == v)
             if r.size < 2:
-                raise GaitFileError(f"gait file: domain {v} has {r.size} rows, the feed-forward "
-                                    "needs at least 2")
+                raise GaitFileError(f"gait file: domain {v} of {what} has {r.size} samples, "
+                                    "the feed-forward needs at least 2")
             self.s.append(np.asarray(t[r], float) - float(t[r[0]]))
             self.u.append(np.asarray(u[r], float))
 

@@ -780,7 +780,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         return _certify_law(g, law, target=target, output=output, check_steps=check_steps,
                             check_pushes=check_pushes, save=save, save_failed=save_failed,
                             robot=robot, physics=physics, allow_worse=allow_worse, say=say,
-                            workers=workers)
+                            workers=workers, max_iter=max_iter, bmi_options=bmi_options)
     t_all = time.perf_counter()
     # 1-2. fixed point, spectrum and the IO gain.  The designed orbit solves the closed loop
     # only up to the collocation error, so the true fixed point (with its small output errors)
@@ -956,8 +956,10 @@ LAW_X_STAR = "law_x_star"  # extras: the fixed point of a file certified for a P
 
 
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
-                 physics, allow_worse, say, workers):
-    """:func:`stabilize` for a deployed PD law (``vc``): analysis, check runs, physics, file."""
+                 physics, allow_worse, say, workers, max_iter=20, bmi_options=None):
+    """:func:`stabilize` for a deployed PD law (``vc``, ``vc+ff``): analysis, the BMI of
+    :mod:`.law_bmi` (``vc+ff`` only, when the law misses ``target``), check runs, physics,
+    file."""
     from ..sim.runs import law_controller
 
     t_all = time.perf_counter()
@@ -966,17 +968,39 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
                           rho_after=an.rho, eig_after=an.eig, workers=workers or 1)
     rep.times["analysis"] = time.perf_counter() - t_all
     say(f"[{law}] spectral radius {an.rho:.5f} at the law's own fixed point (target {target:g})")
-    if not an.rho < target:
-        say(f"FAILED: the {law} law's spectral radius {an.rho:.5f} is not below {target:g}; the "
-            f"BMI over the {law} law's parameters is not built, so nothing is certified")
-        rep.times["total"] = time.perf_counter() - t_all
-        return rep
     robot = an.model.robot
-    ctl = law_controller(robot, g, law, nominal=True)
+    written, an_w, bmi = None, an, None
+    if not an.rho < target:
+        if law != "vc+ff" or max_iter == 0:
+            why = ("the BMI over the vc law's parameters is not built (its orbit moves with "
+                   "them; --law vc+ff has one)" if law != "vc+ff" else "max_iter is 0")
+            say(f"FAILED: the {law} law's spectral radius {an.rho:.5f} is not below {target:g}; "
+                f"{why}, so nothing is certified")
+            rep.times["total"] = time.perf_counter() - t_all
+            return rep
+        from .law_bmi import stabilize_vcff
+
+        t = time.perf_counter()
+        r = stabilize_vcff(g, robot, an, target=target, max_iter=max_iter, log=say,
+                           bmi_options=bmi_options)
+        rep.times["bmi"] = time.perf_counter() - t
+        rep.times.update({f"bmi_{k}": v for k, v in r["times"].items()})
+        bmi = rep.bmi = r["bmi"]
+        rep.iterations, rep.xi = bmi.iterations, bmi.xi
+        if r["gait"] is None or not r["analysis"].rho < target:
+            rho = bmi.rho if r["analysis"] is None else r["analysis"].rho
+            rep.rho_after = rho
+            say(f"FAILED: {bmi.message if not bmi.success else 'the written controller misses'}"
+                f" the target: spectral radius {rho:.5f} (target {target:g}); nothing certified")
+            rep.times["total"] = time.perf_counter() - t_all
+            return rep
+        written, an_w = r["gait"], r["analysis"]
+        rep.rho_after, rep.eig_after = an_w.rho, an_w.eig
+    ctl = law_controller(robot, written or g, law, nominal=written is None)
     # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground,
     # or need more friction than the ground has, is no physical orbit (the check runs,
     # unilateral, would stop at once; MuJoCo's feet would lift or slip)
-    contact = orbit_contact(an.model, an.x_star, float(g.meta.get("mu", 0.6)))
+    contact = orbit_contact(an_w.model, an_w.x_star, float(g.meta.get("mu", 0.6)))
     say(f"[{law}] orbit contact: smallest normal force {contact['min_normal']:+.1f} N "
         f"({contact['min_normal_at']}), largest |f_t|/f_n {contact['max_friction_ratio']:.3f} "
         f"(ground mu {contact['mu']:g})")
@@ -989,11 +1013,12 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         rep.status = "not_physical"
         rep.times["total"] = time.perf_counter() - t_all
         return rep
+    x_star = an_w.x_star
     t = time.perf_counter()
     for push in check_pushes:
-        x0 = push_state(robot, g.cycle, an.x_star, push, 0)
+        x0 = push_state(robot, g.cycle, x_star, push, 0)
         tr = simulate(robot, g.cycle, ctl, x0, steps=check_steps, switching="contact")
-        errors = section_errors(tr, an.x_star, check_steps)
+        errors = section_errors(tr, x_star, check_steps)
         run = Run(float(push), 0, tr.status, tr.reason, errors, converged(errors, check_steps))
         rep.checks.append(run)
         say(f"[check] {law}, push {100 * push:g} %: {run.status} {run.reason}; error at the "
@@ -1001,31 +1026,44 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
             f"{'converged' if run.converged else 'NOT converged'}")
     rep.times["check"] = time.perf_counter() - t
     ok = all(r.converged for r in rep.checks)
-    rep.status = "already_stable" if ok else "not_converged"
+    rep.status = ("stabilized" if written is not None else "already_stable") if ok else \
+        "not_converged"
     if not ok:
-        say(f"FAILED: spectral radius {an.rho:.5f}, but the {law} closed loop did not converge "
+        say(f"FAILED: spectral radius {an_w.rho:.5f}, but the {law} closed loop did not converge "
             f"from every push; no stable gait written")
     from ..io.gaitfile import Gait
 
     meta = dict(g.meta)
     meta["law"] = law
+    outputs = ("y = H0(xi) (q - q*(s)) on the recorded orbit (law_xi: pitch and roll in the "
+               "active motors' outputs), torques along it (orbit_u)" if written is not None
+               else "the file's Bezier outputs")
     meta["stability"] = {
         "law": law, "section": "after the relabeling; x, y, yaw removed (normalized)",
-        "switching": "contact (playback's rule)", "rho_after": float(an.rho),
-        "rho_before": float(an.rho), "iterations": 0, "xi_zero": True,
-        "outputs": "the file's Bezier outputs, PD gains of default_gains"
-                   + (", plus the designed torques" if law == "vc+ff" else ""),
-        "branches": an.as_dict()["switching"], "status": rep.status, "stable": ok,
+        "switching": "contact (playback's rule)", "rho_after": float(an_w.rho),
+        "rho_before": float(an.rho), "iterations": 0 if bmi is None else int(bmi.iterations),
+        "xi_zero": written is None,
+        "outputs": outputs + ", PD gains of default_gains"
+                   + (", plus the feed-forward torques" if law == "vc+ff" else ""),
+        "branches": an_w.as_dict()["switching"], "status": rep.status, "stable": ok,
         "orbit_contact": contact,
         "checks": [r.as_dict() for r in rep.checks], "region": {},
     }
-    # the certified controller is the Bezier one: an io-stabilized input's outputs and orbit go
-    from ..sim.runs import STABILIZED_EXTRAS
+    if written is not None:
+        extras = dict(written.extras)
+        extras.update(eig_before=np.asarray(an.eig, complex), bmi_log_json=np.array(json.dumps(
+            [{k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in e.items()}
+             for e in bmi.log], default=str)))
+    else:
+        # the certified controller is the Bezier one: an io-stabilized input's outputs and
+        # orbit go
+        from ..sim.runs import STABILIZED_EXTRAS
 
-    drop = set(STABILIZED_EXTRAS) | {"xi", "xi_structure", "x_star", "eig_before",
-                                     "bmi_log_json"}
-    extras = {k: v for k, v in g.extras.items() if k not in drop}
-    extras.update({LAW_X_STAR: an.x_star, "eig_after": np.asarray(an.eig, complex)})
+        drop = set(STABILIZED_EXTRAS) | {"xi", "xi_structure", "x_star", "eig_before",
+                                         "bmi_log_json", "orbit_u", "law_xi",
+                                         "law_xi_structure", "Gamma"}
+        extras = {k: v for k, v in g.extras.items() if k not in drop}
+    extras.update({LAW_X_STAR: x_star, "eig_after": np.asarray(an_w.eig, complex)})
     out = Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
                meta=meta, extras=extras)

@@ -1,0 +1,316 @@
+"""The iterative BMI for the deployed ``vc+ff`` law (PD on the outputs plus the feed-forward
+torques, contact switching, as :mod:`quadhzd.playback` runs it).
+
+Why it can be done for this law and not for ``vc``: under ``vc`` the orbit is where the PD's
+tracking error carries the robot, so it moves whenever the outputs or the gains change, and
+each BMI step would need a new fixed point.  Under ``vc+ff`` the controller is written with
+its own recorded orbit (:func:`record_orbit`): the outputs ``y = H_v(xi) (q - q*(s))``
+vanish on ``q*`` *whatever* ``xi``, and the feed-forward is the torque along that orbit
+(extra ``orbit_u``, :class:`quadhzd.sim.runs.FeedForward`), so ``q*`` is the closed loop's
+orbit for every ``xi`` (up to the splines of the recording), as it is for the IO law.  Only the
+variational equations depend on ``xi``.
+
+The parameters (:func:`structure`, the ``"body"`` structure of the IO law): for every domain
+and every motor that the domain actuates, the output's coefficients on the body pitch and roll,
+``H_v[j, c] = delta_jc + xi`` (``c`` the pitch or roll column): attitude feedback through the
+legs.  The rows of the motors that are off keep selecting their joints.
+
+Sensitivity of the field (:meth:`LawSensitivity.dJ_dxi`): ``u = u_ff - Kp y - Kd dy`` gives
+``du/dx = -[Kp H, Kd H]`` on the motors not at their clip, and ``dz/dx = -K^-1 (dR/dx -
+[B du/dx; 0])`` (:class:`quadhzd.stability.poincare.TorqueLawField`).  On the orbit the state,
+the accelerations and the forces do not depend on ``xi``, so only ``du/dx`` does:
+``d(dz/dx)/dH[j, c] = -(K^-1 [B e_j; 0]) [Kp_j e_c^T, Kd_j e_c^T]``, a rank-one term.  The
+guards of the shipped gaits' domains (a strike's foot height, a time rule) do not depend on
+``xi`` either, so the saltation matrices do not: a domain that ends on a force lift-off is
+refused (its ``dPi/dxi`` is not built).  ``dA/dxi`` then follows by the product rule over the
+domains, each domain's ``dPhi/dxi = int Phi(T, s) dJ/dxi(s) Phi(s, 0) ds`` by quadrature along
+the one recorded orbit (rank one per parameter: no ``p n^2`` variational states).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from ..errors import QuadhzdError
+from .core import hybrid_flow as hf
+from .core.bmi import spectral_radius
+from .core.bmi import stabilize as bmi_stabilize
+from .poincare import LawPoincare, XiStructure
+
+LAW = "vc+ff"
+SAMPLES = 200  # recorded orbit samples per domain
+RTOL = 1e-10
+BMI_RTOL = 1e-8  # the BMI's variational integrations (the certificate of the result: RTOL)
+QUAD_PANELS = 20  # Gauss-Legendre panels (5 nodes each) of a domain's sensitivity quadrature
+
+
+def structure(robot, cycle):
+    """The ``xi`` of :mod:`this module <quadhzd.stability.law_bmi>` (an
+    :class:`~quadhzd.stability.poincare.XiStructure` of kind ``"body"``)."""
+    return XiStructure.build(robot, cycle, "body")
+
+
+def output_matrix(robot, cycle, st, xi):
+    """``H`` (V x nu x nq) of ``xi``: the joint selection plus ``xi`` at the structure's
+    entries (row = the motor's joint)."""
+    V, n = len(cycle.domains), robot.nq
+    H = np.tile(np.eye(n)[robot.actuated], (V, 1, 1))
+    xi = np.zeros(st.size) if xi is None else np.asarray(xi, float).reshape(-1)
+    if xi.size != st.size:
+        raise ValueError(f"xi: expected {st.size} values, got {xi.size}")
+    for j in range(st.size):
+        H[st.domain[j], st.joint[j], st.col[j]] += xi[j]
+    return H
+
+
+def record_orbit(lp, x_star, samples=SAMPLES):
+    """The orbit of ``lp`` (a :class:`LawPoincare`) from ``x_star`` as the extras a stabilized
+    file stores: ``orbit_t`` (global time from 0), ``orbit_q``, ``orbit_dq``, ``orbit_ddq``,
+    ``orbit_u`` (the torque the law applies there) and ``orbit_domain``, ``samples`` per
+    domain from its start to its end."""
+    res = hf.flow(lp.phases(), x_star, rtol=RTOL, atol=RTOL)
+    n = lp.n
+    t, q, dq, ddq, u, dom = [], [], [], [], [], []
+    t0 = 0.0
+    for v, pf in enumerate(res.phases):
+        for s in np.linspace(0.0, pf.s_end, samples):
+            x = np.asarray(pf.dense(s), float)
+            ev = lp.field.eval(v, s, x, jac=False)
+            t.append(t0 + s), q.append(x[:n]), dq.append(x[n:])
+            ddq.append(ev["qdd"]), u.append(ev["u"]), dom.append(v)
+        t0 += pf.s_end
+    return {"orbit_t": np.array(t), "orbit_q": np.array(q), "orbit_dq": np.array(dq),
+            "orbit_ddq": np.array(ddq), "orbit_u": np.array(u),
+            "orbit_domain": np.array(dom, dtype=np.int64)}
+
+
+def law_gait(g, robot, orbit, st, xi, x_star=None):
+    """``g`` with the ``vc+ff`` controller of ``xi`` on the recorded ``orbit``: extras ``H0``
+    (V x nu x nq, every row), the orbit, ``law_xi``, ``law_xi_structure`` (and ``law_x_star``
+    when given); ``meta["law"] = "vc+ff"``.  The io law's own extras (``xi``, ``x_star``,
+    ...) are dropped: this controller is not the IO one."""
+    from ..io.gaitfile import Gait
+    from ..sim.runs import STABILIZED_EXTRAS
+
+    drop = set(STABILIZED_EXTRAS) | {"xi", "xi_structure", "x_star", "eig_before", "eig_after",
+                                     "bmi_log_json", "orbit_u", "Gamma", "law_xi",
+                                     "law_xi_structure", "law_x_star"}
+    extras = {k: v for k, v in g.extras.items() if k not in drop}
+    extras.update(orbit)
+    extras.update(H0=output_matrix(robot, g.cycle, st, xi), law_xi=np.asarray(xi, float),
+                  law_xi_structure=st.as_array())
+    if x_star is not None:
+        extras["law_x_star"] = np.asarray(x_star, float)
+    meta = dict(g.meta)
+    meta["law"] = LAW
+    return Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
+                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
+                meta=meta, extras=extras)
+
+
+class LawSensitivity:
+    """``A(xi)`` and ``dA/dxi`` of the ``vc+ff`` map of the controllers :func:`law_gait` writes
+    on one recorded ``orbit`` from its fixed point ``x_star`` (module docstring)."""
+
+    def __init__(self, g, robot, orbit, x_star, st=None):
+        self.g, self.robot, self.orbit = g, robot, orbit
+        self.x_star = np.asarray(x_star, float)
+        self.st = st or structure(robot, g.cycle)
+        self._flow = None
+        self.n_evaluations = 0
+
+    def model(self, xi):
+        """The :class:`LawPoincare` of the file :func:`law_gait` writes for ``xi``."""
+        from ..sim.runs import law_controller
+
+        gx = law_gait(self.g, self.robot, self.orbit, self.st, xi)
+        return LawPoincare(self.robot, gx.cycle, law_controller(self.robot, gx, LAW))
+
+    def dJ_dxi(self, lp, v, s, x):
+        """``(p, 2n, 2n)``: the derivative of the field's Jacobian in domain ``v`` w.r.t. every
+        parameter (zero for the other domains' and for motors at their clip)."""
+        n, st, law = self.robot.nq, self.st, lp.law
+        fld = lp.field
+        model = fld.contact[v]
+        q, dq = x[:n], x[n:]
+        data = model.calc(fld._contact_data[v], q, dq)
+        gq = model.solve(data, np.vstack([model.Bv, np.zeros((model.k, model.nu))]))[:n]
+        _, free = law.law(v, s, q, dq)
+        out = np.zeros((st.size, 2 * n, 2 * n))
+        for j in np.flatnonzero(st.domain == v):
+            r, c = int(st.joint[j]), int(st.col[j])
+            if free[r]:
+                out[j, n:, c] = -law.kp[r] * gq[:, r]
+                out[j, n:, n + c] = -law.kd[r] * gq[:, r]
+        return out
+
+    def phases(self, xi):
+        """``(lp, phases)``: the map of ``xi`` and its phases with ``dJdxi``."""
+        lp = self.model(xi)
+        out = [replace(ph, dJdxi=lambda s, x, v=v, lp=lp: self.dJ_dxi(lp, v, s, x))
+               for v, ph in enumerate(lp.phases())]
+        return lp, out
+
+    def _orbit(self, lp, phases):
+        if self._flow is None:  # the orbit does not depend on xi: one flow for all
+            res = hf.flow(phases, self.x_star, rtol=RTOL, atol=RTOL)
+            for b in lp.branches(res):
+                if b["rule"] == "liftoff":
+                    raise QuadhzdError(
+                        f"gait '{self.g.gait}': domain {b['domain']} of the {LAW} orbit ends on "
+                        "its lift-off force guard, whose saltation depends on the outputs: the "
+                        "BMI's sensitivities for such a domain are not built")
+            self._flow = res
+        return self._flow
+
+    def evaluate(self, xi, sensitivities=True):
+        """``(A_red, dA_red)`` (reduced 33 x 33, ``(p, 33, 33)``; ``dA_red`` None without
+        ``sensitivities``), both from one variational integration per domain along the
+        recorded orbit: ``A = prod D_k Pi_k Phi_k`` and ``dA`` by the product rule, each
+        domain's ``dPhi_k/dxi`` by quadrature (:meth:`_psi`)."""
+        self.n_evaluations += 1
+        lp, phases = self.phases(xi)
+        orbit = self._orbit(lp, phases)
+        n2 = 2 * self.robot.nq
+        Ms, DPs, psis = [], [], []
+        for k, (ph, pf) in enumerate(zip(phases, orbit.phases)):
+            sel = np.flatnonzero(self.st.domain == k) if sensitivities else np.zeros(0, int)
+            phi, psi = self._phi_psi(lp, k, ph, pf, sel)
+            DP = np.asarray(ph.dreset(pf.x_minus), float).reshape(n2, n2) @ \
+                hf._projection(ph, pf, n2)
+            Ms.append(DP @ phi), DPs.append(DP), psis.append((sel, psi))
+        right = [np.eye(n2)]
+        for M in Ms:
+            right.append(M @ right[-1])
+        A = right[-1]
+        if not sensitivities:
+            return lp.reduce(A), None
+        left, acc = [None] * len(Ms), np.eye(n2)
+        for k in range(len(Ms) - 1, -1, -1):
+            left[k], acc = acc, acc @ Ms[k]
+        dA = np.zeros((self.st.size, n2, n2))
+        for k, (sel, psi) in enumerate(psis):
+            if sel.size:
+                dA[sel] = np.matmul(np.matmul(left[k], np.matmul(DPs[k], psi)), right[k])
+        return lp.reduce(A), lp.reduce(dA)
+
+    def _phi_psi(self, lp, k, ph, pf, sel, panels=QUAD_PANELS):
+        """``(Phi_k, Psi_k)``: the domain's transition matrix and ``dPhi_k/dxi`` for the
+        parameters ``sel`` (None if empty): ``int_0^T Phi(T, s) dJ/dxi(s) Phi(s, 0) ds`` by
+        composite Gauss-Legendre quadrature (``panels`` x 5 nodes per integration segment),
+        ``Phi(T, s) = Phi(T) Phi(s)^-1`` from the same (dense) variational integration;
+        ``dJ/dxi`` is the rank-one ``[0; w_j] [-Kp_j e_c^T, -Kd_j e_c^T]`` of
+        :meth:`dJ_dxi`."""
+        n = self.robot.nq
+        n2 = 2 * n
+        gl_x, gl_w = np.polynomial.legendre.leggauss(5)
+
+        def rhs(s, z):
+            return (np.asarray(ph.dfdx(s, pf.dense(s)), float).reshape(n2, n2)
+                    @ z.reshape(n2, n2)).reshape(-1)
+
+        nodes, weights, phis = [], [], []
+        z = np.eye(n2).reshape(-1)
+        for s0, s1 in pf.segments:
+            if s1 <= s0:
+                continue
+            sol = hf._solve(rhs, s0, s1, z, "DOP853", BMI_RTOL, BMI_RTOL, dense=bool(sel.size))
+            if sel.size:
+                edges = np.linspace(s0, s1, panels + 1)
+                for a, b in zip(edges[:-1], edges[1:]):
+                    for xg, wg in zip(gl_x, gl_w):
+                        si = 0.5 * (a + b) + 0.5 * (b - a) * xg
+                        nodes.append(si), weights.append(0.5 * (b - a) * wg)
+                        phis.append(sol.sol(si).reshape(n2, n2))
+            z = sol.y[:, -1]
+        phi_end = z.reshape(n2, n2)
+        if not sel.size:
+            return phi_end, None
+        st, law, fld = self.st, lp.law, lp.field
+        model = fld.contact[k]
+        psi = np.zeros((sel.size, n2, n2))
+        rows, cols = st.joint[sel].astype(int), st.col[sel].astype(int)
+        for si, wi, phi in zip(nodes, weights, phis):
+            x = np.asarray(pf.dense(si), float)
+            q, dq = x[:n], x[n:]
+            data = model.calc(fld._contact_data[k], q, dq)
+            gq = model.solve(data, np.vstack([model.Bv, np.zeros((model.k, model.nu))]))[:n]
+            _, free = law.law(k, si, q, dq)
+            back = np.linalg.solve(phi.T, phi_end.T).T[:, n:]  # Phi(T, s)[:, n:] (2n x n)
+            a = back @ gq  # (2n, nu): the response at T to a unit torque of motor j at s
+            for i, (r, c) in enumerate(zip(rows, cols)):
+                if free[r]:
+                    b = -law.kp[r] * phi[c] - law.kd[r] * phi[n + c]
+                    psi[i] += wi * np.outer(a[:, r], b)
+        return phi_end, psi
+
+
+def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0.5,
+                   bmi_options=None):
+    """The BMI for ``vc+ff`` from the nominal analysis ``an`` (:func:`analyze` with
+    ``law="vc+ff"``): record the orbit, run the BMI on ``xi``, rebuild the file's controller at
+    the result and find its own fixed point and spectrum (the certificate is for the file as
+    written).  Returns ``dict(gait, analysis, xi, bmi, rho_recorded, times)``; ``gait`` None
+    when the BMI fails."""
+    from .gait_stability import LAW_RTOL, _analysis, _fixed_point, _linearize
+
+    say = log or (lambda _m: None)
+    times = {}
+    t = time.perf_counter()
+    orbit = record_orbit(an.model, an.x_star)
+    sens = LawSensitivity(g, robot, orbit, an.x_star)
+    st = sens.st
+    times["record"] = time.perf_counter() - t
+    _, phases0 = sens.phases(np.zeros(st.size))
+    r0 = float(np.linalg.norm(hf.return_map(phases0, an.x_star, rtol=RTOL, atol=RTOL)
+                              - an.x_star))
+    say(f"[{LAW}] the controller on its recorded orbit: {st.size} parameters (pitch and roll "
+        f"in the outputs of the active motors); |P(x*) - x*| = {r0:.2e} on the recording")
+    sens_t, jac_t = [], []
+
+    def evaluate(xi):
+        t0 = time.perf_counter()
+        out = sens.evaluate(xi, True)
+        sens_t.append(time.perf_counter() - t0)
+        return out
+
+    def evaluate_jacobian(xi):
+        t0 = time.perf_counter()
+        out = sens.evaluate(xi, False)[0]
+        jac_t.append(time.perf_counter() - t0)
+        return out
+
+    opts = dict(radius0=radius0, solver="auto")
+    opts.update(bmi_options or {})
+    t = time.perf_counter()
+    res = bmi_stabilize(evaluate, np.zeros(st.size), target=target, max_iter=max_iter,
+                        evaluate_jacobian=evaluate_jacobian, log=say, **opts)
+    times["bmi"] = time.perf_counter() - t
+    times["sensitivity_each"] = float(np.mean(sens_t)) if sens_t else 0.0
+    times["jacobian_each"] = float(np.mean(jac_t)) if jac_t else 0.0
+    out = dict(gait=None, analysis=None, xi=res.xi, bmi=res, rho_recorded=res.rho, times=times,
+               residual_recorded=r0)
+    if not res.success:
+        return out
+    # the certificate: the written controller's own fixed point and spectrum
+    t = time.perf_counter()
+    gx = law_gait(g, robot, orbit, st, res.xi)
+    lp = sens.model(res.xi)
+    phases = lp.phases()
+    fp = _fixed_point(gx, phases, an.x_star, 1e-10, 8, rtol=LAW_RTOL, law=LAW)
+    lin = _linearize(gx, phases, fp.x, RTOL)
+    times["fixed_point"] = time.perf_counter() - t
+    an_x = _analysis(lp, an.x_star, fp, lin, {"fixed_point": times["fixed_point"]},
+                     controller="stabilized", law=LAW, switching=lp.branches(lin.orbit))
+    say(f"[{LAW}] the written controller: fixed point {fp.history[0]:.2e} -> {fp.residual:.2e} "
+        f"in {fp.iterations} Newton step(s), spectral radius {an_x.rho:.5f} "
+        f"(BMI on the recording: {res.rho:.5f})")
+    out.update(gait=law_gait(g, robot, orbit, st, res.xi, x_star=fp.x), analysis=an_x)
+    return out
+
+
+__all__ = ["LawSensitivity", "law_gait", "output_matrix", "record_orbit", "stabilize_vcff",
+           "structure", "spectral_radius"]
