@@ -216,7 +216,7 @@ def test_vc_fixed_point_jacobian_matches_fd(vc_analysis):
     """At the vc law's own fixed point (Newton on the return map; not the designed orbit):
     the 33 x 33 reduced Jacobian against central differences, relative error < 1e-4."""
     an = vc_analysis
-    assert an.converged and an.residual_after < 1e-9 and an.law == "vc"
+    assert an.converged and an.residual_after < 1e-8 and an.law == "vc"
     assert an.residual_before > 1e-4  # the PD law does not run the designed orbit
     assert an.fd_rel_error < 1e-4
     assert abs(an.rho - an.rho_fd) < 1e-3 * an.rho

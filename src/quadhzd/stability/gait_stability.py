@@ -9,10 +9,12 @@ differences of the return map) with its spectrum.
 
 ``law`` picks the feedback law whose map is analyzed: ``"io"`` (the IO linearization above),
 or one of the PD laws that run in MuJoCo (:func:`quadhzd.sim.runs.law_controller`): ``"vc"``
-(PD on the file's outputs, contact switching) and ``"pd"`` (eq. 10 on the joints, time
-switching), on :class:`~quadhzd.stability.poincare.LawPoincare`.  A PD law does not track its
-outputs exactly, so its orbit is not the designed one: its fixed point is found by Newton's
-method from the gait's first state (a stabilized file's ``x_star`` for ``vc``).  The default
+(PD on the file's outputs, contact switching), ``"vc+ff"`` (the same plus the designed
+torques) and ``"pd"`` (eq. 10 on the joints, time switching), on
+:class:`~quadhzd.stability.poincare.LawPoincare`.  A PD law does not track its outputs
+exactly, so its orbit is not the designed one (under ``vc`` far from it: no torque without an
+error; under ``vc+ff`` within the collocation's interpolation): its fixed point is found by
+Newton's method from the gait's first state (a stabilized file's ``x_star`` for ``vc``).  The default
 law is the one the file is certified for (:attr:`quadhzd.io.gaitfile.Gait.law`), else ``"io"``.
 
 Guards: those of :class:`quadhzd.hybrid.Guard`, the same in the NLP, the simulator and here:
@@ -336,6 +338,10 @@ def _refuse_time_drift(gait, lp, phases, fp, rtol):
 
 
 LAW_RTOL = 1e-10  # the PD laws' flows: DOP853 at 1e-10 is within 1e-12 of 1e-13 on the trot
+# the PD laws' fixed points: |P(x) - x| below this ends Newton's method.  Their stiff joint PD
+# limits the flow's accuracy: on the Vision 60 amble under vc+ff the residual stalls at 3e-9
+# (each further Newton step costs a flow and a Jacobian and gains nothing)
+LAW_TOL = 1e-8
 
 
 def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x_guess):
@@ -358,7 +364,7 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
     if lp.switching == "time":  # structurally without a fixed point (_refuse_time_drift):
         max_newton = min(max_newton, 3)  # a few steps to measure the drift, then the refusal
     t = time.perf_counter()
-    fp = _fixed_point(gait, phases, x0, tol, max_newton, rtol=frtol, law=law)
+    fp = _fixed_point(gait, phases, x0, max(tol, LAW_TOL), max_newton, rtol=frtol, law=law)
     times["fixed_point"] = time.perf_counter() - t
     say(f"[analyze] {law} fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in "
         f"{fp.iterations} Newton iteration(s) ({times['fixed_point']:.1f} s)")
@@ -712,7 +718,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
               log=print, check_steps=20, check_pushes=(0.001, 0.01),
               region=True, region_directions=3, analysis: Analysis | None = None,
               bmi_options=None, save=True, save_failed=None, robot=None,
-              workers=None, physics=None, allow_worse=False, law="io") -> StabilizeReport:
+              workers=None, physics=None, allow_worse=False, law="io",
+              x_guess=None) -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait): spectral radius < ``target`` *and* convergence of the
     nonlinear closed loop (see module doc).
 
@@ -739,12 +746,19 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
        status "worse_in_physics" and is not written as stabilized, unless ``allow_worse``.
        None: nothing measured, nothing claimed.
 
-    ``law="vc"`` certifies the deployed PD on the outputs instead (:func:`_certify_law`): its
-    own fixed point and spectrum (:func:`analyze`), the check runs of step 4 under that law with
-    playback's contact switching, step 6, and ``meta["law"] = "vc"`` in the file; no gain scan,
-    no BMI (the BMI over the vc law's parameters is not built: a spectral radius at or above
-    ``target`` fails), no region estimate.  ``"pd"`` has no fixed point in the rigid model
-    (:func:`analyze` says why).
+    ``law="vc"`` or ``"vc+ff"`` certifies a deployed PD on the outputs instead
+    (:func:`_certify_law`): its own fixed point and spectrum (:func:`analyze`), a check that the
+    orbit's stance forces push and stay in the friction cone (:func:`orbit_contact`), the
+    check runs of step 4 under that law with playback's contact switching, step 6, and
+    ``meta["law"]`` in the file; no gain scan, no region estimate.  When ``vc+ff`` misses
+    ``target``, the BMI of :mod:`.law_bmi` (pitch and roll in the outputs of the active motors,
+    on the recorded orbit) runs and the certificate is the written controller's own fixed
+    point and spectrum; ``vc`` has no BMI (its orbit moves with the parameters): at or above
+    ``target`` it fails.  ``"pd"`` has no fixed point in the rigid model (:func:`analyze` says
+    why).
+
+    ``x_guess``: where Newton's method starts looking for a PD law's fixed point (default the
+    gait's first state; a known fixed point saves the search).
 
     The check runs and the region's directions are independent closed-loop runs: they go to
     ``workers`` processes (default: one per usable core, at most one per run; 1 runs them
@@ -780,7 +794,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         return _certify_law(g, law, target=target, output=output, check_steps=check_steps,
                             check_pushes=check_pushes, save=save, save_failed=save_failed,
                             robot=robot, physics=physics, allow_worse=allow_worse, say=say,
-                            workers=workers, max_iter=max_iter, bmi_options=bmi_options)
+                            workers=workers, max_iter=max_iter, bmi_options=bmi_options,
+                            x_guess=x_guess)
     t_all = time.perf_counter()
     # 1-2. fixed point, spectrum and the IO gain.  The designed orbit solves the closed loop
     # only up to the collocation error, so the true fixed point (with its small output errors)
@@ -956,14 +971,15 @@ LAW_X_STAR = "law_x_star"  # extras: the fixed point of a file certified for a P
 
 
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
-                 physics, allow_worse, say, workers, max_iter=20, bmi_options=None):
+                 physics, allow_worse, say, workers, max_iter=20, bmi_options=None,
+                 x_guess=None):
     """:func:`stabilize` for a deployed PD law (``vc``, ``vc+ff``): analysis, the BMI of
     :mod:`.law_bmi` (``vc+ff`` only, when the law misses ``target``), check runs, physics,
     file."""
     from ..sim.runs import law_controller
 
     t_all = time.perf_counter()
-    an = analyze(g, law=law, robot=robot, log=say, nominal=True)
+    an = analyze(g, law=law, robot=robot, log=say, nominal=True, x_guess=x_guess)
     rep = StabilizeReport(status="failed", analysis=an, rho_before=an.rho, rho_xi0=an.rho,
                           rho_after=an.rho, eig_after=an.eig, workers=workers or 1)
     rep.times["analysis"] = time.perf_counter() - t_all

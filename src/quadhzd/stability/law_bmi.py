@@ -21,8 +21,9 @@ Sensitivity of the field (:meth:`LawSensitivity.dJ_dxi`): ``u = u_ff - Kp y - Kd
 the accelerations and the forces do not depend on ``xi``, so only ``du/dx`` does:
 ``d(dz/dx)/dH[j, c] = -(K^-1 [B e_j; 0]) [Kp_j e_c^T, Kd_j e_c^T]``, a rank-one term.  The
 guards of the shipped gaits' domains (a strike's foot height, a time rule) do not depend on
-``xi`` either, so the saltation matrices do not: a domain that ends on a force lift-off is
-refused (its ``dPi/dxi`` is not built).  ``dA/dxi`` then follows by the product rule over the
+``xi`` either, so their saltation matrices do not; a domain that ends on its lift-off force
+guard has a saltation that does (:meth:`LawSensitivity._dPi`: the guard's gradient is the
+force's, which the outputs change).  ``dA/dxi`` then follows by the product rule over the
 domains, each domain's ``dPhi/dxi = int Phi(T, s) dJ/dxi(s) Phi(s, 0) ds`` by quadrature along
 the one recorded orbit (rank one per parameter: no ``p n^2`` variational states).
 """
@@ -34,7 +35,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..errors import QuadhzdError
 from .core import hybrid_flow as hf
 from .core.bmi import spectral_radius
 from .core.bmi import stabilize as bmi_stabilize
@@ -156,15 +156,39 @@ class LawSensitivity:
 
     def _orbit(self, lp, phases):
         if self._flow is None:  # the orbit does not depend on xi: one flow for all
-            res = hf.flow(phases, self.x_star, rtol=RTOL, atol=RTOL)
-            for b in lp.branches(res):
-                if b["rule"] == "liftoff":
-                    raise QuadhzdError(
-                        f"gait '{self.g.gait}': domain {b['domain']} of the {LAW} orbit ends on "
-                        "its lift-off force guard, whose saltation depends on the outputs: the "
-                        "BMI's sensitivities for such a domain are not built")
-            self._flow = res
+            self._flow = hf.flow(phases, self.x_star, rtol=RTOL, atol=RTOL)
         return self._flow
+
+    def _dPi(self, lp, k, ph, pf, sel):
+        """``dPi_k/dxi`` (``(len(sel), 2n, 2n)``) of a domain ended by its lift-off force guard
+        ``g = lam_row - level``: ``Pi = I - f dg^T / (dg . f + g_s)``; on the orbit ``f`` and
+        the denominator (the force's rate along the orbit) do not depend on ``xi``, and
+        ``d(dg)/dH[j, c] = (K^-1 [B e_j; 0])[n + row] [-Kp_j e_c^T, -Kd_j e_c^T]``."""
+        from ..hybrid import edge_guard
+
+        n = self.robot.nq
+        n2 = 2 * n
+        d = lp.cycle.domains[k]
+        foot = edge_guard(lp.cycle.edge_from(d.name)).foot
+        row = n + 3 * list(d.stance).index(foot) + 2
+        s, xm = pf.s_end, np.asarray(pf.x_minus, float)
+        fm = np.asarray(ph.f(s, xm), float).reshape(-1)
+        dg = ph.grad_guard(s, xm)
+        gs = 0.0 if ph.dguard_ds is None else float(ph.dguard_ds(s, xm))
+        den = float(dg @ fm) + gs
+        law, fld = lp.law, lp.field
+        model = fld.contact[k]
+        data = model.calc(fld._contact_data[k], xm[:n], xm[n:])
+        gfull = model.solve(data, np.vstack([model.Bv, np.zeros((model.k, model.nu))]))
+        _, free = law.law(k, s, xm[:n], xm[n:])
+        out = np.zeros((sel.size, n2, n2))
+        for i, j in enumerate(sel):
+            r, c = int(self.st.joint[j]), int(self.st.col[j])
+            if free[r]:
+                ddg = np.zeros(n2)
+                ddg[c], ddg[n + c] = -law.kp[r], -law.kd[r]
+                out[i] = -np.outer(fm, gfull[row, r] * ddg) / den
+        return out
 
     def evaluate(self, xi, sensitivities=True):
         """``(A_red, dA_red)`` (reduced 33 x 33, ``(p, 33, 33)``; ``dA_red`` None without
@@ -179,9 +203,15 @@ class LawSensitivity:
         for k, (ph, pf) in enumerate(zip(phases, orbit.phases)):
             sel = np.flatnonzero(self.st.domain == k) if sensitivities else np.zeros(0, int)
             phi, psi = self._phi_psi(lp, k, ph, pf, sel)
-            DP = np.asarray(ph.dreset(pf.x_minus), float).reshape(n2, n2) @ \
-                hf._projection(ph, pf, n2)
-            Ms.append(DP @ phi), DPs.append(DP), psis.append((sel, psi))
+            D = np.asarray(ph.dreset(pf.x_minus), float).reshape(n2, n2)
+            DP = D @ hf._projection(ph, pf, n2)
+            if sel.size and self._force_ended(lp, k, pf):  # the saltation depends on xi too
+                psi = np.matmul(DP, psi) + np.matmul(np.matmul(D, self._dPi(lp, k, ph, pf, sel)),
+                                                     phi)
+                DP_psi = True
+            else:
+                DP_psi = False
+            Ms.append(DP @ phi), DPs.append(None if DP_psi else DP), psis.append((sel, psi))
         right = [np.eye(n2)]
         for M in Ms:
             right.append(M @ right[-1])
@@ -194,14 +224,22 @@ class LawSensitivity:
         dA = np.zeros((self.st.size, n2, n2))
         for k, (sel, psi) in enumerate(psis):
             if sel.size:
-                dA[sel] = np.matmul(np.matmul(left[k], np.matmul(DPs[k], psi)), right[k])
+                dM = psi if DPs[k] is None else np.matmul(DPs[k], psi)  # dM_k/dxi
+                dA[sel] = np.matmul(np.matmul(left[k], dM), right[k])
         return lp.reduce(A), lp.reduce(dA)
+
+    def _force_ended(self, lp, k, pf):
+        """Domain ``k`` ended on its lift-off force guard (not by its time rule)."""
+        kind, _tmin, cap = lp.rules()[k]
+        return kind == "liftoff" and not pf.time_triggered and cap - pf.s_end > 1e-9 * cap
 
     def _phi_psi(self, lp, k, ph, pf, sel, panels=QUAD_PANELS):
         """``(Phi_k, Psi_k)``: the domain's transition matrix and ``dPhi_k/dxi`` for the
         parameters ``sel`` (None if empty): ``int_0^T Phi(T, s) dJ/dxi(s) Phi(s, 0) ds`` by
-        composite Gauss-Legendre quadrature (``panels`` x 5 nodes per integration segment),
-        ``Phi(T, s) = Phi(T) Phi(s)^-1`` from the same (dense) variational integration;
+        composite Gauss-Legendre quadrature (5 nodes per panel; the panels are the steps of
+        both integrations and ``panels`` uniform ones),
+        ``Phi(s)`` from the dense variational integration and ``Phi(T, s)`` from the adjoint
+        integrated backward;
         ``dJ/dxi`` is the rank-one ``[0; w_j] [-Kp_j e_c^T, -Kd_j e_c^T]`` of
         :meth:`dJ_dxi`."""
         n = self.robot.nq
@@ -212,34 +250,50 @@ class LawSensitivity:
             return (np.asarray(ph.dfdx(s, pf.dense(s)), float).reshape(n2, n2)
                     @ z.reshape(n2, n2)).reshape(-1)
 
-        nodes, weights, phis = [], [], []
         z = np.eye(n2).reshape(-1)
-        for s0, s1 in pf.segments:
-            if s1 <= s0:
-                continue
+        segments = [(s0, s1) for s0, s1 in pf.segments if s1 > s0]
+        forward = []
+        for s0, s1 in segments:
             sol = hf._solve(rhs, s0, s1, z, "DOP853", BMI_RTOL, BMI_RTOL, dense=bool(sel.size))
-            if sel.size:
-                edges = np.linspace(s0, s1, panels + 1)
-                for a, b in zip(edges[:-1], edges[1:]):
-                    for xg, wg in zip(gl_x, gl_w):
-                        si = 0.5 * (a + b) + 0.5 * (b - a) * xg
-                        nodes.append(si), weights.append(0.5 * (b - a) * wg)
-                        phis.append(sol.sol(si).reshape(n2, n2))
+            forward.append(sol)
             z = sol.y[:, -1]
         phi_end = z.reshape(n2, n2)
         if not sel.size:
             return phi_end, None
+        # Phi(T, s) by the adjoint Lambda' = -Lambda J backward from Lambda(T) = I (stable:
+        # Phi(T) Phi(s)^-1 is not, the PD's fast modes make Phi(s) nearly singular)
+
+        def adjoint(s, z):
+            return -(z.reshape(n2, n2) @ np.asarray(ph.dfdx(s, pf.dense(s)), float)
+                     .reshape(n2, n2)).reshape(-1)
+
+        backward = [None] * len(segments)
+        z = np.eye(n2).reshape(-1)
+        for i in range(len(segments) - 1, -1, -1):
+            s0, s1 = segments[i]
+            backward[i] = hf._solve(adjoint, s1, s0, z, "DOP853", BMI_RTOL, BMI_RTOL, dense=True)
+            z = backward[i].y[:, -1]
+        # the panels: both integrations' steps (the fast modes' boundary layers, near the start
+        # forward and near the end backward, are where they are small), 5 nodes each
+        nodes, weights, phis, backs = [], [], [], []
+        for (s0, s1), fw, bw in zip(segments, forward, backward):
+            edges = np.unique(np.concatenate([fw.t, bw.t, np.linspace(s0, s1, panels + 1)]))
+            for a, b in zip(edges[:-1], edges[1:]):
+                for xg, wg in zip(gl_x, gl_w):
+                    si = 0.5 * (a + b) + 0.5 * (b - a) * xg
+                    nodes.append(si), weights.append(0.5 * (b - a) * wg)
+                    phis.append(fw.sol(si).reshape(n2, n2))
+                    backs.append(bw.sol(si).reshape(n2, n2)[:, n:])
         st, law, fld = self.st, lp.law, lp.field
         model = fld.contact[k]
         psi = np.zeros((sel.size, n2, n2))
         rows, cols = st.joint[sel].astype(int), st.col[sel].astype(int)
-        for si, wi, phi in zip(nodes, weights, phis):
+        for si, wi, phi, back in zip(nodes, weights, phis, backs):
             x = np.asarray(pf.dense(si), float)
             q, dq = x[:n], x[n:]
             data = model.calc(fld._contact_data[k], q, dq)
             gq = model.solve(data, np.vstack([model.Bv, np.zeros((model.k, model.nu))]))[:n]
             _, free = law.law(k, si, q, dq)
-            back = np.linalg.solve(phi.T, phi_end.T).T[:, n:]  # Phi(T, s)[:, n:] (2n x n)
             a = back @ gq  # (2n, nu): the response at T to a unit torque of motor j at s
             for i, (r, c) in enumerate(zip(rows, cols)):
                 if free[r]:
@@ -255,7 +309,7 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     the result and find its own fixed point and spectrum (the certificate is for the file as
     written).  Returns ``dict(gait, analysis, xi, bmi, rho_recorded, times)``; ``gait`` None
     when the BMI fails."""
-    from .gait_stability import LAW_RTOL, _analysis, _fixed_point, _linearize
+    from .gait_stability import LAW_RTOL, LAW_TOL, _analysis, _fixed_point, _linearize
 
     say = log or (lambda _m: None)
     times = {}
@@ -300,7 +354,7 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     gx = law_gait(g, robot, orbit, st, res.xi)
     lp = sens.model(res.xi)
     phases = lp.phases()
-    fp = _fixed_point(gx, phases, an.x_star, 1e-10, 8, rtol=LAW_RTOL, law=LAW)
+    fp = _fixed_point(gx, phases, an.x_star, LAW_TOL, 8, rtol=LAW_RTOL, law=LAW)
     lin = _linearize(gx, phases, fp.x, RTOL)
     times["fixed_point"] = time.perf_counter() - t
     an_x = _analysis(lp, an.x_star, fp, lin, {"fixed_point": times["fixed_point"]},

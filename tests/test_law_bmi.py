@@ -1,0 +1,126 @@
+"""The BMI of the ``vc+ff`` law (:mod:`quadhzd.stability.law_bmi`).
+
+* the controller written on a recorded orbit: its outputs vanish and its torque is the
+  recorded one there, for any ``xi`` (so the orbit does not move with ``xi``);
+* the field's sensitivity ``d(df/dx)/dxi`` against central differences in ``xi``;
+* the lift-off saltation's ``dPi/dxi`` (the shipped trot's D2 ends on its force guard) against
+  central differences of the saltation along the same orbit;
+* slow: ``dA/dxi`` (quadrature, product rule) against central differences of ``A(xi)`` along a
+  random direction, on the walk (strikes) and the trot (force lift-offs).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadhzd.io.gaitfile import Gait
+from quadhzd.model.robot import load_robot
+from quadhzd.stability import law_bmi as lb
+from quadhzd.stability.core import hybrid_flow as hf
+from quadhzd.stability.poincare import LawPoincare
+
+GAITS = Path(__file__).parents[1] / "gaits"
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("vision60")
+
+
+def setup(robot, name, samples=200):
+    g = Gait.load(GAITS / f"vision60_{name}.npz")
+    x = np.load(DATA / f"vision60_{name}_vcff_fixed_point.npy", allow_pickle=False)
+    orbit = lb.record_orbit(LawPoincare.from_gait(g, "vc+ff", robot=robot), x, samples)
+    return g, x, lb.LawSensitivity(g, robot, orbit, x)
+
+
+@pytest.fixture(scope="module")
+def walk(robot):
+    return setup(robot, "walk", samples=40)
+
+
+def test_written_controller_on_its_recorded_orbit(walk, robot):
+    """At the recorded samples the outputs of any xi vanish and the torque is the recorded
+    one; the written file says vc+ff and carries the structure."""
+    g, _, sens = walk
+    orbit = sens.orbit
+    xi = 0.1 * np.random.default_rng(0).standard_normal(sens.st.size)
+    gx = lb.law_gait(g, robot, orbit, sens.st, xi)
+    assert gx.meta["law"] == "vc+ff" and gx.extras["law_xi"].shape == (sens.st.size,)
+    law = sens.model(xi).law
+    n = robot.nq
+    t, dom = orbit["orbit_t"], orbit["orbit_domain"]
+    for k in (3, 17, 45, 70):
+        v = int(dom[k])
+        s = t[k] - t[dom == v][0]
+        q, dq = orbit["orbit_q"][k], orbit["orbit_dq"][k]
+        b, bd = law._desired(v, s)
+        np.testing.assert_allclose(law.H[v] @ q - b, 0.0, atol=1e-12)
+        np.testing.assert_allclose(law.H[v] @ dq - bd, 0.0, atol=1e-9)
+        np.testing.assert_allclose(law.law(v, s, q, dq)[0], orbit["orbit_u"][k], atol=1e-8)
+
+
+def test_field_sensitivity_matches_fd(walk, robot):
+    """``dJ_dxi`` (rank one per parameter) against central differences of the field's
+    Jacobian in xi, at recorded orbit points of both domains."""
+    g, _, sens = walk
+    st, orbit, n = sens.st, sens.orbit, robot.nq
+    xi = 0.05 * np.random.default_rng(1).standard_normal(st.size)
+    lp = sens.model(xi)
+    t, dom = orbit["orbit_t"], orbit["orbit_domain"]
+    for k in (7, 52):
+        v = int(dom[k])
+        s = t[k] - t[dom == v][0]
+        x = np.concatenate([orbit["orbit_q"][k], orbit["orbit_dq"][k]])
+        dJ = sens.dJ_dxi(lp, v, s, x)
+        assert not np.any(dJ[st.domain != v])
+        for j in np.flatnonzero(st.domain == v)[::5]:
+            e = np.zeros(st.size)
+            e[j] = 1e-6
+            fd = (sens.model(xi + e).field.eval(v, s, x)["J"]
+                  - sens.model(xi - e).field.eval(v, s, x)["J"]) / 2e-6
+            assert np.linalg.norm(dJ[j] - fd) < 1e-6 * np.linalg.norm(fd), (k, j)
+
+
+def test_liftoff_saltation_sensitivity_matches_fd(robot):
+    """The trot's D2 ends on its lift-off force guard at its vc+ff fixed point: ``dPi/dxi``
+    against central differences of the saltation matrix along the same orbit (the orbit
+    recorded at 200 samples per domain: with 40 the recording's error moves D2's end onto its
+    time rule, 70 us away)."""
+    g, x, sens = setup(robot, "trot")
+    st = sens.st
+    lp, phases = sens.phases(np.zeros(st.size))
+    res = sens._orbit(lp, phases)
+    k = 1
+    pf = res.phases[k]
+    assert sens._force_ended(lp, k, pf)
+    sel = np.flatnonzero(st.domain == k)
+    dPi = sens._dPi(lp, k, phases[k], pf, sel)
+    n2 = 2 * robot.nq
+    for i in range(0, sel.size, 4):
+        e = np.zeros(st.size)
+        e[sel[i]] = 1e-6
+        pp = hf._projection(sens.phases(e)[1][k], pf, n2)
+        pm = hf._projection(sens.phases(-e)[1][k], pf, n2)
+        fd = (pp - pm) / 2e-6
+        # measured 1e-4 to 4e-3 relative: the denominator (the force's rate along the orbit) is
+        # xi-independent only on the exact orbit, and its time part is a difference in s
+        assert np.linalg.norm(dPi[i] - fd) < 1e-2 * np.linalg.norm(fd), i
+        assert np.linalg.norm(fd) > 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["walk", "trot"])
+def test_map_sensitivity_matches_fd(robot, name):
+    """``dA/dxi`` against ``(A(xi + h d) - A(xi - h d)) / 2h`` along a random direction
+    (relative error < 1e-2; measured 2e-4 on the walk, 7e-4 on the trot at h = 1e-3)."""
+    _, _, sens = setup(robot, name)
+    st = sens.st
+    A, dA = sens.evaluate(np.zeros(st.size), True)
+    d = np.random.default_rng(0).standard_normal(st.size)
+    d /= np.linalg.norm(d)
+    h = 1e-3
+    fd = (sens.evaluate(h * d, False)[0] - sens.evaluate(-h * d, False)[0]) / (2 * h)
+    assert np.linalg.norm(np.tensordot(d, dA, 1) - fd) < 1e-2 * np.linalg.norm(fd)
