@@ -50,7 +50,6 @@ def test_written_controller_on_its_recorded_orbit(walk, robot):
     gx = lb.law_gait(g, robot, orbit, sens.st, xi)
     assert gx.meta["law"] == "vc+ff" and gx.extras["law_xi"].shape == (sens.st.size,)
     law = sens.model(xi).law
-    n = robot.nq
     t, dom = orbit["orbit_t"], orbit["orbit_domain"]
     for k in (3, 17, 45, 70):
         v = int(dom[k])
@@ -66,7 +65,7 @@ def test_field_sensitivity_matches_fd(walk, robot):
     """``dJ_dxi`` (rank one per parameter) against central differences of the field's
     Jacobian in xi, at recorded orbit points of both domains."""
     g, _, sens = walk
-    st, orbit, n = sens.st, sens.orbit, robot.nq
+    st, orbit = sens.st, sens.orbit
     xi = 0.05 * np.random.default_rng(1).standard_normal(st.size)
     lp = sens.model(xi)
     t, dom = orbit["orbit_t"], orbit["orbit_domain"]
