@@ -1,14 +1,18 @@
 """Re-make the shipped gaits from today's code and defaults, the one documented way:
 
-    python benchmarks/remake_shipped_gaits.py [--gaits walk,amble,trot] [--out DIR] [--install]
+    python benchmarks/remake_shipped_gaits.py [--gaits walk,amble,trot] [--law vc+ff|io]
+        [--check-steps 40] [--out DIR] [--install]
 
 For each gait: ``quadhzd optimize --gait G`` (the built-in seed and defaults, the main job's
-command) into ``DIR/vision60_G.npz``, then ``quadhzd stabilize`` of that file (the defaults: the
-IO law's gain scan and BMI, the nonlinear check, the region estimate and the quick physics check
-in MuJoCo) into ``DIR/vision60_G_stable.npz`` with ``--allow-worse``: the shipped stabilized
-files are the certified IO law whatever MuJoCo measures, and each stores the verdict of its
-physics check (``meta["stability"]["physics"]``).  Prints a table (cost, iterations, the
-stabilizer's status, rho, epsilon, the physics check's scenarios survived, wall times).
+command) into ``DIR/vision60_G.npz``, then ``quadhzd stabilize --law L`` of that file into
+``DIR/vision60_G_stable.npz``.  The default law is ``vc+ff``, the one that runs in MuJoCo (its
+fixed point, the BMI when it misses the target, the nonlinear check over ``--check-steps`` half
+cycles, the quick physics check): a result that measures worse than its input is an error.
+``--law io`` makes the IO law's files (gain scan, BMI, region estimate) with
+``--allow-worse``, the earlier shipped files, which MuJoCo measures worse than their input.
+Each file stores the verdict of its physics check (``meta["stability"]["physics"]``).  Prints a
+table (cost, iterations, the stabilizer's status, rho, epsilon, the physics check's scenarios
+survived, wall times).
 
 ``--install`` then copies the files into ``gaits/`` (``src/quadhzd/data/gaits`` is a link to it,
 so the package ships the same files).  DIR defaults to a new temporary folder; nothing under ``gaits/`` is written
@@ -41,12 +45,14 @@ def _quadhzd(*argv):
     return proc.returncode, doc, time.perf_counter() - t
 
 
-def remake(gait, out):
+def remake(gait, out, law="vc+ff", check_steps=40):
     nominal, stable = out / f"vision60_{gait}.npz", out / f"vision60_{gait}_stable.npz"
     code, opt, t_opt = _quadhzd("optimize", "--gait", gait, "-o", nominal, "--force")
     if code != 0:
         raise SystemExit(f"optimize --gait {gait} failed (exit {code})")
-    code, st, t_st = _quadhzd("stabilize", nominal, "-o", stable, "--force", "--allow-worse")
+    extra = ["--allow-worse"] if law == "io" else []
+    code, st, t_st = _quadhzd("stabilize", nominal, "-o", stable, "--force", "--law", law,
+                              "--check-steps", check_steps, *extra)
     if code != 0:
         raise SystemExit(f"stabilize {nominal} failed (exit {code}, status {st.get('status')})")
     from quadhzd.io.gaitfile import Gait
@@ -58,12 +64,17 @@ def remake(gait, out):
              + (" (worse)" if ph.get("worse") else "")) if ph.get("mode") == "quick" else "-"
     return [gait, f"{opt.get('cost', float('nan')):.4f}", str(opt.get("iterations", "?")),
             st["status"], f"{st['rho_before'] or float('nan'):.3f} -> {st['rho_after']:.3f}",
-            f"{st['epsilon']:g}", quick, f"{t_opt:.0f}", f"{t_st:.0f}"], (nominal, stable)
+            "-" if st.get("epsilon") is None else f"{st['epsilon']:g}", quick, f"{t_opt:.0f}",
+            f"{t_st:.0f}"], (nominal, stable)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--gaits", default="walk,amble,trot")
+    ap.add_argument("--law", default="vc+ff", choices=["vc+ff", "io"])
+    ap.add_argument("--check-steps", dest="check_steps", type=int, default=40,
+                    help="half cycles of the nonlinear check (default 40: the amble's vc+ff "
+                         "error oscillates while it shrinks, rho 0.87, and 20 do not show it)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--install", action="store_true")
     args = ap.parse_args(argv)
@@ -73,7 +84,7 @@ def main(argv=None):
           flush=True)
     rows, files = [], []
     for g in args.gaits.split(","):
-        row, made = remake(g.strip(), out)
+        row, made = remake(g.strip(), out, args.law, args.check_steps)
         rows.append(row)
         files += made
         print(" | ".join(row), flush=True)

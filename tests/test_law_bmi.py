@@ -123,3 +123,19 @@ def test_map_sensitivity_matches_fd(robot, name):
     h = 1e-3
     fd = (sens.evaluate(h * d, False)[0] - sens.evaluate(-h * d, False)[0]) / (2 * h)
     assert np.linalg.norm(np.tensordot(d, dA, 1) - fd) < 1e-2 * np.linalg.norm(fd)
+
+
+@pytest.mark.parametrize("law, extra", [("vc", ["--max-iter", "3"]),
+                                       ("vc+ff", ["--epsilon", "10"]),
+                                       ("vc+ff", ["--structure", "body"])])
+def test_cli_stabilize_law_options(law, extra, capsys, tmp_path):
+    """--max-iter belongs to vc+ff's BMI too, not to vc (which has none); the io law's gain and
+    structure options are refused before any computation (exit 2, one line)."""
+    from quadhzd.cli.app import main
+
+    code = main(["stabilize", str(GAITS / "vision60_walk.npz"), "--law", law, *extra,
+                 "-o", str(tmp_path / "out.npz"), "--validate", "none"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"--law {law}: {extra[0]}" in err
+    assert list(tmp_path.iterdir()) == []
