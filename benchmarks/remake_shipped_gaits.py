@@ -1,15 +1,17 @@
 """Re-make the shipped gaits from today's code and defaults, the one documented way:
 
-    python benchmarks/remake_shipped_gaits.py [--gaits walk,amble,trot] [--law vc+ff|io]
-        [--check-steps 40] [--out DIR] [--install]
+    python benchmarks/remake_shipped_gaits.py [--gaits walk,amble,trot] [--law io|vc+ff]
+        [--check-steps 20] [--out DIR] [--install]
 
 For each gait: ``quadhzd optimize --gait G`` (the built-in seed and defaults, the main job's
 command) into ``DIR/vision60_G.npz``, then ``quadhzd stabilize --law L`` of that file into
-``DIR/vision60_G_stable.npz``.  The default law is ``vc+ff``, the one that runs in MuJoCo (its
-fixed point, the BMI when it misses the target, the nonlinear check over ``--check-steps`` half
-cycles, the quick physics check): a result that measures worse than its input is an error.
-``--law io`` makes the IO law's files (gain scan, BMI, region estimate) with
-``--allow-worse``, the earlier shipped files, which MuJoCo measures worse than their input.
+``DIR/vision60_G_stable.npz``.  The default law is ``io``, the shipped files' (gain scan, BMI,
+region estimate) with ``--allow-worse``: MuJoCo measures them worse than their input, and each
+stores that verdict.  ``--law vc+ff`` certifies the law that runs in MuJoCo instead (its fixed
+point, the BMI when it misses the target, the nonlinear check over ``--check-steps`` half
+cycles, the quick physics check), where a result that measures worse than its input is an
+error; the Vision 60 amble needs ``--check-steps 40`` (its error oscillates while it shrinks,
+rho 0.87) and the trot fails its check (docs/results.md).
 Each file stores the verdict of its physics check (``meta["stability"]["physics"]``).  Prints a
 table (cost, iterations, the stabilizer's status, rho, epsilon, the physics check's scenarios
 survived, wall times).
@@ -45,7 +47,7 @@ def _quadhzd(*argv):
     return proc.returncode, doc, time.perf_counter() - t
 
 
-def remake(gait, out, law="vc+ff", check_steps=40):
+def remake(gait, out, law="io", check_steps=20):
     nominal, stable = out / f"vision60_{gait}.npz", out / f"vision60_{gait}_stable.npz"
     code, opt, t_opt = _quadhzd("optimize", "--gait", gait, "-o", nominal, "--force")
     if code != 0:
@@ -71,10 +73,10 @@ def remake(gait, out, law="vc+ff", check_steps=40):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--gaits", default="walk,amble,trot")
-    ap.add_argument("--law", default="vc+ff", choices=["vc+ff", "io"])
-    ap.add_argument("--check-steps", dest="check_steps", type=int, default=40,
-                    help="half cycles of the nonlinear check (default 40: the amble's vc+ff "
-                         "error oscillates while it shrinks, rho 0.87, and 20 do not show it)")
+    ap.add_argument("--law", default="io", choices=["io", "vc+ff"])
+    ap.add_argument("--check-steps", dest="check_steps", type=int, default=20,
+                    help="half cycles of the nonlinear check (default 20; the amble under "
+                         "vc+ff needs 40: its error oscillates while it shrinks)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--install", action="store_true")
     args = ap.parse_args(argv)
