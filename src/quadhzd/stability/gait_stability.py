@@ -984,7 +984,6 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
                           rho_after=an.rho, eig_after=an.eig, workers=workers or 1)
     rep.times["analysis"] = time.perf_counter() - t_all
     say(f"[{law}] spectral radius {an.rho:.5f} at the law's own fixed point (target {target:g})")
-    robot = an.model.robot
     written, an_w, bmi = None, an, None
     if not an.rho < target:
         if law != "vc+ff" or max_iter == 0:
@@ -996,6 +995,7 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
             return rep
         from .law_bmi import stabilize_vcff
 
+        robot = an.model.robot
         t = time.perf_counter()
         r = stabilize_vcff(g, robot, an, target=target, max_iter=max_iter, log=say,
                            bmi_options=bmi_options)
@@ -1012,6 +1012,7 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
             return rep
         written, an_w = r["gait"], r["analysis"]
         rep.rho_after, rep.eig_after = an_w.rho, an_w.eig
+    robot = an.model.robot
     ctl = law_controller(robot, written or g, law, nominal=written is None)
     # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground,
     # or need more friction than the ground has, is no physical orbit (the check runs,
@@ -1131,7 +1132,7 @@ def _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed,
 def _validate(g, out, rep, robot, physics, allow_worse, say):
     """Step 6 of :func:`stabilize`: the physics check of ``out`` against its input ``g``."""
     law = str(out.meta.get("law", "io"))
-    before = law if law == "io" else (g.law or "pd")  # vc: the input's law until now (else pd)
+    before = law  # both under the certified law: did stabilizing it make it worse?
     chk = physics(g, out, robot, law=law, law_before=before, workers=rep.workers or 1, log=say)
     for line in chk.lines():
         say(line)
