@@ -139,3 +139,20 @@ def test_cli_stabilize_law_options(law, extra, capsys, tmp_path):
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert f"--law {law}: {extra[0]}" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_stored_runs_use_the_recorded_law(robot):
+    """The check runs and the region estimate of a file certified for a PD law run that law
+    with playback's contact switching (ClosedLoopRuns -> run_stored); an io file its IO
+    controller with the state guards."""
+    from quadhzd.stability.gait_stability import stored_law_controller
+
+    g = Gait.load(GAITS / "vision60_walk.npz")
+    meta = dict(g.meta, law="vc+ff", stability={"law": "vc+ff"})
+    vcff = Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
+                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
+                meta=meta, extras=dict(g.extras))
+    _, ctl, switching = stored_law_controller(robot, vcff)
+    assert ctl.label == "vc+ff" and ctl.u_ff is not None and switching == "contact"
+    _, ctl, switching = stored_law_controller(robot, Gait.load(GAITS / "vision60_walk_stable.npz"))
+    assert ctl.label == "stabilized" and switching == "state"

@@ -91,12 +91,11 @@ def cmd_stabilize(args):
         given = [flag for flag, on in (("--epsilon", args.epsilon is not None),
                                        ("--structure", args.structure != "body+leg"),
                                        ("--liftoff", args.liftoff != "force"),
-                                       ("--no-region", args.no_region),
                                        ("--max-iter", args.max_iter != 20
                                         and args.law != "vc+ff")) if on]
         if given:
             raise QuadhzdError(f"--law {args.law}: {', '.join(given)} belong to the io law's gain "
-                               f"scan, BMI and region estimate, which --law {args.law} does not run")
+                               f"scan and BMI, which --law {args.law} does not run")
     g = _load(args.gait)  # bad file -> exit 2 before any computation
     rep = stabilize(args.gait, target=args.target, max_iter=args.max_iter, epsilon=args.epsilon,
                     output=output, record=args.plot is not None, liftoff=args.liftoff,

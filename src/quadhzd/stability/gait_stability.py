@@ -509,16 +509,29 @@ def converged(errors, steps):
     return bool(e[-1] <= 0.25 * e[0] and e[-1] < np.min(e[: e.size // 2 + 1]))
 
 
+def stored_law_controller(robot, gait):
+    """``(cycle, controller, switching)`` of the law ``gait`` records: a PD law on the outputs
+    (``vc``, ``vc+ff``) with playback's contact switching, else the stored IO controller with
+    the hybrid model's state guards."""
+    law = getattr(gait, "law", None)
+    if law in ("vc", "vc+ff"):
+        cycle, ctl = gait_controller(robot, gait, law)
+        return cycle, ctl, "contact"
+    cycle, ctl = gait_controller(robot, gait)
+    return cycle, ctl, "state"
+
+
 def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None, record=False):
-    """Run ``gait``'s stored controller in :func:`quadhzd.sim.simulate` for ``steps`` half
-    cycles from ``x_star`` pushed by ``push`` (:func:`quadhzd.sim.runs.push_state`); returns a
+    """Run ``gait``'s stored controller (:func:`stored_law_controller`: the law it records) in
+    :func:`quadhzd.sim.simulate` for ``steps`` half cycles from ``x_star`` pushed by ``push``
+    (:func:`quadhzd.sim.runs.push_state`); returns a
     :class:`Run`.  ``early_stop``: stop (as converged) once the error is below ``early_stop``
     times the initial one, after at least 10 half cycles (used by the region estimate, whose
     runs are long)."""
     from ..model.robot import load_robot
 
     robot = robot or load_robot(gait.robot)
-    cycle, ctl = gait_controller(robot, gait)
+    cycle, ctl, switching = stored_law_controller(robot, gait)
     x = push_state(robot, cycle, np.asarray(x_star, float), push, seed)
     errors = [float(np.linalg.norm((normalize_state(x) - x_star)[_keep(robot.nq)]))]
     status, reason, qs, dqs = "completed", "", [], []
@@ -527,7 +540,7 @@ def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None
         # with early_stop: the first 10 half cycles, then one at a time (a run stops at the
         # first half cycle below the threshold)
         n = steps - done if early_stop is None else min(10 if done == 0 else 1, steps - done)
-        tr = simulate(robot, cycle, ctl, x, steps=n, switching="state",
+        tr = simulate(robot, cycle, ctl, x, steps=n, switching=switching,
                       sample_dt=SAMPLE_DT if record else None)
         if record and len(tr.t):
             ph_x = tr.physical().x
@@ -750,7 +763,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     (:func:`_certify_law`): its own fixed point and spectrum (:func:`analyze`), a check that the
     orbit's stance forces push and stay in the friction cone (:func:`orbit_contact`), the
     check runs of step 4 under that law with playback's contact switching, step 6, and
-    ``meta["law"]`` in the file; no gain scan, no region estimate.  When ``vc+ff`` misses
+    ``meta["law"]`` in the file, the region estimate of step 5 under that law; no gain scan.
+    When ``vc+ff`` misses
     ``target``, the BMI of :mod:`.law_bmi` (pitch and roll in the outputs of the active motors,
     on the recorded orbit) runs and the certificate is the written controller's own fixed
     point and spectrum; ``vc`` has no BMI (its orbit moves with the parameters): at or above
@@ -795,7 +809,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                             check_pushes=check_pushes, save=save, save_failed=save_failed,
                             robot=robot, physics=physics, allow_worse=allow_worse, say=say,
                             workers=workers, max_iter=max_iter, bmi_options=bmi_options,
-                            x_guess=x_guess)
+                            x_guess=x_guess, region=region, region_directions=region_directions)
     t_all = time.perf_counter()
     # 1-2. fixed point, spectrum and the IO gain.  The designed orbit solves the closed loop
     # only up to the collocation error, so the true fixed point (with its small output errors)
@@ -972,12 +986,10 @@ LAW_X_STAR = "law_x_star"  # extras: the fixed point of a file certified for a P
 
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
                  physics, allow_worse, say, workers, max_iter=20, bmi_options=None,
-                 x_guess=None):
+                 x_guess=None, region=True, region_directions=3):
     """:func:`stabilize` for a deployed PD law (``vc``, ``vc+ff``): analysis, the BMI of
     :mod:`.law_bmi` (``vc+ff`` only, when the law misses ``target``), check runs, physics,
     file."""
-    from ..sim.runs import law_controller
-
     t_all = time.perf_counter()
     an = analyze(g, law=law, robot=robot, log=say, nominal=True, x_guess=x_guess)
     rep = StabilizeReport(status="failed", analysis=an, rho_before=an.rho, rho_xi0=an.rho,
@@ -1013,7 +1025,6 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         written, an_w = r["gait"], r["analysis"]
         rep.rho_after, rep.eig_after = an_w.rho, an_w.eig
     robot = an.model.robot
-    ctl = law_controller(robot, written or g, law, nominal=written is None)
     # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground,
     # or need more friction than the ground has, is no physical orbit (the check runs,
     # unilateral, would stop at once; MuJoCo's feet would lift or slip)
@@ -1031,23 +1042,6 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         rep.times["total"] = time.perf_counter() - t_all
         return rep
     x_star = an_w.x_star
-    t = time.perf_counter()
-    for push in check_pushes:
-        x0 = push_state(robot, g.cycle, x_star, push, 0)
-        tr = simulate(robot, g.cycle, ctl, x0, steps=check_steps, switching="contact")
-        errors = section_errors(tr, x_star, check_steps)
-        run = Run(float(push), 0, tr.status, tr.reason, errors, converged(errors, check_steps))
-        rep.checks.append(run)
-        say(f"[check] {law}, push {100 * push:g} %: {run.status} {run.reason}; error at the "
-            f"section {errors[0]:.3e} -> {errors[-1]:.3e} after {len(errors) - 1} half cycles: "
-            f"{'converged' if run.converged else 'NOT converged'}")
-    rep.times["check"] = time.perf_counter() - t
-    ok = all(r.converged for r in rep.checks)
-    rep.status = ("stabilized" if written is not None else "already_stable") if ok else \
-        "not_converged"
-    if not ok:
-        say(f"FAILED: spectral radius {an_w.rho:.5f}, but the {law} closed loop did not converge "
-            f"from every push; no stable gait written")
     from ..io.gaitfile import Gait
 
     meta = dict(g.meta)
@@ -1062,9 +1056,7 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         "xi_zero": written is None,
         "outputs": outputs + ", PD gains of default_gains"
                    + (", plus the feed-forward torques" if law == "vc+ff" else ""),
-        "branches": an_w.as_dict()["switching"], "status": rep.status, "stable": ok,
-        "orbit_contact": contact,
-        "checks": [r.as_dict() for r in rep.checks], "region": {},
+        "branches": an_w.as_dict()["switching"], "orbit_contact": contact,
     }
     if written is not None:
         extras = dict(written.extras)
@@ -1085,6 +1077,38 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
                meta=meta, extras=extras)
     rep.gait = out
+    # the check runs and the region estimate: the controller as written (its recorded law,
+    # contact switching), side by side in worker processes (ClosedLoopRuns)
+    n_runs = max(len(check_pushes), region_directions if region else 1)
+    workers = default_workers(n_runs) if workers is None else min(workers, n_runs)
+    with ClosedLoopRuns(out, x_star, robot, workers) as runs:
+        t = time.perf_counter()
+        futures = [runs.submit(push, seed=0, steps=check_steps) for push in check_pushes]
+        for push, fut in zip(check_pushes, futures):
+            run = fut.result()
+            rep.checks.append(run)
+            e = run.errors
+            say(f"[check] {law}, push {100 * push:g} %: {run.status} {run.reason}; error at the "
+                f"section {e[0]:.3e} -> {e[-1]:.3e} after {len(e) - 1} half cycles: "
+                f"{'converged' if run.converged else 'NOT converged'}")
+        rep.times["check"] = time.perf_counter() - t
+        ok = all(r.converged for r in rep.checks)
+        if not ok:
+            say(f"FAILED: spectral radius {an_w.rho:.5f}, but the {law} closed loop did not "
+                f"converge from every push; no stable gait written")
+        elif region:
+            t = time.perf_counter()
+            rep.region = region_estimate(out, x_star, directions=region_directions, log=say,
+                                         runs=runs)
+            rep.times["region"] = time.perf_counter() - t
+            say(f"region of attraction: pushes up to {100 * rep.region['estimate']:g} % converge "
+                f"over {rep.region['steps']} half cycles in all {region_directions} directions")
+    rep.workers = workers
+    rep.status = ("stabilized" if written is not None else "already_stable") if ok else \
+        "not_converged"
+    st = out.meta["stability"]
+    st.update(status=rep.status, stable=ok, checks=[r.as_dict() for r in rep.checks],
+              region=rep.region)
     _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed, say)
     rep.times["total"] = time.perf_counter() - t_all
     return rep
