@@ -36,14 +36,12 @@ Choices, one for every gait and robot (never tuned per gait):
   ``I_hp`` the hip-pitch diagonal of the mass matrix at the standing pose; Vision 60:
   11.9 N m s/rad),
   on all 12 joints in every domain (the domains' "actuated" flags resolve the IO
-  controller's redundancy; the robot's PD drives every motor).  With ``delta = 0.1`` rad the
-  amble's two-foot diagonal phase lost about 1.2 deg of pitch per half cycle to the stance
-  knees' sag (no feed-forward: torque only through tracking error), nose up, until the front
-  feet stopped reaching the ground and it fell at 3.7 s; it survives 20 s for
-  ``delta <= 0.09`` rad, and 0.05 keeps a margin (walk and trot survive either way).
+  controller's redundancy; the robot's PD drives every motor).  Without feed-forward the
+  torque comes only through the tracking error, so a softer PD lets the stance knees sag
+  (on the amble, enough to tip it nose up); 0.05 rad keeps a margin on every shipped gait.
 * **Feed-forward**: off by default: eq. 10 as run on the robot, so that the torques compare
   with the paper's 7.73 / 9.46 / 16.17 N m.  ``feedforward=True`` adds the designed ``u(t)``
-  (it removes the PD's static error: standing RMS joint error 0.0066 -> 0.0002 rad).
+  (it removes the PD's static error); the ``vc+ff`` law does the same on the outputs.
 * **Fall**: body height below ``FALL_HEIGHT`` x standing height, or |roll| or |pitch| above
   ``FALL_TILT``.
 

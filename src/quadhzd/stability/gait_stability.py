@@ -339,8 +339,8 @@ def _refuse_time_drift(gait, lp, phases, fp, rtol):
 
 LAW_RTOL = 1e-10  # the PD laws' flows: DOP853 at 1e-10 is within 1e-12 of 1e-13 on the trot
 # the PD laws' fixed points: |P(x) - x| below this ends Newton's method.  Their stiff joint PD
-# limits the flow's accuracy: on the Vision 60 amble under vc+ff the residual stalls at 3e-9
-# (each further Newton step costs a flow and a Jacobian and gains nothing)
+# limits the flow's accuracy, and below it a Newton step costs a flow and a Jacobian and gains
+# nothing
 LAW_TOL = 1e-8
 
 
