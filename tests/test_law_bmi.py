@@ -156,3 +156,21 @@ def test_stored_runs_use_the_recorded_law(robot):
     assert ctl.label == "vc+ff" and ctl.u_ff is not None and switching == "contact"
     _, ctl, switching = stored_law_controller(robot, Gait.load(GAITS / "vision60_walk_stable.npz"))
     assert ctl.label == "stabilized" and switching == "state"
+
+
+@pytest.mark.slow
+def test_stabilize_vc_ff_amble_by_the_bmi(robot):
+    """The shipped amble misses the target under vc+ff (rho 1.13 at its own fixed point); the
+    BMI brings the written controller below it (measured 0.866 in 2 iterations), its orbit
+    pushes on the ground inside the friction cone, and the check runs converge over 40 half
+    cycles; the file records the law, the parameters and the orbit with its torques."""
+    from quadhzd.stability.gait_stability import stabilize
+
+    rep = stabilize(GAITS / "vision60_amble.npz", law="vc+ff", check_steps=40, region=False,
+                    physics=None, save=False, log=None)
+    assert rep.status == "stabilized", rep.status
+    assert rep.rho_before > 1.0 and rep.rho_after < 0.9 and rep.iterations >= 1
+    out = rep.gait
+    assert out.law == "vc+ff" and out.meta["stability"]["orbit_contact"]["physical"]
+    assert np.any(out.extras["law_xi"]) and "orbit_u" in out.extras and "law_x_star" in out.extras
+    assert all(r.converged for r in rep.checks)

@@ -67,7 +67,7 @@ def _section_states(res, times):
 
 def measure_contraction(gait, robot, law="vc", *, push=PUSH, push_time=PUSH_TIME,
                         half_cycles=HALF_CYCLES, timestep=0.0005) -> Contraction:
-    """The per-half-cycle contraction of ``law`` (``pd``, ``vc``, ``io``) in MuJoCo after a
+    """The per-half-cycle contraction of ``law`` (``pd``, ``vc``, ``vc+ff``, ``io``) in MuJoCo after a
     forward shove of ``push`` N s (see the module docstring)."""
     from .robustness import Scenario
     from .run import playback
