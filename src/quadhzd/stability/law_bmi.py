@@ -36,7 +36,6 @@ from dataclasses import replace
 import numpy as np
 
 from .core import hybrid_flow as hf
-from .core.bmi import spectral_radius
 from .core.bmi import stabilize as bmi_stabilize
 from .poincare import LawPoincare, XiStructure
 
@@ -367,4 +366,4 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
 
 
 __all__ = ["LawSensitivity", "law_gait", "output_matrix", "record_orbit", "stabilize_vcff",
-           "structure", "spectral_radius"]
+           "structure"]
