@@ -948,9 +948,29 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     out = _stable_gait(g, rp, an, xi, rho, eig, res, rep)
     rep.gait = out
     # 4. the nonlinear check, on the controller exactly as it would be written
+    workers = _check_runs(out, xs, rp.robot, rep, check_pushes=check_pushes,
+                          check_steps=check_steps, region=region,
+                          region_directions=region_directions, workers=workers, record=record,
+                          rho=rho, say=say)
+    if not all(r.converged for r in rep.checks):
+        rep.status = "not_converged"
+    rep.workers = workers
+    _record_checks(out, rep)
+    _finish(g, out, rep, rp.robot, physics, allow_worse, save, output, save_failed, say)
+    rep.times["total"] = time.perf_counter() - t_all
+    return rep
+
+
+def _check_runs(out, x_star, robot, rep, *, check_pushes, check_steps, region,
+                region_directions, workers, record, rho, say, law=None):
+    """Steps 4 and 5 of :func:`stabilize` on the file as written (``out``, its recorded law):
+    the check runs from ``check_pushes`` into ``rep.checks`` and, if they all converge and
+    ``region``, the region estimate into ``rep.region``, side by side in worker processes
+    (:class:`ClosedLoopRuns`).  Returns the number of workers used."""
     n_runs = max(len(check_pushes), region_directions if region else 1)
     workers = default_workers(n_runs) if workers is None else min(workers, n_runs)
-    with ClosedLoopRuns(out, xs, rp.robot, workers) as runs:
+    tag = f"{law}, " if law else ""
+    with ClosedLoopRuns(out, x_star, robot, workers) as runs:
         t = time.perf_counter()
         futures = [runs.submit(push, seed=0, steps=check_steps, record=record)
                    for push in check_pushes]
@@ -958,27 +978,22 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
             run = fut.result()
             rep.checks.append(run)
             e = run.errors
-            say(f"[check] push {100 * push:g} %: {run.status} {run.reason}; error at the section "
-                f"{e[0]:.3e} -> {e[-1]:.3e} after {len(e) - 1} half cycles: "
+            say(f"[check] {tag}push {100 * push:g} %: {run.status} {run.reason}; error at the "
+                f"section {e[0]:.3e} -> {e[-1]:.3e} after {len(e) - 1} half cycles: "
                 f"{'converged' if run.converged else 'NOT converged'}")
         rep.times["check"] = time.perf_counter() - t
         if not all(r.converged for r in rep.checks):
-            rep.status = "not_converged"
-            say(f"FAILED: spectral radius {rho:.5f}, but the nonlinear closed loop did not "
-                f"converge from every push; no stable gait written")
+            say(f"FAILED: spectral radius {rho:.5f}, but the {tag[:-2] or 'nonlinear'} closed "
+                "loop did not converge from every push; no stable gait written")
         elif region:
             t = time.perf_counter()
-            rep.region = region_estimate(out, xs, directions=region_directions, log=say,
+            rep.region = region_estimate(out, x_star, directions=region_directions, log=say,
                                          runs=runs)
             rep.times["region"] = time.perf_counter() - t
             say(f"region of attraction: pushes up to {100 * rep.region['estimate']:g} % converge "
                 f"over {rep.region['steps']} half cycles in all {region_directions} directions "
                 f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
-    rep.workers = workers
-    _record_checks(out, rep)
-    _finish(g, out, rep, rp.robot, physics, allow_worse, save, output, save_failed, say)
-    rep.times["total"] = time.perf_counter() - t_all
-    return rep
+    return workers
 
 
 LAW_X_STAR = "law_x_star"  # extras: the fixed point of a file certified for a PD law
@@ -1078,31 +1093,12 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
                meta=meta, extras=extras)
     rep.gait = out
     # the check runs and the region estimate: the controller as written (its recorded law,
-    # contact switching), side by side in worker processes (ClosedLoopRuns)
-    n_runs = max(len(check_pushes), region_directions if region else 1)
-    workers = default_workers(n_runs) if workers is None else min(workers, n_runs)
-    with ClosedLoopRuns(out, x_star, robot, workers) as runs:
-        t = time.perf_counter()
-        futures = [runs.submit(push, seed=0, steps=check_steps) for push in check_pushes]
-        for push, fut in zip(check_pushes, futures):
-            run = fut.result()
-            rep.checks.append(run)
-            e = run.errors
-            say(f"[check] {law}, push {100 * push:g} %: {run.status} {run.reason}; error at the "
-                f"section {e[0]:.3e} -> {e[-1]:.3e} after {len(e) - 1} half cycles: "
-                f"{'converged' if run.converged else 'NOT converged'}")
-        rep.times["check"] = time.perf_counter() - t
-        ok = all(r.converged for r in rep.checks)
-        if not ok:
-            say(f"FAILED: spectral radius {an_w.rho:.5f}, but the {law} closed loop did not "
-                f"converge from every push; no stable gait written")
-        elif region:
-            t = time.perf_counter()
-            rep.region = region_estimate(out, x_star, directions=region_directions, log=say,
-                                         runs=runs)
-            rep.times["region"] = time.perf_counter() - t
-            say(f"region of attraction: pushes up to {100 * rep.region['estimate']:g} % converge "
-                f"over {rep.region['steps']} half cycles in all {region_directions} directions")
+    # contact switching)
+    workers = _check_runs(out, x_star, robot, rep, check_pushes=check_pushes,
+                          check_steps=check_steps, region=region,
+                          region_directions=region_directions, workers=workers, record=False,
+                          rho=an_w.rho, say=say, law=law)
+    ok = all(r.converged for r in rep.checks)
     rep.workers = workers
     rep.status = ("stabilized" if written is not None else "already_stable") if ok else \
         "not_converged"
