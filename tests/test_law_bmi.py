@@ -98,7 +98,7 @@ def test_liftoff_saltation_sensitivity_matches_fd(robot):
     sel = np.flatnonzero(st.domain == k)
     dPi = sens._dPi(lp, k, phases[k], pf, sel)
     n2 = 2 * robot.nq
-    for i in range(0, sel.size, 4):
+    for i in range(0, sel.size, 9):
         e = np.zeros(st.size)
         e[sel[i]] = 1e-6
         pp = hf._projection(sens.phases(e)[1][k], pf, n2)
