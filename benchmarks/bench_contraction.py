@@ -2,7 +2,7 @@
 half-cycle Poincare map (``quadhzd analyze --law``) beside the contraction per half cycle
 measured in MuJoCo after a small shove (quadhzd.playback.measure), and their difference.
 
-    python benchmarks/bench_contraction.py [GAIT.npz ...] [--laws io,vc] [--push 2]
+    python benchmarks/bench_contraction.py [GAIT.npz ...] [--laws io,vc,vc+ff] [--push 2]
         [--no-analysis vc]
 
 Default: the shipped ``gaits/vision60_{walk,amble,trot}{,_stable}.npz`` under io and vc.  An
@@ -33,7 +33,7 @@ import baseline  # noqa: E402 (next to this script)
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("gaits", nargs="*", default=baseline.SHIPPED_GAITS)
-    ap.add_argument("--laws", default="io,vc")
+    ap.add_argument("--laws", default="io,vc,vc+ff")
     ap.add_argument("--push", type=float, default=2.0)
     ap.add_argument("--no-analysis", default="", help="laws to measure without analyzing")
     args = ap.parse_args(argv)
