@@ -5,6 +5,7 @@ re-simulated with the IO controller, solved again with the trapezoidal transcrip
 round-tripped through the gait file.
 """
 
+import json
 import subprocess
 import sys
 
@@ -233,10 +234,16 @@ def test_warm_start_flag_starts_from_a_stored_gait_and_refuses_another_cycle(tmp
 
     monkeypatch.chdir(tmp_path)
     assert main(["optimize", "--gait", "walk", "--nodes", "3", "-q", "-o", "w1.npz"]) == 0
+    capsys.readouterr()
     assert main(["optimize", "--gait", "walk", "--nodes", "3", "--speed", "0.25", "--warm-start", "w1.npz",
                  "-q", "-o", "w2.npz", "--json"]) == 0
-    capsys.readouterr()
+    doc = json.loads(capsys.readouterr().out)
     cold, warm = Gait.load(tmp_path / "w1.npz"), Gait.load(tmp_path / "w2.npz")
+    # --json carries what the progress summary prints: the iterations and the time split
+    assert doc["iterations"] == warm.meta["solver"]["iterations"]
+    t = doc["times"]
+    assert set(t) == {"total", "setup", "function_evals", "solver"} and t["total"] > 0
+    assert t["setup"] + t["function_evals"] + t["solver"] <= t["total"] * 1.05
     assert abs(warm.meta["mean_speed"] - 0.25) < 1e-6
     assert warm.meta["solver"]["iterations"] < cold.meta["solver"]["iterations"]
     before = (tmp_path / "w1.npz").read_bytes()

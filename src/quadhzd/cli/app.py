@@ -261,6 +261,12 @@ def cmd_optimize(args):
              f" to {failed}")
     if args.json:
         doc = {"success": bool(ok), "status": None if result is None else result.status, **written}
+        if result is not None:  # what the progress summary prints: Ipopt iterations, times [s]
+            sol = result.gait.meta["solver"]
+            doc["iterations"] = int(sol["iterations"])
+            doc["times"] = {"total": float(sol["wall_time"]), "setup": float(sol["t_setup"]),
+                            "function_evals": float(sol["t_function"]),
+                            "solver": float(sol["t_ipopt"])}
         if args.stable:
             doc["target"] = target
             doc["rounds"] = design.rounds
