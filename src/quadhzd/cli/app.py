@@ -263,10 +263,12 @@ def cmd_optimize(args):
         doc = {"success": bool(ok), "status": None if result is None else result.status, **written}
         if result is not None:  # what the progress summary prints: Ipopt iterations, times [s]
             sol = result.gait.meta["solver"]
-            doc["iterations"] = int(sol["iterations"])
-            doc["times"] = {"total": float(sol["wall_time"]), "setup": float(sol["t_setup"]),
-                            "function_evals": float(sol["t_function"]),
-                            "solver": float(sol["t_ipopt"])}
+
+            def _t(key):  # None where the solve did not record it
+                return None if sol.get(key) is None else float(sol[key])
+            doc["iterations"] = None if sol.get("iterations") is None else int(sol["iterations"])
+            doc["times"] = {"total": _t("wall_time"), "setup": _t("t_setup"),
+                            "function_evals": _t("t_function"), "solver": _t("t_ipopt")}
         if args.stable:
             doc["target"] = target
             doc["rounds"] = design.rounds
