@@ -10,6 +10,7 @@ import numpy as np
 from ..errors import QuadhzdError
 from ..model.contact import ContactModel
 from ..sim.control import CONTACT_MAX_FRAC, CONTACT_MIN_FRAC, LIFT_FORCE_FRAC  # noqa: F401
+from ..sim.runs import OUTPUT_LAWS
 from .scene import MjcfLayout, _mujoco, euler_rate_matrix, euler_rate_matrix_dot
 
 
@@ -238,7 +239,7 @@ class VCController:
         """(u, y) in robot joint order: ``u`` the commanded torque (for ``vc`` the part that
         the actuators' built-in joint PD does not supply: ``u_vc + kp q_j + kd dq_j``)."""
         h, y, yd, bdd = self.outputs(v, s, half, q, dq)
-        if self.kind in ("vc", "vc+ff"):
+        if self.kind in OUTPUT_LAWS:
             u_rel = -self.kp * y - self.kd * yd
             if self.kind == "vc+ff":
                 u_rel = u_rel + self.out.feedforward(v, s)

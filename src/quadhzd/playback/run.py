@@ -11,6 +11,7 @@ import numpy as np
 from ..errors import OptionsError, QuadhzdError
 from ..io.files import atomic_write
 from ..sim.control import G, default_gains
+from ..sim.runs import OUTPUT_LAWS as VC_LAWS  # the PD laws on the outputs (PD in the actuators)
 from .laws import (
     CONTACT_MAX_FRAC,
     CONTACT_MIN_FRAC,
@@ -356,7 +357,6 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
                 switches=switches, timeouts=timeouts, source=out.kind, sections=sections)
 
 
-VC_LAWS = ("vc", "vc+ff")  # the PD laws on the outputs (the PD runs in the actuators)
 PLAYBACK_CONTROLLERS = ("pd", "vc", "vc+ff", "io")
 MAX_SECONDS = 3600.0  # the longest run accepted [s]
 MAX_GAIN = 1e6  # the largest PD or IO gain accepted

@@ -45,6 +45,11 @@ from .simulate import simulate
 
 ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
 STABILIZED_EXTRAS = ("H0",) + ORBIT_EXTRAS
+# every extra that describes a stabilized controller (io or a PD law): what a file certified for
+# another controller drops
+CONTROLLER_EXTRAS = STABILIZED_EXTRAS + ("xi", "xi_structure", "x_star", "eig_before",
+                                         "eig_after", "bmi_log_json", "orbit_u", "Gamma",
+                                         "law_xi", "law_xi_structure", "law_x_star")
 # q columns (x, y, yaw) and dq columns (world-frame vx, vy) that a state feedback must not use:
 # the closed loop must not depend on where the robot is (x, y) or which way it faces (yaw)
 _NOT_INVARIANT = DROPPED
@@ -201,7 +206,7 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
     cycle = cycle or gait.cycle
     label = controller_kind(gait, kind, nominal)
     outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
-    if label in ("vc", "vc+ff"):
+    if label in OUTPUT_LAWS:
         ctl = law_controller(robot, gait, label, cycle, nominal=nominal)
     elif label == "stabilized":
         ctl = stabilized_controller(robot, gait, cycle, epsilon)
@@ -217,6 +222,7 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
 
 
 PD_LAWS = ("vc", "vc+ff", "pd")
+OUTPUT_LAWS = ("vc", "vc+ff")  # the PD laws on the file's outputs, switched on contact
 
 
 def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False):
@@ -250,7 +256,7 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
     kp, kd = (kp0 if kp is None else kp), (kd0 if kd is None else kd)
     H = np.tile(np.eye(n)[robot.actuated], (V, 1, 1))
     orbit = None
-    vc = law in ("vc", "vc+ff")
+    vc = law in OUTPUT_LAWS
     if vc and controller_kind(gait, nominal=nominal) == "stabilized":
         H = np.array(gait.extras["H0"], float)
         if H.shape != (V, robot.nu, n):

@@ -46,7 +46,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ComputationFailed, OptionsError, QuadhzdError
-from ..sim.runs import GaitRun, check_run, gait_controller, push_state, section_errors
+from ..sim.runs import (
+    OUTPUT_LAWS,
+    GaitRun,
+    check_run,
+    gait_controller,
+    push_state,
+    section_errors,
+)
 from ..sim.simulate import SAMPLE_DT, simulate
 from .blas import single_threaded
 from .core import hybrid_flow as hf
@@ -354,7 +361,7 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
     outputs = "nominal" if law == "pd" else controller_kind(gait, nominal=nominal)
     if x_guess is not None:
         x0 = np.asarray(x_guess, float)
-    elif law in ("vc", "vc+ff") and outputs == "stabilized":
+    elif law in OUTPUT_LAWS and outputs == "stabilized":
         x0 = np.asarray(gait.extras["x_star"], float)
     else:
         x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
@@ -514,7 +521,7 @@ def stored_law_controller(robot, gait):
     (``vc``, ``vc+ff``) with playback's contact switching, else the stored IO controller with
     the hybrid model's state guards."""
     law = getattr(gait, "law", None)
-    if law in ("vc", "vc+ff"):
+    if law in OUTPUT_LAWS:
         cycle, ctl = gait_controller(robot, gait, law)
         return cycle, ctl, "contact"
     cycle, ctl = gait_controller(robot, gait)
@@ -1081,12 +1088,9 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     else:
         # the certified controller is the Bezier one: an io-stabilized input's outputs and
         # orbit go
-        from ..sim.runs import STABILIZED_EXTRAS
+        from ..sim.runs import CONTROLLER_EXTRAS
 
-        drop = set(STABILIZED_EXTRAS) | {"xi", "xi_structure", "x_star", "eig_before",
-                                         "bmi_log_json", "orbit_u", "law_xi",
-                                         "law_xi_structure", "Gamma"}
-        extras = {k: v for k, v in g.extras.items() if k not in drop}
+        extras = {k: v for k, v in g.extras.items() if k not in CONTROLLER_EXTRAS}
     extras.update({LAW_X_STAR: x_star, "eig_after": np.asarray(an_w.eig, complex)})
     out = Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
@@ -1219,7 +1223,7 @@ def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switch
     check_run(steps, perturb, epsilon)
     cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
     notes, start = [], "fixed_point"
-    if controller in ("vc", "vc+ff"):
+    if controller in OUTPUT_LAWS:
         if switching == "state":  # the deployed rule of the vc laws
             switching = "contact"
         if x_star is None and gait.law == controller and LAW_X_STAR in gait.extras:

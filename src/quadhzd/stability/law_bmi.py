@@ -31,7 +31,6 @@ the one recorded orbit (rank one per parameter: no ``p n^2`` variational states)
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 
@@ -92,12 +91,9 @@ def law_gait(g, robot, orbit, st, xi, x_star=None):
     when given); ``meta["law"] = "vc+ff"``.  The io law's own extras (``xi``, ``x_star``,
     ...) are dropped: this controller is not the IO one."""
     from ..io.gaitfile import Gait
-    from ..sim.runs import STABILIZED_EXTRAS
+    from ..sim.runs import CONTROLLER_EXTRAS
 
-    drop = set(STABILIZED_EXTRAS) | {"xi", "xi_structure", "x_star", "eig_before", "eig_after",
-                                     "bmi_log_json", "orbit_u", "Gamma", "law_xi",
-                                     "law_xi_structure", "law_x_star"}
-    extras = {k: v for k, v in g.extras.items() if k not in drop}
+    extras = {k: v for k, v in g.extras.items() if k not in CONTROLLER_EXTRAS}
     extras.update(orbit)
     extras.update(H0=output_matrix(robot, g.cycle, st, xi), law_xi=np.asarray(xi, float),
                   law_xi_structure=st.as_array())
@@ -128,16 +124,24 @@ class LawSensitivity:
         gx = law_gait(self.g, self.robot, self.orbit, self.st, xi)
         return LawPoincare(self.robot, gx.cycle, law_controller(self.robot, gx, LAW))
 
-    def dJ_dxi(self, lp, v, s, x):
-        """``(p, 2n, 2n)``: the derivative of the field's Jacobian in domain ``v`` w.r.t. every
-        parameter (zero for the other domains' and for motors at their clip)."""
-        n, st, law = self.robot.nq, self.st, lp.law
+    @staticmethod
+    def _torque_response(lp, v, s, x):
+        """``(K^-1 [B; 0], free)`` of domain ``v`` at ``(s, x)``: the accelerations and forces
+        (n + 3k rows) per unit torque of each motor, and the motors not at their clip."""
+        n = lp.n
         fld = lp.field
         model = fld.contact[v]
         q, dq = x[:n], x[n:]
         data = model.calc(fld._contact_data[v], q, dq)
-        gq = model.solve(data, np.vstack([model.Bv, np.zeros((model.k, model.nu))]))[:n]
-        _, free = law.law(v, s, q, dq)
+        resp = model.solve(data, np.vstack([model.Bv, np.zeros((model.k, model.nu))]))
+        return resp, lp.law.law(v, s, q, dq)[1]
+
+    def dJ_dxi(self, lp, v, s, x):
+        """``(p, 2n, 2n)``: the derivative of the field's Jacobian in domain ``v`` w.r.t. every
+        parameter (zero for the other domains' and for motors at their clip)."""
+        n, st, law = self.robot.nq, self.st, lp.law
+        resp, free = self._torque_response(lp, v, s, x)
+        gq = resp[:n]
         out = np.zeros((st.size, 2 * n, 2 * n))
         for j in np.flatnonzero(st.domain == v):
             r, c = int(st.joint[j]), int(st.col[j])
@@ -147,11 +151,9 @@ class LawSensitivity:
         return out
 
     def phases(self, xi):
-        """``(lp, phases)``: the map of ``xi`` and its phases with ``dJdxi``."""
+        """``(lp, phases)``: the map of ``xi`` and its phases."""
         lp = self.model(xi)
-        out = [replace(ph, dJdxi=lambda s, x, v=v, lp=lp: self.dJ_dxi(lp, v, s, x))
-               for v, ph in enumerate(lp.phases())]
-        return lp, out
+        return lp, lp.phases()
 
     def _orbit(self, lp, phases):
         if self._flow is None:  # the orbit does not depend on xi: one flow for all
@@ -175,11 +177,8 @@ class LawSensitivity:
         dg = ph.grad_guard(s, xm)
         gs = 0.0 if ph.dguard_ds is None else float(ph.dguard_ds(s, xm))
         den = float(dg @ fm) + gs
-        law, fld = lp.law, lp.field
-        model = fld.contact[k]
-        data = model.calc(fld._contact_data[k], xm[:n], xm[n:])
-        gfull = model.solve(data, np.vstack([model.Bv, np.zeros((model.k, model.nu))]))
-        _, free = law.law(k, s, xm[:n], xm[n:])
+        law = lp.law
+        gfull, free = self._torque_response(lp, k, s, xm)
         out = np.zeros((sel.size, n2, n2))
         for i, j in enumerate(sel):
             r, c = int(self.st.joint[j]), int(self.st.col[j])
@@ -283,17 +282,12 @@ class LawSensitivity:
                     nodes.append(si), weights.append(0.5 * (b - a) * wg)
                     phis.append(fw.sol(si).reshape(n2, n2))
                     backs.append(bw.sol(si).reshape(n2, n2)[:, n:])
-        st, law, fld = self.st, lp.law, lp.field
-        model = fld.contact[k]
+        st, law = self.st, lp.law
         psi = np.zeros((sel.size, n2, n2))
         rows, cols = st.joint[sel].astype(int), st.col[sel].astype(int)
         for si, wi, phi, back in zip(nodes, weights, phis, backs):
-            x = np.asarray(pf.dense(si), float)
-            q, dq = x[:n], x[n:]
-            data = model.calc(fld._contact_data[k], q, dq)
-            gq = model.solve(data, np.vstack([model.Bv, np.zeros((model.k, model.nu))]))[:n]
-            _, free = law.law(k, si, q, dq)
-            a = back @ gq  # (2n, nu): the response at T to a unit torque of motor j at s
+            resp, free = self._torque_response(lp, k, si, np.asarray(pf.dense(si), float))
+            a = back @ resp[:n]  # (2n, nu): the response at T to a unit torque of motor j at s
             for i, (r, c) in enumerate(zip(rows, cols)):
                 if free[r]:
                     b = -law.kp[r] * phi[c] - law.kd[r] * phi[n + c]
