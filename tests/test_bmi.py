@@ -6,8 +6,10 @@ import pytest
 from quadhzd.stability.core.bmi import (
     ccp_step,
     certified_rate,
+    common_rate,
     lmi_step,
     lyapunov_matrix,
+    measure,
     spectral_radius,
     stabilize,
 )
@@ -194,3 +196,64 @@ def test_failed_trial_evaluation_is_a_rejected_step():
     assert res.log[1]["radius"] < first["radius"]
     assert any(e["accepted"] for e in res.log) and res.rho < spectral_radius(A0)
     assert not res.success and "not met" in res.message
+
+
+# several maps (the pieces of a return map at a corner of its switching rules): one Lyapunov
+# function for all of them
+
+def test_common_rate_bounds_every_map_and_the_switched_products():
+    rng = np.random.default_rng(3)
+    n = 6
+    A1 = rng.standard_normal((n, n))
+    A1 *= 0.8 / spectral_radius(A1)
+    A2 = A1 + 0.6 * rng.standard_normal((n, n)) / np.sqrt(n)
+    rate, P = common_rate(np.stack([A1, A2]))
+    # certified: the same P contracts both maps at the rate
+    assert max(certified_rate(A1, P), certified_rate(A2, P)) <= rate * (1 + 1e-9)
+    # a bound of the joint spectral radius: above every map's and every short product's rate
+    lower = max(spectral_radius(A1), spectral_radius(A2), spectral_radius(A1 @ A2) ** 0.5,
+                spectral_radius(A1 @ A1 @ A2) ** (1 / 3))
+    assert rate >= lower - 1e-9
+    # and much tighter than the identity's norm bound it starts from
+    assert rate < max(np.linalg.norm(A1, 2), np.linalg.norm(A2, 2))
+
+
+def test_common_rate_of_rotations_is_their_scale():
+    """Scaled rotations share P = I: the rate is the scale, not the norm of any product."""
+    def rot(a):
+        return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    T = np.array([[1.0, 5.0], [0.0, 1.0]])  # hide it behind a similarity
+    As = np.stack([T @ (0.7 * rot(a)) @ np.linalg.inv(T) for a in (0.3, 1.1, 2.0)])
+    rate, _ = common_rate(As)
+    assert rate == pytest.approx(0.7, rel=2e-3)
+
+
+def test_one_map_measure_is_the_spectral_radius():
+    A0, *_ = synthetic()
+    assert measure(A0)[0] == spectral_radius(A0)
+    assert measure(A0[None])[0] == spectral_radius(A0)
+
+
+def test_stabilize_several_maps_certifies_one_lyapunov_function():
+    """Two maps sharing the parameters, each stabilizable alone by its own xi: the BMI finds
+    one xi and one P that contract both, and switching between them at random converges."""
+    A0, Aj, xs, A_of, evaluate = synthetic(seed=4, n=6, p=6, dnorm=1.5, quad=0.0)
+    rng = np.random.default_rng(5)
+    E = 0.25 * rng.standard_normal(A0.shape) / np.sqrt(6)  # the second piece
+
+    def evaluate2(xi):
+        A, dA = evaluate(xi)
+        return np.stack([A, A + E]), np.stack([dA, dA])
+
+    res = stabilize(evaluate2, np.zeros(6), target=0.7, max_iter=30, log=None)
+    assert res.success, res.message
+    As = np.stack([A_of(res.xi), A_of(res.xi) + E])
+    rate, P = common_rate(As)
+    assert max(certified_rate(A, P) for A in As) < 0.7
+    assert res.rho >= max(spectral_radius(A) for A in As) - 1e-9
+    x = rng.standard_normal(6)
+    for k in rng.integers(0, 2, 60):
+        x = As[k] @ x
+    assert np.linalg.norm(x) < 1e-6
+    # it started where the maps were not stable
+    assert res.rho_history[0] > 1.0

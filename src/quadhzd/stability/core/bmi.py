@@ -72,6 +72,8 @@ except ImportError as exc:  # pragma: no cover
 
 __all__ = [
     "spectral_radius",
+    "common_rate",
+    "measure",
     "certified_rate",
     "lyapunov_matrix",
     "lmi_step",
@@ -119,6 +121,85 @@ def lyapunov_matrix(M, margin=0.05, floor=1e-3):
     return P / np.max(np.linalg.eigvalsh(P)), rbar
 
 
+def _maps(A, dA):
+    """``(As (k, n, n), dAs (k, p, n, n))``: one map ``(A (n, n), dA (p, n, n))`` or ``k`` maps
+    ``(A (k, n, n), dA (k, p, n, n))`` that share the parameters."""
+    A = np.asarray(A, dtype=float)
+    As = A[None] if A.ndim == 2 else A
+    k, n = As.shape[0], As.shape[-1]
+    dA = np.asarray(dA, dtype=float)
+    dAs = dA.reshape(k, -1, n, n)
+    return As, dAs
+
+
+def common_rate(As, P0=None, rounds=3, bisect=10, solver="auto"):
+    """``(rate, P)``: a rate certified for every map ``As[i]`` by one Lyapunov matrix,
+    ``rate = max_i ||P^(1/2) A_i P^(-1/2)||_2`` (so ``A_i^T P A_i <= rate^2 P`` for all ``i``),
+    made small by convex steps in ``P``.  It bounds the joint spectral radius: a map that
+    switches among the ``A_i`` in any order contracts at ``rate`` per step in the norm of ``P``
+    (a piecewise-linear map at a corner, whose pieces are the ``A_i``, included).  For one map
+    the rate tends to its spectral radius.
+
+    Each round works in the coordinates of the current ``P`` (``N_i = W A_i W^-1``, ``W =
+    P^(1/2)``), where ``X = I`` is feasible at the current rate, and bisects the rate ``r`` with
+    the SDP ``max lam  s.t.  r^2 X - N_i^T X N_i >= lam I,  X >= lam I,  X <= I``.  ``P0``: the
+    starting matrix (default: the Lyapunov matrix of the map with the largest spectral radius).
+    The returned rate is recomputed exactly from the returned ``P``."""
+    As = np.asarray(As, dtype=float)
+    As = As[None] if As.ndim == 2 else As
+    n = As.shape[-1]
+    if P0 is None:
+        worst = int(np.argmax([spectral_radius(A) for A in As]))
+        P0 = lyapunov_matrix(As[worst])[0]
+    P = np.asarray(P0, float)
+    best = max(certified_rate(A, P) for A in As)
+    lo0 = max(spectral_radius(A) for A in As)
+    solver = _pick(solver, n)
+    eye = np.eye(n)
+    for _ in range(rounds):
+        W, Wi = _sqrtm_spd(P)
+        Ns = [W @ A @ Wi for A in As]
+        X = cp.Variable((n, n), symmetric=True)
+        lam = cp.Variable()
+        r2 = cp.Parameter(nonneg=True)
+        cons = [r2 * X - N.T @ X @ N - lam * eye >> 0 for N in Ns]
+        cons += [X - lam * eye >> 0, eye - X >> 0]
+        prob = cp.Problem(cp.Maximize(lam), cons)
+        lo, hi, found = lo0, best, None
+        for _ in range(bisect):
+            if hi - lo <= 1e-4 * hi:
+                break
+            trial = 0.5 * (lo + hi)
+            r2.value = trial**2
+            status, _used = _solve(prob, solver)
+            ok = status in _OK and lam.value is not None and float(lam.value) > 1e-9
+            if ok:
+                Pn = W @ (0.5 * (X.value + X.value.T)) @ W
+                w = np.linalg.eigvalsh(Pn)
+                ok = w.min() > 1e-12 * w.max()
+                if ok:
+                    Pn = Pn / w.max()
+                    c = max(certified_rate(A, Pn) for A in As)
+                    ok = c < best
+            if ok:
+                found, best, hi = Pn, c, min(trial, c)
+            else:
+                lo = trial
+        if found is None:
+            break
+        P = found
+    return float(best), P
+
+
+def measure(As, P0=None, solver="auto"):
+    """The rate the BMI drives down: the spectral radius of one map, :func:`common_rate` of
+    several.  Returns ``(rate, P)`` (``P`` None for one map)."""
+    As = np.asarray(As, dtype=float)
+    if As.ndim == 2 or As.shape[0] == 1:
+        return spectral_radius(As.reshape(As.shape[-2:])), None
+    return common_rate(As, P0=P0, solver=solver)
+
+
 @dataclass
 class LMIStepResult:
     delta: np.ndarray  # full length p (zeros where masked)
@@ -135,17 +216,6 @@ def _model(A, dA, delta):
 
 
 AUTO_SCS_ABOVE = 20  # solver="auto": Clarabel for n <= 20, SCS (first-order) above
-
-
-def _linear_model(A, dA, mask):
-    """Normalized arguments of a linear model A + sum_l Delta_l dA_l: (A, dA (p, n, n), n, p,
-    mask, indices of the free parameters)."""
-    A = np.asarray(A, dtype=float)
-    n = A.shape[0]
-    dA = np.asarray(dA, dtype=float).reshape(-1, n, n)
-    p = dA.shape[0]
-    mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool)
-    return A, dA, n, p, mask, np.flatnonzero(mask)
 
 
 SCS_EPS = 1e-3  # SCS's absolute and relative tolerance (cvxpy's default: 1e-5)
@@ -190,6 +260,23 @@ def _clip(d, radius):
     return d * (radius / nd) if nd > radius else d
 
 
+def _linear_maps(A, dA, mask):
+    """Normalized arguments of a linear model ``A + sum_l Delta_l dA_l``, of one map or of ``k``
+    maps that share the parameters: (As (k, n, n), dAs (k, p, n, n), n, p, mask, indices of the
+    free parameters)."""
+    As, dAs = _maps(A, dA)
+    n, p = As.shape[-1], dAs.shape[1]
+    mask = np.ones(p, bool) if mask is None else np.asarray(mask, bool)
+    return As, dAs, n, p, mask, np.flatnonzero(mask)
+
+
+def _rates(As, dAs, delta, P):
+    """(largest certified rate in the norm of ``P``, largest spectral radius) of the maps'
+    models at ``delta``."""
+    Ms = [_model(A, dA, delta) for A, dA in zip(As, dAs)]
+    return (max(certified_rate(M, P) for M in Ms), max(spectral_radius(M) for M in Ms))
+
+
 def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="auto",
              verbose=False) -> LMIStepResult:
     """Fixed-P LMI step on ``M(Delta) = A + sum_l Delta_l dA[l]`` (see module docstring).
@@ -198,34 +285,37 @@ def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="auto",
     rate (do not push the certified rate below ``r``; the regularization then picks the
     smallest such step); ``mask``: bool ``(p,)``, True where ``Delta_l`` may change.
     ``solver``: "auto" (see module docstring), "CLARABEL" or "SCS"; the other is the fallback.
-    On total failure ``delta = 0``.
+    On total failure ``delta = 0``.  Several maps (``A (k, n, n)``, ``dA (k, p, n, n)``): one
+    ``Delta`` and one ``s`` for all, ``||W M_i(Delta) W^-1|| <= s`` for every ``i``;
+    ``rate_cert`` and ``rho_model`` are then the largest over the maps.
     """
-    A, dA, n, p, mask, free = _linear_model(A, dA, mask)
+    As, dAs, n, p, mask, free = _linear_maps(A, dA, mask)
     solver = _pick(solver, n)
     W, Wi = _sqrtm_spd(np.asarray(P, dtype=float))
-    N0 = W @ A @ Wi
     t0 = time.perf_counter()
     delta = np.zeros(p)
-    status, used, s_val = "no_free_parameters", "none", float(np.linalg.norm(N0, 2))
+    status, used = "no_free_parameters", "none"
+    s_val = max(float(np.linalg.norm(W @ A @ Wi, 2)) for A in As)
     if free.size:
-        Nl = W @ dA[free] @ Wi  # (q, n, n): W dA_l W^-1 (batched matmul; einsum of three
-        # operands without a contraction order took 0.2 s here at n = 33, q = 160)
         d = cp.Variable(free.size)
         s = cp.Variable()
-        N = N0 + cp.reshape(Nl.reshape(free.size, -1).T @ d, (n, n), order="C")
         eye = np.eye(n)
-        blk = cp.bmat([[s * eye, N.T], [N, s * eye]])
-        cons = [0.5 * (blk + blk.T) >> 0, cp.norm(d, 2) <= radius]
+        cons = [cp.norm(d, 2) <= radius]
+        for A, dA_ in zip(As, dAs):
+            Nl = W @ dA_[free] @ Wi  # (q, n, n): W dA_l W^-1 (batched matmul; einsum of three
+            # operands without a contraction order took 0.2 s here at n = 33, q = 160)
+            N = W @ A @ Wi + cp.reshape(Nl.reshape(free.size, -1).T @ d, (n, n), order="C")
+            blk = cp.bmat([[s * eye, N.T], [N, s * eye]])
+            cons.append(0.5 * (blk + blk.T) >> 0)
         obj = (s if r is None else cp.maximum(s, r)) + mu * cp.sum_squares(d)
         prob = cp.Problem(cp.Minimize(obj), cons)
         status, used = _solve(prob, solver, verbose)
         if status in _OK and d.value is not None:
             delta[free] = _clip(d.value, radius)
             s_val = float(s.value)
-    M = _model(A, dA, delta)
-    return LMIStepResult(delta=delta, rate_solver=s_val, rate_cert=certified_rate(M, P),
-                         rho_model=spectral_radius(M), status=status, solver=used,
-                         solve_time=time.perf_counter() - t0)
+    cert, rho = _rates(As, dAs, delta, P)
+    return LMIStepResult(delta=delta, rate_solver=s_val, rate_cert=cert, rho_model=rho,
+                         status=status, solver=used, solve_time=time.perf_counter() - t0)
 
 
 @dataclass
@@ -254,29 +344,30 @@ def ccp_step(A, dA, P, radius, r_goal=0.0, delta0=None, mask=None, bisect=7, mu=
     For each trial ``r`` we maximize the margin ``lam - mu ||Delta||^2`` subject to
     ``LMI >= lam I``, ``X >= lam I``, ``lam <= 1``, ``||Delta|| <= radius`` (always feasible, so
     no infeasibility detection is needed); ``r`` is feasible when ``lam > 0``.  ``r`` is bisected
-    between ``r_goal`` and the current certificate.
+    between ``r_goal`` and the current certificate.  Several maps (as :func:`lmi_step`): one
+    LMI per map with the same ``(X, Delta)``, a common Lyapunov matrix.
     Cost: ``bisect + 1`` SDPs with ``n (n + 1) / 2 + p`` unknowns.
     """
-    A, dA, n, p, mask, free = _linear_model(A, dA, mask)
+    As, dAs, n, p, mask, free = _linear_maps(A, dA, mask)
     d_prev = np.zeros(p) if delta0 is None else np.asarray(delta0, float).copy()
     solver = _pick(solver, n)
     W, Wi = _sqrtm_spd(np.asarray(P, dtype=float))
-    hi = certified_rate(_model(A, dA, d_prev), P)
+    hi = _rates(As, dAs, d_prev, P)[0]
     t0 = time.perf_counter()
     best = (d_prev, np.asarray(P, float), hi)
     status, used, n_solves = "no_improvement", "none", 0
     if free.size:
-        N0 = W @ A @ Wi
-        Nl = (W @ dA[free] @ Wi).reshape(free.size, -1).T
         d = cp.Variable(free.size)
         X = cp.Variable((n, n), symmetric=True)
         lam = cp.Variable()
         r2 = cp.Parameter(nonneg=True)
-        N = N0 + cp.reshape(Nl @ d, (n, n), order="C")
         eye, eye2 = np.eye(n), np.eye(2 * n)
-        blk = cp.bmat([[r2 * X, N.T], [N, 2 * eye - X]])
-        cons = [0.5 * (blk + blk.T) - lam * eye2 >> 0, X - lam * eye >> 0,
-                cp.norm(d, 2) <= radius, lam <= 1.0]
+        cons = [X - lam * eye >> 0, cp.norm(d, 2) <= radius, lam <= 1.0]
+        for A, dA_ in zip(As, dAs):
+            Nl = (W @ dA_[free] @ Wi).reshape(free.size, -1).T
+            N = W @ A @ Wi + cp.reshape(Nl @ d, (n, n), order="C")
+            blk = cp.bmat([[r2 * X, N.T], [N, 2 * eye - X]])
+            cons.append(0.5 * (blk + blk.T) - lam * eye2 >> 0)
         prob = cp.Problem(cp.Maximize(lam - mu * cp.sum_squares(d)), cons)
         lo = max(float(r_goal), 0.0)
         trial = lo
@@ -295,7 +386,7 @@ def ccp_step(A, dA, P, radius, r_goal=0.0, delta0=None, mask=None, bisect=7, mu=
                 ok = w.min() > 1e-12 * w.max()
                 if ok:
                     Pn /= w.max()
-                    c = certified_rate(_model(A, dA, delta), Pn)
+                    c = _rates(As, dAs, delta, Pn)[0]
                     ok = c < best[2]
             if ok:
                 best, status = (delta, Pn, c), st
@@ -307,12 +398,12 @@ def ccp_step(A, dA, P, radius, r_goal=0.0, delta0=None, mask=None, bisect=7, mu=
             trial = 0.5 * (lo + hi)
     delta, Pn, c = best
     return CCPStepResult(delta=delta, P=Pn, r=c, rate_cert=c,
-                         rho_model=spectral_radius(_model(A, dA, delta)), status=status,
+                         rho_model=_rates(As, dAs, delta, Pn)[1], status=status,
                          solver=used, solve_time=time.perf_counter() - t0, n_solves=n_solves)
 
 
 def _model_descent(A, dA, radius, r_goal, mu, mask, solver, inner_iter, margin, method,
-                   bisect=6):
+                   bisect=6, P0=None):
     """Minimize ``rho(M(Delta))`` over the trust region on the linear model (cheap steps).
 
     ``method="lyapunov"``: alternate fixed-P LMI steps and Lyapunov P steps; when a step does
@@ -321,7 +412,15 @@ def _model_descent(A, dA, radius, r_goal, mu, mask, solver, inner_iter, margin, 
     ``method="ccp"``: the same first step, then convex-concave (P, Delta) steps
     (:func:`ccp_step`), each monotone in the certified rate.  Returns
     ``(delta, rho_model, rate_cert, steps)`` for the step with the smallest model rho.
+    Several maps (``A (k, n, n)``): the measure is the common certified rate, from ``P0`` (the
+    common Lyapunov matrix at ``Delta = 0``), one fixed-P LMI step and convex-concave steps;
+    ``rho_model`` is then that rate.
     """
+    As, dAs = _maps(A, dA)
+    if As.shape[0] > 1:
+        return _model_descent_maps(As, dAs, radius, r_goal, mu, mask, solver, inner_iter,
+                                   bisect, P0)
+    A, dA = As[0], dAs[0]
     p = dA.shape[0]
     best = np.zeros(p)
     best_rho = spectral_radius(A)
@@ -365,6 +464,31 @@ def _model_descent(A, dA, radius, r_goal, mu, mask, solver, inner_iter, margin, 
     return best, best_rho, best_cert, steps
 
 
+def _model_descent_maps(As, dAs, radius, r_goal, mu, mask, solver, inner_iter, bisect, P0):
+    """:func:`_model_descent` of several maps: the common certified rate is the measure."""
+    p = dAs.shape[1]
+    P = P0 if P0 is not None else common_rate(As, solver=solver)[1]
+    best, best_cert = np.zeros(p), _rates(As, dAs, np.zeros(p), P)[0]
+    steps = []
+    st = lmi_step(As, dAs, P, radius, r=r_goal, mu=mu, mask=mask, solver=solver)
+    steps.append(st)
+    if st.status in _OK and st.rate_cert < best_cert:
+        best, best_cert = st.delta, st.rate_cert
+    delta, cert = best, best_cert
+    for _ in range(max(1, inner_iter)):
+        if r_goal is not None and best_cert <= r_goal:
+            break
+        st = ccp_step(As, dAs, P, radius, r_goal=r_goal or 0.0, delta0=delta, mask=mask,
+                      mu=mu, solver=solver, bisect=bisect)
+        steps.append(st)
+        if st.rate_cert >= cert * (1 - 1e-4):
+            break
+        delta, P, cert = st.delta, st.P, st.rate_cert
+        if cert < best_cert:
+            best, best_cert = delta, cert
+    return best, best_cert, best_cert, steps
+
+
 @dataclass
 class StabilizeResult:
     xi: np.ndarray
@@ -405,6 +529,12 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
     callable receiving one line per iteration (``None`` = silent); the same information is
     stored as dicts in ``result.log`` with keys iter, rho, rho_pred, rho_cert, rho_true,
     step_norm, radius, ratio, accepted, solver_status, solve_time, eval_time, wall_time.
+
+    Several maps: ``evaluate`` may return ``A (k, n, n)`` and ``dA (k, p, n, n)`` (and
+    ``evaluate_jacobian`` ``(k, n, n)``), for example the pieces of a return map at a corner
+    of its switching rules.  ``rho`` is then :func:`common_rate` of the ``k`` maps (one
+    Lyapunov matrix for all: a bound on the joint spectral radius) and ``eig_initial``,
+    ``eig_final`` are the first map's.
     """
     xi = np.array(xi0, dtype=float).reshape(-1)
     p = xi.size
@@ -415,17 +545,22 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
     def full(x):
         A_, dA_ = evaluate(x)
         A_ = np.asarray(A_, float)
+        if A_.ndim == 3:
+            return A_, np.asarray(dA_, float).reshape(A_.shape[0], p, *A_.shape[1:])
         return A_, np.asarray(dA_, float).reshape(p, *A_.shape)
 
     A, dA = full(xi)
+    multi = A.ndim == 3
     n_eval = 1
-    rho = spectral_radius(A)
-    eig0 = np.linalg.eigvals(A)
+    rho, P_cur = measure(A, solver=solver)
+    eig0 = np.linalg.eigvals(A[0] if multi else A)
     hist, entries = [rho], []
     radius = float(radius0)
     r_goal = goal_factor * target if goal_factor is not None else None
     message, it = "", 0
-    say(f"[bmi] start: rho = {rho:.6f}, target {target}, {int(mask.sum())}/{p} free parameters")
+    say(f"[bmi] start: rho = {rho:.6f}"
+        + (f" (the rate of one Lyapunov function for {A.shape[0]} maps)" if multi else "")
+        + f", target {target}, {int(mask.sum())}/{p} free parameters")
     while True:
         if rho < target:
             message = f"rho = {rho:.6f} < target {target} after {it} iteration(s)"
@@ -436,9 +571,10 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
             break
         it += 1
         t_start = time.perf_counter()
-        dAs = dA * scale[:, None, None]
+        dAs = dA * (scale[None, :, None, None] if multi else scale[:, None, None])
         delta, rho_pred, rho_cert, steps = _model_descent(
-            A, dAs, radius, r_goal, mu, mask, solver, inner_iter, margin, method, bisect)
+            A, dAs, radius, r_goal, mu, mask, solver, inner_iter, margin, method, bisect,
+            P0=P_cur)
         step_norm = float(np.linalg.norm(delta))
         pred_red = rho - rho_pred
         entry = dict(iter=it, rho=rho, rho_pred=rho_pred, rho_cert=rho_cert,
@@ -466,10 +602,10 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
             else:
                 A_t, dA_t = full(xi_t)
             n_eval += 1
-            rho_t = spectral_radius(A_t)
+            rho_t, P_t = measure(A_t, P0=P_cur, solver=solver)
         except Exception as exc:  # a failed trial is a rejected step, not a crash
             n_eval += 1
-            rho_t, entry["error"] = float("inf"), f"{type(exc).__name__}: {exc}"
+            rho_t, P_t, entry["error"] = float("inf"), None, f"{type(exc).__name__}: {exc}"
         entry["eval_time"] = time.perf_counter() - t_eval
         ratio = (rho - rho_t) / pred_red
         accepted = rho_t < rho
@@ -482,7 +618,7 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
                 entry["accepted"] = False
             n_eval += 1
         if accepted:
-            xi, A, dA, rho = xi_t, A_t, dA_t, rho_t
+            xi, A, dA, rho, P_cur = xi_t, A_t, dA_t, rho_t, P_t
             hist.append(rho)
             if ratio > 0.75 and step_norm > 0.9 * radius:
                 radius = min(2.0 * radius, radius_max)
@@ -501,5 +637,6 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
     say(f"[bmi] {'success' if success else 'FAILED'}: {message}")
     return StabilizeResult(xi=xi, rho=rho, success=success, message=message, rho_history=hist,
                            A_final=A, dA_final=dA, eig_initial=eig0,
-                           eig_final=np.linalg.eigvals(A), log=entries, n_evaluations=n_eval,
+                           eig_final=np.linalg.eigvals(A[0] if multi else A), log=entries,
+                           n_evaluations=n_eval,
                            iterations=it)
