@@ -343,9 +343,15 @@ def write_margins_csv(results, path):
 
 
 def plot_margins(results, path):
+    """PNG of :func:`margins_figure`, atomic; returns the path."""
+    fig = margins_figure(results)
+    return atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=90), "wb")
+
+
+def margins_figure(results):
     """One panel per family, bars per controller, the files side by side within a controller
     (e.g. nominal and stabilized); a bar that survived the whole range is hatched, a controller
-    that fails undisturbed is marked x.  PNG, atomic; returns the path."""
+    that fails undisturbed is marked x."""
     from matplotlib.figure import Figure
 
     families = list(dict.fromkeys(f for r in results for f in r.families))
@@ -383,7 +389,7 @@ def plot_margins(results, path):
     r0 = results[0]
     fig.suptitle(f"{r0.robot} / {r0.gait}: MuJoCo margins, {r0.seconds:g} s runs "
                  "(hatched: whole range survived, x: fails undisturbed)", fontsize=9)
-    return atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=90), "wb")
+    return fig
 
 
 # ============================================================================ search
@@ -555,5 +561,5 @@ def find_margins(gait, robot, controllers=CONTROLLERS, families=None, seconds=20
 
 
 __all__ = ["FAMILIES", "Family", "Margin", "MarginsResult", "MIN_SPEED_RATIO", "find_margins",
-           "kept_walking", "plot_margins", "write_margins_csv", "parse_scenarios", "check_families",
+           "kept_walking", "margins_figure", "plot_margins", "write_margins_csv", "parse_scenarios", "check_families",
            "family_scenario", "push_times", "cycle_period"]

@@ -483,8 +483,13 @@ class RobustnessResult:
         return atomic_write(path, write, "w")
 
     def plot(self, path):
-        """A scenario x controller grid PNG: green survived, else the fall time (red early,
-        yellow late); each cell labelled.  Atomic; returns the path."""
+        """PNG of :meth:`figure`; atomic; returns the path."""
+        fig = self.figure()
+        return atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=90), "wb")
+
+    def figure(self):
+        """A scenario x controller grid: green survived, else the fall time (red early, yellow
+        late); each cell labelled."""
         from matplotlib import colormaps
         from matplotlib.cm import ScalarMappable
         from matplotlib.colors import Normalize
@@ -521,7 +526,7 @@ class RobustnessResult:
         ax.set_title(f"{self.robot} / {self.gait}: {self.seconds:g} s per run "
                      "(green: survived, % of the designed speed)", fontsize=9)
         fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label="fall time [s]")
-        return atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=90), "wb")
+        return fig
 
 
 # ============================================================================ running

@@ -155,7 +155,12 @@ class PlaybackResult:
                                                    header=header, comments=""), "w")
 
     def plot(self, path):
-        """PNG of body x/y/z, roll/pitch/yaw and torques by joint group; atomic; returns path."""
+        """PNG of :meth:`figure`; atomic; returns path."""
+        fig = self.figure()
+        return _atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=90), "wb")
+
+    def figure(self):
+        """The figure of body x/y/z, roll/pitch/yaw and torques by joint group."""
         from matplotlib.figure import (
             Figure,  # no pyplot: no GUI backend, no global state
         )
@@ -185,7 +190,7 @@ class PlaybackResult:
         status = "survived" if self.survived else f"fell at {self.fall_time:.2f} s"
         axes[0].set_title(f"{self.robot_name} / {self.gait_name}: {status}, "
                           f"{self.mean_speed:.3f} m/s (designed {self.designed_speed:.3f})")
-        return _atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=90), "wb")
+        return fig
 
 
 def _atomic(path, writer, mode):

@@ -12,6 +12,8 @@ marked with a prime (D1').
 - :func:`joint_trajectories`, :func:`torques` (with the +-effort limit),
   :func:`contact_forces` (normal forces and friction-cone usage), :func:`footfall_diagram`,
   :func:`body_states` (height, roll, pitch, forward speed);
+- :func:`convergence` (the section error of closed-loop runs) and :func:`spectrum` (eigenvalues
+  of a Poincare map against the unit circle);
 - :func:`save_all` writes them all with predictable names, atomically.
 
 Legs keep one colour everywhere (left legs warm, right legs cool, as in the paper's Fig. 4;
@@ -463,6 +465,13 @@ def convergence_plots(g, runs, outdir, n_steps):
         fig = compare_phase_portraits(g, [(run.q, run.dq)],
                                       run_label=f"{label}, {len(run.errors) - 1} half cycles")
         paths.append(save_figure(fig, outdir / f"{g.gait}_phase_push{100 * run.push:g}.png"))
+    paths.append(save_figure(convergence(g, runs, n_steps), outdir / f"{g.gait}_convergence.png"))
+    return paths
+
+
+def convergence(g, runs, n_steps):
+    """The section error per half cycle of each run (objects with ``push`` and ``errors``, e.g.
+    the check runs of :func:`quadhzd.stability.gait_stability.stabilize`) of the gait ``g``."""
     fig = Figure(figsize=(6, 3.2), layout="constrained")
     ax = fig.subplots()
     for run in runs:
@@ -472,7 +481,35 @@ def convergence_plots(g, runs, outdir, n_steps):
     ax.set_xlabel("half cycle")
     ax.set_ylabel("|x_k - x*| (reduced)")
     ax.grid(True, lw=0.3)
-    ax.legend()
+    if runs:
+        ax.legend()
     ax.set_title(f"{g.gait}: convergence to the fixed point ({n_steps} half cycles)")
-    paths.append(save_figure(fig, outdir / f"{g.gait}_convergence.png"))
-    return paths
+    return fig
+
+
+def spectrum(eigs, target=None, title="spectrum of the Poincare map"):
+    """Eigenvalues in the complex plane against the unit circle (and the circle of radius
+    ``target`` when given); ``eigs`` maps a label to an array of eigenvalues."""
+    fig = Figure(figsize=(4.6, 4.2), layout="constrained")
+    ax = fig.subplots()
+    th = np.linspace(0.0, 2 * np.pi, 361)
+    ax.plot(np.cos(th), np.sin(th), color="k", lw=0.8, label="unit circle")
+    if target is not None:
+        ax.plot(target * np.cos(th), target * np.sin(th), color="k", lw=0.8, ls="--",
+                label=f"target {target:g}")
+    markers = ["x", "o", "+", "s"]
+    for k, (label, eig) in enumerate(eigs.items()):
+        e = np.asarray(eig, complex).ravel()
+        rho = float(np.max(np.abs(e))) if e.size else float("nan")
+        ax.plot(e.real, e.imag, markers[k % len(markers)], ls="none", ms=5,
+                mfc="none" if markers[k % len(markers)] in "os" else None,
+                label=f"{label} (spectral radius {rho:.3g})")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.axhline(0.0, color="0.7", lw=0.5)
+    ax.axvline(0.0, color="0.7", lw=0.5)
+    ax.set_xlabel("Re")
+    ax.set_ylabel("Im")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(title, fontsize=10)
+    return fig
