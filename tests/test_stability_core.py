@@ -256,7 +256,9 @@ def test_guard_negative_at_start_and_bad_phase_spec():
 
 # ------------------------------------------------- end to end: flow sensitivities -> BMI step
 def test_stabilize_hybrid_cycle_end_to_end():
-    from quadhzd.stability import make_evaluate, stabilize
+    from quadhzd.stability import bmi_stabilize, make_evaluate, stabilize
+
+    assert stabilize is bmi_stabilize  # the old name still works
 
     xi0 = np.array([2.0, -2.0, 2.0, -2.0, 2.0])
     _, xs = invariant_cycle(xi0)
@@ -265,8 +267,8 @@ def test_stabilize_hybrid_cycle_end_to_end():
     assert dA.shape == (N_XI, 3, 3)
     rho0 = np.max(np.abs(np.linalg.eigvals(A)))
     assert rho0 > 0.8
-    res = stabilize(evaluate, xi0, target=0.3, radius0=0.5, log=None,
-                    evaluate_jacobian=evaluate_jacobian)
+    res = bmi_stabilize(evaluate, xi0, target=0.3, radius0=0.5, log=None,
+                        evaluate_jacobian=evaluate_jacobian)
     assert res.success, res.message
     # the new controller keeps the same periodic orbit and is certified faster
     np.testing.assert_allclose(return_map(invariant_cycle(res.xi)[0], xs), xs, atol=1e-9)

@@ -6,8 +6,11 @@ robot-specific Poincare maps are built on top by passing callables (e.g. CasADi 
 - :mod:`.hybrid_flow`: :class:`Phase`, :func:`flow`, :func:`return_map`,
   :func:`jacobian_variational`, :func:`jacobian_fd`, :func:`sensitivity`, :func:`linearize`,
   :func:`fixed_point`, :func:`jacobian_at`, :func:`make_evaluate`.
-- :mod:`.bmi`: :func:`lmi_step`, :func:`ccp_step`, :func:`lyapunov_matrix`,
-  :func:`stabilize`.
+- :mod:`.bmi`: :func:`lmi_step`, :func:`ccp_step`, :func:`lyapunov_matrix`, and the
+  trust-region iterative BMI on a parametrized linear map ``A(xi)`` as :func:`bmi_stabilize`
+  (``quadhzd.stability.core.bmi.stabilize``; ``stabilize`` here is the same function under its
+  old name).  The gait-level stabilizer is :func:`quadhzd.stabilize`
+  (:func:`quadhzd.stability.gait_stability.stabilize`).
 """
 
 from .core.hybrid_flow import (  # noqa: F401
@@ -38,7 +41,9 @@ try:  # cvxpy is a hard dependency of the package, but keep the flow usable with
         lmi_step,
         lyapunov_matrix,
         spectral_radius,
-        stabilize,
     )
+    from .core.bmi import stabilize as bmi_stabilize  # noqa: F401  (the robot-free BMI)
+
+    stabilize = bmi_stabilize  # the old name of bmi_stabilize, kept working
 except ImportError:  # pragma: no cover
     pass
