@@ -1,10 +1,11 @@
 """The import layers of the package, one folder each: model <- hybrid, sim <- opt <- stability
-<- viz, playback, library <- cli.
+<- viz, playback, library <- api <- cli.
 
 A module may import from its own layer or below.  Only ``model/`` touches Pinocchio; the
 robot-free cores (``stability/core``, the section's reduction, the transcription, the Bezier
 basis) import nothing from quadhzd; nothing below ``cli/`` imports it; ``viz/``,
-``playback/`` and ``library/`` are leaves (only the CLI, and playback's own modules, import them).
+``playback/`` and ``library/`` are leaves (only the public API, the CLI, and playback's own
+modules import them), and only the CLI imports the public API (``api/``).
 """
 
 import ast
@@ -18,15 +19,17 @@ LAYER = {  # package (or module) -> layer; the longest matching prefix decides
     "opt": 2,
     "stability": 3,
     "viz": 4, "playback": 4, "library": 4,
-    "cli": 5,
+    "api": 5,
+    "cli": 6,
 }
-FOLDERS = {"model", "hybrid", "sim", "opt", "stability", "io", "viz", "playback", "library", "cli"}
+FOLDERS = {"model", "hybrid", "sim", "opt", "stability", "io", "viz", "playback", "library", "api", "cli"}
 TOP_LEVEL = {"errors"}  # the only modules outside a layer folder (besides __init__)
 KNOWN = set()  # upward imports still there: none
 PINOCCHIO = "model"
 ROBOT_FREE = {"stability.core", "model.section", "model.bezier", "errors", "io.files",
               "opt.transcription", "opt.compiled"}
-LEAVES = {"viz": {"cli"}, "playback": {"cli"}, "library": {"cli"}, "cli": set()}
+LEAVES = {"viz": {"api", "cli"}, "playback": {"api", "cli"}, "library": {"api", "cli"}, "api": {"cli"},
+          "cli": set()}
 
 def _modules():
     """(dotted name, syntax tree) of every module; a package's ``__init__`` under the package's

@@ -50,6 +50,9 @@ The package is four modules: :mod:`.scene` (the MuJoCo model and coordinates), :
 with :mod:`.robustness` (the scenario suite) on top; this package re-exports their public names.
 """
 
+import sys as _sys
+
+from .. import _PlaybackPackage
 from ..sim.control import GAIN_DEFLECTION, G, default_gains  # noqa: F401  (the one PD gain rule)
 from .laws import (  # noqa: F401
     CONTACT_MAX_FRAC,
@@ -91,3 +94,7 @@ from .scene import (  # noqa: F401
     static_sink,
     to_mujoco,
 )
+
+# called, the package is the public function quadhzd.api.playback: `quadhzd.playback(gait)`
+# (the name cannot be both a package and a function otherwise; see quadhzd/__init__.py)
+_sys.modules[__name__].__class__ = _PlaybackPackage
