@@ -390,4 +390,10 @@ def test_playback_and_robustness(tmp_path, monkeypatch, capfd):
         lines = repr(res).splitlines()
         assert len(lines) <= 25 and max(map(len, lines)) <= 100 and res._repr_html_().startswith("<table>")
     assert run.plot().axes and rob.plot().axes
+    margins = q.robustness(WALK, options={"margins": True, "scenarios": "friction", "controllers": "pd",
+                                          "seconds": 0.5})
+    (m,) = margins.margins
+    assert margins.kind == "margins" and m.family == "friction" and m.value is not None
+    assert 0 < m.value < 0.6 and "friction" in repr(margins) and margins.plot().axes
+    assert files(tmp_path) == [Path("rob"), *(Path("rob") / p.name for p in rob.files)]
     assert capfd.readouterr() == ("", "")

@@ -394,14 +394,14 @@ class RobustnessResult(_Shown):
             for f in fams:
                 cells = [f"{m.controller} {m.text()}" for m in self.margins if m.family == f]
                 rows.append((f, ", ".join(cells)))
-            return rows
-        rows = []
-        for c in self.controllers:
-            mine = [r for r in self.rows if r.controller == c]
-            fell = [r for r in mine if not r.survived]
-            rows.append((c, f"survived {len(mine) - len(fell)} of {len(mine)}"
-                            + ("" if not fell else "; fell: " + ", ".join(
-                                f"{r.scenario} at {r.time:.2f} s" for r in fell))))
+        else:
+            rows = []
+            for c in self.controllers:
+                mine = [r for r in self.rows if r.controller == c]
+                fell = [r for r in mine if not r.survived]
+                rows.append((c, f"survived {len(mine) - len(fell)} of {len(mine)}"
+                                + ("" if not fell else "; fell: " + ", ".join(
+                                    f"{r.scenario} at {r.time:.2f} s" for r in fell))))
         rows.append(("written", ", ".join(map(str, self.files)) or "nothing"))
         return rows
 
