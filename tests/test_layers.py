@@ -33,7 +33,8 @@ LEAVES = {"viz": {"api", "cli"}, "playback": {"api", "cli"}, "library": {"api", 
 
 def _modules():
     """(dotted name, syntax tree) of every module; a package's ``__init__`` under the package's
-    name (the top-level ``quadhzd/__init__`` is left out: it only re-exports lazily)."""
+    name (the top-level ``quadhzd/__init__`` is left out: it only re-exports lazily, and holds the
+    class that makes the playback package callable)."""
     for f in sorted(SRC.rglob("*.py")):
         parts = f.relative_to(SRC).with_suffix("").parts
         if parts == ("__init__",):

@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import fields
 from pathlib import Path
 from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 
@@ -42,7 +44,7 @@ from .options import (
     StabilizeOptions,
     coerce,
 )
-from .progress import Emitter
+from .progress import Emitter, Progress
 from .results import (
     AnalyzeResult,
     OptimizeResult,
@@ -53,6 +55,15 @@ from .results import (
     StabilizeResult,
     gait_figure,
 )
+
+if TYPE_CHECKING:  # the names of the hints only (Pinocchio and CasADi load with them)
+    from ..hybrid import GaitCycle
+    from ..model.robot import Robot
+    from ..opt import ProblemOptions, SolverOptions
+
+GaitLike: TypeAlias = "Gait | str | os.PathLike | Any"  # a Gait, a .npz path, a result with a gait
+RobotLike: TypeAlias = "Robot | str | os.PathLike | None"
+Callbacks: TypeAlias = "Callable[[Progress], Any] | Iterable[Callable[[Progress], Any]] | None"
 
 
 # ------------------------------------------------------------------------------ arguments
@@ -165,8 +176,10 @@ def _opt_events(emit):
     return forward
 
 
-def optimize(gait="trot", robot=None, *, options=None, solver=None, warm=None,
-             callbacks=None) -> OptimizeResult:
+def optimize(gait: str | GaitCycle | os.PathLike = "trot", robot: RobotLike = None, *,
+             options: ProblemOptions | Mapping | None = None,
+             solver: SolverOptions | Mapping | None = None, warm: GaitLike | None = None,
+             callbacks: Callbacks = None) -> OptimizeResult:
     """Design a periodic HZD gait: the collocation NLP from the built-in seed (or from ``warm``,
     a solved gait of the same robot and cycle).
 
@@ -174,7 +187,7 @@ def optimize(gait="trot", robot=None, *, options=None, solver=None, warm=None,
     :class:`~quadhzd.hybrid.GaitCycle` or a cycle JSON file; ``robot`` default the Vision 60;
     ``options``: :class:`~quadhzd.opt.ProblemOptions` (what is solved), ``solver``:
     :class:`~quadhzd.opt.SolverOptions` (how).  Nothing is written: ``result.save(path)``."""
-    from ..model.robot import load_robot
+    from ..model.robot import Robot, load_robot
     from ..opt import ProblemOptions, SolverOptions
     from ..opt import optimize as solve
 
@@ -191,6 +204,9 @@ def optimize(gait="trot", robot=None, *, options=None, solver=None, warm=None,
         robot = load_robot()
     elif isinstance(robot, (str, os.PathLike)):
         robot = load_robot(robot)
+    elif not isinstance(robot, Robot):
+        raise QuadhzdError(f"robot: expected a robot (load_robot), a built-in name or a URDF "
+                           f"path, got {type(robot).__name__}")
     if warm_gait is not None:
         _robot(robot, warm_gait, None, emit)
         from ..hybrid import builtin_cycle
@@ -213,7 +229,8 @@ def optimize(gait="trot", robot=None, *, options=None, solver=None, warm=None,
 
 
 # ------------------------------------------------------------------------------ analyze
-def analyze(gait, robot=None, *, options=None, callbacks=None) -> AnalyzeResult:
+def analyze(gait: GaitLike, robot: RobotLike = None, *, options: AnalyzeOptions | Mapping | None = None,
+            callbacks: Callbacks = None) -> AnalyzeResult:
     """Fixed point and spectrum of the reduced half-cycle Poincare map of ``gait``'s closed
     loop under ``options.law`` (default: the law it is certified for, else io)."""
     from ..stability import gait_stability as gs  # the stability layer (CasADi, cvxpy)
@@ -243,7 +260,8 @@ def analyze(gait, robot=None, *, options=None, callbacks=None) -> AnalyzeResult:
 
 
 # ------------------------------------------------------------------------------ stabilize
-def stabilize(gait, robot=None, *, options=None, callbacks=None) -> StabilizeResult:
+def stabilize(gait: GaitLike, robot: RobotLike = None, *, options: StabilizeOptions | Mapping | None = None,
+              callbacks: Callbacks = None) -> StabilizeResult:
     """A controller that makes ``gait`` stable: spectral radius below ``options.target`` and
     convergence of the nonlinear closed loop from pushes (io law: the gain scan, then the BMI
     when the gain alone misses the target; see :func:`quadhzd.stability.gait_stability.stabilize`).
@@ -290,7 +308,8 @@ def stabilize(gait, robot=None, *, options=None, callbacks=None) -> StabilizeRes
 
 
 # ------------------------------------------------------------------------------ simulate
-def simulate(gait, robot=None, *, options=None, callbacks=None) -> SimulateResult:
+def simulate(gait: GaitLike, robot: RobotLike = None, *, options: SimulateOptions | Mapping | None = None,
+             callbacks: Callbacks = None) -> SimulateResult:
     """A run of ``gait``'s controller (default: the law it is certified for, else io) in the
     hybrid simulator, from its fixed point pushed by ``options.perturb``."""
     from ..stability.gait_stability import run_gait  # the stability layer (fixed points)
@@ -325,7 +344,8 @@ def simulate(gait, robot=None, *, options=None, callbacks=None) -> SimulateResul
 
 
 # ------------------------------------------------------------------------------ playback
-def playback(gait, robot=None, *, options=None, callbacks=None) -> PlaybackResult:
+def playback(gait: GaitLike, robot: RobotLike = None, *, options: PlaybackOptions | Mapping | None = None,
+             callbacks: Callbacks = None) -> PlaybackResult:
     """``gait``'s controller (default: the law it is certified for, else pd) in MuJoCo (the
     ``mujoco`` extra); writes ``options.csv`` / ``png`` only when given."""
     from ..io.paths import check_distinct
@@ -359,7 +379,8 @@ def playback(gait, robot=None, *, options=None, callbacks=None) -> PlaybackResul
 
 
 # ------------------------------------------------------------------------------ robustness
-def robustness(gait, robot=None, *, options=None, callbacks=None) -> RobustnessResult:
+def robustness(gait: GaitLike, robot: RobotLike = None, *, options: RobustnessOptions | Mapping | None = None,
+               callbacks: Callbacks = None) -> RobustnessResult:
     """The fixed suite of disturbances in MuJoCo (pushes, ground steps, payload, friction,
     mass mismatch, sensor noise), or with ``options.margins`` the largest disturbance of each
     family survived; writes a CSV and a picture into ``options.output`` only when given."""
@@ -422,7 +443,8 @@ def robustness(gait, robot=None, *, options=None, callbacks=None) -> RobustnessR
 
 
 # ------------------------------------------------------------------------------ plot
-def plot(gait, robot=None, *, options=None, callbacks=None) -> PlotResult:
+def plot(gait: GaitLike, robot: RobotLike = None, *, options: PlotOptions | Mapping | None = None,
+         callbacks: Callbacks = None) -> PlotResult:
     """Figures of ``gait`` (:mod:`quadhzd.viz.plots`): ``options.kind`` "all" (every figure of
     ``quadhzd plot``), "phase" (one phase portrait per actuated joint) or one of joints,
     torques, contact_forces, footfall, body.  ``robot`` is not needed (the figures come from
