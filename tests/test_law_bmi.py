@@ -174,3 +174,34 @@ def test_stabilize_vc_ff_amble_by_the_bmi(robot):
     assert out.law == "vc+ff" and out.meta["stability"]["orbit_contact"]["physical"]
     assert np.any(out.extras["law_xi"]) and "orbit_u" in out.extras and "law_x_star" in out.extras
     assert all(r.converged for r in rep.checks)
+
+
+def test_pieces_at_the_trot_corners(robot):
+    """At the trot's vc+ff fixed point D2 and D4 end on their lift-off force 0.2 % and 1.4 % of
+    their duration before their time rule: the map there has four pieces (each of the two
+    ends by force or by time).  The time piece of D2 ends D2 on its cap, and its return map
+    differs from the orbit's own piece by the 70 us of stance it adds, a little but not
+    nothing."""
+    g = Gait.load(GAITS / "vision60_trot.npz")
+    x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
+    lp = LawPoincare.from_gait(g, "vc+ff", robot=robot, nominal=True)
+    own = hf.flow(lp.phases(), x, rtol=1e-10, atol=1e-10)
+    br = lp.branches(own)
+    assert [b["rule"] for b in br] == ["strike", "liftoff", "strike", "liftoff"]
+    assert br[1]["margin"] < 0.01 and br[3]["margin"] < 0.05
+    pieces = lp.pieces(br)
+    assert pieces == [{}, {3: "time"}, {1: "time"}, {1: "time", 3: "time"}]
+    assert lp.pieces(br, near=0.005) == [{}, {1: "time"}]
+    other = lp.with_rules({1: "time"})
+    assert other.rules()[1][0] == "time" and other.rules()[3][0] == "liftoff"
+    res = hf.flow(other.phases(), x, rtol=1e-10, atol=1e-10)
+    cap = lp.rules()[1][2]
+    assert res.phases[1].s_end == pytest.approx(cap, abs=1e-12)
+    assert own.phases[1].s_end < cap - 1e-5
+    gap = np.linalg.norm(res.x_final - own.x_final)
+    assert 1e-6 < gap < 1e-1
+    # the guard piece of a domain that the time rule ends fires after the cap
+    guard = lp.with_rules({1: "guard"})
+    assert guard.rules() == lp.rules()
+    with pytest.raises(ValueError, match="rule_override"):
+        lp.with_rules({1: "force"})

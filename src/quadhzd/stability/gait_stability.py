@@ -120,6 +120,16 @@ class Analysis:
     xi: np.ndarray | None = None
     law: str = "io"  # or "vc", "pd" (LawPoincare)
     switching: list = field(default_factory=list)  # PD laws: LawPoincare.branches per domain
+    # PD laws near a corner of their switching rules: the map's other pieces there
+    # ({"rules": {domain: rule}, "rho"}) and the rate of one Lyapunov function for all pieces
+    pieces: list = field(default_factory=list)
+    rate: float | None = None
+
+    @property
+    def contraction(self):
+        """The certified rate: the spectral radius of a smooth map, the common rate of the
+        pieces at a corner (:func:`~quadhzd.stability.core.bmi.common_rate`)."""
+        return self.rho if self.rate is None else self.rate
 
     def as_dict(self):
         """What ``quadhzd analyze --json`` prints."""
@@ -133,7 +143,10 @@ class Analysis:
                 "rho_fd": None if self.rho_fd is None else float(self.rho_fd),
                 "fd_rel_error": None if self.fd_rel_error is None else float(self.fd_rel_error),
                 "switching": [{k: (_num(v) if isinstance(v, float) else v) for k, v in b.items()}
-                              for b in self.switching]}
+                              for b in self.switching],
+                "pieces": [{"rules": dict(pc["rules"]), "rho": float(pc["rho"])}
+                           for pc in self.pieces],
+                "rate": None if self.rate is None else float(self.rate)}
 
     def lines(self):
         section = (f"section: just after the relabeling, planar symmetry (x, y, yaw) removed: "
@@ -158,11 +171,21 @@ class Analysis:
                f"(period {self.event_times.sum():.5f} s)",
                f"spectral radius {self.rho:.5f}; dominant eigenvalues "
                f"{format_spectrum(self.eig)}"]
+        if self.pieces:
+            out.append(f"near a corner the map has {len(self.pieces) + 1} pieces: "
+                       + ", ".join(f"{' '.join(f'{d} by {r}' for d, r in pc['rules'].items())}"
+                                   f" rho {pc['rho']:.5f}" for pc in self.pieces)
+                       + f"; one Lyapunov function for all contracts at {self.rate:.5f}")
         if self.A_fd is not None:
             out.append(f"finite differences: spectral radius {self.rho_fd:.5f}, "
                        f"|A_var - A_fd| / |A_fd| = {self.fd_rel_error:.2e}")
-        out.append("linearly stable (spectral radius < 1; the nonlinear check is `quadhzd "
-                   "simulate`)" if self.rho < 1 else "UNSTABLE (spectral radius >= 1)")
+        if self.rate is None:
+            out.append("linearly stable (spectral radius < 1; the nonlinear check is `quadhzd "
+                       "simulate`)" if self.rho < 1 else "UNSTABLE (spectral radius >= 1)")
+        else:
+            out.append("linearly stable on every piece (common rate < 1; the nonlinear check is "
+                       "`quadhzd simulate`)" if self.rate < 1 else
+                       "not certified: no common Lyapunov function contracts every piece")
         return out
 
 
@@ -390,8 +413,36 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
                 f"{b['rule']} within {b['margin']:.1e} T_v of the corner where its contact guard "
                 "and its time rule fire together: the map is not differentiable there")
     res = _analysis(lp, x0, fp, lin, times, controller=outputs, law=law, switching=branches)
+    t = time.perf_counter()
+    _add_pieces(res, gait, rtol)
+    if res.pieces:
+        times["pieces"] = time.perf_counter() - t
+        say(f"[analyze] {law}: {len(res.pieces) + 1} pieces near the corners, common rate "
+            f"{res.rate:.5f} ({times['pieces']:.1f} s)")
     if fd:
         _add_fd(res, phases, frtol)
+    return res
+
+
+def _add_pieces(res, gait, rtol):
+    """``res`` (a PD law's :class:`Analysis`) with the other pieces of its map at the corners
+    its orbit is near (:meth:`LawPoincare.pieces`), linearized at its fixed point, and the
+    common rate of all pieces."""
+    from .core.bmi import common_rate
+
+    lp = res.model
+    others = lp.pieces(res.switching)[1:]
+    if not others:
+        return res
+    names = [d.name for d in lp.cycle.domains]
+    As = [res.A]
+    for rules in others:
+        piece = lp.with_rules(rules)
+        A = piece.reduce(_linearize(gait, piece.phases(), res.x_star, rtol).A)
+        As.append(A)
+        res.pieces.append({"rules": {names[v]: r for v, r in rules.items()},
+                           "rho": spectral_radius(A), "override": rules, "A": A})
+    res.rate = common_rate(np.stack(As))[0]
     return res
 
 
@@ -1014,16 +1065,19 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     file."""
     t_all = time.perf_counter()
     an = analyze(g, law=law, robot=robot, log=say, nominal=True, x_guess=x_guess)
-    rep = StabilizeReport(status="failed", analysis=an, rho_before=an.rho, rho_xi0=an.rho,
-                          rho_after=an.rho, eig_after=an.eig, workers=workers or 1)
+    rep = StabilizeReport(status="failed", analysis=an, rho_before=an.contraction,
+                          rho_xi0=an.contraction, rho_after=an.contraction, eig_after=an.eig,
+                          workers=workers or 1)
     rep.times["analysis"] = time.perf_counter() - t_all
-    say(f"[{law}] spectral radius {an.rho:.5f} at the law's own fixed point (target {target:g})")
+    say(f"[{law}] spectral radius {an.rho:.5f} at the law's own fixed point"
+        + (f", {len(an.pieces) + 1} pieces near its corners with common rate {an.rate:.5f}"
+           if an.pieces else "") + f" (target {target:g})")
     written, an_w, bmi = None, an, None
-    if not an.rho < target:
+    if not an.contraction < target:
         if law != "vc+ff" or max_iter == 0:
             why = ("the BMI over the vc law's parameters is not built (its orbit moves with "
                    "them; --law vc+ff has one)" if law != "vc+ff" else "max_iter is 0")
-            say(f"FAILED: the {law} law's spectral radius {an.rho:.5f} is not below {target:g}; "
+            say(f"FAILED: the {law} law's rate {an.contraction:.5f} is not below {target:g}; "
                 f"{why}, so nothing is certified")
             rep.times["total"] = time.perf_counter() - t_all
             return rep
@@ -1037,15 +1091,15 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         rep.times.update({f"bmi_{k}": v for k, v in r["times"].items()})
         bmi = rep.bmi = r["bmi"]
         rep.iterations, rep.xi = bmi.iterations, bmi.xi
-        if r["gait"] is None or not r["analysis"].rho < target:
-            rho = bmi.rho if r["analysis"] is None else r["analysis"].rho
+        if r["gait"] is None or not r["analysis"].contraction < target:
+            rho = bmi.rho if r["analysis"] is None else r["analysis"].contraction
             rep.rho_after = rho
             say(f"FAILED: {bmi.message if not bmi.success else 'the written controller misses'}"
                 f" the target: spectral radius {rho:.5f} (target {target:g}); nothing certified")
             rep.times["total"] = time.perf_counter() - t_all
             return rep
         written, an_w = r["gait"], r["analysis"]
-        rep.rho_after, rep.eig_after = an_w.rho, an_w.eig
+        rep.rho_after, rep.eig_after = an_w.contraction, an_w.eig
     robot = an.model.robot
     # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground,
     # or need more friction than the ground has, is no physical orbit (the check runs,
@@ -1073,8 +1127,11 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
                else "the file's Bezier outputs")
     meta["stability"] = {
         "law": law, "section": "after the relabeling; x, y, yaw removed (normalized)",
-        "switching": "contact (playback's rule)", "rho_after": float(an_w.rho),
-        "rho_before": float(an.rho), "iterations": 0 if bmi is None else int(bmi.iterations),
+        "switching": "contact (playback's rule)", "rho_after": float(an_w.contraction),
+        "rho_before": float(an.contraction),
+        "iterations": 0 if bmi is None else int(bmi.iterations),
+        "spectral_radius": float(an_w.rho),
+        "pieces": [{"rules": pc["rules"], "rho": float(pc["rho"])} for pc in an_w.pieces],
         "xi_zero": written is None,
         "outputs": outputs + ", PD gains of default_gains"
                    + (", plus the feed-forward torques" if law == "vc+ff" else ""),
@@ -1101,7 +1158,7 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     workers = _check_runs(out, x_star, robot, rep, check_pushes=check_pushes,
                           check_steps=check_steps, region=region,
                           region_directions=region_directions, workers=workers, record=False,
-                          rho=an_w.rho, say=say, law=law)
+                          rho=an_w.contraction, say=say, law=law)
     ok = all(r.converged for r in rep.checks)
     rep.workers = workers
     rep.status = ("stabilized" if written is not None else "already_stable") if ok else \

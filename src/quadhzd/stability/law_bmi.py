@@ -110,8 +110,9 @@ class LawSensitivity:
     """``A(xi)`` and ``dA/dxi`` of the ``vc+ff`` map of the controllers :func:`law_gait` writes
     on one recorded ``orbit`` from its fixed point ``x_star`` (module docstring)."""
 
-    def __init__(self, g, robot, orbit, x_star, st=None):
+    def __init__(self, g, robot, orbit, x_star, st=None, rules=None):
         self.g, self.robot, self.orbit = g, robot, orbit
+        self.rules = dict(rules or {})  # one piece of the map (LawPoincare.rule_override)
         self.x_star = np.asarray(x_star, float)
         self.st = st or structure(robot, g.cycle)
         self._flow = None
@@ -122,7 +123,8 @@ class LawSensitivity:
         from ..sim.runs import law_controller
 
         gx = law_gait(self.g, self.robot, self.orbit, self.st, xi)
-        return LawPoincare(self.robot, gx.cycle, law_controller(self.robot, gx, LAW))
+        return LawPoincare(self.robot, gx.cycle, law_controller(self.robot, gx, LAW),
+                           rule_override=self.rules)
 
     @staticmethod
     def _torque_response(lp, v, s, x):
@@ -229,7 +231,8 @@ class LawSensitivity:
     def _force_ended(self, lp, k, pf):
         """Domain ``k`` ended on its lift-off force guard (not by its time rule)."""
         kind, _tmin, cap = lp.rules()[k]
-        return kind == "liftoff" and not pf.time_triggered and cap - pf.s_end > 1e-9 * cap
+        return kind == "liftoff" and not pf.time_triggered and (
+            self.rules.get(k) == "guard" or cap - pf.s_end > 1e-9 * cap)
 
     def _phi_psi(self, lp, k, ph, pf, sel, panels=QUAD_PANELS):
         """``(Phi_k, Psi_k)``: the domain's transition matrix and ``dPhi_k/dxi`` for the
@@ -302,7 +305,7 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     the result and find its own fixed point and spectrum (the certificate is for the file as
     written).  Returns ``dict(gait, analysis, xi, bmi, rho_recorded, times)``; ``gait`` None
     when the BMI fails."""
-    from .gait_stability import LAW_RTOL, LAW_TOL, _analysis, _fixed_point, _linearize
+    from .gait_stability import LAW_RTOL, LAW_TOL, _add_pieces, _analysis, _fixed_point, _linearize
 
     say = log or (lambda _m: None)
     times = {}
@@ -310,25 +313,31 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     orbit = record_orbit(an.model, an.x_star)
     sens = LawSensitivity(g, robot, orbit, an.x_star)
     st = sens.st
+    # near a corner of the switching rules: every piece of the map, one Lyapunov function
+    pieces = [sens] + [LawSensitivity(g, robot, orbit, an.x_star, st=st, rules=pc["override"])
+                       for pc in an.pieces]
     times["record"] = time.perf_counter() - t
     _, phases0 = sens.phases(np.zeros(st.size))
     r0 = float(np.linalg.norm(hf.return_map(phases0, an.x_star, rtol=RTOL, atol=RTOL)
                               - an.x_star))
     say(f"[{LAW}] the controller on its recorded orbit: {st.size} parameters (pitch and roll "
-        f"in the outputs of the active motors); |P(x*) - x*| = {r0:.2e} on the recording")
+        f"in the outputs of the active motors); |P(x*) - x*| = {r0:.2e} on the recording"
+        + (f"; {len(pieces)} pieces of the map near its corners" if len(pieces) > 1 else ""))
     sens_t, jac_t = [], []
 
     def evaluate(xi):
         t0 = time.perf_counter()
-        out = sens.evaluate(xi, True)
+        outs = [pc.evaluate(xi, True) for pc in pieces]
         sens_t.append(time.perf_counter() - t0)
-        return out
+        if len(outs) == 1:
+            return outs[0]
+        return np.stack([o[0] for o in outs]), np.stack([o[1] for o in outs])
 
     def evaluate_jacobian(xi):
         t0 = time.perf_counter()
-        out = sens.evaluate(xi, False)[0]
+        outs = [pc.evaluate(xi, False)[0] for pc in pieces]
         jac_t.append(time.perf_counter() - t0)
-        return out
+        return outs[0] if len(outs) == 1 else np.stack(outs)
 
     opts = dict(radius0=radius0, solver="auto")
     opts.update(bmi_options or {})
@@ -352,9 +361,12 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     times["fixed_point"] = time.perf_counter() - t
     an_x = _analysis(lp, an.x_star, fp, lin, {"fixed_point": times["fixed_point"]},
                      controller="stabilized", law=LAW, switching=lp.branches(lin.orbit))
+    _add_pieces(an_x, gx, RTOL)
+    times["certificate"] = time.perf_counter() - t
     say(f"[{LAW}] the written controller: fixed point {fp.history[0]:.2e} -> {fp.residual:.2e} "
-        f"in {fp.iterations} Newton step(s), spectral radius {an_x.rho:.5f} "
-        f"(BMI on the recording: {res.rho:.5f})")
+        f"in {fp.iterations} Newton step(s), spectral radius {an_x.rho:.5f}"
+        + (f", {len(an_x.pieces) + 1} pieces with common rate {an_x.rate:.5f}"
+           if an_x.pieces else "") + f" (BMI on the recording: {res.rho:.5f})")
     out.update(gait=law_gait(g, robot, orbit, st, res.xi, x_star=fp.x), analysis=an_x)
     return out
 

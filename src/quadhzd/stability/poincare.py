@@ -825,6 +825,7 @@ class TorqueLawField:
 
 LAW_SWITCHING = {"vc": "contact", "vc+ff": "contact", "pd": "time"}
 CORNER_TOL = 1e-6  # fraction of T_v: closer to the corner of a guard and its time rule is refused
+CORNER_NEAR = 0.05  # fraction of T_v: a domain ending this close to its corner has two pieces
 
 
 class LawPoincare(_EdgeMaps):
@@ -844,9 +845,13 @@ class LawPoincare(_EdgeMaps):
     law, eq. 10): every domain lasts its designed duration, a strike applies its impact then
     (the simulator's ``switching="time"``, playback's time-based pd).  Resets and section:
     those of :class:`RobotPoincare`.
+
+    ``rule_override`` ``{domain index: "time" | "guard"}``: the other piece of the map at a
+    corner (:meth:`pieces`): "time" ends that domain by its time rule alone, "guard" by its
+    contact guard alone (no time rule).
     """
 
-    def __init__(self, robot, cycle, law, switching=None, normalize=True):
+    def __init__(self, robot, cycle, law, switching=None, normalize=True, rule_override=None):
         switching = switching or LAW_SWITCHING.get(law.label, "contact")
         if switching not in ("contact", "time"):
             raise ValueError(f"switching: expected 'contact' or 'time', got {switching!r}")
@@ -859,6 +864,10 @@ class LawPoincare(_EdgeMaps):
         self.eps = None
         self.liftoff = "time" if switching == "time" else "force"
         self._impact_jac = {}
+        self.rule_override = dict(rule_override or {})
+        for v, r in self.rule_override.items():
+            if r not in ("time", "guard"):
+                raise ValueError(f"rule_override[{v}]: expected 'time' or 'guard', got {r!r}")
 
     @classmethod
     def from_gait(cls, gait, law, robot=None, nominal=False, **kw):
@@ -881,6 +890,8 @@ class LawPoincare(_EdgeMaps):
             edge, T = self.cycle.edge_from(d.name), float(self.durations[v])
             if self.switching == "time" or not (edge.strike or edge.lift):
                 out.append(("time", 0.0, T))
+            elif self.rule_override.get(v) == "time":
+                out.append(("time", 0.0, CONTACT_MAX_FRAC * T if edge.strike else T))
             elif edge.strike:
                 out.append(("strike", CONTACT_MIN_FRAC * T, CONTACT_MAX_FRAC * T))
             else:
@@ -924,6 +935,10 @@ class LawPoincare(_EdgeMaps):
                 g, gx, gs = self._guard(v, ev)
                 tol = 1e-9 * float(self.durations[v])
 
+                max_time = cap + 0.25 * float(self.durations[v])
+                if self.rule_override.get(v) == "guard":  # no time rule
+                    cap, max_time = math.inf, max_time + 0.25 * float(self.durations[v])
+
                 def on_time(s, cap=cap, tol=tol):
                     return cap - s <= tol
                 kw.update(guard=lambda s, x, g=g, cap=cap: min(g(s, x), cap - s),
@@ -931,7 +946,7 @@ class LawPoincare(_EdgeMaps):
                               np.zeros(2 * self.n) if on_time(s) else gx(s, x)),
                           dguard_ds=lambda s, x, gs=gs, on_time=on_time: (
                               -1.0 if on_time(s) else gs(s, x)),
-                          min_time=tmin, max_time=cap + 0.25 * float(self.durations[v]),
+                          min_time=tmin, max_time=max_time,
                           fire_at_min_time=True)
             out.append(hf.Phase(**kw))
         return out
@@ -963,6 +978,29 @@ class LawPoincare(_EdgeMaps):
                     entry["margin"] = gv / (-rate * T) if rate < 0 else math.inf
             out.append(entry)
         return out
+
+    def pieces(self, branches, near=CORNER_NEAR):
+        """The pieces of the map near its orbit's corners: ``rule_override`` dicts, first ``{}``
+        (the orbit's own piece), then every combination of the other rule at the domains whose
+        end is within ``near`` T_v of its corner (``branches`` from :meth:`branches`): a small
+        perturbation moves the end from one rule to the other, so near a corner the map is
+        piecewise smooth and a certificate must hold on every piece."""
+        import itertools
+
+        near_v = []
+        for v, (b, (kind, _t, _c)) in enumerate(zip(branches, self.rules())):
+            if kind != "time" and b["rule"] in ("strike", "liftoff", "time") \
+                    and b["margin"] < near:
+                near_v.append((v, "guard" if b["rule"] == "time" else "time"))
+        out = []
+        for pick in itertools.product((False, True), repeat=len(near_v)):
+            out.append({v: r for (v, r), on in zip(near_v, pick) if on})
+        return out
+
+    def with_rules(self, rule_override):
+        """This map with ``rule_override`` (one piece of :meth:`pieces`)."""
+        return LawPoincare(self.robot, self.cycle, self.law, switching=self.switching,
+                           normalize=self.normalize, rule_override=rule_override)
 
     def _early_margin(self, v, pf):
         """How far (fraction of T_v, to first order) the guard of a domain that fired at its
