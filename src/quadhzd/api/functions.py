@@ -468,11 +468,10 @@ def plot(gait: GaitLike, robot: RobotLike = None, *, options: PlotOptions | Mapp
         figs = {opts.kind: gait_figure(g, opts.kind, opts.n_half)}
     paths = []
     if folder is not None:
-        folder.mkdir(exist_ok=True)
-        for k, (stem, fig) in enumerate(figs.items()):
-            paths.append(plots.save_figure(fig, folder / f"{stem}.{opts.format}", opts.format,
-                                           opts.dpi))
-            emit(f"wrote {paths[-1]}", (k + 1) / len(figs))
+        paths = plots.save_all(g, folder, opts.format, n_half=opts.n_half, dpi=opts.dpi,
+                               figures=figs)
+        for k, path in enumerate(paths):
+            emit(f"wrote {path}", (k + 1) / len(paths))
     out = PlotResult(figures=MappingProxyType(dict(figs)), paths=tuple(paths))
     emit.done(f"{g.robot} {g.gait}: {len(figs)} figure(s)")
     return out

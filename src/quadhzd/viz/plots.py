@@ -433,12 +433,13 @@ def save_figure(fig, path, fmt=None, dpi=150):
     return path
 
 
-def save_all(gait, outdir, fmt="png", runs=None, n_half=2, dpi=150):
+def save_all(gait, outdir, fmt="png", runs=None, n_half=2, dpi=150, figures=None):
     """Write every figure to ``outdir`` as ``<stem>.<fmt>``; returns the paths in order.
 
     Stems: ``phase_<foot>_<group>`` per actuated joint (e.g. ``phase_FL_hip_roll``), ``joints``,
     ``torques``, ``contact_forces``, ``footfall``, ``body``, and ``compare_phase`` when
-    ``runs`` (simulated ``(q, dq)`` pairs) are given.
+    ``runs`` (simulated ``(q, dq)`` pairs) are given.  ``figures`` ({stem: Figure}, already
+    drawn) are written instead of :func:`all_figures`.
     """
     if fmt not in FORMATS:
         raise QuadhzdError(f"fmt: {fmt!r} is not supported (choose one of "
@@ -446,7 +447,9 @@ def save_all(gait, outdir, fmt="png", runs=None, n_half=2, dpi=150):
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for stem, fig in all_figures(gait, runs, n_half).items():
+    if figures is None:
+        figures = all_figures(gait, runs, n_half)
+    for stem, fig in figures.items():
         paths.append(save_figure(fig, outdir / f"{stem}.{fmt}", fmt, dpi))
     return paths
 
