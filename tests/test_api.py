@@ -304,6 +304,29 @@ def test_text_progress_prints_the_lines():
     edges = []
     q.TextProgress(printer=edges.append, edges=True)(q.Progress("analyze", "go", 0.0, "start"))
     assert edges == ["go"]
+    lines, warned = [], []  # warnings apart, bare (the command line puts them on stderr)
+    show = q.TextProgress(printer=lines.append, warn=warned.append)
+    show(q.Progress("analyze", "odd", kind="warning")), show(q.Progress("analyze", "[analyze] a"))
+    assert lines == ["[analyze] a"] and warned == ["odd"]
+    with pytest.raises(TypeError, match="warn must be callable"):
+        q.TextProgress(warn="stderr")
+
+
+def test_a_run_says_what_it_did_instead_and_a_urdf_mismatch_names_the_file(tmp_path):
+    """simulate's notes (no fixed point of the vc law stored: the run starts from the first
+    state) are lines of the run, in ``result.notes`` too; a gait of another version of its
+    robot's URDF is a warning that names the file."""
+    g = q.Gait.load(WALK)
+    g.urdf_sha256 = "f" * 64
+    path = g.save(tmp_path / "other_urdf.npz")
+    events = []
+    res = q.simulate(path, options={"controller": "vc", "steps": 1}, callbacks=events.append)
+    warnings = [e.message for e in events if e.kind == "warning"]
+    notes = [e.message for e in events if e.kind == "message"]
+    assert warnings == [f"{path} was designed on another version of the vision60 URDF"]
+    assert len(notes) == 1 and "stores no fixed point of the vc law" in notes[0]
+    assert res.notes == tuple(notes) and res.start == "first_state"
+    assert res.run.as_dict()["controller"] == "vc"  # the lower layer's run, kept
 
 
 def test_progress_bar_without_tqdm_or_widgets_draws_text(monkeypatch):

@@ -109,8 +109,8 @@ def _robot(robot, gait, hint, emit):
         raise QuadhzdError(f"robot: the gait '{gait.gait}' was designed for {gait.robot!r} "
                            f"({gait.q.shape[1]} coordinates), not for {robot.name!r} ({robot.nq})")
     if gait.urdf_sha256 and robot.urdf_sha256 != gait.urdf_sha256:
-        emit(f"the gait '{gait.gait}' was designed on another version of the {gait.robot} URDF",
-             kind="warning")
+        who = gait.source if gait.source != "<Gait>" else f"the gait '{gait.gait}'"  # its file
+        emit(f"{who} was designed on another version of the {gait.robot} URDF", kind="warning")
     return robot
 
 
@@ -329,8 +329,8 @@ def simulate(gait: GaitLike, robot: RobotLike = None, *, options: SimulateOption
             raise
         except ValueError as exc:  # the controller cannot be built for this gait
             raise QuadhzdError(str(exc)) from None
-    for note in run.notes:
-        emit(note, kind="warning")
+    for note in run.notes:  # what the run did instead of what was asked (result.notes too)
+        emit(note)
     tr = run.trajectory
     out = SimulateResult(controller=controller, outputs=run.controller, epsilon=run.epsilon,
                          ok=bool(tr.ok),
@@ -338,7 +338,7 @@ def simulate(gait: GaitLike, robot: RobotLike = None, *, options: SimulateOption
                          steps=run.steps, start=run.start, perturb=run.perturb, seed=run.seed,
                          errors=np.asarray(run.errors, float),
                          duration=float(tr.t[-1] - tr.t[0]) if len(tr.t) else 0.0,
-                         notes=tuple(run.notes), trajectory=tr, gait=g, robot=robot)
+                         notes=tuple(run.notes), trajectory=tr, run=run, gait=g, robot=robot)
     emit.done(f"{g.robot} {g.gait}: {out.status}, {out.half_cycles} half cycles")
     return out
 

@@ -39,19 +39,30 @@ class Progress:
 
 class TextProgress:
     """Prints every line with ``printer`` (default :func:`print`): messages, warnings and every
-    ``every``-th optimizer iterate; the start and done lines too with ``edges``."""
+    ``every``-th optimizer iterate; the start and done lines too with ``edges``.  ``warn``, if
+    given, prints the warnings instead (their bare text: a program puts its own prefix and
+    stream on them, as the command line does with ``quadhzd: warning:`` on stderr)."""
 
-    def __init__(self, printer=print, every=1, edges=False):
+    def __init__(self, printer=print, every=1, edges=False, warn=None):
         if not callable(printer):
             raise TypeError(f"TextProgress: printer must be callable, got {printer!r}")
+        if warn is not None and not callable(warn):
+            raise TypeError(f"TextProgress: warn must be callable or None, got {warn!r}")
         self.printer, self.every, self.edges = printer, max(1, int(every)), bool(edges)
+        self.warn = warn
 
     def __call__(self, p: Progress):
         if p.kind in ("start", "done") and not self.edges:
             return
         if p.kind == "iteration" and getattr(p.event, "iteration", 0) % self.every:
             return
-        self.printer(p.message if p.kind != "warning" else f"warning: {p.message}")
+        if p.kind == "warning":
+            if self.warn is not None:
+                self.warn(p.message)
+            else:
+                self.printer(f"warning: {p.message}")
+            return
+        self.printer(p.message)
 
 
 class ProgressBar:

@@ -292,6 +292,8 @@ class SimulateResult(_Shown):
     duration: float = 0.0  # simulated time [s]
     notes: tuple = ()
     trajectory: object = field(default=None, compare=False)  # quadhzd.sim's trajectory
+    run: object = field(default=None, compare=False)  # the lower layer's run (its as_dict: the
+    # object `quadhzd simulate --json` prints)
     gait: object = field(default=None, compare=False)
     robot: object = field(default=None, compare=False)
 
