@@ -143,11 +143,17 @@ def test_optimize_takes_the_gait_first():
     (q.StabilizeOptions, {"output": 3}, "StabilizeOptions.output: expected a path"),
     (q.AnalyzeOptions, {"law": "lqr"}, "AnalyzeOptions.law: expected one of 'io', 'vc', 'vc+ff', 'pd' or None"),
     (q.AnalyzeOptions, {"law": "vc", "liftoff": "time"}, "AnalyzeOptions.liftoff: an option of the io law"),
+    (q.AnalyzeOptions, {"measure": "bullet"}, "AnalyzeOptions.measure: expected one of 'mujoco' or None"),
+    (q.AnalyzeOptions, {"measure": "mujoco", "nominal": True}, "AnalyzeOptions.measure: measures the gait's"),
+    (q.AnalyzeOptions, {"measure_push": 0}, "AnalyzeOptions.measure_push: expected a number in (0, 100]"),
+    (q.StabilizeOptions, {"workers": 10001}, "StabilizeOptions.workers: expected an integer in [1, 10000]"),
+    (q.StabilizeOptions, {"plot_dir": 3}, "StabilizeOptions.plot_dir: expected a path"),
     (q.SimulateOptions, {"steps": 0}, "SimulateOptions.steps: expected an integer in [1, 10000], got 0"),
     (q.SimulateOptions, {"perturb": float("nan")}, "SimulateOptions.perturb: expected a number in [0, 10]"),
     (q.SimulateOptions, {"controller": "pd", "nominal": True}, "SimulateOptions.nominal: only with"),
     (q.PlaybackOptions, {"seconds": 0}, "PlaybackOptions.seconds: expected a number in (0, 3600], got 0"),
     (q.PlaybackOptions, {"controller": "pd", "switching": "contact"}, "PlaybackOptions.switching: the pd"),
+    (q.PlaybackOptions, {"engine": "bullet"}, "PlaybackOptions.engine: expected one of 'mujoco', got"),
     (q.RobustnessOptions, {"controllers": ("pd", "lqr")}, "RobustnessOptions.controllers: expected names"),
     (q.RobustnessOptions, {"workers": True}, "RobustnessOptions.workers: expected an integer in [1, 256]"),
     (q.PlotOptions, {"kind": "orbit"}, "PlotOptions.kind: expected one of 'all', 'phase'"),
@@ -198,6 +204,9 @@ def test_outputs_are_checked_before_any_work(tmp_path, monkeypatch):
         q.stabilize(WALK, options={"output": tmp_path / "none" / "x.npz"})
     with pytest.raises(OptionsError, match=r"^StabilizeOptions\.output: .* is the input file"):
         q.stabilize(WALK, options={"output": WALK})
+    with pytest.raises(OptionsError, match=r"^StabilizeOptions\.plot_dir: folder .* does not exist") as info:
+        q.stabilize(WALK, options={"plot_dir": tmp_path / "none"})  # pictures: into a folder there is
+    assert info.value.field == "plot_dir"
     assert files(tmp_path) == []
 
 

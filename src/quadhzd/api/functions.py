@@ -137,6 +137,18 @@ def _output(path, where, inputs):
     return check_output(path, where, [p for p in inputs if p is not None])
 
 
+def _existing_folder(path, where, inputs):
+    """``path`` (a folder that must exist, to write pictures in, or None) checked before any
+    work."""
+    if path is None:
+        return None
+    if not Path(path).is_dir():
+        raise OptionsError(where.rpartition(".")[2], f"{where}: folder {path} does not exist")
+    from ..io.paths import check_folder
+
+    return check_folder(path, where, [p for p in inputs if p is not None])
+
+
 # ------------------------------------------------------------------------------ optimize
 def _cycle(gait):
     """``(preset name, cycle or None)`` of :func:`optimize`'s ``gait``."""
@@ -232,11 +244,16 @@ def optimize(gait: str | GaitCycle | os.PathLike = "trot", robot: RobotLike = No
 def analyze(gait: GaitLike, robot: RobotLike = None, *, options: AnalyzeOptions | Mapping | None = None,
             callbacks: Callbacks = None) -> AnalyzeResult:
     """Fixed point and spectrum of the reduced half-cycle Poincare map of ``gait``'s closed
-    loop under ``options.law`` (default: the law it is certified for, else io)."""
+    loop under ``options.law`` (default: the law it is certified for, else io); with
+    ``options.measure`` also the contraction measured in MuJoCo (``result.measured``)."""
     from ..stability import gait_stability as gs  # the stability layer (CasADi, cvxpy)
 
     opts = coerce(AnalyzeOptions, options, "options")
     emit = Emitter("analyze", callbacks)
+    if opts.measure is not None:
+        from ..playback.validate import require_mujoco  # MuJoCo: only when asked
+
+        require_mujoco("AnalyzeOptions.measure")  # before the work
     g, _, hint = _gait(gait)
     robot = _robot(robot, g, hint, emit)
     emit.start(f"{g.robot} {g.gait}: analyzing")
@@ -244,6 +261,11 @@ def analyze(gait: GaitLike, robot: RobotLike = None, *, options: AnalyzeOptions 
         an = gs.analyze(g, law=opts.law, epsilon=opts.epsilon, liftoff=opts.liftoff, fd=opts.fd,
                         tol=opts.tol, max_newton=opts.max_newton, log=emit.log, robot=robot,
                         nominal=opts.nominal)
+    measured = None
+    if opts.measure is not None:
+        from ..playback import measure  # MuJoCo
+
+        measured = measure.measure_contraction(g, robot, an.law, push=opts.measure_push)
     eig = np.asarray(an.eig)[np.argsort(-np.abs(an.eig))]
     io = an.law == "io"
     out = AnalyzeResult(law=an.law, controller=an.controller,
@@ -254,7 +276,7 @@ def analyze(gait: GaitLike, robot: RobotLike = None, *, options: AnalyzeOptions 
                         period=float(np.sum(an.event_times)),
                         rho_fd=None if an.rho_fd is None else float(an.rho_fd),
                         fd_rel_error=None if an.fd_rel_error is None else float(an.fd_rel_error),
-                        gait=g, robot=robot, analysis=an)
+                        measured=measured, gait=g, robot=robot, analysis=an)
     emit.done(f"{g.robot} {g.gait}: spectral radius {out.rho:.5f}")
     return out
 
@@ -265,7 +287,8 @@ def stabilize(gait: GaitLike, robot: RobotLike = None, *, options: StabilizeOpti
     """A controller that makes ``gait`` stable: spectral radius below ``options.target`` and
     convergence of the nonlinear closed loop from pushes (io law: the gain scan, then the BMI
     when the gain alone misses the target; see :func:`quadhzd.stability.gait_stability.stabilize`).
-    Returns the stabilized gait in the result; writes ``options.output`` only when given."""
+    Returns the stabilized gait in the result; writes ``options.output`` only when given (and
+    the check runs' pictures into ``options.plot_dir``)."""
     from ..stability import gait_stability as gs  # the stability layer (CasADi, cvxpy)
 
     opts = coerce(StabilizeOptions, options, "options")
@@ -273,6 +296,7 @@ def stabilize(gait: GaitLike, robot: RobotLike = None, *, options: StabilizeOpti
     g, src, hint = _gait(gait)
     output = _output(opts.output, "StabilizeOptions.output", [src])
     failed = _output(opts.save_failed, "StabilizeOptions.save_failed", [src])
+    plot_dir = _existing_folder(opts.plot_dir, "StabilizeOptions.plot_dir", [src])
     physics = None
     if opts.validate != "none":
         from ..playback.validate import physics_for, require_mujoco  # MuJoCo: only when asked
@@ -283,13 +307,19 @@ def stabilize(gait: GaitLike, robot: RobotLike = None, *, options: StabilizeOpti
     emit.start(f"{g.robot} {g.gait}: stabilizing ({opts.law} law, target {opts.target:g})")
     with _named(StabilizeOptions):
         rep = gs.stabilize(g, target=opts.target, max_iter=opts.max_iter, epsilon=opts.epsilon,
-                           epsilons=opts.epsilons, output=output, record=opts.record,
+                           epsilons=opts.epsilons, output=output,
+                           record=opts.record or plot_dir is not None,
                            liftoff=opts.liftoff, structure=opts.structure, log=emit.log,
                            check_steps=opts.check_steps, check_pushes=opts.check_pushes,
                            region=opts.region, region_directions=opts.region_directions,
                            save=output is not None, save_failed=failed, robot=robot,
                            workers=opts.workers, physics=physics, allow_worse=opts.allow_worse,
                            law=opts.law)
+    plots = ()
+    if plot_dir is not None and rep.checks:
+        from ..viz.plots import convergence_plots  # matplotlib: only when pictures are asked
+
+        plots = tuple(convergence_plots(g, rep.checks, plot_dir, opts.check_steps))
     eps = rep.epsilon if opts.law == "io" and np.isfinite(rep.epsilon) else None
     out = StabilizeResult(
         status=rep.status, ok=bool(rep.ok), gait=rep.gait if rep.ok else None, law=opts.law,
@@ -302,7 +332,7 @@ def stabilize(gait: GaitLike, robot: RobotLike = None, *, options: StabilizeOpti
         region=float(rep.region["estimate"]) if rep.region else None,
         physics=None if rep.physics is None else rep.physics.as_dict(),
         output=rep.output, saved_failed=failed if not rep.ok and rep.gait is not None else None,
-        report=rep, robot=robot)
+        plots=plots, report=rep, robot=robot)
     emit.done(f"{g.robot} {g.gait}: {out.status}, spectral radius {out.rho_after:.4f}")
     return out
 
@@ -363,7 +393,8 @@ def playback(gait: GaitLike, robot: RobotLike = None, *, options: PlaybackOption
     with _named(PlaybackOptions):
         res = play(g, robot, seconds=opts.seconds, kp=opts.kp, kd=opts.kd, log_csv=csv,
                    plot_png=png, feedforward=opts.feedforward, mu=opts.mu, controller=controller,
-                   switching=opts.switching, rate=opts.rate, io_model=opts.io_model)
+                   switching=opts.switching, rate=opts.rate, io_model=opts.io_model,
+                   engine=opts.engine)
     out = PlaybackResult(survived=bool(res.survived), controller=res.controller,
                          switching=res.switching, seconds=float(res.seconds), t_end=float(res.t_end),
                          fall_reason=res.fall_reason, mean_speed=float(res.mean_speed),

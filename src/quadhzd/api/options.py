@@ -149,6 +149,8 @@ class AnalyzeOptions(_Options):
     fd: bool = False  # also the Jacobian by central finite differences (slower)
     tol: float = 1e-10  # |P(x) - x| that ends Newton's method
     max_newton: int = 20  # Newton iterations
+    measure: str | None = None  # "mujoco": also the contraction per half cycle measured in MuJoCo
+    measure_push: float = 2.0  # the shove of the measurement [N s]
 
     def __post_init__(self):
         _put(self, "law", _choice(self, "law", LAWS, none=True))
@@ -158,11 +160,18 @@ class AnalyzeOptions(_Options):
         _flag(self, "fd")
         _put(self, "tol", _number(self, "tol", 0.0, 1e-2))
         _put(self, "max_newton", _integer(self, "max_newton", 1, 1000))
+        _put(self, "measure", _choice(self, "measure", ("mujoco",), none=True))
+        _put(self, "measure_push", _number(self, "measure_push", 0.0, 100.0))
         if self.law not in (None, "io"):
             for name in ("epsilon", "liftoff"):
                 if getattr(self, name) is not None:
                     raise OptionsError(name, f"AnalyzeOptions.{name}: an option of the io law; the "
-                                             f"{self.law} law has the PD gains of playback")
+                                             f"{self.law} law has the PD gains of playback and "
+                                             "switches as in MuJoCo")
+        if self.measure is not None and (self.epsilon is not None or self.nominal):
+            raise OptionsError("measure", "AnalyzeOptions.measure: measures the gait's own "
+                                          "controller as playback runs it; not with epsilon or "
+                                          "nominal")
 
 
 @dataclass(frozen=True)
@@ -183,6 +192,7 @@ class StabilizeOptions(_Options):
     region_directions: int = 3  # push directions of the region estimate
     workers: int | None = None  # processes of the check runs (None: one per core, 1: none)
     record: bool = False  # keep the check runs' trajectories (for convergence pictures)
+    plot_dir: str | os.PathLike | None = None  # an existing folder: the check runs' pictures
     validate: str = "none"  # MuJoCo check of the result against its input: none, quick, margins
     validate_seconds: float | None = None  # length of each validation run (None: its default)
     allow_worse: bool = False  # keep a result that measures less robust in MuJoCo
@@ -201,8 +211,9 @@ class StabilizeOptions(_Options):
         _put(self, "check_pushes", _numbers(self, "check_pushes", 0.0, 10.0))
         _flag(self, "region")
         _put(self, "region_directions", _integer(self, "region_directions", 1, MAX_STEPS))
-        _put(self, "workers", _integer(self, "workers", 1, 1024, none=True))
+        _put(self, "workers", _integer(self, "workers", 1, MAX_STEPS, none=True))
         _flag(self, "record")
+        _put(self, "plot_dir", _path(self, "plot_dir"))
         _put(self, "validate", _choice(self, "validate", ("none", "quick", "margins")))
         _put(self, "validate_seconds", _number(self, "validate_seconds", 0.0, MAX_SECONDS,
                                                none=True))
@@ -261,6 +272,7 @@ class PlaybackOptions(_Options):
     rate: float = 1000.0  # control rate [Hz] of vc, vc+ff and io
     io_model: str = "qp"  # io: "qp", "rigid" or "engine"
     mu: float | None = None  # ground friction (None: the gait's design value)
+    engine: str = "mujoco"  # the physics engine (MuJoCo is the one there is)
     csv: str | os.PathLike | None = None  # write the log (t, q, dq, u) here
     png: str | os.PathLike | None = None  # write the run's picture here
 
@@ -274,6 +286,7 @@ class PlaybackOptions(_Options):
         _put(self, "rate", _number(self, "rate", 0.0, 1e5))
         _put(self, "io_model", _choice(self, "io_model", ("qp", "rigid", "engine")))
         _put(self, "mu", _number(self, "mu", 0.0, 10.0, none=True))
+        _put(self, "engine", _choice(self, "engine", ("mujoco",)))
         _put(self, "csv", _path(self, "csv"))
         _put(self, "png", _path(self, "png"))
         if self.controller == "pd" and self.switching == "contact":

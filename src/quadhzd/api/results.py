@@ -161,6 +161,8 @@ class AnalyzeResult(_Shown):
     period: float = float("nan")  # of the half cycle [s]
     rho_fd: float | None = None  # by finite differences (options.fd)
     fd_rel_error: float | None = None
+    measured: object = field(default=None, compare=False)  # options.measure: the MuJoCo
+    # measurement (quadhzd.playback.measure.Contraction), None if not asked
     gait: object = field(default=None, compare=False)
     robot: object = field(default=None, compare=False)
     analysis: object = field(default=None, compare=False)  # quadhzd.stability's Analysis
@@ -188,6 +190,11 @@ class AnalyzeResult(_Shown):
         if self.rho_fd is not None:
             rows.append(("finite diff.", f"spectral radius {self.rho_fd:.5f}, relative error "
                                          f"{_num(self.fd_rel_error, '.2e')}"))
+        if self.measured is not None:
+            m = self.measured
+            rows.append(("measured", f"MuJoCo, {m.push:g} N s shove: " + (
+                f"the {m.fell} run fell" if m.fell else
+                f"contraction {_num(m.contraction, '.3f')} per half cycle")))
         return rows
 
     def plot(self, path=None):
@@ -219,6 +226,7 @@ class StabilizeResult(_Shown):
     physics: dict | None = None  # the MuJoCo check (options.validate)
     output: Path | None = None
     saved_failed: Path | None = None
+    plots: tuple = ()  # the pictures of the check runs written (options.plot_dir)
     report: object = field(default=None, compare=False)  # quadhzd.stability's StabilizeReport
     robot: object = field(default=None, compare=False)
 
@@ -242,8 +250,10 @@ class StabilizeResult(_Shown):
         if self.physics is not None:
             rows.append(("physics", "worse than its input" if self.physics.get("worse")
                          else "not worse than its input in MuJoCo"))
-        rows.append(("written", ", ".join(str(p) for p in (self.output, self.saved_failed)
-                                          if p is not None) or "nothing"))
+        written = [str(p) for p in (self.output, self.saved_failed) if p is not None]
+        if self.plots:
+            written.append(f"{len(self.plots)} picture(s) in {Path(self.plots[0]).parent}")
+        rows.append(("written", ", ".join(written) or "nothing"))
         return rows
 
     def save(self, path):
