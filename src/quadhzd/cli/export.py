@@ -6,19 +6,18 @@ Exit codes: 0 written, 2 bad input (output path, gait file, format; one line on 
 
 from __future__ import annotations
 
-from pathlib import Path
+from .common import OK, check_out, stem
 
 
 def cmd_export(args):
     from ..io.export import SUFFIX, export_gait
-    from .app import check_out
 
-    output = check_out(args, args.output or Path(args.file).with_suffix("").name + SUFFIX[args.format],
+    output = check_out(args, args.output or stem(args.file) + SUFFIX[args.format],
                        "-o/--output", [args.file], explicit=args.output is not None)  # before any work
     out, doc = export_gait(args.file, output, fmt=args.format)
     print(f"wrote {out} ({args.format}, {doc['controller']} controller, "
           f"{len(doc['domains'])} domains, Bezier degree {doc['bezier']['degree']})")
-    return 0
+    return OK
 
 
 def register(subparsers):

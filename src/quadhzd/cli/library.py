@@ -11,18 +11,22 @@ import sys
 from pathlib import Path
 
 from ..errors import QuadhzdError
-from ..io.numbers import strict_dumps
+from .common import (
+    FAILED,
+    OK,
+    check_dir,
+    check_out,
+    group,
+    is_file_input,
+    names,
+    number,
+    positive_int,
+    print_json,
+)
 
 
-def _err(message):
-    print(message, file=sys.stderr, flush=True)
-
-
-def _list(text):
-    return [x.strip() for x in str(text).split(",") if x.strip()]
-
-
-def _progress_printer():
+def progress_printer():
+    """The progress of a build on stderr: one line rewritten in place on a terminal."""
     tty = sys.stderr.isatty()
 
     def show(p):
@@ -39,7 +43,6 @@ def cmd_build(args):
     from ..library.build import check_scheduler
     from ..opt import ProblemOptions, SolverOptions
     from ..opt.options import MAX
-    from .app import _is_file_input, check_dir
 
     speeds = parse_speeds(args.speeds)  # bad ranges: exit 2 before any work
     if args.scheduler is not None:
@@ -55,17 +58,17 @@ def cmd_build(args):
     if args.stabilize:
         stabilize = {} if args.target is None else {"target": args.target}
     # a library folder is resumed, not replaced: its entries are kept and its index extended
-    out = check_dir(args, args.directory, "-o/--output", [_is_file_input(r) for r in _list(args.robots)])
-    rep = build(out, robots=_list(args.robots), gaits=_list(args.gaits), speeds=speeds, options=options,
+    out = check_dir(args, args.directory, "-o/--output", [is_file_input(r) for r in names(args.robots)])
+    rep = build(out, robots=names(args.robots), gaits=names(args.gaits), speeds=speeds, options=options,
                 solver=solver, start=args.start, stabilize=stabilize, scheduler=args.scheduler,
                 workers=args.workers, retry_failed=args.retry_failed, continuation=not args.cold,
-                progress=None if args.quiet else _progress_printer())
+                progress=None if args.quiet else progress_printer())
     if args.json:
-        print(strict_dumps(rep.as_dict()))
+        print_json(rep.as_dict())
     else:
         for line in rep.lines():
             print(line)
-    return 0 if rep.failed == 0 and rep.lost == 0 and not rep.errors else 1
+    return OK if rep.failed == 0 and rep.lost == 0 and not rep.errors else FAILED
 
 
 def cmd_info(args):
@@ -73,14 +76,14 @@ def cmd_info(args):
 
     lib = Library(args.directory)
     if args.json:
-        print(strict_dumps(lib.summary()))
+        print_json(lib.summary())
     else:
         for line in lib.lines():
             print(line)
-    return 0
+    return OK
 
 
-def _library_inputs(directory, lib=None):
+def library_inputs(directory, lib=None):
     """The files of a library folder and, given its :class:`Library`, every file its index
     names (in subfolders too): inputs no output may replace."""
     folder = Path(directory)
@@ -91,49 +94,47 @@ def _library_inputs(directory, lib=None):
 def cmd_plot(args):
     from ..library import Library
     from ..viz.library import save_library_figure
-    from .app import check_out
 
     lib = Library(args.directory)  # a bad folder is named as such first
     path = Path(args.output) if args.output else lib.directory / f"library.{args.format}"
-    inputs = [p for p in _library_inputs(args.directory, lib) if p.suffix in (".csv", ".npz")]
+    inputs = [p for p in library_inputs(args.directory, lib) if p.suffix in (".csv", ".npz")]
     path = check_out(args, path, "-o/--output", inputs, explicit=args.output is not None)
     save_library_figure(lib.rows, path, fmt=args.format, title=str(lib.directory))
-    print(strict_dumps({"files": [str(path)]}) if args.json else path)
-    return 0
+    if args.json:
+        print_json({"files": [str(path)]})
+    else:
+        print(path)
+    return OK
 
 
 def cmd_interpolate(args):
     from ..library import Library
-    from .app import check_out
 
     if args.output is not None:
-        check_out(args, args.output, "-o/--output", _library_inputs(args.directory))
+        check_out(args, args.output, "-o/--output", library_inputs(args.directory))
     lib = Library(args.directory)  # its index names only files inside the folder
     if args.output is not None:  # nor any of them, wherever in the folder (before any work)
-        check_out(args, args.output, "-o/--output", _library_inputs(args.directory, lib))
+        check_out(args, args.output, "-o/--output", library_inputs(args.directory, lib))
     rep = lib.feasibility(args.gait, args.speed, robot=args.robot, direct=not args.no_direct)
     doc = rep.as_dict()
     if args.output is not None:
         lib.gait_at(args.gait, args.speed, robot=args.robot).save(args.output)
         doc["output"] = str(args.output)
     if args.json:
-        print(strict_dumps(doc))
+        print_json(doc)
     else:
         for line in rep.lines():
             print(line)
         if args.output is not None:
             print(f"wrote        {args.output}")
-    return 0
+    return OK
 
 
 def register(subparsers):
     from ..opt.options import MAX
-    from .app import _need_command, _Parser, number
-    from .stability import _positive_int
 
-    p = subparsers.add_parser("library", help="gait libraries: speed sweeps on Dask, info, plots, "
-                                              "interpolation")
-    lsub = p.add_subparsers(dest="library_command", parser_class=_Parser)
+    lsub = group(subparsers, "library", "gait libraries: speed sweeps on Dask, info, plots, "
+                                        "interpolation", "library_command")
     b = lsub.add_parser("build", help="solve robots x gaits x speeds into a library folder (Dask; "
                                       "continuation in speed; resumable)")
     b.add_argument("--robot", dest="robots", default="vision60",
@@ -157,7 +158,7 @@ def register(subparsers):
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="an existing Dask scheduler (tcp://host:port), e.g. of a dask-jobqueue "
                             "cluster; default: a local cluster")
-    where.add_argument("--workers", type=_positive_int,
+    where.add_argument("--workers", type=positive_int,
                        help="worker processes of the local cluster (default: one per core)")
     b.add_argument("--retry-failed", dest="retry_failed", action="store_true",
                    help="solve again the entries that failed in an earlier build")
@@ -190,4 +191,3 @@ def register(subparsers):
     it.add_argument("-o", "--output", help="write the blended gait file here")
     it.add_argument("--json", action="store_true", help="print one JSON object")
     it.set_defaults(func=cmd_interpolate)
-    p.set_defaults(func=lambda a, p=p: _need_command(p))
