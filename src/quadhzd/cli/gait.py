@@ -132,7 +132,7 @@ def solve(args, robot, cycle, options, solver, warm, echo):
     from ..opt.callbacks import StageDone, Verbose
 
     if args.stable:  # the design rounds keep optimize_stable's own signature and events
-        from ..stability import design as stable_design  # looked up now: tests replace it
+        from ..stability import design as stable_design  # its function as it is at call time
 
         target = STABLE_TARGET if args.target is None else args.target
         design = stable_design.optimize_stable(robot, args.gait, options, solver, target=target,
