@@ -65,7 +65,8 @@ def test_certify_vc_refuses_a_radius_above_the_target(tmp_path, monkeypatch):
 
     def fake(gait, **kw):
         assert kw["law"] == "vc"
-        return SimpleNamespace(rho=1.3, eig=np.array([1.3, 0.2]), x_star=None, law="vc")
+        return SimpleNamespace(rho=1.3, eig=np.array([1.3, 0.2]), x_star=None, law="vc",
+                               contraction=1.3, pieces=[], rate=None)
 
     monkeypatch.setattr(gs, "analyze", fake)
     code, out, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "--json",
@@ -98,7 +99,7 @@ def test_certify_vc_refuses_an_orbit_that_pulls_on_the_ground(tmp_path, monkeypa
 
     def fake(gait, **kw):
         return SimpleNamespace(rho=0.8714, eig=np.array([0.8714]), x_star=x_star, law="vc",
-                               model=model)
+                               model=model, contraction=0.8714, pieces=[], rate=None)
 
     monkeypatch.setattr(gs, "analyze", fake)
     code, out, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "--json",
