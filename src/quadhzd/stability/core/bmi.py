@@ -53,6 +53,38 @@ linearization, e.g. all sensitivities zero), or when the trust region collapses.
 ``evaluate`` should return the Jacobian with structurally neutral directions removed (see
 STABILITY_MATH.md: clock / horizontal position eigenvalues), since ``rho`` is taken over all
 eigenvalues of what it returns.
+
+Robust synthesis
+----------------
+``x+ = A(xi) x + B(xi) w`` at the section (``w``: pushes, ground heights, ... in the units the
+caller chose), one or several maps ``(A_i, B_i)`` that share the parameters (the pieces of a
+map at a corner of its switching rules).  Output ``z = C x`` (default: the whole section state).
+
+One ``P > 0`` such that for every map and all ``x, w``
+
+    V(A x + B w) <= r^2 V(x) - |C x|^2 + gamma^2 |w|^2,     V(x) = x^T P x,
+
+i.e. ``[[A^T P A - r^2 P + C^T C, A^T P B], [B^T P A, B^T P B - gamma^2 I]] <= 0``.  With ``w = 0``
+the error contracts at rate ``r`` in the norm of ``P``; summed over the steps, ``sum |z|^2 <=
+gamma^2 sum |w|^2 + V(x_0)``: ``gamma`` bounds the l2 gain from the disturbance sequence to the
+section error, switching among the pieces in any order included (bounded-real lemma, discrete
+time).  :func:`gain_bound` finds the smallest ``gamma`` for given maps (an SDP in ``P`` and
+``gamma^2``, Schur form ``[[r^2 P - C^T C, 0, A^T P], [0, gamma^2 I, B^T P], [P A, P B, P]] >=
+0``); :func:`certified_gain` recomputes it exactly from ``P`` (``gamma^2 = lambda_max(B^T P B +
+B^T P A Q^-1 A^T P B)``, ``Q = r^2 P - C^T C - A^T P A > 0``), so solver tolerances never enter
+a reported figure.
+
+:func:`robust_step`: the convex-concave step of :func:`quadhzd.stability.core.bmi.ccp_step`
+with the disturbance block: ``P^-1 >= 2 P_k^-1 - P_k^-1 P P_k^-1``, and in the coordinates of
+the current ``P_k`` (``W = P_k^(1/2)``, ``P = W X W``, ``N = W M(Delta) W^-1``, ``Bt = W
+B(Delta)``, ``Ct = C W^-1``) the LMI
+
+    [[r^2 X - Ct^T Ct, 0, N^T], [0, g I, Bt^T], [N, Bt, 2 I - X]] >= 0
+
+is jointly linear in ``(X, Delta, g)``; ``(I, 0, gamma_k^2)`` is feasible, so the step is
+monotone on the linear model.  :func:`robust_stabilize` wraps it in the same trust region as
+the BMI (:func:`quadhzd.stability.core.bmi.stabilize`), accepting a step only when the
+*true* maps' gain bound at the rate ``r`` decreased.
 """
 
 from __future__ import annotations
@@ -82,6 +114,11 @@ __all__ = [
     "CCPStepResult",
     "stabilize",
     "StabilizeResult",
+    "gain_bound",
+    "certified_gain",
+    "robust_step",
+    "robust_stabilize",
+    "RobustResult",
 ]
 
 _OK = ("optimal", "optimal_inaccurate")
@@ -640,3 +677,239 @@ def stabilize(evaluate: Callable, xi0, target=0.9, max_iter=20, radius0=1.0, log
                            eig_final=np.linalg.eigvals(A[0] if multi else A), log=entries,
                            n_evaluations=n_eval,
                            iterations=it)
+
+
+# --------------------------------------------------------------------------- robust synthesis
+def _stack(A, B):
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    As = A[None] if A.ndim == 2 else A
+    Bs = B[None] if B.ndim == 2 else B
+    if Bs.shape[:2] != As.shape[:2]:
+        raise ValueError(f"B: expected {As.shape[0]} map(s) of {As.shape[1]} rows, got shape "
+                         f"{B.shape}")
+    return As, Bs
+
+
+def _output(C, n):
+    return np.eye(n) if C is None else np.asarray(C, float).reshape(-1, n)
+
+
+def certified_gain(A, B, P, rate, C=None) -> float:
+    """The smallest ``gamma`` that ``P`` certifies at ``rate`` for every map (module
+    docstring); ``inf`` when ``P`` does not certify the rate (``Q`` not positive definite)."""
+    As, Bs = _stack(A, B)
+    n = As.shape[-1]
+    C = _output(C, n)
+    P = np.asarray(P, float)
+    worst = 0.0
+    for Ai, Bi in zip(As, Bs):
+        Q = rate**2 * P - C.T @ C - Ai.T @ P @ Ai
+        Q = 0.5 * (Q + Q.T)
+        try:
+            L = np.linalg.cholesky(Q)
+        except np.linalg.LinAlgError:
+            return float("inf")
+        PB = P @ Bi
+        Y = np.linalg.solve(L, Ai.T @ PB)
+        G = Bi.T @ PB + Y.T @ Y
+        worst = max(worst, float(np.linalg.eigvalsh(0.5 * (G + G.T)).max()))
+    return float(np.sqrt(max(worst, 0.0)))
+
+
+def gain_bound(A, B, rate, C=None, solver="auto", P0=None):
+    """``(gamma, P)``: the smallest l2 gain bound at contraction rate ``rate`` with one
+    Lyapunov matrix for every map (module docstring).  ``(inf, None)`` when no ``P`` certifies
+    ``rate``.  ``P0`` (optional): a matrix to scale the problem by (the previous certificate);
+    the SDP is solved in its coordinates and the gain recomputed exactly."""
+    As, Bs = _stack(A, B)
+    n, m = As.shape[-1], Bs.shape[-1]
+    C = _output(C, n)
+    if P0 is None:
+        W, Wi = np.eye(n), np.eye(n)
+    else:
+        W, Wi = _sqrtm_spd(np.asarray(P0, float))
+    X = cp.Variable((n, n), symmetric=True)
+    g = cp.Variable()
+    Ct = C @ Wi
+    cons = [X >> 1e-9 * np.eye(n)]
+    for Ai, Bi in zip(As, Bs):
+        N, Bt = W @ Ai @ Wi, W @ Bi
+        blk = cp.bmat([[rate**2 * X - Ct.T @ Ct, np.zeros((n, m)), N.T @ X],
+                       [np.zeros((m, n)), g * np.eye(m), Bt.T @ X],
+                       [X @ N, X @ Bt, X]])
+        cons.append(0.5 * (blk + blk.T) >> 0)
+    prob = cp.Problem(cp.Minimize(g), cons)
+    status, _used = _solve(prob, _pick(solver, n))
+    if status not in _OK or X.value is None:
+        return float("inf"), None
+    P = W @ (0.5 * (X.value + X.value.T)) @ W
+    return certified_gain(As, Bs, P, rate, C), P
+
+
+@dataclass
+class RobustStepResult:
+    delta: np.ndarray
+    P: np.ndarray
+    gain_model: float  # certified_gain of the linear model at delta with P
+    status: str
+    solver: str
+    solve_time: float
+
+
+def _linear(As, dAs, Bs, dBs, delta):
+    M = As + np.tensordot(delta, dAs, axes=([0], [1])) if delta.size else As.copy()
+    Bm = Bs + np.tensordot(delta, dBs, axes=([0], [1])) if delta.size else Bs.copy()
+    return M, Bm
+
+
+def robust_step(A, dA, B, dB, P, radius, rate, C=None, mu=1e-5, solver="auto"
+                ) -> RobustStepResult:
+    """One convex-concave step in ``(P, Delta)`` that lowers the gain bound at ``rate`` on the
+    linear model ``A + sum Delta_l dA_l``, ``B + sum Delta_l dB_l`` within ``||Delta|| <=
+    radius`` (module docstring).  ``A (k, n, n)``, ``dA (k, p, n, n)``, ``B (k, n, m)``,
+    ``dB (k, p, n, m)`` or one map without the leading ``k``."""
+    As, Bs = _stack(A, B)
+    k, n, m = As.shape[0], As.shape[-1], Bs.shape[-1]
+    dAs = np.asarray(dA, float).reshape(k, -1, n, n)
+    dBs = np.asarray(dB, float).reshape(k, -1, n, m)
+    p = dAs.shape[1]
+    C = _output(C, n)
+    W, Wi = _sqrtm_spd(np.asarray(P, float))
+    Ct = C @ Wi
+    t0 = time.perf_counter()
+    d = cp.Variable(p)
+    X = cp.Variable((n, n), symmetric=True)
+    g = cp.Variable()
+    eye = np.eye(n)
+    cons = [cp.norm(d, 2) <= radius, X >> 1e-6 * eye]
+    for Ai, dAi, Bi, dBi in zip(As, dAs, Bs, dBs):
+        Nl = (W @ dAi @ Wi).reshape(p, -1).T
+        N = W @ Ai @ Wi + cp.reshape(Nl @ d, (n, n), order="C")
+        Bl = (W @ dBi).reshape(p, -1).T
+        Bt = W @ Bi + cp.reshape(Bl @ d, (n, m), order="C")
+        blk = cp.bmat([[rate**2 * X - Ct.T @ Ct, np.zeros((n, m)), N.T],
+                       [np.zeros((m, n)), g * np.eye(m), Bt.T],
+                       [N, Bt, 2 * eye - X]])
+        cons.append(0.5 * (blk + blk.T) >> 0)
+    prob = cp.Problem(cp.Minimize(g + mu * cp.sum_squares(d)), cons)
+    status, used = _solve(prob, _pick(solver, n))
+    delta, Pn = np.zeros(p), np.asarray(P, float)
+    if status in _OK and d.value is not None and X.value is not None:
+        delta = _clip(d.value, radius)
+        Pn = W @ (0.5 * (X.value + X.value.T)) @ W
+    M, Bm = _linear(As, dAs, Bs, dBs, delta)
+    gm = certified_gain(M, Bm, Pn, rate, C)
+    g0 = certified_gain(As, Bs, P, rate, C)
+    if not gm < g0:  # the solver's step is no better than where it started
+        delta, Pn, gm = np.zeros(p), np.asarray(P, float), g0
+    return RobustStepResult(delta=delta, P=Pn, gain_model=gm, status=status, solver=used,
+                            solve_time=time.perf_counter() - t0)
+
+
+@dataclass
+class RobustResult:
+    xi: np.ndarray
+    rate: float
+    gain: float  # the true maps' certified gain bound at xi
+    gain_initial: float
+    success: bool  # the gain bound went down
+    message: str
+    gain_history: list
+    P: np.ndarray | None
+    log: list = field(default_factory=list)
+    iterations: int = 0
+    n_evaluations: int = 0
+
+
+def robust_stabilize(evaluate: Callable, xi0, rate, *, C=None, max_iter=5, radius0=0.5,
+                     scale=None, rtol=0.01, radius_min=1e-6, solver="auto",
+                     log=None) -> RobustResult:
+    """Trust-region descent of the l2 gain bound at contraction rate ``rate`` (module
+    docstring).  ``evaluate(xi, sensitivities) -> (A, dA, B, dB)`` (``dA``, ``dB`` None
+    without sensitivities; one map or stacked maps as in :func:`robust_step`).  A step is
+    accepted when the true maps' :func:`gain_bound` went down; the descent stops after
+    ``max_iter`` outer iterations, when an accepted step gains less than ``rtol`` (relative),
+    or when the trust region collapses.  ``scale`` (p,): ``xi = xi_k + scale * Delta``."""
+    say = log or (lambda _m: None)
+    xi = np.array(xi0, float).reshape(-1)
+    p = xi.size
+    scale = np.ones(p) if scale is None else np.broadcast_to(np.asarray(scale, float), (p,))
+    A, dA, B, dB = evaluate(xi, True)
+    n_eval = 1
+    gain, P = gain_bound(A, B, rate, C=C, solver=solver)
+    gain0, hist, entries = gain, [gain], []
+    radius, it, message = float(radius0), 0, ""
+    say(f"[robust] start: l2 gain bound {gain:.5g} at rate {rate:g}")
+    if not np.isfinite(gain):
+        return RobustResult(xi=xi, rate=rate, gain=gain, gain_initial=gain0, success=False,
+                            message=f"no Lyapunov function certifies the rate {rate:g}: "
+                                    "lower the spectral radius first",
+                            gain_history=hist, P=None, n_evaluations=n_eval)
+    while True:
+        if it >= max_iter:
+            message = f"max_iter = {max_iter} reached"
+            break
+        it += 1
+        t0 = time.perf_counter()
+        k = np.asarray(A).reshape(-1, *np.asarray(A).shape[-2:]).shape[0]
+        dAs = np.asarray(dA, float).reshape(k, p, *np.asarray(A).shape[-2:]) * \
+            scale[None, :, None, None]
+        dBs = np.asarray(dB, float).reshape(k, p, *np.asarray(B).shape[-2:]) * \
+            scale[None, :, None, None]
+        step = robust_step(A, dAs, B, dBs, P, radius, rate, C=C, solver=solver)
+        step_norm = float(np.linalg.norm(step.delta))
+        entry = dict(iter=it, gain=gain, gain_pred=step.gain_model, gain_true=float("nan"),
+                     step_norm=step_norm, radius=radius, accepted=False, status=step.status,
+                     solve_time=step.solve_time)
+        if step_norm == 0.0 or not step.gain_model < gain * (1 - 1e-6):
+            entry["wall_time"] = time.perf_counter() - t0
+            entries.append(entry)
+            message = ("the linear model predicts no lower gain bound within trust radius "
+                       f"{radius:.3g} (SDP status {step.status})")
+            break
+        xi_t = xi + scale * step.delta
+        try:
+            A_t, _, B_t, _ = evaluate(xi_t, False)
+            n_eval += 1
+            gain_t, P_t = gain_bound(A_t, B_t, rate, C=C, solver=solver, P0=step.P)
+        except Exception as exc:  # a failed trial is a rejected step
+            gain_t, P_t, entry["error"] = float("inf"), None, f"{type(exc).__name__}: {exc}"
+        pred = gain - step.gain_model
+        ratio = (gain - gain_t) / pred if pred > 0 else float("nan")
+        accepted = gain_t < gain
+        entry.update(gain_true=gain_t, accepted=accepted)
+        if accepted:
+            try:
+                A, dA, B, dB = evaluate(xi_t, True)
+                n_eval += 1
+            except Exception as exc:
+                accepted, entry["accepted"] = False, False
+                entry["error"] = f"{type(exc).__name__}: {exc}"
+        if accepted:
+            rel = (gain - gain_t) / gain
+            xi, gain, P = xi_t, gain_t, P_t
+            hist.append(gain)
+            if ratio > 0.75 and step_norm > 0.9 * radius:
+                radius *= 2.0
+            elif ratio < 0.25:
+                radius *= 0.5
+        else:
+            radius = 0.5 * min(radius, step_norm)
+        entry["wall_time"] = time.perf_counter() - t0
+        entries.append(entry)
+        say(f"[robust] it {it:2d}  gain {entry['gain']:.5g}  pred {entry['gain_pred']:.5g}  "
+            f"true {entry['gain_true']:.5g}  |step| {step_norm:.3e}  radius {entry['radius']:.3e}"
+            f"  {'accepted' if accepted else 'rejected'}  ({entry['wall_time']:.1f} s)")
+        if accepted and rel < rtol:
+            message = f"the last step lowered the gain bound by {100 * rel:.2f} % (< {100 * rtol:g} %)"
+            break
+        if radius < radius_min:
+            message = f"trust region collapsed (radius {radius:.2e})"
+            break
+    success = gain < gain0
+    say(f"[robust] {'lowered' if success else 'not lowered'}: l2 gain bound {gain0:.5g} -> "
+        f"{gain:.5g} at rate {rate:g}; {message}")
+    return RobustResult(xi=xi, rate=rate, gain=gain, gain_initial=gain0, success=success,
+                        message=message, gain_history=hist, P=P, log=entries, iterations=it,
+                        n_evaluations=n_eval)
