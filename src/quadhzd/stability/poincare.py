@@ -848,10 +848,14 @@ class LawPoincare(_EdgeMaps):
 
     ``rule_override`` ``{domain index: "time" | "guard"}``: the other piece of the map at a
     corner (:meth:`pieces`): "time" ends that domain by its time rule alone, "guard" by its
-    contact guard alone (no time rule).
+    contact guard alone (no time rule).  ``ground`` ``{domain index: h}``: the strike ending that
+    domain fires at foot height ``h`` (m) instead of 0, an unseen step at that touchdown (the
+    finite-difference check of :meth:`~quadhzd.stability.law_bmi.LawSensitivity.evaluate`'s
+    ground inputs).
     """
 
-    def __init__(self, robot, cycle, law, switching=None, normalize=True, rule_override=None):
+    def __init__(self, robot, cycle, law, switching=None, normalize=True, rule_override=None,
+                 ground=None):
         switching = switching or LAW_SWITCHING.get(law.label, "contact")
         if switching not in ("contact", "time"):
             raise ValueError(f"switching: expected 'contact' or 'time', got {switching!r}")
@@ -868,6 +872,7 @@ class LawPoincare(_EdgeMaps):
         for v, r in self.rule_override.items():
             if r not in ("time", "guard"):
                 raise ValueError(f"rule_override[{v}]: expected 'time' or 'guard', got {r!r}")
+        self.ground = {int(v): float(h) for v, h in (ground or {}).items()}
 
     @classmethod
     def from_gait(cls, gait, law, robot=None, nominal=False, **kw):
@@ -905,8 +910,8 @@ class LawPoincare(_EdgeMaps):
         rb, n, d = self.robot, self.n, self.cycle.domains[v]
         guard = edge_guard(self.cycle.edge_from(d.name))
         if guard.kind == "strike":
-            li, leg = LEGS.index(guard.foot), guard.foot
-            return (lambda s, x: float(rb.foot_positions(x[:n])[li, 2]),
+            li, leg, h = LEGS.index(guard.foot), guard.foot, self.ground.get(v, 0.0)
+            return (lambda s, x: float(rb.foot_positions(x[:n])[li, 2]) - h,
                     lambda s, x: np.concatenate([rb.foot_jacobians(x[:n], [leg])[2], np.zeros(n)]),
                     lambda s, x: 0.0)
         row = 3 * list(d.stance).index(guard.foot) + 2
@@ -916,8 +921,13 @@ class LawPoincare(_EdgeMaps):
         def g(s, x):
             return float(ev(s, x, jac=False)["lam"][row]) - level
 
-        def gs(s, x):  # the force depends on s through the desired outputs
-            return (g(s + h, x) - g(s - h, x)) / (2 * h)
+        def gs(s, x):
+            # the force depends on s through the desired outputs and the feed-forward torque,
+            # which is linear between samples (sim.runs.FeedForward): a kink at every sample,
+            # the last one where the recording ended, at the lift-off itself.  The guard is
+            # crossed as s grows, so its rate is the one from the left: a backward difference
+            # (second order), not a central one that averages the slopes across the kink.
+            return (3.0 * g(s, x) - 4.0 * g(s - h, x) + g(s - 2.0 * h, x)) / (2.0 * h)
         return g, (lambda s, x: ev(s, x)["dz"][n + row]), gs
 
     def phases(self):
@@ -997,10 +1007,14 @@ class LawPoincare(_EdgeMaps):
             out.append({v: r for (v, r), on in zip(near_v, pick) if on})
         return out
 
-    def with_rules(self, rule_override):
-        """This map with ``rule_override`` (one piece of :meth:`pieces`)."""
+    def with_rules(self, rule_override=None, ground=None):
+        """This map with ``rule_override`` (one piece of :meth:`pieces`) and ``ground`` (None:
+        this map's own)."""
         return LawPoincare(self.robot, self.cycle, self.law, switching=self.switching,
-                           normalize=self.normalize, rule_override=rule_override)
+                           normalize=self.normalize,
+                           rule_override=self.rule_override if rule_override is None
+                           else rule_override,
+                           ground=self.ground if ground is None else ground)
 
     def _early_margin(self, v, pf):
         """How far (fraction of T_v, to first order) the guard of a domain that fired at its
