@@ -314,7 +314,7 @@ def stabilize(gait: GaitLike, robot: RobotLike = None, *, options: StabilizeOpti
                            region=opts.region, region_directions=opts.region_directions,
                            save=output is not None, save_failed=failed, robot=robot,
                            workers=opts.workers, physics=physics, allow_worse=opts.allow_worse,
-                           law=opts.law)
+                           law=opts.law, robust=opts.robust or None, robust_iter=opts.robust_iter)
     plots = ()
     if plot_dir is not None and rep.checks:
         from ..viz.plots import convergence_plots  # matplotlib: only when pictures are asked
@@ -332,7 +332,7 @@ def stabilize(gait: GaitLike, robot: RobotLike = None, *, options: StabilizeOpti
         region=float(rep.region["estimate"]) if rep.region else None,
         physics=None if rep.physics is None else rep.physics.as_dict(),
         output=rep.output, saved_failed=failed if not rep.ok and rep.gait is not None else None,
-        plots=plots, report=rep, robot=robot)
+        plots=plots, robust=dict(rep.robust) if rep.robust else None, report=rep, robot=robot)
     emit.done(f"{g.robot} {g.gait}: {out.status}, spectral radius {out.rho_after:.4f}")
     return out
 

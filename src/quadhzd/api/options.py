@@ -198,6 +198,8 @@ class StabilizeOptions(_Options):
     allow_worse: bool = False  # keep a result that measures less robust in MuJoCo
     output: str | os.PathLike | None = None  # write the stabilized gait here (None: nothing)
     save_failed: str | os.PathLike | None = None  # write a result that failed its checks here
+    robust: tuple = ()  # vc+ff: lower the l2 gain from these disturbances ("push", "ground")
+    robust_iter: int = 3  # iterations of the robust descent
 
     def __post_init__(self):
         _put(self, "target", _number(self, "target", 0.0, 1.0))
@@ -220,6 +222,12 @@ class StabilizeOptions(_Options):
         _flag(self, "allow_worse")
         _put(self, "output", _path(self, "output"))
         _put(self, "save_failed", _path(self, "save_failed"))
+        robust = () if self.robust in ((), None) else _names(self, "robust", ("push", "ground"))
+        _put(self, "robust", robust)
+        _put(self, "robust_iter", _integer(self, "robust_iter", 1, 1000))
+        if robust and self.law != "vc+ff":
+            raise OptionsError("robust", f"StabilizeOptions.robust: the robust BMI is built for "
+                                         f"law 'vc+ff', not {self.law!r}")
         if self.law != "io":  # the io law's search, which the PD laws do not run
             given = [n for n, v in (("epsilon", self.epsilon is not None),
                                     ("liftoff", self.liftoff != "force"),

@@ -227,6 +227,7 @@ class StabilizeResult(_Shown):
     output: Path | None = None
     saved_failed: Path | None = None
     plots: tuple = ()  # the pictures of the check runs written (options.plot_dir)
+    robust: dict | None = None  # options.robust: the l2 gain bound before and after
     report: object = field(default=None, compare=False)  # quadhzd.stability's StabilizeReport
     robot: object = field(default=None, compare=False)
 
@@ -247,6 +248,11 @@ class StabilizeResult(_Shown):
                          f"{_num(e[0], '.2e')} -> {_num(e[-1], '.2e')} in {c['half_cycles']} half cycles"))
         if self.region is not None:
             rows.append(("region", f"pushes up to {100 * self.region:g} % converge"))
+        if self.robust:
+            r = self.robust
+            rows.append(("l2 gain bound", f"{_num(r.get('gain_before'), '.4g')} -> "
+                         f"{_num(r.get('gain_after'), '.4g')} at rate {r['rate']:g} from "
+                         f"{', '.join(r['inputs'])}"))
         if self.physics is not None:
             rows.append(("physics", "worse than its input" if self.physics.get("worse")
                          else "not worse than its input in MuJoCo"))

@@ -101,7 +101,23 @@ def stabilize_options(args):
         region=not args.no_region, region_directions=args.region_directions, workers=args.workers,
         plot_dir=args.plot, validate=args.validate or default_mode(),
         validate_seconds=args.validate_seconds, allow_worse=args.allow_worse, output=output,
-        save_failed=failed)
+        save_failed=failed, robust=robust_families(args))
+
+
+def robust_families(args):
+    """``--robust [--disturbances push,ground]``: the input families of the robust BMI."""
+    if not args.robust:
+        if args.disturbances is not None:
+            raise QuadhzdError("--disturbances: only with --robust")
+        return ()
+    if args.law != "vc+ff":
+        raise QuadhzdError(f"--robust: the robust BMI is built for --law vc+ff, not --law {args.law}")
+    names = tuple(n.strip() for n in (args.disturbances or "push,ground").split(",") if n.strip())
+    bad = [n for n in names if n not in ("push", "ground")]
+    if bad or not names:
+        raise QuadhzdError(f"--disturbances: expected a comma-separated list of push, ground, "
+                           f"got {args.disturbances!r}")
+    return names
 
 
 def failure_line(args, res):
@@ -227,6 +243,14 @@ def register_stabilize(subparsers):
                    help="length of every validation run (default 10)")
     p.add_argument("--allow-worse", dest="allow_worse", action="store_true",
                    help="write the result even if it measures less robust in MuJoCo than its input")
+    p.add_argument("--robust", action="store_true",
+                   help="vc+ff: once the rate is below the target, lower the l2 gain bound from "
+                        "the disturbances to the section state at that rate (the report and the "
+                        "file hold the bound before and after)")
+    p.add_argument("--disturbances", default=None, metavar="LIST",
+                   help="with --robust: the disturbance inputs, a comma-separated list of push "
+                        "(a 10 N s base impulse, forward and lateral) and ground (1 cm higher "
+                        "ground at each touchdown); default push,ground")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (status, rho, epsilon, checks, region, physics, output)")
     p.set_defaults(func=cmd_stabilize)

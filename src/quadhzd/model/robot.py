@@ -374,6 +374,17 @@ class Robot:
                                      pin.LOCAL_WORLD_ALIGNED)[:3] for leg in legs]
         return np.vstack(rows) if rows else np.zeros((0, self.nq))
 
+    def base_com_jacobian(self, q) -> np.ndarray:
+        """(3, nq) d/dq of the world position of the base link's centre of mass (where an
+        engine applies a push on the base, MuJoCo's ``xfrc_applied``)."""
+        q = np.asarray(q, float)
+        pin.computeJointJacobians(self.model, self._data, q)
+        jid = 1  # the floating base's joint; its body is the base link
+        J = pin.getJointJacobian(self.model, self._data, jid, pin.LOCAL_WORLD_ALIGNED)
+        c = self._data.oMi[jid].rotation @ self.model.inertias[jid].lever
+        skew = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+        return J[:3] - skew @ J[3:]
+
     def foot_drift(self, q, dq, legs=LEGS) -> np.ndarray:
         """(3 len(legs),) Jdot(q, dq) dq: foot accelerations at zero joint acceleration."""
         q, dq = np.asarray(q, float), np.asarray(dq, float)

@@ -509,6 +509,7 @@ class StabilizeReport:
     gait: object = None  # the gait written (or that would be written)
     workers: int = 1  # processes of the check and region runs
     physics: object = None  # quadhzd.playback.validate.PhysicsCheck (None: not run)
+    robust: dict = field(default_factory=dict)  # the l2 gain bound before/after (robust=)
 
     @property
     def ok(self):
@@ -531,6 +532,7 @@ class StabilizeReport:
                 "output": None if self.output is None else str(self.output),
                 "workers": self.workers,
                 "physics": None if self.physics is None else self.physics.as_dict(),
+                "robust": self.robust or None,
                 "times": {k: v for k, v in self.times.items() if not isinstance(v, list)}}
 
 
@@ -790,7 +792,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
               region=True, region_directions=3, analysis: Analysis | None = None,
               bmi_options=None, save=True, save_failed=None, robot=None,
               workers=None, physics=None, allow_worse=False, law="io",
-              x_guess=None) -> StabilizeReport:
+              x_guess=None, robust=None, robust_iter=3) -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait): spectral radius < ``target`` *and* convergence of the
     nonlinear closed loop (see module doc).
 
@@ -832,6 +834,12 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     ``x_guess``: where Newton's method starts looking for a PD law's fixed point (default the
     gait's first state; a known fixed point saves the search).
 
+    ``robust`` (``vc+ff`` only; a sequence of input families, "push" and/or "ground"): once the
+    rate is below ``target``, ``robust_iter`` iterations lower the l2 gain bound from those
+    disturbances (a base impulse at the section, the ground height at each touchdown) to the
+    section state, at the rate ``target`` (:func:`.core.bmi.robust_stabilize`); the report and the file hold
+    the gain bound before and after (``meta["stability"]["robust"]``).
+
     The check runs and the region's directions are independent closed-loop runs: they go to
     ``workers`` processes (default: one per usable core, at most one per run; 1 runs them
     here), with the same results (:class:`ClosedLoopRuns`).
@@ -862,12 +870,25 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     _check_output(src, save_failed, "save_failed")
     if law not in LAWS:
         raise OptionsError("law", f"law: expected one of {', '.join(LAWS)}, got {law!r}")
+    if robust:
+        from .law_bmi import ROBUST_INPUTS
+
+        if law != "vc+ff":
+            raise OptionsError("robust", f"robust: the robust BMI is built for law 'vc+ff', not "
+                                         f"{law!r}")
+        robust = (robust,) if isinstance(robust, str) else tuple(robust)
+        bad = [f for f in robust if f not in ROBUST_INPUTS]
+        if bad:
+            raise OptionsError("robust", f"robust: expected some of {', '.join(ROBUST_INPUTS)}, "
+                                         f"got {', '.join(map(str, bad))}")
+        robust_iter = _positive_int(robust_iter, "robust_iter")
     if law != "io":
         return _certify_law(g, law, target=target, output=output, check_steps=check_steps,
                             check_pushes=check_pushes, save=save, save_failed=save_failed,
                             robot=robot, physics=physics, allow_worse=allow_worse, say=say,
                             workers=workers, max_iter=max_iter, bmi_options=bmi_options,
-                            x_guess=x_guess, region=region, region_directions=region_directions)
+                            x_guess=x_guess, region=region, region_directions=region_directions,
+                            robust=robust, robust_iter=robust_iter)
     t_all = time.perf_counter()
     # 1-2. fixed point, spectrum and the IO gain.  The designed orbit solves the closed loop
     # only up to the collocation error, so the true fixed point (with its small output errors)
@@ -1059,7 +1080,7 @@ LAW_X_STAR = "law_x_star"  # extras: the fixed point of a file certified for a P
 
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
                  physics, allow_worse, say, workers, max_iter=20, bmi_options=None,
-                 x_guess=None, region=True, region_directions=3):
+                 x_guess=None, region=True, region_directions=3, robust=None, robust_iter=3):
     """:func:`stabilize` for a deployed PD law (``vc``, ``vc+ff``): analysis, the BMI of
     :mod:`.law_bmi` (``vc+ff`` only, when the law misses ``target``), check runs, physics,
     file."""
@@ -1073,8 +1094,8 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         + (f", {len(an.pieces) + 1} pieces near its corners with common rate {an.rate:.5f}"
            if an.pieces else "") + f" (target {target:g})")
     written, an_w, bmi = None, an, None
-    if not an.contraction < target:
-        if law != "vc+ff" or max_iter == 0:
+    if not an.contraction < target or robust:
+        if law != "vc+ff" or (max_iter == 0 and not an.contraction < target):
             why = ("the BMI over the vc law's parameters is not built (its orbit moves with "
                    "them; --law vc+ff has one)" if law != "vc+ff" else "max_iter is 0")
             say(f"FAILED: the {law} law's rate {an.contraction:.5f} is not below {target:g}; "
@@ -1086,7 +1107,7 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         robot = an.model.robot
         t = time.perf_counter()
         r = stabilize_vcff(g, robot, an, target=target, max_iter=max_iter, log=say,
-                           bmi_options=bmi_options)
+                           bmi_options=bmi_options, robust=robust, robust_iter=robust_iter)
         rep.times["bmi"] = time.perf_counter() - t
         rep.times.update({f"bmi_{k}": v for k, v in r["times"].items()})
         bmi = rep.bmi = r["bmi"]
@@ -1100,6 +1121,14 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
             return rep
         written, an_w = r["gait"], r["analysis"]
         rep.rho_after, rep.eig_after = an_w.contraction, an_w.eig
+        if r["robust"] is not None:
+            rob = r["robust"]
+            rep.robust = {"inputs": r["inputs"], "rate": float(target),
+                          "units": {"push": "10 N s", "ground": "1 cm"},
+                          "output": "the section state (reduced)",
+                          "gain_before": _num(rob.gain_initial),
+                          "gain_recorded": _num(rob.gain), "gain_after": _num(r["gain_written"]),
+                          "iterations": int(rob.iterations), "message": rob.message}
     robot = an.model.robot
     # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground,
     # or need more friction than the ground has, is no physical orbit (the check runs,
@@ -1137,6 +1166,8 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
                    + (", plus the feed-forward torques" if law == "vc+ff" else ""),
         "branches": an_w.as_dict()["switching"], "orbit_contact": contact,
     }
+    if rep.robust:
+        meta["stability"]["robust"] = dict(rep.robust)
     if written is not None:
         extras = dict(written.extras)
         extras.update(eig_before=np.asarray(an.eig, complex), bmi_log_json=np.array(json.dumps(

@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from .core import hybrid_flow as hf
+from .core.bmi import gain_bound, robust_stabilize
 from .core.bmi import stabilize as bmi_stabilize
 from .poincare import LawPoincare, XiStructure
 
@@ -43,6 +44,8 @@ SAMPLES = 200  # recorded orbit samples per domain
 RTOL = 1e-10
 BMI_RTOL = 1e-8  # the BMI's variational integrations (the certificate of the result: RTOL)
 QUAD_PANELS = 20  # Gauss-Legendre panels (5 nodes each) of a domain's sensitivity quadrature
+PUSH_UNIT = 10.0  # N s: one unit of a push input of the map (LawSensitivity.disturbance_names)
+GROUND_UNIT = 0.01  # m: one unit of a ground-height input
 
 
 def structure(robot, cycle):
@@ -190,43 +193,118 @@ class LawSensitivity:
                 out[i] = -np.outer(fm, gfull[row, r] * ddg) / den
         return out
 
-    def evaluate(self, xi, sensitivities=True):
+    def evaluate(self, xi, sensitivities=True, disturbances=False):
         """``(A_red, dA_red)`` (reduced 33 x 33, ``(p, 33, 33)``; ``dA_red`` None without
         ``sensitivities``), both from one variational integration per domain along the
         recorded orbit: ``A = prod D_k Pi_k Phi_k`` and ``dA`` by the product rule, each
-        domain's ``dPhi_k/dxi`` by quadrature (:meth:`_psi`)."""
+        domain's ``dPhi_k/dxi`` by quadrature (:meth:`_psi`).  With ``disturbances``,
+        ``(A_red, dA_red, B_red, dB_red)`` as well: the map's inputs ``x+ = A x + B w``
+        (:meth:`disturbance_names`) and their sensitivities ``(p, 33, m)``."""
         self.n_evaluations += 1
         lp, phases = self.phases(xi)
         orbit = self._orbit(lp, phases)
         n2 = 2 * self.robot.nq
-        Ms, DPs, psis = [], [], []
+        Ms, dMs = [], []
         for k, (ph, pf) in enumerate(zip(phases, orbit.phases)):
             sel = np.flatnonzero(self.st.domain == k) if sensitivities else np.zeros(0, int)
             phi, psi = self._phi_psi(lp, k, ph, pf, sel)
             D = np.asarray(ph.dreset(pf.x_minus), float).reshape(n2, n2)
             DP = D @ hf._projection(ph, pf, n2)
             if sel.size and self._force_ended(lp, k, pf):  # the saltation depends on xi too
-                psi = np.matmul(DP, psi) + np.matmul(np.matmul(D, self._dPi(lp, k, ph, pf, sel)),
-                                                     phi)
-                DP_psi = True
+                dM = np.matmul(DP, psi) + np.matmul(np.matmul(D, self._dPi(lp, k, ph, pf, sel)),
+                                                    phi)
             else:
-                DP_psi = False
-            Ms.append(DP @ phi), DPs.append(None if DP_psi else DP), psis.append((sel, psi))
+                dM = None if psi is None else np.matmul(DP, psi)
+            Ms.append(DP @ phi), dMs.append((sel, dM))
         right = [np.eye(n2)]
         for M in Ms:
             right.append(M @ right[-1])
         A = right[-1]
-        if not sensitivities:
-            return lp.reduce(A), None
         left, acc = [None] * len(Ms), np.eye(n2)
         for k in range(len(Ms) - 1, -1, -1):
             left[k], acc = acc, acc @ Ms[k]
-        dA = np.zeros((self.st.size, n2, n2))
-        for k, (sel, psi) in enumerate(psis):
-            if sel.size:
-                dM = psi if DPs[k] is None else np.matmul(DPs[k], psi)  # dM_k/dxi
-                dA[sel] = np.matmul(np.matmul(left[k], dM), right[k])
-        return lp.reduce(A), lp.reduce(dA)
+        dA = None
+        if sensitivities:
+            dA = np.zeros((self.st.size, n2, n2))
+            for k, (sel, dM) in enumerate(dMs):
+                if sel.size:
+                    dA[sel] = np.matmul(np.matmul(left[k], dM), right[k])
+        out = (lp.reduce(A), None if dA is None else lp.reduce(dA))
+        if not disturbances:
+            return out
+        B, dB = self._inputs(lp, phases, orbit, Ms, dMs, left, A, dA)
+        keep = lp.keep
+        return out + (B[keep], None if dB is None else dB[:, keep])
+
+    def disturbance_names(self, lp=None):
+        """The map's disturbance inputs, in the order of the columns of ``B``: ``push_forward``
+        and ``push_lateral`` (a base impulse of :data:`PUSH_UNIT` N s in the world x or y
+        direction at the section, on the base's centre of mass, the stance feet holding), then
+        ``ground:<domain>`` for each domain that ends on a touchdown (a ground
+        :data:`GROUND_UNIT` m higher under that foot at that touchdown).  Contact friction
+        enters no input: the stance constraints are bilateral, so the map does not depend on
+        the ground's mu."""
+        lp = lp or self.model(np.zeros(self.st.size))
+        names = ["push_forward", "push_lateral"]
+        for d, (kind, _t, _c) in zip(lp.cycle.domains, lp.rules()):
+            if kind == "strike":
+                names.append(f"ground:{d.name}")
+        return names
+
+    def push_direction(self, x0, axis):
+        """The state change of a unit world-frame impulse on the base's centre of mass at
+        ``x0`` (the start of the first domain), the stance feet held by their impulses: ``[0;
+        P_c M^-1 J_c^T e]`` (the plastic impact's projector ``P_c``, :meth:`Robot.impact`)."""
+        rb, n = self.robot, self.robot.nq
+        q = np.asarray(x0[:n], float)
+        Jc = rb.base_com_jacobian(q)
+        e = np.zeros(3)
+        e[axis] = 1.0
+        v = np.linalg.solve(rb.mass_matrix(q), Jc.T @ e)
+        stance = list(self.g.cycle.domains[0].stance)
+        dv = rb.impact(q, v, stance)[0] if stance else v
+        return np.concatenate([np.zeros(n), np.asarray(dv, float)])
+
+    def _inputs(self, lp, phases, orbit, Ms, dMs, left, A, dA):
+        """``(B, dB)`` in full coordinates (rows; :meth:`disturbance_names` the columns).
+
+        A push at the section enters as a state change ``e``: ``B = A e``, ``dB = dA e``.  A
+        ground ``h`` higher at the touchdown that ends domain ``k`` makes the guard ``g - h``
+        fire ``dtau = h / (dg . f-)`` later (earlier: ``dg . f- < 0``), so the state after the
+        reset moves by ``D f- h / (dg . f-)`` (the next domain's clock starts at its reset),
+        and the later domains carry it: ``B = L_k D f- / (dg . f-)``.  On the recorded orbit
+        ``f-``, ``D`` and ``dg`` do not depend on ``xi``, so ``dB = sum_{j > k} L_j dM_j (M_{j-1}
+        ... M_{k+1}) b``."""
+        n2 = 2 * self.robot.nq
+        x0 = orbit.phases[0].x_start
+        cols = [PUSH_UNIT * self.push_direction(x0, 0), PUSH_UNIT * self.push_direction(x0, 1)]
+        B_cols = [A @ e for e in cols]
+        dB_cols = [None if dA is None else dA @ e for e in cols]
+        for k, (ph, pf, (kind, _t, cap)) in enumerate(zip(phases, orbit.phases, lp.rules())):
+            if kind != "strike":
+                continue
+            if pf.time_triggered or cap - pf.s_end <= 1e-9 * cap:  # ended by a time rule
+                b = np.zeros(n2)
+            else:
+                s, xm = pf.s_end, np.asarray(pf.x_minus, float)
+                fm = np.asarray(ph.f(s, xm), float).reshape(-1)
+                D = np.asarray(ph.dreset(xm), float).reshape(n2, n2)
+                b = GROUND_UNIT * (D @ fm) / float(ph.grad_guard(s, xm) @ fm)
+            B_cols.append(left[k] @ b)
+            if dA is None:
+                dB_cols.append(None)
+                continue
+            dcol = np.zeros((self.st.size, n2))
+            v = b
+            for j in range(k + 1, len(Ms)):
+                sel, dM = dMs[j]
+                if sel.size:
+                    dcol[sel] = (left[j] @ (dM @ v).T).T
+                v = Ms[j] @ v
+            dB_cols.append(dcol)
+        B = np.stack(B_cols, axis=1)
+        dB = None if dA is None else np.stack(dB_cols, axis=2)
+        return B, dB
 
     def _force_ended(self, lp, k, pf):
         """Domain ``k`` ended on its lift-off force guard (not by its time rule)."""
@@ -299,11 +377,15 @@ class LawSensitivity:
 
 
 def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0.5,
-                   bmi_options=None):
+                   robust=None, robust_iter=3, bmi_options=None):
     """The BMI for ``vc+ff`` from the nominal analysis ``an`` (:func:`analyze` with
     ``law="vc+ff"``): record the orbit, run the BMI on ``xi``, rebuild the file's controller at
     the result and find its own fixed point and spectrum (the certificate is for the file as
-    written).  Returns ``dict(gait, analysis, xi, bmi, rho_recorded, times)``; ``gait`` None
+    written).  ``robust`` (input families of :data:`ROBUST_INPUTS`): once the rate is below
+    ``target``, lower the l2 gain bound from those inputs to the section state at that rate
+    (:func:`~quadhzd.stability.core.bmi.robust_stabilize`, ``robust_iter`` iterations), and
+    compute the written controller's gain from its own fixed point.  Returns ``dict(gait,
+    analysis, xi, bmi, rho_recorded, times, robust, gain_written, inputs)``; ``gait`` None
     when the BMI fails."""
     from .gait_stability import LAW_RTOL, LAW_TOL, _add_pieces, _analysis, _fixed_point, _linearize
 
@@ -348,13 +430,35 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     times["sensitivity_each"] = float(np.mean(sens_t)) if sens_t else 0.0
     times["jacobian_each"] = float(np.mean(jac_t)) if jac_t else 0.0
     out = dict(gait=None, analysis=None, xi=res.xi, bmi=res, rho_recorded=res.rho, times=times,
-               residual_recorded=r0)
+               residual_recorded=r0, robust=None)
     if not res.success:
         return out
+    xi = res.xi
+    if robust:
+        t = time.perf_counter()
+        names = sens.disturbance_names()
+        cols = input_columns(names, robust)
+        say(f"[{LAW}] robust: the l2 gain from {', '.join(names[c] for c in cols)} (units "
+            f"{PUSH_UNIT:g} N s, {100 * GROUND_UNIT:g} cm) to the section state, at rate "
+            f"{target:g} with one Lyapunov function for every piece")
+
+        def evaluate_robust(x, sensitivities):
+            outs = [pc.evaluate(x, sensitivities, True) for pc in pieces]
+            A = np.stack([o[0] for o in outs])
+            B = np.stack([o[2][:, cols] for o in outs])
+            if not sensitivities:
+                return A, None, B, None
+            return (A, np.stack([o[1] for o in outs]), B,
+                    np.stack([o[3][:, :, cols] for o in outs]))
+        rob = robust_stabilize(evaluate_robust, res.xi, target, max_iter=robust_iter,
+                               radius0=radius0, log=say)
+        times["robust"] = time.perf_counter() - t
+        out.update(robust=rob, xi=rob.xi, inputs=[names[c] for c in cols])
+        xi = rob.xi
     # the certificate: the written controller's own fixed point and spectrum
     t = time.perf_counter()
-    gx = law_gait(g, robot, orbit, st, res.xi)
-    lp = sens.model(res.xi)
+    gx = law_gait(g, robot, orbit, st, xi)
+    lp = sens.model(xi)
     phases = lp.phases()
     fp = _fixed_point(gx, phases, an.x_star, LAW_TOL, 8, rtol=LAW_RTOL, law=LAW)
     lin = _linearize(gx, phases, fp.x, RTOL)
@@ -367,8 +471,35 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
         f"in {fp.iterations} Newton step(s), spectral radius {an_x.rho:.5f}"
         + (f", {len(an_x.pieces) + 1} pieces with common rate {an_x.rate:.5f}"
            if an_x.pieces else "") + f" (BMI on the recording: {res.rho:.5f})")
-    out.update(gait=law_gait(g, robot, orbit, st, res.xi, x_star=fp.x), analysis=an_x)
+    if robust:  # the gain of the file as written, from its own fixed point and pieces
+        t = time.perf_counter()
+        outs = [LawSensitivity(g, robot, orbit, fp.x, st=st, rules=rules).evaluate(
+            xi, False, True) for rules in [{}] + [pc["override"] for pc in an_x.pieces]]
+        gain, _P = gain_bound(np.stack([o[0] for o in outs]),
+                              np.stack([o[2][:, cols] for o in outs]), target)
+        out["gain_written"] = gain
+        times["robust_certificate"] = time.perf_counter() - t
+        say(f"[{LAW}] the written controller: l2 gain bound {gain:.5g} at rate {target:g} "
+            f"(input: {rob.gain_initial:.5g})")
+    out.update(gait=law_gait(g, robot, orbit, st, xi, x_star=fp.x), analysis=an_x)
     return out
+
+
+ROBUST_INPUTS = ("push", "ground")
+
+
+def input_columns(names, families):
+    """The columns of ``B`` (:meth:`LawSensitivity.disturbance_names` ``names``) of the input
+    ``families`` ("push", "ground")."""
+    bad = [f for f in families if f not in ROBUST_INPUTS]
+    if bad:
+        raise ValueError(f"disturbances: expected some of {', '.join(ROBUST_INPUTS)}, got "
+                         f"{', '.join(bad)}")
+    cols = [i for i, nm in enumerate(names) if nm.split("_")[0].split(":")[0] in families]
+    if not cols:
+        raise ValueError(f"disturbances: the map has no input of {', '.join(families)} "
+                         f"(its inputs: {', '.join(names)})")
+    return cols
 
 
 __all__ = ["LawSensitivity", "law_gait", "output_matrix", "record_orbit", "stabilize_vcff",

@@ -1,0 +1,134 @@
+"""Disturbance inputs of the vc+ff return map (issue 27, item 1): x+ = A x + B w.
+
+The push's state change is checked by physics (an impulse on the base moves the free robot's
+momentum by exactly that impulse; with stance feet, their impulses keep the feet still), the
+columns of B against central finite differences of the nonlinear return map: a push added to
+the section state, and the strike guard of one touchdown moved to a ground height h."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from quadhzd.io.gaitfile import Gait
+from quadhzd.model.robot import load_robot
+from quadhzd.stability.core import hybrid_flow as hf
+from quadhzd.stability.law_bmi import GROUND_UNIT, PUSH_UNIT, LawSensitivity, record_orbit
+from quadhzd.stability.poincare import LawPoincare
+
+GAITS = Path(__file__).parents[1] / "gaits"
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("vision60")
+
+
+def test_a_push_on_the_base_moves_the_momentum_by_the_impulse(robot):
+    rng = np.random.default_rng(0)
+    q = robot.q_nominal.copy()
+    q[3:6] += 0.2 * rng.standard_normal(3)
+    q[6:] += 0.1 * rng.standard_normal(12)
+    Jc = robot.base_com_jacobian(q)
+    M = robot.mass_matrix(q)
+    data = robot.model.createData()
+    pin.jacobianCenterOfMass(robot.model, data, q)
+    Jcom = data.Jcom.copy()
+    for axis in range(3):
+        e = np.eye(3)[axis]
+        dv = np.linalg.solve(M, Jc.T @ e)  # free robot: the impulse's velocity change
+        assert robot.mass * Jcom @ dv == pytest.approx(e, abs=1e-9)
+
+
+def test_push_direction_holds_the_stance_feet(robot):
+    g = Gait.load(GAITS / "vision60_trot.npz")
+    x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
+    sens = LawSensitivity(g, robot, None, x)
+    e = sens.push_direction(x, 0)
+    n = robot.nq
+    J = robot.foot_jacobians(x[:n], list(g.cycle.domains[0].stance))
+    assert np.abs(e[:n]).max() == 0 and np.abs(J @ e[n:]).max() < 1e-12
+    # forward: the base speeds up forward by less than a free body would (the feet push back)
+    assert 0 < e[n] < 1.0 / robot.mass * 1.5
+
+
+@pytest.mark.slow
+def test_disturbance_columns_against_finite_differences(robot):
+    """On the piece of the trot's map where D2 and D4 end on their lift-off force alone (no
+    time rule: smooth in a whole neighbourhood, so central differences see one piece), at the
+    vc+ff fixed point."""
+    g = Gait.load(GAITS / "vision60_trot.npz")
+    x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
+    lp0 = LawPoincare.from_gait(g, "vc+ff", robot=robot, nominal=True)
+    sens = LawSensitivity(g, robot, record_orbit(lp0, x), x, rules={1: "guard", 3: "guard"})
+    xi = np.zeros(sens.st.size)
+    A, _, B, _ = sens.evaluate(xi, False, True)
+    lp = sens.model(xi)
+    names = sens.disturbance_names(lp)
+    assert names == ["push_forward", "push_lateral", "ground:D1", "ground:D3"]
+    keep, d = lp.keep, 1e-6
+
+    def P(m, x0):
+        return hf.flow(m.phases(), x0, rtol=1e-12, atol=1e-12).x_final[keep]
+    for i, name in enumerate(names):
+        if name.startswith("push"):
+            e = PUSH_UNIT * sens.push_direction(x, 0 if name == "push_forward" else 1)
+            fd = (P(lp, x + d * e) - P(lp, x - d * e)) / (2 * d)
+        else:
+            k = [dd.name for dd in lp.cycle.domains].index(name.split(":")[1])
+            fd = (P(lp.with_rules(ground={k: d * GROUND_UNIT}), x)
+                  - P(lp.with_rules(ground={k: -d * GROUND_UNIT}), x)) / (2 * d)
+        assert np.linalg.norm(B[:, i] - fd) < 1e-3 * np.linalg.norm(fd), name
+
+
+def test_robust_options_name_their_field():
+    import quadhzd
+    from quadhzd.errors import QuadhzdError
+
+    assert quadhzd.StabilizeOptions(law="vc+ff", robust="push").robust == ("push",)
+    with pytest.raises(QuadhzdError, match=r"StabilizeOptions.robust: the robust BMI is built "
+                                           r"for law 'vc\+ff', not 'io'"):
+        quadhzd.StabilizeOptions(robust=("push",))
+    with pytest.raises(QuadhzdError, match="StabilizeOptions.robust"):
+        quadhzd.StabilizeOptions(law="vc+ff", robust=("wind",))
+
+
+def test_robust_flags_of_the_command_line(tmp_path, capsys):
+    from quadhzd.cli import main
+
+    gait = str(GAITS / "vision60_walk.npz")
+    for argv, msg in ((["--disturbances", "push"], "--disturbances: only with --robust"),
+                      (["--robust"], "--robust: the robust BMI is built for --law vc+ff"),
+                      (["--law", "vc+ff", "--robust", "--disturbances", "wind"],
+                       "--disturbances: expected a comma-separated list of push, ground")):
+        code = main(["stabilize", gait, "-o", str(tmp_path / "o.npz"), *argv])
+        err = capsys.readouterr().err
+        assert code == 2 and msg in err and "Traceback" not in err, (argv, err)
+    assert not (tmp_path / "o.npz").exists()
+
+
+def test_the_liftoff_guard_rate_is_the_one_from_the_left(robot):
+    """The saltation of a lift-off needs the force's rate in s where the force crosses its
+    level.  On a recorded orbit the feed-forward torque is linear between samples, and the
+    trot's D2 ends 0.4 us before the recording's last sample, where the torque's slope jumps:
+    a central difference there averages the two slopes (the map's Jacobian was then 80 % off
+    its finite differences along a push); the rate used is the one from the left."""
+    g = Gait.load(GAITS / "vision60_trot.npz")
+    x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
+    lp0 = LawPoincare.from_gait(g, "vc+ff", robot=robot, nominal=True)
+    orbit = record_orbit(lp0, x)
+    sens = LawSensitivity(g, robot, orbit, x)
+    lp = sens.model(np.zeros(sens.st.size))
+    pf = hf.flow(lp.phases(), x, rtol=1e-10, atol=1e-10).phases[1]
+    s, xm = pf.s_end, pf.x_minus
+    t1 = orbit["orbit_t"][orbit["orbit_domain"] == 1]
+    last = t1[-1] - t1[0]
+    assert 0 < last - s < 1e-4 * lp.durations[1]  # the end sits just left of the last sample
+    g_, _gx, gs = lp._guard(1, lp._evaluator(1))
+    h = 1e-8
+    left = (g_(s, xm) - g_(s - h, xm)) / h
+    right = (g_(s + 1e-6, xm) - g_(last, xm)) / (s + 1e-6 - last)
+    assert abs(right - left) > 0.1 * abs(left)  # there is a kink
+    assert gs(s, xm) == pytest.approx(left, rel=1e-3)
