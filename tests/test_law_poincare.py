@@ -1,7 +1,7 @@
 """The Poincare map of the PD laws that run in MuJoCo (``analyze --law vc|pd``).
 
 * the law of the field is playback's (``vc``: :class:`quadhzd.playback.laws.VCController` on
-  :class:`quadhzd.playback.reference.GaitOutputs`; ``pd``: the time-based eq. 10 on
+  :class:`quadhzd.playback.reference.GaitOutputs`; ``pd``: the time-based eq. 9 on
   :class:`quadhzd.playback.reference.Reference`), compared torque for torque;
 * the field's Jacobian (implicit function theorem, clip included) against central differences
   of the field;
@@ -96,7 +96,7 @@ def test_vc_law_is_playbacks(path, robot):
 
 
 def test_pd_law_is_playbacks(trot, robot):
-    """pd: eq. 10 on every joint with playback's time-based reference (first half cycle)."""
+    """pd: eq. 9 on every joint with playback's time-based reference (first half cycle)."""
     from quadhzd.playback.reference import Reference
 
     ref = Reference(trot, robot, "auto")

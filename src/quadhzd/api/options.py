@@ -298,7 +298,7 @@ class PlaybackOptions(_Options):
         _put(self, "csv", _path(self, "csv"))
         _put(self, "png", _path(self, "png"))
         if self.controller == "pd" and self.switching == "contact":
-            raise OptionsError("switching", "PlaybackOptions.switching: the pd law (eq. 10) is "
+            raise OptionsError("switching", "PlaybackOptions.switching: the pd law (eq. 9) is "
                                             "time-based; contact switching needs vc, vc+ff or io")
 
 

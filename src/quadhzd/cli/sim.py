@@ -201,7 +201,7 @@ def register_simulate(sub):
     p.add_argument("--controller", default=None, choices=["io", "vc", "vc+ff", "pd"],
                    help="io: the file's IO controller (the stabilized one if stored), vc: the PD "
                         "on the file's outputs with contact switching, vc+ff: vc plus the "
-                        "designed torques, pd: eq. 10 (default: the law the file is certified "
+                        "designed torques, pd: eq. 9 (default: the law the file is certified "
                         "for, else io)")
     p.add_argument("--nominal", action="store_true",
                    help="the Bezier IO controller even if the file stores a stabilized one")
@@ -220,14 +220,14 @@ def register_playback(sub):
     p.add_argument("file")
     p.add_argument("--engine", default="mujoco", choices=["mujoco"])
     p.add_argument("--controller", default=None, choices=["pd", "vc", "vc+ff", "io"],
-                   help="pd: joint PD on the Bezier outputs (eq. 10); vc: the same PD on the "
+                   help="pd: joint PD on the Bezier outputs (eq. 9); vc: the same PD on the "
                         "file's outputs (stabilized H0 and orbit when stored); vc+ff: vc plus "
                         "the designed torques; io: the file's "
                         "IO-linearizing controller from MuJoCo's own model quantities (default: "
                         "the law the file is certified for, else pd)")
     p.add_argument("--switching", default=None, choices=["time", "contact"],
                    help="domain switching by the designed durations or by MuJoCo's contacts "
-                        "(vc, io); default: time for pd (eq. 10), contact for vc and io")
+                        "(vc, io); default: time for pd (eq. 9), contact for vc and io")
     p.add_argument("--io-model", dest="io_model", default="qp", choices=["qp", "rigid", "engine"],
                    help="io: the law on MuJoCo's M, bias and stance-foot Jacobians with the "
                         "stance forces kept in their friction cones (qp, default), the same "

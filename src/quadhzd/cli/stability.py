@@ -170,7 +170,7 @@ def register_analyze(subparsers):
                    default=2.0, help="the shove of --measure [N s] (default 2)")
     p.add_argument("--law", choices=LAWS, default=None,
                    help="feedback law: io (IO linearization), vc (PD on the file's outputs, "
-                        "contact switching), vc+ff (vc plus the designed torques) or pd (eq. 10 "
+                        "contact switching), vc+ff (vc plus the designed torques) or pd (eq. 9 "
                         "on the joints, time switching), as "
                         "playback runs them (default: the file's meta law, else io)")
     p.add_argument("--epsilon", type=number(0, MAX_GAIN, above=True),

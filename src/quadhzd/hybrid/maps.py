@@ -1,8 +1,8 @@
 """The continuous and discrete maps of a domain and an edge on a robot: constrained dynamics
-(eq. 3-4), the plastic impact (eq. 8) and the reset of an edge, through the one contact model
+(eq. 2-3), the plastic impact (eq. 6) and the reset of an edge, through the one contact model
 (:mod:`quadhzd.model.contact`).
 
-Constrained dynamics (eq. 3-4): with the stance-foot Jacobian J_v (3 rows per stance foot),
+Constrained dynamics (eq. 2-3): with the stance-foot Jacobian J_v (3 rows per stance foot),
 ``D qdd + H = B_v u + J_v^T lam`` and ``J_v qdd + Jdot_v dq = 0``; the KKT system gives qdd and
 lam, so ``xdot = f_v(x) + g_v(x) u``."""
 
@@ -20,7 +20,7 @@ def actuation_matrix(robot, domain) -> np.ndarray:
 
 
 def constrained_dynamics(robot, domain, q, dq, u):
-    """Numeric KKT solve (eq. 3): returns (qdd, lam) with lam stacked per stance foot (world).
+    """Numeric KKT solve (eq. 2): returns (qdd, lam) with lam stacked per stance foot (world).
 
     One-off form of :meth:`quadhzd.model.contact.ContactModel.forward`; a loop over states of one
     domain keeps a model and its data instead."""
@@ -29,7 +29,7 @@ def constrained_dynamics(robot, domain, q, dq, u):
 
 
 def control_affine(robot, domain, q, dq):
-    """(f_v, g_v) with xdot = f_v(x) + g_v(x) u (eq. 4), numerically (one LU for both)."""
+    """(f_v, g_v) with xdot = f_v(x) + g_v(x) u (eq. 3), numerically (one LU for both)."""
     model = ContactModel.of(robot, domain)
     return model.control_affine(model.calc(model.create_data(), q, dq))
 
@@ -41,7 +41,7 @@ def dynamics_function(robot, domain) -> ca.Function:
 
 
 def impact_map(robot, q, dq_minus, stance_after):
-    """Plastic impact onto the feet ``stance_after`` (eq. 8): (dq+, impulse)."""
+    """Plastic impact onto the feet ``stance_after`` (eq. 6): (dq+, impulse)."""
     return robot.impact(q, dq_minus, list(stance_after))
 
 

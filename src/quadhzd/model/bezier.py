@@ -1,4 +1,4 @@
-"""Bezier polynomials for time-based virtual constraints (paper eq. 5).
+"""Bezier polynomials for time-based virtual constraints (the desired outputs B_v(t) of paper eq. 3).
 
 ``B(tau) = sum_k alpha[:, k] * C(M, k) * tau**k * (1 - tau)**(M - k)`` with ``alpha`` of shape
 ``(n_outputs, M + 1)`` and the phase ``tau = (t - t_v) / T_v`` in [0, 1].  The functions work on

@@ -4,11 +4,11 @@ In a domain with the stance feet ``c`` (3 rows per foot, world frame) and the ac
 ``B_v`` (the robot's ``B`` with the columns of the motors that are off zeroed), every solver of
 the package solves one of three linear systems with the same block ``[[D, -J^T], [J, 0]]``:
 
-* forward dynamics (eq. 3)::
+* forward dynamics (eq. 2)::
 
       [[D, -J^T], [J, 0]] [qdd; lam] = [B_v u - h; -Jdot dq]
 
-* plastic impact (eq. 8), or an impulse ``iota`` with the stance feet held (a push)::
+* plastic impact (eq. 6), or an impulse ``iota`` with the stance feet held (a push)::
 
       [[D, -J^T], [J, 0]] [dq+; Lambda] = [D dq- + iota; 0]
 
@@ -218,14 +218,14 @@ class ContactModel:
         return _solve(self.factor(data), rhs)
 
     def forward(self, data, u):
-        """Forward dynamics (eq. 3): (qdd, lam), lam stacked per stance foot (world frame)."""
+        """Forward dynamics (eq. 2): (qdd, lam), lam stacked per stance foot (world frame)."""
         n = self.nq
         rhs = np.concatenate([self.Bv @ u - data.h, -data.drift])
         sol = self.solve(data, rhs)
         return sol[:n], sol[n:]
 
     def impulse(self, data, dq_minus, iota=None):
-        """Plastic impact (eq. 8) onto the stance feet, plus the generalized impulse ``iota``:
+        """Plastic impact (eq. 6) onto the stance feet, plus the generalized impulse ``iota``:
         (dq+, Lambda)."""
         n = self.nq
         top = data.D @ np.asarray(dq_minus, float)
@@ -235,7 +235,7 @@ class ContactModel:
         return sol[:n], sol[n:]
 
     def control_affine(self, data):
-        """(f_v, g_v) with xdot = f_v(x) + g_v(x) u (eq. 4); needs data filled with dq."""
+        """(f_v, g_v) with xdot = f_v(x) + g_v(x) u (eq. 3); needs data filled with dq."""
         n = self.nq
         qdd0, _ = self.forward(data, np.zeros(self.nu))
         gq = self.solve(data, np.vstack([self.Bv, np.zeros((self.k, self.nu))]))[:n]

@@ -394,7 +394,7 @@ class Robot:
         return np.concatenate(out) if out else np.zeros(0)
 
     def impact(self, q, dq_minus, legs):
-        """Plastic impact (paper eq. 8) with the feet ``legs`` on the ground after the impact.
+        """Plastic impact (paper eq. 6) with the feet ``legs`` on the ground after the impact.
 
         ``legs`` are the striking feet plus those that stay on the ground.  Solves
         [[D, -J^T], [J, 0]] [dq+; Lambda] = [D dq-; 0] and returns (dq+, Lambda) with the impulse

@@ -8,7 +8,7 @@ Conventions follow Pinocchio: a spatial motion is (linear, angular) expressed in
 its origin; ``parent_M_child = (R, p)`` maps child coordinates to parent ones,
 ``x_parent = R x_child + p``.  The configuration q and velocity dq have the same size (the
 floating base is a composite of three prismatic and three revolute joints), so dq is the time
-derivative of q and the foot Jacobian is J = dp/dq exactly (paper eq. 3).
+derivative of q and the foot Jacobian is J = dp/dq exactly (paper eq. 2).
 
 Supported joints: revolute about any axis (RX/RY/RZ/RevoluteUnaligned), prismatic about any axis
 (PX/PY/PZ/PrismaticUnaligned), and composites of those (the floating base).  Fixed joints are

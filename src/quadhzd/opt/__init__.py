@@ -1,4 +1,4 @@
-"""HZD gait optimization (paper eq. 11): collocation NLP over the domains of a gait cycle.
+"""HZD gait optimization (paper eq. 7): collocation NLP over the domains of a gait cycle.
 
 :mod:`.options` (what is solved, how), :mod:`.builder` (variables and rows in order),
 :mod:`.problem` (the NLP, built in stages: state bounds, per-domain variables and dynamics,

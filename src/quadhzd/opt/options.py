@@ -102,7 +102,7 @@ def _pair(name, value, low=0.0, none=False):
 
 @dataclass(frozen=True)
 class ProblemOptions:
-    """What the gait NLP is (paper eq. 11).  Every field has a default that works for the
+    """What the gait NLP is (paper eq. 7).  Every field has a default that works for the
     built-in gaits; ``None`` for ``speed`` and ``durations`` takes the gait preset's
     (:func:`quadhzd.hybrid.gait_defaults`)."""
 

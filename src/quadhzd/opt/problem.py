@@ -1,4 +1,4 @@
-"""The HZD gait NLP (paper eq. 11) over the domains of a half cycle, with named blocks.
+"""The HZD gait NLP (paper eq. 7) over the domains of a half cycle, with named blocks.
 
 Decision variables per domain v (P_v collocation points): q, dq, ddq (nq each), the torques of
 the motors that act in v, the stance-foot forces lam (3 per stance foot), the Bezier

@@ -1,4 +1,4 @@
-"""Play a designed gait back in MuJoCo under the paper's time-based PD law (Section IV, eq. 10).
+"""Play a designed gait back in MuJoCo under the paper's time-based PD law (Section IV, eq. 9).
 
 ::
 
@@ -39,7 +39,7 @@ Choices, one for every gait and robot (never tuned per gait):
   controller's redundancy; the robot's PD drives every motor).  Without feed-forward the
   torque comes only through the tracking error, so a softer PD lets the stance knees sag
   (on the amble, enough to tip it nose up); 0.05 rad keeps a margin on every shipped gait.
-* **Feed-forward**: off by default: eq. 10 as run on the robot, so that the torques compare
+* **Feed-forward**: off by default: eq. 9 as run on the robot, so that the torques compare
   with the paper's 7.73 / 9.46 / 16.17 N m.  ``feedforward=True`` adds the designed ``u(t)``
   (it removes the PD's static error); the ``vc+ff`` law does the same on the outputs.
 * **Fall**: body height below ``FALL_HEIGHT`` x standing height, or |roll| or |pitch| above

@@ -382,7 +382,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
              log_rate=200.0, controller="pd", switching=None, rate=1000.0, epsilon=None,
              io_model="qp", scenario=None):
-    """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 10).
+    """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 9).
 
     ``controller="vc"``/``"vc+ff"``/``"io"`` run the file's virtual constraints
     (:class:`VCController`; ``vc+ff`` adds the designed torques to ``vc``'s PD);
@@ -391,7 +391,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     :meth:`quadhzd.model.contact.ContactModel.io_qp`),
     ``"rigid"`` (the same equations solved exactly, forces unconstrained) or ``"engine"``
     (MuJoCo's own torque response, soft contacts included).  ``switching``: ``"time"`` (the
-    paper) or ``"contact"`` (MuJoCo's foot forces); default ``"time"`` for ``pd`` (eq. 10 is
+    paper) or ``"contact"`` (MuJoCo's foot forces); default ``"time"`` for ``pd`` (eq. 9 is
     time-based) and ``"contact"`` for ``vc``/``io``.
 
     ``gait`` is a :class:`quadhzd.io.gaitfile.Gait` (or any object with its ``t, q, dq, u,
@@ -399,7 +399,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     ``kp``/``kd`` default to :func:`default_gains`; ``feedforward`` adds the designed torques;
     ``desired`` picks the reference ("auto", "bezier", "rows"); ``mu`` defaults to the
     gait's ``meta["mu"]`` (else 0.6).  The PD runs inside MuJoCo's actuators (see
-    :func:`build_mjcf`), i.e. continuous-time eq. 10 with an implicit damping term; ``u`` is
+    :func:`build_mjcf`), i.e. continuous-time eq. 9 with an implicit damping term; ``u`` is
     the applied (clipped) actuator torque.  Writes the log to ``log_csv`` and the plot to
     ``plot_png`` when given.  ``scenario``: a :class:`quadhzd.playback.robustness.Scenario` (push,
     ground step, payload, friction, mass mismatch, sensor noise; see that module); the result's
@@ -432,7 +432,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     if switching not in ("time", "contact"):
         raise QuadhzdError(f"switching must be 'time' or 'contact', got {switching!r}")
     if controller == "pd" and switching != "time":
-        raise QuadhzdError("the pd law (eq. 10) is time-based: --switching contact needs vc or io")
+        raise QuadhzdError("the pd law (eq. 9) is time-based: --switching contact needs vc or io")
     if io_model not in IO_LINEARIZATIONS:
         raise QuadhzdError(f"io_model must be one of {', '.join(IO_LINEARIZATIONS)}, got {io_model!r}")
     kp0, kd0 = default_gains(robot)

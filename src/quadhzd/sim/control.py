@@ -1,4 +1,4 @@
-"""Time-based virtual constraints and the controllers of the paper (eq. 5, 6, 10).
+"""Time-based virtual constraints and the controllers of the paper (eq. 3, 5, 9).
 
 Outputs per domain v: ``y = H0_v q - b_v(s)`` with ``s`` the time since the domain began, the
 desired ``b_v(s) = B_v(tau)``, ``tau = s / T_v`` a Bezier polynomial with coefficients alpha_v
@@ -11,7 +11,7 @@ act in domain v, so the decoupling matrix is square.
   that vanishes on an orbit ``x*``).  With the constrained dynamics this is one linear system in
   (qdd, lam, u_active), solved exactly (least squares if a domain has more outputs than free
   degrees of freedom, e.g. four feet down).
-* :class:`PDController` — ``u = -Kp (q_a - B) - Kd (dq_a - dB)`` (eq. 10), for hardware-like runs.
+* :class:`PDController` — ``u = -Kp (q_a - B) - Kd (dq_a - dB)`` (eq. 9), for hardware-like runs.
 * :class:`OutputPD` — the PD laws that run in MuJoCo (``vc`` on the file's outputs, ``pd`` on
   the joints): ``u = clip(-Kp y - Kd dy)`` on every motor, with the saturation pattern the
   stability layer needs for the law's Jacobian.
@@ -98,7 +98,7 @@ class ZeroTorque(_Base):
 
 
 class PDController(_Base):
-    """u_a = -Kp (q_a - B(tau)) - Kd (dq_a - dB/dt) on the motors of the domain (eq. 10)."""
+    """u_a = -Kp (q_a - B(tau)) - Kd (dq_a - dB/dt) on the motors of the domain (eq. 9)."""
 
     def __init__(self, robot, cycle, outputs, kp, kd, u_ff=None, clip=True):
         super().__init__(robot, cycle, outputs)
@@ -130,8 +130,8 @@ class OutputPD(_Base):
     The deployed PD laws of :mod:`quadhzd.playback` in the cycle's (relabeled) coordinates:
     ``vc`` (:class:`quadhzd.playback.laws.VCController`, PD on the file's outputs, ``H_v`` the
     file's output matrix with the rows of the motors that are off selecting their joints) and
-    ``pd`` (eq. 10 on every joint, ``H_v`` the joint selection, ``b_v`` the Bezier desired).
-    Unlike :class:`PDController` (the simulator's eq. 10, torque on the domain's active motors
+    ``pd`` (eq. 9 on every joint, ``H_v`` the joint selection, ``b_v`` the Bezier desired).
+    Unlike :class:`PDController` (the simulator's eq. 9, torque on the domain's active motors
     only) every motor acts, as in MuJoCo, so the contact model of each domain has all motors on
     (``B_v = B``).  ``desired(v, s) -> (b, db)`` (12 rows each); ``H`` (V, 12, nq).
 
@@ -188,7 +188,7 @@ class OutputPD(_Base):
 
 
 class IOController(_Base):
-    """Input-output linearizing controller (eq. 6) so that ydd = -2 eps yd - eps^2 y.
+    """Input-output linearizing controller (eq. 4) so that ydd = -2 eps yd - eps^2 y.
 
     ``H0`` is an optional list of output matrices per domain (m_v x nq, m_v = active motors);
     ``desired`` an optional callable (v, s) -> (b, db, ddb) of length m_v replacing the Bezier

@@ -13,7 +13,7 @@ The controller is the gait file's own (:func:`gait_controller`):
   ``Gamma_v (x - x*(s))`` to the output dynamics (zero on the orbit).
 * ``"nominal"`` — the IO-linearizing controller with the file's Bezier outputs and epsilon
   (also for a stabilized file with ``nominal=True``).
-* ``"pd"`` — the paper's time-based PD law (eq. 10) with the one gain formula of
+* ``"pd"`` — the paper's time-based PD law (eq. 9) with the one gain formula of
   :func:`quadhzd.sim.control.default_gains` (never tuned per gait).
 
 A push (:func:`push_state`, the one definition for ``simulate`` and ``stabilize``) is a random
@@ -238,7 +238,7 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
     * ``"vc+ff"``: ``vc`` plus the designed torques (:class:`FeedForward`) inside the clip:
       on the designed orbit the outputs vanish and the torque is the designed one, so the
       orbit does not move with the gains (up to the collocation's interpolation error).
-    * ``"pd"`` (playback's time-based eq. 10): the joint selection and the Bezier desired, the
+    * ``"pd"`` (playback's time-based eq. 9): the joint selection and the Bezier desired, the
       robot's effort limit.
 
     ``kp``, ``kd`` default to :func:`~quadhzd.sim.control.default_gains` (playback's);

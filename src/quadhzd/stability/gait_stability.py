@@ -10,7 +10,7 @@ differences of the return map) with its spectrum.
 ``law`` picks the feedback law whose map is analyzed: ``"io"`` (the IO linearization above),
 or one of the PD laws that run in MuJoCo (:func:`quadhzd.sim.runs.law_controller`): ``"vc"``
 (PD on the file's outputs, contact switching), ``"vc+ff"`` (the same plus the designed
-torques) and ``"pd"`` (eq. 10 on the joints, time switching), on
+torques) and ``"pd"`` (eq. 9 on the joints, time switching), on
 :class:`~quadhzd.stability.poincare.LawPoincare`.  A PD law does not track its outputs
 exactly, so its orbit is not the designed one (under ``vc`` far from it: no torque without an
 error; under ``vc+ff`` within the collocation's interpolation): its fixed point is found by

@@ -22,7 +22,7 @@ system, derivatives by AD) for reference and timing.
 
 The PD laws (:class:`TorqueLawField`, :class:`LawPoincare`)
 -----------------------------------------------------------
-The laws that run in MuJoCo, ``vc`` (PD on the file's outputs) and ``pd`` (eq. 10 on the
+The laws that run in MuJoCo, ``vc`` (PD on the file's outputs) and ``pd`` (eq. 9 on the
 joints), are torque laws ``u = clip(-Kp y - Kd dy)`` on every motor
 (:class:`quadhzd.sim.control.OutputPD`): ``z = (qdd, lam)`` solves the forward dynamics
 ``[[D, -J^T], [J, 0]] z = [B u - H; -Jdot dq]`` and, with the same residual ``R_dyn`` minus
@@ -842,7 +842,7 @@ class LawPoincare(_EdgeMaps):
     smooth there (the state-triggered end with its event-time correction, or the time-triggered
     one with none); :meth:`branches` says which, and how far the orbit is from the corner where
     both fire at once (where the map is not differentiable).  ``switching="time"`` (the ``pd``
-    law, eq. 10): every domain lasts its designed duration, a strike applies its impact then
+    law, eq. 9): every domain lasts its designed duration, a strike applies its impact then
     (the simulator's ``switching="time"``, playback's time-based pd).  Resets and section:
     those of :class:`RobotPoincare`.
 
