@@ -198,3 +198,16 @@ def test_page_renders_in_a_headless_browser(walk_page, tmp_path):
     changed = np.abs(shot - empty).sum(axis=2) > 30
     assert changed.mean() > 0.01, changed.mean()
     assert shown == [[True, False], [False, True]]
+
+
+def test_public_api_results_stand_for_their_gait_and_run():
+    pytest.importorskip("mujoco")
+    from types import SimpleNamespace
+
+    import quadhzd
+    from quadhzd.viz import page
+
+    gait = Gait.load(TROT)
+    res = quadhzd.playback(gait, options=quadhzd.PlaybackOptions(seconds=0.3, controller="pd"))
+    p = page(SimpleNamespace(gait=gait), run=res)  # an optimize/stabilize result has .gait
+    assert "pd in MuJoCo (survived 0.30 s)" in p.title

@@ -30,6 +30,7 @@ from __future__ import annotations
 import base64
 import html as html_lib
 import json
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -430,6 +431,8 @@ def page(source, robot=None, *, run=None, half_cycles=4, fps=30) -> Page:
     """The viewer page of ``source``: a :class:`~quadhzd.io.gaitfile.Gait`, a gait file, or a
     :class:`~quadhzd.library.Library` (one entry per solved gait, picked from a list on the page).
 
+    A result of the public API (:func:`quadhzd.optimize`, :func:`quadhzd.stabilize`) stands
+    for its ``gait``, a :func:`quadhzd.playback` result as ``run`` for its run.
     ``robot`` defaults to the gait's own (:func:`quadhzd.model.robot.load_robot`).  The designed
     gait is played for ``half_cycles`` half cycles, or ``run`` (a run's log with ``t`` and ``q``,
     e.g. ``playback(gait, robot, seconds=4, controller="vc")``) instead.
@@ -442,6 +445,13 @@ def page(source, robot=None, *, run=None, half_cycles=4, fps=30) -> Page:
             raise QuadhzdError("run: a run plays one gait, not a library")
         entries, title = _library_entries(source, robot, half_cycles, fps)
     else:
+        # a public API result (quadhzd.optimize, stabilize, ...) shows its gait; a playback
+        # result passed as ``run`` its run
+        if not isinstance(source, (Gait, str, os.PathLike)) and isinstance(
+                getattr(source, "gait", None), Gait):
+            source = source.gait
+        if run is not None and not hasattr(run, "t") and hasattr(getattr(run, "run", None), "t"):
+            run = run.run
         gait = source if isinstance(source, Gait) else Gait.load(source)
         robot = robot or load_robot(gait.robot)
         entry = (designed_entry(gait, robot, half_cycles=half_cycles, fps=fps) if run is None
