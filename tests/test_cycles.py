@@ -17,13 +17,12 @@ from quadhzd.hybrid import (
     GaitCycle,
     amble,
     builtin_cycle,
-    cycle_from,
-    load_cycle,
     mirror_cycle,
     standing,
     trot,
     walk,
 )
+from quadhzd.io.cycles import cycle_from, load_cycle
 from quadhzd.io.gaitfile import Gait, example_gait
 
 TROT = Path(__file__).parent / "data" / "vision60_trot_n5.npz"

@@ -152,7 +152,8 @@ def _existing_folder(path, where, inputs):
 # ------------------------------------------------------------------------------ optimize
 def _cycle(gait):
     """``(preset name, cycle or None)`` of :func:`optimize`'s ``gait``."""
-    from ..hybrid import GAITS, GaitCycle, cycle_from
+    from ..hybrid import GAITS, GaitCycle  # CasADi and Pinocchio: only once a gait is optimized
+    from ..io.cycles import cycle_from  # the same (it imports the hybrid layer)
 
     if isinstance(gait, GaitCycle):
         return gait.name, gait

@@ -195,7 +195,8 @@ def optimize_json(args, design, result, ok, written):
 
 def cmd_optimize(args):
     from .. import load_robot
-    from ..hybrid import builtin_cycle, load_cycle
+    from ..hybrid import builtin_cycle
+    from ..io.cycles import load_cycle
     from ..opt import summary_lines
 
     args.gait = args.gait or "trot"
@@ -242,7 +243,7 @@ def cmd_info(args):
 
 
 def cmd_cycle_show(args):
-    from ..hybrid import cycle_from
+    from ..io.cycles import cycle_from
 
     cycle = cycle_from(args.name)
     if args.json:

@@ -28,7 +28,6 @@ from .cycle import (
     Guard,
     default_motors,
     edge_guard,
-    load_cycle,
     mirror_cycle,
     mirror_feet,
 )
@@ -38,7 +37,6 @@ from .gaits import (
     amble,
     bound,
     builtin_cycle,
-    cycle_from,
     gait_defaults,
     gallop,
     pace,
@@ -58,9 +56,9 @@ from .maps import (
 from .schedule import contact_schedule, foot_intervals
 
 __all__ = [
-    "Domain", "Edge", "GaitCycle", "Guard", "default_motors", "edge_guard", "load_cycle",
+    "Domain", "Edge", "GaitCycle", "Guard", "default_motors", "edge_guard",
     "mirror_cycle", "mirror_feet", "DEFAULTS", "GAITS", "amble", "bound", "builtin_cycle",
-    "cycle_from", "gait_defaults", "gallop", "pace", "pronk", "standing", "trot", "walk", "actuation_matrix",
+    "gait_defaults", "gallop", "pace", "pronk", "standing", "trot", "walk", "actuation_matrix",
     "apply_edge", "constrained_dynamics", "control_affine", "dynamics_function", "impact_map",
     "contact_schedule", "foot_intervals",
 ]

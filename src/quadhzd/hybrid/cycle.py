@@ -357,38 +357,6 @@ def _cycle_from_dict(d) -> GaitCycle:
         raise CycleError(str(exc)) from None
 
 
-def load_cycle(path) -> GaitCycle:
-    """The cycle of a JSON file (one :meth:`GaitCycle.to_dict` object); one-line
-    :class:`~quadhzd.errors.CycleError` naming the file on any problem."""
-    import json
-    from pathlib import Path
-
-    path = Path(path)
-    if not path.exists():
-        raise CycleError(f"{path}: no such file")
-    if not path.is_file():
-        raise CycleError(f"{path}: is a directory or special file (FIFO, device), not a cycle JSON file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CycleError(f"{path}: cannot be read ({type(exc).__name__})") from None
-    from ..io.numbers import NumberError, json_loads
-
-    try:
-        data = json_loads(text)
-    except NumberError as exc:
-        raise CycleError(f"{path}: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise CycleError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno} column "
-                         f"{exc.colno})") from None
-    except RecursionError:
-        raise CycleError(f"{path}: JSON nested too deeply") from None
-    try:
-        return GaitCycle.from_dict(data)
-    except CycleError as exc:
-        raise CycleError(f"{path}: {exc}") from None
-
-
 def _validate_cycle(cycle: GaitCycle):
     names = [d.name for d in cycle.domains]
     if not names:

@@ -1,11 +1,10 @@
-"""The built-in gait cycles (half cycles closed by the left/right relabeling) and the way a
-cycle is named on the command line: a preset, a JSON file or a gait file."""
+"""The built-in gait cycles (half cycles closed by the left/right relabeling); a cycle named on the
+command line (a preset, a JSON file or a gait file) is read by :func:`quadhzd.io.cycles.cycle_from`."""
 
 from __future__ import annotations
 
-from ..errors import CycleError
 from ..model.robot import LEGS
-from .cycle import Domain, Edge, GaitCycle, load_cycle
+from .cycle import Domain, Edge, GaitCycle
 
 
 def walk() -> GaitCycle:
@@ -116,25 +115,3 @@ def builtin_cycle(name) -> GaitCycle:
     if name not in GAITS:
         raise ValueError(f"gait: unknown gait '{name}' (expected one of {', '.join(GAITS)})")
     return GAITS[name]()
-
-
-def cycle_from(spec) -> GaitCycle:
-    """A cycle by built-in name (:data:`GAITS` or ``stand``), from a JSON file
-    (:func:`load_cycle`), or stored in a gait file (``.npz``, :attr:`quadhzd.io.gaitfile.Gait.cycle`);
-    one-line :class:`~quadhzd.errors.QuadhzdError` otherwise."""
-    from pathlib import Path
-
-    spec = str(spec)
-    if spec in GAITS:
-        return builtin_cycle(spec)
-    if spec == "stand":
-        return standing()
-    if spec.endswith(".npz"):
-        from ..io.gaitfile import Gait
-
-        return Gait.load(spec).cycle
-    if spec.endswith(".json") or Path(spec).is_file():
-        return load_cycle(spec)
-    raise CycleError(f"cycle '{spec}': not a built-in cycle ({', '.join(GAITS)}, stand), a .json "
-                     "cycle file or a .npz gait file")
-
