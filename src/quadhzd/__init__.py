@@ -19,11 +19,10 @@ MuJoCo package (:mod:`quadhzd.playback`) and, called, the public function
 :func:`quadhzd.api.playback` (one name cannot be both a package and a function otherwise).
 """
 
-__version__ = "0.1.0"
+import types
 
-import types  # noqa: E402
-
-from .errors import QuadhzdError  # noqa: E402
+from ._version import __version__
+from .errors import QuadhzdError
 
 # name -> the module that defines it (loaded on first access)
 _LAZY = {
@@ -51,7 +50,7 @@ class _PlaybackPackage(types.ModuleType):
     that, called, is :func:`quadhzd.api.playback`."""
 
     def __call__(self, gait, robot=None, *, options=None, callbacks=None):
-        from .api import playback
+        from .api import playback  # the public API imports quadhzd.playback: a cycle
 
         return playback(gait, robot, options=options, callbacks=callbacks)
 

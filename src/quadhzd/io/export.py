@@ -141,9 +141,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .._version import __version__
 from ..errors import OptionsError, QuadhzdError
 from .files import atomic_write, same_file
 from .gaitfile import Gait
+from .paths import check_output as _check_output
 
 EXPORT_FORMAT = "quadhzd-controller"
 EXPORT_VERSION = 1
@@ -163,9 +165,7 @@ def check_output(output, source=None):
     """``output`` as an export target, checked before any work
     (:func:`quadhzd.io.paths.check_output`): not a directory, its folder exists and is writable,
     not the input file ``source``.  Raises :class:`OptionsError` (field ``output``)."""
-    from .paths import check_output as check
-
-    return check(output, "output", [source])
+    return _check_output(output, "output", [source])
 
 
 def _floats(a):
@@ -177,7 +177,7 @@ def _floats(a):
 
 def _stabilized(gait, n_domains, nq, nu):
     """The stabilized controller's part of the document, or None (see the module doc)."""
-    from ..sim.runs import controller_kind
+    from ..sim.runs import controller_kind  # CasADi, Pinocchio, SciPy: only for a controller
 
     try:
         if controller_kind(gait) != "stabilized":
@@ -223,11 +223,10 @@ def controller_doc(gait, robot=None, source=None):
     ``source`` the gait file (its name and sha256 are recorded: of the bytes :meth:`Gait.load`
     parsed, when ``gait`` was loaded from ``source``); a gait designed on another URDF than
     ``robot``'s (``urdf_sha256`` differs) is refused with a :class:`QuadhzdError`."""
-    from .. import __version__
-    from ..sim.control import default_gains
+    from ..sim.control import default_gains  # CasADi and Pinocchio: only when exporting
 
     if robot is None:
-        from ..model.robot import BUILTINS, load_robot
+        from ..model.robot import BUILTINS, load_robot  # Pinocchio: only when no robot is given
 
         if gait.robot not in BUILTINS:  # its name may hold anything (a line break, a path)
             raise QuadhzdError(f"{gait.source}: robot {gait.robot!r} is not a built-in robot "

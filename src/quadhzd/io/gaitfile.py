@@ -118,8 +118,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .._version import __version__
 from ..errors import GaitFileError
-from ..model.bezier import bezier, bezier_time
+from ..model.bezier import bezier, bezier_time, fit_bezier
 from .files import ProtectedInput, atomic_write
 from .numbers import MAX_MAGNITUDE, NumberError, first_out_of_range, json_loads, parse_number
 
@@ -457,7 +458,7 @@ def _check_grid(src, t, domain, meta):
 
 def _parse_cycle(src, data):
     """The :class:`~quadhzd.hybrid.GaitCycle` of meta ``cycle`` (GaitFileError naming the file)."""
-    from ..hybrid import GaitCycle
+    from ..hybrid import GaitCycle  # CasADi and Pinocchio: a gait file loads without them
 
     try:
         return GaitCycle.from_dict(data)
@@ -487,7 +488,7 @@ def _check_cycle(src, meta, gait_name):
         if why:
             _fail(src, f"meta 'cycle' {why}")
         return
-    from ..hybrid import GAITS, builtin_cycle
+    from ..hybrid import GAITS, builtin_cycle  # CasADi and Pinocchio: a gait file loads without them
 
     if gait_name in GAITS:
         cycle = builtin_cycle(gait_name)
@@ -499,7 +500,7 @@ def _default_foot_frames(meta, robot):
     """The foot frames of a built-in robot of that name (for a file that does not store them)."""
     if "foot_frames" in meta:
         return
-    from ..model.robot import BUILTINS
+    from ..model.robot import BUILTINS  # Pinocchio: a gait file loads without it
 
     spec = BUILTINS.get(robot)
     if spec is not None and sorted(spec.feet) == sorted(meta["feet"]):
@@ -547,7 +548,7 @@ class Gait:
         alpha = _real_array(src, "alpha", alpha).astype(float)
         if alpha.ndim != 3 or alpha.shape[0] < 1 or alpha.shape[1] != NU or alpha.shape[2] < 1:
             _fail(src, f"field 'alpha' has shape {alpha.shape}, expected (V, {NU}, M+1)")
-        from ..hybrid.cycle import MAX_DOMAINS
+        from ..hybrid.cycle import MAX_DOMAINS  # CasADi and Pinocchio: a gait file loads without them
 
         if alpha.shape[0] > MAX_DOMAINS:
             _fail(src, f"field 'alpha' has V={alpha.shape[0]} domains; a cycle has at most {MAX_DOMAINS}")
@@ -578,8 +579,6 @@ class Gait:
         meta.setdefault("created", datetime.datetime.now(datetime.UTC)
                         .isoformat(timespec="seconds"))
         if "quadhzd_version" not in meta:
-            from .. import __version__
-
             meta["quadhzd_version"] = __version__
         _check_meta(src, meta, self.lam.shape[1] // 3, n_dom)
         _check_grid(src, self.t, self.domain, meta)
@@ -714,7 +713,7 @@ class Gait:
         :class:`~quadhzd.errors.GaitFileError` if there is neither (the name is not a built-in
         gait, or the built-in cycle does not match the file's domains)."""
         if "cycle" not in self.meta:
-            from ..hybrid import GAITS
+            from ..hybrid import GAITS  # CasADi and Pinocchio: a gait file loads without them
 
             why = ("its gait name is not a built-in gait (" + ", ".join(GAITS) + ")"
                    if self.gait not in GAITS else
@@ -772,7 +771,7 @@ class Gait:
     @property
     def mirror(self):
         """The file's left/right mirror (:class:`quadhzd.model.mirror.Mirror` of ``meta["relabel"]``)."""
-        from ..model.mirror import Mirror
+        from ..model.mirror import Mirror  # CasADi: a gait file loads without it
 
         return Mirror.from_dict(self.meta["relabel"])
 
@@ -921,8 +920,6 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
     without a solver.  Domain 0 stands on FL+RR; the FR+RL impact starts domain 1 (all four
     feet); the FL+RR lift-off with relabeling closes the half cycle.
     """
-    from ..model.bezier import fit_bezier
-
     feet = ["FL", "FR", "RL", "RR"]
     groups = ["hip_roll", "hip_pitch", "knee"]
     actuated = [f"{f}_{g}" for f in feet for g in groups]
@@ -961,7 +958,7 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
                 lam[k, 3 * i:3 * i + 3] = [0.1 * fz * np.cos(w * t[k]), 0.05 * side[f] * fz, fz]
     alpha = np.stack([fit_bezier((t[domain == v] - t[domain == v][0]) / half,
                                  q[domain == v][:, 6:], degree) for v in (0, 1)])
-    from ..hybrid import Domain, Edge, GaitCycle
+    from ..hybrid import Domain, Edge, GaitCycle  # CasADi and Pinocchio: a gait file loads without them
 
     cycle = GaitCycle("example", (Domain("diag", ("FL", "RR"), (True,) * NU),
                                   Domain("quad", tuple(feet), tuple(

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from .._version import __version__
 from ..hybrid import builtin_cycle
 from ..io.gaitfile import Gait, contact_summary
 from ..model.bezier import fit_bezier
@@ -345,8 +346,6 @@ def _versions():
     import platform
     import re
     from importlib import metadata
-
-    from .. import __version__
 
     def dist(name):
         try:
