@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import RobotModelError
+from .symbolic import _classify
 
 S = np.diag([1.0, -1.0, 1.0])
 MIRROR_LEG = {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"}
@@ -95,8 +96,6 @@ class Mirror:
 
 def derive_mirror(robot) -> Mirror:
     import pinocchio as pin
-
-    from .symbolic import _classify
 
     model = robot.model
     data = model.createData()

@@ -467,7 +467,7 @@ class Robot:
         (12 x nq), ``foot_drift(q,dq)->Jdot_dq``, ``body_pose(q)->(p_body, R_body)``,
         ``com(q)->p_com``, ``energy(q,dq)->(kinetic, potential)``.
         """
-        from .symbolic import build_functions
+        from .symbolic import build_functions  # CasADi: only once the symbolic model is asked for
 
         feet = [self.foot_frames[leg] for leg in LEGS]
         return build_functions(self.model, feet, 1, GRAVITY)
@@ -482,7 +482,7 @@ class Robot:
         sign flip (revolute axes are pseudo-vectors), -1 otherwise.  The base maps
         (x, y, z, yaw, pitch, roll) -> (x, -y, z, -yaw, pitch, -roll).
         """
-        from .mirror import derive_mirror
+        from .mirror import derive_mirror  # CasADi: only once the mirror is asked for
 
         return derive_mirror(self)
 
@@ -686,7 +686,7 @@ def load_robot(name_or_path="vision60", feet=None, height=None, leg_guess=None) 
     effort = np.array(model.effortLimit[6:], dtype=float)
     if effort_override is not None:
         effort[:] = effort_override
-    from .symbolic import elementary_chain
+    from .symbolic import elementary_chain  # CasADi: when a robot loads, not with this module
 
     elementary_chain(model)  # fail early with a clear message on unsupported joints
     return Robot(name=name, urdf_path=Path(path), urdf_sha256=hashlib.sha256(path.read_bytes()).hexdigest(),

@@ -18,7 +18,7 @@ def visual_model(robot):
     """Pinocchio's :class:`GeometryModel` of the ``<visual>`` elements of ``robot``'s URDF."""
     import pinocchio as pin
 
-    from .robot import _prepare_urdf, example_robot_data_dir
+    from .robot import _prepare_urdf, example_robot_data_dir  # Pinocchio: only to draw a robot
 
     path = Path(robot.urdf_path)
     dirs = [str(p) for p in [path.parent, *list(path.parents)[:3]]]

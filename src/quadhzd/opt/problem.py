@@ -42,7 +42,7 @@ import numpy as np
 
 from ..errors import CycleError, OptionsError
 from ..hybrid import foot_intervals, gait_defaults, mirror_feet
-from ..model.bezier import basis_matrix
+from ..model.bezier import basis_matrix, fit_bezier
 from ..model.contact import stance_rows
 from ..model.idents import casadi_name
 from ..model.robot import FOOT_ROWS, LEGS
@@ -404,8 +404,6 @@ class GaitProblem:
         if opt.closed_loop:
             a_init = s.get("alpha")
             if a_init is None:
-                from ..model.bezier import fit_bezier
-
                 a_init = fit_bezier(self.taus[v], s["q"][:, robot.actuated], opt.degree)
             out["alpha"] = np.asarray(a_init)[mask]
         lam_init = s["lam"].T if s["lam"].size else np.zeros((0, len(self.taus[v])))

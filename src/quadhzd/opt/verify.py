@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..hybrid import actuation_matrix
+from ..hybrid import actuation_matrix, edge_guard
+from ..model.contact import ContactModel
 from ..model.robot import LEGS
 
 
@@ -80,9 +81,6 @@ def guard_transversality(robot, gait, cycle=None) -> list:
     three-point difference on the last samples (N/s, must be < 0).  Returns
     ``[{"edge", "kind", "foot", "value", "rate"}]`` (``value``: height or force at the event).
     """
-    from ..hybrid import edge_guard
-    from ..model.contact import ContactModel
-
     cycle = cycle or gait.cycle
     out = []
     for v, domain in enumerate(cycle.domains):

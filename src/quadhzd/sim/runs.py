@@ -38,9 +38,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import GaitFileError, OptionsError
+from ..model.bezier import bezier, derivative_coefficients
 from ..model.contact import ContactModel
-from ..model.section import DROPPED
-from .control import BezierOutputs, IOController, OutputPD, PDController
+from ..model.section import DROPPED, normalize_state
+from ..model.section import keep as _keep
+from .control import BezierOutputs, IOController, OutputPD, PDController, default_gains
 from .simulate import simulate
 
 ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
@@ -213,8 +215,6 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
     elif label == "nominal":
         ctl = IOController(robot, cycle, outputs, epsilon or gait.epsilon)
     else:
-        from .control import default_gains
-
         kp, kd = default_gains(robot)
         ctl = PDController(robot, cycle, outputs, kp, kd)
     ctl.label = label
@@ -243,9 +243,6 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
 
     ``kp``, ``kd`` default to :func:`~quadhzd.sim.control.default_gains` (playback's);
     ``nominal`` runs ``vc`` on the nominal outputs of a stabilized file."""
-    from ..model.bezier import bezier, derivative_coefficients
-    from .control import default_gains
-
     if law not in PD_LAWS:
         raise OptionsError("law", f"law: expected one of {', '.join(PD_LAWS)}, got {law!r}")
     cycle = cycle or gait.cycle
@@ -325,9 +322,6 @@ def perturbed_start(robot, gait, perturb=0.0, seed=0, cycle=None):
 def section_errors(tr, x_star, steps):
     """Reduced distance to ``x_star`` at each section crossing of a run of ``steps`` half
     cycles (first entry the initial state; as many entries as crossings reached)."""
-    from ..model.section import keep as _keep
-    from ..model.section import normalize_state
-
     keep = _keep(len(x_star) // 2)
     errs = []
     for h in range(steps + 1):

@@ -31,7 +31,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .. import opt  # opt.optimize looked up at each call: a caller (or a test) may replace it
 from ..errors import OptionsError, QuadhzdError
+from ..opt import Note, ProblemOptions, SolverOptions
+from ..opt.callbacks import emitter
 from . import gait_stability
 from .gait_stability import stabilize
 
@@ -95,8 +98,6 @@ def _check(options, solver, target, rounds, stabilize_options):
     if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or not 0 <= rounds <= n:
         raise OptionsError("rounds", f"rounds: expected an integer from 0 to {n} (re-solves with the "
                            f"margins of MARGIN_SCHEDULE), got {rounds!r}")
-    from ..opt import ProblemOptions, SolverOptions
-
     for name, value, kind in (("options", options, ProblemOptions), ("solver", solver, SolverOptions)):
         if not isinstance(value, kind):
             raise TypeError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
@@ -124,9 +125,6 @@ def optimize_stable(robot, gait="trot", options=None, solver=None, *, target=0.9
     :class:`~quadhzd.opt.callbacks.Note` s of stage ``"stable"`` (the stabilizer's as stage
     ``"stabilize"``).
     """
-    from ..opt import Note, ProblemOptions, SolverOptions, optimize
-    from ..opt.callbacks import emitter
-
     emit = emitter(callbacks)
     say = lambda text: emit(Note("stable", text))  # noqa: E731
     options = options if options is not None else ProblemOptions()
@@ -150,7 +148,7 @@ def optimize_stable(robot, gait="trot", options=None, solver=None, *, target=0.9
             say(f"[stable] round {k}: re-solving with stronger margins "
                 + ", ".join(f"{n} {v:g}" for n, v in margins.items())
                 + ("" if warm is None else ", warm-started from the last solved gait"))
-        res = optimize(robot, gait, opts, solver, callbacks=emit, warm=warm, cycle=cycle)
+        res = opt.optimize(robot, gait, opts, solver, callbacks=emit, warm=warm, cycle=cycle)
         entry = {"round": k, "margins": dict(margins), "warm_start": warm is not None,
                  "nlp": res.status, "nlp_success": bool(res.success),
                  "cost": res.stats[-1].cost,

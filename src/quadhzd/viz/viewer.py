@@ -37,7 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import QuadhzdError
+from ..errors import OptionsError, QuadhzdError
+from ..io.files import atomic_write
+from ..io.gaitfile import Gait
+from ..model.visual import meshcat_robot
 
 WEIGHT_LENGTH = 0.3  # [m] arrow length of a force equal to the robot's weight
 SWING_HEIGHT = 0.005  # [m] a played-back foot above this height is swinging
@@ -144,8 +147,6 @@ class Page:
     height: int = 480  # [px] in a notebook
 
     def save(self, path):
-        from ..io.files import atomic_write
-
         path = Path(path)
         atomic_write(path, lambda fh: fh.write(self.html.encode("utf-8")))
         return path
@@ -176,8 +177,6 @@ def _frame_times(duration, rate):
 
 
 def _check_count(name, value, low, high):
-    from ..errors import OptionsError
-
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
         raise OptionsError(name, f"{name}: expected an integer from {low} to {high}, got {value!r}")
     return int(value)
@@ -273,8 +272,7 @@ def _add_entry(vis, entry, anim):
     its frames in ``anim``.  Returns the scene paths of its visual links."""
     import meshcat.geometry as mg
 
-    from ..model.visual import meshcat_robot
-    from .plots import leg_color
+    from .plots import leg_color  # matplotlib (its colors): only when a robot is drawn
 
     robot = entry.robot
     viz, links = meshcat_robot(robot, vis, f"{entry.key}/robot")
@@ -411,7 +409,7 @@ function quadhzdPick(n) {{
 
 # ----------------------------------------------------------------------------- public
 def _library_entries(lib, robot, half_cycles, fps):
-    from ..model.robot import load_robot
+    from ..model.robot import load_robot  # Pinocchio: only when a robot is loaded
 
     rows = lib.entries()
     if not rows:
@@ -437,8 +435,7 @@ def page(source, robot=None, *, run=None, half_cycles=4, fps=30) -> Page:
     gait is played for ``half_cycles`` half cycles, or ``run`` (a run's log with ``t`` and ``q``,
     e.g. ``playback(gait, robot, seconds=4, controller="vc")``) instead.
     """
-    from ..io.gaitfile import Gait
-    from ..model.robot import load_robot
+    from ..model.robot import load_robot  # Pinocchio: only when a robot is loaded
 
     if hasattr(source, "entries") and hasattr(source, "load") and hasattr(source, "directory"):
         if run is not None:
