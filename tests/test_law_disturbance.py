@@ -132,3 +132,18 @@ def test_the_liftoff_guard_rate_is_the_one_from_the_left(robot):
     right = (g_(s + 1e-6, xm) - g_(last, xm)) / (s + 1e-6 - last)
     assert abs(right - left) > 0.1 * abs(left)  # there is a kink
     assert gs(s, xm) == pytest.approx(left, rel=1e-3)
+
+
+@pytest.mark.slow
+def test_disturbance_sensitivities_against_finite_differences(robot):
+    """dB/dxi along a random direction of the parameters against central differences of B."""
+    g = Gait.load(GAITS / "vision60_trot.npz")
+    x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
+    lp0 = LawPoincare.from_gait(g, "vc+ff", robot=robot, nominal=True)
+    sens = LawSensitivity(g, robot, record_orbit(lp0, x), x, rules={1: "guard", 3: "guard"})
+    p = sens.st.size
+    _A, _dA, _B, dB = sens.evaluate(np.zeros(p), True, True)
+    dxi = 1e-3 * np.random.default_rng(0).standard_normal(p)
+    fd = (sens.evaluate(dxi, False, True)[2] - sens.evaluate(-dxi, False, True)[2]) / 2
+    an = np.tensordot(dxi, dB, axes=1)
+    assert np.linalg.norm(an - fd) < 1e-2 * np.linalg.norm(fd)
