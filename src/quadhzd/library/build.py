@@ -589,7 +589,8 @@ def build(directory, *, robots=("vision60",), gaits=("trot",), speeds, options=N
     index, chains, total, skipped = plan(directory, list(robots), list(gaits), speeds, options, solver,
                                          start, stabilize, retry_failed, continuation)
     todo = sum(len(c.todo) for c in chains)
-    rows, errors, state = {}, [], {"failed": 0}
+    rows: dict[tuple, dict] = {}
+    errors, state = [], {"failed": 0}
 
     def tell(row=None):
         if progress is None:

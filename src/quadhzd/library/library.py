@@ -101,7 +101,7 @@ class Library:
 
     def summary(self) -> dict:
         """Per robot and gait: entries, failures, speed range, the cheapest speed, times."""
-        groups = {}
+        groups: dict[tuple[str, str], list[dict]] = {}
         for r in self.rows:
             g = groups.setdefault((r["robot"], r["gait"]), [])
             g.append(r)
@@ -122,7 +122,7 @@ class Library:
                 "options_digests": sorted({r["options_digest"] for r in rows}),
                 "failures": [{"speed": r["speed"], "reason": r["reason"]} for r in rows if r["status"] != "ok"],
             })
-        cheapest = {}  # speed -> the gait of lowest cost of transport
+        cheapest: dict[float, tuple[str, float]] = {}  # speed -> the gait of lowest cost of transport
         for r in self.rows:
             if r["status"] == "ok" and r["cost_of_transport"] is not None:
                 s = speed_key(r["speed"])

@@ -17,6 +17,10 @@ CLI's progress lines) and :class:`History` records::
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the name of a hint only (solve imports this module)
+    from .solve import SolveStats
 
 
 @dataclass(frozen=True)
@@ -37,7 +41,7 @@ class Iteration:
 @dataclass(frozen=True)
 class StageDone:
     stage: str
-    stats: object  # quadhzd.opt.solve.SolveStats
+    stats: SolveStats
 
 
 class Verbose:

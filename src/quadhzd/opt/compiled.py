@@ -96,14 +96,15 @@ def library_path(name: str, quick=False) -> Path:
     their serialized graph, and their derivatives derive from the name); CasADi's version and
     the flags complete the key.
     """
-    h = hashlib.sha256(f"{ca.__version__} {' '.join(_flags(quick))} {RECIPE}".encode()).hexdigest()[:10]
+    version = ca.__version__  # type: ignore[attr-defined]  # in CasADi, not in its stubs
+    h = hashlib.sha256(f"{version} {' '.join(_flags(quick))} {RECIPE}".encode()).hexdigest()[:10]
     return cache_dir() / f"{name}_{h}.so"
 
 
 # --------------------------------------------------------------------- verified libraries
 SIDECAR = ".sha256"  # NAME.so.sha256: "<sha256 hex> <size in bytes>"
-_warned = set()  # cache folders this process has warned about (one warning line each)
-_writable = {}  # cache folder -> None (usable) or why not, probed once per process
+_warned: set[str] = set()  # cache folders this process has warned about (one warning line each)
+_writable: dict[str, str | None] = {}  # cache folder -> None (usable) or why not, probed once per process
 
 
 def _warn(directory, text):

@@ -454,7 +454,7 @@ class GaitSolver:
         self.cycle = cycle or builtin_cycle(gait)
         self.label = "closed-loop" if options.closed_loop else "open-loop"
         self._problem = None  # the first problem built: its structure is every solve's
-        self._ipopt = {}  # warm? -> _Ipopt
+        self._ipopt: dict[bool, _Ipopt] = {}  # warm? -> _Ipopt
 
     def problem(self, speed=None, warm=None):
         """The :class:`GaitProblem` at ``speed`` (None: the options' or the gait's default) from

@@ -90,7 +90,8 @@ def guard_transversality(robot, gait, cycle=None) -> list:
         guard = edge_guard(edge)
         rows = np.flatnonzero(gait.domain == v)
         last = rows[-1]
-        entry = {"edge": f"{edge.source}->{edge.target}", "kind": guard.kind, "foot": guard.foot}
+        entry: dict[str, str | float] = {"edge": f"{edge.source}->{edge.target}", "kind": guard.kind,
+                                         "foot": guard.foot}
         if guard.kind == "strike":
             q, dq = gait.q[last], gait.dq[last]
             entry["value"] = float(robot.foot_positions(q)[LEGS.index(guard.foot), 2])

@@ -530,7 +530,7 @@ class RobustnessResult:
 
 
 # ============================================================================ running
-_CACHE = {}
+_CACHE: dict[tuple, tuple] = {}
 
 
 def _task(gait_path, robot_ref, scenario, controller, seconds):

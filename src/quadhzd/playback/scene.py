@@ -281,4 +281,4 @@ def static_sink(robot, timestep=0.0005, solref=CONTACT_SOLREF, solimp=CONTACT_SO
     return _SINKS[key]
 
 
-_SINKS = {}
+_SINKS: dict[tuple, float] = {}

@@ -53,6 +53,7 @@ undoes the relabeling of every other half cycle.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.integrate import DOP853, RK23, RK45
@@ -61,6 +62,9 @@ from scipy.optimize import brentq
 from ..hybrid import apply_edge, edge_guard, mirror_feet
 from ..model.robot import FOOT_ROWS, LEGS
 from .control import CONTACT_MAX_FRAC, CONTACT_MIN_FRAC, LIFT_FORCE_FRAC
+
+if TYPE_CHECKING:  # the name of a hint only
+    from ..model.mirror import Mirror
 
 HEIGHT_ARM = 1e-3  # [m] a foot is off the ground once it has been this high
 FORCE_ARM = 1e-2  # [fraction of the weight] a foot is loaded once its normal force exceeded this
@@ -81,7 +85,7 @@ class Trajectory:
     events: list = field(default_factory=list)
     status: str = "completed"
     reason: str = ""
-    mirror: object = None
+    mirror: Mirror | None = None
     x_final: np.ndarray | None = None  # state after the last reset map (None if the run stopped)
 
     @property
@@ -393,7 +397,7 @@ def simulate(robot, cycle, controller, x0, steps=1, start_domain=0, t0=0.0, swit
     relabels = cycle.relabels
     while half < steps:
         domain = cycle.domains[v]
-        seen = {}
+        seen: dict[tuple[float, bytes], tuple] = {}  # _eval_key -> one closed-loop evaluation
         s_pts, x_pts, stop = _domain_run(robot, controller, cycle, v, x, t, durations[v], switching,
                                          max_time_factor * durations[v], rtol, atol, fall_height,
                                          force_tol, method, max_step, mirrored=relabels and half % 2 == 1,
