@@ -19,10 +19,47 @@ MuJoCo package (:mod:`quadhzd.playback`) and, called, the public function
 :func:`quadhzd.api.playback` (one name cannot be both a package and a function otherwise).
 """
 
+from __future__ import annotations
+
 import types
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 from ._version import __version__
 from .errors import QuadhzdError
+
+if TYPE_CHECKING:  # what a type checker sees of the lazy names below (import quadhzd stays cheap)
+    from .api import (
+        AnalyzeOptions,
+        AnalyzeResult,
+        OptimizeResult,
+        PlaybackOptions,
+        PlaybackResult,
+        PlotOptions,
+        PlotResult,
+        Progress,
+        ProgressBar,
+        RobustnessOptions,
+        RobustnessResult,
+        SimulateOptions,
+        SimulateResult,
+        StabilizeOptions,
+        StabilizeResult,
+        TextProgress,
+        analyze,
+        optimize,
+        plot,
+        robustness,
+        simulate,
+        stabilize,
+    )
+    from .api.functions import Callbacks, GaitLike, RobotLike
+    from .errors import OptionsError
+    from .hybrid import GaitCycle
+    from .io.gaitfile import Gait
+    from .model.robot import load_robot
+    from .opt.options import ProblemOptions, SolverOptions
+    from .stability.design import optimize_stable
 
 # name -> the module that defines it (loaded on first access)
 _LAZY = {
@@ -42,20 +79,28 @@ _LAZY = {
         "Progress", "ProgressBar", "TextProgress")},
 }
 
-__all__ = ["__version__", "QuadhzdError", "playback", *_LAZY]
+__all__ = [  # the names above, spelled out for type checkers and linters (tests/test_types.py)
+    "__version__", "QuadhzdError", "playback", "load_robot", "optimize_stable", "Gait", "GaitCycle",
+    "ProblemOptions", "SolverOptions", "OptionsError", "optimize", "analyze", "stabilize",
+    "simulate", "robustness", "plot", "AnalyzeOptions", "StabilizeOptions", "SimulateOptions",
+    "PlaybackOptions", "RobustnessOptions", "PlotOptions", "OptimizeResult", "AnalyzeResult",
+    "StabilizeResult", "SimulateResult", "PlaybackResult", "RobustnessResult", "PlotResult",
+    "Progress", "ProgressBar", "TextProgress",
+]
 
 
 class _PlaybackPackage(types.ModuleType):
     """The class of the :mod:`quadhzd.playback` package (set by the package itself): a module
     that, called, is :func:`quadhzd.api.playback`."""
 
-    def __call__(self, gait, robot=None, *, options=None, callbacks=None):
+    def __call__(self, gait: GaitLike, robot: RobotLike = None, *,
+                 options: PlaybackOptions | Mapping | None = None, callbacks: Callbacks = None) -> PlaybackResult:
         from .api import playback  # the public API imports quadhzd.playback: a cycle
 
         return playback(gait, robot, options=options, callbacks=callbacks)
 
 
-def __getattr__(name):  # lazy: `import quadhzd` stays cheap
+def __getattr__(name: str) -> Any:  # lazy: `import quadhzd` stays cheap
     import importlib
 
     if name == "playback":  # the package, callable (_PlaybackPackage)
@@ -68,5 +113,5 @@ def __getattr__(name):  # lazy: `import quadhzd` stays cheap
     return value
 
 
-def __dir__():
+def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))

@@ -67,7 +67,7 @@ Callbacks: TypeAlias = "Callable[[Progress], Any] | Iterable[Callable[[Progress]
 
 
 # ------------------------------------------------------------------------------ arguments
-def _gait(value, where="gait"):
+def _gait(value: GaitLike, where: str = "gait") -> tuple[Gait, Path | None, Robot | None]:
     """``(Gait, source path or None, robot of a result or None)`` of a ``gait`` argument."""
     if isinstance(value, Gait):
         return value, None, None
@@ -84,7 +84,7 @@ def _gait(value, where="gait"):
                        f"holding a gait, got {type(value).__name__}")
 
 
-def _robot(robot, gait, hint, emit):
+def _robot(robot: RobotLike, gait: Gait, hint: Robot | None, emit: Emitter) -> Robot:
     """The robot to run ``gait`` on: ``robot`` (loaded, a name or a URDF path) or, if None, the
     result's ``hint`` or the gait's own; a gait of another robot is refused."""
     from ..model.robot import Robot, load_robot  # Pinocchio: only once a robot is needed
@@ -211,17 +211,20 @@ def optimize(gait: str | GaitCycle | os.PathLike = "trot", robot: RobotLike = No
     warm_gait, hint = None, None
     if warm is not None:
         warm_gait, _, hint = _gait(warm, "warm")
+    rob: Robot
     if robot is None and warm_gait is not None:
-        robot = _robot(None, warm_gait, hint, emit)
+        rob = _robot(None, warm_gait, hint, emit)
     elif robot is None:
-        robot = load_robot()
+        rob = load_robot()
     elif isinstance(robot, (str, os.PathLike)):
-        robot = load_robot(robot)
-    elif not isinstance(robot, Robot):
+        rob = load_robot(robot)
+    elif isinstance(robot, Robot):
+        rob = robot
+    else:
         raise QuadhzdError(f"robot: expected a robot (load_robot), a built-in name or a URDF "
                            f"path, got {type(robot).__name__}")
     if warm_gait is not None:
-        _robot(robot, warm_gait, None, emit)
+        _robot(rob, warm_gait, None, emit)
         from ..hybrid import builtin_cycle
 
         want = cycle if cycle is not None else builtin_cycle(name)
@@ -229,15 +232,15 @@ def optimize(gait: str | GaitCycle | os.PathLike = "trot", robot: RobotLike = No
         if warm_gait.gait != want.name or domains != [d.name for d in want.domains]:
             raise QuadhzdError(f"warm: a {warm_gait.gait} gait with domains {domains}; expected "
                                f"{want.name} with {[d.name for d in want.domains]}")
-    emit.start(f"{robot.name} {name}: optimizing")
-    res = solve(robot, name, options, solver, callbacks=_opt_events(emit), cycle=cycle,
+    emit.start(f"{rob.name} {name}: optimizing")
+    res = solve(rob, name, options, solver, callbacks=_opt_events(emit), cycle=cycle,
                 warm=warm_gait)
     out = OptimizeResult(gait=res.gait, success=bool(res.success), status=res.status,
                          iterations=int(sum(s.iterations for s in res.stats)),
                          wall_time=float(sum(s.wall_time for s in res.stats)),
                          cost=float(res.stats[-1].cost), worst=tuple(res.worst or ()),
-                         stats=tuple(res.stats), robot=robot)
-    emit.done(f"{robot.name} {name}: {'success' if out.success else 'FAILED'} ({out.status})")
+                         stats=tuple(res.stats), robot=rob)
+    emit.done(f"{rob.name} {name}: {'success' if out.success else 'FAILED'} ({out.status})")
     return out
 
 

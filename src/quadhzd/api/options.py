@@ -17,6 +17,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any, ClassVar, Protocol, TypeVar
 
 from ..errors import OptionsError
 from ..io.numbers import shown
@@ -128,6 +129,8 @@ def _put(owner, name, value):
 
 class _Options:
     """What every option class shares: :meth:`as_dict`."""
+
+    __dataclass_fields__: ClassVar[dict[str, Any]]  # every option class is a dataclass
 
     def as_dict(self) -> dict:
         """Every field as plain data (paths as text, tuples as lists)."""
@@ -341,7 +344,14 @@ class PlotOptions(_Options):
         _put(self, "dpi", _integer(self, "dpi", 10, 1200))
 
 
-def coerce(kind, value, where):
+class _Dataclass(Protocol):
+    __dataclass_fields__: ClassVar[dict[str, Any]]
+
+
+OptionsT = TypeVar("OptionsT", bound=_Dataclass)  # an option class: this module's, ProblemOptions, ...
+
+
+def coerce(kind: type[OptionsT], value: OptionsT | Mapping[str, Any] | None, where: str) -> OptionsT:
     """``value`` as an instance of the option class ``kind``: the instance itself, a mapping of
     its fields, or None (the defaults); else an :class:`OptionsError` naming ``where``."""
     if value is None:

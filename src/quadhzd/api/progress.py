@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import IO, Any
 
 from ..errors import OptionsError
 
@@ -43,7 +45,8 @@ class TextProgress:
     given, prints the warnings instead (their bare text: a program puts its own prefix and
     stream on them, as the command line does with ``quadhzd: warning:`` on stderr)."""
 
-    def __init__(self, printer=print, every=1, edges=False, warn=None):
+    def __init__(self, printer: Callable[[str], Any] = print, every: int = 1, edges: bool = False,
+                 warn: Callable[[str], Any] | None = None) -> None:
         if not callable(printer):
             raise TypeError(f"TextProgress: printer must be callable, got {printer!r}")
         if warn is not None and not callable(warn):
@@ -51,7 +54,7 @@ class TextProgress:
         self.printer, self.every, self.edges = printer, max(1, int(every)), bool(edges)
         self.warn = warn
 
-    def __call__(self, p: Progress):
+    def __call__(self, p: Progress) -> None:
         if p.kind in ("start", "done") and not self.edges:
             return
         if p.kind == "iteration" and getattr(p.event, "iteration", 0) % self.every:
@@ -71,14 +74,16 @@ class ProgressBar:
     or "text" (one line on ``stream``, default stderr, rewritten in place).  Where the
     fraction is not known the bar shows the latest line and counts the steps."""
 
-    def __init__(self, backend="auto", stream=None, width=30):
+    def __init__(self, backend: str = "auto", stream: IO[str] | None = None, width: int = 30) -> None:
         if backend not in ("auto", "tqdm", "widgets", "text"):
             raise ValueError(f"ProgressBar: backend must be auto, tqdm, widgets or text, got {backend!r}")
         self.backend, self.stream, self.width = backend, stream, int(width)
-        self._bar, self._kind, self.steps, self.last = None, None, 0, ""
+        self._bar: Any = None  # the open bar: a tqdm bar, (widget, label), or the stage's name (text)
+        self._kind: str | None = None
+        self.steps, self.last = 0, ""
 
     # which bar: chosen when a call starts, so that a missing package only falls back
-    def _open(self, stage):
+    def _open(self, stage: str) -> None:
         kinds = [self.backend] if self.backend != "auto" else ["tqdm", "widgets", "text"]
         for kind in kinds:
             try:
@@ -90,12 +95,12 @@ class ProgressBar:
             self._kind = kind
             return
 
-    def _open_tqdm(self, stage):
+    def _open_tqdm(self, stage: str) -> Any:
         from tqdm.auto import tqdm  # optional: only where it is installed
 
         return tqdm(total=1000, desc=stage, leave=True, file=self.stream)
 
-    def _open_widgets(self, stage):
+    def _open_widgets(self, stage: str) -> tuple[Any, Any]:
         if "ipykernel" not in sys.modules:  # a widget draws nothing outside a notebook kernel
             raise ImportError("not in a notebook")
         import ipywidgets  # optional: only where it is installed
@@ -106,10 +111,10 @@ class ProgressBar:
         display(ipywidgets.HBox([bar, label]))
         return bar, label
 
-    def _open_text(self, stage):
+    def _open_text(self, stage: str) -> str:
         return stage
 
-    def __call__(self, p: Progress):
+    def __call__(self, p: Progress) -> None:
         if p.kind == "start" or self._bar is None:
             self.close()
             self.steps, self.last = 0, ""
@@ -121,19 +126,19 @@ class ProgressBar:
         if p.kind == "done":
             self.close()
 
-    def _update_tqdm(self, p):
+    def _update_tqdm(self, p: Progress) -> None:
         if p.fraction is not None:
             self._bar.n = int(round(1000 * p.fraction))
         self._bar.set_postfix_str(self.last[:60], refresh=False)
         self._bar.refresh()
 
-    def _update_widgets(self, p):
+    def _update_widgets(self, p: Progress) -> None:
         bar, label = self._bar
         if p.fraction is not None:
             bar.value = float(p.fraction)
         label.value = self.last[:80]
 
-    def _update_text(self, p):
+    def _update_text(self, p: Progress) -> None:
         stream = self.stream or sys.stderr
         frac = p.fraction
         if frac is None:
@@ -147,7 +152,7 @@ class ProgressBar:
             stream.write("\n")
         stream.flush()
 
-    def close(self):
+    def close(self) -> None:
         """End the current bar (called by the done event; call it after an interrupted call)."""
         if self._bar is not None and self._kind == "tqdm":
             self._bar.close()
@@ -159,37 +164,40 @@ class Emitter:
     :class:`Progress` of ``stage`` to each; ``log`` is a one-argument function (the ``log=`` of
     the lower layers) that sends its lines as messages; ``active``: there is a callback."""
 
-    def __init__(self, stage, callbacks):
-        if callbacks is None:
-            callbacks = ()
-        elif callable(callbacks):
-            callbacks = (callbacks,)
+    def __init__(self, stage: str,
+                 callbacks: Callable[[Progress], Any] | Iterable[Callable[[Progress], Any]] | None) -> None:
+        given: Any = callbacks
+        if given is None:
+            given = ()
+        elif callable(given):
+            given = (given,)
         try:
-            callbacks = tuple(callbacks)
+            cbs = tuple(given)
         except TypeError:
-            callbacks = (callbacks,)
-        for cb in callbacks:
+            cbs = (given,)
+        for cb in cbs:
             if not callable(cb):
                 raise OptionsError("callbacks", f"callbacks: expected callables of one Progress, got "
                                                 f"{type(cb).__name__}")
-        self.stage, self.callbacks, self.active = stage, callbacks, bool(callbacks)
+        self.stage, self.callbacks, self.active = stage, cbs, bool(cbs)
         self.t0 = time.perf_counter()
 
-    def __call__(self, message, fraction=None, kind="message", event=None):
+    def __call__(self, message: object, fraction: float | None = None, kind: str = "message",
+                 event: object = None) -> None:
         if self.callbacks:
             p = Progress(self.stage, str(message), fraction, kind, event)
             for cb in self.callbacks:
                 cb(p)
 
-    def start(self, message):
+    def start(self, message: str) -> None:
         self.t0 = time.perf_counter()
         self(message, 0.0, "start")
 
-    def done(self, message):
+    def done(self, message: str) -> None:
         self(f"{message} ({time.perf_counter() - self.t0:.1f} s)", 1.0, "done")
 
     @property
-    def log(self):
+    def log(self) -> Callable[[str], None] | None:
         """A ``log=`` function for the lower layers (None when there is no callback: they then
         skip formatting their lines)."""
         return (lambda line: self(line)) if self.active else None

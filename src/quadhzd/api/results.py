@@ -10,30 +10,46 @@ and the lower layer's own object (``analysis``, ``report``, ``run``, ``result``)
 from __future__ import annotations
 
 import html
-from collections.abc import Mapping
+import os
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import QuadhzdError
 
+if TYPE_CHECKING:  # the names of the hints only (the lower layers load Pinocchio, CasADi, MuJoCo)
+    from matplotlib.figure import Figure
+
+    from ..io.gaitfile import Gait
+    from ..model.robot import Robot
+    from ..opt.solve import SolveStats
+    from ..playback.margins import Margin, MarginsResult
+    from ..playback.measure import Contraction
+    from ..playback.robustness import RobustnessResult as Suite
+    from ..playback.robustness import SuiteRow
+    from ..playback.run import PlaybackResult as Engine
+    from ..sim.simulate import Trajectory
+    from ..stability.gait_stability import Analysis, Run, StabilizeReport
+
 MAX_LINES = 25
 MAX_WIDTH = 100
 
 
-def _num(x, fmt=".4g"):
+def _num(x: object, fmt: str = ".4g") -> str:
     """A number for a line (``-`` where it was not computed)."""
     if x is None:
         return "-"
     try:
-        v = float(x)
+        v = float(x)  # type: ignore[arg-type]  # anything float() takes; else shown as text
     except (TypeError, ValueError):
         return str(x)
     return "-" if not np.isfinite(v) else format(v, fmt)
 
 
-def _spectrum(eig, k=4):
+def _spectrum(eig: Any, k: int = 4) -> str:
     """The ``k`` largest eigenvalues by modulus, on one short line."""
     eig = np.asarray(eig, complex).ravel()
     if not eig.size:
@@ -44,7 +60,7 @@ def _spectrum(eig, k=4):
     return ", ".join(parts) + (", ..." if eig.size > k else "")
 
 
-def _save(fig, path):
+def _save(fig: Figure, path: str | os.PathLike | None) -> Figure:
     if path is not None:
         from ..viz.plots import save_figure  # matplotlib: only when a picture is saved
 
@@ -52,7 +68,7 @@ def _save(fig, path):
     return fig
 
 
-def _fit(text):
+def _fit(text: str) -> str:
     return text if len(text) <= MAX_WIDTH else text[:MAX_WIDTH - 3] + "..."
 
 
@@ -62,10 +78,10 @@ class _Shown:
     def _title(self) -> str:
         return type(self).__name__
 
-    def _rows(self) -> list:
+    def _rows(self) -> list[tuple[str, str]]:
         return []
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         rows = self._rows()
         w = max([len(k) for k, _ in rows] + [0])
         lines = [self._title()] + [f"  {k:<{w}}  {v}" for k, v in rows]
@@ -75,7 +91,7 @@ class _Shown:
 
     __str__ = __repr__
 
-    def _repr_html_(self):
+    def _repr_html_(self) -> str:
         cells = "".join(f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
                         f"<td style='text-align:left'>{html.escape(str(v))}</td></tr>"
                         for k, v in self._rows())
@@ -83,7 +99,7 @@ class _Shown:
                 f"</caption>{cells}</table>")
 
 
-def _gait_line(g):
+def _gait_line(g: Gait) -> str:
     return (f"{g.robot} {g.gait}: {len(g.meta['domains'])} domains, step period "
             f"{g.step_period:.4g} s, epsilon {g.epsilon:g}")
 
@@ -92,20 +108,21 @@ def _gait_line(g):
 class OptimizeResult(_Shown):
     """:func:`quadhzd.optimize`: the solved (or, when it failed, last) gait and the solve."""
 
-    gait: object  # quadhzd.Gait
+    gait: Gait
     success: bool
     status: str  # Ipopt's return status of the last stage
     iterations: int
     wall_time: float  # s
     cost: float  # integral of |u|^2 [N^2 m^2 s]
-    worst: tuple = ()  # (constraint, violation, row) of the largest violations (a failed solve)
-    stats: tuple = field(default=(), compare=False)  # quadhzd.opt.solve.SolveStats per stage
-    robot: object = field(default=None, compare=False)  # the robot it was solved for
+    worst: tuple[tuple[str, float, int], ...] = ()  # (constraint, violation, row): the largest
+    # violations (a failed solve)
+    stats: tuple[SolveStats, ...] = field(default=(), compare=False)  # per stage
+    robot: Robot | None = field(default=None, compare=False)  # the robot it was solved for
 
-    def _title(self):
+    def _title(self) -> str:
         return f"OptimizeResult: {'success' if self.success else 'FAILED'} ({self.status})"
 
-    def _rows(self):
+    def _rows(self) -> list[tuple[str, str]]:
         g, m = self.gait, self.gait.meta
         rows = [("gait", _gait_line(g)),
                 ("solve", f"{self.iterations} iterations, {self.wall_time:.1f} s, cost "
@@ -122,16 +139,16 @@ class OptimizeResult(_Shown):
                  for k, (name, viol, row) in enumerate(self.worst[:5])] if not self.success else []
         return rows
 
-    def save(self, path):
+    def save(self, path: str | os.PathLike) -> Path:
         """Write the gait file (atomically); returns the path."""
         return self.gait.save(path)
 
-    def plot(self, kind="joints", path=None):
+    def plot(self, kind: str = "joints", path: str | os.PathLike | None = None) -> Figure:
         """One figure of the gait (:func:`quadhzd.plot`'s kinds but "all" and "phase")."""
         return _save(gait_figure(self.gait, kind), path)
 
 
-def gait_figure(gait, kind, n_half=2):
+def gait_figure(gait: Gait, kind: str, n_half: int = 2) -> Figure:
     """One figure of :mod:`quadhzd.viz.plots` by ``kind``."""
     from ..viz import plots  # matplotlib: only when a picture is drawn
 
@@ -161,22 +178,22 @@ class AnalyzeResult(_Shown):
     period: float = float("nan")  # of the half cycle [s]
     rho_fd: float | None = None  # by finite differences (options.fd)
     fd_rel_error: float | None = None
-    measured: object = field(default=None, compare=False)  # options.measure: the MuJoCo
-    # measurement (quadhzd.playback.measure.Contraction), None if not asked
-    gait: object = field(default=None, compare=False)
-    robot: object = field(default=None, compare=False)
-    analysis: object = field(default=None, compare=False)  # quadhzd.stability's Analysis
+    measured: Contraction | None = field(default=None, compare=False)  # options.measure: the
+    # MuJoCo measurement, None if not asked
+    gait: Gait | None = field(default=None, compare=False)
+    robot: Robot | None = field(default=None, compare=False)
+    analysis: Analysis | None = field(default=None, compare=False)  # quadhzd.stability's
 
     @property
     def stable(self) -> bool:
         """Linearly stable: spectral radius below 1 (the nonlinear check is :func:`simulate`)."""
         return bool(self.rho < 1)
 
-    def _title(self):
+    def _title(self) -> str:
         return (f"AnalyzeResult: spectral radius {self.rho:.5f} "
                 f"({'linearly stable' if self.stable else 'UNSTABLE'})")
 
-    def _rows(self):
+    def _rows(self) -> list[tuple[str, str]]:
         law = f"{self.law}, {self.controller} outputs"
         if self.epsilon is not None:
             law += f", epsilon {self.epsilon:g}, lift-off {self.liftoff}"
@@ -197,7 +214,7 @@ class AnalyzeResult(_Shown):
                 f"contraction {_num(m.contraction, '.3f')} per half cycle")))
         return rows
 
-    def plot(self, path=None):
+    def plot(self, path: str | os.PathLike | None = None) -> Figure:
         """The eigenvalues against the unit circle."""
         from ..viz.plots import spectrum  # matplotlib: only when a picture is drawn
 
@@ -213,7 +230,7 @@ class StabilizeResult(_Shown):
 
     status: str  # already_stable, stabilized, failed, not_converged, worse_in_physics, not_physical
     ok: bool
-    gait: object  # quadhzd.Gait or None
+    gait: Gait | None
     law: str
     epsilon: float | None  # io: the gain chosen
     target: float
@@ -221,20 +238,20 @@ class StabilizeResult(_Shown):
     rho_after: float  # the result's
     iterations: int  # BMI iterations
     eigenvalues: np.ndarray | None = field(default=None, compare=False)  # the result's
-    checks: tuple = ()  # one dict per check run (push, converged, errors, ...)
+    checks: tuple[dict, ...] = ()  # one dict per check run (push, converged, errors, ...)
     region: float | None = None  # the region estimate: largest push converging in every direction
     physics: dict | None = None  # the MuJoCo check (options.validate)
     output: Path | None = None
     saved_failed: Path | None = None
-    plots: tuple = ()  # the pictures of the check runs written (options.plot_dir)
+    plots: tuple[Path, ...] = ()  # the pictures of the check runs written (options.plot_dir)
     robust: dict | None = None  # options.robust: the l2 gain bound before and after
-    report: object = field(default=None, compare=False)  # quadhzd.stability's StabilizeReport
-    robot: object = field(default=None, compare=False)
+    report: StabilizeReport | None = field(default=None, compare=False)  # quadhzd.stability's
+    robot: Robot | None = field(default=None, compare=False)
 
-    def _title(self):
+    def _title(self) -> str:
         return f"StabilizeResult: {self.status} ({'ok' if self.ok else 'NOT stable'})"
 
-    def _rows(self):
+    def _rows(self) -> list[tuple[str, str]]:
         rows = [("gait", "-" if self.gait is None else _gait_line(self.gait)),
                 ("law", self.law + ("" if self.epsilon is None else f", epsilon {self.epsilon:g}")),
                 ("spectral radius", f"{_num(self.rho_before, '.4f')} -> {_num(self.rho_after, '.4f')}"
@@ -262,14 +279,14 @@ class StabilizeResult(_Shown):
         rows.append(("written", ", ".join(written) or "nothing"))
         return rows
 
-    def save(self, path):
+    def save(self, path: str | os.PathLike) -> Path:
         """Write the stabilized gait (atomically); returns the path."""
         if self.gait is None:
             raise QuadhzdError(f"save: no stabilized gait to write (status {self.status}); the "
                                "candidate is report.gait")
         return self.gait.save(path)
 
-    def plot(self, kind="convergence", path=None):
+    def plot(self, kind: str = "convergence", path: str | os.PathLike | None = None) -> Figure:
         """``"convergence"``: the section error of each check run per half cycle;
         ``"spectrum"``: the eigenvalues before and after against the unit circle."""
         from ..viz import plots  # matplotlib: only when a picture is drawn
@@ -306,17 +323,17 @@ class SimulateResult(_Shown):
     seed: int
     errors: np.ndarray = field(compare=False)  # distance to the fixed point at each section
     duration: float = 0.0  # simulated time [s]
-    notes: tuple = ()
-    trajectory: object = field(default=None, compare=False)  # quadhzd.sim's trajectory
-    run: object = field(default=None, compare=False)  # the lower layer's run (its as_dict: the
+    notes: tuple[str, ...] = ()
+    trajectory: Trajectory | None = field(default=None, compare=False)  # quadhzd.sim's trajectory
+    run: Run | None = field(default=None, compare=False)  # the lower layer's run (its as_dict: the
     # object `quadhzd simulate --json` prints)
-    gait: object = field(default=None, compare=False)
-    robot: object = field(default=None, compare=False)
+    gait: Gait | None = field(default=None, compare=False)
+    robot: Robot | None = field(default=None, compare=False)
 
-    def _title(self):
+    def _title(self) -> str:
         return f"SimulateResult: {self.status}" + (f" ({self.reason})" if self.reason else "")
 
-    def _rows(self):
+    def _rows(self) -> list[tuple[str, str]]:
         e = self.errors
         rows = [("gait", "-" if self.gait is None else _gait_line(self.gait)),
                 ("controller", self.controller
@@ -330,10 +347,12 @@ class SimulateResult(_Shown):
         rows += [("note", n) for n in self.notes[:3]]
         return rows
 
-    def plot(self, path=None):
+    def plot(self, path: str | os.PathLike | None = None) -> Figure:
         """The run's phase portraits (cyan) against the designed orbit (red)."""
         from ..viz.plots import compare_phase_portraits  # matplotlib: only when drawn
 
+        if self.trajectory is None or self.gait is None:
+            raise QuadhzdError("plot: this result holds no run (trajectory and gait)")
         phys = self.trajectory.physical()
         nq = self.gait.q.shape[1]
         fig = compare_phase_portraits(self.gait, [(phys.x[:, :nq], phys.x[:, nq:2 * nq])])
@@ -357,16 +376,16 @@ class PlaybackResult(_Shown):
     yaw_drift_per_m: float  # rad/m
     max_abs_torque: float  # N m, over all joints
     tracking_rms: float  # rad
-    files: tuple = ()
-    run: object = field(default=None, compare=False)
-    gait: object = field(default=None, compare=False)
-    robot: object = field(default=None, compare=False)
+    files: tuple[Path, ...] = ()
+    run: Engine | None = field(default=None, compare=False)
+    gait: Gait | None = field(default=None, compare=False)
+    robot: Robot | None = field(default=None, compare=False)
 
-    def _title(self):
+    def _title(self) -> str:
         return ("PlaybackResult: " + (f"survived {self.t_end:.2f} s" if self.survived else
                                       f"FELL at {self.t_end:.3f} s ({self.fall_reason})"))
 
-    def _rows(self):
+    def _rows(self) -> list[tuple[str, str]]:
         return [("gait", "-" if self.gait is None else _gait_line(self.gait)),
                 ("controller", f"{self.controller}, {self.switching} switching, "
                                f"{self.seconds:g} s in MuJoCo"),
@@ -377,13 +396,18 @@ class PlaybackResult(_Shown):
                            f"{self.tracking_rms:.3g} rad"),
                 ("written", ", ".join(map(str, self.files)) or "nothing")]
 
-    def summary(self):
+    def summary(self) -> str:
         """The engine's full table (what ``quadhzd playback`` prints)."""
-        return self.run.summary()
+        return self._run().summary()
 
-    def plot(self, path=None):
+    def plot(self, path: str | os.PathLike | None = None) -> Figure:
         """Body position, angles and torques over the run."""
-        return _save(self.run.figure(), path)
+        return _save(self._run().figure(), path)
+
+    def _run(self) -> Engine:
+        if self.run is None:
+            raise QuadhzdError("this result holds no run (run)")
+        return self.run
 
 
 @dataclass(frozen=True, repr=False)
@@ -393,19 +417,19 @@ class RobustnessResult(_Shown):
 
     kind: str
     seconds: float
-    controllers: tuple
-    rows: tuple = ()  # quadhzd.playback.robustness.SuiteRow per run
-    margins: tuple = ()  # quadhzd.playback.margins.Margin per (controller, family)
-    files: tuple = ()
-    result: object = field(default=None, compare=False)
-    gait: object = field(default=None, compare=False)
-    robot: object = field(default=None, compare=False)
+    controllers: tuple[str, ...]
+    rows: tuple[SuiteRow, ...] = ()  # one per run
+    margins: tuple[Margin, ...] = ()  # one per (controller, family)
+    files: tuple[Path, ...] = ()
+    result: Suite | MarginsResult | None = field(default=None, compare=False)
+    gait: Gait | None = field(default=None, compare=False)
+    robot: Robot | None = field(default=None, compare=False)
 
-    def _title(self):
+    def _title(self) -> str:
         name = "" if self.gait is None else f" of {self.gait.robot} {self.gait.gait}"
         return f"RobustnessResult ({self.kind}){name}: {self.seconds:g} s per run in MuJoCo"
 
-    def _rows(self):
+    def _rows(self) -> list[tuple[str, str]]:
         if self.kind == "margins":
             fams = list(dict.fromkeys(m.family for m in self.margins))
             rows = []
@@ -423,16 +447,22 @@ class RobustnessResult(_Shown):
         rows.append(("written", ", ".join(map(str, self.files)) or "nothing"))
         return rows
 
-    def table(self):
+    def table(self) -> str:
         """The full text table (what ``quadhzd robustness`` prints)."""
+        if self.result is None:
+            raise QuadhzdError("table: this result holds no runs (result)")
         return self.result.table()
 
-    def plot(self, path=None):
+    def plot(self, path: str | os.PathLike | None = None) -> Figure:
         """The suite's scenario x controller grid, or the margins' bars."""
-        if self.kind == "margins":
+        from ..playback.margins import MarginsResult  # MuJoCo's package: only when drawn
+
+        if isinstance(self.result, MarginsResult):
             from ..playback.margins import margins_figure  # matplotlib: only when drawn
 
             return _save(margins_figure([self.result]), path)
+        if self.result is None:
+            raise QuadhzdError("plot: this result holds no runs (result)")
         return _save(self.result.figure(), path)
 
 
@@ -441,24 +471,25 @@ class PlotResult(_Shown, Mapping):
     """:func:`quadhzd.plot`: the figures by name (a read-only mapping of
     :class:`matplotlib.figure.Figure`), and the files written (none unless asked)."""
 
-    figures: Mapping = field(default_factory=dict, compare=False)
-    paths: tuple = ()
+    figures: Mapping[str, Figure] = field(default_factory=dict, compare=False)
+    paths: tuple[Path, ...] = ()
 
-    def __getitem__(self, name):
+    def __getitem__(self, name: str) -> Figure:
         return self.figures[name]
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self.figures)
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.figures)
 
-    def _title(self):
+    def _title(self) -> str:
         return f"PlotResult: {len(self.figures)} figure(s)"
 
-    def _rows(self):
+    def _rows(self) -> list[tuple[str, str]]:
         names = list(self.figures)
-        rows, line = [], []
+        rows: list[tuple[str, str]] = []
+        line: list[str] = []
         for n in names:  # the names, a few to a line
             if sum(len(x) + 2 for x in line) + len(n) > 80:
                 rows.append(("figures" if not rows else "", ", ".join(line) + ","))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -163,7 +164,7 @@ class GaitCycle:
     domains: tuple
     edges: tuple
     allow_flight: bool = False
-    _index: dict = field(default=None, repr=False, compare=False)
+    _index: dict[str, int] = field(default_factory=dict, repr=False, compare=False)  # set in __post_init__
 
     def __post_init__(self):
         object.__setattr__(self, "domains", tuple(self.domains))
@@ -171,16 +172,16 @@ class GaitCycle:
         object.__setattr__(self, "_index", {d.name: i for i, d in enumerate(self.domains)})
         _validate_cycle(self)
 
-    def domain(self, name) -> Domain:
+    def domain(self, name: str) -> Domain:
         return self.domains[self._index[name]]
 
-    def index(self, name) -> int:
+    def index(self, name: str) -> int:
         return self._index[name]
 
-    def edge_from(self, name) -> Edge:
+    def edge_from(self, name: str) -> Edge:
         return next(e for e in self.edges if e.source == name)
 
-    def physical_target(self, edge) -> Domain:
+    def physical_target(self, edge: Edge) -> Domain:
         target = self.domain(edge.target)
         return target.mirrored() if edge.relabel else target
 
@@ -188,7 +189,7 @@ class GaitCycle:
     def relabels(self) -> bool:
         return any(e.relabel for e in self.edges)
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, Any]:
         """The cycle as plain JSON data; :meth:`from_dict` gives back an equal cycle.
 
         ``{"name", "allow_flight", "domains": [{"name", "stance", "motors", "actuated"}],
@@ -213,7 +214,7 @@ class GaitCycle:
     as_dict = to_dict
 
     @classmethod
-    def from_dict(cls, d) -> GaitCycle:
+    def from_dict(cls, d: Mapping[str, Any]) -> GaitCycle:
         """The cycle of a :meth:`to_dict` dict (or one written by hand), validated.
 
         Required: ``name``, ``domains`` (each ``name``, ``stance``), ``edges`` (each ``source``,
@@ -225,7 +226,7 @@ class GaitCycle:
         """
         return _cycle_from_dict(d)
 
-    def describe(self):
+    def describe(self) -> list[str]:
         """Readable lines: domains (stance, motors off) and edges (``quadhzd cycle show``)."""
         half = " (half cycle: the last edge relabels left/right)" if self.relabels else ""
         lines = [f"cycle {self.name}: {len(self.domains)} domain{'s' * (len(self.domains) != 1)}"

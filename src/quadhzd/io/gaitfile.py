@@ -107,6 +107,8 @@ and by the half cycle's forward displacement ``q[-1, 0] - q[0, 0]`` in ``x``
 (:meth:`Gait.full_cycle`).
 """
 
+from __future__ import annotations
+
 import datetime
 import hashlib
 import io
@@ -115,14 +117,20 @@ import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._version import __version__
 from ..errors import GaitFileError
 from ..model.bezier import bezier, bezier_time, fit_bezier
 from .files import ProtectedInput, atomic_write
 from .numbers import MAX_MAGNITUDE, NumberError, first_out_of_range, json_loads, parse_number
+
+if TYPE_CHECKING:  # the names of the hints only (CasADi and Pinocchio load with them)
+    from ..hybrid import GaitCycle
+    from ..model.mirror import Mirror
 
 FORMAT_VERSION = 2  # written; read: SUPPORTED_VERSIONS
 SUPPORTED_VERSIONS = (1, 2)
@@ -150,11 +158,11 @@ MAX_EPSILON = 1e6
 MAX_EFFORT = 1e6  # N m
 
 
-def _fail(src, msg):
+def _fail(src: str, msg: str) -> NoReturn:
     raise GaitFileError(f"{src}: {msg}")
 
 
-def _real_array(src, name, value, kinds="biuf"):
+def _real_array(src: str, name: str, value: ArrayLike, kinds: str = "biuf") -> np.ndarray:
     arr = np.asarray(value)
     if arr.dtype.kind not in kinds:
         _fail(src, f"field '{name}' has dtype {arr.dtype}, expected a real number array")
@@ -515,11 +523,26 @@ class Gait:
     on :meth:`load`, raising :class:`~quadhzd.errors.GaitFileError`.
     """
 
-    def __init__(self, *, robot, gait, t, q, dq, ddq, u, domain, lam, alpha, epsilon, meta,
-                 urdf_sha256="", extras=None, _source="<Gait>", _version=FORMAT_VERSION):
+    # the half cycle's K rows (set and checked on construction)
+    t: np.ndarray  # (K,) time [s], non-decreasing
+    q: np.ndarray  # (K, nq) configuration
+    dq: np.ndarray  # (K, nq)
+    ddq: np.ndarray  # (K, nq)
+    u: np.ndarray  # (K, nu) motor torques [N m]
+    domain: np.ndarray  # (K,) domain index of each row
+    lam: np.ndarray  # (K, 3 x feet) contact forces [N]
+    alpha: np.ndarray  # (V, nu, M+1) Bezier coefficients of the outputs per domain
+    epsilon: float  # the IO law's output gain
+    meta: dict[str, Any]  # the rest of the design, plain JSON (see the module doc)
+    extras: dict[str, np.ndarray]  # any other array of the file (e.g. the stabilized controller's)
+
+    def __init__(self, *, robot: str, gait: str, t: ArrayLike, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike,
+                 u: ArrayLike, domain: ArrayLike, lam: ArrayLike, alpha: ArrayLike, epsilon: ArrayLike,
+                 meta: Mapping[str, Any], urdf_sha256: str = "", extras: Mapping[str, ArrayLike] | None = None,
+                 _source: str = "<Gait>", _version: int = FORMAT_VERSION) -> None:
         src = _source
         self.source = src
-        self.source_sha256 = None  # sha256 of the bytes Gait.load parsed (None: not loaded)
+        self.source_sha256: str | None = None  # sha256 of the bytes Gait.load parsed (None: not loaded)
         self.format_version = int(_version)  # of the file read; a new gait is written as 2
         self.robot = str(robot)
         self.urdf_sha256 = str(urdf_sha256)
@@ -567,28 +590,28 @@ class Gait:
         if not isinstance(meta, Mapping):
             _fail(src, f"field 'meta_json' is a JSON {_json_kind(meta)}, expected a JSON object")
         try:  # normalise to plain JSON types so that a saved-and-loaded meta compares equal
-            meta = _finite_json(json_loads(json.dumps(dict(meta), default=_json_default)))
+            plain: dict[str, Any] = _finite_json(json_loads(json.dumps(dict(meta), default=_json_default)))
         except NumberError as exc:
             _fail(src, f"field 'meta_json': {exc}")
         except (TypeError, ValueError) as exc:
             _fail(src, f"field 'meta_json' cannot be written as JSON ({exc})")
-        meta.setdefault("step_period", float(self.t[-1] - self.t[0]))
-        if "mean_speed" not in meta:
+        plain.setdefault("step_period", float(self.t[-1] - self.t[0]))
+        if "mean_speed" not in plain:
             span = float(self.t[-1] - self.t[0])
-            meta["mean_speed"] = float(self.q[-1, 0] - self.q[0, 0]) / span if span > 0 else 0.0
-        meta.setdefault("created", datetime.datetime.now(datetime.UTC)
-                        .isoformat(timespec="seconds"))
-        if "quadhzd_version" not in meta:
-            meta["quadhzd_version"] = __version__
-        _check_meta(src, meta, self.lam.shape[1] // 3, n_dom)
-        _check_grid(src, self.t, self.domain, meta)
-        _check_cycle(src, meta, self.gait)
-        _default_foot_frames(meta, self.robot)
+            plain["mean_speed"] = float(self.q[-1, 0] - self.q[0, 0]) / span if span > 0 else 0.0
+        plain.setdefault("created", datetime.datetime.now(datetime.UTC)
+                         .isoformat(timespec="seconds"))
+        if "quadhzd_version" not in plain:
+            plain["quadhzd_version"] = __version__
+        _check_meta(src, plain, self.lam.shape[1] // 3, n_dom)
+        _check_grid(src, self.t, self.domain, plain)
+        _check_cycle(src, plain, self.gait)
+        _default_foot_frames(plain, self.robot)
         span = float(self.t[-1] - self.t[0])
-        if abs(meta["step_period"] - span) > 1e-9 * max(1.0, abs(float(self.t[-1]))):
-            _fail(src, f"meta 'step_period' {meta['step_period']:g} differs from t[-1] - t[0] "
+        if abs(plain["step_period"] - span) > 1e-9 * max(1.0, abs(float(self.t[-1]))):
+            _fail(src, f"meta 'step_period' {plain['step_period']:g} differs from t[-1] - t[0] "
                        f"= {span:g}")
-        self.meta = meta
+        self.meta = plain
         self.extras = {}
         for name, val in (extras or {}).items():
             self.extras[name] = _check_extra(src, name, val)
@@ -608,7 +631,7 @@ class Gait:
         fields.update(self.extras)
         return fields
 
-    def save(self, path):
+    def save(self, path: str | os.PathLike) -> Path:
         """Write the gait to ``path`` atomically (temporary file in the same folder, then
         ``os.replace``); returns the path.  On any error the previous file is left intact."""
         path = Path(path)
@@ -624,7 +647,7 @@ class Gait:
         return path
 
     @classmethod
-    def load(cls, path):
+    def load(cls, path: str | os.PathLike) -> Gait:
         """Read and validate a gait file; raise a one-line GaitFileError on any problem."""
         src = str(path)
         path = Path(path)
@@ -707,7 +730,7 @@ class Gait:
 
     # ------------------------------------------------------------------ convenience
     @property
-    def cycle(self):
+    def cycle(self) -> GaitCycle:
         """The gait's :class:`~quadhzd.hybrid.GaitCycle`: meta ``cycle`` (format 2), or for a
         file that stores none (format 1) the built-in cycle of its gait name.  Raises
         :class:`~quadhzd.errors.GaitFileError` if there is neither (the name is not a built-in
@@ -722,26 +745,26 @@ class Gait:
         return _parse_cycle(self.source, self.meta["cycle"])
 
     @property
-    def foot_frames(self):
+    def foot_frames(self) -> dict[str, str] | None:
         """Leg -> foot frame name of the robot model the gait was designed on (meta
         ``foot_frames``; for a file without them, a built-in robot's), or None."""
         ff = self.meta.get("foot_frames")
         return None if ff is None else dict(ff)
 
     @property
-    def feet(self):
+    def feet(self) -> list[str]:
         return list(self.meta["feet"])
 
     @property
-    def step_period(self):
+    def step_period(self) -> float:
         return float(self.meta["step_period"])
 
     @property
-    def success(self):
+    def success(self) -> bool:
         return bool(self.meta["solver"].get("success", False))
 
     @property
-    def law(self):
+    def law(self) -> str | None:
         """The feedback law this file's controller is certified for (``"io"``, ``"vc"``,
         ``"vc+ff"``, ``"pd"``): ``meta["law"]`` of a file whose ``meta["stability"]`` is not marked unstable,
         or ``"io"`` for a stabilized file that predates the field (the stabilizer certified the
@@ -754,13 +777,13 @@ class Gait:
             return law
         return "io" if "H0" in self.extras else None
 
-    def stance(self):
+    def stance(self) -> np.ndarray:
         """(K, F) bool: which feet stand in each row (from the row's domain)."""
         feet = self.feet
         table = np.array([[f in d["stance"] for f in feet] for d in self.meta["domains"]])
         return table[self.domain]
 
-    def actuated_q_columns(self):
+    def actuated_q_columns(self) -> list[int]:
         """Column of ``q`` holding each actuated joint (by name, else ``6 + j``)."""
         names = self.meta["q_names"]
         act = self.meta["actuated"]
@@ -769,27 +792,28 @@ class Gait:
         return list(range(6, 6 + NU))
 
     @property
-    def mirror(self):
+    def mirror(self) -> Mirror:
         """The file's left/right mirror (:class:`quadhzd.model.mirror.Mirror` of ``meta["relabel"]``)."""
         from ..model.mirror import Mirror  # CasADi: a gait file loads without it
 
         return Mirror.from_dict(self.meta["relabel"])
 
-    def mirror_q(self, q):
+    def mirror_q(self, q: ArrayLike) -> np.ndarray:
         """Left/right mirror of configurations (or velocities) ``q`` (..., 18)."""
         return self.mirror.q(q)
 
-    def mirror_u(self, u):
+    def mirror_u(self, u: ArrayLike) -> np.ndarray:
         return self.mirror.u(u)
 
-    def mirror_lam(self, lam):
+    def mirror_lam(self, lam: ArrayLike) -> np.ndarray:
         """Mirrored contact forces: foot ``i`` gets foot ``foot_perm[i]``'s force, fy negated."""
         return self.mirror.forces(lam)
 
-    def mirror_stance(self, stance):
+    def mirror_stance(self, stance: ArrayLike) -> np.ndarray:
         return self.mirror.stance(stance)
 
-    def full_cycle(self, n_half=2):
+    def full_cycle(self, n_half: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray]:
         """(t, q, dq, u, lam, domain) for ``n_half`` half cycles, ``n_half * K`` rows.
 
         Odd halves are the mirror of the designed half; half ``h`` is shifted by
@@ -809,12 +833,13 @@ class Gait:
         t = np.tile(self.t, n_half) + shift * self.step_period
         return t, q, dq, u, lam, np.tile(self.domain, n_half)
 
-    def full_cycle_stance(self, n_half=2):
+    def full_cycle_stance(self, n_half: int = 2) -> np.ndarray:
         """(n_half*K, F) bool stance feet of :meth:`full_cycle` rows (mirrored in odd halves)."""
         st = self.stance()
         return np.concatenate([self.mirror_stance(st) if h % 2 else st for h in range(n_half)])
 
-    def desired_outputs(self, t_local, domain_index, derivatives=False):
+    def desired_outputs(self, t_local: ArrayLike, domain_index: int, derivatives: bool = False
+                        ) -> np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired actuated-joint outputs B_v at local time ``t_local`` (from the domain start).
 
         Returns (12,) for a scalar time or (n, 12) for an array; with ``derivatives=True`` the
@@ -830,7 +855,7 @@ class Gait:
             return bezier_time(self.alpha[v], tt, duration)
         return bezier(self.alpha[v], tt / duration)
 
-    def summary(self):
+    def summary(self) -> str:
         """Readable multi-line summary (``quadhzd info FILE``)."""
         m = self.meta
         sol = m["solver"]
@@ -873,14 +898,15 @@ class Gait:
             lines.append("extras: none")
         return "\n".join(lines)
 
-    def normal_force_and_friction_ratio(self, lam=None, stance=None):
+    def normal_force_and_friction_ratio(self, lam: ArrayLike | None = None, stance: ArrayLike | None = None
+                                        ) -> tuple[np.ndarray, np.ndarray]:
         """(K, F) normal force f_n and |f_t| / f_n (:func:`friction_ratio`).  Defaults to the
         designed half cycle."""
         lam = self.lam if lam is None else lam
         stance = self.stance() if stance is None else stance
         return friction_ratio(lam, stance)
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return (f"Gait({self.gait!r}, robot={self.robot!r}, K={self.t.size}, "
                 f"V={self.alpha.shape[0]}, step_period={self.step_period:.4g})")
 

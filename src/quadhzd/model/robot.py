@@ -24,6 +24,7 @@ import re
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -620,7 +621,8 @@ def robot_ref(robot) -> str:
     return str(robot.urdf_path)
 
 
-def load_robot(name_or_path="vision60", feet=None, height=None, leg_guess=None) -> Robot:
+def load_robot(name_or_path: str | os.PathLike = "vision60", feet: dict[str, str] | None = None,
+               height: float | None = None, leg_guess: Sequence[float] | None = None) -> Robot:
     """Load a built-in robot by name, or any quadruped URDF by path.
 
     ``feet`` maps the legs FL, FR, RL, RR to frame (link) names; required for a path unless its

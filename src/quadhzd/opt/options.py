@@ -23,6 +23,7 @@ import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from types import MappingProxyType
+from typing import Any
 
 from ..errors import OptionsError
 from .transcription import TRANSCRIPTIONS, Transcription
@@ -177,7 +178,7 @@ class ProblemOptions:
         return out
 
     @classmethod
-    def from_dict(cls, data) -> ProblemOptions:
+    def from_dict(cls, data: Mapping[str, Any]) -> ProblemOptions:
         """The options of a gait file's ``meta["options"]`` (:meth:`as_dict`).  Files written
         before ``seed`` moved to :class:`SolverOptions` carry it there: a field of
         SolverOptions is left out; any other unknown key is an :class:`OptionsError`."""

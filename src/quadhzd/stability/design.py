@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import inspect
 import math
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,6 +39,13 @@ from ..opt import Note, ProblemOptions, SolverOptions
 from ..opt.callbacks import emitter
 from . import gait_stability
 from .gait_stability import stabilize
+
+if TYPE_CHECKING:  # the names of the hints only
+    from ..hybrid import GaitCycle
+    from ..io.gaitfile import Gait
+    from ..model.robot import Robot
+    from ..opt.solve import OptimizationResult
+    from .gait_stability import StabilizeReport
 
 __all__ = ["MARGIN_SCHEDULE", "MARGINS", "StableDesign", "optimize_stable"]
 
@@ -62,10 +71,10 @@ class StableDesign:
     """
 
     success: bool
-    gait: object  # nominal Gait (see above)
-    stable: object  # the stabilized Gait, or None
-    report: object  # StabilizeReport or None
-    result: object  # OptimizationResult or None (no round ran)
+    gait: Gait | None  # the nominal gait (see above)
+    stable: Gait | None  # the stabilized gait
+    report: StabilizeReport | None
+    result: OptimizationResult | None  # None: no round ran
     rounds: list = field(default_factory=list)  # one dict per round (JSON-ready)
 
     def as_dict(self):
@@ -108,8 +117,11 @@ def _check(options, solver, target, rounds, stabilize_options):
     return int(rounds)
 
 
-def optimize_stable(robot, gait="trot", options=None, solver=None, *, target=0.9, rounds=None,
-                    callbacks=None, stabilize_options=None, cycle=None, warm=None) -> StableDesign:
+def optimize_stable(robot: Robot, gait: str = "trot", options: ProblemOptions | None = None,
+                    solver: SolverOptions | None = None, *, target: float = 0.9, rounds: int | None = None,
+                    callbacks: Callable[[Any], Any] | Iterable[Callable[[Any], Any]] | None = None,
+                    stabilize_options: Mapping[str, Any] | None = None, cycle: GaitCycle | None = None,
+                    warm: Gait | None = None) -> StableDesign:
     """A gait whose stabilized controller meets ``target`` and converges in the simulator.
 
     ``options``: :class:`quadhzd.opt.ProblemOptions` of the first round (``solver``: its
