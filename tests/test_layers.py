@@ -58,7 +58,7 @@ ROBOT_FREE = {"stability.core", "model.section", "model.bezier", "errors", "_ver
 LEAVES = {"viz": {"api", ROOT, "cli"}, "playback": {"api", ROOT, "cli"}, "library": {"api", ROOT, "cli"},
           "api": {ROOT, "cli"}, "cli": set()}
 # modules whose imports inside functions (of quadhzd modules) are not gone through yet: 147 of
-# the 172 such imports; each is to move to the top or say why (issue 28, item 5), and the
+# the 173 such imports; each is to move to the top or say why (issue 28, item 5), and the
 # list only shrinks (stability's gait_stability, law_bmi and poincare were being changed)
 UNREVIEWED = {
     "api.functions",

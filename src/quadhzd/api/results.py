@@ -455,7 +455,7 @@ class RobustnessResult(_Shown):
 
     def plot(self, path: str | os.PathLike | None = None) -> Figure:
         """The suite's scenario x controller grid, or the margins' bars."""
-        from ..playback.margins import MarginsResult  # MuJoCo's package: only when drawn
+        from ..playback.margins import MarginsResult  # CasADi, Pinocchio, SciPy: only when drawn
 
         if isinstance(self.result, MarginsResult):
             from ..playback.margins import margins_figure  # matplotlib: only when drawn
