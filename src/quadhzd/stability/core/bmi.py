@@ -717,18 +717,20 @@ def certified_gain(A, B, P, rate, C=None) -> float:
     return float(np.sqrt(max(worst, 0.0)))
 
 
-def gain_bound(A, B, rate, C=None, solver="auto", P0=None):
+def gain_bound(A, B, rate, C=None, solver="CLARABEL", P0=None):
     """``(gamma, P)``: the smallest l2 gain bound at contraction rate ``rate`` with one
     Lyapunov matrix for every map (module docstring).  ``(inf, None)`` when no ``P`` certifies
-    ``rate``.  ``P0`` (optional): a matrix to scale the problem by (the previous certificate);
-    the SDP is solved in its coordinates and the gain recomputed exactly."""
+    ``rate``.  The SDP is solved in the coordinates of ``P0`` (default: the Lyapunov matrix of
+    the map with the largest spectral radius), where it is well scaled, and the gain
+    recomputed exactly.  Clarabel by default: SCS did not converge in 10 minutes on the
+    trot's 33-state map, where Clarabel takes 23 s (38 s unscaled)."""
     As, Bs = _stack(A, B)
     n, m = As.shape[-1], Bs.shape[-1]
     C = _output(C, n)
     if P0 is None:
-        W, Wi = np.eye(n), np.eye(n)
-    else:
-        W, Wi = _sqrtm_spd(np.asarray(P0, float))
+        worst = int(np.argmax([spectral_radius(Ai) for Ai in As]))
+        P0 = lyapunov_matrix(As[worst])[0]
+    W, Wi = _sqrtm_spd(np.asarray(P0, float))
     X = cp.Variable((n, n), symmetric=True)
     g = cp.Variable()
     Ct = C @ Wi
@@ -763,7 +765,7 @@ def _linear(As, dAs, Bs, dBs, delta):
     return M, Bm
 
 
-def robust_step(A, dA, B, dB, P, radius, rate, C=None, mu=1e-5, solver="auto"
+def robust_step(A, dA, B, dB, P, radius, rate, C=None, mu=1e-5, solver="CLARABEL"
                 ) -> RobustStepResult:
     """One convex-concave step in ``(P, Delta)`` that lowers the gain bound at ``rate`` on the
     linear model ``A + sum Delta_l dA_l``, ``B + sum Delta_l dB_l`` within ``||Delta|| <=
@@ -823,7 +825,7 @@ class RobustResult:
 
 
 def robust_stabilize(evaluate: Callable, xi0, rate, *, C=None, max_iter=5, radius0=0.5,
-                     scale=None, rtol=0.01, radius_min=1e-6, solver="auto",
+                     scale=None, rtol=0.01, radius_min=1e-6, solver="CLARABEL",
                      log=None) -> RobustResult:
     """Trust-region descent of the l2 gain bound at contraction rate ``rate`` (module
     docstring).  ``evaluate(xi, sensitivities) -> (A, dA, B, dB)`` (``dA``, ``dB`` None
