@@ -176,6 +176,7 @@ def test_stabilize_vc_ff_amble_by_the_bmi(robot):
     assert all(r.converged for r in rep.checks)
 
 
+@pytest.mark.slow  # 43 s: two trot flows at 1e-10
 def test_pieces_at_the_trot_corners(robot):
     """At the trot's vc+ff fixed point D2 and D4 end on their lift-off force 0.2 % and 1.4 % of
     their duration before their time rule: the map there has four pieces (each of the two
