@@ -4,9 +4,7 @@ The Poincare layer evaluates Jacobians and sensitivities as thousands of product
 36 x 36 matrices (batched ``matmul`` of ``(p, 36, 36)`` stacks, LU solves with 36-72 right-hand
 sides).  The OpenBLAS builds that numpy and scipy ship start one thread per core; for these sizes
 the threads cost more than they give, and when another process holds a core (a second test
-worker, a parallel region estimate, a shared machine) they spin against it.  Measured on the
-Vision 60 trot with one other busy process on 2 cores: one sensitivity dA/dxi (80 parameters)
-6.3 s with the default 2 threads, 1.7 s with 1; one Jacobian 1.0 s against 0.46 s.
+worker, a parallel region estimate, a shared machine) they spin against it.
 
 :func:`single_threaded` limits every loaded BLAS to one thread (``threadpoolctl``) for the
 duration of a call and restores the previous counts afterwards.  The results do not depend on the

@@ -937,8 +937,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                 f"{time.perf_counter() - t_e:.1f} s)")
             if rho_e >= target and any(r < target for _, r in scan):
                 # a higher gain met the target and this one does not: the gentlest gain that
-                # meets it is found (on the Vision 60 amble, 40 meets it, 20 gives 7.8 and 10
-                # gives 106, whose Newton steps along the unstable loop took 15 s)
+                # meets it is found (lower gains only get worse, and their Newton steps along an
+                # unstable loop are slow)
                 say(f"[epsilon] {e:g} does not meet the target that a higher gain met: gains "
                     f"below {e:g} not tried")
                 break

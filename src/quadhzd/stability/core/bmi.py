@@ -35,8 +35,8 @@ bilinear in ``(P, Delta)``.  We use three convex steps:
   alternation stalls above (the alternation crawls once several eigenvalues share the
   spectral radius), at the price of ~``bisect + 1`` SDPs per step.
 
-Solvers: ``solver="auto"`` (default) uses Clarabel for ``n <= 20`` and SCS above (25x faster
-at ``n = 36``, ``p = 100``); the other one is the fallback when the first errors out or
+Solvers: ``solver="auto"`` (default) uses Clarabel for ``n <= 20`` and SCS above (a first-order
+method: far cheaper on the large LMIs of a full robot's map); the other one is the fallback when the first errors out or
 returns an inaccurate / unknown status.  All reported certified rates are recomputed exactly
 in numpy from the returned ``Delta`` and ``P``, so solver tolerances never enter them.
 
@@ -257,9 +257,7 @@ AUTO_SCS_ABOVE = 20  # solver="auto": Clarabel for n <= 20, SCS (first-order) ab
 
 SCS_EPS = 1e-3  # SCS's absolute and relative tolerance (cvxpy's default: 1e-5)
 # Every certified rate is recomputed exactly from the returned Delta and P, so the tolerance
-# only decides how good a step is, not what is certified.  Measured on the Vision 60 trot's model
-# (n = 33, p = 80, three trust radii): 1e-3 gives the same model spectral radius as 1e-5 to
-# within 2e-3, in 2.6-3.3x less time (21 SDPs per model descent: 4.6-5.6 s against 12.6-15.5 s).
+# only decides how good a step is, not what is certified: a loose one buys speed at no risk.
 
 
 def _pick(solver, n):
@@ -339,8 +337,8 @@ def lmi_step(A, dA, P, radius, r=None, mu=1e-5, mask=None, solver="auto",
         eye = np.eye(n)
         cons = [cp.norm(d, 2) <= radius]
         for A, dA_ in zip(As, dAs):
-            Nl = W @ dA_[free] @ Wi  # (q, n, n): W dA_l W^-1 (batched matmul; einsum of three
-            # operands without a contraction order took 0.2 s here at n = 33, q = 160)
+            Nl = W @ dA_[free] @ Wi  # (q, n, n): W dA_l W^-1 (a batched matmul, not an einsum of
+            # three operands, which has no contraction order)
             N = W @ A @ Wi + cp.reshape(Nl.reshape(free.size, -1).T @ d, (n, n), order="C")
             blk = cp.bmat([[s * eye, N.T], [N, s * eye]])
             cons.append(0.5 * (blk + blk.T) >> 0)
@@ -722,8 +720,8 @@ def gain_bound(A, B, rate, C=None, solver="CLARABEL", P0=None):
     Lyapunov matrix for every map (module docstring).  ``(inf, None)`` when no ``P`` certifies
     ``rate``.  The SDP is solved in the coordinates of ``P0`` (default: the Lyapunov matrix of
     the map with the largest spectral radius), where it is well scaled, and the gain
-    recomputed exactly.  Clarabel by default: SCS did not converge in 10 minutes on the
-    trot's 33-state map, where Clarabel takes 23 s (38 s unscaled)."""
+    recomputed exactly.  Clarabel by default: an interior-point method converges on these
+    ill-conditioned SDPs, where SCS's first-order iterations stall."""
     As, Bs = _stack(A, B)
     n, m = As.shape[-1], Bs.shape[-1]
     C = _output(C, n)
