@@ -407,19 +407,19 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
         + (f"; {len(pieces)} pieces of the map near its corners" if len(pieces) > 1 else ""))
     sens_t, jac_t = [], []
 
+    one = len(pieces) == 1  # a smooth map: the BMI's single-map form
+
     def evaluate(xi):
         t0 = time.perf_counter()
-        outs = [pc.evaluate(xi, True) for pc in pieces]
+        A, dA, _, _ = _stacked(pieces, xi, True)
         sens_t.append(time.perf_counter() - t0)
-        if len(outs) == 1:
-            return outs[0]
-        return np.stack([o[0] for o in outs]), np.stack([o[1] for o in outs])
+        return (A[0], dA[0]) if one else (A, dA)
 
     def evaluate_jacobian(xi):
         t0 = time.perf_counter()
-        outs = [pc.evaluate(xi, False)[0] for pc in pieces]
+        A = _stacked(pieces, xi, False)[0]
         jac_t.append(time.perf_counter() - t0)
-        return outs[0] if len(outs) == 1 else np.stack(outs)
+        return A[0] if one else A
 
     opts = dict(radius0=radius0, solver="auto")
     opts.update(bmi_options or {})
@@ -443,13 +443,8 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
             f"{target:g} with one Lyapunov function for every piece")
 
         def evaluate_robust(x, sensitivities):
-            outs = [pc.evaluate(x, sensitivities, True) for pc in pieces]
-            A = np.stack([o[0] for o in outs])
-            B = np.stack([o[2][:, cols] for o in outs])
-            if not sensitivities:
-                return A, None, B, None
-            return (A, np.stack([o[1] for o in outs]), B,
-                    np.stack([o[3][:, :, cols] for o in outs]))
+            A, dA, B, dB = _stacked(pieces, x, sensitivities, True)
+            return A, dA, B[..., cols], None if dB is None else dB[..., cols]
         rob = robust_stabilize(evaluate_robust, res.xi, target, max_iter=robust_iter,
                                radius0=radius0, log=say)
         times["robust"] = time.perf_counter() - t
@@ -473,16 +468,27 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
            if an_x.pieces else "") + f" (BMI on the recording: {res.rho:.5f})")
     if robust:  # the gain of the file as written, from its own fixed point and pieces
         t = time.perf_counter()
-        outs = [LawSensitivity(g, robot, orbit, fp.x, st=st, rules=rules).evaluate(
-            xi, False, True) for rules in [{}] + [pc["override"] for pc in an_x.pieces]]
-        gain, _P = gain_bound(np.stack([o[0] for o in outs]),
-                              np.stack([o[2][:, cols] for o in outs]), target)
+        written = [LawSensitivity(g, robot, orbit, fp.x, st=st, rules=rules)
+                   for rules in [{}] + [pc["override"] for pc in an_x.pieces]]
+        A_w, _, B_w, _ = _stacked(written, xi, False, True)
+        gain, _P = gain_bound(A_w, B_w[..., cols], target)
         out["gain_written"] = gain
         times["robust_certificate"] = time.perf_counter() - t
         say(f"[{LAW}] the written controller: l2 gain bound {gain:.5g} at rate {target:g} "
             f"(input: {rob.gain_initial:.5g})")
     out.update(gait=law_gait(g, robot, orbit, st, xi, x_star=fp.x), analysis=an_x)
     return out
+
+
+def _stacked(pieces, xi, sensitivities, disturbances=False):
+    """``(A, dA, B, dB)`` of every piece's :meth:`LawSensitivity.evaluate` at ``xi``, stacked
+    along a first axis (None where not asked)."""
+    outs = [pc.evaluate(xi, sensitivities, disturbances) for pc in pieces]
+    out = [None] * 4
+    for i, first in enumerate(outs[0]):
+        if first is not None:
+            out[i] = np.stack([o[i] for o in outs])
+    return tuple(out)
 
 
 ROBUST_INPUTS = ("push", "ground")

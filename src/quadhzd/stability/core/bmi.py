@@ -852,12 +852,11 @@ def robust_stabilize(evaluate: Callable, xi0, rate, *, C=None, max_iter=5, radiu
             break
         it += 1
         t0 = time.perf_counter()
-        k = np.asarray(A).reshape(-1, *np.asarray(A).shape[-2:]).shape[0]
-        dAs = np.asarray(dA, float).reshape(k, p, *np.asarray(A).shape[-2:]) * \
-            scale[None, :, None, None]
-        dBs = np.asarray(dB, float).reshape(k, p, *np.asarray(B).shape[-2:]) * \
-            scale[None, :, None, None]
-        step = robust_step(A, dAs, B, dBs, P, radius, rate, C=C, solver=solver)
+        As, Bs = _stack(A, B)
+        k, (n, m) = As.shape[0], Bs.shape[1:]
+        dAs = np.asarray(dA, float).reshape(k, p, n, n) * scale[None, :, None, None]
+        dBs = np.asarray(dB, float).reshape(k, p, n, m) * scale[None, :, None, None]
+        step = robust_step(As, dAs, Bs, dBs, P, radius, rate, C=C, solver=solver)
         step_norm = float(np.linalg.norm(step.delta))
         entry = dict(iter=it, gain=gain, gain_pred=step.gain_model, gain_true=float("nan"),
                      step_norm=step_norm, radius=radius, accepted=False, status=step.status,
