@@ -94,9 +94,9 @@ def test_liftoff_saltation_sensitivity_matches_fd(robot):
     res = sens._orbit(lp, phases)
     k = 1
     pf = res.phases[k]
-    assert sens._force_ended(lp, k, pf)
+    assert lp.end_rule(k, pf) == "guard"
     sel = np.flatnonzero(st.domain == k)
-    dPi = sens._dPi(lp, k, phases[k], pf, sel)
+    dPi = sens._dPi(lp, k, pf, sel)
     n2 = 2 * robot.nq
     for i in range(0, sel.size, 9):
         e = np.zeros(st.size)
@@ -206,3 +206,34 @@ def test_pieces_at_the_trot_corners(robot):
     assert guard.rules() == lp.rules()
     with pytest.raises(ValueError, match="rule_override"):
         lp.with_rules({1: "force"})
+
+
+@pytest.mark.slow  # 50 s: a linearization and four trot flows at 1e-12
+def test_corner_pieces_are_the_other_rules_maps_to_first_order(robot):
+    """A piece of the map at a corner is linearized from the own flow with the other rule's
+    saltation (LawPoincare.piece_jacobian).  Against central differences of the time piece's
+    own map (with_rules, D2 or D4 ended by its time rule alone, smooth around the fixed point)
+    along a random direction: within 10 % (measured 0.2-1 % for D2, 0.2 % of T_v from its
+    corner, 4-5 % for D4, 1.4 % away), where the own piece's Jacobian is off by 3 % (D2) and
+    by a factor (D4)."""
+    g = Gait.load(GAITS / "vision60_trot.npz")
+    x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
+    lp = LawPoincare.from_gait(g, "vc+ff", robot=robot, nominal=True)
+    lin = hf.linearize(lp.phases(), x, rtol=1e-10, atol=1e-10)
+    assert [lp.end_rule(k, pf) for k, pf in enumerate(lin.orbit.phases)] == ["guard"] * 4
+    d = np.random.default_rng(0).standard_normal(x.size)
+    d /= np.linalg.norm(d)
+    h = 1e-6
+    for k, own_off in ((1, 0.02), (3, 1.0)):
+        piece = lp.with_rules({k: "time"})
+
+        def P(z, piece=piece):
+            return hf.flow(piece.phases(), z, rtol=1e-12, atol=1e-12).x_final
+        fd = (P(x + h * d) - P(x - h * d)) / (2 * h)
+        corner = lp.piece_jacobian(lin, {k: "time"}) @ d
+        assert np.linalg.norm(corner - fd) < 0.1 * np.linalg.norm(fd), k
+        assert np.linalg.norm(lin.A @ d - fd) > own_off * np.linalg.norm(fd), k
+    # the own piece recomposed is the linearization's own A; a rule not "time"/"guard" refused
+    assert np.allclose(lp.piece_jacobian(lin, {}), lin.A, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="rule"):
+        lp.corner_projection(1, lin.orbit.phases[1], "force")

@@ -414,7 +414,7 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
                 "and its time rule fire together: the map is not differentiable there")
     res = _analysis(lp, x0, fp, lin, times, controller=outputs, law=law, switching=branches)
     t = time.perf_counter()
-    _add_pieces(res, gait, rtol)
+    _add_pieces(res, lin)
     if res.pieces:
         times["pieces"] = time.perf_counter() - t
         say(f"[analyze] {law}: {len(res.pieces) + 1} pieces near the corners, common rate "
@@ -424,10 +424,11 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
     return res
 
 
-def _add_pieces(res, gait, rtol):
+def _add_pieces(res, lin):
     """``res`` (a PD law's :class:`Analysis`) with the other pieces of its map at the corners
-    its orbit is near (:meth:`LawPoincare.pieces`), linearized at its fixed point, and the
-    common rate of all pieces."""
+    its orbit is near (:meth:`LawPoincare.pieces`), linearized at the corner from ``lin`` (the
+    own piece's linearization at the fixed point, :meth:`LawPoincare.piece_jacobian`), and
+    the common rate of all pieces."""
     from .core.bmi import common_rate
 
     lp = res.model
@@ -437,8 +438,7 @@ def _add_pieces(res, gait, rtol):
     names = [d.name for d in lp.cycle.domains]
     As = [res.A]
     for rules in others:
-        piece = lp.with_rules(rules)
-        A = piece.reduce(_linearize(gait, piece.phases(), res.x_star, rtol).A)
+        A = lp.reduce(lp.piece_jacobian(lin, rules))
         As.append(A)
         res.pieces.append({"rules": {names[v]: r for v, r in rules.items()},
                            "rho": spectral_radius(A), "override": rules, "A": A})

@@ -111,7 +111,12 @@ def law_gait(g, robot, orbit, st, xi, x_star=None):
 
 class LawSensitivity:
     """``A(xi)`` and ``dA/dxi`` of the ``vc+ff`` map of the controllers :func:`law_gait` writes
-    on one recorded ``orbit`` from its fixed point ``x_star`` (module docstring)."""
+    on one recorded ``orbit`` from its fixed point ``x_star`` (module docstring).
+
+    ``rules`` (a ``rule_override`` of :meth:`LawPoincare.pieces`): :meth:`evaluate` gives that
+    piece of the map, linearized at the corner (:meth:`LawPoincare.piece_jacobian`: the own
+    flow, the other rule's saltation); :meth:`evaluate_pieces` gives several pieces from one
+    set of variational integrations."""
 
     def __init__(self, g, robot, orbit, x_star, st=None, rules=None):
         self.g, self.robot, self.orbit = g, robot, orbit
@@ -121,13 +126,15 @@ class LawSensitivity:
         self._flow = None
         self.n_evaluations = 0
 
-    def model(self, xi):
-        """The :class:`LawPoincare` of the file :func:`law_gait` writes for ``xi``."""
+    def model(self, xi, rules=None):
+        """The :class:`LawPoincare` of the file :func:`law_gait` writes for ``xi`` (with the
+        rules of the piece ``rules``, by default this object's: that piece as a map of its own,
+        for finite differences)."""
         from ..sim.runs import law_controller
 
         gx = law_gait(self.g, self.robot, self.orbit, self.st, xi)
         return LawPoincare(self.robot, gx.cycle, law_controller(self.robot, gx, LAW),
-                           rule_override=self.rules)
+                           rule_override=self.rules if rules is None else rules)
 
     @staticmethod
     def _torque_response(lp, v, s, x):
@@ -156,8 +163,9 @@ class LawSensitivity:
         return out
 
     def phases(self, xi):
-        """``(lp, phases)``: the map of ``xi`` and its phases."""
-        lp = self.model(xi)
+        """``(lp, phases)``: the map of ``xi`` (its own piece: every rule as deployed) and its
+        phases."""
+        lp = self.model(xi, rules={})
         return lp, lp.phases()
 
     def _orbit(self, lp, phases):
@@ -165,10 +173,10 @@ class LawSensitivity:
             self._flow = hf.flow(phases, self.x_star, rtol=RTOL, atol=RTOL)
         return self._flow
 
-    def _dPi(self, lp, k, ph, pf, sel):
-        """``dPi_k/dxi`` (``(len(sel), 2n, 2n)``) of a domain ended by its lift-off force guard
-        ``g = lam_row - level``: ``Pi = I - f dg^T / (dg . f + g_s)``; on the orbit ``f`` and
-        the denominator (the force's rate along the orbit) do not depend on ``xi``, and
+    def _dPi(self, lp, k, pf, sel):
+        """``dPi_k/dxi`` (``(len(sel), 2n, 2n)``) of domain ``k`` ended by its lift-off force
+        guard ``g = lam_row - level``: ``Pi = I - f dg^T / (dg . f + g_s)``; on the orbit ``f``
+        and the denominator (the force's rate along the orbit) do not depend on ``xi``, and
         ``d(dg)/dH[j, c] = (K^-1 [B e_j; 0])[n + row] [-Kp_j e_c^T, -Kd_j e_c^T]``."""
         from ..hybrid import edge_guard
 
@@ -177,13 +185,11 @@ class LawSensitivity:
         d = lp.cycle.domains[k]
         foot = edge_guard(lp.cycle.edge_from(d.name)).foot
         row = n + 3 * list(d.stance).index(foot) + 2
-        s, xm = pf.s_end, np.asarray(pf.x_minus, float)
-        fm = np.asarray(ph.f(s, xm), float).reshape(-1)
-        dg = ph.grad_guard(s, xm)
-        gs = 0.0 if ph.dguard_ds is None else float(ph.dguard_ds(s, xm))
+        xm = np.asarray(pf.x_minus, float)
+        fm, dg, gs = lp.guard_terms(k, pf)
         den = float(dg @ fm) + gs
         law = lp.law
-        gfull, free = self._torque_response(lp, k, s, xm)
+        gfull, free = self._torque_response(lp, k, pf.s_end, xm)
         out = np.zeros((sel.size, n2, n2))
         for i, j in enumerate(sel):
             r, c = int(self.st.joint[j]), int(self.st.col[j])
@@ -195,27 +201,51 @@ class LawSensitivity:
 
     def evaluate(self, xi, sensitivities=True, disturbances=False):
         """``(A_red, dA_red)`` (reduced 33 x 33, ``(p, 33, 33)``; ``dA_red`` None without
-        ``sensitivities``), both from one variational integration per domain along the
-        recorded orbit: ``A = prod D_k Pi_k Phi_k`` and ``dA`` by the product rule, each
-        domain's ``dPhi_k/dxi`` by quadrature (:meth:`_psi`).  With ``disturbances``,
-        ``(A_red, dA_red, B_red, dB_red)`` as well: the map's inputs ``x+ = A x + B w``
-        (:meth:`disturbance_names`) and their sensitivities ``(p, 33, m)``."""
+        ``sensitivities``) of this object's piece, both from one variational integration per
+        domain along the recorded orbit: ``A = prod D_k Pi_k Phi_k`` and ``dA`` by the product
+        rule, each domain's ``dPhi_k/dxi`` by quadrature (:meth:`_phi_psi`).  With
+        ``disturbances``, ``(A_red, dA_red, B_red, dB_red)`` as well: the map's inputs ``x+ = A
+        x + B w`` (:meth:`disturbance_names`) and their sensitivities ``(p, 33, m)``."""
+        out = self.evaluate_pieces(xi, [self.rules], sensitivities, disturbances)
+        return tuple(None if o is None else o[0] for o in out[:4 if disturbances else 2])
+
+    def evaluate_pieces(self, xi, pieces, sensitivities=True, disturbances=False):
+        """:meth:`evaluate` of every piece in ``pieces`` (``rule_override`` dicts, ``{}`` the
+        own one) at ``xi``, stacked along a first axis: ``(A, dA, B, dB)`` (None where not
+        asked).  The pieces share the flow and its variational integrations (at the corner they
+        differ only in the saltation of the domains they override), so several cost about as
+        much as one."""
         self.n_evaluations += 1
         lp, phases = self.phases(xi)
         orbit = self._orbit(lp, phases)
         n2 = 2 * self.robot.nq
-        Ms, dMs = [], []
+        domains = []
         for k, (ph, pf) in enumerate(zip(phases, orbit.phases)):
             sel = np.flatnonzero(self.st.domain == k) if sensitivities else np.zeros(0, int)
             phi, psi = self._phi_psi(lp, k, ph, pf, sel)
             D = np.asarray(ph.dreset(pf.x_minus), float).reshape(n2, n2)
-            DP = D @ hf._projection(ph, pf, n2)
-            if sel.size and self._force_ended(lp, k, pf):  # the saltation depends on xi too
-                dM = np.matmul(DP, psi) + np.matmul(np.matmul(D, self._dPi(lp, k, ph, pf, sel)),
-                                                    phi)
-            else:
-                dM = None if psi is None else np.matmul(DP, psi)
-            Ms.append(DP @ phi), dMs.append((sel, dM))
+            domains.append((sel, phi, psi, D, hf._projection(ph, pf, n2), lp.end_rule(k, pf)))
+        outs = [self._compose(lp, phases, orbit, domains, rules, sensitivities, disturbances)
+                for rules in pieces]
+        return tuple(None if outs[0][i] is None else np.stack([o[i] for o in outs])
+                     for i in range(4))
+
+    def _compose(self, lp, phases, orbit, domains, rules, sensitivities, disturbances):
+        """``(A_red, dA_red, B_red, dB_red)`` of the piece ``rules`` from the domains'
+        ``(sel, Phi, Psi, D, Pi, rule)`` of :meth:`evaluate_pieces`."""
+        n2 = 2 * self.robot.nq
+        Ms, dMs, ends = [], [], []
+        for k, (sel, phi, psi, D, Pi, rule) in enumerate(domains):
+            pf = orbit.phases[k]
+            if k in rules:
+                rule = rules[k]
+                Pi = lp.corner_projection(k, pf, rule)
+            DP = D @ Pi
+            dM = None if psi is None else np.matmul(DP, psi)
+            if sel.size and rule == "guard" and lp.rules()[k][0] == "liftoff":
+                # the force guard's saltation depends on xi too
+                dM = dM + np.matmul(np.matmul(D, self._dPi(lp, k, pf, sel)), phi)
+            Ms.append(DP @ phi), dMs.append((sel, dM)), ends.append(rule)
         right = [np.eye(n2)]
         for M in Ms:
             right.append(M @ right[-1])
@@ -229,25 +259,25 @@ class LawSensitivity:
             for k, (sel, dM) in enumerate(dMs):
                 if sel.size:
                     dA[sel] = np.matmul(np.matmul(left[k], dM), right[k])
-        out = (lp.reduce(A), None if dA is None else lp.reduce(dA))
         if not disturbances:
-            return out
-        B, dB = self._inputs(lp, phases, orbit, Ms, dMs, left, A, dA)
+            return lp.reduce(A), None if dA is None else lp.reduce(dA), None, None
+        B, dB = self._inputs(lp, phases, orbit, Ms, dMs, left, A, dA, ends)
         keep = lp.keep
-        return out + (B[keep], None if dB is None else dB[:, keep])
+        return (lp.reduce(A), None if dA is None else lp.reduce(dA), B[keep],
+                None if dB is None else dB[:, keep])
 
     def disturbance_names(self, lp=None):
         """The map's disturbance inputs, in the order of the columns of ``B``: ``push_forward``
         and ``push_lateral`` (a base impulse of :data:`PUSH_UNIT` N s in the world x or y
         direction at the section, on the base's centre of mass, the stance feet holding), then
         ``ground:<domain>`` for each domain that ends on a touchdown (a ground
-        :data:`GROUND_UNIT` m higher under that foot at that touchdown).  Contact friction
-        enters no input: the stance constraints are bilateral, so the map does not depend on
-        the ground's mu."""
-        lp = lp or self.model(np.zeros(self.st.size))
+        :data:`GROUND_UNIT` m higher under that foot at that touchdown; a zero column on a
+        piece where that domain's time rule ends it).  Contact friction enters no input: the
+        stance constraints are bilateral, so the map does not depend on the ground's mu."""
+        lp = lp or self.model(np.zeros(self.st.size), rules={})
         names = ["push_forward", "push_lateral"]
-        for d, (kind, _t, _c) in zip(lp.cycle.domains, lp.rules()):
-            if kind == "strike":
+        for d, edge in ((d, lp.cycle.edge_from(d.name)) for d in lp.cycle.domains):
+            if lp.switching == "contact" and edge.strike:
                 names.append(f"ground:{d.name}")
         return names
 
@@ -265,8 +295,9 @@ class LawSensitivity:
         dv = rb.impact(q, v, stance)[0] if stance else v
         return np.concatenate([np.zeros(n), np.asarray(dv, float)])
 
-    def _inputs(self, lp, phases, orbit, Ms, dMs, left, A, dA):
-        """``(B, dB)`` in full coordinates (rows; :meth:`disturbance_names` the columns).
+    def _inputs(self, lp, phases, orbit, Ms, dMs, left, A, dA, ends):
+        """``(B, dB)`` in full coordinates (rows; :meth:`disturbance_names` the columns);
+        ``ends`` the rule ending each domain on this piece ("guard" or "time").
 
         A push at the section enters as a state change ``e``: ``B = A e``, ``dB = dA e``.  A
         ground ``h`` higher at the touchdown that ends domain ``k`` makes the guard ``g - h``
@@ -280,16 +311,16 @@ class LawSensitivity:
         cols = [PUSH_UNIT * self.push_direction(x0, 0), PUSH_UNIT * self.push_direction(x0, 1)]
         B_cols = [A @ e for e in cols]
         dB_cols = [None if dA is None else dA @ e for e in cols]
-        for k, (ph, pf, (kind, _t, cap)) in enumerate(zip(phases, orbit.phases, lp.rules())):
-            if kind != "strike":
+        for k, (ph, pf) in enumerate(zip(phases, orbit.phases)):
+            edge = lp.cycle.edge_from(lp.cycle.domains[k].name)
+            if not (lp.switching == "contact" and edge.strike):
                 continue
-            if pf.time_triggered or cap - pf.s_end <= 1e-9 * cap:  # ended by a time rule
+            if ends[k] == "time":  # the time rule ends it: the touchdown's height moves nothing
                 b = np.zeros(n2)
             else:
-                s, xm = pf.s_end, np.asarray(pf.x_minus, float)
-                fm = np.asarray(ph.f(s, xm), float).reshape(-1)
-                D = np.asarray(ph.dreset(xm), float).reshape(n2, n2)
-                b = GROUND_UNIT * (D @ fm) / float(ph.grad_guard(s, xm) @ fm)
+                fm, dg, _gs = lp.guard_terms(k, pf)
+                D = np.asarray(ph.dreset(np.asarray(pf.x_minus, float)), float).reshape(n2, n2)
+                b = GROUND_UNIT * (D @ fm) / float(dg @ fm)
             B_cols.append(left[k] @ b)
             if dA is None:
                 dB_cols.append(None)
@@ -305,12 +336,6 @@ class LawSensitivity:
         B = np.stack(B_cols, axis=1)
         dB = None if dA is None else np.stack(dB_cols, axis=2)
         return B, dB
-
-    def _force_ended(self, lp, k, pf):
-        """Domain ``k`` ended on its lift-off force guard (not by its time rule)."""
-        kind, _tmin, cap = lp.rules()[k]
-        return kind == "liftoff" and not pf.time_triggered and (
-            self.rules.get(k) == "guard" or cap - pf.s_end > 1e-9 * cap)
 
     def _phi_psi(self, lp, k, ph, pf, sel, panels=QUAD_PANELS):
         """``(Phi_k, Psi_k)``: the domain's transition matrix and ``dPhi_k/dxi`` for the
@@ -396,8 +421,7 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     sens = LawSensitivity(g, robot, orbit, an.x_star)
     st = sens.st
     # near a corner of the switching rules: every piece of the map, one Lyapunov function
-    pieces = [sens] + [LawSensitivity(g, robot, orbit, an.x_star, st=st, rules=pc["override"])
-                       for pc in an.pieces]
+    pieces = [{}] + [pc["override"] for pc in an.pieces]
     times["record"] = time.perf_counter() - t
     _, phases0 = sens.phases(np.zeros(st.size))
     r0 = float(np.linalg.norm(hf.return_map(phases0, an.x_star, rtol=RTOL, atol=RTOL)
@@ -411,13 +435,13 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
 
     def evaluate(xi):
         t0 = time.perf_counter()
-        A, dA, _, _ = _stacked(pieces, xi, True)
+        A, dA, _, _ = sens.evaluate_pieces(xi, pieces, True)
         sens_t.append(time.perf_counter() - t0)
         return (A[0], dA[0]) if one else (A, dA)
 
     def evaluate_jacobian(xi):
         t0 = time.perf_counter()
-        A = _stacked(pieces, xi, False)[0]
+        A = sens.evaluate_pieces(xi, pieces, False)[0]
         jac_t.append(time.perf_counter() - t0)
         return A[0] if one else A
 
@@ -443,7 +467,7 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
             f"{target:g} with one Lyapunov function for every piece")
 
         def evaluate_robust(x, sensitivities):
-            A, dA, B, dB = _stacked(pieces, x, sensitivities, True)
+            A, dA, B, dB = sens.evaluate_pieces(x, pieces, sensitivities, True)
             return A, dA, B[..., cols], None if dB is None else dB[..., cols]
         rob = robust_stabilize(evaluate_robust, res.xi, target, max_iter=robust_iter,
                                radius0=radius0, log=say)
@@ -460,7 +484,7 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     times["fixed_point"] = time.perf_counter() - t
     an_x = _analysis(lp, an.x_star, fp, lin, {"fixed_point": times["fixed_point"]},
                      controller="stabilized", law=LAW, switching=lp.branches(lin.orbit))
-    _add_pieces(an_x, gx, RTOL)
+    _add_pieces(an_x, lin)
     times["certificate"] = time.perf_counter() - t
     say(f"[{LAW}] the written controller: fixed point {fp.history[0]:.2e} -> {fp.residual:.2e} "
         f"in {fp.iterations} Newton step(s), spectral radius {an_x.rho:.5f}"
@@ -468,9 +492,9 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
            if an_x.pieces else "") + f" (BMI on the recording: {res.rho:.5f})")
     if robust:  # the gain of the file as written, from its own fixed point and pieces
         t = time.perf_counter()
-        written = [LawSensitivity(g, robot, orbit, fp.x, st=st, rules=rules)
-                   for rules in [{}] + [pc["override"] for pc in an_x.pieces]]
-        A_w, _, B_w, _ = _stacked(written, xi, False, True)
+        written = LawSensitivity(g, robot, orbit, fp.x, st=st)
+        A_w, _, B_w, _ = written.evaluate_pieces(
+            xi, [{}] + [pc["override"] for pc in an_x.pieces], False, True)
         gain, _P = gain_bound(A_w, B_w[..., cols], target)
         out["gain_written"] = gain
         times["robust_certificate"] = time.perf_counter() - t
@@ -478,17 +502,6 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
             f"(input: {rob.gain_initial:.5g})")
     out.update(gait=law_gait(g, robot, orbit, st, xi, x_star=fp.x), analysis=an_x)
     return out
-
-
-def _stacked(pieces, xi, sensitivities, disturbances=False):
-    """``(A, dA, B, dB)`` of every piece's :meth:`LawSensitivity.evaluate` at ``xi``, stacked
-    along a first axis (None where not asked)."""
-    outs = [pc.evaluate(xi, sensitivities, disturbances) for pc in pieces]
-    out = [None] * 4
-    for i, first in enumerate(outs[0]):
-        if first is not None:
-            out[i] = np.stack([o[i] for o in outs])
-    return tuple(out)
 
 
 ROBUST_INPUTS = ("push", "ground")

@@ -994,7 +994,8 @@ class LawPoincare(_EdgeMaps):
         (the orbit's own piece), then every combination of the other rule at the domains whose
         end is within ``near`` T_v of its corner (``branches`` from :meth:`branches`): a small
         perturbation moves the end from one rule to the other, so near a corner the map is
-        piecewise smooth and a certificate must hold on every piece."""
+        piecewise smooth and a certificate must hold on every piece.  Each piece is linearized
+        at the corner (:meth:`piece_jacobian`)."""
         import itertools
 
         near_v = []
@@ -1006,6 +1007,60 @@ class LawPoincare(_EdgeMaps):
         for pick in itertools.product((False, True), repeat=len(near_v)):
             out.append({v: r for (v, r), on in zip(near_v, pick) if on})
         return out
+
+    def end_rule(self, v, pf):
+        """How domain ``v`` ended on its flow ``pf`` (a :class:`PhaseFlow` of :meth:`phases`):
+        ``"guard"`` (its contact guard, with the event-time correction) or ``"time"`` (its time
+        rule, a guard already crossed at its first check, or a time-triggered domain)."""
+        kind, _tmin, cap = self.rules()[v]
+        if kind == "time" or pf.time_triggered \
+                or cap - pf.s_end <= 1e-9 * float(self.durations[v]):
+            return "time"
+        return "guard"
+
+    def guard_terms(self, v, pf):
+        """``(f-, dg/dx, dg/ds)`` of domain ``v``'s contact guard (:meth:`_guard`, without its
+        time rule) at the end of its flow ``pf``, whichever rule ended it there."""
+        ev = self._evaluator(v)
+        s, xm = float(pf.s_end), np.asarray(pf.x_minus, float)
+        _g, gx, gs = self._guard(v, ev)
+        return (np.asarray(ev(s, xm, jac=False)["f"], float), np.asarray(gx(s, xm), float),
+                float(gs(s, xm)))
+
+    def corner_projection(self, v, pf, rule):
+        """The saltation projection of domain ``v`` at the end of its flow ``pf`` had ``rule``
+        ended it there: ``I`` for ``"time"``, ``I - f- dg^T / (dg . f- + g_s)`` for
+        ``"guard"`` (the contact guard's event-time correction, even if the time rule fired)."""
+        n2 = 2 * self.n
+        if rule == "time":
+            return np.eye(n2)
+        if rule != "guard":
+            raise ValueError(f"rule: expected 'time' or 'guard', got {rule!r}")
+        fm, dg, gs = self.guard_terms(v, pf)
+        den = float(dg @ fm) + gs
+        if not den < 0.0:
+            raise ValueError(f"domain {self.cycle.domains[v].name}: its contact guard is not "
+                             f"falling at the end of its flow (rate {den:.3e}): no corner there")
+        return np.eye(n2) - np.outer(fm, dg) / den
+
+    def piece_jacobian(self, lin, rules):
+        """The full Jacobian of the piece ``rules`` (a ``rule_override`` of :meth:`pieces`) at
+        the corner, from ``lin`` (:func:`~quadhzd.stability.core.hybrid_flow.linearize` of this
+        map's own piece at its fixed point): the same flow and transition matrices, the domains
+        of ``rules`` with the other rule's saltation (:meth:`corner_projection`).
+
+        At the corner both rules fire together and both pieces have the same flow; the orbit is
+        within ``CORNER_NEAR`` T_v of it, so this is each piece's Jacobian to first order in
+        that distance.  Integrating the other rule from the fixed point instead would follow
+        the guard rule past the designed duration, where the deployed law never runs (its time
+        rule ends the domain there) and a recorded feed-forward is only held."""
+        n2 = 2 * self.n
+        A = np.eye(n2)
+        for k, (Phi, Pi, D, pf) in enumerate(zip(lin.Phi, lin.Pi, lin.DDelta, lin.orbit.phases)):
+            if k in rules:
+                Pi = self.corner_projection(k, pf, rules[k])
+            A = D @ Pi @ Phi @ A
+        return A
 
     def with_rules(self, rule_override=None, ground=None):
         """This map with ``rule_override`` (one piece of :meth:`pieces`) and ``ground`` (None:
