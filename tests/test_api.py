@@ -8,6 +8,7 @@ domain, stable at its own gain: no BMI), in an empty current folder with the out
 """
 
 import contextlib
+import dataclasses
 import inspect
 import io
 import os
@@ -325,8 +326,7 @@ def test_a_run_says_what_it_did_instead_and_a_urdf_mismatch_names_the_file(tmp_p
     """simulate's notes (no fixed point of the vc law stored: the run starts from the first
     state) are lines of the run, in ``result.notes`` too; a gait of another version of its
     robot's URDF is a warning that names the file."""
-    g = q.Gait.load(WALK)
-    g.urdf_sha256 = "f" * 64
+    g = dataclasses.replace(q.Gait.load(WALK), urdf_sha256="f" * 64)
     path = g.save(tmp_path / "other_urdf.npz")
     events = []
     res = q.simulate(path, options={"controller": "vc", "steps": 1}, callbacks=events.append)

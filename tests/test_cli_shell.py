@@ -7,6 +7,7 @@ its one-line errors; the public functions' warnings and notes go to stderr.  In-
 
 import argparse
 import ast
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -136,8 +137,7 @@ def test_a_field_of_the_public_api_is_named_by_the_flag_of_the_command(tmp_path)
 def test_the_public_functions_warnings_and_notes_go_to_stderr(tmp_path):
     from quadhzd import Gait
 
-    g = Gait.load(WALK)
-    g.urdf_sha256 = "f" * 64
+    g = dataclasses.replace(Gait.load(WALK), urdf_sha256="f" * 64)
     g.save(tmp_path / "other.npz")
     code, out, err = run(["simulate", "other.npz", "--controller", "vc", "--steps", "1", "--json"],
                          tmp_path)

@@ -26,6 +26,7 @@ from quadhzd.io.cycles import cycle_from, load_cycle
 from quadhzd.io.gaitfile import Gait, example_gait
 
 TROT = Path(__file__).parent / "data" / "vision60_trot_n5.npz"
+WALK_FILE = Path(__file__).resolve().parents[1] / "gaits" / "vision60_walk.npz"
 RENAME = {"D1": "diagA", "D2": "tripleA", "D3": "diagB", "D4": "tripleB"}
 
 
@@ -164,16 +165,16 @@ def test_version_1_file_loads_with_the_builtin_cycle():
     assert "format 1" in g.summary()
 
 
-def test_save_writes_version_2_with_cycle_and_foot_frames(tmp_path):
+def test_save_writes_version_3_with_cycle_and_foot_frames(tmp_path):
     g = Gait.load(TROT)
     path = g.save(tmp_path / "trot.npz")
     raw = _raw(path)
-    assert int(raw["format_version"]) == 2
+    assert int(raw["format_version"]) == 3
     meta = json.loads(str(raw["meta_json"]))
     assert meta["cycle"] == trot().to_dict()
-    assert meta["foot_frames"] == g.foot_frames
+    assert meta["layout"]["foot_frames"] == g.foot_frames
     back = Gait.load(path)
-    assert back.format_version == 2 and back.cycle == g.cycle and back.meta == g.meta
+    assert back.format_version == 3 and back.cycle == g.cycle and back.meta == g.meta and back == g
 
 
 def test_custom_cycle_survives_save_and_load(tmp_path):
@@ -201,14 +202,30 @@ def test_stored_cycle_must_match_the_domains(tmp_path):
              lam=g.lam, alpha=g.alpha, epsilon=g.epsilon, meta=bad)
 
 
-def test_no_cycle_for_an_unknown_gait_name():
+def test_no_stored_cycle_and_an_unknown_gait_name_the_domains_and_edges_give_it():
+    """A flat meta without a cycle whose gait name is no built-in cycle: its cycle is the one its
+    domains and edges describe (the edges' strike and lift, or for a version-1 edge its feet:
+    one standing in the source domain lifts, another strikes); none, a one-line error."""
     g = Gait.load(TROT)
     meta = {k: v for k, v in g.meta.items() if k != "cycle"}
     other = Gait(robot=g.robot, gait="canter", t=g.t, q=g.q, dq=g.dq, ddq=g.ddq, u=g.u,
                  domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon, meta=meta)
-    assert "cycle" not in other.meta
-    with pytest.raises(GaitFileError, match="stores no cycle .* not a built-in gait"):
-        _ = other.cycle
+    assert other.cycle.name == "canter"
+    assert other.cycle.domains == trot().domains and other.cycle.edges == trot().edges
+    v1 = dict(meta, edges=[{k: e[k] for k in ("source", "target", "kind", "feet", "relabel")}
+                           for e in meta["edges"]])
+    walk_file = Gait.load(WALK_FILE)
+    flat = {k: v for k, v in walk_file.meta.items() if k != "cycle"}
+    flat["edges"] = [{k: e[k] for k in ("source", "target", "kind", "feet", "relabel")} for e in flat["edges"]]
+    kw = dict(robot=g.robot, t=walk_file.t, q=walk_file.q, dq=walk_file.dq, ddq=walk_file.ddq, u=walk_file.u,
+              domain=walk_file.domain, lam=walk_file.lam, alpha=walk_file.alpha, epsilon=walk_file.epsilon)
+    assert Gait(gait="amble2", meta=flat, **kw).cycle.edges == walk().edges  # an edge that strikes and lifts
+    assert Gait(robot=g.robot, gait="canter", t=g.t, q=g.q, dq=g.dq, ddq=g.ddq, u=g.u, domain=g.domain,
+                lam=g.lam, alpha=g.alpha, epsilon=g.epsilon, meta=v1).cycle.edges == trot().edges
+    flat["edges"][1]["relabel"] = False  # then no edge relabels: not the cycle its stances make
+    with pytest.raises(GaitFileError, match="stores no cycle .* not a built-in gait, and its domains and edges "
+                                            "make no cycle .*leaves feet"):
+        Gait(gait="amble2", meta=flat, **kw)
 
 
 # ------------------------------------------------------------------ simulate / analyze
@@ -276,8 +293,8 @@ def test_optimizer_stores_the_cycle_it_used(robot):
                    cycle=custom)
     g = res.gait
     assert g.gait == "mywalk" and g.cycle == custom
-    assert g.meta["foot_frames"] == robot.foot_frame_names
-    assert [d["name"] for d in g.meta["domains"]] == ["left", "right"]
+    assert g.foot_frames == robot.foot_frame_names
+    assert [d.name for d in g.cycle.domains] == ["left", "right"]
 
 
 # ------------------------------------------------------------------ CLI

@@ -6,6 +6,7 @@ failed rounds and of the command line with stubs (fast).
 """
 
 import copy
+import dataclasses
 import json
 from pathlib import Path
 from types import SimpleNamespace
@@ -17,6 +18,7 @@ import quadhzd.opt
 from quadhzd.cli.app import main
 from quadhzd.errors import QuadhzdError
 from quadhzd.io.gaitfile import Gait
+from quadhzd.io.parts import StabilizedController
 from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, Verbose
 from quadhzd.stability import design
@@ -58,8 +60,7 @@ def test_walk_is_stable_in_round_0(robot):
 
 
 def _fake_report(gait, ok):
-    out = copy.deepcopy(gait)
-    out.meta["stability"] = {"stable": ok}
+    out = dataclasses.replace(gait, controller=StabilizedController(certificate={"stable": ok}))
     return SimpleNamespace(status="stabilized" if ok else "not_converged", ok=ok,
                            rho_before=1.3, rho_after=0.6 if ok else 0.8, epsilon=20.0,
                            checks=[], region={}, gait=out)

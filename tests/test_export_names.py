@@ -7,6 +7,7 @@ files with the name's ``/`` replaced and skip the file name when it still cannot
 """
 
 import csv
+import dataclasses
 import json
 import os
 import re
@@ -16,6 +17,7 @@ import sys
 
 import pytest
 
+from quadhzd.hybrid import GaitCycle
 from quadhzd.io.export import export_gait
 from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
@@ -141,17 +143,24 @@ int main(void)
 """
 
 
+def _renamed_domains(gait, name):
+    """``gait`` whose cycle's domains are named ``name`` + their index."""
+    cyc = gait.cycle
+    names = {d.name: f"{name}{v}" for v, d in enumerate(cyc.domains)}
+    cycle = GaitCycle(cyc.name, tuple(dataclasses.replace(d, name=names[d.name]) for d in cyc.domains),
+                      tuple(dataclasses.replace(e, source=names[e.source], target=names[e.target])
+                            for e in cyc.edges), cyc.allow_flight)
+    return dataclasses.replace(gait, cycle=cycle)
+
+
 def _hostile_gait(folder, name):
     """The shipped walk with ``name`` as its gait and robot name and in its domain names,
     saved under a file name made of ``name`` (or ``gait.npz``)."""
-    gait = Gait.load(WALK)
-    gait.gait, gait.robot = name, name
-    for v, d in enumerate(gait.meta["domains"]):
-        d["name"] = name + str(v)
+    gait = _renamed_domains(dataclasses.replace(Gait.load(WALK), gait=name, robot=name), name)
     path = gait.save(folder / (_file_name(name, ".npz") or "gait.npz"))
     back = Gait.load(path)  # the names survive the gait file
     assert (back.gait, back.robot) == (name, name)
-    assert [d["name"] for d in back.meta["domains"]] == [name + "0", name + "1"]
+    assert [d.name for d in back.cycle.domains] == [name + "0", name + "1"]
     return path
 
 
@@ -236,10 +245,7 @@ def test_export_command_on_hostile_names(tmp_path):
     of a hostile (and non-UTF-8) name, written under another; then a hostile robot name: exit
     2, one line, nothing written."""
     name = HOSTILE["injection"] + HOSTILE["newline"] + HOSTILE["trigraph_backslash"]
-    gait = Gait.load(WALK)
-    gait.gait = name
-    for v, d in enumerate(gait.meta["domains"]):
-        d["name"] = f"{name}{v}??=\0\ud800"
+    gait = _renamed_domains(dataclasses.replace(Gait.load(WALK), gait=name), f"{name}??=\0\ud800")
     source = gait.save(tmp_path / (os.fsdecode(b"in\xff\n*.npz")))
     out = os.fsdecode(b"out\xfe \n??=.h")
     res = _quadhzd("export", os.fsencode(source.name), "--format", "c-header", "-o", os.fsencode(out),
@@ -253,11 +259,11 @@ def test_export_command_on_hostile_names(tmp_path):
     scalars, arrays = _string_constants(text)
     assert _decode(scalars["qhzd_gait_name"]) == name
     assert _decode(scalars["qhzd_source_file"]) == source.name
-    assert [_decode(b) for b in arrays["qhzd_domain_names"]] == [d["name"] for d in gait.meta["domains"]]
+    assert [_decode(b) for b in arrays["qhzd_domain_names"]] == [d.name for d in gait.cycle.domains]
     if HAS_GCC:
         assert len(_compile_and_print(header)) == 5
 
-    gait.robot = HOSTILE["newline"]
+    gait = dataclasses.replace(gait, robot=HOSTILE["newline"])
     bad = gait.save(tmp_path / "bad_robot.npz")
     before = snapshot(tmp_path)
     code, _, err = run(["export", bad, "--format", "c-header", "-o", "bad.h"], tmp_path)

@@ -3,6 +3,7 @@
 the sha256 of the bytes it parsed, even when the file is replaced while the export runs.
 """
 
+import dataclasses
 import hashlib
 import json
 
@@ -15,9 +16,7 @@ from clicontract import WALK, assert_one_line_error, run, snapshot
 
 
 def _gait_with(folder, name="g.npz", **attrs):
-    gait = Gait.load(WALK)
-    for key, value in attrs.items():
-        setattr(gait, key, value)
+    gait = dataclasses.replace(Gait.load(WALK), **attrs)
     return gait.save(folder / name)
 
 

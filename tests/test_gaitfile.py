@@ -1,25 +1,30 @@
 """The gait result file: exact round trip, one-line errors, atomic save, full-cycle mirror."""
 
+import dataclasses
 import json
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from quadhzd.errors import GaitFileError
 from quadhzd.io.gaitfile import FORMAT_VERSION, REQUIRED_FIELDS, Gait, contact_summary, example_gait, friction_ratio
+from quadhzd.io.parts import StabilizedController
 
 ARRAYS = ("t", "q", "dq", "ddq", "u", "domain", "lam", "alpha")
+SHIPPED = Path(__file__).resolve().parents[1] / "gaits"
 
 
 @pytest.fixture
 def gait():
+    """The example gait with a controller's arrays (no H0: those need an orbit) and two extras."""
     g = example_gait()
-    g.extras["xi"] = np.linspace(0.0, 1.0, 7)
-    g.extras["H0"] = np.eye(12, 18)
-    g.extras["eig_after"] = np.array([0.8877, -0.1507 + 0.8661j, -0.1507 - 0.8661j])
-    g.extras["bmi_log_json"] = np.array(json.dumps([{"iter": 1, "rho": 1.1}]))
-    return g
+    controller = StabilizedController(
+        xi=np.linspace(0.0, 1.0, 7), eig_after=np.array([0.8877, -0.1507 + 0.8661j, -0.1507 - 0.8661j]),
+        bmi_log_json=json.dumps([{"iter": 1, "rho": 1.1}]))
+    return dataclasses.replace(g, controller=controller,
+                               extra_arrays={"grid": np.eye(12, 18), "note": np.array("kept as written")})
 
 
 def _raw(path):
@@ -48,7 +53,8 @@ def test_round_trip_exact(tmp_path, gait):
     assert (back.robot, back.gait, back.urdf_sha256, back.epsilon) == (
         gait.robot, gait.gait, gait.urdf_sha256, gait.epsilon)
     assert back.meta == gait.meta
-    assert set(back.extras) == set(gait.extras)
+    assert back == gait
+    assert set(back.extras) == set(gait.extras) == {"xi", "eig_after", "bmi_log_json", "grid", "note"}
     for name, arr in gait.extras.items():
         assert back.extras[name].dtype == arr.dtype
         np.testing.assert_array_equal(back.extras[name], arr)
@@ -63,14 +69,21 @@ def test_round_trip_exact(tmp_path, gait):
 def test_numpy_alone_reads_the_documented_fields(tmp_path, gait):
     raw = _raw(gait.save(tmp_path / "g.npz"))
     assert set(REQUIRED_FIELDS) <= set(raw)
-    assert int(raw["format_version"]) == FORMAT_VERSION == 2
+    assert int(raw["format_version"]) == FORMAT_VERSION == 3
     assert raw["robot"].shape == () and str(raw["robot"]) == "vision60"
     k = raw["t"].shape[0]
     assert raw["q"].shape == (k, 18) and raw["u"].shape == (k, 12) and raw["lam"].shape == (k, 12)
     meta = json.loads(str(raw["meta_json"]))
-    assert len(meta["domains"]) == raw["alpha"].shape[0]
+    assert list(meta) == ["layout", "cycle", "mirror", "domains", "step_period", "mean_speed", "solve",
+                          "controller", "provenance"]
+    assert len(meta["layout"]["q_names"]) == raw["q"].shape[1] and len(meta["layout"]["actuated"]) == 12
+    assert len(meta["domains"]) == len(meta["cycle"]["domains"]) == raw["alpha"].shape[0]
+    assert sum(d["duration"] for d in meta["domains"]) == pytest.approx(raw["t"][-1] - raw["t"][0])
     assert meta["step_period"] == pytest.approx(raw["t"][-1] - raw["t"][0])
-    assert {"speed", "mean_speed", "mu", "solver", "created", "quadhzd_version"} <= set(meta)
+    assert {"speed", "mu", "transcription", "solver"} <= set(meta["solve"])
+    assert {"status", "success", "cost"} <= set(meta["solve"]["solver"])
+    assert {"created", "quadhzd_version"} <= set(meta["provenance"])
+    assert set(meta["mirror"]) == {"q_perm", "q_sign", "u_perm", "u_sign", "foot_perm"}
 
 
 def test_missing_file_and_not_npz(tmp_path):
@@ -129,7 +142,7 @@ def test_missing_field(tmp_path, gait, field):
     ("q", (22, 17), "expected (K=22, 18)"),
     ("dq", (21, 18), "expected (K=22, 18)"),
     ("domain", (20,), "expected (K=22,)"),
-    ("lam", (22, 13), "expected (K=22, 3*feet)"),
+    ("lam", (22, 13), "expected (K=22, 12) (meta 'layout.feet' names 4 feet)"),
     ("alpha", (2, 11, 6), "expected (V, 12, M+1)"),
 ])
 def test_wrong_shape(tmp_path, gait, field, shape, expected):
@@ -148,7 +161,7 @@ def test_bad_version(tmp_path, gait):
     with pytest.raises(GaitFileError) as exc:
         Gait.load(tmp_path / "v7.npz")
     assert str(exc.value) == (f"{tmp_path / 'v7.npz'}: format_version 7 is not supported "
-                              "(this quadhzd reads 1 and 2)")
+                              "(this quadhzd reads 1, 2 and 3)")
 
 
 def test_object_array_rejected(tmp_path, gait):
@@ -158,11 +171,13 @@ def test_object_array_rejected(tmp_path, gait):
     with pytest.raises(GaitFileError) as exc:
         Gait.load(tmp_path / "obj.npz")
     _assert_one_line(exc, "obj.npz", "'junk'", "object")
-    # and a Gait refuses to carry one
-    gait.extras.clear()
+    # and a Gait refuses to carry one, given in the stored form or as a typed part
     with pytest.raises(GaitFileError) as exc:
         Gait(**_kwargs(gait), extras={"junk": np.array([None], dtype=object)})
     _assert_one_line(exc, "'junk'")
+    with pytest.raises(GaitFileError) as exc:
+        dataclasses.replace(gait, extra_arrays={"junk": np.array([None], dtype=object)})
+    _assert_one_line(exc, "'junk'", "object")
 
 
 def _kwargs(g):
@@ -172,19 +187,57 @@ def _kwargs(g):
 
 
 @pytest.mark.parametrize("mutate, needle", [
-    (lambda m: m.pop("relabel"), "'relabel'"),
-    (lambda m: m["relabel"].update(q_perm=list(range(17)) + [0]), "q_perm"),
+    (lambda m: m.pop("mirror"), "lacks key 'mirror'"),
+    (lambda m: m["mirror"].update(q_perm=list(range(17)) + [0]), "meta 'mirror.q_perm' must be a permutation"),
+    (lambda m: m["mirror"].update(foot_perm=[1, 2, 3, 0]), "meta 'mirror.foot_perm' is not an involution"),
+    (lambda m: m["domains"].pop(), "meta 'domains' must be a list of 2 domains"),
+    (lambda m: m["domains"][0].update(stance=["XX"]), "meta 'domains[0]'.stance must list names from meta "
+                                                      "'layout.feet'"),
+    (lambda m: m["domains"][1].update(duration=0.5), "meta 'domains[1]'.duration 0.5 s differs"),
+    (lambda m: m["cycle"]["edges"][0].update(kind="bounce"), "meta 'cycle': cycle 'example': 'edges[0].kind'"),
+    (lambda m: m["domains"][0].update(stance=["FL", "FR"]), "meta 'cycle' domain 0 (diag) stands on"),
+    (lambda m: m["layout"].update(actuated=["a"] * 11), "(meta 'layout.actuated' names 11 motors)"),
+    (lambda m: m["layout"].pop("feet"), "lacks key 'layout.feet'"),
+    (lambda m: m.update(step_period=0.5), "meta 'step_period' 0.5 differs from t[-1] - t[0]"),
+    (lambda m: m["solve"]["solver"].pop("success"), "meta 'solve.solver' must be an object with at least"),
+    (lambda m: m["solve"]["solver"].update(iterations="many"), "meta 'solve.solver.iterations' must be an integer"),
+    (lambda m: m["solve"].update(mu=0), "meta 'solve.mu' must be a friction coefficient > 0"),
+    (lambda m: m["solve"].update(nodes=[3]), "meta 'solve.nodes' must be a list of 2 node counts"),
+    (lambda m: m.pop("solve"), "lacks key 'solve'"),
+    (lambda m: m.update(controller={"law": "sway"}), "meta 'controller.law' is 'sway', expected one of"),
+    (lambda m: m.update(other={"cycle": 1}), "meta 'other.cycle' is the key of a part"),
+    (lambda m: m.update(speed=0.3), "unknown key 'speed'"),
+])
+def test_bad_meta(tmp_path, gait, mutate, needle):
+    """A version-3 file's meta_json, broken: one line naming the key by its path."""
+    raw = _raw(gait.save(tmp_path / "g.npz"))
+    meta = json.loads(str(raw["meta_json"]))
+    mutate(meta)
+    raw["meta_json"] = np.array(json.dumps(meta))
+    _write_raw(tmp_path / "bad.npz", raw)
+    with pytest.raises(GaitFileError) as exc:
+        Gait.load(tmp_path / "bad.npz")
+    _assert_one_line(exc, "bad.npz", needle)
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda m: m.pop("relabel"), "lacks key 'relabel'"),
+    (lambda m: m["relabel"].update(q_perm=list(range(17)) + [0]), "meta 'relabel.q_perm' must be a permutation"),
     (lambda m: m["relabel"].update(foot_perm=[1, 2, 3, 0]), "foot_perm"),
     (lambda m: m["domains"].pop(), "domains"),
     (lambda m: m["domains"][0].update(stance=["XX"]), "domains[0]"),
     (lambda m: m["edges"][0].update(kind="bounce"), "edges[0]"),
     (lambda m: m["edges"][1].update(target=5), "edges[1]"),
-    (lambda m: m.update(actuated=["a"] * 11), "actuated"),
+    (lambda m: m.update(actuated=["a"] * 11), "(meta 'actuated' names 11 motors)"),
     (lambda m: m.update(step_period=0.5), "step_period"),
-    (lambda m: m["solver"].pop("success"), "solver"),
+    (lambda m: m["solver"].pop("success"), "meta 'solver' must be an object"),
+    (lambda m: m["solver"].update(success="yes"), "meta 'solver.success' must be true or false"),
+    (lambda m: m.update(law=["io"]), "meta 'law' must be a string"),
+    (lambda m: m.update(stability=[]), "meta 'stability' must be an object"),
 ])
-def test_bad_meta(tmp_path, gait, mutate, needle):
-    raw = _raw(gait.save(tmp_path / "g.npz"))
+def test_bad_meta_of_a_version_2_file(tmp_path, mutate, needle):
+    """Today's files (version 2, flat meta_json) are read with the messages they had."""
+    raw = _raw(SHIPPED / "vision60_walk_stable.npz")
     meta = json.loads(str(raw["meta_json"]))
     mutate(meta)
     raw["meta_json"] = np.array(json.dumps(meta))
@@ -234,14 +287,13 @@ def test_save_is_atomic(tmp_path, gait, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["trot.npz"]
     monkeypatch.setattr(np, "savez", real_savez)
     changed.save(path)
-    assert Gait.load(path).meta["speed"] == 0.9
+    assert Gait.load(path).solve.speed == 0.9
     assert sorted(p.name for p in tmp_path.iterdir()) == ["trot.npz"]
 
 
 def test_full_cycle_mirror_and_time(gait):
     k = gait.t.size
-    rel = gait.meta["relabel"]
-    p, s = np.asarray(rel["q_perm"]), np.asarray(rel["q_sign"])
+    p, s = gait.mirror.q_perm, gait.mirror.q_sign
     np.testing.assert_array_equal(p[p], np.arange(18))
     np.testing.assert_array_equal(s * s[p], np.ones(18))
     np.testing.assert_array_equal(gait.mirror_q(gait.mirror_q(gait.q)), gait.q)
@@ -281,7 +333,7 @@ def test_mirrored_forces_negate_fy(gait):
 
 def test_desired_outputs_follow_bezier(gait):
     d0 = gait.domain == 0
-    tl = gait.t[d0] - gait.meta["domains"][0]["t0"]
+    tl = gait.t[d0] - gait.t[d0][0]
     y = gait.desired_outputs(tl, 0)
     assert y.shape == (tl.size, 12)
     np.testing.assert_allclose(y, gait.q[d0][:, 6:], atol=1e-4)  # fitted to the joints
@@ -323,12 +375,15 @@ def test_meta_is_strict_json_and_numpy_values_are_accepted(tmp_path):
                 options={"range": (0.7, 1.4), "grid": np.arange(3)})
     g2 = Gait(robot=g.robot, gait=g.gait, t=g.t, q=g.q, dq=g.dq, ddq=g.ddq, u=g.u,
               domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon, meta=meta)
+    assert g2.solve.cost is None and g2.solve.iterations == 3 and g2.solve.wall_time == 1.5
+    assert g2.solve.options == {"range": [0.7, 1.4], "grid": [0, 1, 2]}
     raw = _raw(g2.save(tmp_path / "g.npz"))
     text = str(raw["meta_json"])
     assert "Infinity" not in text and "NaN" not in text
     back = json.loads(text)
-    assert back["solver"]["cost"] is None and back["solver"]["iterations"] == 3
-    assert back["options"] == {"range": [0.7, 1.4], "grid": [0, 1, 2]}
-    assert list(back) == list(g2.meta)  # key order kept
+    assert "cost" not in back["solve"]["solver"] and back["solve"]["solver"]["iterations"] == 3
+    assert back["solve"]["options"] == {"range": [0.7, 1.4], "grid": [0, 1, 2]}
+    assert list(back["solve"]["options"]) == ["range", "grid"]  # key order kept
     assert Gait.load(tmp_path / "g.npz").meta == g2.meta
+    assert Gait.load(tmp_path / "g.npz") == g2
     assert "cost None" in g2.summary()

@@ -2,6 +2,7 @@
 quantities in our coordinates equal Pinocchio's; the io law realizes its output dynamics in
 MuJoCo on a standing pose; 2 s of every controller on a shipped stabilized gait."""
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -92,9 +93,8 @@ def _standing_output_dynamics(robot, linearization, solimp=pb.CONTACT_SOLIMP):
     lets a foot accelerate by R lam (R = (1-d)/d diag(J M^-1 J^T)), which the rigid-contact law
     does not model; measured ~1e-2 of |ydd| scale, so 10 % of the largest commanded term.
     """
-    gait = standing_gait(robot, n_domains=1, duration=5.0)
     eps = 10.0
-    gait.epsilon = eps
+    gait = dataclasses.replace(standing_gait(robot, n_domains=1, duration=5.0), epsilon=eps)
     out = pb.GaitOutputs(gait, robot)
     model = pb.build_mjcf(robot, solimp=solimp)
     data = mujoco.MjData(model)
@@ -193,8 +193,7 @@ def test_engine_io_output_dynamics_realized_in_mujoco_standing(robot):
 
 def test_io_stands_in_mujoco(robot):
     """Standing gait (two 0.25 s domains, relabeling), io at eps 10, 1 kHz: stands 1 s."""
-    gait = standing_gait(robot)
-    gait.epsilon = 10.0
+    gait = dataclasses.replace(standing_gait(robot), epsilon=10.0)
     res = pb.playback(gait, robot, seconds=1.0, controller="io")
     assert res.survived, res.summary()
     assert abs(res.q[-1, 2] - robot.standing_height) < 0.005

@@ -1,5 +1,6 @@
 """Figures are built from the gait file's data, named predictably, and written atomically."""
 
+import dataclasses
 import subprocess
 import sys
 
@@ -88,7 +89,7 @@ def test_torque_figure_uses_the_file_data(tmp_path, gait):
 
 def test_effort_limit_from_meta(gait):
     g = example_gait()
-    g.meta["effort_limit"] = [87.5] * 12
+    g = dataclasses.replace(g, solve=dataclasses.replace(g.solve, effort_limit=(87.5,) * 12))
     ax = plots.torques(g).axes[1]
     assert sorted(float(line.get_ydata()[0]) for line in ax.lines[4:6]) == [-87.5, 87.5]
 

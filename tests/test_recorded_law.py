@@ -1,6 +1,7 @@
 """What was certified is what is run: playback and robustness default to the law a gait file
 records (``Gait.law``); a file that certifies nothing keeps the old defaults."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -15,7 +16,7 @@ pytest.importorskip("mujoco")
 
 def _with_law(tmp_path, law):
     g = Gait.load(GAITS / "vision60_walk_stable.npz")
-    g.meta["law"] = law
+    g = dataclasses.replace(g, controller=dataclasses.replace(g.controller, law=law))
     return g.save(tmp_path / f"walk_{law}.npz")
 
 

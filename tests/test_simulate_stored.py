@@ -6,6 +6,7 @@ The stabilized file is made quickly without the BMI: the small trot
 ``gait_stability._stable_gait`` (the writer of ``quadhzd stabilize``).
 """
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -15,6 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from quadhzd.errors import GaitFileError
 from quadhzd.io.gaitfile import Gait
 from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.sim.runs import (
@@ -117,10 +119,9 @@ def test_gamma_feedback_vanishes_on_the_orbit(setup, tmp_path):
     _, plain = gait_controller(rp.robot, stable)
     e = [section_errors(simulate(rp.robot, cycle, c, x0, steps=4), x_star, 1) for c in (ctl, plain)]
     assert abs(e[0][1] - e[1][1]) > 1e-6  # the feedback acts off the orbit
-    bad = dict(extras)
-    bad["Gamma"] = gamma.copy()
-    bad["Gamma"][0, 0, 0] = 1.0  # feeds back the x position
-    g.extras = bad
+    bad = gamma.copy()
+    bad[0, 0, 0] = 1.0  # feeds back the x position
+    g = dataclasses.replace(g, controller=dataclasses.replace(g.controller, Gamma=bad))
     with pytest.raises(ValueError, match="Gamma"):
         gait_controller(rp.robot, g)
 
@@ -133,9 +134,12 @@ def test_which_controller(setup):
     assert controller_kind(stable, "pd") == "pd"
     _, ctl = gait_controller(setup.rp.robot, stable, nominal=True)
     assert ctl.label == "nominal" and ctl._desired is None
-    partial = SimpleNamespace(extras={k: v for k, v in stable.extras.items() if k != "orbit_ddq"})
-    with pytest.raises(ValueError, match="orbit_ddq"):
-        controller_kind(partial)
+    # a stabilized controller without its whole orbit is no gait (controller_kind relies on it)
+    partial = {k: v for k, v in stable.extras.items() if k != "orbit_ddq"}
+    with pytest.raises(GaitFileError, match="field 'orbit_ddq' is missing: the stabilized controller's outputs"):
+        Gait(robot=stable.robot, gait=stable.gait, t=stable.t, q=stable.q, dq=stable.dq, ddq=stable.ddq,
+             u=stable.u, domain=stable.domain, lam=stable.lam, alpha=stable.alpha, epsilon=stable.epsilon,
+             meta=stable.meta, extras=partial)
     with pytest.raises(ValueError, match="^controller: expected 'io', 'vc', 'vc\\+ff', 'pd', got 'lqr'"):
         controller_kind(stable, "lqr")
 
@@ -202,13 +206,8 @@ def test_cli_simulate_bad_options(setup, tmp_path):
     res = _cli("simulate", str(setup.path), "--controller", "pd", "--nominal")
     assert res.returncode == 2 and "--nominal" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
-    stable = setup.stable
-    broken = Gait(robot=stable.robot, gait=stable.gait, urdf_sha256=stable.urdf_sha256,
-                  t=stable.t, q=stable.q, dq=stable.dq, ddq=stable.ddq, u=stable.u,
-                  domain=stable.domain, lam=stable.lam, alpha=stable.alpha,
-                  epsilon=stable.epsilon, meta=stable.meta,
-                  extras={k: v for k, v in stable.extras.items() if k != "orbit_q"})
-    broken.save(tmp_path / "broken.npz")
+    with np.load(setup.path, allow_pickle=False) as f:  # a stabilized file without its orbit_q
+        np.savez(tmp_path / "broken.npz", **{k: f[k] for k in f.files if k != "orbit_q"})
     res = _cli("simulate", str(tmp_path / "broken.npz"), "--json")
     assert res.returncode == 2 and "orbit_q" in res.stderr and res.stdout == ""
     assert len(res.stderr.strip().splitlines()) == 1

@@ -1,91 +1,108 @@
 """The gait result file: a versioned ``.npz`` that any tool can read with numpy alone.
 
 A :class:`Gait` holds one designed periodic gait (one *half* cycle; the second half is the
-left/right mirror of the first) and owns :meth:`Gait.save` / :meth:`Gait.load`.
+left/right mirror of the first) as a frozen object of typed parts, and owns :meth:`Gait.save` /
+:meth:`Gait.load`:
 
-Reading a gait file without quadhzd::
+* the arrays ``t``, ``q``, ``dq``, ``ddq``, ``u``, ``domain``, ``lam``, ``alpha`` and the output
+  gain ``epsilon``; ``durations`` of the domains;
+* ``layout`` (:class:`~quadhzd.io.parts.Layout`: the robot's coordinates by name, hence the
+  sizes ``nq``, ``nu`` and the feet), ``cycle`` (:class:`~quadhzd.hybrid.GaitCycle`), ``mirror``
+  (:class:`~quadhzd.model.mirror.Mirror`);
+* ``solve`` (:class:`~quadhzd.io.parts.SolveInfo`: the problem and the solve),
+  ``controller`` (:class:`~quadhzd.io.parts.StabilizedController` or None: what a stabilizer
+  wrote), ``provenance`` (:class:`~quadhzd.io.parts.Provenance`);
+* ``other`` (the keys of an older file that no part holds) and ``extra_arrays`` (any other array
+  of the file), kept and written back.
+
+A gait of another content is another gait: ``dataclasses.replace(gait, solve=...)``.  Reading a
+gait file without quadhzd::
 
     import json, numpy as np
     with np.load("trot.npz", allow_pickle=False) as f:
         t, q, u = f["t"], f["q"], f["u"]
-        meta = json.loads(str(f["meta_json"]))
+        meta = json.loads(str(f["meta_json"]))   # meta["solve"]["cost"], meta["layout"]["q_names"]
 
-Format, version 2
+Format, version 3
 -----------------
-Version 2 adds two ``meta_json`` keys to version 1, ``cycle`` and ``foot_frames`` (below); the
-arrays are unchanged.  Version-1 files still load: their cycle is the built-in cycle of their ``gait`` name
-(:func:`quadhzd.hybrid.builtin_cycle`), their foot frames those of the built-in robot of their
-``robot`` name, both filled into :attr:`Gait.meta` on loading; saving such a gait writes version 2.
-
 An uncompressed ``.npz`` archive (``numpy.savez``) with no object arrays, so
 ``np.load(path, allow_pickle=False)`` reads it.  ``K`` is the number of rows (time samples),
-``V`` the number of domains of the half cycle, ``M`` the Bezier degree, ``F`` the number of
-feet (4).  Each domain's block of rows includes both of its endpoints, so the rows at a domain
-boundary appear twice; at an impact the two rows differ in ``dq`` (pre- and post-impact
+``V`` the number of domains of the half cycle, ``M`` the Bezier degree, ``nq`` the number of
+coordinates (the length of ``layout.q_names``: 18 for the built-in robots, six for the floating
+base and 12 joints), ``nu`` of motors (``layout.actuated``), ``F`` of feet (``layout.feet``).
+The sizes are the robot's: a gait of any robot :func:`quadhzd.model.robot.load_robot` loads
+stores its own.  Each domain's block of rows includes both of its endpoints, so the rows at a
+domain boundary appear twice; at an impact the two rows differ in ``dq`` (pre- and post-impact
 velocity), at a lift-off they are equal.
 
 =================  ===============  ==========================================================
 field              dtype, shape     meaning
 =================  ===============  ==========================================================
-``format_version`` int, ()          ``2`` (``1`` is read too)
+``format_version`` int, ()          ``3`` (``1`` and ``2`` are read too)
 ``robot``          str, ()          robot name, e.g. ``"vision60"``
 ``urdf_sha256``    str, ()          sha256 (hex) of the URDF the gait was designed on
 ``gait``           str, ()          gait name, e.g. ``"trot"``
 ``t``              float, (K,)      time [s], strictly increasing within a domain
-``q``              float, (K, 18)   x, y, z [m], yaw, pitch, roll [rad], 12 joints [rad]
-``dq``             float, (K, 18)   time derivative of ``q``
-``ddq``            float, (K, 18)   second time derivative of ``q``
-``u``              float, (K, 12)   joint torques [N m] in ``meta["actuated"]`` order
-``domain``         int, (K,)        index into ``meta["domains"]`` of the row's domain
-``lam``            float, (K, 3F)   contact forces [N], foot-major in ``meta["feet"]`` order,
+``q``              float, (K, nq)   x, y, z [m], yaw, pitch, roll [rad], the joints [rad]
+``dq``             float, (K, nq)   time derivative of ``q``
+``ddq``            float, (K, nq)   second time derivative of ``q``
+``u``              float, (K, nu)   motor torques [N m] in ``layout.actuated`` order
+``domain``         int, (K,)        index into ``cycle.domains`` of the row's domain
+``lam``            float, (K, 3F)   contact forces [N], foot-major in ``layout.feet`` order,
                                     (fx, fy, fz) in the world frame; zeros for swing feet
-``alpha``          float, (V, 12,   Bezier coefficients of the desired actuated-joint outputs
+``alpha``          float, (V, nu,   Bezier coefficients of the desired actuated-joint outputs
                    M+1)             of each domain: ``B(tau)`` with ``tau = (t - t0_v)/T_v``
                                     (see :mod:`quadhzd.model.bezier`)
-``epsilon``        float, ()        output-dynamics gain of ``y'' = -2 eps y' - eps^2 y``
-``meta_json``      str, ()          JSON object, keys below
+``epsilon``        float, ()        output-dynamics gain of ``y'' = -2 eps y' - eps^2 y`` (of the
+                                    stabilized controller too, when there is one)
+``meta_json``      str, ()          JSON object, one key per part (below)
 =================  ===============  ==========================================================
 
-``meta_json`` keys (all required; extra keys are allowed and kept):
+``meta_json`` keys (version 3):
 
-- ``q_names``: 18 names of the columns of ``q``; ``actuated``: 12 joint names (the columns
-  of ``u`` and the rows of ``alpha[v]``).  Actuated joint ``j`` is the column of ``q`` named
-  ``actuated[j]`` (if the names do not match, column ``6 + j``).
-- ``feet``: foot names, e.g. ``["FL", "FR", "RL", "RR"]``.
-- ``joint_groups``: ``{"hip_roll": [...], "hip_pitch": [...], "knee": [...]}`` lists of
-  actuated indices; entry ``i`` of each list is the joint of foot ``feet[i]`` (an optional
-  ``joint_feet`` key, 12 foot names, overrides this convention).
-- ``domains``: list of ``{"name", "stance": [feet], "t0", "duration", "actuated": [12 bools]}``.
-- ``edges``: list of ``{"source", "target", "kind": "impact"|"liftoff", "feet": [...],
-  "relabel": bool}``; ``source``/``target`` are domain indices.
-- ``relabel``: the left/right mirror ``{"q_perm": [18 ints], "q_sign": [18 floats],
-  "u_perm": [12], "u_sign": [12], "foot_perm": [F]}``: ``q_mirrored = q_sign * q[q_perm]``
-  (same for ``dq``, ``ddq``), ``u_mirrored = u_sign * u[u_perm]``, and the mirrored force on
-  foot ``i`` is the force on foot ``foot_perm[i]`` with ``fy`` negated.  The mirror is an
-  involution (applying it twice is the identity).
-- ``speed`` (target mean forward speed, m/s), ``mean_speed`` (achieved), ``step_period``
-  (duration of the half cycle, ``t[-1] - t[0]``), ``mu`` (friction coefficient),
-  ``solver`` (``{"status", "success", "iterations", "wall_time", "cost", ...}``),
-  ``transcription``, ``quadhzd_version``, ``created`` (ISO 8601 UTC).
-- ``cycle`` (version 2): the hybrid cycle the gait was designed on, the object of
-  :meth:`quadhzd.hybrid.GaitCycle.to_dict` --
-  ``{"name", "allow_flight", "domains": [{"name", "stance", "motors", "actuated"}],
-  "edges": [{"source", "target", "strike", "lift", "relabel", "kind", "feet"}]}`` with
-  domains and edges named (not indexed); domain ``v`` of the cycle is ``meta["domains"][v]``
-  (same stance feet and motor mask, checked on loading) and ``alpha[v]``.  Read it back with
-  :attr:`Gait.cycle`; simulation, analysis and stabilization use it, so a gait of any cycle (not
-  only a built-in one) runs.  It is written whenever the cycle is known (always by
-  ``optimize`` and ``stabilize``); a file without it (every version-1 file) uses the built-in
-  cycle of its ``gait`` name if that cycle matches its domains.
-- ``foot_frames`` (version 2): leg -> frame name of the robot model's foot frames, e.g.
-  ``{"FL": "FL_foot", ...}`` (the frames the contact points were computed at); keys are
-  ``feet``.  Filled from the built-in robot of that name when absent.
-- optional: ``effort_limit`` (N m, a number or 12 numbers; plots default to 50).
+- ``layout``: ``{"q_names": [nq], "actuated": [nu], "feet": [F], "joint_groups": {"hip_roll":
+  [...], ...}, "joint_feet": [nu] (optional), "foot_frames": {foot: frame}}``.  Actuated joint
+  ``j`` is the column of ``q`` named ``actuated[j]`` (column ``6 + j`` if the names do not
+  match); entry ``i`` of each joint group is the joint of foot ``feet[i]`` unless ``joint_feet``
+  names each motor's foot; ``foot_frames`` the robot model's frames the contacts were computed at.
+- ``cycle``: the hybrid cycle, :meth:`quadhzd.hybrid.GaitCycle.to_dict` --
+  ``{"name", "allow_flight", "domains": [{"name", "stance", "motors", "actuated"}], "edges":
+  [{"source", "target", "strike", "lift", "relabel", "kind", "feet"}]}`` (domains and edges
+  named); domain ``v`` of the cycle is the rows of ``domain == v`` and ``alpha[v]``, its
+  ``actuated`` the ``nu`` motors on.  Simulation, analysis and stabilization use it.
+- ``mirror``: the left/right relabeling ``{"q_perm": [nq ints], "q_sign": [nq], "u_perm":
+  [nu], "u_sign": [nu], "foot_perm": [F]}``: ``q_mirrored = q_sign * q[q_perm]`` (same for
+  ``dq``, ``ddq``), ``u_mirrored = u_sign * u[u_perm]``, the mirrored force on foot ``i`` the
+  force on foot ``foot_perm[i]`` with ``fy`` negated; an involution.
+- ``domains``: per domain ``{"name", "stance", "actuated", "t0", "duration"}`` (the cycle's
+  domain, its first row's time and its duration [s]).
+- ``step_period`` (``t[-1] - t[0]``, the half cycle) and ``mean_speed`` (achieved [m/s]).
+- ``solve``: ``{"speed" (target mean forward speed, m/s), "mu" (friction coefficient),
+  "transcription", "effort_limit" (N m: a number, nu numbers or absent), "nodes" (per domain),
+  "options", "options_digest", "solver_options", "summary", "solver": {"status", "success",
+  "iterations", "wall_time", "cost", "t_setup", "t_function", "t_ipopt", "stages", ...}}``
+  (:class:`~quadhzd.io.parts.SolveInfo`; everything but speed, mu, transcription and the
+  solver's status and success optional).
+- ``controller`` (a stabilized gait): ``{"law": "io" | "vc" | "vc+ff" | "pd", "certificate":
+  {...}}``, the law the controller is certified for and the stabilizer's record (status,
+  ``stable``, spectral radii, check runs, region estimate, physics check).
+- ``provenance``: ``{"created" (ISO 8601 UTC), "quadhzd_version", "build" (versions, Ipopt
+  options, ... of the solve), "library" (a library build's record), "interpolated" (a blend's
+  sources and weight)}``.
+- ``other``: keys of an older file that no part holds, kept as written.
 - the JSON is strict (no NaN/Infinity: non-finite numbers are stored as ``null``); key order is
   kept as written.
 
+The stabilized controller's arrays (:class:`~quadhzd.io.parts.StabilizedController`) sit beside
+the required ones: ``H0`` (V, nu, nq) and the recorded orbit ``orbit_t`` (N,), ``orbit_q``,
+``orbit_dq``, ``orbit_ddq`` (N, nq), ``orbit_domain`` (N,), ``orbit_u`` (N, nu, optional), which
+come together; ``Gamma`` (V, nu, 2 nq), ``xi``, ``xi_structure`` (p, 3), ``x_star`` (2 nq),
+``law_xi``, ``law_xi_structure``, ``law_x_star`` (2 nq), ``eig_before``, ``eig_after``
+(complex), ``bmi_log_json`` (a JSON text), each optional.  Any other array is an *extra*
+(numeric, complex, boolean or string, any shape), kept in :attr:`Gait.extra_arrays`.
+
 Every number in the file must be finite and at most 1e9 in magnitude (``t``, ``q``, ``dq``,
-``ddq``, ``u``, ``lam``, ``alpha``, every numeric extra such as ``H0`` or ``x_star``), ``epsilon``
+``ddq``, ``u``, ``lam``, ``alpha``, the controller's arrays, every numeric extra), ``epsilon``
 > 0 and <= 1e6, and the numbers of ``meta_json`` in range (``speed``, ``mean_speed`` within
 100 m/s, ``mu`` > 0 and <= 10, a literal of at most 30 digits: :mod:`quadhzd.io.numbers`); a
 file that breaks this is refused on loading, the message naming the field and the index of its
@@ -98,100 +115,89 @@ Before any array is read, the shape and dtype each ``.npy`` member declares in i
 checked against :data:`MAX_ARRAY_BYTES` (and their sum against :data:`MAX_FILE_BYTES`), so a
 small archive that claims a huge array costs nothing to refuse.
 
-Any other array in the archive is an *extra* (e.g. ``xi``, ``H0``, ``eig_before``,
-``eig_after``, ``bmi_log_json``): numeric (complex allowed), boolean or string arrays of any
-shape, kept in :attr:`Gait.extras` and written back unchanged.
-
 The full cycle is the half cycle followed by its mirror, shifted by ``step_period`` in time
 and by the half cycle's forward displacement ``q[-1, 0] - q[0, 0]`` in ``x``
 (:meth:`Gait.full_cycle`).
+
+Versions 1 and 2
+----------------
+Versions 1 and 2 store the same content with ``meta_json`` flat: ``q_names``, ``actuated``,
+``feet``, ``joint_groups``, ``joint_feet``, ``foot_frames`` (the layout), ``domains`` (with their
+stance, motor masks and ``nodes``), ``edges`` (``{"source", "target": domain indices, "kind":
+"impact" | "liftoff", "feet", "relabel"}``), ``relabel`` (the mirror), ``speed``, ``mu``,
+``transcription``, ``effort_limit``, ``options``, ``options_digest``, ``solver_options``,
+``solver``, ``summary`` (the solve), ``law`` and ``stability`` (the controller),
+``created``, ``quadhzd_version``, ``provenance``, ``library``, ``interpolated`` (the
+provenance), ``mean_speed``, ``step_period``, and any other key.  Version 2 added ``cycle`` and
+``foot_frames`` to version 1; a version-1 file's cycle is the built-in cycle of its ``gait``
+name (:func:`quadhzd.hybrid.builtin_cycle`) when it matches its domains, else the cycle its
+domains and edges describe, its foot frames those of the built-in robot of its ``robot`` name.
+Both are read (:mod:`quadhzd.io.stored`); saving writes version 3.  The flat layout is also
+:attr:`Gait.meta`, a read-only view of the parts for code written against it.
 """
 
 from __future__ import annotations
 
-import datetime
+import dataclasses
 import hashlib
 import io
 import json
 import os
-import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._version import __version__
 from ..errors import GaitFileError
 from ..model.bezier import bezier, bezier_time, fit_bezier
+from .checks import check_finite, check_shape, fail, frozen, json_kind, real_array
 from .files import ProtectedInput, atomic_write
-from .numbers import MAX_MAGNITUDE, NumberError, first_out_of_range, json_loads, parse_number
+from .numbers import NumberError, json_loads, parse_number
+from .parts import Layout, Provenance, SolveInfo, StabilizedController, json_mapping, same
+from .stored import (
+    FORMAT_VERSION,
+    PART_KEYS,
+    REQUIRED_FIELDS,
+    REQUIRED_META,
+    SCALARS,
+    SUPPORTED_VERSIONS,
+    archive_fields,
+    check_controller,
+    check_extra,
+    check_grid,
+    check_mirror,
+    decode,
+    extras_view,
+    flat_label,
+    flat_view,
+    flatten_v3,
+    v3_label,
+)
 
 if TYPE_CHECKING:  # the names of the hints only (CasADi and Pinocchio load with them)
     from ..hybrid import GaitCycle
     from ..model.mirror import Mirror
 
-FORMAT_VERSION = 2  # written; read: SUPPORTED_VERSIONS
-SUPPORTED_VERSIONS = (1, 2)
-NQ = 18
-NU = 12
+__all__ = ["Gait", "FORMAT_VERSION", "SUPPORTED_VERSIONS", "REQUIRED_FIELDS", "REQUIRED_META", "MAX_ARRAY_BYTES",
+           "MAX_FILE_BYTES", "MAX_EPSILON", "friction_ratio", "contact_summary", "example_gait"]
 
-_SCALARS = {"format_version": "int", "robot": "str", "urdf_sha256": "str", "gait": "str",
-            "epsilon": "float", "meta_json": "str"}
-_ARRAYS = ("t", "q", "dq", "ddq", "u", "domain", "lam", "alpha")
-REQUIRED_FIELDS = tuple(_SCALARS) + _ARRAYS
-REQUIRED_META = ("q_names", "actuated", "feet", "joint_groups", "domains", "edges", "relabel",
-                 "speed", "mean_speed", "step_period", "mu", "solver", "transcription",
-                 "quadhzd_version", "created")
-_EXTRA_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 # Caps on what a gait file may declare, checked on the .npy headers before reading: the largest
 # shipped file (vision60_trot_stable.npz) holds 0.44 MB in all, 115 kB in its largest array;
 # a trot at the option bound of 100 nodes per domain would hold about 1.5 MB per (K, 18) array.
 MAX_ARRAY_BYTES = 64 * 2**20
 MAX_FILE_BYTES = 256 * 2**20
-# Ranges of the scalars (far above the shipped gaits': 0.2-0.4 m/s, mu 0.6, epsilon 10-100); the
-# CLI's analyze/stabilize take --epsilon up to 1e6
-MAX_SPEED = 100.0  # m/s, |speed| and |mean_speed|
-MAX_MU = 10.0
+# the output gain (far above the shipped gaits' 10-100); the CLI's analyze/stabilize take
+# --epsilon up to 1e6
 MAX_EPSILON = 1e6
-MAX_EFFORT = 1e6  # N m
 
 
 def _fail(src: str, msg: str) -> NoReturn:
-    raise GaitFileError(f"{src}: {msg}")
+    fail(src, msg)
 
 
-def _real_array(src: str, name: str, value: ArrayLike, kinds: str = "biuf") -> np.ndarray:
-    arr = np.asarray(value)
-    if arr.dtype.kind not in kinds:
-        _fail(src, f"field '{name}' has dtype {arr.dtype}, expected a real number array")
-    return arr
-
-
-def _check_finite(src, name, arr):
-    """Every value of ``arr`` finite and at most :data:`~quadhzd.io.numbers.MAX_MAGNITUDE` in
-    magnitude; else the field and the index of its first bad value."""
-    bad = first_out_of_range(arr)
-    if bad is not None:
-        idx, value = bad
-        where = f" at index [{', '.join(map(str, idx))}]" if idx else ""
-        if np.isfinite(value):
-            _fail(src, f"field '{name}' has the value {value:.3g}{where}, over the bound of "
-                       f"{MAX_MAGNITUDE:g} in magnitude; every number must be finite and at most {MAX_MAGNITUDE:g}")
-        _fail(src, f"field '{name}' has a non-finite value ({value}){where}; every number must "
-                   "be finite")
-
-
-def _meta_number(src, where, value, low=None, high=None, above=False):
-    """A number of meta_json (:func:`~quadhzd.io.numbers.parse_number`), or a one-line error."""
-    try:
-        return parse_number(value, low, high, above=above)
-    except NumberError as exc:
-        _fail(src, f"{where} must be {exc.expected}, got {exc.got}")
-
-
-def _declared_sizes(src, path):
+def _declared_sizes(src: str, path: Any) -> None:
     """Refuse an archive whose members declare (in their .npy headers) more than
     MAX_ARRAY_BYTES each or MAX_FILE_BYTES in all, before any array is read."""
     import zipfile
@@ -230,300 +236,137 @@ def _declared_sizes(src, path):
         return
 
 
-def _check_shape(src, name, arr, expected, label):
-    if arr.shape != expected:
-        _fail(src, f"field '{name}' has shape {arr.shape}, expected {label}")
+class ReadOnlyDict(dict[Any, Any]):
+    """A dict that refuses to change at the top level (:attr:`Gait.meta`, :attr:`Gait.extras`:
+    views of a frozen gait, which a change would not reach).  A copy (``dict(view)``) is a plain
+    dict; ``setdefault`` of a key it has returns the value, as a dict's does."""
+
+    def _refuse(self, *args: object, **kwargs: object) -> NoReturn:
+        raise TypeError("a view of a frozen Gait's typed parts: build another Gait "
+                        "(dataclasses.replace(gait, solve=..., controller=...)) instead of changing it")
+
+    __setitem__ = __delitem__ = pop = popitem = clear = update = __ior__ = _refuse
+
+    def setdefault(self, key: Any, default: Any = None) -> Any:
+        if key in self:
+            return self[key]
+        self._refuse()
+
+    def __reduce__(self) -> tuple[type, tuple[dict[Any, Any]]]:  # copies and pickles are plain dicts
+        return (dict, (dict(self),))
+
+    def __copy__(self) -> dict[Any, Any]:
+        return dict(self)
 
 
-def _check_extra(src, name, value):
-    if not _EXTRA_NAME.match(name) or name in REQUIRED_FIELDS:
-        _fail(src, f"extra field name '{name}' is not allowed (identifier, not a required field)")
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "biufcUS":
-        _fail(src, f"field '{name}' has dtype {arr.dtype} (object/structured arrays not allowed)")
-    return arr
+def _core_arrays(src: str, t: ArrayLike, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike, u: ArrayLike,
+                 domain: ArrayLike, lam: ArrayLike, alpha: ArrayLike, nq: int | None = None, nu: int | None = None,
+                 n_feet: int | None = None, n_dom: int | None = None, why: Mapping[str, str] | None = None
+                 ) -> dict[str, np.ndarray]:
+    """The gait's arrays, checked (dtype, shape, finite) and read-only; the sizes not given are
+    the arrays' own (``q``'s columns, ``u``'s, ``lam``'s feet, ``alpha``'s domains).  ``why``
+    says where a size given comes from (``"nq"``, ``"nu"``, ``"feet"`` -> a text for the message)."""
+    why = why or {}
+    from ..hybrid.cycle import MAX_DOMAINS  # CasADi and Pinocchio: a gait file's arrays load without them
+
+    out: dict[str, np.ndarray] = {}
+    tt = real_array(src, "t", t).astype(float)
+    if tt.ndim != 1 or tt.size < 2:
+        _fail(src, f"field 't' has shape {tt.shape}, expected (K,) with K >= 2")
+    k = tt.size
+    check_finite(src, "t", tt)
+    if np.any(np.diff(tt) < 0):
+        i = int(np.flatnonzero(np.diff(tt) < 0)[0])
+        _fail(src, f"field 't' must be finite and non-decreasing (t[{i}] > t[{i + 1}])")
+    out["t"] = tt
+    for name, val, least in (("q", q, 7), ("dq", dq, 7), ("ddq", ddq, 7), ("u", u, 1)):
+        arr = real_array(src, name, val).astype(float)
+        size = nu if name == "u" else nq
+        if size is None:  # the first of q and u gives the size
+            if arr.ndim != 2 or arr.shape[0] != k or arr.shape[1] < least:
+                _fail(src, f"field '{name}' has shape {arr.shape}, expected (K={k}, "
+                           f"{'nu' if name == 'u' else 'nq'} >= {least})")
+            size = arr.shape[1]
+            nq, nu = (nq, size) if name == "u" else (size, nu)
+        check_shape(src, name, arr, (k, size), f"(K={k}, {size}){why.get('nu' if name == 'u' else 'nq', '')}")
+        check_finite(src, name, arr)
+        out[name] = arr
+    dom = real_array(src, "domain", domain, "biu")
+    check_shape(src, "domain", dom, (k,), f"(K={k},)")
+    out["domain"] = dom.astype(np.int64)
+    lm = real_array(src, "lam", lam).astype(float)
+    if lm.ndim != 2 or lm.shape[0] != k or lm.shape[1] % 3 or lm.shape[1] == 0 or (
+            n_feet is not None and lm.shape[1] != 3 * n_feet):
+        _fail(src, f"field 'lam' has shape {lm.shape}, expected (K={k}, "
+                   f"{'3*feet' if n_feet is None else 3 * n_feet}){why.get('feet', '')}")
+    check_finite(src, "lam", lm)
+    out["lam"] = lm
+    al = real_array(src, "alpha", alpha).astype(float)
+    if al.ndim != 3 or al.shape[0] < 1 or al.shape[1] != nu or al.shape[2] < 1 or (
+            n_dom is not None and al.shape[0] != n_dom):
+        _fail(src, f"field 'alpha' has shape {al.shape}, expected ({'V' if n_dom is None else n_dom}, {nu}, M+1)"
+                   f"{why.get('nu', '')}")
+    if al.shape[0] > MAX_DOMAINS:
+        _fail(src, f"field 'alpha' has V={al.shape[0]} domains; a cycle has at most {MAX_DOMAINS}")
+    check_finite(src, "alpha", al)
+    out["alpha"] = al
+    n = al.shape[0]
+    if out["domain"].min() < 0 or out["domain"].max() >= n:
+        _fail(src, f"field 'domain' has indices outside 0..{n - 1}")
+    return {name: frozen(arr) for name, arr in out.items()}
 
 
-def _json_kind(obj):
-    return {list: "list", str: "string", int: "number", float: "number", bool: "boolean",
-            type(None): "null"}.get(type(obj), type(obj).__name__)
+_LAYOUT_WHY = {"nq": " (layout.q_names)", "nu": " (layout.actuated)", "feet": " (layout.feet)"}
 
 
-_STABILIZED = ("H0", "orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")  # sim.runs
+def _named_sizes(meta: object, label: Callable[[str], str]) -> dict[str, Any]:
+    """The sizes a flat meta's names give (``nq`` of ``q_names``, ``nu`` of ``actuated``, the
+    feet), with where each comes from; a size whose names are no list of strings is left to
+    the arrays (and the names' check names them)."""
+    out: dict[str, Any] = {"why": {}}
+    if not isinstance(meta, Mapping):
+        return out
+    for key, size, what, unit in (("q_names", "nq", "nq", "columns"), ("actuated", "nu", "nu", "motors"),
+                                  ("feet", "n_feet", "feet", "feet")):
+        names = meta.get(key)
+        if isinstance(names, list) and names and all(isinstance(n, str) for n in names):
+            out[size] = len(names)
+            out["why"][what] = f" (meta '{label(key)}' names {len(names)} {unit})"
+    return out
 
 
-def _check_stabilized_extras(src, extras, n_domains):
-    """The shapes of a stabilized controller's extras (a file holding all of ``_STABILIZED``):
-    ``H0`` (V, 12, 18), ``x_star`` (36,), ``xi`` a vector.  Other files' extras may have any
-    shape."""
-    if not all(k in extras for k in _STABILIZED):
-        return
-    for name, shape in (("H0", (n_domains, NU, NQ)), ("x_star", (2 * NQ,))):
-        if name in extras:
-            arr = extras[name]
-            if arr.dtype.kind not in "biuf":
-                _fail(src, f"field '{name}' has dtype {arr.dtype}, expected a real number array")
-            _check_shape(src, name, arr, shape, str(shape))
-    if "xi" in extras and (extras["xi"].ndim > 1 or extras["xi"].dtype.kind not in "biuf"):
-        _fail(src, f"field 'xi' has dtype {extras['xi'].dtype} and shape {extras['xi'].shape}, "
-                   "expected a real vector")
-
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"{type(obj).__name__} is not JSON serializable")
-
-
-def _finite_json(obj):
-    """Strict JSON: non-finite floats (inf, nan) become null."""
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _finite_json(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite_json(v) for v in obj]
-    return obj
-
-
-def _is_perm(values, n):
+def _epsilon(src: str, epsilon: ArrayLike) -> float:
+    eps = real_array(src, "epsilon", epsilon)
+    if eps.shape != ():
+        _fail(src, f"field 'epsilon' has shape {eps.shape}, expected a scalar")
     try:
-        ints = [int(v) for v in values]
-    except (TypeError, ValueError):
-        return False
-    return len(ints) == n and sorted(ints) == list(range(n)) and all(
-        float(v) == int(v) for v in values)
-
-
-def _check_meta(src, meta, n_feet, n_domains):
-    """Validate the meta dict's structure; raise a one-line GaitFileError on the first problem."""
-    if not isinstance(meta, dict):
-        _fail(src, "field 'meta_json' is not a JSON object")
-    for key in REQUIRED_META:
-        if key not in meta:
-            _fail(src, f"field 'meta_json' lacks key '{key}'")
-
-    def names(key, n):
-        val = meta[key]
-        if not isinstance(val, list) or len(val) != n or not all(isinstance(s, str) for s in val):
-            _fail(src, f"meta '{key}' must be a list of {n} strings")
-
-    names("q_names", NQ)
-    names("actuated", NU)
-    names("feet", n_feet)
-    feet = meta["feet"]
-    groups = meta["joint_groups"]
-    if not isinstance(groups, dict):
-        _fail(src, "meta 'joint_groups' must be an object of index lists")
-    for gname, idx in groups.items():
-        if not isinstance(idx, list) or not all(
-                isinstance(i, int) and not isinstance(i, bool) and 0 <= i < NU for i in idx):
-            _fail(src, f"meta 'joint_groups.{gname}' must list actuated indices 0..{NU - 1}")
-    if "joint_feet" in meta:
-        jf = meta["joint_feet"]
-        if not isinstance(jf, list) or len(jf) != NU or not all(f in feet for f in jf):
-            _fail(src, f"meta 'joint_feet' must list {NU} names from meta 'feet'")
-    doms = meta["domains"]
-    if not isinstance(doms, list) or len(doms) != n_domains:
-        _fail(src, f"meta 'domains' must be a list of {n_domains} domains (alpha has "
-                   f"V={n_domains})")
-    for v, d in enumerate(doms):
-        where = f"meta 'domains[{v}]'"
-        if not isinstance(d, dict):
-            _fail(src, f"{where} must be an object")
-        for key in ("name", "stance", "t0", "duration", "actuated"):
-            if key not in d:
-                _fail(src, f"{where} lacks key '{key}'")
-        if not isinstance(d["stance"], list) or not all(f in feet for f in d["stance"]):
-            _fail(src, f"{where}.stance must list names from meta 'feet' {feet}")
-        _meta_number(src, f"{where}.duration", d["duration"], 0.0, MAX_MAGNITUDE, above=True)
-        _meta_number(src, f"{where}.t0", d["t0"], -MAX_MAGNITUDE, MAX_MAGNITUDE)
-        act = d["actuated"]
-        if not isinstance(act, list) or len(act) != NU or not all(isinstance(a, bool) for a in act):
-            _fail(src, f"{where}.actuated must be a list of {NU} booleans")
-    if not isinstance(meta["edges"], list):
-        _fail(src, "meta 'edges' must be a list")
-    for e, edge in enumerate(meta["edges"]):
-        where = f"meta 'edges[{e}]'"
-        if not isinstance(edge, dict) or not all(
-                k in edge for k in ("source", "target", "kind", "feet", "relabel")):
-            _fail(src, f"{where} must have keys source, target, kind, feet, relabel")
-        for end in ("source", "target"):
-            i = edge[end]
-            if not isinstance(i, int) or isinstance(i, bool) or not 0 <= i < n_domains:
-                _fail(src, f"{where}.{end} must be a domain index 0..{n_domains - 1}")
-        if edge["kind"] not in ("impact", "liftoff"):
-            _fail(src, f"{where}.kind is {edge['kind']!r}, expected 'impact' or 'liftoff'")
-        if not isinstance(edge["feet"], list) or not all(f in feet for f in edge["feet"]):
-            _fail(src, f"{where}.feet must list names from meta 'feet'")
-        if not isinstance(edge["relabel"], bool):
-            _fail(src, f"{where}.relabel must be true or false")
-    rel = meta["relabel"]
-    if not isinstance(rel, dict):
-        _fail(src, "meta 'relabel' must be an object")
-    for perm, sign, n in (("q_perm", "q_sign", NQ), ("u_perm", "u_sign", NU),
-                          ("foot_perm", None, n_feet)):
-        if perm not in rel or not _is_perm(rel[perm], n):
-            _fail(src, f"meta 'relabel.{perm}' must be a permutation of 0..{n - 1}")
-        p = np.asarray(rel[perm], dtype=int)
-        if sign is None:
-            if not np.array_equal(p[p], np.arange(n)):
-                _fail(src, f"meta 'relabel.{perm}' is not an involution")
-            continue
-        s = rel.get(sign)
-        if not isinstance(s, list) or len(s) != n or not all(
-                isinstance(x, (int, float)) and x in (-1, 1) for x in s):
-            _fail(src, f"meta 'relabel.{sign}' must be a list of {n} signs (+1/-1)")
-        s = np.asarray(s, dtype=float)
-        if not (np.array_equal(p[p], np.arange(n)) and np.all(s * s[p] == 1)):
-            _fail(src, f"meta 'relabel.{perm}'/'{sign}' is not an involution")
-    for key in ("speed", "mean_speed"):
-        _meta_number(src, f"meta '{key}'", meta[key], -MAX_SPEED, MAX_SPEED)
-    _meta_number(src, "meta 'step_period'", meta["step_period"], -MAX_MAGNITUDE, MAX_MAGNITUDE)
-    try:
-        parse_number(meta["mu"], 0.0, MAX_MU, above=True)
+        return float(parse_number(eps.item(), 0.0, MAX_EPSILON, above=True))
     except NumberError as exc:
-        _fail(src, f"meta 'mu' must be a friction coefficient > 0 and <= {MAX_MU:g}, got {exc.got}")
-    if "effort_limit" in meta:
-        lim = meta["effort_limit"]
-        what = f"meta 'effort_limit' (a number or a list of {NU} numbers, N m)"
-        if isinstance(lim, list) and len(lim) != NU:
-            _fail(src, f"{what} is a list of {len(lim)}")
-        for j, x in enumerate(lim if isinstance(lim, list) else [lim]):
-            where = what.replace("'effort_limit'", f"'effort_limit'[{j}]") if isinstance(lim, list) else what
-            if isinstance(x, str):  # a JSON number, not a string that reads as one
-                _fail(src, f"{where} must be a number, got the string {x[:40]!r}")
-            _meta_number(src, where, x, 0.0, MAX_EFFORT, above=True)
-    if not isinstance(meta["solver"], dict) or not {"status", "success"} <= set(meta["solver"]):
-        _fail(src, "meta 'solver' must be an object with at least 'status' and 'success'")
-    for key in ("transcription", "quadhzd_version", "created"):
-        if not isinstance(meta[key], str):
-            _fail(src, f"meta '{key}' must be a string")
-    if "foot_frames" in meta:
-        ff = meta["foot_frames"]
-        if not isinstance(ff, dict) or sorted(ff) != sorted(feet) or not all(
-                isinstance(v, str) and v for v in ff.values()):
-            _fail(src, f"meta 'foot_frames' must map each of meta 'feet' {feet} to a frame name")
+        _fail(src, f"field 'epsilon' is {exc.got}, expected {exc.expected}")
 
 
-def _rows(a, b):
-    return f"row {a}" if a == b else f"rows {a}-{b}"
+_PARTS = ("durations", "layout", "cycle", "mirror", "solve", "controller", "provenance", "other", "extra_arrays")
 
 
-def _check_grid(src, t, domain, meta):
-    """The time grid and the domains agree: each domain's rows are one block of at least two rows
-    (both endpoints), the blocks in cycle order 0, 1, ..., V-1 (the edge out of domain v goes to
-    v + 1, the last back to 0), time strictly increasing within a block (equal only at a
-    boundary's two rows), and each domain's ``t0`` and ``duration`` those of its block, so that
-    the durations sum to ``t[-1] - t[0]``."""
-    doms = meta["domains"]
-    n = len(doms)
-    starts = np.concatenate(([0], np.flatnonzero(np.diff(domain) != 0) + 1))
-    ends = np.concatenate((starts[1:] - 1, [domain.size - 1]))
-    order = [int(domain[i]) for i in starts]
-    for k, v in enumerate(order):
-        if v in order[:k]:
-            first = order.index(v)
-            _fail(src, f"field 'domain': domain {v} has two blocks of rows ({_rows(starts[first], ends[first])} "
-                       f"and {_rows(starts[k], ends[k])}); expected the rows of each domain together")
-    for k, v in enumerate(order):
-        if v != k:
-            if k < n and k not in order:
-                _fail(src, f"field 'domain': domain {k} has no rows; expected every domain of meta 'domains' "
-                           f"with at least two rows, in cycle order 0..{n - 1}")
-            _fail(src, f"field 'domain': domain {v} comes where domain {k} should ({_rows(starts[k], ends[k])}); "
-                       f"expected the domains in cycle order 0..{n - 1}")
-    if len(order) < n:
-        _fail(src, f"field 'domain': domain {len(order)} has no rows; expected every domain of meta 'domains' "
-                   f"with at least two rows, in cycle order 0..{n - 1}")
-    for e, edge in enumerate(meta["edges"]):
-        if edge["target"] != (edge["source"] + 1) % n:
-            _fail(src, f"meta 'edges[{e}]' goes from domain {edge['source']} to {edge['target']}; expected "
-                       f"{(edge['source'] + 1) % n}, the next domain of the cycle")
-    for v, (a, b) in enumerate(zip(starts, ends)):
-        if b == a:
-            _fail(src, f"field 'domain': domain {v} has one row ({a}); expected at least two (its endpoints)")
-    tol = 1e-9 * max(1.0, float(np.abs(t).max()))
-    for v, (a, b) in enumerate(zip(starts, ends)):
-        dt = np.diff(t[a:b + 1])
-        if (dt <= 0).any():
-            i = a + int(np.flatnonzero(dt <= 0)[0])
-            _fail(src, f"field 't': t[{i}] = {t[i]:.6g} and t[{i + 1}] = {t[i + 1]:.6g} inside domain {v}; "
-                       "expected time strictly increasing within a domain")
-        span = float(t[b] - t[a])
-        if abs(float(doms[v]["duration"]) - span) > tol:
-            _fail(src, f"meta 'domains[{v}]'.duration {doms[v]['duration']:.6g} s differs from its rows' time "
-                       f"span t[{b}] - t[{a}] = {span:.6g} s; expected the durations to sum to the time grid")
-        if abs(float(doms[v]["t0"]) - float(t[a])) > tol:
-            _fail(src, f"meta 'domains[{v}]'.t0 {doms[v]['t0']:.6g} s differs from its first row's time "
-                       f"t[{a}] = {float(t[a]):.6g} s")
-        if v + 1 < len(starts) and t[starts[v + 1]] != t[b]:
-            _fail(src, f"field 't': t[{b}] = {t[b]:.6g} ends domain {v} but domain {v + 1} starts at "
-                       f"t[{b + 1}] = {t[b + 1]:.6g}; expected a boundary's two rows at one time")
-
-
-def _parse_cycle(src, data):
-    """The :class:`~quadhzd.hybrid.GaitCycle` of meta ``cycle`` (GaitFileError naming the file)."""
-    from ..hybrid import GaitCycle  # CasADi and Pinocchio: a gait file loads without them
-
-    try:
-        return GaitCycle.from_dict(data)
-    except ValueError as exc:  # CycleError
-        _fail(src, f"meta 'cycle': {exc}")
-
-
-def _cycle_mismatch(cycle, meta):
-    """Why ``cycle`` does not describe meta ``domains`` (count, stance, motor masks), or None."""
-    doms = meta["domains"]
-    if len(cycle.domains) != len(doms):
-        return f"has {len(cycle.domains)} domains, the file {len(doms)}"
-    for v, (d, md) in enumerate(zip(cycle.domains, doms)):
-        if sorted(d.stance) != sorted(md["stance"]):
-            return (f"domain {v} ({d.name}) stands on {list(d.stance)}, meta 'domains[{v}]' on "
-                    f"{md['stance']}")
-        if d.motor_mask().tolist() != list(md["actuated"]):
-            return f"domain {v} ({d.name}) has other motors on than meta 'domains[{v}].actuated'"
-    return None
-
-
-def _check_cycle(src, meta, gait_name):
-    """Validate meta ``cycle`` against meta ``domains``; a file without one (format 1) gets the
-    built-in cycle of its gait name when that cycle matches its domains."""
-    if "cycle" in meta:
-        why = _cycle_mismatch(_parse_cycle(src, meta["cycle"]), meta)
-        if why:
-            _fail(src, f"meta 'cycle' {why}")
-        return
-    from ..hybrid import GAITS, builtin_cycle  # CasADi and Pinocchio: a gait file loads without them
-
-    if gait_name in GAITS:
-        cycle = builtin_cycle(gait_name)
-        if _cycle_mismatch(cycle, meta) is None:
-            meta["cycle"] = cycle.to_dict()
-
-
-def _default_foot_frames(meta, robot):
-    """The foot frames of a built-in robot of that name (for a file that does not store them)."""
-    if "foot_frames" in meta:
-        return
-    from ..model.robot import BUILTINS  # Pinocchio: a gait file loads without it
-
-    spec = BUILTINS.get(robot)
-    if spec is not None and sorted(spec.feet) == sorted(meta["feet"]):
-        meta["foot_frames"] = {f: spec.feet[f] for f in meta["feet"]}
-
-
+@dataclasses.dataclass(frozen=True, eq=False, init=False, repr=False)
 class Gait:
-    """One designed half cycle of a periodic HZD gait (see the module docstring for the format).
+    """One designed half cycle of a periodic HZD gait, frozen (see the module docstring for
+    the parts and the file format).
 
-    Build it from arrays and a ``meta`` dict; ``step_period``, ``mean_speed``, ``created`` and
-    ``quadhzd_version`` are filled in when missing.  The arrays and meta are validated exactly as
-    on :meth:`load`, raising :class:`~quadhzd.errors.GaitFileError`.
+    Build it from the arrays and the typed parts (``layout``, ``cycle``, ``mirror`` and
+    ``solve`` required; ``durations`` default to the time spans of the domains' rows,
+    ``provenance`` to now and this quadhzd), or, as versions 1 and 2 stored it, from the arrays,
+    a flat ``meta`` dict and ``extras`` (``step_period``, ``mean_speed``, ``created`` and
+    ``quadhzd_version`` filled in when missing).  Either way everything is validated as on
+    :meth:`load`, raising :class:`~quadhzd.errors.GaitFileError` in one line naming the field.
+    Equal gaits (``==``) have equal arrays and parts; where a gait came from (``source``,
+    ``format_version``, ``source_sha256``) is not compared.
     """
 
-    # the half cycle's K rows (set and checked on construction)
+    robot: str  # the robot's name, e.g. "vision60"
+    gait: str  # the gait's name, e.g. "trot"
+    urdf_sha256: str  # sha256 of the URDF the gait was designed on ("" if unknown)
+    # the half cycle's K rows (checked, read-only)
     t: np.ndarray  # (K,) time [s], non-decreasing
     q: np.ndarray  # (K, nq) configuration
     dq: np.ndarray  # (K, nq)
@@ -532,110 +375,133 @@ class Gait:
     domain: np.ndarray  # (K,) domain index of each row
     lam: np.ndarray  # (K, 3 x feet) contact forces [N]
     alpha: np.ndarray  # (V, nu, M+1) Bezier coefficients of the outputs per domain
-    epsilon: float  # the IO law's output gain
-    meta: dict[str, Any]  # the rest of the design, plain JSON (see the module doc)
-    extras: dict[str, np.ndarray]  # any other array of the file (e.g. the stabilized controller's)
+    epsilon: float  # the IO laws' output gain
+    durations: tuple[float, ...]  # (V,) of the domains [s]
+    layout: Layout  # the robot's coordinates by name: nq, nu, the feet
+    cycle: GaitCycle  # the hybrid cycle: domains (stance, motors) and edges
+    mirror: Mirror  # the left/right relabeling
+    solve: SolveInfo  # the problem solved and how the solve went
+    controller: StabilizedController | None  # what a stabilizer wrote, or None
+    provenance: Provenance  # when and by what
+    other: Mapping[str, Any]  # keys of an older file no part holds (plain JSON), kept
+    extra_arrays: Mapping[str, np.ndarray]  # any other array of the file, kept
+    # where it came from (not compared; set by load, not by dataclasses.replace)
+    source: str = dataclasses.field(init=False, compare=False)  # the file read, or "<Gait>"
+    format_version: int = dataclasses.field(init=False, compare=False)  # of the file read
+    source_sha256: str | None = dataclasses.field(init=False, compare=False)  # of the bytes read
 
     def __init__(self, *, robot: str, gait: str, t: ArrayLike, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike,
                  u: ArrayLike, domain: ArrayLike, lam: ArrayLike, alpha: ArrayLike, epsilon: ArrayLike,
-                 meta: Mapping[str, Any], urdf_sha256: str = "", extras: Mapping[str, ArrayLike] | None = None,
-                 _source: str = "<Gait>", _version: int = FORMAT_VERSION) -> None:
-        src = _source
-        self.source = src
-        self.source_sha256: str | None = None  # sha256 of the bytes Gait.load parsed (None: not loaded)
-        self.format_version = int(_version)  # of the file read; a new gait is written as 2
-        self.robot = str(robot)
-        self.urdf_sha256 = str(urdf_sha256)
-        self.gait = str(gait)
-        self.t = _real_array(src, "t", t).astype(float)
-        if self.t.ndim != 1 or self.t.size < 2:
-            _fail(src, f"field 't' has shape {self.t.shape}, expected (K,) with K >= 2")
-        k = self.t.size
-        _check_finite(src, "t", self.t)
-        if np.any(np.diff(self.t) < 0):
-            i = int(np.flatnonzero(np.diff(self.t) < 0)[0])
-            _fail(src, f"field 't' must be finite and non-decreasing (t[{i}] > t[{i + 1}])")
-        for name, val, ncol in (("q", q, NQ), ("dq", dq, NQ), ("ddq", ddq, NQ), ("u", u, NU)):
-            arr = _real_array(src, name, val).astype(float)
-            _check_shape(src, name, arr, (k, ncol), f"(K={k}, {ncol})")
-            _check_finite(src, name, arr)
-            setattr(self, name, arr)
-        dom = _real_array(src, "domain", domain, "biu")
-        _check_shape(src, "domain", dom, (k,), f"(K={k},)")
-        self.domain = dom.astype(np.int64)
-        lam = _real_array(src, "lam", lam).astype(float)
-        if lam.ndim != 2 or lam.shape[0] != k or lam.shape[1] % 3 or lam.shape[1] == 0:
-            _fail(src, f"field 'lam' has shape {lam.shape}, expected (K={k}, 3*feet)")
-        _check_finite(src, "lam", lam)
-        self.lam = lam
-        alpha = _real_array(src, "alpha", alpha).astype(float)
-        if alpha.ndim != 3 or alpha.shape[0] < 1 or alpha.shape[1] != NU or alpha.shape[2] < 1:
-            _fail(src, f"field 'alpha' has shape {alpha.shape}, expected (V, {NU}, M+1)")
-        from ..hybrid.cycle import MAX_DOMAINS  # CasADi and Pinocchio: a gait file loads without them
+                 urdf_sha256: str = "", durations: tuple[float, ...] | None = None, layout: Layout | None = None,
+                 cycle: GaitCycle | None = None, mirror: Mirror | None = None, solve: SolveInfo | None = None,
+                 controller: StabilizedController | None = None, provenance: Provenance | None = None,
+                 other: Mapping[str, Any] | None = None, extra_arrays: Mapping[str, ArrayLike] | None = None,
+                 meta: Mapping[str, Any] | None = None, extras: Mapping[str, ArrayLike] | None = None,
+                 _source: str = "<Gait>", _version: int = FORMAT_VERSION, _sha256: str | None = None,
+                 _v3: bool = False) -> None:
+        src = str(_source)
+        put = object.__setattr__
+        put(self, "source", src)
+        put(self, "format_version", int(_version))
+        put(self, "source_sha256", _sha256)
+        for name, value in (("robot", robot), ("gait", gait), ("urdf_sha256", urdf_sha256)):
+            if not isinstance(value, str):
+                _fail(src, f"field '{name}' must be a string, got {type(value).__name__}")
+            put(self, name, value)
+        stored = meta is not None or extras is not None
+        given = {"durations": durations, "layout": layout, "cycle": cycle, "mirror": mirror, "solve": solve,
+                 "controller": controller, "provenance": provenance, "other": other, "extra_arrays": extra_arrays}
+        if stored:
+            typed = [n for n, v in given.items() if v is not None]
+            if typed:
+                raise TypeError(f"Gait: give the typed parts or meta= and extras= (the stored form of versions 1 "
+                                f"and 2), not both ('{typed[0]}' and meta)")
+            arrays = _core_arrays(src, t, q, dq, ddq, u, domain, lam, alpha,
+                                  **_named_sizes(meta, v3_label if _v3 else flat_label))
+            parts = decode(src, meta if meta is not None else {}, dict(extras or {}), robot=robot, gait_name=gait,
+                           label=v3_label if _v3 else flat_label, **{k: arrays[k] for k in
+                                                                      ("t", "q", "u", "domain", "lam", "alpha")})
+        else:
+            missing = [n for n in ("layout", "cycle", "mirror", "solve") if given[n] is None]
+            if missing:
+                raise TypeError(f"Gait: missing the typed part '{missing[0]}' (or give meta=, the stored form)")
+            assert layout is not None and cycle is not None
+            arrays = _core_arrays(src, t, q, dq, ddq, u, domain, lam, alpha, layout.nq, layout.nu,
+                                  layout.n_feet, len(cycle.domains), _LAYOUT_WHY)
+            parts = dict(given)
+            if durations is None:
+                starts = np.concatenate(([0], np.flatnonzero(np.diff(arrays["domain"]) != 0) + 1, [len(arrays["t"])]))
+                parts["durations"] = tuple(float(arrays["t"][b - 1] - arrays["t"][a])
+                                           for a, b in zip(starts[:-1], starts[1:]))
+            if provenance is None:
+                parts["provenance"] = Provenance()
+            parts["other"] = {} if other is None else other
+            parts["extra_arrays"] = {} if extra_arrays is None else extra_arrays
+        for name, arr in arrays.items():
+            put(self, name, arr)
+        put(self, "epsilon", _epsilon(src, epsilon))
+        for name in _PARTS:
+            put(self, name, parts[name])
+        self._check()
 
-        if alpha.shape[0] > MAX_DOMAINS:
-            _fail(src, f"field 'alpha' has V={alpha.shape[0]} domains; a cycle has at most {MAX_DOMAINS}")
-        _check_finite(src, "alpha", alpha)
-        self.alpha = alpha
-        eps = _real_array(src, "epsilon", epsilon)
-        if eps.shape != ():
-            _fail(src, f"field 'epsilon' has shape {eps.shape}, expected a scalar")
+    def _check(self) -> None:
+        """The typed parts agree with each other and with the arrays (the one-line errors name
+        the field)."""
+        from ..hybrid import GaitCycle  # CasADi and Pinocchio: a gait file's arrays load without them
+        from ..model.mirror import Mirror  # CasADi: as above
+
+        src = self.source
+        for name, kind in (("layout", Layout), ("cycle", GaitCycle), ("mirror", Mirror), ("solve", SolveInfo),
+                           ("provenance", Provenance)):
+            if not isinstance(getattr(self, name), kind):
+                _fail(src, f"field '{name}' must be a {kind.__name__}, got {type(getattr(self, name)).__name__}")
+        if self.controller is not None and not isinstance(self.controller, StabilizedController):
+            _fail(src, f"field 'controller' must be a StabilizedController or None, got "
+                       f"{type(self.controller).__name__}")
+        lay, cyc = self.layout, self.cycle
+        nq, nu, nf, nv = lay.nq, lay.nu, lay.n_feet, len(cyc.domains)
+        _core_arrays(src, self.t, self.q, self.dq, self.ddq, self.u, self.domain, self.lam, self.alpha,
+                     nq, nu, nf, nv, _LAYOUT_WHY)
         try:
-            self.epsilon = parse_number(eps.item(), 0.0, MAX_EPSILON, above=True)
-        except NumberError as exc:
-            _fail(src, f"field 'epsilon' is {exc.got}, expected {exc.expected}")
-        n_dom = alpha.shape[0]
-        if self.domain.min() < 0 or self.domain.max() >= n_dom:
-            _fail(src, f"field 'domain' has indices outside 0..{n_dom - 1}")
-        if not isinstance(meta, Mapping):
-            _fail(src, f"field 'meta_json' is a JSON {_json_kind(meta)}, expected a JSON object")
-        try:  # normalise to plain JSON types so that a saved-and-loaded meta compares equal
-            plain: dict[str, Any] = _finite_json(json_loads(json.dumps(dict(meta), default=_json_default)))
-        except NumberError as exc:
-            _fail(src, f"field 'meta_json': {exc}")
-        except (TypeError, ValueError) as exc:
-            _fail(src, f"field 'meta_json' cannot be written as JSON ({exc})")
-        plain.setdefault("step_period", float(self.t[-1] - self.t[0]))
-        if "mean_speed" not in plain:
-            span = float(self.t[-1] - self.t[0])
-            plain["mean_speed"] = float(self.q[-1, 0] - self.q[0, 0]) / span if span > 0 else 0.0
-        plain.setdefault("created", datetime.datetime.now(datetime.UTC)
-                         .isoformat(timespec="seconds"))
-        if "quadhzd_version" not in plain:
-            plain["quadhzd_version"] = __version__
-        _check_meta(src, plain, self.lam.shape[1] // 3, n_dom)
-        _check_grid(src, self.t, self.domain, plain)
-        _check_cycle(src, plain, self.gait)
-        _default_foot_frames(plain, self.robot)
-        span = float(self.t[-1] - self.t[0])
-        if abs(plain["step_period"] - span) > 1e-9 * max(1.0, abs(float(self.t[-1]))):
-            _fail(src, f"meta 'step_period' {plain['step_period']:g} differs from t[-1] - t[0] "
-                       f"= {span:g}")
-        self.meta = plain
-        self.extras = {}
-        for name, val in (extras or {}).items():
-            self.extras[name] = _check_extra(src, name, val)
-            _check_finite(src, name, self.extras[name])
-        _check_stabilized_extras(src, self.extras, n_dom)
+            durations = tuple(float(parse_number(d, 0.0, above=True)) for d in self.durations)
+        except (NumberError, TypeError) as exc:
+            _fail(src, f"field 'durations' must be {nv} numbers > 0 ({exc})")
+        if len(durations) != nv:
+            _fail(src, f"field 'durations' has {len(durations)} entries, expected {nv} (one per domain of the cycle)")
+        object.__setattr__(self, "durations", durations)
+        check_grid(src, self.t, self.domain, list(durations), None, None, lambda v: f"field 'durations[{v}]'")
+        for d in cyc.domains:
+            if d.motor_mask().size != nu:
+                _fail(src, f"field 'cycle': domain {d.name} has a mask of {d.motor_mask().size} motors, the "
+                           f"gait {nu} ('layout.actuated')")
+            if not set(d.stance) <= set(lay.feet):
+                _fail(src, f"field 'cycle': domain {d.name} stands on {list(d.stance)}, not all of them "
+                           f"feet of 'layout.feet' {list(lay.feet)}")
+        check_mirror(src, "field 'mirror'", self.mirror.as_dict(), nq, nu, nf)
+        lim = self.solve.effort_limit
+        if isinstance(lim, tuple) and len(lim) != nu:
+            _fail(src, f"field 'solve.effort_limit' has {len(lim)} limits, expected one number or {nu}")
+        if self.solve.nodes is not None and len(self.solve.nodes) != nv:
+            _fail(src, f"field 'solve.nodes' has {len(self.solve.nodes)} entries, expected {nv} (one per domain)")
+        if self.controller is not None:
+            check_controller(src, self.controller, nv, nu, nq)
+        other = json_mapping(src, "other", self.other)
+        clash = sorted(set(other) & set(PART_KEYS))
+        if clash:
+            _fail(src, f"field 'other' holds '{clash[0]}', a key of the typed parts")
+        object.__setattr__(self, "other", other)
+        if not isinstance(self.extra_arrays, Mapping):
+            _fail(src, "field 'extra_arrays' must map names to arrays")
+        object.__setattr__(self, "extra_arrays", {name: check_extra(src, name, arr)
+                                                  for name, arr in self.extra_arrays.items()})
 
     # ------------------------------------------------------------------ file I/O
-    def _fields(self):
-        fields = {
-            "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
-            "robot": np.array(self.robot), "urdf_sha256": np.array(self.urdf_sha256),
-            "gait": np.array(self.gait), "t": self.t, "q": self.q, "dq": self.dq,
-            "ddq": self.ddq, "u": self.u, "domain": self.domain, "lam": self.lam,
-            "alpha": self.alpha, "epsilon": np.array(self.epsilon, dtype=float),
-            "meta_json": np.array(json.dumps(self.meta, allow_nan=False)),  # key order kept
-        }
-        fields.update(self.extras)
-        return fields
-
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the gait to ``path`` atomically (temporary file in the same folder, then
-        ``os.replace``); returns the path.  On any error the previous file is left intact."""
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the gait to ``path`` (format version 3) atomically (temporary file in the same
+        folder, then ``os.replace``); returns the path.  On any error the previous file is left
+        intact."""
         path = Path(path)
-        fields = self._fields()
+        fields = archive_fields(self)
         if path.is_dir():
             _fail(str(path), "is a directory; cannot write a gait file there")
         try:
@@ -647,8 +513,9 @@ class Gait:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> Gait:
-        """Read and validate a gait file; raise a one-line GaitFileError on any problem."""
+    def load(cls, path: str | os.PathLike[str]) -> Gait:
+        """Read and validate a gait file (format 1, 2 or 3); raise a one-line GaitFileError on
+        any problem."""
         src = str(path)
         path = Path(path)
         if not path.exists():
@@ -702,11 +569,11 @@ class Gait:
                        f"{ver.shape}")
         if int(ver) not in SUPPORTED_VERSIONS:
             _fail(src, f"format_version {int(ver)} is not supported (this quadhzd reads "
-                       f"{' and '.join(map(str, SUPPORTED_VERSIONS))})")
+                       f"{', '.join(map(str, SUPPORTED_VERSIONS[:-1]))} and {SUPPORTED_VERSIONS[-1]})")
         for name in REQUIRED_FIELDS:
             if name not in data:
                 _fail(src, f"field '{name}' is missing")
-        for name, kind in _SCALARS.items():
+        for name, kind in SCALARS.items():
             arr = data[name]
             ok = {"int": "iu", "str": "U", "float": "iuf"}[kind]
             if arr.shape != () or arr.dtype.kind not in ok:
@@ -719,87 +586,82 @@ class Gait:
             _fail(src, f"field 'meta_json' is not valid JSON ({exc.msg} at char {exc.pos})")
         except RecursionError:
             _fail(src, "field 'meta_json' is nested too deeply")
+        v3 = int(ver) >= 3
+        if v3:
+            if not isinstance(meta, Mapping):
+                _fail(src, f"field 'meta_json' is a JSON {json_kind(meta)}, expected a JSON object")
+            meta = flatten_v3(src, meta)
         extras = {n: a for n, a in data.items() if n not in REQUIRED_FIELDS}
-        gait = cls(robot=str(data["robot"]), gait=str(data["gait"]),
-                   urdf_sha256=str(data["urdf_sha256"]), t=data["t"], q=data["q"],
-                   dq=data["dq"], ddq=data["ddq"], u=data["u"], domain=data["domain"],
-                   lam=data["lam"], alpha=data["alpha"], epsilon=data["epsilon"], meta=meta,
-                   extras=extras, _source=src, _version=int(ver))
-        gait.source_sha256 = hashlib.sha256(raw).hexdigest()
-        return gait
+        return cls(robot=str(data["robot"]), gait=str(data["gait"]), urdf_sha256=str(data["urdf_sha256"]),
+                   t=data["t"], q=data["q"], dq=data["dq"], ddq=data["ddq"], u=data["u"], domain=data["domain"],
+                   lam=data["lam"], alpha=data["alpha"], epsilon=data["epsilon"], meta=meta, extras=extras,
+                   _source=src, _version=int(ver), _sha256=hashlib.sha256(raw).hexdigest(), _v3=v3)
+
+    # ------------------------------------------------------------------ views of the parts
+    @property
+    def meta(self) -> dict[str, Any]:
+        """The parts in the flat layout of format versions 1 and 2 (``meta["domains"]``,
+        ``meta["solver"]``, ``meta["stability"]``, ...), read-only: a view for code written
+        against it (read :attr:`solve`, :attr:`controller`, ... instead).  Its ``"stability"``
+        is the controller's certificate itself."""
+        return ReadOnlyDict(flat_view(self))
+
+    @property
+    def extras(self) -> dict[str, np.ndarray]:
+        """Every array of the file besides the required ones, by name (the controller's
+        ``H0``, ``orbit_t``, ..., ``x_star`` and :attr:`extra_arrays`), read-only."""
+        return ReadOnlyDict(extras_view(self))
 
     # ------------------------------------------------------------------ convenience
     @property
-    def cycle(self) -> GaitCycle:
-        """The gait's :class:`~quadhzd.hybrid.GaitCycle`: meta ``cycle`` (format 2), or for a
-        file that stores none (format 1) the built-in cycle of its gait name.  Raises
-        :class:`~quadhzd.errors.GaitFileError` if there is neither (the name is not a built-in
-        gait, or the built-in cycle does not match the file's domains)."""
-        if "cycle" not in self.meta:
-            from ..hybrid import GAITS  # CasADi and Pinocchio: a gait file loads without them
-
-            why = ("its gait name is not a built-in gait (" + ", ".join(GAITS) + ")"
-                   if self.gait not in GAITS else
-                   f"the built-in {self.gait} cycle does not match its domains")
-            _fail(self.source, f"stores no cycle (meta 'cycle') and {why}")
-        return _parse_cycle(self.source, self.meta["cycle"])
-
-    @property
     def foot_frames(self) -> dict[str, str] | None:
-        """Leg -> foot frame name of the robot model the gait was designed on (meta
-        ``foot_frames``; for a file without them, a built-in robot's), or None."""
-        ff = self.meta.get("foot_frames")
+        """Foot -> frame name of the robot model the gait was designed on, or None."""
+        ff = self.layout.foot_frames
         return None if ff is None else dict(ff)
 
     @property
     def feet(self) -> list[str]:
-        return list(self.meta["feet"])
+        return list(self.layout.feet)
 
     @property
     def step_period(self) -> float:
-        return float(self.meta["step_period"])
+        """The half cycle's duration ``t[-1] - t[0]`` [s]."""
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def mean_speed(self) -> float:
+        """The achieved mean forward speed over the half cycle [m/s]."""
+        span = self.step_period
+        return float(self.q[-1, 0] - self.q[0, 0]) / span if span > 0 else 0.0
 
     @property
     def success(self) -> bool:
-        return bool(self.meta["solver"].get("success", False))
+        return self.solve.success
 
     @property
     def law(self) -> str | None:
-        """The feedback law this file's controller is certified for (``"io"``, ``"vc"``,
-        ``"vc+ff"``, ``"pd"``): ``meta["law"]`` of a file whose ``meta["stability"]`` is not marked unstable,
-        or ``"io"`` for a stabilized file that predates the field (the stabilizer certified the
-        IO law only); None for a file that certifies nothing."""
-        st = self.meta.get("stability")
-        if not isinstance(st, dict) or st.get("stable") is False:
+        """The feedback law this gait's controller is certified for (``"io"``, ``"vc"``,
+        ``"vc+ff"``, ``"pd"``): the controller's ``law`` when its certificate is not marked
+        unstable, or ``"io"`` for a stabilized file that predates the field (the stabilizer
+        certified the IO law only); None for a gait that certifies nothing."""
+        c = self.controller
+        if c is None or not isinstance(c.certificate, Mapping) or c.certificate.get("stable") is False:
             return None  # e.g. a --save-failed file: not converged, or worse in physics
-        law = self.meta.get("law")
-        if law in ("io", "vc", "vc+ff", "pd"):
-            return law
-        return "io" if "H0" in self.extras else None
+        if c.law is not None:
+            return c.law
+        return "io" if c.H0 is not None else None
 
     def stance(self) -> np.ndarray:
         """(K, F) bool: which feet stand in each row (from the row's domain)."""
-        feet = self.feet
-        table = np.array([[f in d["stance"] for f in feet] for d in self.meta["domains"]])
+        table = np.array([[f in d.stance for f in self.layout.feet] for d in self.cycle.domains])
         return table[self.domain]
 
     def actuated_q_columns(self) -> list[int]:
         """Column of ``q`` holding each actuated joint (by name, else ``6 + j``)."""
-        names = self.meta["q_names"]
-        act = self.meta["actuated"]
-        if all(a in names for a in act):
-            return [names.index(a) for a in act]
-        return list(range(6, 6 + NU))
-
-    @property
-    def mirror(self) -> Mirror:
-        """The file's left/right mirror (:class:`quadhzd.model.mirror.Mirror` of ``meta["relabel"]``)."""
-        from ..model.mirror import Mirror  # CasADi: a gait file loads without it
-
-        return Mirror.from_dict(self.meta["relabel"])
+        return self.layout.actuated_q_columns()
 
     def mirror_q(self, q: ArrayLike) -> np.ndarray:
-        """Left/right mirror of configurations (or velocities) ``q`` (..., 18)."""
+        """Left/right mirror of configurations (or velocities) ``q`` (..., nq)."""
         return self.mirror.q(q)
 
     def mirror_u(self, u: ArrayLike) -> np.ndarray:
@@ -842,7 +704,7 @@ class Gait:
                         ) -> np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired actuated-joint outputs B_v at local time ``t_local`` (from the domain start).
 
-        Returns (12,) for a scalar time or (n, 12) for an array; with ``derivatives=True`` the
+        Returns (nu,) for a scalar time or (n, nu) for an array; with ``derivatives=True`` the
         tuple (B, dB/dt, d2B/dt2).
         """
         v = int(domain_index)
@@ -850,49 +712,58 @@ class Gait:
             raise IndexError(f"domain_index {v} outside 0..{self.alpha.shape[0] - 1}")
         t_local = np.asarray(t_local, dtype=float)
         tt = t_local[..., None] if t_local.ndim else t_local
-        duration = float(self.meta["domains"][v]["duration"])
+        duration = self.durations[v]
         if derivatives:
             return bezier_time(self.alpha[v], tt, duration)
         return bezier(self.alpha[v], tt / duration)
 
     def summary(self) -> str:
         """Readable multi-line summary (``quadhzd info FILE``)."""
-        m = self.meta
-        sol = m["solver"]
+        sol, prov = self.solve, self.provenance
         lines = [f"gait {self.gait!r} on robot {self.robot!r} (urdf sha256 "
                  f"{self.urdf_sha256[:12] or '-'}), format {self.format_version}, "
-                 f"quadhzd {m['quadhzd_version']}, created {m['created']}"]
-        lines.append(f"half cycle: {len(m['domains'])} domains, step period "
+                 f"quadhzd {prov.quadhzd_version}, created {prov.created}"]
+        lines.append(f"half cycle: {len(self.cycle.domains)} domains, step period "
                      f"{self.step_period:.4g} s, {self.t.size} rows, Bezier degree "
-                     f"{self.alpha.shape[2] - 1}, epsilon {self.epsilon:g}, cycle "
-                     + (repr(m["cycle"].get("name")) if "cycle" in m else "none stored"))
-        for v, d in enumerate(m["domains"]):
-            lines.append(f"  D{v} {d['name']:<12} stance {'+'.join(d['stance']) or 'none':<12} "
-                         f"t0 {d['t0']:.4g} s  duration {d['duration']:.4g} s")
-        for e in m["edges"]:
-            lines.append(f"  edge D{e['source']} -> D{e['target']}: {e['kind']} "
-                         f"{'+'.join(e['feet'])}{' (relabel)' if e['relabel'] else ''}")
-        lines.append(f"speed: target {m['speed']:.4g} m/s, mean {m['mean_speed']:.4g} m/s; "
-                     f"mu {m['mu']:g}; transcription {m['transcription']}")
-        def fmt(key, f):
-            return (f"{sol[key]:{f}}" if isinstance(sol.get(key), (int, float))
-                       else str(sol.get(key, "-")))
-        lines.append(f"solver: status {sol['status']}, success {bool(sol['success'])}, "
-                     f"iterations {fmt('iterations', 'd')}, wall time {fmt('wall_time', '.3g')} s,"
-                     f" cost {fmt('cost', '.6g')}")
-        groups = m["joint_groups"]
+                     f"{self.alpha.shape[2] - 1}, epsilon {self.epsilon:g}, cycle {self.cycle.name!r}, "
+                     f"nq {self.layout.nq}, nu {self.layout.nu}")
+        starts = np.concatenate(([0], np.flatnonzero(np.diff(self.domain) != 0) + 1))
+        for v, d in enumerate(self.cycle.domains):
+            lines.append(f"  D{v} {d.name:<12} stance {'+'.join(d.stance) or 'none':<12} "
+                         f"t0 {self.t[starts[v]]:.4g} s  duration {self.durations[v]:.4g} s")
+        for e in self.cycle.edges:
+            kind = "impact" if e.strike else "liftoff"
+            lines.append(f"  edge D{self.cycle.index(e.source)} -> D{self.cycle.index(e.target)}: {kind} "
+                         f"{'+'.join(e.strike + e.lift)}{' (relabel)' if e.relabel else ''}")
+        lines.append(f"speed: target {sol.speed:.4g} m/s, mean {self.mean_speed:.4g} m/s; "
+                     f"mu {sol.mu:g}; transcription {sol.transcription}")
+
+        def fmt(value: object, f: str) -> str:
+            return f"{value:{f}}" if isinstance(value, (int, float)) else str(value)
+        lines.append(f"solver: status {sol.status}, success {sol.success}, "
+                     f"iterations {fmt(sol.iterations, 'd')}, wall time {fmt(sol.wall_time, '.3g')} s,"
+                     f" cost {fmt(sol.cost, '.6g')}")
+        groups = self.layout.joint_groups
         if groups:
-            parts = [f"{g.replace('_', ' ')} {np.abs(self.u[:, idx]).max():.3g}"
+            parts = [f"{g.replace('_', ' ')} {np.abs(self.u[:, list(idx)]).max():.3g}"
                      for g, idx in groups.items() if idx]
             lines.append("max |u| [N m]: " + ", ".join(parts))
         fn, ratio = self.normal_force_and_friction_ratio()
         if np.any(np.isfinite(fn)):
             lines.append(f"contact: min normal force {np.nanmin(fn):.4g} N, max |f_t|/f_n "
-                         f"{np.nanmax(ratio):.3g} (mu {m['mu']:g})")
+                         f"{np.nanmax(ratio):.3g} (mu {sol.mu:g})")
         else:
             lines.append("contact: no stance rows")
-        if self.extras:
-            desc = [f"{n} {a.dtype}{list(a.shape)}" for n, a in sorted(self.extras.items())]
+        c = self.controller
+        if c is not None:
+            st = c.certificate or {}
+            lines.append(f"controller: law {c.law or ('io' if c.H0 is not None else '-')}, "
+                         f"{'stabilized (H0 on a recorded orbit)' if c.H0 is not None else 'the Bezier outputs'}"
+                         f", certificate {st.get('status', 'none')}"
+                         + ("" if c.stable is None else f", stable {c.stable}"))
+        extras = self.extras
+        if extras:
+            desc = [f"{n} {a.dtype}{list(a.shape)}" for n, a in sorted(extras.items())]
             lines.append("extras: " + ", ".join(desc))
         else:
             lines.append("extras: none")
@@ -906,20 +777,27 @@ class Gait:
         stance = self.stance() if stance is None else stance
         return friction_ratio(lam, stance)
 
+    def __eq__(self, other: object) -> bool:
+        return same(self, other)
+
+    __hash__ = None  # type: ignore[assignment]
+
     def __repr__(self) -> str:
         return (f"Gait({self.gait!r}, robot={self.robot!r}, K={self.t.size}, "
-                f"V={self.alpha.shape[0]}, step_period={self.step_period:.4g})")
+                f"V={self.alpha.shape[0]}, step_period={self.step_period:.4g}"
+                + (f", controller={self.controller.law or 'io'!r}" if self.controller is not None else "") + ")")
 
 
 UNLOADED = 1e-6  # a stance force below this fraction of the largest one is a foot lifting off
 
 
-def friction_ratio(lam, stance):
+def friction_ratio(lam: ArrayLike, stance: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(K, F) normal force f_n (NaN where the foot swings) and |f_t| / f_n, NaN where the foot
     swings or is unloading: at a designed lift-off both force components vanish and their ratio
     (e.g. 1e-10 N over 1e-33 N) says nothing about friction, so it is left out below
     :data:`UNLOADED` times the largest normal force of the run."""
-    f = np.asarray(lam, float).reshape(len(lam), -1, 3)
+    lam = np.asarray(lam, float)
+    f = lam.reshape(len(lam), -1, 3)
     stance = np.asarray(stance, bool)
     fn = np.where(stance, f[:, :, 2], np.nan)
     floor = UNLOADED * (np.nanmax(fn) if np.any(stance) else 0.0)
@@ -930,7 +808,7 @@ def friction_ratio(lam, stance):
     return fn, ratio
 
 
-def contact_summary(lam, stance):
+def contact_summary(lam: ArrayLike, stance: ArrayLike) -> tuple[float, float]:
     """(min normal force over the stance samples, max friction ratio over the loaded ones): the
     ``meta["summary"]`` entries of a gait (0 and 0 without stance samples)."""
     fn, ratio = friction_ratio(lam, stance)
@@ -939,7 +817,8 @@ def contact_summary(lam, stance):
             float(np.nanmax(ratio)) if np.isfinite(ratio).any() else 0.0)
 
 
-def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
+def example_gait(n_per_domain: int = 11, speed: float = 0.5, step_period: float = 0.3,
+                 degree: int = 5) -> Gait:
     """A small synthetic 2-domain trot (sinusoidal joints) with every field of the format.
 
     It is *not* a dynamically consistent gait: it exists so tests, examples and plots can run
@@ -947,6 +826,7 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
     feet); the FL+RR lift-off with relabeling closes the half cycle.
     """
     feet = ["FL", "FR", "RL", "RR"]
+    nu = 12  # the built-in robots' motors
     groups = ["hip_roll", "hip_pitch", "knee"]
     actuated = [f"{f}_{g}" for f in feet for g in groups]
     half = step_period / 2
@@ -973,7 +853,7 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
     dq = (state(t + h) - state(t - h)) / (2 * h)
     ddq = (state(t + h) - 2 * q + state(t - h)) / h**2
     dq[n_per_domain, 6:] *= 0.9  # the impact row: post-impact joint velocities jump
-    u = np.stack([(8.0 if j % 3 == 0 else 25.0) * np.sin(w * t + j) for j in range(NU)], axis=1)
+    u = np.stack([(8.0 if j % 3 == 0 else 25.0) * np.sin(w * t + j) for j in range(nu)], axis=1)
     stance_sets = [["FL", "RR"], feet]
     lam = np.zeros((t.size, 3 * len(feet)))
     for k, v in enumerate(domain):
@@ -984,39 +864,26 @@ def example_gait(n_per_domain=11, speed=0.5, step_period=0.3, degree=5):
                 lam[k, 3 * i:3 * i + 3] = [0.1 * fz * np.cos(w * t[k]), 0.05 * side[f] * fz, fz]
     alpha = np.stack([fit_bezier((t[domain == v] - t[domain == v][0]) / half,
                                  q[domain == v][:, 6:], degree) for v in (0, 1)])
-    from ..hybrid import Domain, Edge, GaitCycle  # CasADi and Pinocchio: a gait file loads without them
+    from ..hybrid import Domain, Edge, GaitCycle  # CasADi and Pinocchio: a gait file's arrays load without them
+    from ..model.mirror import Mirror  # CasADi: as above
 
-    cycle = GaitCycle("example", (Domain("diag", ("FL", "RR"), (True,) * NU),
+    cycle = GaitCycle("example", (Domain("diag", ("FL", "RR"), (True,) * nu),
                                   Domain("quad", tuple(feet), tuple(
                                       not (g == "hip_pitch" and f in ("RL", "RR"))
                                       for f in feet for g in groups))),
                       (Edge("diag", "quad", strike=("FR", "RL")),
                        Edge("quad", "diag", lift=("FL", "RR"), relabel=True)))
     swap = [1, 0, 3, 2]
-    q_perm = list(range(6)) + [6 + 3 * swap[i // 3] + i % 3 for i in range(NU)]
-    u_perm = [3 * swap[i // 3] + i % 3 for i in range(NU)]
-    u_sign = [-1.0 if i % 3 == 0 else 1.0 for i in range(NU)]
-    meta = {
-        "q_names": ["base_x", "base_y", "base_z", "base_yaw", "base_pitch", "base_roll"]
-        + actuated,
-        "actuated": actuated, "feet": feet,
-        "joint_groups": {g: [3 * i + n for i in range(4)] for n, g in enumerate(groups)},
-        "domains": [{"name": "diag", "stance": stance_sets[0], "t0": 0.0, "duration": half,
-                     "actuated": [True] * NU},
-                    {"name": "quad", "stance": stance_sets[1], "t0": half, "duration": half,
-                     "actuated": [not (g == "hip_pitch" and f in ("RL", "RR"))
-                                  for f in feet for g in groups]}],
-        "edges": [{"source": 0, "target": 1, "kind": "impact", "feet": ["FR", "RL"],
-                   "relabel": False},
-                  {"source": 1, "target": 0, "kind": "liftoff", "feet": ["FL", "RR"],
-                   "relabel": True}],
-        "relabel": {"q_perm": q_perm,
-                    "q_sign": [1.0, -1.0, 1.0, -1.0, 1.0, -1.0] + u_sign,
-                    "u_perm": u_perm, "u_sign": u_sign, "foot_perm": swap},
-        "speed": speed, "mu": 0.6, "transcription": "synthetic",
-        "solver": {"status": "synthetic", "success": True, "iterations": 0, "wall_time": 0.0,
-                   "cost": float(np.sum(u**2))},
-        "cycle": cycle.to_dict(), "foot_frames": {f: f"{f}_foot" for f in feet},
-    }
+    q_perm = list(range(6)) + [6 + 3 * swap[i // 3] + i % 3 for i in range(nu)]
+    u_perm = [3 * swap[i // 3] + i % 3 for i in range(nu)]
+    u_sign = [-1.0 if i % 3 == 0 else 1.0 for i in range(nu)]
+    mirror = Mirror(np.array(q_perm), np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0] + u_sign), np.array(u_perm),
+                    np.array(u_sign), np.array(swap))
+    layout = Layout(("base_x", "base_y", "base_z", "base_yaw", "base_pitch", "base_roll") + tuple(actuated),
+                    tuple(actuated), tuple(feet), {g: tuple(3 * i + n for i in range(4)) for n, g in enumerate(groups)},
+                    foot_frames={f: f"{f}_foot" for f in feet})
+    solve = SolveInfo(status="synthetic", success=True, speed=speed, mu=0.6, transcription="synthetic",
+                      iterations=0, wall_time=0.0, cost=float(np.sum(u**2)))
     return Gait(robot="vision60", gait="trot", urdf_sha256="0" * 64, t=t, q=q, dq=dq, ddq=ddq,
-                u=u, domain=domain, lam=lam, alpha=alpha, epsilon=10.0, meta=meta)
+                u=u, domain=domain, lam=lam, alpha=alpha, epsilon=10.0, durations=(half, half), layout=layout,
+                cycle=cycle, mirror=mirror, solve=solve)

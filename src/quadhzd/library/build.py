@@ -322,9 +322,8 @@ def solve_chain(chain: Chain, queue_name: str | None = None, sink=None) -> list:
         if res is None:
             row.update(status="failed", reason="; ".join(reasons))
         else:
-            g = res.gait
-            g.meta["library"] = {"options_digest": chain.digest,
-                                 "warm_from": "seed" if src == "seed" else src}
+            library = {"options_digest": chain.digest, "warm_from": "seed" if src == "seed" else src}
+            g = replace(res.gait, provenance=replace(res.gait.provenance, library=library))
             row.update(status="ok", reason=None, warm_from="seed" if src == "seed" else src,
                        file=gait_file_name(chain.robot_name, chain.gait, speed, chain.digest),
                        **gait_numbers(g, robot.mass))

@@ -23,6 +23,7 @@ import numpy as np
 from .._version import __version__
 from ..hybrid import builtin_cycle
 from ..io.gaitfile import Gait, contact_summary
+from ..io.parts import SOLVER_TIMES, Layout, Provenance, SolveInfo
 from ..model.bezier import fit_bezier
 from ..model.robot import FOOT_ROWS, LEGS
 from .callbacks import Iteration, Note, StageDone, emitter
@@ -374,46 +375,48 @@ def provenance(solver: SolverOptions, problem, stats) -> dict:
             "environment": env}
 
 
-def to_gait(problem, parts, stats, robot_name=None, solver=None):
+def _finite(x):
+    """``x`` as a float, None when it is not a finite number (a failed solve's cost)."""
+    return float(x) if x is not None and np.isfinite(x) else None
+
+
+def to_gait(problem, parts, stats, robot_name=None, solver=None, success=None) -> Gait:
+    """The :class:`Gait` of a solution: its rows and Bezier outputs per domain (``parts``), the
+    problem's robot, cycle and options, the solve's record (``stats`` of each stage; ``success``
+    the strategy's verdict, default the last stage's)."""
     robot, cycle, opt = problem.robot, problem.cycle, problem.options
     solver = solver if solver is not None else SolverOptions()
     t = np.concatenate([p["t"] for p in parts])
+
     def cat(key):
         return np.concatenate([p[key] for p in parts])
     domain = np.concatenate([np.full(len(p["t"]), v) for v, p in enumerate(parts)])
     q = cat("q")
     lam = cat("lam")
-    meta_cycle = cycle.as_dict()
-    domains = []
-    for v, (d, p) in enumerate(zip(meta_cycle["domains"], parts)):
-        domains.append({**d, "t0": float(p["t"][0]), "duration": p["T"], "nodes": problem.nodes[v]})
-    edges = [{**e, "source": cycle.index(e["source"]), "target": cycle.index(e["target"]),
-              "source_name": e["source"], "target_name": e["target"],
-              "kind": "impact" if e["strike"] else "liftoff"} for e in meta_cycle["edges"]]
     min_normal, max_ratio = contact_summary(lam, lam[:, 2::3] > 1e-9)
     u = cat("u")
     groups = robot.joint_groups
-    meta = {
-        "q_names": robot.q_names, "actuated": robot.actuated_names, "feet": list(LEGS),
-        "joint_groups": groups, "domains": domains, "edges": edges,
-        "relabel": robot.mirror.as_dict(), "speed": problem.speed,
-        "mean_speed": float((q[-1, 0] - q[0, 0]) / (t[-1] - t[0])),
-        "step_period": float(t[-1] - t[0]), "mu": opt.mu, "transcription": problem.tr.name,
-        "effort_limit": problem.torque_limit.tolist(),
-        # ProblemOptions(**meta["options"]) is the problem again; its digest names it
-        "options": opt.as_dict(), "options_digest": opt.digest(),
-        "solver_options": {**solver.as_dict(), "seed": problem.seed},
-        "solver": {**stats[-1].as_dict(), "stages": [s.as_dict() for s in stats],
-                   "wall_time": float(sum(s.wall_time for s in stats)),
-                   "iterations": int(sum(s.iterations for s in stats))},
-        "summary": {"max_abs_u": {g: float(np.abs(u[:, idx]).max()) for g, idx in groups.items()},
-                    "min_normal_force": min_normal, "max_friction_ratio": max_ratio},
-        "cycle": cycle.to_dict(), "foot_frames": robot.foot_frame_names,
-        "provenance": provenance(solver, problem, stats),
-    }
+    last = stats[-1].as_dict()
+    last_success = last.pop("success")
+    info = SolveInfo(
+        status=last.pop("status"), success=bool(last_success if success is None else success),
+        speed=problem.speed, mu=opt.mu, transcription=problem.tr.name,
+        iterations=int(sum(s.iterations for s in stats)), wall_time=float(sum(s.wall_time for s in stats)),
+        cost=_finite(last.pop("cost")), times={k: v for k in SOLVER_TIMES if (v := _finite(last.pop(k))) is not None},
+        stages=tuple(s.as_dict() for s in stats),
+        record={k: v for k, v in last.items() if k not in ("iterations", "wall_time")},
+        effort_limit=tuple(float(x) for x in problem.torque_limit),
+        nodes=tuple(int(n) for n in problem.nodes),
+        # ProblemOptions(**options) is the problem again; its digest names it
+        options=opt.as_dict(), options_digest=opt.digest(),
+        solver_options={**solver.as_dict(), "seed": problem.seed},
+        summary={"max_abs_u": {g: float(np.abs(u[:, idx]).max()) for g, idx in groups.items()},
+                 "min_normal_force": min_normal, "max_friction_ratio": max_ratio})
     return Gait(robot=robot_name or robot.name, gait=cycle.name, urdf_sha256=robot.urdf_sha256, t=t,
                 q=q, dq=cat("dq"), ddq=cat("ddq"), u=u, domain=domain, lam=lam,
-                alpha=np.stack([p["alpha"] for p in parts]), epsilon=opt.epsilon, meta=meta)
+                alpha=np.stack([p["alpha"] for p in parts]), epsilon=opt.epsilon,
+                durations=tuple(float(p["T"]) for p in parts), layout=Layout.of_robot(robot), cycle=cycle,
+                mirror=robot.mirror, solve=info, provenance=Provenance(build=provenance(solver, problem, stats)))
 
 
 @dataclass
@@ -481,8 +484,7 @@ class GaitSolver:
         if key not in self._ipopt:
             self._ipopt[key] = _Ipopt(self._problem, self.solver, self.label, emit, self.timing, warm=key)
         x, _, st = self._ipopt[key].run(problem, self.label, emit)
-        gait_obj = to_gait(problem, extract(problem, x), [st], solver=self.solver)
-        gait_obj.meta["solver"]["success"] = bool(st.success)
+        gait_obj = to_gait(problem, extract(problem, x), [st], solver=self.solver, success=st.success)
         return OptimizationResult(gait_obj, st.success, [st], st.worst)
 
     def _open_loop_first(self, speed, emit):
@@ -504,8 +506,7 @@ class GaitSolver:
         if st.success:
             final_problem, parts, st = stage(options, _warm_from(final_problem, parts), "closed-loop")
         success = st.success and final_problem.options.closed_loop
-        gait_obj = to_gait(final_problem, parts, stats, solver=solver)
-        gait_obj.meta["solver"]["success"] = bool(success)
+        gait_obj = to_gait(final_problem, parts, stats, solver=solver, success=success)
         return OptimizationResult(gait_obj, success, stats, st.worst)
 
 
@@ -540,7 +541,7 @@ def warm_start_from_gait(gait, cycle, taus):
     for v, domain in enumerate(cycle.domains):
         rows = np.flatnonzero(gait.domain == v)
         t = gait.t[rows]
-        dur = float(gait.meta["domains"][v]["duration"])
+        dur = gait.durations[v]
         tau = (t - t[0]) / dur
         keep = np.concatenate([[True], np.diff(tau) > 1e-12])
         tau, rows = tau[keep], rows[keep]
