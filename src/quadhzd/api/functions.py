@@ -228,7 +228,7 @@ def optimize(gait: str | GaitCycle | os.PathLike = "trot", robot: RobotLike = No
         from ..hybrid import builtin_cycle
 
         want = cycle if cycle is not None else builtin_cycle(name)
-        domains = [d.get("name") for d in warm_gait.meta.get("domains", [])]
+        domains = [d.name for d in warm_gait.cycle.domains]
         if warm_gait.gait != want.name or domains != [d.name for d in want.domains]:
             raise QuadhzdError(f"warm: a {warm_gait.gait} gait with domains {domains}; expected "
                                f"{want.name} with {[d.name for d in want.domains]}")

@@ -100,7 +100,7 @@ class _Shown:
 
 
 def _gait_line(g: Gait) -> str:
-    return (f"{g.robot} {g.gait}: {len(g.meta['domains'])} domains, step period "
+    return (f"{g.robot} {g.gait}: {len(g.cycle.domains)} domains, step period "
             f"{g.step_period:.4g} s, epsilon {g.epsilon:g}")
 
 
@@ -123,18 +123,18 @@ class OptimizeResult(_Shown):
         return f"OptimizeResult: {'success' if self.success else 'FAILED'} ({self.status})"
 
     def _rows(self) -> list[tuple[str, str]]:
-        g, m = self.gait, self.gait.meta
+        g = self.gait
         rows = [("gait", _gait_line(g)),
                 ("solve", f"{self.iterations} iterations, {self.wall_time:.1f} s, cost "
                           f"{_num(self.cost, '.4g')}"),
-                ("speed", f"mean {m['mean_speed']:.3f} m/s (target {m['speed']:.3f})")]
-        s = m.get("summary") or {}
+                ("speed", f"mean {g.mean_speed:.3f} m/s (target {g.solve.speed:.3f})")]
+        s = g.solve.summary or {}
         if "max_abs_u" in s:
             rows.append(("max |u| [N m]", ", ".join(f"{k.replace('_', ' ')} {v:.1f}"
                                                      for k, v in s["max_abs_u"].items())))
         if "min_normal_force" in s:
             rows.append(("contact", f"min normal force {s['min_normal_force']:.2f} N, max "
-                                    f"friction ratio {s['max_friction_ratio']:.3f} (mu {m['mu']:g})"))
+                                    f"friction ratio {s['max_friction_ratio']:.3f} (mu {g.solve.mu:g})"))
         rows += [(f"violation {k + 1}", f"{name} {viol:.2e} (row {row})")
                  for k, (name, viol, row) in enumerate(self.worst[:5])] if not self.success else []
         return rows

@@ -105,7 +105,7 @@ def warm_start(path, cycle):
     from .. import Gait
 
     warm = Gait.load(path)
-    domains = [d.get("name") for d in warm.meta.get("domains", [])]
+    domains = [d.name for d in warm.cycle.domains]
     if warm.gait != cycle.name or domains != [d.name for d in cycle.domains]:
         raise QuadhzdError(f"--warm-start: {path} is a {warm.gait} gait with domains {domains}; expected "
                            f"{cycle.name} with {[d.name for d in cycle.domains]}")
@@ -180,13 +180,10 @@ def optimize_json(args, design, result, ok, written):
     them), and with ``--stable`` the design rounds."""
     doc = {"success": bool(ok), "status": None if result is None else result.status, **written}
     if result is not None:
-        sol = result.gait.meta["solver"]
-
-        def seconds(key):
-            return None if sol.get(key) is None else float(sol[key])
-        doc["iterations"] = None if sol.get("iterations") is None else int(sol["iterations"])
-        doc["times"] = {"total": seconds("wall_time"), "setup": seconds("t_setup"),
-                        "function_evals": seconds("t_function"), "solver": seconds("t_ipopt")}
+        sol = result.gait.solve
+        doc["iterations"] = sol.iterations
+        doc["times"] = {"total": sol.wall_time, "setup": sol.times.get("t_setup"),
+                        "function_evals": sol.times.get("t_function"), "solver": sol.times.get("t_ipopt")}
     if design is not None:
         doc["target"] = STABLE_TARGET if args.target is None else args.target
         doc["rounds"] = design.rounds

@@ -176,32 +176,14 @@ def _floats(a):
 
 
 def _stabilized(gait, n_domains, nq, nu):
-    """The stabilized controller's part of the document, or None (see the module doc)."""
-    from ..sim.runs import controller_kind  # CasADi, Pinocchio, SciPy: only for a controller
-
-    try:
-        if controller_kind(gait) != "stabilized":
-            return None
-    except ValueError as exc:
-        raise QuadhzdError(f"{gait.source}: {exc}") from None
-    ex = gait.extras
-    H0 = np.asarray(ex["H0"], float)
-    if H0.shape != (n_domains, nu, nq):
-        raise QuadhzdError(f"{gait.source}: extra 'H0' has shape {H0.shape}, expected "
-                           f"({n_domains}, {nu}, {nq})")
-    gamma = None
-    if "Gamma" in ex:
-        gamma = np.asarray(ex["Gamma"], float)
-        if gamma.shape != (n_domains, nu, 2 * nq):
-            raise QuadhzdError(f"{gait.source}: extra 'Gamma' has shape {gamma.shape}, "
-                               f"expected ({n_domains}, {nu}, {2 * nq})")
-    t = np.asarray(ex["orbit_t"], float).reshape(-1)
-    dom = np.asarray(ex["orbit_domain"]).reshape(-1).astype(int)
-    arrays = {k: np.asarray(ex[f"orbit_{k}"], float) for k in ("q", "dq", "ddq")}
-    for k, a in arrays.items():
-        if a.shape != (t.size, nq) or dom.shape != t.shape:
-            raise QuadhzdError(f"{gait.source}: extra 'orbit_{k}' has shape {a.shape}, expected "
-                               f"({t.size}, {nq}) (one row per orbit_t sample)")
+    """The stabilized controller's part of the document, or None (see the module doc).  Its
+    shapes are the gait's (checked when the gait was built)."""
+    c = gait.controller
+    if c is None or c.H0 is None or c.orbit is None:
+        return None
+    H0, gamma = c.H0, c.Gamma
+    t, dom = c.orbit.t, c.orbit.domain
+    arrays = {"q": c.orbit.q, "dq": c.orbit.dq, "ddq": c.orbit.ddq}
     orbit = []
     for v in range(n_domains):
         sel = np.flatnonzero(dom == v)
@@ -238,21 +220,23 @@ def controller_doc(gait, robot=None, source=None):
                            f"{gait.urdf_sha256[:64]!r}, but the robot model loaded is "
                            f"{robot.name!r} with urdf_sha256 {robot.urdf_sha256!r}; refusing to "
                            "export gains for another robot model")
-    meta = gait.meta
     V, nu, ncoef = gait.alpha.shape
     nq = gait.q.shape[1]
     if robot.nu != nu or robot.nq != nq:
         raise QuadhzdError(f"robot {robot.name}: {robot.nu} motors and {robot.nq} coordinates, "
                            f"the gait {nu} and {nq}")
     kp, kd = default_gains(robot)
-    joints, feet, q_names = list(meta["actuated"]), list(meta["feet"]), list(meta["q_names"])
+    lay, cyc = gait.layout, gait.cycle
+    joints, feet, q_names = list(lay.actuated), list(lay.feet), list(lay.q_names)
     mir = gait.mirror
-    domains = [{"index": v, "name": d["name"], "t0": float(d["t0"]),
-                "duration": float(d["duration"]), "stance": [f for f in feet if f in d["stance"]],
-                "active": [bool(a) for a in d["actuated"]], "alpha": _floats(gait.alpha[v])}
-               for v, d in enumerate(meta["domains"])]
-    edges = [{"source": int(e["source"]), "target": int(e["target"]), "kind": e["kind"],
-              "feet": list(e["feet"]), "relabel": bool(e["relabel"])} for e in meta["edges"]]
+    starts = np.concatenate(([0], np.flatnonzero(np.diff(gait.domain) != 0) + 1))
+    domains = [{"index": v, "name": d.name, "t0": float(gait.t[starts[v]]),
+                "duration": float(gait.durations[v]), "stance": [f for f in feet if f in d.stance],
+                "active": [bool(a) for a in d.motor_mask()], "alpha": _floats(gait.alpha[v])}
+               for v, d in enumerate(cyc.domains)]
+    edges = [{"source": cyc.index(e.source), "target": cyc.index(e.target),
+              "kind": "impact" if e.strike else "liftoff", "feet": list(e.strike) + list(e.lift),
+              "relabel": bool(e.relabel)} for e in sorted(cyc.edges, key=lambda e: cyc.index(e.source))]
     file_info = {"file": None, "sha256": None}
     if source is not None:
         # the sha256 of the bytes the gait was parsed from (Gait.load reads the file once), not
@@ -266,13 +250,13 @@ def controller_doc(gait, robot=None, source=None):
         "format": EXPORT_FORMAT, "format_version": EXPORT_VERSION,
         "source": {**file_info, "robot": gait.robot, "urdf_sha256": gait.urdf_sha256,
                    "gait": gait.gait, "gait_format_version": gait.format_version,
-                   "created": meta.get("created"), "exported_by": f"quadhzd {__version__}"},
+                   "created": gait.provenance.created, "exported_by": f"quadhzd {__version__}"},
         "robot": {"name": robot.name, "urdf_sha256": robot.urdf_sha256,
                   "effort_limit": _floats(np.broadcast_to(robot.effort_limit, (nu,)))},
         "q_names": q_names, "joints": joints,
         "joint_q_columns": [int(c) for c in gait.actuated_q_columns()], "feet": feet,
         "half_period": float(sum(d["duration"] for d in domains)),
-        "speed": float(meta["speed"]), "mean_speed": float(meta["mean_speed"]),
+        "speed": gait.solve.speed, "mean_speed": gait.mean_speed,
         "bezier": {"degree": ncoef - 1, "tau": BEZIER_TAU, "basis": BEZIER_BASIS},
         "domains": domains, "edges": edges,
         "mirror": {**mir.as_dict(),

@@ -112,19 +112,18 @@ def integral_u2(gait) -> float:
 
 def gait_numbers(gait, mass) -> dict:
     """The index columns that come from a solved gait itself."""
-    m = gait.meta
-    s = m.get("summary", {})
+    sol = gait.solve
+    s = sol.summary or {}
     max_u = s.get("max_abs_u")
-    sol = m.get("solver", {})
     return {
-        "cost": sol.get("cost"),
+        "cost": sol.cost,
         "cost_of_transport": cost_of_transport(gait, mass),
         "max_abs_u": (max(max_u.values()) if isinstance(max_u, dict) and max_u
                       else float(np.abs(gait.u).max())),
         "min_normal_force": s.get("min_normal_force"),
-        "mean_speed": m.get("mean_speed"),
-        "iterations": sol.get("iterations"),
-        "solve_time": sol.get("wall_time"),
+        "mean_speed": gait.mean_speed,
+        "iterations": sol.iterations,
+        "solve_time": sol.wall_time,
     }
 
 

@@ -11,7 +11,6 @@ duration; torques and contact forces as they are), so the Pinocchio re-check
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -189,8 +188,8 @@ class Library:
     def gait_at(self, gait, speed, robot=None):
         """The gait at ``speed`` blended from the two solved entries around it (an entry itself
         when ``speed`` is one): Bezier coefficients ``alpha`` and durations linear in the
-        speed.  Its meta ``solver.status`` is ``"interpolated"`` (not a solve) and meta
-        ``interpolated`` names the entries and the weight."""
+        speed.  Its ``solve.status`` is ``"interpolated"`` (not a solve) and its
+        ``provenance.interpolated`` names the entries and the weight."""
         lo, hi, w = self.neighbours(gait, speed, robot)
         a = self.load(lo)
         if lo is hi:
@@ -214,11 +213,11 @@ class Library:
                                 {k: float(v) for k, v in check_gait(robot_obj, g).items()}, None)
         rep.cost = {"interpolated": integral_u2(g)}
         rep.cost_of_transport = {"interpolated": _float(cost_of_transport(g, robot_obj.mass))}
-        rep.mean_speed = {"interpolated": float(g.meta["mean_speed"])}
-        rep.durations = {"interpolated": [d["duration"] for d in g.meta["domains"]]}
+        rep.mean_speed = {"interpolated": g.mean_speed}
+        rep.durations = {"interpolated": list(g.durations)}
         if direct:
             near = self.load(lo if w <= 0.5 else hi)
-            options = replace(ProblemOptions.from_dict(near.meta.get("options", {})), speed=float(speed))
+            options = replace(ProblemOptions.from_dict(near.solve.options or {}), speed=float(speed))
             t0 = time.perf_counter()
             res = optimize(robot_obj, gait, options, solver or SolverOptions(), warm=near)
             rep.direct_time = time.perf_counter() - t0
@@ -227,8 +226,8 @@ class Library:
             rep.direct = {k: float(v) for k, v in check_gait(robot_obj, d).items()}
             rep.cost["direct"] = integral_u2(d)
             rep.cost_of_transport["direct"] = _float(cost_of_transport(d, robot_obj.mass))
-            rep.mean_speed["direct"] = float(d.meta["mean_speed"])
-            rep.durations["direct"] = [x["duration"] for x in d.meta["domains"]]
+            rep.mean_speed["direct"] = d.mean_speed
+            rep.durations["direct"] = list(d.durations)
         return rep
 
 
@@ -236,43 +235,36 @@ def blend(a, b, w, speed, sources=None):
     """``(1 - w) a + w b`` of two gaits of one problem (same cycle, nodes, degree): alpha and
     durations, and the trajectories in normalized time (see the module doc)."""
     from ..io.gaitfile import Gait, contact_summary
+    from ..io.parts import Provenance
 
     if a.q.shape != b.q.shape or a.alpha.shape != b.alpha.shape or not np.array_equal(a.domain, b.domain):
         raise QuadhzdError("interpolation: the two entries have different grids (nodes or degree)")
     if a.cycle.to_dict() != b.cycle.to_dict():
         raise QuadhzdError("interpolation: the two entries have different cycles")
     mix = lambda x, y: (1.0 - w) * x + w * y  # noqa: E731
-    n = len(a.meta["domains"])
-    ta = np.array([d["duration"] for d in a.meta["domains"]])
-    tb = np.array([d["duration"] for d in b.meta["domains"]])
+    n = len(a.cycle.domains)
+    ta, tb = np.array(a.durations), np.array(b.durations)
     T = mix(ta, tb)
     t = np.empty_like(a.t)
     dq, ddq = np.empty_like(a.dq), np.empty_like(a.ddq)
-    t0, starts = a.t[0], []
+    t0 = a.t[0]
     for v in range(n):
         rows = a.domain == v
-        tau = (a.t[rows] - a.meta["domains"][v]["t0"]) / ta[v]
-        starts.append(t0)
+        tau = (a.t[rows] - a.t[rows][0]) / ta[v]
         t[rows] = t0 + tau * T[v]
         dq[rows] = mix(a.dq[rows] * ta[v], b.dq[rows] * tb[v]) / T[v]
         ddq[rows] = mix(a.ddq[rows] * ta[v] ** 2, b.ddq[rows] * tb[v] ** 2) / T[v] ** 2
         t0 += T[v]
     q, u, lam = mix(a.q, b.q), mix(a.u, b.u), mix(a.lam, b.lam)
-    meta = copy.deepcopy(a.meta)
-    for v, d in enumerate(meta["domains"]):
-        d["t0"], d["duration"] = float(starts[v]), float(T[v])
-    for key in ("mean_speed", "step_period", "created", "quadhzd_version"):
-        meta.pop(key, None)
-    meta["speed"] = float(speed)
     min_normal, max_ratio = contact_summary(lam, a.stance())
-    groups = meta["joint_groups"]
-    meta["summary"] = {"max_abs_u": {g: float(np.abs(u[:, idx]).max()) for g, idx in groups.items()},
-                       "min_normal_force": min_normal, "max_friction_ratio": max_ratio}
-    meta["solver"] = {"status": "interpolated", "success": False, "iterations": 0, "wall_time": 0.0,
-                      "cost": None}
-    meta["interpolated"] = {"sources": sources or [], "speeds": [a.meta["speed"], b.meta["speed"]],
-                            "weight": float(w)}
-    meta.pop("library", None)
+    groups = a.layout.joint_groups
+    solve = replace(a.solve, speed=float(speed), status="interpolated", success=False, iterations=0, wall_time=0.0,
+                    cost=None, times={}, stages=(), record={},
+                    summary={"max_abs_u": {g: float(np.abs(u[:, list(idx)]).max()) for g, idx in groups.items()},
+                             "min_normal_force": min_normal, "max_friction_ratio": max_ratio})
+    provenance = Provenance(build=a.provenance.build, interpolated={
+        "sources": sources or [], "speeds": [a.solve.speed, b.solve.speed], "weight": float(w)})
     return Gait(robot=a.robot, gait=a.gait, urdf_sha256=a.urdf_sha256, t=t, q=q, dq=dq, ddq=ddq, u=u,
                 domain=a.domain, lam=lam, alpha=mix(a.alpha, b.alpha), epsilon=mix(a.epsilon, b.epsilon),
-                meta=meta)
+                durations=tuple(float(x) for x in T), layout=a.layout, cycle=a.cycle, mirror=a.mirror, solve=solve,
+                provenance=provenance, other=a.other)  # a blend certifies no controller

@@ -34,7 +34,8 @@ class Mirror:
 
     @classmethod
     def from_dict(cls, d):
-        """The mirror a gait file stores (``meta["relabel"]``, :meth:`as_dict`)."""
+        """The mirror of a gait file (``mirror`` of its meta_json, ``relabel`` in format 1 and 2;
+        :meth:`as_dict`)."""
         return cls(np.asarray(d["q_perm"], int), np.asarray(d["q_sign"], float),
                    np.asarray(d["u_perm"], int), np.asarray(d["u_sign"], float),
                    np.asarray(d["foot_perm"], int))

@@ -24,21 +24,21 @@ __all__ = ["GaitProblem", "ProblemOptions", "SolverOptions", "OptionsError", "Op
 def summary_lines(result):
     """The end-of-solve report: status, time, iterations, cost, torques, contact, speed, period."""
     g = result.gait
-    m = g.meta
-    sol = m["solver"]
-    s = m["summary"]
+    sol = g.solve
+    s = sol.summary or {}
+    cost = "not recorded" if sol.cost is None else f"{sol.cost:.4g}"
     lines = [
         f"status       {'success' if result.success else 'FAILED'} ({result.status})",
-        f"wall time    {sol['wall_time']:.1f} s   iterations {sol['iterations']} "
-        f"(" + ", ".join(f"{st['label']} {st['iterations']} it, {st['wall_time']:.1f} s" for st in sol["stages"]) + ")",
-        f"derivatives  {sol.get('derivatives', 'unknown')}",
-        f"cost         {sol['cost']:.4g} (integral of |u|^2 [N^2 m^2 s])",
+        f"wall time    {sol.wall_time or 0.0:.1f} s   iterations {sol.iterations} "
+        f"(" + ", ".join(f"{st['label']} {st['iterations']} it, {st['wall_time']:.1f} s" for st in sol.stages) + ")",
+        f"derivatives  {sol.record.get('derivatives', 'unknown')}",
+        f"cost         {cost} (integral of |u|^2 [N^2 m^2 s])",
         "max |u|      " + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in s["max_abs_u"].items()) + " N m",
         f"contact      min normal force {s['min_normal_force']:.2f} N, max friction ratio "
-        f"{s['max_friction_ratio']:.3f} (mu {m['mu']:g}, pyramid mu/sqrt2 = {m['mu'] / 2**0.5:.3f})",
-        f"speed        mean {m['mean_speed']:.3f} m/s (target {m['speed']:.3f})",
-        f"step period  {m['step_period']:.4f} s (half cycle; durations "
-        + ", ".join(f"{d['name']} {d['duration']:.3f}" for d in m["domains"]) + " s)",
+        f"{s['max_friction_ratio']:.3f} (mu {sol.mu:g}, pyramid mu/sqrt2 = {sol.mu / 2**0.5:.3f})",
+        f"speed        mean {g.mean_speed:.3f} m/s (target {sol.speed:.3f})",
+        f"step period  {g.step_period:.4f} s (half cycle; durations "
+        + ", ".join(f"{d.name} {T:.3f}" for d, T in zip(g.cycle.domains, g.durations)) + " s)",
     ]
     if not result.success and result.worst:
         lines.append("largest constraint violations:")

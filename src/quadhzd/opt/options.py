@@ -179,7 +179,7 @@ class ProblemOptions:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ProblemOptions:
-        """The options of a gait file's ``meta["options"]`` (:meth:`as_dict`).  Files written
+        """The options a gait records (``Gait.solve.options``, :meth:`as_dict`).  Files written
         before ``seed`` moved to :class:`SolverOptions` carry it there: a field of
         SolverOptions is left out; any other unknown key is an :class:`OptionsError`."""
         if not isinstance(data, Mapping):

@@ -19,8 +19,8 @@ from ..model.robot import LEGS
 def check_gait(robot, gait, cycle=None) -> dict:
     """Max residuals of a :class:`~quadhzd.io.gaitfile.Gait` (N m, N, m, m/s, ...)."""
     cycle = cycle or gait.cycle
-    mu = gait.meta["mu"] / np.sqrt(2.0)
-    limit = np.asarray(gait.meta.get("effort_limit", 50.0), float)
+    mu = gait.solve.mu / np.sqrt(2.0)
+    limit = gait.solve.effort_limits(gait.layout.nu, 50.0)
     res = {"dynamics": 0.0, "contact_acc": 0.0, "stance_height": 0.0, "stance_velocity": 0.0,
            "friction": 0.0, "unilateral": 0.0, "torque": 0.0, "swing_height": 0.0}
     for k in range(len(gait.t)):

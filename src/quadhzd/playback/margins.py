@@ -67,7 +67,6 @@ MARGIN_PUSH_START = 5.0  # s: the first push phase (at most a quarter of the run
 PUSH_PHASES = (0.0, 0.25, 0.5, 0.75)  # fractions of the full cycle
 MU_MIN = 0.01  # the lowest ground friction tried
 MIN_SPEED_RATIO = 0.5  # a run that does not fall but keeps less of its designed speed fails
-DESIGN_MU = 0.6  # a gait file without meta["mu"]
 
 
 @dataclass(frozen=True)
@@ -533,7 +532,7 @@ def find_margins(gait, robot, controllers=CONTROLLERS, families=None, seconds=20
     workers = int(workers)
     path = Path(gait) if isinstance(gait, (str, os.PathLike)) else None
     gait_obj = Gait.load(path) if path is not None else gait
-    design_mu = float(gait_obj.meta.get("mu", DESIGN_MU))
+    design_mu = gait_obj.solve.mu
     if design_mu <= MU_MIN:
         raise QuadhzdError(f"gait's design mu {design_mu:g} is not above the lowest mu tried "
                            f"({MU_MIN:g})")

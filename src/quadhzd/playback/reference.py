@@ -7,7 +7,6 @@ import numpy as np
 
 from ..errors import QuadhzdError
 from ..model.bezier import basis_matrix
-from ..model.mirror import Mirror
 
 BEZIER_TOL = 0.02  # rad: max |B_v(tau_k) - q_a,k| over the rows for "auto" to use the Bezier
 
@@ -37,12 +36,10 @@ class Reference:
     """
 
     def __init__(self, gait, robot, desired="auto"):
-        meta = gait.meta
-        self.durations = np.array([float(d["duration"]) for d in meta["domains"]])
+        self.durations = np.array(gait.durations, float)
         self.starts = np.concatenate([[0.0], np.cumsum(self.durations)[:-1]])
         self.half_period = float(self.durations.sum())
-        names = list(meta.get("actuated", robot.actuated_names))
-        q_names = list(meta.get("q_names", robot.q_names))
+        names, q_names = list(gait.layout.actuated), list(gait.layout.q_names)
         if sorted(names) == sorted(robot.actuated_names):
             order = np.array([names.index(n) for n in robot.actuated_names])
         else:
@@ -51,7 +48,7 @@ class Reference:
                 else list(range(6, 6 + len(names))))
         self.order = order  # robot joint j is gait actuated index order[j]
         self.cols = np.asarray(cols)[order]  # q column of robot joint j
-        rel = Mirror.from_dict(meta["relabel"])  # the file's mirror, in its column order
+        rel = gait.mirror  # the file's mirror, in its column order
         q_perm, q_sign = rel.q_perm, rel.q_sign
         col_to_j = {int(c): j for j, c in enumerate(self.cols)}
         self.mirror_perm = np.array([col_to_j[int(q_perm[c])] for c in self.cols])
@@ -129,7 +126,7 @@ class Reference:
 class GaitOutputs:
     """The file's virtual constraints ``y = H_v (q - q*_v(s))`` (12 rows, robot joint order).
 
-    Stabilized file (extras ``H0`` and the recorded orbit, see :mod:`quadhzd.sim.runs`): ``H_v`` the
+    Stabilized gait (its controller's ``H0`` and recorded orbit, see :mod:`quadhzd.sim.runs`): ``H_v`` the
     stored ``H0[v]`` and ``q*`` the orbit (splines of :class:`quadhzd.sim.runs.StoredOrbit`), i.e.
     desired ``H0 q*, H0 dq*, H0 ddq*``.  Otherwise ``H_v`` selects the joints and the desired
     signal is the Bezier ``B_v(s / T_v)``.  The domain's active motors' rows are the IO
@@ -140,23 +137,24 @@ class GaitOutputs:
     def __init__(self, gait, robot):
         from ..sim.runs import FeedForward, StoredOrbit, controller_kind
 
-        meta = gait.meta
-        if list(meta.get("actuated", robot.actuated_names)) != list(robot.actuated_names):
+        if list(gait.layout.actuated) != list(robot.actuated_names):
             raise QuadhzdError("vc/io playback needs the gait's actuated joints in the robot's order")
-        self.durations = np.array([float(d["duration"]) for d in meta["domains"]])
+        cycle = gait.cycle
+        self.durations = np.array(gait.durations, float)
         self.V = len(self.durations)
-        self.stance = [tuple(d["stance"]) for d in meta["domains"]]
-        self.masks = [np.asarray(d.get("actuated", [True] * robot.nu), bool) for d in meta["domains"]]
-        self.edges = list(meta["edges"])
+        self.stance = [tuple(d.stance) for d in cycle.domains]
+        self.masks = [d.motor_mask() for d in cycle.domains]
+        self.edges = [cycle.edge_from(d.name) for d in cycle.domains]  # the edge out of each domain
+        self._index = cycle.index
         self.epsilon = float(gait.epsilon)
-        self.mu = float(meta.get("mu", 0.6))  # the friction the gait was designed for
+        self.mu = gait.solve.mu  # the friction the gait was designed for
         self.kind = controller_kind(gait, "io")
         n = robot.nq
         if self.kind == "stabilized":
-            self.H = np.array(gait.extras["H0"], float)
+            self.H = np.array(gait.controller.H0, float)
             for v, mask in enumerate(self.masks):  # a motor that is off has a zero row in H0;
                 self.H[v][~mask] = np.eye(n)[robot.actuated[~mask]]  # vc holds its joint
-            self.orbit = StoredOrbit(gait, self.V)
+            self.orbit = StoredOrbit(gait.controller.orbit, self.V)
             q0, dq0 = self.orbit.q[0](0.0), self.orbit.dq[0](0.0)
         else:
             self.H = np.tile(np.eye(n)[robot.actuated], (self.V, 1, 1))
@@ -190,6 +188,6 @@ class GaitOutputs:
         return bezier_time(self.alpha[v], s, self.durations[v])
 
     def edge(self, v):
+        """(target domain index, relabel, striking feet, lifting feet) of the edge out of domain v."""
         e = self.edges[v]
-        return int(e["target"]), bool(e.get("relabel", False)), list(e.get("strike", [])), \
-            list(e.get("lift", []))
+        return self._index(e.target), bool(e.relabel), list(e.strike), list(e.lift)

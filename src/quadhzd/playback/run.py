@@ -210,7 +210,7 @@ def _fallen(qpos, fq, h_min, sin_tilt):
     return ""
 
 
-def _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_time, fall_reason,
+def _finish(gait, robot, seconds, q0, lay, applied, errors, logs, fall_time, fall_reason,
             lim, *, kp, kd, feedforward, desired_source, bezier_error, timestep, mu,
             controller="pd", switching="time", rate=None, epsilon=None, switches=0, timeouts=0,
             section_times=()):
@@ -230,16 +230,13 @@ def _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_tim
     distance, lateral = float(disp @ fwd), float(disp @ np.array([-fwd[1], fwd[0]]))
     yaw_drift = float(qs[-1, 3] - qs[0, 3])
     per_m = (lambda x: x / distance) if abs(distance) >= 0.05 else (lambda x: float("nan"))
-    if "speed" in meta or "mean_speed" in meta:
-        designed = float(meta.get("speed", meta.get("mean_speed")))
-    else:
-        designed = float((gait.q[-1, 0] - gait.q[0, 0]) / max(gait.t[-1] - gait.t[0], 1e-12))
+    designed = gait.solve.speed
     groups = {g: list(idx) for g, idx in robot.joint_groups.items() if idx}
     lo, hi = robot.model.lowerPositionLimit[6:], robot.model.upperPositionLimit[6:]
     near = (qs[:, 6:] < lo + 1e-3) | (qs[:, 6:] > hi - 1e-3)  # MuJoCo enforces URDF ranges
     empty = ua.size == 0
     result = PlaybackResult(
-        gait_name=str(getattr(gait, "gait", "gait")), robot_name=robot.name,
+        gait_name=gait.gait, robot_name=robot.name,
         seconds=float(seconds), survived=fall_time is None, fall_time=fall_time,
         fall_reason=fall_reason, t_end=t_end,
         mean_speed=distance / t_end if t_end > 0 else 0.0, designed_speed=designed,
@@ -266,8 +263,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     """Chunked logs of a ``vc``/``io`` run (see :func:`playback`)."""
     mujoco = _mujoco()
     out = GaitOutputs(gait, robot)
-    lim = np.asarray(gait.meta.get("effort_limit", robot.effort_limit), float)
-    lim = np.broadcast_to(lim, (robot.nu,)).astype(float)
+    lim = gait.solve.effort_limits(robot.nu, robot.effort_limit)
     model = build_mjcf(robot, mu=mu, timestep=timestep,
                        pd_gains=(kp, kd) if controller in VC_LAWS else None,
                        scenario=scenario, start=out.q0)
@@ -394,11 +390,11 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     paper) or ``"contact"`` (MuJoCo's foot forces); default ``"time"`` for ``pd`` (eq. 9 is
     time-based) and ``"contact"`` for ``vc``/``io``.
 
-    ``gait`` is a :class:`quadhzd.io.gaitfile.Gait` (or any object with its ``t, q, dq, u,
-    domain, alpha, meta`` fields); the simulation starts at its first row ``(q[0], dq[0])``.
+    ``gait`` is a :class:`quadhzd.io.gaitfile.Gait`; the simulation starts at its first row
+    ``(q[0], dq[0])``.
     ``kp``/``kd`` default to :func:`default_gains`; ``feedforward`` adds the designed torques;
     ``desired`` picks the reference ("auto", "bezier", "rows"); ``mu`` defaults to the
-    gait's ``meta["mu"]`` (else 0.6).  The PD runs inside MuJoCo's actuators (see
+    gait's ``solve.mu``.  The PD runs inside MuJoCo's actuators (see
     :func:`build_mjcf`), i.e. continuous-time eq. 9 with an implicit damping term; ``u`` is
     the applied (clipped) actuator torque.  Writes the log to ``log_csv`` and the plot to
     ``plot_png`` when given.  ``scenario``: a :class:`quadhzd.playback.robustness.Scenario` (push,
@@ -418,12 +414,11 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     if epsilon is not None:
         _check_number("epsilon", epsilon, MAX_GAIN)
     mujoco = _mujoco()
-    meta = gait.meta
-    name = str(getattr(gait, "robot", robot.name))
+    name = gait.robot
     if name != robot.name or np.shape(gait.q)[1:] != (robot.nq,):
         raise QuadhzdError(f"gait was designed for robot '{name}' with {np.shape(gait.q)[1:]} "
                            f"coordinates, not for '{robot.name}' ({robot.nq})")
-    mu = float(meta.get("mu", 0.6) if mu is None else mu)
+    mu = float(gait.solve.mu if mu is None else mu)
     if controller not in PLAYBACK_CONTROLLERS:
         raise QuadhzdError(f"controller must be one of {', '.join(PLAYBACK_CONTROLLERS)}, got "
                            f"{controller!r}")
@@ -441,7 +436,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     if controller != "pd":
         r = _playback_vc(gait, robot, seconds, controller, switching, float(rate), kp, kd, mu,
                          timestep, log_rate, epsilon, io_model, scenario)
-        result = _finish(gait, robot, meta, seconds, r["q0"], r["lay"], r["applied"],
+        result = _finish(gait, robot, seconds, r["q0"], r["lay"], r["applied"],
                          r["errors"], r["logs"], r["fall_time"], r["fall_reason"], r["lim"],
                          kp=kp, kd=kd, feedforward=controller == "vc+ff",
                          desired_source=r["source"],
@@ -504,7 +499,7 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
 
     t_end = float(logs[-1][0][-1])
     half = ref.half_period  # time switching: a half cycle ends every half period
-    result = _finish(gait, robot, meta, seconds, q0, lay, applied, errors, logs, fall_time,
+    result = _finish(gait, robot, seconds, q0, lay, applied, errors, logs, fall_time,
                      fall_reason, lim, kp=kp, kd=kd, feedforward=feedforward,
                      desired_source=ref.source, bezier_error=ref.bezier_error,
                      timestep=timestep, mu=mu_run,

@@ -8,9 +8,9 @@ played side by side in MuJoCo under the law the result certifies (``stabilize --
   more families than it is above.
 * ``none``: nothing is measured, and nothing about physics is claimed.
 
-The outcome (:class:`PhysicsCheck`) is stored in the stabilized file's
-``meta["stability"]["physics"]`` and printed; a result that measures worse than its input is
-not written as stabilized unless the caller allows it.  The stabilizer (a lower layer) takes the
+The outcome (:class:`PhysicsCheck`) is stored in the stabilized gait's certificate
+(``Gait.controller.certificate["physics"]``) and printed; a result that measures worse than its
+input is not written as stabilized unless the caller allows it.  The stabilizer (a lower layer) takes the
 check as a function: ``stabilize(gait, physics=physics_for("quick"))``.
 """
 

@@ -2,14 +2,15 @@
 
 The controller is the gait file's own (:func:`gait_controller`):
 
-* ``"stabilized"`` — a file written by ``quadhzd stabilize`` (extras ``H0`` and the recorded
-  orbit ``orbit_t, orbit_q, orbit_dq, orbit_ddq, orbit_domain``): the IO controller with
+* ``"stabilized"`` — a gait written by ``quadhzd stabilize`` (its
+  :class:`~quadhzd.io.parts.StabilizedController`: ``H0`` and the recorded orbit
+  ``orbit_t, orbit_q, orbit_dq, orbit_ddq, orbit_domain``): the IO controller with
   outputs ``y = H0_v (q - q*(s))``, ``q*`` the orbit of domain v at local time s, i.e. the
   desired outputs ``H0_v q*(s)``, ``H0_v dq*(s)``, ``H0_v ddq*(s)`` and the file's epsilon.  It
   is rebuilt from the file alone (no re-integration): per domain a cubic Hermite spline of
   ``q*`` with ``dq*``, one of ``dq*`` with ``ddq*`` and a cubic spline of ``ddq*``, extrapolated
-  past the last sample (a domain that lasts a little longer off the orbit).  An optional extra
-  ``Gamma`` (V x 12 x 2 nq, rows of inactive motors zero) adds the state feedback
+  past the last sample (a domain that lasts a little longer off the orbit).  An optional
+  ``Gamma`` (V x nu x 2 nq, rows of inactive motors zero) adds the state feedback
   ``Gamma_v (x - x*(s))`` to the output dynamics (zero on the orbit).
 * ``"nominal"`` — the IO-linearizing controller with the file's Bezier outputs and epsilon
   (also for a stabilized file with ``nominal=True``).
@@ -47,8 +48,10 @@ from .simulate import simulate
 
 ORBIT_EXTRAS = ("orbit_t", "orbit_q", "orbit_dq", "orbit_ddq", "orbit_domain")
 STABILIZED_EXTRAS = ("H0",) + ORBIT_EXTRAS
-# every extra that describes a stabilized controller (io or a PD law): what a file certified for
-# another controller drops
+# every array of a gait's controller (quadhzd.io.parts.StabilizedController: io or a PD law) by its
+# name in the file, what a gait certified for another controller drops: the stability code
+# builds gaits from these arrays (io's own list, quadhzd.io.stored.CONTROLLER_EXTRAS, is the same:
+# tests/test_gaitfile_typed.py; sim sits below io and does not import it)
 CONTROLLER_EXTRAS = STABILIZED_EXTRAS + ("xi", "xi_structure", "x_star", "eig_before",
                                          "eig_after", "bmi_log_json", "orbit_u", "Gamma",
                                          "law_xi", "law_xi_structure", "law_x_star")
@@ -67,15 +70,9 @@ def controller_kind(gait, kind="io", nominal=False):
                                          f"got '{kind}'")
     if nominal:
         return "nominal"
-    present = [k for k in STABILIZED_EXTRAS if k in gait.extras]
-    if not present:
-        return "nominal"
-    if len(present) < len(STABILIZED_EXTRAS):
-        missing = [k for k in STABILIZED_EXTRAS if k not in gait.extras]
-        raise GaitFileError(f"gait file: has the stabilized controller's {', '.join(present)} but not "
-                         f"{', '.join(missing)}; rewrite it with `quadhzd stabilize` or run the "
-                         f"Bezier controller with --nominal")
-    return "stabilized"
+    # a gait's controller holds H0 with its recorded orbit, or neither (checked when it is built)
+    c = gait.controller
+    return "stabilized" if c is not None and c.H0 is not None else "nominal"
 
 
 class FeedForward:
@@ -88,9 +85,9 @@ class FeedForward:
     first.  The one definition of the feed-forward in our model and in MuJoCo."""
 
     def __init__(self, gait, n_domains):
-        ex = gait.extras
-        if "orbit_u" in ex:
-            t, u, dom = (np.asarray(ex[k]) for k in ("orbit_t", "orbit_u", "orbit_domain"))
+        orbit = None if gait.controller is None else gait.controller.orbit
+        if orbit is not None and orbit.u is not None:
+            t, u, dom = orbit.t, orbit.u, orbit.domain
             what = "the recorded orbit"
         else:
             t, u, dom = (np.asarray(a) for a in (gait.t, gait.u, gait.domain))
@@ -117,25 +114,17 @@ class FeedForward:
 
 
 class StoredOrbit:
-    """The recorded orbit of a stabilized gait file as splines per domain (see module doc).
+    """The recorded orbit of a stabilized gait (a :class:`~quadhzd.io.parts.RecordedOrbit`, its
+    shapes checked when the gait was built) as splines per domain (see module doc).
 
     ``state(v, s)`` -> x*(s) (2 nq), ``desired(v, s, H0)`` -> (H0 q*, H0 dq*, H0 ddq*)."""
 
-    def __init__(self, gait, n_domains):
+    def __init__(self, recorded, n_domains):
         from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 
-        ex = gait.extras
-        t = np.asarray(ex["orbit_t"], float).reshape(-1)
-        q, dq, ddq = (np.asarray(ex[k], float) for k in ("orbit_q", "orbit_dq", "orbit_ddq"))
-        dom = np.asarray(ex["orbit_domain"]).reshape(-1).astype(int)
-        nq = gait.q.shape[1]
-        for name, a in (("orbit_q", q), ("orbit_dq", dq), ("orbit_ddq", ddq)):
-            if a.shape != (t.size, nq):
-                raise GaitFileError(f"gait file: extra '{name}' has shape {a.shape}, expected "
-                                 f"({t.size}, {nq}) (one row per orbit_t sample)")
-        if dom.shape != t.shape:
-            raise GaitFileError(f"gait file: extra 'orbit_domain' has {dom.size} entries, expected "
-                             f"{t.size}")
+        t, q, dq, ddq = recorded.t, recorded.q, recorded.dq, recorded.ddq
+        dom = recorded.domain
+        nq = q.shape[1]
         self.q, self.dq, self.ddq, self.s_end = [], [], [], []
         for v in range(n_domains):
             sel = np.flatnonzero(dom == v)
@@ -165,23 +154,28 @@ class StoredOrbit:
         return H0 @ z[:n], H0 @ z[n:2 * n], H0 @ z[2 * n:]
 
 
+def _robot_sizes(robot, gait, V):
+    """The gait's stabilized controller fits the robot and the cycle it runs on (it fits the
+    gait's own: checked when the gait was built)."""
+    shape = gait.controller.H0.shape
+    if shape != (V, robot.nu, robot.nq):
+        raise GaitFileError(f"gait file: the controller's 'H0' has shape {shape}, expected ({V}, {robot.nu}, "
+                            f"{robot.nq}) for {V} domains of robot {robot.name}")
+
+
 def stabilized_controller(robot, gait, cycle, epsilon=None):
-    """The stored controller of a stabilized gait file (see module doc)."""
-    ex = gait.extras
+    """The stored controller of a stabilized gait (see module doc)."""
+    c = gait.controller
     V = len(cycle.domains)
     n = robot.nq
-    H0 = np.asarray(ex["H0"], float)
-    if H0.shape != (V, robot.nu, n):
-        raise GaitFileError(f"gait file: extra 'H0' has shape {H0.shape}, expected ({V}, {robot.nu}, {n})")
+    _robot_sizes(robot, gait, V)
+    H0 = np.asarray(c.H0, float)
     masks = [d.motor_mask() for d in cycle.domains]
     H0s = [H0[v][masks[v]] for v in range(V)]
-    orbit = StoredOrbit(gait, V)
+    orbit = StoredOrbit(c.orbit, V)
     gamma = x_star = None
-    if "Gamma" in ex:
-        G = np.asarray(ex["Gamma"], float)
-        if G.shape != (V, robot.nu, 2 * n):
-            raise GaitFileError(f"gait file: extra 'Gamma' has shape {G.shape}, expected "
-                             f"({V}, {robot.nu}, {2 * n})")
+    if c.Gamma is not None:
+        G = np.asarray(c.Gamma, float)
         cols = list(_NOT_INVARIANT) + [n, n + 1]
         if np.any(G[:, :, cols]):
             raise ValueError("gait file: extra 'Gamma' feeds back x, y, yaw or the world-frame "
@@ -189,7 +183,7 @@ def stabilized_controller(robot, gait, cycle, epsilon=None):
                              "not depend on where the robot is or which way it faces)")
         gamma = [G[v][masks[v]] for v in range(V)]
         x_star = orbit.state
-    outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
+    outputs = BezierOutputs(gait.alpha, gait.durations)
 
     def desired(v, s):
         return orbit.desired(v, s, H0s[v])
@@ -207,7 +201,7 @@ def gait_controller(robot, gait, kind="io", nominal=False, epsilon=None, cycle=N
     "pd")."""
     cycle = cycle or gait.cycle
     label = controller_kind(gait, kind, nominal)
-    outputs = BezierOutputs(gait.alpha, [d["duration"] for d in gait.meta["domains"]])
+    outputs = BezierOutputs(gait.alpha, gait.durations)
     if label in OUTPUT_LAWS:
         ctl = law_controller(robot, gait, label, cycle, nominal=nominal)
     elif label == "stabilized":
@@ -247,7 +241,7 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
         raise OptionsError("law", f"law: expected one of {', '.join(PD_LAWS)}, got {law!r}")
     cycle = cycle or gait.cycle
     V, n = len(cycle.domains), robot.nq
-    durations = np.array([float(d["duration"]) for d in gait.meta["domains"]])
+    durations = np.array(gait.durations, float)
     outputs = BezierOutputs(gait.alpha, durations)
     kp0, kd0 = default_gains(robot)
     kp, kd = (kp0 if kp is None else kp), (kd0 if kd is None else kd)
@@ -255,14 +249,12 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
     orbit = None
     vc = law in OUTPUT_LAWS
     if vc and controller_kind(gait, nominal=nominal) == "stabilized":
-        H = np.array(gait.extras["H0"], float)
-        if H.shape != (V, robot.nu, n):
-            raise GaitFileError(f"gait file: extra 'H0' has shape {H.shape}, expected "
-                                f"({V}, {robot.nu}, {n})")
+        _robot_sizes(robot, gait, V)
+        H = np.array(gait.controller.H0, float)
         for v, d in enumerate(cycle.domains):  # a motor that is off: vc holds its joint
             off = ~d.motor_mask()
             H[v][off] = np.eye(n)[robot.actuated[off]]
-        orbit = StoredOrbit(gait, V)
+        orbit = StoredOrbit(gait.controller.orbit, V)
 
     dalpha = [derivative_coefficients(a) for a in outputs.alpha]  # once: called per evaluation
 
@@ -280,7 +272,7 @@ def law_controller(robot, gait, law, cycle=None, kp=None, kd=None, nominal=False
             return b + bd * (s - tv), bd
         return within(v, s)
 
-    lim = gait.meta.get("effort_limit", robot.effort_limit) if vc else robot.effort_limit
+    lim = gait.solve.effort_limits(robot.nu, robot.effort_limit) if vc else robot.effort_limit
     u_ff = FeedForward(gait, V) if law == "vc+ff" else None
     return OutputPD(robot, cycle, outputs, H, desired, kp, kd, lim, label=law, u_ff=u_ff)
 

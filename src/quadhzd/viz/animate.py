@@ -2,7 +2,7 @@
 
 Headless (an Agg canvas, no pyplot).  The robot only needs two methods (duck typing):
 ``segments(q) -> (S, 2, 3)`` world-frame line segments (body outline, then the legs) and
-``foot_positions(q) -> (F, 3)`` in ``gait.meta["feet"]`` order; :func:`quadhzd.model.robot.load_robot`
+``foot_positions(q) -> (F, 3)`` in ``gait.feet`` order; :func:`quadhzd.model.robot.load_robot`
 provides both.  Standing feet get a contact marker (triangle for left legs, inverted triangle
 for right legs, as in the paper's Fig. 4), coloured per leg as in :mod:`quadhzd.viz.plots`.
 """
@@ -35,7 +35,7 @@ def sample_cycle(gait, half_cycles, fps):
     qs = (1 - w) * q[idx] + w * q[idx + 1]
     names = []
     for i in idx:
-        d = gait.meta["domains"][dom[i]].get("name") or f"D{dom[i]}"
+        d = gait.cycle.domains[dom[i]].name
         names.append(d + ("\u2032" if (i // k) % 2 else ""))
     return ts, qs, stance[idx], names
 
@@ -74,7 +74,7 @@ def animate(gait, robot, path, half_cycles=4, fps=25, dpi=80, follow=True, size=
         raise QuadhzdError(f"{path}: the animation is written as a GIF; use a .gif file name")
     if int(half_cycles) < 1 or not fps > 0:
         raise QuadhzdError(f"half_cycles ({half_cycles}) must be >= 1 and fps ({fps}) > 0")
-    feet = list(gait.meta["feet"])
+    feet = gait.feet
     ts, qs, stance, names = sample_cycle(gait, int(half_cycles), float(fps))
     segs0, _ = _check_robot(robot, qs[0], len(feet))
     all_segs = [np.asarray(robot.segments(q), float) for q in qs]

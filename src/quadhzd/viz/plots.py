@@ -57,19 +57,19 @@ def leg_style(foot):
 def joint_info(gait):
     """Per actuated joint: dict(index, foot, group, label, stem, q_col).
 
-    The foot comes from ``meta["joint_feet"]``, else from the joint's name (a token equal to a
-    foot name), else from the ``joint_groups`` convention (entry i belongs to ``feet[i]``).
+    The foot comes from the layout's ``joint_feet``, else from the joint's name (a token equal to
+    a foot name), else from the ``joint_groups`` convention (entry i belongs to ``feet[i]``).
     """
-    meta = gait.meta
-    feet = list(meta["feet"])
-    names = list(meta["actuated"])
+    lay = gait.layout
+    feet = list(lay.feet)
+    names = list(lay.actuated)
     group_of, foot_of = {}, {}
-    for g, idx in meta["joint_groups"].items():
+    for g, idx in lay.joint_groups.items():
         for i, j in enumerate(idx):
             group_of.setdefault(j, g)
             if len(idx) == len(feet):
                 foot_of.setdefault(j, feet[i])
-    explicit = meta.get("joint_feet")
+    explicit = lay.joint_feet
     cols = gait.actuated_q_columns()
     out, seen = [], set()
     for j, name in enumerate(names):
@@ -91,14 +91,14 @@ def joint_info(gait):
 def _group_rows(gait):
     """[(group key, [actuated indices])] covering every actuated joint once."""
     rows, used = [], set()
-    groups = gait.meta["joint_groups"]
+    groups = gait.layout.joint_groups
     order = [g for g in GROUP_LABELS if g in groups] + [g for g in groups if g not in GROUP_LABELS]
     for g, idx in ((g, groups[g]) for g in order):
         idx = [j for j in idx if j not in used]
         if idx:
             rows.append((g, idx))
             used.update(idx)
-    rest = [j for j in range(len(gait.meta["actuated"])) if j not in used]
+    rest = [j for j in range(gait.layout.nu) if j not in used]
     if rest:
         rows.append(("other", rest))
     return rows
@@ -119,16 +119,18 @@ def _cycle(gait, n_half):
 
 
 def _domain_name(gait, v, h):
-    name = gait.meta["domains"][v].get("name") or f"D{v}"
-    return name + ("\u2032" if h % 2 else "")
+    return gait.cycle.domains[v].name + ("\u2032" if h % 2 else "")
 
 
 def _edge_kind(gait, v_from, v_to, relabel):
-    edges = [e for e in gait.meta["edges"] if e["source"] == v_from and e["target"] == v_to]
-    for e in edges:
-        if bool(e["relabel"]) == relabel:
-            return e["kind"]
-    return edges[0]["kind"] if edges else None
+    """"impact" (a foot strikes) or "liftoff" of the edge from domain ``v_from`` to ``v_to``."""
+    cyc = gait.cycle
+    edges = [e for e in cyc.edges if cyc.index(e.source) == v_from and cyc.index(e.target) == v_to]
+    kinds = [("impact" if e.strike else "liftoff", bool(e.relabel)) for e in edges]
+    for kind, rel in kinds:
+        if rel == relabel:
+            return kind
+    return kinds[0][0] if kinds else None
 
 
 def _switches(gait, cyc):
@@ -239,7 +241,7 @@ def compare_phase_portraits(gait, runs, n_half=2, run_label="simulated"):
     cyc = _cycle(gait, n_half)
     infos = joint_info(gait)
     groups = [g for g, _ in _group_rows(gait)]
-    feet = [f for f in gait.meta["feet"] if any(i["foot"] == f for i in infos)] or [None]
+    feet = [f for f in gait.feet if any(i["foot"] == f for i in infos)] or [None]
     fig = Figure(figsize=(2.6 * len(groups), 2.3 * len(feet) + 0.6), layout="constrained")
     axes = fig.subplots(len(feet), len(groups), squeeze=False)
     for r, foot in enumerate(feet):
@@ -256,7 +258,7 @@ def compare_phase_portraits(gait, runs, n_half=2, run_label="simulated"):
             ax.plot(cyc["q"][:, c], cyc["dq"][:, c], color=DESIGNED_COLOR, lw=1.6)
             short = GROUP_SHORT.get(g, g)
             ax.set_title(f"{foot or ''} {short}".strip(), fontsize=9,
-                         color=leg_color(foot, gait.meta["feet"]) if foot else "k")
+                         color=leg_color(foot, gait.feet) if foot else "k")
             ax.set_xlabel(f"$q$ {short} [rad]", fontsize=8)
             ax.set_ylabel(f"$\\dot q$ {short} [rad/s]", fontsize=8)
             ax.tick_params(labelsize=7)
@@ -274,7 +276,7 @@ def _per_joint_figure(gait, cyc, values, what, unit, limits=None):
     rows = _group_rows(gait)
     infos = joint_info(gait)
     fig, axes = _new_figure(len(rows))
-    feet = gait.meta["feet"]
+    feet = gait.feet
     for r, (g, idx) in enumerate(rows):
         ax = axes[r, 0]
         for j in idx:
@@ -311,10 +313,8 @@ def joint_trajectories(gait, n_half=2):
 
 
 def effort_limits(gait):
-    """(12,) torque limits [N m] from meta "effort_limit" (number or list), else 50."""
-    lim = gait.meta.get("effort_limit", DEFAULT_EFFORT_LIMIT)
-    arr = np.broadcast_to(np.asarray(lim, dtype=float), (gait.u.shape[1],))
-    return np.array(arr)
+    """(nu,) torque limits [N m]: the solve's ``effort_limit`` (a number or one per motor), else 50."""
+    return gait.solve.effort_limits(gait.layout.nu, DEFAULT_EFFORT_LIMIT)
 
 
 def torques(gait, n_half=2):
@@ -330,9 +330,9 @@ def contact_forces(gait, n_half=2):
     """Stance normal forces f_n and friction-cone usage |f_t| / (mu f_n) per leg."""
     cyc = _cycle(gait, n_half)
     fn, ratio = gait.normal_force_and_friction_ratio(cyc["lam"], cyc["stance"])
-    mu = float(gait.meta["mu"])
+    mu = gait.solve.mu
     fig, axes = _new_figure(2, height_per_row=2.4)
-    feet = gait.meta["feet"]
+    feet = gait.feet
     ax_n, ax_r = axes[0, 0], axes[1, 0]
     for i, foot in enumerate(feet):
         style = {"color": leg_color(foot, feet), "ls": leg_style(foot), "lw": 1.3, "label": foot}
@@ -357,7 +357,7 @@ def contact_forces(gait, n_half=2):
 def footfall_diagram(gait, n_half=2):
     """Gait diagram: a bar per foot while it stands, over the full cycle."""
     cyc = _cycle(gait, n_half)
-    feet = list(gait.meta["feet"])
+    feet = list(gait.feet)
     fig = Figure(figsize=(7.0, 0.5 * len(feet) + 1.6), layout="constrained")
     ax = fig.add_subplot()
     t, st = cyc["t"], cyc["stance"]
@@ -397,14 +397,14 @@ def body_states(gait, n_half=2):
         ax.set_ylabel(label)
         ax.grid(True, lw=0.3, alpha=0.5)
         ax.ticklabel_format(axis="y", useOffset=False)
-        refs = [val] if r < 3 else [val, gait.meta["speed"], gait.meta["mean_speed"]]
+        refs = [val] if r < 3 else [val, gait.solve.speed, gait.mean_speed]
         _min_span(ax, np.concatenate([np.ravel(x) for x in refs]),
                   (0.01, 0.5, 0.5, 0.05)[r])
     ax = axes[3, 0]
-    ax.axhline(float(gait.meta["speed"]), color=DESIGNED_COLOR, ls="--", lw=1.0,
-               label=f"target {gait.meta['speed']:.3g} m/s")
-    ax.axhline(float(gait.meta["mean_speed"]), color="#1f77b4", ls=":", lw=1.2,
-               label=f"mean {gait.meta['mean_speed']:.3g} m/s")
+    ax.axhline(gait.solve.speed, color=DESIGNED_COLOR, ls="--", lw=1.0,
+               label=f"target {gait.solve.speed:.3g} m/s")
+    ax.axhline(gait.mean_speed, color="#1f77b4", ls=":", lw=1.2,
+               label=f"mean {gait.mean_speed:.3g} m/s")
     ax.set_xlabel("time $t$ [s]")
     _fig_legend(fig, ax)
     fig.suptitle(_title(gait, "body states"), fontsize=10)

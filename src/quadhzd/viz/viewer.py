@@ -197,9 +197,7 @@ def designed_entry(gait, robot, *, half_cycles=4, fps=30, key="gait", title=None
     dense = _frame_times(t[-1], PATH_RATE)
     path_q, _ = _interp_rows(t, q, dense)
     path_swing, _ = _interp_rows(t, stance, dense)
-    speed = gait.meta.get("mean_speed")
-    title = title or (f"{gait.robot} {gait.gait}, designed"
-                      + (f", {float(speed):.2f} m/s" if isinstance(speed, (int, float)) else ""))
+    title = title or f"{gait.robot} {gait.gait}, designed, {gait.mean_speed:.2f} m/s"
     return Entry(key=key, title=title, robot=robot, t=ts, q=qs, feet=list(gait.feet), forces=forces,
                  contact=contact > 0.5, path_q=path_q, path_swing=path_swing < 0.5)
 
