@@ -123,7 +123,7 @@ def test_stabilized_h0_and_orbit_exported(exported, src):
     assert doc["controller"] == "stabilized" and doc["epsilon"] == gait.epsilon
     assert np.array_equal(np.array(stab["H0"]), gait.extras["H0"])
     V = len(doc["domains"])
-    orbit = StoredOrbit(gait, V)
+    orbit = StoredOrbit(gait.controller.orbit, V)
     for v, o in enumerate(stab["orbit"]):
         sel = gait.extras["orbit_domain"] == v
         assert np.array_equal(o["q"], gait.extras["orbit_q"][sel])

@@ -5,6 +5,7 @@ views the stability code still reads."""
 
 import dataclasses
 import json
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +56,8 @@ def test_the_typed_parts_are_frozen_and_the_arrays_read_only():
         g.meta["law"] = "vc"
     with pytest.raises(TypeError, match="view of a frozen Gait"):
         g.extras["H0"] = np.zeros(3)
+    back = pickle.loads(pickle.dumps(g))  # as a worker process receives it: equal, and read-only
+    assert back == g and not back.q.flags.writeable and not back.controller.orbit.q.flags.writeable
     # another content is another gait
     other = dataclasses.replace(g, epsilon=20.0)
     assert other.epsilon == 20.0 and g.epsilon != 20.0 and other != g

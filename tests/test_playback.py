@@ -2,6 +2,7 @@
 
 import builtins
 import csv
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -90,8 +91,11 @@ def trot_in_place_gait(robot, duration=0.2, n=21):
         q[:, kn] -= 0.5 * bump
         dq[:, hp], dq[:, kn] = 0.25 * dbump, -0.5 * dbump
     meta = dict(standing_gait(robot, 1, duration).meta)
+    del meta["cycle"]  # the standing gait's; this one's is what its domain and edge say
     meta["domains"] = [{"name": "trot", "stance": ["FL", "RR"], "t0": 0.0, "duration": duration,
                         "actuated": [True] * 12}]
+    meta["edges"] = [{"source": 0, "target": 0, "kind": "impact", "feet": ["FR", "RL", "FL", "RR"],
+                      "relabel": True}]  # FR, RL strike as FL, RR lift
     return Gait(robot="vision60", gait="trot_in_place", t=t, q=q, dq=dq, ddq=np.zeros((n, 18)),
                 u=np.zeros((n, 12)), domain=np.zeros(n, int), lam=np.zeros((n, 12)),
                 alpha=fit_bezier(t / duration, q[:, 6:], 6)[None], epsilon=10.0, meta=meta)
@@ -257,7 +261,7 @@ def test_reference_bezier_rows_and_mirror(robot):
     np.testing.assert_allclose(ref_b.sample(t + 0.8)[0], qb, atol=1e-12)
     # inconsistent alpha -> rows
     bad = swaying_gait(robot)
-    bad.alpha[:] += 0.1
+    bad = dataclasses.replace(bad, alpha=bad.alpha + 0.1)
     assert pb.Reference(bad, robot).source == "rows"
 
 

@@ -155,7 +155,7 @@ from ..model.bezier import bezier, bezier_time, fit_bezier
 from .checks import check_finite, check_shape, fail, frozen, json_kind, real_array
 from .files import ProtectedInput, atomic_write
 from .numbers import NumberError, json_loads, parse_number
-from .parts import Layout, Provenance, SolveInfo, StabilizedController, json_mapping, same
+from .parts import Layout, Provenance, SolveInfo, StabilizedController, json_mapping, refreeze, same
 from .stored import (
     FORMAT_VERSION,
     PART_KEYS,
@@ -267,7 +267,7 @@ def _core_arrays(src: str, t: ArrayLike, q: ArrayLike, dq: ArrayLike, ddq: Array
     the arrays' own (``q``'s columns, ``u``'s, ``lam``'s feet, ``alpha``'s domains).  ``why``
     says where a size given comes from (``"nq"``, ``"nu"``, ``"feet"`` -> a text for the message)."""
     why = why or {}
-    from ..hybrid.cycle import MAX_DOMAINS  # CasADi and Pinocchio: a gait file's arrays load without them
+    from ..hybrid.cycle import MAX_DOMAINS  # loads Pinocchio, CasADi: import quadhzd.io stays cheap
 
     out: dict[str, np.ndarray] = {}
     tt = real_array(src, "t", t).astype(float)
@@ -425,6 +425,11 @@ class Gait:
             missing = [n for n in ("layout", "cycle", "mirror", "solve") if given[n] is None]
             if missing:
                 raise TypeError(f"Gait: missing the typed part '{missing[0]}' (or give meta=, the stored form)")
+            from ..hybrid import GaitCycle  # loads Pinocchio, CasADi: import quadhzd.io stays cheap
+
+            for name, kind in (("layout", Layout), ("cycle", GaitCycle)):  # the sizes of the arrays
+                if not isinstance(given[name], kind):
+                    _fail(src, f"field '{name}' must be a {kind.__name__}, got {type(given[name]).__name__}")
             assert layout is not None and cycle is not None
             arrays = _core_arrays(src, t, q, dq, ddq, u, domain, lam, alpha, layout.nq, layout.nu,
                                   layout.n_feet, len(cycle.domains), _LAYOUT_WHY)
@@ -445,10 +450,11 @@ class Gait:
         self._check()
 
     def _check(self) -> None:
-        """The typed parts agree with each other and with the arrays (the one-line errors name
-        the field)."""
-        from ..hybrid import GaitCycle  # CasADi and Pinocchio: a gait file's arrays load without them
-        from ..model.mirror import Mirror  # CasADi: as above
+        """The typed parts agree with each other and with the arrays (checked against the
+        layout's and the cycle's sizes before: :func:`_core_arrays`); the one-line errors name the
+        field."""
+        from ..hybrid import GaitCycle  # loads Pinocchio, CasADi: import quadhzd.io stays cheap
+        from ..model.mirror import Mirror  # loads CasADi: import quadhzd.io stays cheap
 
         src = self.source
         for name, kind in (("layout", Layout), ("cycle", GaitCycle), ("mirror", Mirror), ("solve", SolveInfo),
@@ -460,8 +466,6 @@ class Gait:
                        f"{type(self.controller).__name__}")
         lay, cyc = self.layout, self.cycle
         nq, nu, nf, nv = lay.nq, lay.nu, lay.n_feet, len(cyc.domains)
-        _core_arrays(src, self.t, self.q, self.dq, self.ddq, self.u, self.domain, self.lam, self.alpha,
-                     nq, nu, nf, nv, _LAYOUT_WHY)
         try:
             durations = tuple(float(parse_number(d, 0.0, above=True)) for d in self.durations)
         except (NumberError, TypeError) as exc:
@@ -782,6 +786,10 @@ class Gait:
 
     __hash__ = None  # type: ignore[assignment]
 
+    def __setstate__(self, state: dict[str, Any]) -> None:  # unpickled (e.g. in a worker): read-only again
+        refreeze(state)
+        self.__dict__.update(state)
+
     def __repr__(self) -> str:
         return (f"Gait({self.gait!r}, robot={self.robot!r}, K={self.t.size}, "
                 f"V={self.alpha.shape[0]}, step_period={self.step_period:.4g}"
@@ -864,8 +872,8 @@ def example_gait(n_per_domain: int = 11, speed: float = 0.5, step_period: float 
                 lam[k, 3 * i:3 * i + 3] = [0.1 * fz * np.cos(w * t[k]), 0.05 * side[f] * fz, fz]
     alpha = np.stack([fit_bezier((t[domain == v] - t[domain == v][0]) / half,
                                  q[domain == v][:, 6:], degree) for v in (0, 1)])
-    from ..hybrid import Domain, Edge, GaitCycle  # CasADi and Pinocchio: a gait file's arrays load without them
-    from ..model.mirror import Mirror  # CasADi: as above
+    from ..hybrid import Domain, Edge, GaitCycle  # loads Pinocchio, CasADi: import quadhzd.io stays cheap
+    from ..model.mirror import Mirror  # loads CasADi: import quadhzd.io stays cheap
 
     cycle = GaitCycle("example", (Domain("diag", ("FL", "RR"), (True,) * nu),
                                   Domain("quad", tuple(feet), tuple(

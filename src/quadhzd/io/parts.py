@@ -60,13 +60,27 @@ def same(a: object, b: object) -> bool:
     return type(a) is type(b) and bool(a == b)
 
 
+def refreeze(state: dict[str, Any]) -> None:
+    """Make the arrays of an unpickled part's ``state`` (its ``__dict__``) read-only again (pickle
+    does not keep the flag)."""
+    for value in state.values():
+        for arr in (value.values() if isinstance(value, dict) else (value,)):
+            if isinstance(arr, np.ndarray):
+                arr.flags.writeable = False
+
+
 class _Part:
-    """Equality by :func:`same` (the dataclasses hold arrays); not hashable."""
+    """Equality by :func:`same` (the dataclasses hold arrays); not hashable; read-only arrays,
+    unpickled too."""
 
     def __eq__(self, other: object) -> bool:
         return same(self, other)
 
     __hash__ = None  # type: ignore[assignment]
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        refreeze(state)
+        self.__dict__.update(state)
 
     def _set(self, name: str, value: object) -> None:
         object.__setattr__(self, name, value)

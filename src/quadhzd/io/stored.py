@@ -26,7 +26,7 @@ import numpy as np
 from .._version import __version__
 from ..errors import GaitFileError
 from .checks import check_finite, fail, json_kind, plain_json
-from .numbers import MAX_MAGNITUDE, NumberError, parse_number
+from .numbers import MAX_MAGNITUDE, NumberError, parse_number, strict_dumps
 from .parts import (
     CONTROLLER_ARRAYS,
     MAX_EFFORT,
@@ -293,7 +293,7 @@ def check_grid(src: str, t: np.ndarray, domain: np.ndarray, durations: list[floa
 # ----------------------------------------------------------------------------- the cycle
 def parse_cycle(src: str, data: object, label: Label = flat_label) -> GaitCycle:
     """The :class:`~quadhzd.hybrid.GaitCycle` of meta ``cycle`` (GaitFileError naming the file)."""
-    from ..hybrid import GaitCycle  # CasADi and Pinocchio: a gait file's arrays load without them
+    from ..hybrid import GaitCycle  # loads Pinocchio, CasADi: import quadhzd.io stays cheap
 
     try:
         return GaitCycle.from_dict(data)  # type: ignore[arg-type]  # from_dict checks the type
@@ -317,7 +317,7 @@ def _derived_cycle(name: str, meta: dict[str, Any]) -> GaitCycle:
     """The cycle the flat ``domains`` and ``edges`` describe (a file that stores none and whose
     gait name is no built-in cycle of its domains): a foot of an edge that stands in the source
     domain lifts, any other strikes (unless the edge says which)."""
-    from ..hybrid import GaitCycle  # CasADi and Pinocchio: a gait file's arrays load without them
+    from ..hybrid import GaitCycle  # loads Pinocchio, CasADi: import quadhzd.io stays cheap
 
     doms = meta["domains"]
     names = [d["name"] for d in doms]
@@ -345,7 +345,7 @@ def stored_cycle(src: str, meta: dict[str, Any], gait_name: str, label: Label = 
         if why:
             fail(src, f"meta '{label('cycle')}' {why}")
         return cycle
-    from ..hybrid import GAITS, builtin_cycle  # CasADi and Pinocchio: a gait file's arrays load without them
+    from ..hybrid import GAITS, builtin_cycle  # loads Pinocchio, CasADi: import quadhzd.io stays cheap
 
     if gait_name in GAITS:
         cycle = builtin_cycle(gait_name)
@@ -362,7 +362,7 @@ def stored_cycle(src: str, meta: dict[str, Any], gait_name: str, label: Label = 
 
 def default_foot_frames(robot: str, feet: list[str]) -> dict[str, str] | None:
     """The foot frames of a built-in robot of that name (for a file that does not store them)."""
-    from ..model.robot import BUILTINS  # Pinocchio: a gait file's arrays load without it
+    from ..model.robot import BUILTINS  # loads Pinocchio: import quadhzd.io stays cheap
 
     spec = BUILTINS.get(robot)
     if spec is not None and sorted(spec.feet) == sorted(feet):
@@ -538,7 +538,7 @@ def decode(src: str, meta: object, extras: Mapping[str, Any], *, robot: str, gai
     are the arrays' (``nq`` columns of ``q``, ``nu`` of ``u``, ``lam``'s feet, ``alpha``'s
     domains); ``step_period``, ``mean_speed``, ``created`` and ``quadhzd_version`` are filled in
     when missing, and for a format-1 file its cycle and foot frames."""
-    from ..model.mirror import Mirror  # CasADi: a gait file's arrays load without it
+    from ..model.mirror import Mirror  # loads CasADi: import quadhzd.io stays cheap
 
     if not isinstance(meta, Mapping):
         fail(src, f"field 'meta_json' is a JSON {json_kind(meta)}, expected a JSON object")
@@ -648,8 +648,6 @@ def extras_view(g: Gait) -> dict[str, np.ndarray]:
 
 def archive_fields(g: Gait) -> dict[str, np.ndarray]:
     """The arrays of the gait's version-3 file, ``meta_json`` included."""
-    from .numbers import strict_dumps
-
     meta = plain_json(g.source, "meta_json", nest_v3(flat_view(g), g.controller is not None))
     fields = {
         "format_version": np.array(FORMAT_VERSION, dtype=np.int64),

@@ -159,7 +159,7 @@ class GaitOutputs:
         else:
             self.H = np.tile(np.eye(n)[robot.actuated], (self.V, 1, 1))
             self.orbit = None
-            self.alpha = np.asarray(gait.alpha, float)
+            self.alpha = np.array(gait.alpha, float)  # this object's own (the gait's is read-only)
             q0, dq0 = np.asarray(gait.q[0], float), np.asarray(gait.dq[0], float)
         if self.H.shape != (self.V, robot.nu, n):
             raise QuadhzdError(f"gait file: H0 has shape {self.H.shape}, expected "
