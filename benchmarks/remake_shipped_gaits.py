@@ -12,7 +12,7 @@ point, the BMI when it misses the target, the nonlinear check over ``--check-ste
 cycles, the quick physics check), where a result that measures worse than its input is an
 error; the Vision 60 amble needs ``--check-steps 40`` (its error oscillates while it shrinks,
 rho 0.87) and the trot fails its check (docs/results.md).
-Each file stores the verdict of its physics check (``meta["stability"]["physics"]``).  Prints a
+Each file stores the verdict of its physics check (``Gait.controller.certificate["physics"]``).  Prints a
 table (cost, iterations, the stabilizer's status, rho, epsilon, the physics check's scenarios
 survived, wall times).
 
@@ -59,8 +59,9 @@ def remake(gait, out, law="io", check_steps=20):
         raise SystemExit(f"stabilize {nominal} failed (exit {code}, status {st.get('status')})")
     from quadhzd.io.gaitfile import Gait
 
-    solver = Gait.load(nominal).meta["solver"]
-    opt = {"cost": solver.get("cost", float("nan")), "iterations": solver.get("iterations", "?")}
+    solve = Gait.load(nominal).solve
+    opt = {"cost": float("nan") if solve.cost is None else solve.cost,
+           "iterations": "?" if solve.iterations is None else solve.iterations}
     ph = st.get("physics") or {}
     quick = (f"{sum(ph['before'].values())} -> {sum(ph['after'].values())} of {len(ph['before'])}"
              + (" (worse)" if ph.get("worse") else "")) if ph.get("mode") == "quick" else "-"
