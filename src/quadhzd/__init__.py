@@ -57,6 +57,7 @@ if TYPE_CHECKING:  # what a type checker sees of the lazy names below (import qu
     from .errors import OptionsError
     from .hybrid import GaitCycle
     from .io.gaitfile import Gait
+    from .io.parts import Layout, Provenance, RecordedOrbit, SolveInfo, StabilizedController
     from .model.robot import load_robot
     from .opt.options import ProblemOptions, SolverOptions
     from .stability.design import optimize_stable
@@ -66,6 +67,9 @@ _LAZY = {
     "load_robot": "quadhzd.model.robot",
     "optimize_stable": "quadhzd.stability.design",
     "Gait": "quadhzd.io.gaitfile",
+    # the typed parts of a Gait (gait.solve, gait.controller, ...)
+    **{name: "quadhzd.io.parts" for name in ("Layout", "SolveInfo", "StabilizedController", "RecordedOrbit",
+                                             "Provenance")},
     "GaitCycle": "quadhzd.hybrid",
     "ProblemOptions": "quadhzd.opt.options",
     "SolverOptions": "quadhzd.opt.options",
@@ -81,6 +85,7 @@ _LAZY = {
 
 __all__ = [  # the names above, spelled out for type checkers and linters (tests/test_types.py)
     "__version__", "QuadhzdError", "playback", "load_robot", "optimize_stable", "Gait", "GaitCycle",
+    "Layout", "SolveInfo", "StabilizedController", "RecordedOrbit", "Provenance",
     "ProblemOptions", "SolverOptions", "OptionsError", "optimize", "analyze", "stabilize",
     "simulate", "robustness", "plot", "AnalyzeOptions", "StabilizeOptions", "SimulateOptions",
     "PlaybackOptions", "RobustnessOptions", "PlotOptions", "OptimizeResult", "AnalyzeResult",
