@@ -112,9 +112,13 @@ def test_robust_flags_of_the_command_line(tmp_path, capsys):
 def test_the_liftoff_guard_rate_is_the_one_from_the_left(robot):
     """The saltation of a lift-off needs the force's rate in s where the force crosses its
     level.  On a recorded orbit the feed-forward torque is linear between samples, and the
-    trot's D2 ends 0.4 us before the recording's last sample, where the torque's slope jumps:
-    a central difference there averages the two slopes (the map's Jacobian was then 80 % off
-    its finite differences along a push); the rate used is the one from the left."""
+    trot's D2 ends 0.4 us before the recording's last sample, where the torque's slope jumps
+    (a central difference there averaged the two slopes: the map's Jacobian was then 80 % off
+    its finite differences along a push); the rate used is the one from the left.  Past the
+    last sample the feed-forward continues the last interval's line up to the designed
+    duration (FeedForward), so the force's rate is the same on both sides of the recording's
+    end: a lift-off pushed a little later sees the same torque (holding it there made the
+    force fall more slowly from then on, and the map non-differentiable at its fixed point)."""
     g = Gait.load(GAITS / "vision60_trot.npz")
     x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
     lp0 = LawPoincare.from_gait(g, "vc+ff", robot=robot, nominal=True)
@@ -129,9 +133,18 @@ def test_the_liftoff_guard_rate_is_the_one_from_the_left(robot):
     g_, _gx, gs = lp._guard(1, lp._evaluator(1))
     h = 1e-8
     left = (g_(s, xm) - g_(s - h, xm)) / h
-    right = (g_(s + 1e-6, xm) - g_(last, xm)) / (s + 1e-6 - last)
-    assert abs(right - left) > 0.1 * abs(left)  # there is a kink
+    inside = (g_(last, xm) - g_(last - 1e-6, xm)) / 1e-6  # the last interval
+    right = (g_(last + 2e-6, xm) - g_(last + 1e-6, xm)) / 1e-6  # past the last sample
+    assert right == pytest.approx(inside, rel=1e-3)  # no kink at the recording's end
     assert gs(s, xm) == pytest.approx(left, rel=1e-3)
+    # before the last interval the slope differs (the kink a central difference straddles)
+    ff = sens.model(np.zeros(sens.st.size)).law.u_ff
+    t_prev = t1[-2] - t1[0]
+    slope_last = (ff(1, last) - ff(1, t_prev)) / (last - t_prev)
+    slope_past = (ff(1, last + 1e-5) - ff(1, last)) / 1e-5
+    np.testing.assert_allclose(slope_past, slope_last, rtol=1e-6, atol=1e-9)
+    T = float(lp.durations[1])
+    np.testing.assert_allclose(ff(1, T + 1e-3), ff(1, T), rtol=0, atol=1e-12)  # held after T
 
 
 @pytest.mark.slow
@@ -147,3 +160,29 @@ def test_disturbance_sensitivities_against_finite_differences(robot):
     fd = (sens.evaluate(dxi, False, True)[2] - sens.evaluate(-dxi, False, True)[2]) / 2
     an = np.tensordot(dxi, dB, axes=1)
     assert np.linalg.norm(an - fd) < 1e-2 * np.linalg.norm(fd)
+
+
+@pytest.mark.slow  # 116 s loaded: a recording and three trot flows
+def test_a_later_liftoff_sees_the_same_torque_law(robot):
+    """The recorded vc+ff trot from its fixed point pushed by 0.01 % and 0.1 %: the error after a
+    half cycle grows with the push in proportion (the map is differentiable at its fixed point;
+    with the feed-forward held past the recording's last sample, the 0.1 % push came back 22
+    times larger, 0.128 from 0.0058, the 0.01 % one 0.13 times)."""
+    from quadhzd.model.section import keep
+    from quadhzd.sim.runs import push_state
+    from quadhzd.stability.law_bmi import law_gait
+
+    g = Gait.load(GAITS / "vision60_trot.npz")
+    x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
+    lp0 = LawPoincare.from_gait(g, "vc+ff", robot=robot, nominal=True)
+    sens = LawSensitivity(g, robot, record_orbit(lp0, x), x)
+    gx = law_gait(g, robot, sens.orbit, sens.st, np.zeros(sens.st.size))
+    lp = LawPoincare.from_gait(gx, "vc+ff", robot=robot)
+    K = keep(robot.nq)
+    base = hf.flow(lp.phases(), x, rtol=1e-10, atol=1e-10).x_final
+    ratios = []
+    for push in (1e-4, 1e-3):
+        xp = push_state(robot, g.cycle, x, push, 0)
+        out = hf.flow(lp.phases(), xp, rtol=1e-10, atol=1e-10).x_final
+        ratios.append(np.linalg.norm((out - base)[K]) / np.linalg.norm((xp - x)[K]))
+    assert ratios[1] == pytest.approx(ratios[0], rel=0.2), ratios

@@ -81,8 +81,14 @@ class FeedForward:
     orbit (extra ``orbit_u`` beside ``orbit_t``, ``orbit_domain``: on that orbit the outputs
     vanish and the torque is this one, so the orbit is the closed loop's whatever its outputs
     and gains); otherwise the designed torques, the gait's rows.  Linear between samples at
-    local times ``t - t_v``, held past a domain's last sample (a late touchdown) and before its
-    first.  The one definition of the feed-forward in our model and in MuJoCo."""
+    local times ``t - t_v``, held before a domain's first sample.  Past its last sample the last
+    interval's line continues up to the domain's duration ``T_v`` and the torque is held after
+    it (a late touchdown): a recorded orbit ends where its guard fired, a little before
+    ``T_v``, and a closed loop pushed to end a little later must see the same torque's
+    continuation, not a kink there (holding it at the last sample made the return map
+    non-differentiable at its own fixed point: a lift-off force that falls more slowly from
+    then on, so a later lift-off came later still).  The one definition of the feed-forward in
+    our model and in MuJoCo."""
 
     def __init__(self, gait, n_domains):
         orbit = None if gait.controller is None else gait.controller.orbit
@@ -97,6 +103,8 @@ class FeedForward:
             raise GaitFileError(f"gait file: {what}'s torques have shape {u.shape}, expected "
                                 f"({t.size}, nu) beside its {t.size} times")
         self.s, self.u = [], []
+        durations = np.asarray(gait.durations, float).reshape(-1)
+        self.hold = []  # local time from which the torque is held
         for v in range(n_domains):
             r = np.flatnonzero(dom == v)
             if r.size < 2:
@@ -104,12 +112,17 @@ class FeedForward:
                                     "the feed-forward needs at least 2")
             self.s.append(np.asarray(t[r], float) - float(t[r[0]]))
             self.u.append(np.asarray(u[r], float))
+            T = float(durations[v]) if v < durations.size else -np.inf
+            self.hold.append(max(T, float(self.s[-1][-1])))
 
     def __call__(self, v, s):
         sv, uv = self.s[v], self.u[v]
+        s = min(float(s), self.hold[v])
         k = int(np.clip(np.searchsorted(sv, s, side="right") - 1, 0, sv.size - 2))
         h = sv[k + 1] - sv[k]
-        w = 0.0 if h <= 0 else min(max((s - sv[k]) / h, 0.0), 1.0)
+        w = 0.0 if h <= 0 else max((s - sv[k]) / h, 0.0)
+        if k < sv.size - 2:
+            w = min(w, 1.0)
         return (1.0 - w) * uv[k] + w * uv[k + 1]
 
 
