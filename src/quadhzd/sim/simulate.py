@@ -184,8 +184,11 @@ def integrate(rhs, t0, x0, t_end, events, method="DOP853", rtol=1e-8, atol=1e-9,
         grid, values = [t_a], [g_old]
         # near its level at an end of the step, or changing by more than that distance across
         # the step (a force from 28 N to 817 N within 7 ms of a diverging trot dipped to -3 N)
-        if np.any(np.minimum(np.abs(g_old), np.abs(g_new))
-                  < np.maximum(margin, np.abs(g_new - g_old))):
+        # (a guard not armed yet is +inf at both ends: inf - inf is NaN, which compares False)
+        with np.errstate(invalid="ignore"):
+            near = np.any(np.minimum(np.abs(g_old), np.abs(g_new))
+                          < np.maximum(margin, np.abs(g_new - g_old)))
+        if near:
             sol = solver.dense_output()
             for tm in t_a + fracs * (t_b - t_a):
                 xm = sol(tm)
