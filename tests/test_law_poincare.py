@@ -10,9 +10,10 @@
   5-node trot (strike and force lift-off edges) from its first state;
 * the CLI: ``--law`` reaches the analysis and refuses the io options.
 
-The time-switched pd map has an exact eigenvalue 1 (vertical translation), checked here; so
-it has no fixed point (the robot climbs or sinks by the strike heights every half cycle) and
-``analyze`` refuses it (slow test).
+Under time switching (pd) moving the whole robot vertically is a symmetry of the map too: the
+section also drops the base height (the stance feet put at height 0), checked here; its fixed
+point is a relative one, climbing or sinking by the strike heights every half cycle (slow
+test: found, its 32 x 32 Jacobian against finite differences, the drift reported).
 
 Slow (``-m slow``), on the shipped walk (the 5-node trot's vc fixed point was not found): the
 whole 33 x 33 Jacobian at the vc fixed point against finite differences, the pd refusal, the
@@ -29,9 +30,9 @@ import numpy as np
 import pytest
 
 from quadhzd.cli.app import main
-from quadhzd.errors import QuadhzdError
 from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
+from quadhzd.model.section import IZ
 from quadhzd.sim.control import default_gains
 from quadhzd.sim.runs import law_controller
 from quadhzd.sim.simulate import simulate
@@ -156,11 +157,18 @@ def test_law_poincare_jacobian_matches_fd_direction(trot, robot, law):
     keep = lp.keep
     err = np.linalg.norm((lin.A @ d - fd)[keep]) / np.linalg.norm(fd[keep])
     assert err < 1e-4, (law, err)
-    # time switching: moving the robot vertically is a symmetry of the pd map (eigenvalue 1,
-    # why analyze refuses it), not of the contact-switched vc map (strikes at height 0)
+    # time switching: moving the robot vertically is a symmetry of the pd map, which the section
+    # removes (the base height dropped, the stance feet put at 0: no eigenvalue 1 left); not of
+    # the contact-switched vc map (strikes at height 0)
     eig = np.linalg.eigvals(lp.reduce(lin.A))
     gap = float(np.min(np.abs(eig - 1)))
-    assert gap < 1e-7 if law == "pd" else gap > 1e-3, (law, gap)
+    assert gap > 1e-3, (law, gap)
+    if law == "pd":
+        assert keep.size == 32 and IZ not in keep
+        assert np.abs(lin.A[:, IZ]).max() < 1e-9  # the map does not see the base height
+        assert abs(lp.level(lin.orbit.x_final)[0]) < 1e-12
+    else:
+        assert keep.size == 33 and np.abs(lin.A[:, IZ]).max() > 1e-3
 
 
 # --------------------------------------------------------------------------- CLI
@@ -223,10 +231,18 @@ def test_vc_fixed_point_jacobian_matches_fd(vc_analysis):
 
 
 @pytest.mark.slow
-def test_pd_time_switching_is_refused(trot, robot):
-    """The time-switched pd map has no fixed point (vertical drift along its eigenvalue 1)."""
-    with pytest.raises(QuadhzdError, match="eigenvalue 1.*mm per half cycle"):
-        analyze(trot, law="pd", robot=robot)
+def test_pd_relative_fixed_point(walk, robot):
+    """The time-switched pd map modulo the vertical symmetry: Newton finds its fixed point (a
+    relative one: the walk's feet strike 10.5 mm above and 4.5 mm below the stance feet at
+    the designed times, so the robot climbs 3 mm per half cycle), and the 32 x 32 Jacobian
+    there agrees with central differences (relative error < 1e-4)."""
+    an = analyze(walk, law="pd", robot=robot, fd=True)
+    assert an.converged and an.residual_after < 1e-8 and an.A.shape == (32, 32)
+    assert an.fd_rel_error < 1e-4 and abs(an.rho - an.rho_fd) < 1e-3 * an.rho
+    drift = an.as_dict()["drift"]
+    assert [st["foot"] for st in drift["strikes"]] == ["FL", "RR"]
+    assert abs(drift["climb"]) > 1e-4 and max(abs(st["height"]) for st in drift["strikes"]) > 1e-3
+    assert any("climbs" in line for line in an.lines())
 
 
 @pytest.mark.slow

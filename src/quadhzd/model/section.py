@@ -9,13 +9,16 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-IX, IY, IYAW = 0, 1, 3
+IX, IY, IZ, IYAW = 0, 1, 2, 3
 DROPPED = (IX, IY, IYAW)  # q indices removed by the symmetry reduction
 
 
-def keep(nq):
-    """Indices of the reduced state among the 2 nq state coordinates."""
-    return np.array([i for i in range(2 * nq) if i not in DROPPED])
+def keep(nq, vertical=False):
+    """Indices of the reduced state among the 2 nq state coordinates; ``vertical``: the base
+    height dropped as well (a map whose every domain ends by time, where moving the whole robot
+    vertically is a symmetry too)."""
+    dropped = DROPPED + ((IZ,) if vertical else ())
+    return np.array([i for i in range(2 * nq) if i not in dropped])
 
 
 def _normalizer(nq):

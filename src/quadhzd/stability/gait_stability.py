@@ -124,6 +124,9 @@ class Analysis:
     # ({"rules": {domain: rule}, "rho"}) and the rate of one Lyapunov function for all pieces
     pieces: list = field(default_factory=list)
     rate: float | None = None
+    # time switching (pd): the vertical motion the reduction removes (LawPoincare.drift:
+    # "climb" m per half cycle, "strikes" heights of the feet the time rule put down)
+    drift: dict = field(default_factory=dict)
 
     @property
     def contraction(self):
@@ -146,11 +149,16 @@ class Analysis:
                               for b in self.switching],
                 "pieces": [{"rules": dict(pc["rules"]), "rho": float(pc["rho"])}
                            for pc in self.pieces],
-                "rate": None if self.rate is None else float(self.rate)}
+                "rate": None if self.rate is None else float(self.rate),
+                "drift": ({"climb": float(self.drift["climb"]),
+                           "strikes": [dict(st) for st in self.drift["strikes"]]}
+                          if self.drift else None)}
 
     def lines(self):
-        section = (f"section: just after the relabeling, planar symmetry (x, y, yaw) removed: "
-                   f"{self.A.shape[0]} coordinates")
+        section = ("section: just after the relabeling, "
+                   + ("symmetry (x, y, z, yaw) removed, stance feet at height 0"
+                      if self.drift else "planar symmetry (x, y, yaw) removed")
+                   + f": {self.A.shape[0]} coordinates")
         if self.law == "io":
             out = [f"law: io, controller: {self.controller} (epsilon {self.model.eps:g}); "
                    f"{section}; lift-off guard: {self.model.liftoff}"]
@@ -171,6 +179,12 @@ class Analysis:
                f"(period {self.event_times.sum():.5f} s)",
                f"spectral radius {self.rho:.5f}; dominant eigenvalues "
                f"{format_spectrum(self.eig)}"]
+        if self.drift:
+            out.append(f"relative periodic orbit: every domain ends by time, so the robot climbs "
+                       f"{1e3 * self.drift['climb']:+.3f} mm per half cycle (strikes: "
+                       + ", ".join(f"{st['foot']} {1e3 * st['height']:+.2f} mm above the stance "
+                                   f"feet in {st['domain']}" for st in self.drift["strikes"])
+                       + "); the spectrum is that of the map modulo that vertical motion")
         if self.pieces:
             out.append(f"near a corner the map has {len(self.pieces) + 1} pieces: "
                        + ", ".join(f"{' '.join(f'{d} by {r}' for d, r in pc['rules'].items())}"
@@ -337,36 +351,6 @@ def _gain_hint(law, tried):
             "--epsilon")
 
 
-def _refuse_time_drift(gait, lp, phases, fp, rtol):
-    """The time-switched map of a law that does not track exactly has no fixed point: with every
-    domain ended by time, the flow, the impacts and the joint outputs do not change when the
-    whole robot is moved vertically (an exact eigenvalue 1 of the reduced map), and a swing
-    foot that is not at the ground at its designed touchdown time strikes in the air (or below
-    the ground): the robot climbs (or sinks) by that much every half cycle, along the neutral
-    direction, where Newton's method cannot close the residual.  Raise, saying by how much."""
-    from ..hybrid import edge_guard
-    from ..model.robot import LEGS
-
-    res = hf.flow(phases, fp.x, rtol=rtol, atol=rtol)
-    n = lp.n
-    heights = []
-    for d, pf in zip(lp.cycle.domains, res.phases):
-        edge = lp.cycle.edge_from(d.name)
-        if edge.strike:
-            foot = edge_guard(edge).foot
-            z = float(lp.robot.foot_positions(pf.x_minus[:n])[LEGS.index(foot), 2])
-            heights.append(f"{foot} at {1e3 * z:+.2f} mm in {d.name}")
-    dz = float(res.x_final[2] - fp.x[2])
-    raise QuadhzdError(
-        f"gait '{gait.gait}': the {lp.law.label} law with time switching has no periodic orbit "
-        f"in the rigid model: every domain ends by time, so moving the robot vertically is a "
-        f"symmetry (eigenvalue 1) and the swing feet strike at the designed times at heights "
-        f"{', '.join(heights) or '(no strike)'}: the body height moves by {1e3 * dz:+.2f} mm per "
-        f"half cycle (|P(x) - x| = {fp.residual:.2e} after {fp.iterations} Newton "
-        "iterations).  In MuJoCo the feet touch the ground when they reach it; here only a "
-        "contact-switched law (--law vc) has a fixed point")
-
-
 LAW_RTOL = 1e-10  # the PD laws' flows: DOP853 at 1e-10 is within 1e-12 of 1e-13 on the trot
 # the PD laws' fixed points: |P(x) - x| below this ends Newton's method.  Their stiff joint PD
 # limits the flow's accuracy, and below it a Newton step costs a flow and a Jacobian and gains
@@ -391,15 +375,11 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
     phases = lp.phases()
     times = {}
     frtol = min(rtol, LAW_RTOL)
-    if lp.switching == "time":  # structurally without a fixed point (_refuse_time_drift):
-        max_newton = min(max_newton, 3)  # a few steps to measure the drift, then the refusal
     t = time.perf_counter()
     fp = _fixed_point(gait, phases, x0, max(tol, LAW_TOL), max_newton, rtol=frtol, law=law)
     times["fixed_point"] = time.perf_counter() - t
     say(f"[analyze] {law} fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in "
         f"{fp.iterations} Newton iteration(s) ({times['fixed_point']:.1f} s)")
-    if not fp.converged and lp.switching == "time":
-        _refuse_time_drift(gait, lp, phases, fp, frtol)
     if not fp.converged:
         say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
     t = time.perf_counter()
@@ -412,7 +392,13 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
                 f"gait '{gait.gait}': under the {law} law domain {b['domain']} ends by "
                 f"{b['rule']} within {b['margin']:.1e} T_v of the corner where its contact guard "
                 "and its time rule fire together: the map is not differentiable there")
-    res = _analysis(lp, x0, fp, lin, times, controller=outputs, law=law, switching=branches)
+    res = _analysis(lp, x0, fp, lin, times, controller=outputs, law=law, switching=branches,
+                    drift=lp.drift(lin.orbit))
+    if res.drift:
+        say(f"[analyze] {law}: a relative periodic orbit (time switching: moving the robot "
+            f"vertically is a symmetry), climbing {1e3 * res.drift['climb']:+.3f} mm per half "
+            "cycle; strikes " + ", ".join(f"{st['foot']} at {1e3 * st['height']:+.2f} mm in "
+                                           f"{st['domain']}" for st in res.drift["strikes"]))
     t = time.perf_counter()
     _add_pieces(res, lin)
     if res.pieces:

@@ -136,6 +136,7 @@ from ..model.section import (  # noqa: E402,F401  (the section's reduction)
     IX,
     IY,
     IYAW,
+    IZ,  # noqa: E402
     normalize_state,  # noqa: E402
 )
 from ..model.section import keep as _keep  # noqa: E402
@@ -864,7 +865,10 @@ class LawPoincare(_EdgeMaps):
         self.normalize = bool(normalize)
         self.field = TorqueLawField(robot, cycle, law)
         self.n = robot.nq
-        self.keep = _keep(self.n)
+        # every domain ended by time: no guard sees the ground, so moving the whole robot
+        # vertically is a symmetry as well (the section then drops the base height too)
+        self.vertical = switching == "time"
+        self.keep = _keep(self.n, vertical=self.vertical)
         self.eps = None
         self.liftoff = "time" if switching == "time" else "force"
         self._impact_jac = {}
@@ -881,6 +885,67 @@ class LawPoincare(_EdgeMaps):
 
         robot = robot or load_robot(gait.robot)
         return cls(robot, gait.cycle, law_controller(robot, gait, law, nominal=nominal), **kw)
+
+    def _reset(self, edge, last):
+        """The edge maps of :class:`_EdgeMaps`; with the vertical symmetry the last one also
+        moves the robot vertically so that the first domain's stance feet are at height 0 on
+        average (:meth:`level`): the section's base height is then a function of the rest."""
+        reset, dreset = super()._reset(edge, last)
+        if not (last and self.vertical):
+            return reset, dreset
+        n2 = 2 * self.n
+
+        def reset_v(x):
+            y = np.array(reset(x), float)
+            y[IZ] -= self.level(y)[0]
+            return y
+
+        def dreset_v(x):
+            y = np.asarray(reset(x), float)
+            N = np.eye(n2)
+            N[IZ] -= self.level(y)[1]  # d(y - e_z h(y))/dy
+            return N @ np.asarray(dreset(x), float).reshape(n2, n2)
+        return reset_v, dreset_v
+
+    def level(self, x):
+        """``(h, dh/dx)``: the mean height of the first domain's stance feet at ``x`` (the base
+        height for a first domain without stance), the section's vertical reference under time
+        switching."""
+        n = self.n
+        legs = list(self.cycle.domains[0].stance)
+        q = np.asarray(x[:n], float)
+        dh = np.zeros(2 * n)
+        if not legs:
+            dh[IZ] = 1.0
+            return float(q[IZ]), dh
+        pos = self.robot.foot_positions(q)
+        h = float(np.mean([pos[LEGS.index(f), 2] for f in legs]))
+        dh[:n] = np.asarray(self.robot.foot_jacobians(q, legs), float)[2::3].mean(axis=0)
+        return h, dh
+
+    def drift(self, flow_result):
+        """What the vertical reduction removes on a flow of :meth:`phases`: ``{"climb"}`` the
+        height (m) the stance feet rose over the half cycle (the robot moved up by as much), and
+        ``{"strikes"}`` (foot, domain, height above the stance feet it joined) of every strike
+        the time rule made; empty without the vertical symmetry."""
+        if not self.vertical:
+            return {}
+        n = self.n
+        strikes = []
+        for d, pf in zip(self.cycle.domains, flow_result.phases):
+            edge = self.cycle.edge_from(d.name)
+            if edge.strike:
+                foot = edge_guard(edge).foot
+                pos = self.robot.foot_positions(np.asarray(pf.x_minus[:n], float))
+                ref = float(np.mean([pos[LEGS.index(f), 2] for f in d.stance])) \
+                    if d.stance else 0.0
+                strikes.append({"foot": foot, "domain": d.name,
+                                "height": float(pos[LEGS.index(foot), 2]) - ref})
+        last = flow_result.phases[-1]
+        edge = self.cycle.edge_from(self.cycle.domains[-1].name)
+        y = np.asarray(super()._reset(edge, True)[0](last.x_minus), float)
+        return {"climb": self.level(y)[0] - self.level(flow_result.phases[0].x_start)[0],
+                "strikes": strikes}
 
     def _evaluator(self, v):
         fld = self.field
