@@ -207,6 +207,8 @@ def _kwargs(g):
     (lambda m: m.update(controller={"law": "sway"}), "meta 'controller.law' is 'sway', expected one of"),
     (lambda m: m.update(other={"cycle": 1}), "meta 'other.cycle' is the key of a part"),
     (lambda m: m.update(speed=0.3), "unknown key 'speed'"),
+    (lambda m: m["solve"].update(sped=0.3), "meta 'solve.sped' is not a key of solve (expected effort_limit, mu,"),
+    (lambda m: m["layout"].update(legs=[]), "meta 'layout.legs' is not a key of layout"),
 ])
 def test_bad_meta(tmp_path, gait, mutate, needle):
     """A version-3 file's meta_json, broken: one line naming the key by its path."""
