@@ -398,12 +398,12 @@ def flatten_v3(src: str, meta: Mapping[str, Any]) -> dict[str, Any]:
     clash = sorted(set(other) & set(PART_KEYS))
     if clash:
         fail(src, f"meta 'other.{clash[0]}' is the key of a part ({v3_label(clash[0])}), not another key")
-    for name, section in (("layout", layout), ("solve", solve), ("provenance", prov), ("controller", ctl)):
-        known = {path.partition(".")[2] for path in V3_PATHS.values() if path.startswith(name + ".")}
-        known |= {"nodes"} if name == "solve" else set()
-        unknown = sorted(set(section) - known)
+    for part, entries in (("layout", layout), ("solve", solve), ("provenance", prov), ("controller", ctl)):
+        known = {path.partition(".")[2] for path in V3_PATHS.values() if path.startswith(part + ".")}
+        known |= {"nodes"} if part == "solve" else set()
+        unknown = sorted(set(entries) - known)
         if unknown:
-            fail(src, f"meta '{name}.{unknown[0][:40]}' is not a key of {name} (expected {', '.join(sorted(known))})")
+            fail(src, f"meta '{part}.{unknown[0][:40]}' is not a key of {part} (expected {', '.join(sorted(known))})")
     flat: dict[str, Any] = {}
     for key, path in V3_PATHS.items():
         section, _, name = path.partition(".")
