@@ -814,8 +814,9 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     ``target``, the BMI of :mod:`.law_bmi` (pitch and roll in the outputs of the active motors,
     on the recorded orbit) runs and the certificate is the written controller's own fixed
     point and spectrum; ``vc`` has no BMI (its orbit moves with the parameters): at or above
-    ``target`` it fails.  ``"pd"`` has no fixed point in the rigid model (:func:`analyze` says
-    why).
+    ``target`` it fails.  ``"pd"`` is not certified here: its time-switched map has only a
+    relative fixed point, which climbs or sinks every half cycle by the heights its feet strike
+    at (:func:`analyze` reports it and its spectrum), and no BMI exists for it.
 
     ``x_guess``: where Newton's method starts looking for a PD law's fixed point (default the
     gait's first state; a known fixed point saves the search).
