@@ -176,6 +176,24 @@ def test_stabilize_vc_ff_amble_by_the_bmi(robot):
     assert all(r.converged for r in rep.checks)
 
 
+@pytest.mark.slow  # 32 min on a loaded machine
+def test_stabilize_vc_ff_trot_over_its_corner_pieces(robot):
+    """The shipped trot under vc+ff: its fixed point is near the corners of D2's and D4's
+    lift-off rules (four pieces, common rate 1.537); the BMI over all four brings the written
+    controller's common rate below the target (measured 0.834, own piece 0.826) and the check
+    runs converge (measured 0.1 %: 5.8e-3 -> 3.4e-6 in 20 half cycles)."""
+    from quadhzd.stability.gait_stability import stabilize
+
+    x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
+    rep = stabilize(GAITS / "vision60_trot.npz", law="vc+ff", x_guess=x, region=False,
+                    physics=None, save=False, log=None, workers=1)
+    assert rep.status == "stabilized", rep.status
+    assert rep.rho_before > 1.0 and rep.rho_after < 0.9
+    assert len(rep.analysis.pieces) == 3 and rep.analysis.rate > 1.0  # the nominal law's
+    assert len(rep.gait.meta["stability"]["pieces"]) == 3  # the written controller's
+    assert all(r.converged for r in rep.checks)
+
+
 @pytest.mark.slow  # 43 s: two trot flows at 1e-10
 def test_pieces_at_the_trot_corners(robot):
     """At the trot's vc+ff fixed point D2 and D4 end on their lift-off force 0.2 % and 1.4 % of
