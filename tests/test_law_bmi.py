@@ -61,6 +61,19 @@ def test_written_controller_on_its_recorded_orbit(walk, robot):
         np.testing.assert_allclose(law.law(v, s, q, dq)[0], orbit["orbit_u"][k], atol=1e-8)
 
 
+def test_analyze_starts_from_the_files_own_fixed_point(walk, robot):
+    """A vc+ff file stores its law's fixed point as law_x_star (no x_star, the io law's):
+    analyze starts Newton there (it raised KeyError 'x_star')."""
+    from quadhzd.stability.gait_stability import _law_guess
+
+    g, x, sens = walk
+    gx = lb.law_gait(g, robot, sens.orbit, sens.st, np.zeros(sens.st.size), x_star=x)
+    assert "x_star" not in gx.extras
+    np.testing.assert_array_equal(_law_guess(gx, "vc+ff", "stabilized"), x)
+    first = _law_guess(g, "vc+ff", "nominal")  # a nominal file: its first state
+    np.testing.assert_allclose(first[6:18], g.q[0][6:], atol=0)
+
+
 def test_field_sensitivity_matches_fd(walk, robot):
     """``dJ_dxi`` (rank one per parameter) against central differences of the field's
     Jacobian in xi, at recorded orbit points of both domains."""

@@ -358,6 +358,18 @@ LAW_RTOL = 1e-10  # the PD laws' flows: DOP853 at 1e-10 is within 1e-12 of 1e-13
 LAW_TOL = 1e-8
 
 
+def _law_guess(gait, law, outputs):
+    """Where Newton starts for a PD law: a stabilized file's stored fixed point (a vc+ff
+    file's own law's, ``law_x_star``; else an io file's ``x_star``) for the output laws, else
+    the gait's first state."""
+    ex = gait.extras
+    if law in OUTPUT_LAWS and outputs == "stabilized":
+        for key in ("law_x_star", "x_star"):
+            if key in ex:
+                return np.asarray(ex[key], float)
+    return normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+
+
 def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x_guess):
     """:func:`analyze` for the PD laws ``vc`` and ``pd`` (:class:`LawPoincare`)."""
     from ..sim.runs import controller_kind
@@ -366,12 +378,7 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
     say = log or (lambda _m: None)
     lp = LawPoincare.from_gait(gait, law, robot=robot, nominal=nominal)
     outputs = "nominal" if law == "pd" else controller_kind(gait, nominal=nominal)
-    if x_guess is not None:
-        x0 = np.asarray(x_guess, float)
-    elif law in OUTPUT_LAWS and outputs == "stabilized":
-        x0 = np.asarray(gait.extras["x_star"], float)
-    else:
-        x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+    x0 = np.asarray(x_guess, float) if x_guess is not None else _law_guess(gait, law, outputs)
     phases = lp.phases()
     times = {}
     frtol = min(rtol, LAW_RTOL)
