@@ -587,41 +587,61 @@ class GaitProblem:
             name = f"{gname}/{cycle.domains[v].name}/apex_{foot}"
             b.point_con(*self._foot_height_block(v, foot, name, [k_pt]), opt.clearance, np.inf)
 
+    def edge_terms(self, edge, q_end, dq_end, q_next, dq_next, advance, impulse=None):
+        """The rows of ``edge`` by kind ({kind: expression}) for the full states at the end of its
+        source (q_end, dq_end) and at the start of its target (q_next, dq_next; relabeled here),
+        the forward advance of the periodicity [m] and the strike's impulse (None: no impact
+        rows): ``periodic`` or ``continuity_q``, then ``impact`` and ``lift_velocity``, or
+        ``periodic_dq`` or ``continuity_dq``.  The stage-wise NLP (:mod:`.stagewise`) writes the
+        periodicity with these too."""
+        f, n = self.robot.functions, self.robot.nq
+        mir = self.robot.mirror
+        out = {}
+        if edge.relabel:  # physical post-edge state = R(next start) (R is an involution)
+            q_phys, dq_phys = mir.q(q_next), mir.q(dq_next)
+            out["periodic"] = q_end - q_phys - ca.vertcat(advance, ca.DM.zeros(n - 1))
+        else:
+            q_phys, dq_phys = q_next, dq_next
+            out["continuity_q"] = q_end - q_phys
+        if edge.strike:
+            if impulse is not None:
+                rows = stance_rows(self.cycle.physical_target(edge).stance).tolist()
+                out["impact"] = self._impact_rows(q_end, dq_end, dq_phys, impulse, rows)
+            if edge.lift:  # the lifting foot leaves the ground moving up
+                vz = ca.mtimes(f["foot_jacobian"](q_end), dq_phys)[2::3]
+                out["lift_velocity"] = ca.vertcat(*[vz[LEGS.index(leg)] for leg in edge.lift])
+        else:
+            out["periodic_dq" if edge.relabel else "continuity_dq"] = dq_end - dq_phys
+        return out
+
     def _edges(self, b, mg):
-        robot, cycle = self.robot, self.cycle
-        f = robot.functions
-        n = robot.nq
-        mir = robot.mirror
+        cycle = self.cycle
         for v, domain in enumerate(cycle.domains):
             edge = cycle.edge_from(domain.name)
             w = cycle.index(edge.target)
             pre = f"{cycle.name}/{domain.name}->{edge.target}"
             src, dst = self.vars[v], self.vars[w]
-            q_end, dq_end = src["q"][:, -1], src["dq"][:, -1]
-            q_next, dq_next = dst["q"][:, 0], dst["dq"][:, 0]
-            if edge.relabel:  # physical post-edge state = R(next start) (R is an involution)
-                q_phys, dq_phys = mir.q(q_next), mir.q(dq_next)
-                shift = ca.vertcat(self.speed_var * sum(V["T"] for V in self.vars), ca.DM.zeros(n - 1))
-                b.con(f"{pre}/periodic", q_end - q_phys - shift)
-            else:
-                q_phys, dq_phys = q_next, dq_next
-                b.con(f"{pre}/continuity_q", q_end - q_phys)
+            lam_imp = None
             if edge.strike:
                 target = cycle.physical_target(edge)
                 rows = stance_rows(target.stance).tolist()
                 imp0 = self._impulse_initial(v, target, self._seed)
                 lam_imp = b.var(f"{pre}/impulse", (len(rows), 1), -np.inf, np.inf, imp0, scale=1.0)
+            terms = self.edge_terms(edge, src["q"][:, -1], src["dq"][:, -1], dst["q"][:, 0], dst["dq"][:, 0],
+                                    self.speed_var * sum(V["T"] for V in self.vars), lam_imp)
+            first = "periodic" if edge.relabel else "continuity_q"
+            b.con(f"{pre}/{first}", terms[first])
+            if edge.strike:
                 block = self._impact_block(v, w, f"{pre}/impact", rows, edge.relabel)
                 if block is not None:
                     b.point_con(*block)
                 else:
-                    b.con(f"{pre}/impact", self._impact_rows(q_end, dq_end, dq_phys, lam_imp, rows))
-                if edge.lift:  # the lifting foot leaves the ground moving up
-                    vz = ca.mtimes(f["foot_jacobian"](q_end), dq_phys)[2::3]
-                    b.con(f"{pre}/lift_velocity", ca.vertcat(*[vz[LEGS.index(leg)] for leg in edge.lift]), 0.0, np.inf)
+                    b.con(f"{pre}/impact", terms["impact"])
+                if edge.lift:
+                    b.con(f"{pre}/lift_velocity", terms["lift_velocity"], 0.0, np.inf)
             else:
                 name = "periodic_dq" if edge.relabel else "continuity_dq"
-                b.con(f"{pre}/{name}", dq_end - dq_phys)
+                b.con(f"{pre}/{name}", terms[name])
 
     def structured(self, compile="never", say=None):
         """The :class:`StructuredDerivatives` (``jac_g``, ``hess_lag``) of this NLP."""
