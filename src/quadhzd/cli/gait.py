@@ -55,6 +55,8 @@ def problem_options(args, cycle):
         skw["open_loop_first"] = True
     if args.no_compile:
         skw["compile"] = "never"
+    if args.solver is not None:
+        skw["solver"] = args.solver
     return ProblemOptions(**kw), SolverOptions(**skw)
 
 
@@ -273,7 +275,11 @@ def register_optimize(sub):
     p.add_argument("--mu", type=float, help="friction coefficient (default 0.6)")
     p.add_argument("--clearance", type=float, help="swing-foot apex height [m] (default 0.05)")
     p.add_argument("--transcription", choices=["hermite_simpson", "trapezoidal"])
-    p.add_argument("--max-iter", dest="max_iter", type=int, help="Ipopt iterations per stage")
+    p.add_argument("--max-iter", dest="max_iter", type=int, help="solver iterations per stage")
+    p.add_argument("--solver", choices=["ipopt", "fatrop"],
+                   help="ipopt (the default: Ipopt with MUMPS) or fatrop (FATROP's Riccati recursion on the "
+                        "NLP ordered by stages; measured slower and it converges on the smallest grids only, "
+                        "docs/results.md)")
     p.add_argument("--fixed-durations", action="store_true", help="keep the domain durations fixed")
     strategy = p.add_mutually_exclusive_group()
     strategy.add_argument("--direct", action="store_true",

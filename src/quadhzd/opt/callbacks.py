@@ -4,7 +4,7 @@
 
 * :class:`Note` — a line of text: a stage starts (its size), derivatives are compiled, ...
 * :class:`Iteration` — one Ipopt iterate: objective, constraint violation, elapsed time;
-* :class:`StageDone` — a stage finished, with its :class:`quadhzd.opt.solve.SolveStats`.
+* :class:`StageDone` — a stage finished, with its :class:`quadhzd.opt.stats.SolveStats`.
 
 A callback is any callable of one argument.  Two are built in: :class:`Verbose` prints (the
 CLI's progress lines) and :class:`History` records::
@@ -17,10 +17,8 @@ CLI's progress lines) and :class:`History` records::
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:  # the name of a hint only (solve imports this module)
-    from .solve import SolveStats
+from .stats import SolveStats
 
 
 @dataclass(frozen=True)

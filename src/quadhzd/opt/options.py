@@ -1,6 +1,7 @@
 """The two option sets of a gait optimization: what the NLP *is* (:class:`ProblemOptions`:
 the physics, limits, outputs and transcription) and how it is *solved* (:class:`SolverOptions`:
-the initial guess, the strategy, Ipopt, derivatives, compilation, threads).
+the initial guess, the strategy, the solver (Ipopt, or FATROP on the stage-wise NLP),
+derivatives, compilation, threads).
 
 Both are frozen and validated on construction: a bad value raises :class:`OptionsError` naming
 the field (``OptionsError.field``), so a program can map it to its own flag (the CLI does).
@@ -32,6 +33,7 @@ SEEDS = ("sketch", "stand")
 OUTPUT_FORMS = ("exact", "dynamics")
 DERIVATIVES = ("structured", "automatic")
 COMPILE = ("background", "auto", "never")
+SOLVERS = ("ipopt", "fatrop")
 
 
 def _fail(name, expected, got):
@@ -47,7 +49,7 @@ MAX = {"speed": 10.0, "durations": 10.0, "duration_range": 10.0, "nodes": 100, "
        "joint_margin": math.pi, "posture_range": 2 * math.pi, "max_tilt": math.pi / 2,
        "strike_speed": 10.0, "liftoff_rate": 1e3, "min_normal_force": 10.0,
        "touchdown_speed": 100.0, "velocity_weight": 1e6,
-       "threads": 1024, "max_iter": 1_000_000, "tol": 1.0}
+       "threads": 1024, "max_iter": 1_000_000, "tol": 1.0, "max_time": 86400.0}
 
 
 def _range(low, strict, high, none):
@@ -212,6 +214,13 @@ class SolverOptions:
     max_iter: int = 1500
     tol: float = 1e-6
     ipopt: Mapping = field(default_factory=dict)  # extra Ipopt options (read-only once built)
+    # "ipopt": Ipopt with MUMPS on the NLP as built; "fatrop": FATROP's Riccati recursion on the
+    # same NLP ordered by stages (quadhzd.opt.stagewise; measured slower, docs/results.md)
+    solver: str = "ipopt"
+    fatrop: Mapping = field(default_factory=dict)  # extra FATROP options (read-only once built)
+    # wall-clock limit of one solve [s]; None: Ipopt none, FATROP FATROP_TIME_LIMIT (its solve runs
+    # in a child process that is ended at the limit: it can loop inside one iteration)
+    max_time: float | None = None
 
     def __post_init__(self):
         put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
@@ -226,6 +235,11 @@ class SolverOptions:
         if not isinstance(self.ipopt, Mapping) or not all(isinstance(k, str) for k in self.ipopt):
             _fail("ipopt", "a mapping of Ipopt option names to values", self.ipopt)
         put("ipopt", MappingProxyType(dict(self.ipopt)))
+        _choice("solver", self.solver, SOLVERS)
+        if not isinstance(self.fatrop, Mapping) or not all(isinstance(k, str) for k in self.fatrop):
+            _fail("fatrop", "a mapping of FATROP option names to values", self.fatrop)
+        put("fatrop", MappingProxyType(dict(self.fatrop)))
+        put("max_time", _number("max_time", self.max_time, 0.0, none=True))
 
     def as_dict(self) -> dict:
         return {f.name: (dict(v) if isinstance(v := getattr(self, f.name), Mapping) else v)

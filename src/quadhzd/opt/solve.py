@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -27,8 +27,10 @@ from ..io.parts import SOLVER_TIMES, Layout, Provenance, SolveInfo
 from ..model.bezier import fit_bezier
 from ..model.robot import FOOT_ROWS, LEGS
 from .callbacks import Iteration, Note, StageDone, emitter
+from .fatrop import _Fatrop, fatrop_options
 from .options import ProblemOptions, SolverOptions
 from .problem import GaitProblem, collocation
+from .stats import SolveStats
 
 
 class _Progress(ca.Callback):
@@ -87,26 +89,6 @@ class _Progress(ca.Callback):
         return [0]
 
 
-@dataclass
-class SolveStats:
-    label: str
-    status: str
-    success: bool
-    iterations: int
-    wall_time: float  # the whole stage: building the solver, then solving
-    t_setup: float  # until the first iterate: building the solver, generating derivatives
-    t_function: float  # inside Ipopt: function, Jacobian and Hessian evaluations
-    t_ipopt: float  # the rest: Ipopt's KKT factorizations, line search (wall - setup - function)
-    cost: float
-    n_variables: int
-    n_constraints: int
-    worst: list = field(default_factory=list)
-    derivatives: str = ""  # how the Jacobian and Hessian were computed
-
-    def as_dict(self):
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
-
-
 def _ipopt_options(options: SolverOptions, problem, callback, timing):
     opts = {
         "ipopt.max_iter": options.max_iter,
@@ -136,6 +118,8 @@ def _ipopt_options(options: SolverOptions, problem, callback, timing):
     if timing:
         opts["ipopt.print_timing_statistics"] = "yes"
         opts["ipopt.print_level"] = 5
+    if options.max_time is not None:
+        opts["ipopt.max_wall_time"] = options.max_time
     if callback is not None:
         opts["iteration_callback"] = callback
     opts.update({k if k.startswith("ipopt.") or k in ("expand", "jit") else f"ipopt.{k}": v
@@ -281,7 +265,8 @@ class _Ipopt:
 
 def solve_problem(problem, solver: SolverOptions | None = None, label="solve", callbacks=None,
                   timing=False, warm=False):
-    """Run Ipopt on a :class:`GaitProblem`; returns (x (unscaled), g, SolveStats).
+    """Run the solver of ``solver`` (Ipopt, or FATROP) on a :class:`GaitProblem`; returns (x
+    (unscaled), g, SolveStats).
 
     ``callbacks``: see :mod:`quadhzd.opt.callbacks` (one callable, a sequence, or None).
     ``warm``: the initial point is a solution of a nearby problem: start with a small barrier
@@ -289,7 +274,13 @@ def solve_problem(problem, solver: SolverOptions | None = None, label="solve", c
     """
     solver = solver if solver is not None else SolverOptions()
     emit = emitter(callbacks)
-    return _Ipopt(problem, solver, label, emit, timing, warm).run(problem, label, emit)
+    return _solver_class(solver)(problem, solver, label, emit, timing, warm).run(problem, label, emit)
+
+
+def _solver_class(solver: SolverOptions):
+    """The class that solves with ``solver.solver``: :class:`_Ipopt`, or FATROP on the
+    stage-wise NLP (:class:`quadhzd.opt.fatrop._Fatrop`)."""
+    return _Fatrop if solver.solver == "fatrop" else _Ipopt
 
 
 def _cost(problem, sol):
@@ -362,15 +353,19 @@ def _versions():
 
 
 def provenance(solver: SolverOptions, problem, stats) -> dict:
-    """What produced a gait, for reproducing it: versions, the Ipopt options, the derivative route
-    and the thread settings (the linear algebra's thread count and the environment's)."""
+    """What produced a gait, for reproducing it: versions, the solver and its options (Ipopt's,
+    or FATROP's), the derivative route and the thread settings (the linear algebra's thread count
+    and the environment's)."""
     import os
 
-    ipopt = {k: v for k, v in _ipopt_options(solver, problem, None, False).items()
-             if isinstance(v, (str, int, float, bool))}
+    if solver.solver == "fatrop":
+        options = {"fatrop_options": fatrop_options(solver)}
+    else:
+        options = {"ipopt_options": {k: v for k, v in _ipopt_options(solver, problem, None, False).items()
+                                     if isinstance(v, (str, int, float, bool))}}
     env = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                                       "QUADHZD_COMPILE") if k in os.environ}
-    return {"versions": _versions(), "ipopt_options": ipopt,
+    return {"versions": _versions(), "solver": solver.solver, **options,
             "derivatives": [s.derivatives for s in stats], "linear_algebra_threads": solver.threads,
             "environment": env}
 
@@ -457,7 +452,7 @@ class GaitSolver:
         self.cycle = cycle or builtin_cycle(gait)
         self.label = "closed-loop" if options.closed_loop else "open-loop"
         self._problem = None  # the first problem built: its structure is every solve's
-        self._ipopt: dict[bool, _Ipopt] = {}  # warm? -> _Ipopt
+        self._ipopt: dict = {}  # warm? -> _Ipopt (or _Fatrop)
 
     def problem(self, speed=None, warm=None):
         """The :class:`GaitProblem` at ``speed`` (None: the options' or the gait's default) from
@@ -482,7 +477,8 @@ class GaitSolver:
                               f"{problem.x.shape[0]} variables, {problem.g.shape[0]} constraints"))
         key = warm is not None
         if key not in self._ipopt:
-            self._ipopt[key] = _Ipopt(self._problem, self.solver, self.label, emit, self.timing, warm=key)
+            self._ipopt[key] = _solver_class(self.solver)(self._problem, self.solver, self.label, emit, self.timing,
+                                                          warm=key)
         x, _, st = self._ipopt[key].run(problem, self.label, emit)
         gait_obj = to_gait(problem, extract(problem, x), [st], solver=self.solver, success=st.success)
         return OptimizationResult(gait_obj, st.success, [st], st.worst)
