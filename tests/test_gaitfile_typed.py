@@ -296,3 +296,14 @@ def test_the_controllers_arrays_are_named_alike_in_sim_and_io():
     assert sorted(SIM) == sorted(IO) and len(set(IO)) == len(IO)
     g = Gait.load(STABLE[0])
     assert set(g.controller.arrays()) <= set(IO)
+
+
+def test_info_says_what_the_certificate_holds(capsys):
+    """`quadhzd info` on the shipped stabilized trot: the rate before and after and the physics
+    check stored with it (this io result measures worse than its input in MuJoCo, and says so)."""
+    from quadhzd.cli import main
+
+    assert main(["info", str(Path(__file__).parents[1] / "gaits" / "vision60_trot_stable.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "rate 2.413 -> 0.8742, 2 BMI iteration(s)" in out
+    assert "quick scenarios, input 5 of 7: worse than its input" in out

@@ -765,6 +765,7 @@ class Gait:
                          f"{'stabilized (H0 on a recorded orbit)' if c.H0 is not None else 'the Bezier outputs'}"
                          f", certificate {st.get('status', 'none')}"
                          + ("" if c.stable is None else f", stable {c.stable}"))
+            lines += _certificate_lines(st)
         extras = self.extras
         if extras:
             desc = [f"{n} {a.dtype}{list(a.shape)}" for n, a in sorted(extras.items())]
@@ -797,6 +798,40 @@ class Gait:
 
 
 UNLOADED = 1e-6  # a stance force below this fraction of the largest one is a foot lifting off
+
+
+def _certificate_lines(st: Mapping[str, Any]) -> list[str]:
+    """What ``quadhzd info`` says of a controller's certificate: its rate before and after,
+    the pieces at a corner, the l2 gain bound of a robust design and the physics check (each
+    only when the certificate holds it)."""
+    def num(key: str, where: Mapping[str, Any] = st) -> str | None:
+        v = where.get(key)
+        return f"{v:.4g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+    out = []
+    before, after = num("rho_before"), num("rho_after")
+    if after is not None:
+        pieces = st.get("pieces") or []
+        its = st.get("iterations")
+        out.append(f"  rate {before or '-'} -> {after}"
+                   + (f" over {len(pieces) + 1} pieces at its corners" if pieces else "")
+                   + (f", {its} BMI iteration(s)" if isinstance(its, int) else ""))
+    rob = st.get("robust")
+    if isinstance(rob, Mapping) and num("gain_after", rob) is not None:
+        out.append(f"  l2 gain bound from {', '.join(map(str, rob.get('inputs') or []))} at rate "
+                   f"{num('rate', rob)}: {num('gain_before', rob) or '-'} -> "
+                   f"{num('gain_after', rob)}")
+    phys = st.get("physics")
+    if isinstance(phys, Mapping) and isinstance(phys.get("after"), Mapping):
+        b, a = phys.get("before") or {}, phys["after"]
+        verdict = "worse than its input" if phys.get("worse") else "not worse than its input"
+        if phys.get("mode") == "quick":
+            out.append(f"  MuJoCo ({phys.get('law')}, {num('seconds', phys)} s): survived "
+                       f"{sum(bool(v) for v in a.values())} of {len(a)} quick scenarios, input "
+                       f"{sum(bool(v) for v in b.values())} of {len(b)}: {verdict}")
+        else:
+            out.append(f"  MuJoCo ({phys.get('law')}) margins: {verdict}")
+    return out
 
 
 def friction_ratio(lam: ArrayLike, stance: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
