@@ -63,14 +63,15 @@ def _fake(worse):
                                                   (True, True, "stabilized"),
                                                   (False, False, "stabilized")])
 def test_a_result_measured_worse_is_not_stabilized(robot, walks, monkeypatch, worse, allow, status):
-    out = copy.deepcopy(walks[1])
     rep = gs.StabilizeReport(status="stabilized", analysis=None)
-    lines = []
-    gs._validate(walks[0], out, rep, robot, _fake(worse), allow, lines.append)
+    lines, before = [], copy.deepcopy(walks[1].controller.certificate)
+    out = gs._validate(walks[0], walks[1], rep, robot, _fake(worse), allow, lines.append)
+    cert = out.controller.certificate
     assert rep.status == status and rep.ok == (status == "stabilized")
-    assert out.meta["stability"]["physics"]["worse"] is worse
+    assert cert["physics"]["worse"] is worse
     assert rep.as_dict()["physics"]["after"]["step_up=0.02"] is (not worse)
+    assert walks[1].controller.certificate == before  # a new gait: the input is not changed
     if status == "worse_in_physics":
-        assert out.meta["stability"]["status"] == "worse_in_physics"
-        assert out.meta["stability"]["stable"] is False and out.law is None  # certifies nothing
+        assert cert["status"] == "worse_in_physics"
+        assert cert["stable"] is False and out.law is None  # certifies nothing
         assert any("measures WORSE" in x for x in lines) and rep.exit_code == 1

@@ -338,9 +338,10 @@ class StabilizedController(_Part):
     before and after, ``bmi_log_json`` the stabilizer's iteration log (a JSON text).
 
     ``certificate`` is the stabilizer's record (status, ``stable``, spectral radii, the check
-    runs, the region estimate, the physics check, ...; plain JSON).  It is the one part the
-    stabilizer fills in after the gait is built (``quadhzd.stability`` updates it in place as its
-    checks run, through :attr:`Gait.meta`'s ``"stability"``).
+    runs, the region estimate, the physics check, ...; plain JSON).  The stabilizer adds to it as
+    its checks run by building another controller
+    (``dataclasses.replace(controller, certificate={**controller.certificate, ...})``, in a gait
+    of its own), never by changing this one's.
     """
 
     law: str | None = None

@@ -593,8 +593,7 @@ def decode(src: str, meta: object, extras: Mapping[str, Any], *, robot: str, gai
 # ------------------------------------------------------------------------- parts -> flat
 def flat_view(g: Gait) -> dict[str, Any]:
     """The gait's parts in the flat layout of versions 1 and 2 (:attr:`Gait.meta`).  Its
-    ``"stability"`` is the controller's certificate itself (not a copy): the stabilizer records
-    its checks into it after building the gait."""
+    ``"stability"`` is the controller's certificate itself (not a copy)."""
     lay, sol, prov = g.layout, g.solve, g.provenance
     cyc = g.cycle.to_dict()
     starts = np.concatenate(([0], np.flatnonzero(np.diff(g.domain) != 0) + 1))

@@ -187,9 +187,8 @@ def optimize_stable(robot: Robot, gait: str = "trot", options: ProblemOptions | 
                   else "not computed")  # the gain scan stopped above the gait's own gain
         say(f"[stable] round {k}: {rep.status}, spectral radius {before} -> {rep.rho_after:.4f}")
         if rep.ok:
-            st = rep.gait.meta.setdefault("stability", {})
-            st["design_round"] = k
-            st["design_rounds"] = [dict(e) for e in log]
+            rep.gait = gait_stability.certified(rep.gait, design_round=k,
+                                                design_rounds=[dict(e) for e in log])
             return StableDesign(True, res.gait, rep.gait, rep, res, log)
     if best is None:  # no NLP succeeded: the last round's failed iterate
         return StableDesign(False, None if res is None else res.gait, None, None, res, log)

@@ -27,12 +27,13 @@ of :func:`quadhzd.stability.core.bmi.stabilize` on ``A(xi)`` (sensitivities ``dA
 fixed orbit) when the gain alone does not meet the target, and then checks the result where it
 matters: the controller, rebuilt from what would be written, runs in :mod:`quadhzd.sim.simulate` from
 pushes (:func:`quadhzd.sim.runs.push_state`) and must converge (:func:`converged`); a region of
-attraction is estimated (:func:`region_estimate`).  Only then does it write a gait file with
-the extras ``xi``, ``xi_structure`` (p x 3: domain, actuated joint, q column), ``H0`` (V x 12 x
-18; rows of inactive motors are zero), ``eig_before``, ``eig_after``, ``bmi_log_json``,
-``x_star`` and the recorded orbit (``orbit_t``, ``orbit_q``, ``orbit_dq``, ``orbit_ddq``,
-``orbit_domain``), its IO gain as ``epsilon``, and ``meta["stability"]`` (status, ``stable``,
-the gain scan, the check runs, the region estimate).
+attraction is estimated (:func:`region_estimate`).  Only then does it write a gait file whose
+controller (:class:`~quadhzd.io.parts.StabilizedController`, law ``"io"``) holds ``xi``,
+``xi_structure`` (p x 3: domain, actuated joint, q column), ``H0`` (V x nu x nq; rows of
+inactive motors are zero), ``eig_before``, ``eig_after``, ``bmi_log_json``, ``x_star``, the
+recorded ``orbit`` (:class:`~quadhzd.io.parts.RecordedOrbit`) and the ``certificate`` (status,
+``stable``, the gain scan, the check runs, the region estimate); its IO gain is the gait's
+``epsilon``.
 """
 
 from __future__ import annotations
@@ -40,12 +41,13 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ComputationFailed, OptionsError, QuadhzdError
+from ..io.parts import RecordedOrbit, StabilizedController
 from ..sim.runs import (
     OUTPUT_LAWS,
     GaitRun,
@@ -214,12 +216,13 @@ def stored_controller(gait):
         raise QuadhzdError(str(exc)) from None
     if kind != "stabilized":
         return None
-    missing = [k for k in ("xi", "x_star") if k not in gait.extras]
+    c = gait.controller
+    missing = [k for k in ("xi", "x_star") if getattr(c, k) is None]
     if missing:
         raise QuadhzdError(f"gait file: has a stabilized controller but no {', '.join(missing)}; "
                            "rewrite it with `quadhzd stabilize`")
-    structure = (gait.meta.get("stability") or {}).get("structure", "body+leg")
-    return np.asarray(gait.extras["xi"], float).reshape(-1), structure
+    structure = (c.certificate or {}).get("structure", "body+leg")
+    return np.asarray(c.xi, float).reshape(-1), structure
 
 
 def _linearize(gait, phases, x, rtol):
@@ -241,10 +244,11 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
             tol=1e-10, max_newton=20, rtol=1e-10, log=None, robot=None, nominal=False,
             x_guess=None) -> Analysis:
     """Fixed point and spectrum of the reduced half-cycle Poincare map of ``gait`` (path or
-    :class:`~quadhzd.io.gaitfile.Gait`) under the feedback law ``law`` (default: the file's
-    ``meta["law"]``, else ``"io"``; see the module docstring) on the file's own outputs: the
-    stabilized ones (``y = H0(xi)(q - q*(s))``, the file's ``xi`` and, for io, epsilon) when the
-    file stores them, else (or with ``nominal=True``) the Bezier ones.  ``epsilon`` and
+    :class:`~quadhzd.io.gaitfile.Gait`) under the feedback law ``law`` (default: the law the
+    file is certified for, :attr:`~quadhzd.io.gaitfile.Gait.law`, else ``"io"``; see the
+    module docstring) on the file's own outputs: the stabilized ones (``y = H0(xi)(q -
+    q*(s))``, the file's ``xi`` and, for io, epsilon) when the file stores them, else (or
+    with ``nominal=True``) the Bezier ones.  ``epsilon`` and
     ``liftoff`` (default "force") belong to the io law; the PD laws switch as in MuJoCo."""
     gait, _ = load_gait(gait)
     law = law or getattr(gait, "law", None) or "io"  # the certified law (Gait.law), else io
@@ -271,13 +275,13 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
                                  structure=structure)
     times = {}
     if stored is not None:
+        c = gait.controller
         if xi.size != rp.xi_structure.size or (
-                "xi_structure" in gait.extras
-                and not np.array_equal(np.asarray(gait.extras["xi_structure"]),
-                                       rp.xi_structure.as_array())):
+                c.xi_structure is not None
+                and not np.array_equal(c.xi_structure, rp.xi_structure.as_array())):
             raise QuadhzdError(f"gait '{gait.gait}': its xi ({xi.size} values) does not match the "
                                f"'{structure}' output structure of this cycle")
-        x0 = np.asarray(gait.extras["x_star"], float)
+        x0 = np.asarray(c.x_star, float)
         t = time.perf_counter()
         rp.set_orbit(x0)
         times["orbit"] = time.perf_counter() - t
@@ -362,11 +366,11 @@ def _law_guess(gait, law, outputs):
     """Where Newton starts for a PD law: a stabilized file's stored fixed point (a vc+ff
     file's own law's, ``law_x_star``; else an io file's ``x_star``) for the output laws, else
     the gait's first state."""
-    ex = gait.extras
-    if law in OUTPUT_LAWS and outputs == "stabilized":
-        for key in ("law_x_star", "x_star"):
-            if key in ex:
-                return np.asarray(ex[key], float)
+    c = gait.controller
+    if law in OUTPUT_LAWS and outputs == "stabilized" and c is not None:
+        for x_star in (c.law_x_star, c.x_star):
+            if x_star is not None:
+                return np.asarray(x_star, float)
     return normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
 
 
@@ -446,8 +450,8 @@ def find_fixed_point(gait, *, robot=None, tol=1e-10, max_newton=20):
     stabilized file (the orbit does not depend on the controller parameters), else Newton's
     method from the gait's first state."""
     gait, _ = load_gait(gait)
-    if "x_star" in gait.extras:
-        return np.asarray(gait.extras["x_star"], float)
+    if gait.controller is not None and gait.controller.x_star is not None:
+        return np.asarray(gait.controller.x_star, float)
     rp = RobotPoincare.from_gait(gait, robot=robot)
     x0 = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
     return _fixed_point(gait, rp.phases(None), x0, tol, max_newton).x
@@ -808,7 +812,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
        ``physics(input, result, robot, law=, workers=, log=)`` returning an object with
        ``worse``, ``lines()`` and ``as_dict()`` (:func:`quadhzd.playback.validate.physics_for`:
        both played side by side in MuJoCo under the result's law), stored in
-       ``meta["stability"]["physics"]``.  A result that measures worse than its input gets the
+       the certificate's ``"physics"``.  A result that measures worse than its input gets the
        status "worse_in_physics" and is not written as stabilized, unless ``allow_worse``.
        None: nothing measured, nothing claimed.
 
@@ -816,10 +820,9 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     (:func:`_certify_law`): its own fixed point and spectrum (:func:`analyze`), a check that the
     orbit's stance forces push and stay in the friction cone (:func:`orbit_contact`), the
     check runs of step 4 under that law with playback's contact switching, step 6, and
-    ``meta["law"]`` in the file, the region estimate of step 5 under that law; no gain scan.
-    When ``vc+ff`` misses
-    ``target``, the BMI of :mod:`.law_bmi` (pitch and roll in the outputs of the active motors,
-    on the recorded orbit) runs and the certificate is the written controller's own fixed
+    the controller's ``law`` in the file, the region estimate of step 5 under that law; no gain
+    scan.  When ``vc+ff`` misses ``target``, the BMI of :mod:`.law_bmi` (pitch and roll in the
+    outputs of the active motors, on the recorded orbit) runs and the certificate is the written controller's own fixed
     point and spectrum; ``vc`` has no BMI (its orbit moves with the parameters): at or above
     ``target`` it fails.  ``"pd"`` is not certified here: its time-switched map has only a
     relative fixed point, which climbs or sinks every half cycle by the heights its feet strike
@@ -832,7 +835,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     rate is below ``target``, ``robust_iter`` iterations lower the l2 gain bound from those
     disturbances (a base impulse at the section, the ground height at each touchdown) to the
     section state, at the rate ``target`` (:func:`.core.bmi.robust_stabilize`); the report and the file hold
-    the gain bound before and after (``meta["stability"]["robust"]``).
+    the gain bound before and after (the certificate's ``"robust"``).
 
     The check runs and the region's directions are independent closed-loop runs: they go to
     ``workers`` processes (default: one per usable core, at most one per run; 1 runs them
@@ -1028,7 +1031,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     if not all(r.converged for r in rep.checks):
         rep.status = "not_converged"
     rep.workers = workers
-    _record_checks(out, rep)
+    out = rep.gait = _record_checks(out, rep)
     _finish(g, out, rep, rp.robot, physics, allow_worse, save, output, save_failed, say)
     rep.times["total"] = time.perf_counter() - t_all
     return rep
@@ -1067,9 +1070,6 @@ def _check_runs(out, x_star, robot, rep, *, check_pushes, check_steps, region,
                 f"over {rep.region['steps']} half cycles in all {region_directions} directions "
                 f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
     return workers
-
-
-LAW_X_STAR = "law_x_star"  # extras: the fixed point of a file certified for a PD law
 
 
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
@@ -1127,7 +1127,7 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     # the map is of bilateral stance constraints: an orbit whose stance feet pull on the ground,
     # or need more friction than the ground has, is no physical orbit (the check runs,
     # unilateral, would stop at once; MuJoCo's feet would lift or slip)
-    contact = orbit_contact(an_w.model, an_w.x_star, float(g.meta.get("mu", 0.6)))
+    contact = orbit_contact(an_w.model, an_w.x_star, g.solve.mu)
     say(f"[{law}] orbit contact: smallest normal force {contact['min_normal']:+.1f} N "
         f"({contact['min_normal_at']}), largest |f_t|/f_n {contact['max_friction_ratio']:.3f} "
         f"(ground mu {contact['mu']:g})")
@@ -1141,14 +1141,10 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         rep.times["total"] = time.perf_counter() - t_all
         return rep
     x_star = an_w.x_star
-    from ..io.gaitfile import Gait
-
-    meta = dict(g.meta)
-    meta["law"] = law
     outputs = ("y = H0(xi) (q - q*(s)) on the recorded orbit (law_xi: pitch and roll in the "
                "active motors' outputs), torques along it (orbit_u)" if written is not None
                else "the file's Bezier outputs")
-    meta["stability"] = {
+    certificate = {
         "law": law, "section": "after the relabeling; x, y, yaw removed (normalized)",
         "switching": "contact (playback's rule)", "rho_after": float(an_w.contraction),
         "rho_before": float(an.contraction),
@@ -1161,23 +1157,19 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         "branches": an_w.as_dict()["switching"], "orbit_contact": contact,
     }
     if rep.robust:
-        meta["stability"]["robust"] = dict(rep.robust)
-    if written is not None:
-        extras = dict(written.extras)
-        extras.update(eig_before=np.asarray(an.eig, complex), bmi_log_json=np.array(json.dumps(
-            [{k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in e.items()}
-             for e in bmi.log], default=str)))
+        certificate["robust"] = dict(rep.robust)
+    fixed = dict(law=law, certificate=certificate, law_x_star=x_star,
+                 eig_after=np.asarray(an_w.eig, complex))
+    if written is not None:  # the BMI's controller (law_bmi.law_gait), its record beside it
+        controller = replace(written.controller, eig_before=np.asarray(an.eig, complex),
+                             bmi_log_json=json.dumps(
+                                 [{k: (float(v) if isinstance(v, (np.floating, float)) else v)
+                                   for k, v in e.items()} for e in bmi.log], default=str), **fixed)
     else:
         # the certified controller is the Bezier one: an io-stabilized input's outputs and
         # orbit go
-        from ..sim.runs import CONTROLLER_EXTRAS
-
-        extras = {k: v for k, v in g.extras.items() if k not in CONTROLLER_EXTRAS}
-    extras.update({LAW_X_STAR: x_star, "eig_after": np.asarray(an_w.eig, complex)})
-    out = Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
-               ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
-               meta=meta, extras=extras)
-    rep.gait = out
+        controller = StabilizedController(**fixed)
+    out = rep.gait = replace(g, controller=controller)
     # the check runs and the region estimate: the controller as written (its recorded law,
     # contact switching)
     workers = _check_runs(out, x_star, robot, rep, check_pushes=check_pushes,
@@ -1188,9 +1180,8 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     rep.workers = workers
     rep.status = ("stabilized" if written is not None else "already_stable") if ok else \
         "not_converged"
-    st = out.meta["stability"]
-    st.update(status=rep.status, stable=ok, checks=[r.as_dict() for r in rep.checks],
-              region=rep.region)
+    out = rep.gait = certified(out, status=rep.status, stable=ok,
+                               checks=[r.as_dict() for r in rep.checks], region=rep.region)
     _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed, say)
     rep.times["total"] = time.perf_counter() - t_all
     return rep
@@ -1218,11 +1209,19 @@ def orbit_contact(lp, x_star, mu, samples=41):
             "mu": float(mu), "physical": bool(worst >= 0 and ratio <= mu)}
 
 
+def certified(gait, **entries):
+    """``gait`` with ``entries`` added to its controller's certificate (a new gait: its parts are
+    frozen; the entries go after those it has, a key it has keeps its place)."""
+    c = gait.controller
+    return replace(gait, controller=replace(c, certificate={**(c.certificate or {}), **entries}))
+
+
 def _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed, say):
     """The last steps of both stabilize paths: the physics check of a result that held, then
-    ``output`` if it is stabilized, else ``save_failed`` (its metadata says why)."""
+    ``output`` if it is stabilized, else ``save_failed`` (its metadata says why).  ``rep.gait``
+    is the gait with the physics check in its certificate."""
     if rep.ok and physics is not None:
-        _validate(g, out, rep, robot, physics, allow_worse, say)
+        out = rep.gait = _validate(g, out, rep, robot, physics, allow_worse, say)
     if rep.ok and save and output is not None:
         out.save(output)
         rep.output = Path(output)
@@ -1236,34 +1235,35 @@ def _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed,
 
 
 def _validate(g, out, rep, robot, physics, allow_worse, say):
-    """Step 6 of :func:`stabilize`: the physics check of ``out`` against its input ``g``."""
-    law = str(out.meta.get("law", "io"))
+    """Step 6 of :func:`stabilize`: the physics check of ``out`` against its input ``g``;
+    returns ``out`` with the check in its certificate."""
+    law = out.controller.law or "io"
     before = law  # both under the certified law: did stabilizing it make it worse?
     chk = physics(g, out, robot, law=law, law_before=before, workers=rep.workers or 1, log=say)
     for line in chk.lines():
         say(line)
     rep.physics = chk
-    st = out.meta["stability"]
-    st["physics"] = chk.as_dict()
+    entries = {"physics": chk.as_dict()}
     if chk.worse and not allow_worse:
-        rep.status = st["status"] = "worse_in_physics"
-        st["stable"] = False  # not written as stabilized: a --save-failed file certifies nothing
+        rep.status = entries["status"] = "worse_in_physics"
+        entries["stable"] = False  # not written as stabilized: a --save-failed file certifies nothing
         say("FAILED: the stabilized controller measures less robust in MuJoCo than its input; "
             "not written as stabilized (allow_worse writes it)")
+    return certified(out, **entries)
 
 
 def _record_checks(out, rep):
-    st = out.meta["stability"]
-    st["status"] = rep.status
-    st["stable"] = rep.ok  # the linear result AND the nonlinear runs below
-    st["checks"] = [r.as_dict() for r in rep.checks]
-    st["region"] = rep.region
-    st["epsilon_scan"] = [[float(e), float(r)] for e, r in rep.epsilon_scan]
+    """``out`` with the verdict of the check runs in its certificate."""
+    return certified(out, status=rep.status,
+                     stable=rep.ok,  # the linear result AND the nonlinear runs below
+                     checks=[r.as_dict() for r in rep.checks], region=rep.region,
+                     epsilon_scan=[[float(e), float(r)] for e, r in rep.epsilon_scan])
 
 
 def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
-    from ..io.gaitfile import Gait
-
+    """``g`` with the io controller of ``xi`` (on the orbit recorded from ``an``'s fixed point)
+    and its certificate before the check runs.  An input's own controller goes whole (its law,
+    outputs, orbit, gains): this one is certified alone."""
     V = len(rp.cycle.domains)
     H0s = rp.xi_structure.H0(rp.field, xi)
     H0 = np.zeros((V, rp.robot.nu, rp.n))
@@ -1273,15 +1273,7 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
     t, q, dq, ddq, dom = rp.orbit.sample(200)
     log = [] if res is None else [{k: (float(v) if isinstance(v, (np.floating, float)) else v)
                                    for k, v in e.items()} for e in res.log]
-    extras = {k: v for k, v in g.extras.items() if k != LAW_X_STAR}  # certified for io below
-    extras.update(
-        xi=np.asarray(xi, float), xi_structure=rp.xi_structure.as_array(), H0=H0,
-        eig_before=np.asarray(an.eig, complex), eig_after=np.asarray(eig, complex),
-        bmi_log_json=np.array(json.dumps(log, default=str)), x_star=an.x_star,
-        orbit_t=t, orbit_q=q, orbit_dq=dq, orbit_ddq=ddq, orbit_domain=dom.astype(np.int64))
-    meta = dict(g.meta)
-    meta["law"] = "io"
-    meta["stability"] = {
+    certificate = {
         "section": "after the relabeling; x, y, yaw removed (normalized)",
         "liftoff_guard": rp.liftoff, "structure": rp.xi_structure.kind,
         "rho_nominal": _num(rep.rho_before), "epsilon_nominal": float(g.epsilon),
@@ -1290,9 +1282,13 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
         "epsilon": rp.eps, "outputs": "y = H0(xi) (q - q*(s)), q* = orbit_q",
         "xi_zero": bool(not np.any(xi)),
     }
-    return Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q,
-                dq=g.dq, ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha,
-                epsilon=rp.eps, meta=meta, extras=extras)
+    controller = StabilizedController(
+        law="io", certificate=certificate, H0=H0,
+        orbit=RecordedOrbit(t=t, q=q, dq=dq, ddq=ddq, domain=dom.astype(np.int64)),
+        xi=np.asarray(xi, float), xi_structure=rp.xi_structure.as_array(), x_star=an.x_star,
+        eig_before=np.asarray(an.eig, complex), eig_after=np.asarray(eig, complex),
+        bmi_log_json=json.dumps(log, default=str))
+    return replace(g, epsilon=rp.eps, controller=controller)
 
 
 # --------------------------------------------------------------------------- simulate FILE
@@ -1308,8 +1304,8 @@ def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switch
     if controller in OUTPUT_LAWS:
         if switching == "state":  # the deployed rule of the vc laws
             switching = "contact"
-        if x_star is None and gait.law == controller and LAW_X_STAR in gait.extras:
-            x_star = gait.extras[LAW_X_STAR]
+        if x_star is None and gait.law == controller and gait.controller.law_x_star is not None:
+            x_star = gait.controller.law_x_star
         elif x_star is None:
             x_star = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
             start = "first_state"

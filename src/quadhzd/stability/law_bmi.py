@@ -31,9 +31,11 @@ the one recorded orbit (rank one per parameter: no ``p n^2`` variational states)
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
+from ..io.parts import RecordedOrbit, StabilizedController
 from .core import hybrid_flow as hf
 from .core.bmi import gain_bound, robust_stabilize
 from .core.bmi import stabilize as bmi_stabilize
@@ -68,9 +70,10 @@ def output_matrix(robot, cycle, st, xi):
 
 
 def record_orbit(lp, x_star, samples=SAMPLES):
-    """The orbit of ``lp`` (a :class:`LawPoincare`) from ``x_star`` as the extras a stabilized
-    file stores: ``orbit_t`` (global time from 0), ``orbit_q``, ``orbit_dq``, ``orbit_ddq``,
-    ``orbit_u`` (the torque the law applies there) and ``orbit_domain``, ``samples`` per
+    """The orbit of ``lp`` (a :class:`LawPoincare`) from ``x_star`` as the arrays of a
+    stabilized file's recorded orbit (:func:`law_gait` makes them a
+    :class:`~quadhzd.io.parts.RecordedOrbit`): ``orbit_t`` (global time from 0), ``orbit_q``,
+    ``orbit_dq``, ``orbit_ddq``, ``orbit_u`` (the torque the law applies there) and ``orbit_domain``, ``samples`` per
     domain from its start to its end."""
     res = hf.flow(lp.phases(), x_star, rtol=RTOL, atol=RTOL)
     n = lp.n
@@ -89,24 +92,19 @@ def record_orbit(lp, x_star, samples=SAMPLES):
 
 
 def law_gait(g, robot, orbit, st, xi, x_star=None):
-    """``g`` with the ``vc+ff`` controller of ``xi`` on the recorded ``orbit``: extras ``H0``
-    (V x nu x nq, every row), the orbit, ``law_xi``, ``law_xi_structure`` (and ``law_x_star``
-    when given); ``meta["law"] = "vc+ff"``.  The io law's own extras (``xi``, ``x_star``,
-    ...) are dropped: this controller is not the IO one."""
-    from ..io.gaitfile import Gait
-    from ..sim.runs import CONTROLLER_EXTRAS
-
-    extras = {k: v for k, v in g.extras.items() if k not in CONTROLLER_EXTRAS}
-    extras.update(orbit)
-    extras.update(H0=output_matrix(robot, g.cycle, st, xi), law_xi=np.asarray(xi, float),
-                  law_xi_structure=st.as_array())
-    if x_star is not None:
-        extras["law_x_star"] = np.asarray(x_star, float)
-    meta = dict(g.meta)
-    meta["law"] = LAW
-    return Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
-                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
-                meta=meta, extras=extras)
+    """``g`` with the ``vc+ff`` controller of ``xi`` on the recorded ``orbit`` (the arrays of
+    :func:`record_orbit`): ``H0`` (V x nu x nq, every row), the orbit, ``law_xi``,
+    ``law_xi_structure`` (and ``law_x_star`` when given), law ``"vc+ff"``.  The input's own
+    controller (an io law's ``xi``, ``x_star``, ..., its certificate) goes: this controller is
+    not that one, and certifies nothing yet."""
+    controller = StabilizedController(
+        law=LAW, H0=output_matrix(robot, g.cycle, st, xi),
+        orbit=RecordedOrbit(t=orbit["orbit_t"], q=orbit["orbit_q"], dq=orbit["orbit_dq"],
+                            ddq=orbit["orbit_ddq"], domain=orbit["orbit_domain"],
+                            u=orbit.get("orbit_u")),
+        law_xi=np.asarray(xi, float), law_xi_structure=st.as_array(),
+        law_x_star=None if x_star is None else np.asarray(x_star, float))
+    return replace(g, controller=controller)
 
 
 class LawSensitivity:

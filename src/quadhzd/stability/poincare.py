@@ -476,18 +476,11 @@ class RobotPoincare(_EdgeMaps):
 
     @classmethod
     def from_gait(cls, gait, robot=None, epsilon=None, **kw):
-        from ..errors import GaitFileError
         from ..model.robot import load_robot
 
         robot = robot or load_robot(gait.robot)
-        cycle = gait.cycle  # the file's (checked against its domains on loading)
-        stances = [sorted(d["stance"]) for d in gait.meta["domains"]]
-        if stances != [sorted(d.stance) for d in cycle.domains]:
-            raise GaitFileError(f"gait '{gait.gait}': its domains' stance feet {stances} do not "
-                                f"match its cycle {cycle.name}")
-        durations = np.array([d["duration"] for d in gait.meta["domains"]], float)
         eps = gait.epsilon if epsilon is None else float(epsilon)
-        return cls(robot, cycle, gait.alpha, durations, eps, **kw)
+        return cls(robot, gait.cycle, gait.alpha, np.array(gait.durations, float), eps, **kw)
 
     # ---------------------------------------------------------------- controllers
     def _bezier_desired(self, v):
