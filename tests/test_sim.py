@@ -389,3 +389,22 @@ def test_a_diverging_trot_ends_where_a_tight_integration_ends():
     assert [tr.status for tr in runs] == ["contact_sequence_broken"] * 2
     assert runs[0].reason == runs[1].reason, [tr.reason for tr in runs]
     assert [e["event"] for e in runs[0].events][:2] == ["impact", "liftoff"]
+
+
+def test_the_simulate_runner_is_sims():
+    """``quadhzd simulate``'s closed-loop runner is :func:`quadhzd.sim.runs.run_gait`; the
+    stability layer's ``run_gait`` is that runner with its Newton search for the fixed point.  A
+    stabilized file starts from its stored ``x_star`` either way; a nominal file without a
+    search starts from its first state, and says so."""
+    from quadhzd.sim import runs
+    from quadhzd.stability import gait_stability as gs
+
+    robot = load_robot("vision60")
+    g = Gait.load(SHIPPED / "vision60_walk_stable.npz")
+    mine, theirs = runs.run_gait(robot, g, steps=1, perturb=1e-3), gs.run_gait(robot, g, steps=1, perturb=1e-3)
+    assert mine.start == theirs.start == "fixed_point" and not mine.notes
+    np.testing.assert_array_equal(mine.x_star, g.controller.x_star)
+    np.testing.assert_array_equal(mine.errors, theirs.errors)
+    nominal = Gait.load(SHIPPED / "vision60_walk.npz")
+    run = runs.run_gait(robot, nominal, steps=1)
+    assert run.start == "first_state" and "none given" in run.notes[0]

@@ -21,10 +21,10 @@ A push (:func:`push_state`, the one definition for ``simulate`` and ``stabilize`
 velocity change of relative size ``size`` in the null space of the first domain's stance-foot
 Jacobian, so the pushed state still satisfies the contact constraints.
 
-:func:`quadhzd.stability.gait_stability.run_gait` (``quadhzd simulate FILE``) starts from the
-fixed point of the half-cycle map
-(:func:`quadhzd.stability.gait_stability.find_fixed_point`: the stored ``x_star`` or Newton's
-method).  ``x_star`` is the section state *just after the relabeling*, normalized to
+:func:`run_gait` (``quadhzd simulate FILE``, through
+:func:`quadhzd.stability.gait_stability.run_gait`) starts from the fixed point of the half-cycle
+map (:func:`quadhzd.stability.gait_stability.find_fixed_point`: the stored ``x_star`` or Newton's
+method, the stability layer's, passed in).  ``x_star`` is the section state *just after the relabeling*, normalized to
 x = y = yaw = 0; that is a valid physical start of domain 0 (the first half cycle is in
 physical labels), so the run starts at ``x_star`` itself (pushed if asked), and
 ``errors[h] = |N(x_h) - x_star|`` on the 33 reduced coordinates (``N`` the normalization of
@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import GaitFileError, OptionsError
+from ..errors import GaitFileError, OptionsError, QuadhzdError
 from ..model.bezier import bezier, derivative_coefficients
 from ..model.contact import ContactModel
 from ..model.section import DROPPED, normalize_state
@@ -340,7 +340,7 @@ def section_errors(tr, x_star, steps):
 
 @dataclass
 class GaitRun:
-    """A run of :func:`quadhzd.stability.gait_stability.run_gait` (``as_dict`` is what
+    """A run of :func:`run_gait` (``as_dict`` is what
     ``quadhzd simulate --json`` prints)."""
 
     trajectory: object
@@ -384,11 +384,64 @@ def check_run(steps, perturb, epsilon=None):
         raise OptionsError("epsilon", f"epsilon: must be a number > 0, got {epsilon}")
 
 
+def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
+             epsilon=None, nominal=False, x_star=None, fixed_point=None):
+    """``steps`` half cycles of ``gait``'s controller (:func:`gait_controller`) from its fixed
+    point ``x_star`` pushed by ``perturb`` (:func:`push_state`); returns a :class:`GaitRun`
+    with the errors at the section crossings (:func:`section_errors`); ``quadhzd simulate FILE``.
+
+    Without ``x_star``: a PD law on the outputs (``vc``, ``vc+ff``) starts from the fixed point
+    the file stores for it (``law_x_star``, when the file is certified for that law), the other
+    controllers from the stabilized file's ``x_star``, else ``fixed_point(gait, robot=robot)``
+    (the stability layer's Newton search,
+    :func:`quadhzd.stability.gait_stability.find_fixed_point`, which
+    :func:`quadhzd.stability.gait_stability.run_gait` passes).  Where there is none (no stored
+    one, no ``fixed_point``, or it raises a :class:`~quadhzd.errors.QuadhzdError`), the run
+    starts from the gait's first state (``start="first_state"``, noted) and the errors are
+    distances to that state."""
+    check_run(steps, perturb, epsilon)
+    cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
+    notes, start = [], "fixed_point"
+
+    def first_state(why):
+        nonlocal start
+        start = "first_state"
+        notes.append(why)
+        return normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
+
+    if controller in OUTPUT_LAWS:
+        if switching == "state":  # the deployed rule of the vc laws
+            switching = "contact"
+        if x_star is None and gait.law == controller and gait.controller.law_x_star is not None:
+            x_star = gait.controller.law_x_star
+        elif x_star is None:
+            x_star = first_state(f"the file stores no fixed point of the {controller} law (quadhzd "
+                                 f"stabilize --law {controller} finds and stores it); starting from the "
+                                 "gait's first state")
+    if x_star is None:
+        c = gait.controller
+        if c is not None and c.x_star is not None:  # a stabilized file's (what fixed_point returns)
+            x_star = c.x_star
+        elif fixed_point is None:
+            x_star = first_state("no fixed point (none given); starting from the gait's first state")
+        else:
+            try:
+                x_star = fixed_point(gait, robot=robot)
+            except QuadhzdError as exc:
+                x_star = first_state(f"no fixed point ({exc}); starting from the gait's first state")
+    x_star = np.asarray(x_star, float)
+    x0 = push_state(robot, cycle, x_star, perturb, seed)
+    tr = simulate(robot, cycle, ctl, x0, steps=steps, switching=switching)
+    eps = getattr(ctl, "epsilon", None)
+    return GaitRun(tr, ctl.label, eps, float(perturb), int(seed), int(steps), start, x_star,
+                   section_errors(tr, x_star, steps), notes)
+
+
 def simulate_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
                   epsilon=None, nominal=False):
     """Run ``steps`` half cycles from the gait's (pushed) first state; returns the sim
-    Trajectory (:func:`quadhzd.stability.gait_stability.run_gait`, ``quadhzd simulate FILE``,
-    starts from the fixed point and measures the errors)."""
+    Trajectory (:func:`run_gait`, ``quadhzd simulate FILE``, starts from the fixed point and
+    measures the errors)."""
     check_run(steps, perturb, epsilon)
     cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
     x0 = perturbed_start(robot, gait, perturb, seed, cycle)

@@ -48,10 +48,9 @@ import numpy as np
 
 from ..errors import ComputationFailed, OptionsError, QuadhzdError
 from ..io.parts import RecordedOrbit, StabilizedController
+from ..sim import runs as sim_runs
 from ..sim.runs import (
     OUTPUT_LAWS,
-    GaitRun,
-    check_run,
     gait_controller,
     push_state,
     section_errors,
@@ -1295,33 +1294,11 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
 def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
              epsilon=None, nominal=False, x_star=None):
     """``steps`` half cycles of ``gait``'s controller from its fixed point pushed by
-    ``perturb`` (see module doc); returns a :class:`GaitRun`.  If the fixed point cannot be
-    found, the run starts from the gait's first state (``start="first_state"``, noted) and the
-    errors are distances to that state."""
-    check_run(steps, perturb, epsilon)
-    cycle, ctl = gait_controller(robot, gait, controller, nominal, epsilon)
-    notes, start = [], "fixed_point"
-    if controller in OUTPUT_LAWS:
-        if switching == "state":  # the deployed rule of the vc laws
-            switching = "contact"
-        if x_star is None and gait.law == controller and gait.controller.law_x_star is not None:
-            x_star = gait.controller.law_x_star
-        elif x_star is None:
-            x_star = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
-            start = "first_state"
-            notes.append(f"the file stores no fixed point of the {controller} law (quadhzd "
-                         f"stabilize --law {controller} finds and stores it); starting from the "
-                         "gait's first state")
-    if x_star is None:
-        try:
-            x_star = find_fixed_point(gait, robot=robot)
-        except QuadhzdError as exc:
-            x_star = normalize_state(np.concatenate([gait.q[0], gait.dq[0]]))
-            start = "first_state"
-            notes.append(f"no fixed point ({exc}); starting from the gait's first state")
-    x_star = np.asarray(x_star, float)
-    x0 = push_state(robot, cycle, x_star, perturb, seed)
-    tr = simulate(robot, cycle, ctl, x0, steps=steps, switching=switching)
-    eps = getattr(ctl, "epsilon", None)
-    return GaitRun(tr, ctl.label, eps, float(perturb), int(seed), int(steps), start, x_star,
-                   section_errors(tr, x_star, steps), notes)
+    ``perturb``: the closed-loop runner :func:`quadhzd.sim.runs.run_gait` (``quadhzd
+    simulate FILE``), with the fixed point :func:`find_fixed_point` finds when ``x_star`` is not
+    given; returns a :class:`~quadhzd.sim.runs.GaitRun`.  If the fixed point cannot be found,
+    the run starts from the gait's first state (``start="first_state"``, noted) and the errors
+    are distances to that state."""
+    return sim_runs.run_gait(robot, gait, steps=steps, perturb=perturb, controller=controller, seed=seed,
+                             switching=switching, epsilon=epsilon, nominal=nominal, x_star=x_star,
+                             fixed_point=find_fixed_point)
