@@ -47,7 +47,7 @@ def test_library_route():
 def test_walk_is_stable_in_round_0(robot):
     d = optimize_stable(robot, "walk", ProblemOptions(nodes=4), stabilize_options=FAST)
     assert d.success and d.result.success and d.report.status == "already_stable"
-    st = d.stable.meta["stability"]
+    st = d.stable.controller.certificate
     assert st["stable"] is True and st["design_round"] == 0
     assert len(st["design_rounds"]) == 1 and d.rounds == st["design_rounds"]
     r = d.rounds[0]
@@ -56,7 +56,7 @@ def test_walk_is_stable_in_round_0(robot):
     assert r["rho_after"] < 0.9 and r["epsilon"] == 10.0 and not r["warm_start"]
     assert all(c["converged"] for c in r["checks"])
     json.dumps(d.rounds, allow_nan=False)
-    assert "stability" not in d.gait.meta  # the nominal gait claims nothing
+    assert d.gait.controller is None  # the nominal gait claims nothing
 
 
 def _fake_report(gait, ok):
@@ -98,8 +98,8 @@ def test_failed_round_0_resolves_with_stronger_margins_warm_started(robot, monke
     assert [r["stabilize"] for r in d.rounds] == ["not_converged", "stabilized"]
     assert [r["warm_start"] for r in d.rounds] == [False, True]
     assert d.rounds[1]["margins"] == MARGIN_SCHEDULE[0]
-    assert d.gait is r1.result.gait and d.stable.meta["stability"]["design_round"] == 1
-    assert len(d.stable.meta["stability"]["design_rounds"]) == 2
+    assert d.gait is r1.result.gait and d.stable.controller.certificate["design_round"] == 1
+    assert len(d.stable.controller.certificate["design_rounds"]) == 2
     assert any("round 1: re-solving with stronger margins" in m for m in lines)
 
 
@@ -231,7 +231,7 @@ def test_cli_stable_writes_both_files_only_on_success(tmp_path, capsys, monkeypa
     stable = tmp_path / "walk_stable.npz"
     if success:
         assert code == 0 and out.is_file() and stable.is_file()
-        assert Gait.load(stable).meta["stability"]["stable"] is True
+        assert Gait.load(stable).controller.certificate["stable"] is True
     else:
         assert code == 1 and not out.exists() and not stable.exists()
         assert "no gait file written" in cap.err

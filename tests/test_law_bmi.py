@@ -9,12 +9,14 @@
   random direction, on the walk (strikes) and the trot (force lift-offs).
 """
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from quadhzd.io.gaitfile import Gait
+from quadhzd.io.parts import StabilizedController
 from quadhzd.model.robot import load_robot
 from quadhzd.stability import law_bmi as lb
 from quadhzd.stability.core import hybrid_flow as hf
@@ -48,7 +50,7 @@ def test_written_controller_on_its_recorded_orbit(walk, robot):
     orbit = sens.orbit
     xi = 0.1 * np.random.default_rng(0).standard_normal(sens.st.size)
     gx = lb.law_gait(g, robot, orbit, sens.st, xi)
-    assert gx.meta["law"] == "vc+ff" and gx.extras["law_xi"].shape == (sens.st.size,)
+    assert gx.controller.law == "vc+ff" and gx.controller.law_xi.shape == (sens.st.size,)
     law = sens.model(xi).law
     t, dom = orbit["orbit_t"], orbit["orbit_domain"]
     for k in (3, 17, 45, 70):
@@ -68,7 +70,7 @@ def test_analyze_starts_from_the_files_own_fixed_point(walk, robot):
 
     g, x, sens = walk
     gx = lb.law_gait(g, robot, sens.orbit, sens.st, np.zeros(sens.st.size), x_star=x)
-    assert "x_star" not in gx.extras
+    assert gx.controller.x_star is None
     np.testing.assert_array_equal(_law_guess(gx, "vc+ff", "stabilized"), x)
     first = _law_guess(g, "vc+ff", "nominal")  # a nominal file: its first state
     np.testing.assert_allclose(first[6:18], g.q[0][6:], atol=0)
@@ -161,10 +163,7 @@ def test_stored_runs_use_the_recorded_law(robot):
     from quadhzd.stability.gait_stability import stored_law_controller
 
     g = Gait.load(GAITS / "vision60_walk.npz")
-    meta = dict(g.meta, law="vc+ff", stability={"law": "vc+ff"})
-    vcff = Gait(robot=g.robot, gait=g.gait, urdf_sha256=g.urdf_sha256, t=g.t, q=g.q, dq=g.dq,
-                ddq=g.ddq, u=g.u, domain=g.domain, lam=g.lam, alpha=g.alpha, epsilon=g.epsilon,
-                meta=meta, extras=dict(g.extras))
+    vcff = dataclasses.replace(g, controller=StabilizedController(law="vc+ff", certificate={"law": "vc+ff"}))
     _, ctl, switching = stored_law_controller(robot, vcff)
     assert ctl.label == "vc+ff" and ctl.u_ff is not None and switching == "contact"
     _, ctl, switching = stored_law_controller(robot, Gait.load(GAITS / "vision60_walk_stable.npz"))
@@ -184,8 +183,9 @@ def test_stabilize_vc_ff_amble_by_the_bmi(robot):
     assert rep.status == "stabilized", rep.status
     assert rep.rho_before > 1.0 and rep.rho_after < 0.9 and rep.iterations >= 1
     out = rep.gait
-    assert out.law == "vc+ff" and out.meta["stability"]["orbit_contact"]["physical"]
-    assert np.any(out.extras["law_xi"]) and "orbit_u" in out.extras and "law_x_star" in out.extras
+    c = out.controller
+    assert out.law == "vc+ff" and c.certificate["orbit_contact"]["physical"]
+    assert np.any(c.law_xi) and c.orbit.u is not None and c.law_x_star is not None
     assert all(r.converged for r in rep.checks)
 
 
@@ -203,7 +203,7 @@ def test_stabilize_vc_ff_trot_over_its_corner_pieces(robot):
     assert rep.status == "stabilized", rep.status
     assert rep.rho_before > 1.0 and rep.rho_after < 0.9
     assert len(rep.analysis.pieces) == 3 and rep.analysis.rate > 1.0  # the nominal law's
-    assert len(rep.gait.meta["stability"]["pieces"]) == 3  # the written controller's
+    assert len(rep.gait.controller.certificate["pieces"]) == 3  # the written controller's
     assert all(r.converged for r in rep.checks)
 
 

@@ -320,13 +320,12 @@ def test_stabilize_api_paths(tmp_path, gait, an, monkeypatch):
     assert rep.rho_after < 0.97 * an.rho
     assert not (tmp_path / "g_stable.npz").exists()
     out = Gait.load(tmp_path / "failed.npz")
-    assert out.meta["stability"]["stable"] is False
-    assert out.meta["stability"]["status"] == "not_converged"
-    for key in ("xi", "H0", "eig_before", "eig_after", "bmi_log_json", "xi_structure",
-                "x_star", "orbit_q"):
-        assert key in out.extras
-    assert np.max(np.abs(out.extras["eig_after"])) < 0.97 * an.rho
-    assert out.extras["H0"].shape == (4, 12, 18)
+    c = out.controller
+    assert c.certificate["stable"] is False and c.certificate["status"] == "not_converged"
+    for name in ("xi", "H0", "eig_before", "eig_after", "bmi_log_json", "xi_structure", "x_star", "orbit"):
+        assert getattr(c, name) is not None, name
+    assert c.law == "io" and np.max(np.abs(c.eig_after)) < 0.97 * an.rho
+    assert c.H0.shape == (4, 12, 18)
     assert rep.fixed_point_check["xi_residual"] < 1e-8
     # the file's own controller is what analyze reads back
     back = analyze(out)

@@ -106,11 +106,7 @@ def test_gamma_feedback_vanishes_on_the_orbit(setup, tmp_path):
     for v, mask in enumerate(rp.field.masks):
         gamma[v, ~mask] = 0.0
     stable = setup.stable
-    extras = dict(stable.extras, Gamma=gamma)
-    g = Gait(robot=stable.robot, gait=stable.gait, urdf_sha256=stable.urdf_sha256, t=stable.t,
-             q=stable.q, dq=stable.dq, ddq=stable.ddq, u=stable.u, domain=stable.domain,
-             lam=stable.lam, alpha=stable.alpha, epsilon=stable.epsilon, meta=stable.meta,
-             extras=extras)
+    g = dataclasses.replace(stable, controller=dataclasses.replace(stable.controller, Gamma=gamma))
     cycle, ctl = gait_controller(rp.robot, g)
     assert ctl.gamma is not None
     tr = simulate(rp.robot, cycle, ctl, x_star, steps=2, rtol=1e-10, atol=1e-10)
@@ -175,7 +171,7 @@ def test_run_gait_starts_at_the_fixed_point(setup):
     rp = setup.rp
     run = run_gait(rp.robot, setup.stable, steps=2, perturb=1e-3, seed=2)
     assert run.controller == "stabilized" and run.start == "fixed_point"
-    assert np.array_equal(run.x_star, setup.stable.extras["x_star"])
+    assert np.array_equal(run.x_star, setup.stable.controller.x_star)
     doc = run.as_dict()
     assert doc["status"] == "completed" and doc["half_cycles"] == 2 and len(doc["errors"]) == 3
     assert doc["errors"][0] == pytest.approx(np.linalg.norm(
@@ -222,7 +218,7 @@ def test_region_estimate_in_worker_processes_matches_one_process():
     Runs of 4 half cycles of the shipped stabilized walk: a 1 % push converges (its error falls
     tenfold), a 50 % push does not."""
     g = Gait.load(SHIPPED_WALK)
-    xs = np.asarray(g.extras["x_star"], float)
+    xs = np.asarray(g.controller.x_star, float)
     kw = dict(directions=2, sizes=(0.01, 0.5), steps=4)
     lines = {1: [], 2: []}
     one = gs.region_estimate(g, xs, workers=1, log=lines[1].append, **kw)
@@ -252,7 +248,7 @@ def test_a_bad_push_in_a_worker_is_the_same_one_line_error():
     back = pickle.loads(pickle.dumps(e))
     assert type(back) is gs.OptionsError and back.field == "perturb" and str(back) == str(e)
     g = Gait.load(SHIPPED_WALK)
-    xs = np.asarray(g.extras["x_star"], float)
+    xs = np.asarray(g.controller.x_star, float)
     for workers in (1, 2):
         with gs.ClosedLoopRuns(g, xs, workers=workers) as runs:
             with pytest.raises(gs.OptionsError) as info:
