@@ -24,7 +24,9 @@ stage, and a Riccati recursion treats them as dense states.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import signal
 import time
 
 import casadi as ca
@@ -87,6 +89,7 @@ def _solve_in_child(nlpsol, args, limit):
     recv, send = ctx.Pipe(duplex=False)
 
     def child():
+        _end_with_parent()
         try:
             sol = nlpsol(**args)
             send.send(({k: np.array(v).ravel() for k, v in sol.items()}, _plain(nlpsol.stats())))
@@ -111,6 +114,15 @@ def _solve_in_child(nlpsol, args, limit):
     if isinstance(out, BaseException):
         raise out
     return out
+
+
+def _end_with_parent():
+    """Linux: the kernel ends this (child) process when its parent dies, even by SIGKILL (a
+    FATROP solve left behind could loop for ever); elsewhere nothing."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 def _plain(stats):
