@@ -5,7 +5,7 @@ C (zI - A)^-1 B on the circle |z| = r, computed here by a sweep that knows nothi
 import numpy as np
 import pytest
 
-from quadhzd.stability.core.bmi import certified_gain, gain_bound, robust_stabilize, robust_step
+from quadhzd.stability.core.bmi import certified_gain, gain_bound, least_feedback, robust_stabilize, robust_step
 
 
 def sweep_gain(A, B, r=1.0, C=None, samples=4000):
@@ -91,3 +91,56 @@ def test_robust_stabilize_says_when_the_rate_is_not_certified():
     evaluate, p = linear_family(7)
     res = robust_stabilize(evaluate, np.zeros(p), 0.5, solver="CLARABEL")
     assert not res.success and res.gain == np.inf and "lower the spectral radius" in res.message
+
+
+# ----------------------------------------------------------------------------- least feedback
+def test_least_feedback_finds_the_smallest_parameters_that_keep_the_rate():
+    """Two diagonal maps that share two parameters: their common rate is the largest |entry|,
+    so the smallest parameters with every entry within the goal rate are known in closed form
+    (a brute-force grid agrees); the descent finds them from a far larger stabilizing start."""
+    a = np.array([[1.5, 0.4], [0.3, 1.2]])  # map k: diag(a[k] - xi)
+
+    def evaluate(xi):
+        xi = np.asarray(xi, float)
+        A = np.stack([np.diag(a[k] - xi) for k in range(2)])
+        dA = np.stack([np.stack([-np.diag(np.eye(2)[j]) for j in range(2)]) for _ in range(2)])
+        return A, dA
+
+    target, goal = 0.9, 0.97
+    r = goal * target
+    expected = np.maximum(a.max(axis=0) - r, 0.0)  # 1.5 - r, 1.2 - r
+    g = np.linspace(0.0, 1.5, 301)
+    X1, X2 = np.meshgrid(g, g)
+    ok = np.maximum.reduce([np.abs(a[k, 0] - X1) for k in range(2)]
+                           + [np.abs(a[k, 1] - X2) for k in range(2)]) <= r + 1e-12
+    best = np.argmin(np.where(ok, X1**2 + X2**2, np.inf))
+    assert np.allclose([X1.flat[best], X2.flat[best]], expected, atol=0.006)
+    res = least_feedback(evaluate, [1.1, 1.0], target, goal_factor=goal, solver="CLARABEL")
+    assert res.success and res.rate < target
+    assert np.allclose(res.xi, expected, atol=2e-3)
+    assert res.norm_history[0] > res.norm_history[-1]
+
+
+def test_least_feedback_accepts_only_steps_the_true_map_certifies():
+    """A map whose linear model is optimistic (a quadratic term it does not see): every accepted
+    iterate is certified by the true map below the target, and the norm never grows."""
+    def evaluate(xi):
+        x = float(np.asarray(xi).reshape(-1)[0])
+        A = np.array([[1.6 - x + 0.8 * (1.2 - x) ** 2, 0.3], [0.0, 0.5]])
+        dA = np.array([[[-1.0 - 1.6 * (1.2 - x), 0.0], [0.0, 0.0]]])
+        return A, dA
+
+    res = least_feedback(evaluate, [1.2], 0.9, solver="CLARABEL")
+    assert res.success
+    assert all(e["rate_true"] < 0.9 for e in res.log if e["accepted"])
+    assert np.all(np.diff(res.norm_history) < 0)
+    assert max(abs(np.linalg.eigvals(evaluate(res.xi)[0]))) < 0.9
+
+
+def test_least_feedback_refuses_a_start_that_is_not_certified():
+    def evaluate(xi):
+        return np.array([[1.5 - float(np.asarray(xi)[0])]]), np.array([[[-1.0]]])
+
+    res = least_feedback(evaluate, [0.2], 0.9, solver="CLARABEL")
+    assert not res.success and "not below the target" in res.message
+    assert np.allclose(res.xi, [0.2])

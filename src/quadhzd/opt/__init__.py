@@ -5,8 +5,9 @@
 swing and guards, apex, edges), :mod:`.transcription` (swappable: Hermite-Simpson, trapezoidal),
 :mod:`.seed` (the built-in initial guesses), :mod:`.structured` and :mod:`.compiled` (the
 derivatives, per collocation point, in C where a compiler is present), :mod:`.solve` (Ipopt and
-the solve strategy), :mod:`.callbacks` (progress events), :mod:`.verify` (the independent
-Pinocchio re-check).
+the solve strategy), :mod:`.stagewise` and :mod:`.fatrop` (the same NLP ordered by stages, and
+FATROP on it: ``SolverOptions(solver="fatrop")``), :mod:`.stats` (what a solve reports),
+:mod:`.callbacks` (progress events), :mod:`.verify` (the independent Pinocchio re-check).
 """
 
 from ..errors import OptionsError

@@ -29,6 +29,13 @@ bilinear in ``(P, Delta)``.  We use three convex steps:
   ``M^T P M = rbar^2 (P - I) < rbar^2 P``: the current ``Delta`` stays feasible with
   ``s < rbar`` in the next LMI step (near-monotone alternation).  Small ``margin`` gives a tight
   but ill-conditioned ``P`` (small steps); large ``margin`` the opposite.
+* **Least-feedback step** (:func:`least_step`, after :func:`stabilize` reached its target):
+  the convex-concave LMI of :func:`ccp_step` at a fixed rate ``r`` with the objective
+  ``min ||xi_k + S Delta||^2``: the smallest parameters (in the norm of ``S^-1``) that the
+  linear model still certifies at ``r``.  ``(X, Delta) = (I, 0)`` is feasible whenever the
+  current certified rate is at most ``r``, so the step never leaves the certified set of the
+  model; :func:`least_feedback` wraps it in a trust region that accepts a step only when the
+  *true* maps' rate stays below the target and the norm went down.
 * **Convex-concave step** (:func:`ccp_step`, the default refinement in :func:`stabilize`):
   joint in ``(P, Delta)`` using ``P^-1 >= 2 P_k^-1 - P_k^-1 P P_k^-1``, with bisection on the
   rate; monotone in the certified rate.  On synthetic problems it reaches rates the fixed-P
@@ -119,6 +126,9 @@ __all__ = [
     "robust_step",
     "robust_stabilize",
     "RobustResult",
+    "least_step",
+    "least_feedback",
+    "LeastResult",
 ]
 
 _OK = ("optimal", "optimal_inaccurate")
@@ -912,3 +922,173 @@ def robust_stabilize(evaluate: Callable, xi0, rate, *, C=None, max_iter=5, radiu
     return RobustResult(xi=xi, rate=rate, gain=gain, gain_initial=gain0, success=success,
                         message=message, gain_history=hist, P=P, log=entries, iterations=it,
                         n_evaluations=n_eval)
+
+
+# --------------------------------------------------------------------------- least feedback
+@dataclass
+class LeastStepResult:
+    delta: np.ndarray
+    P: np.ndarray
+    norm_model: float  # ||xi + S delta|| of the step
+    status: str
+    solver: str
+    solve_time: float
+
+
+def least_step(A, dA, xi, P, radius, rate, scale=None, mask=None, margin=1e-6,
+               solver="CLARABEL") -> LeastStepResult:
+    """One convex-concave step in ``(P, Delta)`` that shrinks ``||xi + S Delta||`` while the
+    linear model ``A + sum Delta_l S_l dA_l`` stays certified at ``rate`` with one Lyapunov
+    matrix for every map (module docstring).  In the coordinates of ``P`` (``W = P^(1/2)``,
+    ``N = W M W^-1``): ``[[r^2 X, N^T], [N, 2 I - X]] >= margin I``, ``X >= margin I``,
+    ``||Delta|| <= radius``.  ``(I, 0)`` is feasible when ``P`` certifies ``rate`` for ``A``
+    (up to ``margin``); when the solver fails, ``Delta = 0``."""
+    As, dAs, n, p, mask, free = _linear_maps(A, dA, mask)
+    xi = np.asarray(xi, float).reshape(p)
+    scale = np.ones(p) if scale is None else np.broadcast_to(np.asarray(scale, float), (p,))
+    W, Wi = _sqrtm_spd(np.asarray(P, float))
+    t0 = time.perf_counter()
+    delta, Pn = np.zeros(p), np.asarray(P, float)
+    status, used = "no_free_parameters", "none"
+    if free.size:
+        d = cp.Variable(free.size)
+        X = cp.Variable((n, n), symmetric=True)
+        eye, eye2 = np.eye(n), np.eye(2 * n)
+        cons = [X - margin * eye >> 0, cp.norm(d, 2) <= radius]
+        for Ai, dAi in zip(As, dAs):
+            Nl = (W @ dAi[free] @ Wi).reshape(free.size, -1).T
+            N = W @ Ai @ Wi + cp.reshape(Nl @ d, (n, n), order="C")
+            blk = cp.bmat([[rate**2 * X, N.T], [N, 2 * eye - X]])
+            cons.append(0.5 * (blk + blk.T) - margin * eye2 >> 0)
+        prob = cp.Problem(cp.Minimize(cp.sum_squares(xi[free] + cp.multiply(scale[free], d))), cons)
+        status, used = _solve(prob, _pick(solver, n))
+        if status in _OK and d.value is not None and X.value is not None:
+            delta[free] = _clip(d.value, radius)
+            Pn = W @ (0.5 * (X.value + X.value.T)) @ W
+            Pn /= np.linalg.eigvalsh(Pn).max()
+    return LeastStepResult(delta=delta, P=Pn, norm_model=float(np.linalg.norm(xi + scale * delta)),
+                           status=status, solver=used, solve_time=time.perf_counter() - t0)
+
+
+@dataclass
+class LeastResult:
+    xi: np.ndarray
+    rate: float  # the true maps' certified rate at xi (common_rate, or rho of one map)
+    norm: float
+    norm_initial: float
+    target: float
+    success: bool  # the norm went down and the rate stayed below the target
+    message: str
+    norm_history: list
+    log: list = field(default_factory=list)
+    iterations: int = 0
+    n_evaluations: int = 0
+
+
+def least_feedback(evaluate: Callable, xi0, target, *, evaluate_jacobian: Callable | None = None,
+                   goal_factor=0.97, max_iter=6, radius0=None, scale=None, mask=None, rtol=0.02,
+                   radius_min=1e-6, solver="auto", log=None) -> LeastResult:
+    """The smallest parameters near ``xi0`` that still certify ``rate < target`` (``xi0``
+    must): trust-region steps of :func:`least_step` at the rate ``goal_factor * target`` (or
+    the current rate when it is higher), each accepted only when the true maps' rate
+    (:func:`measure`) is below ``target`` and ``||xi||`` (in the norm of ``scale^-1``) went
+    down.  ``evaluate(xi) -> (A, dA)`` as in :func:`stabilize` (one map or stacked maps);
+    ``evaluate_jacobian(xi) -> A`` for the trial points.  Stops after ``max_iter`` outer
+    iterations, when an accepted step shrinks the norm by less than ``rtol`` (relative), or when
+    the trust region collapses.  ``radius0`` defaults to half of ``||xi0||``.
+
+    Why: a rate below the target is the certificate; feedback beyond what it needs is gain
+    taken only because it lowers the rate, and a larger gain multiplies whatever the model
+    leaves out (an engine's own orbit, its soft contacts) by more."""
+    say = log or (lambda _m: None)
+    xi = np.array(xi0, float).reshape(-1)
+    p = xi.size
+    scale = np.ones(p) if scale is None else np.broadcast_to(np.asarray(scale, float), (p,))
+
+    def full(x):
+        A_, dA_ = evaluate(x)
+        A_ = np.asarray(A_, float)
+        lead = A_.shape[:-2]
+        return A_, np.asarray(dA_, float).reshape(*lead, p, *A_.shape[-2:])
+
+    A, dA = full(xi)
+    n_eval = 1
+    As = A[None] if A.ndim == 2 else A
+    rate, P = common_rate(As, solver=solver)
+    norm0 = float(np.linalg.norm(xi / scale))
+    norm, hist, entries = norm0, [norm0], []
+    radius = float(radius0) if radius0 is not None else max(0.5 * norm0, 1e-3)
+    it, message = 0, ""
+    say(f"[least] start: |xi| = {norm0:.5g} at rate {rate:.5f} (target {target:g})")
+    if not rate < target:
+        return LeastResult(xi=xi, rate=rate, norm=norm0, norm_initial=norm0, target=target,
+                           success=False, message=f"the rate {rate:.5f} is not below the target "
+                           f"{target:g}: nothing to keep", norm_history=hist, n_evaluations=n_eval)
+    while True:
+        if it >= max_iter:
+            message = f"max_iter = {max_iter} reached"
+            break
+        it += 1
+        t0 = time.perf_counter()
+        dAs = (dA.reshape(As.shape[0], p, *As.shape[1:]) * scale[None, :, None, None])
+        r_step = max(goal_factor * target, rate)
+        step = least_step(As, dAs, xi / scale, P, radius, r_step, scale=np.ones(p), mask=mask,
+                          solver=_pick(solver, As.shape[-1]))
+        step_norm = float(np.linalg.norm(step.delta))
+        entry = dict(iter=it, norm=norm, norm_pred=step.norm_model, rate_true=float("nan"),
+                     norm_true=float("nan"), step_norm=step_norm, radius=radius,
+                     accepted=False, status=step.status, solve_time=step.solve_time, error=None)
+        if step_norm == 0.0 or not step.norm_model < norm * (1 - 1e-6):
+            entry["wall_time"] = time.perf_counter() - t0
+            entries.append(entry)
+            message = (f"the linear model keeps no smaller parameters certified within trust "
+                       f"radius {radius:.3g} (SDP status {step.status})")
+            break
+        xi_t = xi + scale * step.delta
+        norm_t = float(np.linalg.norm(xi_t / scale))
+        try:
+            if evaluate_jacobian is not None:
+                A_t, dA_t = np.asarray(evaluate_jacobian(xi_t), float), None
+            else:
+                A_t, dA_t = full(xi_t)
+            n_eval += 1
+            At = A_t[None] if A_t.ndim == 2 else A_t
+            rate_t, P_t = common_rate(At, P0=step.P, solver=solver)
+        except Exception as exc:  # a failed trial is a rejected step
+            rate_t, P_t, entry["error"] = float("inf"), None, f"{type(exc).__name__}: {exc}"
+        accepted = rate_t < target and norm_t < norm
+        entry.update(rate_true=rate_t, norm_true=norm_t, accepted=accepted)
+        if accepted and dA_t is None:
+            try:
+                A_t, dA_t = full(xi_t)
+                n_eval += 1
+            except Exception as exc:
+                accepted, entry["accepted"] = False, False
+                entry["error"] = f"{type(exc).__name__}: {exc}"
+        if accepted:
+            rel = (norm - norm_t) / norm
+            xi, A, dA, rate, P, norm = xi_t, A_t, dA_t, rate_t, P_t, norm_t
+            As = A[None] if A.ndim == 2 else A
+            hist.append(norm)
+            if step_norm > 0.9 * radius:
+                radius *= 2.0
+        else:
+            radius = 0.5 * min(radius, step_norm)
+        entry["wall_time"] = time.perf_counter() - t0
+        entries.append(entry)
+        say(f"[least] it {it:2d}  |xi| {entry['norm']:.5g}  pred {entry['norm_pred']:.5g}  "
+            f"true {norm_t:.5g} at rate {entry['rate_true']:.5f}  |step| {step_norm:.3e}  "
+            f"radius {entry['radius']:.3e}  {'accepted' if accepted else 'rejected'}  "
+            f"({entry['wall_time']:.1f} s)" + (f"  [{entry['error']}]" if entry["error"] else ""))
+        if accepted and rel < rtol:
+            message = f"the last step shrank |xi| by {100 * rel:.2f} % (< {100 * rtol:g} %)"
+            break
+        if radius < radius_min:
+            message = f"trust region collapsed (radius {radius:.2e})"
+            break
+    success = norm < norm0 and rate < target
+    say(f"[least] {'shrunk' if success else 'not shrunk'}: |xi| {norm0:.5g} -> {norm:.5g} at "
+        f"rate {rate:.5f} (target {target:g}); {message}")
+    return LeastResult(xi=xi, rate=rate, norm=norm, norm_initial=norm0, target=target,
+                       success=success, message=message, norm_history=hist, log=entries,
+                       iterations=it, n_evaluations=n_eval)
