@@ -95,7 +95,7 @@ def always_invalid(draw):
     if kind == "truncate":
         u = draw(st.floats(0.0, 0.98))
         return f"truncate {u:.3f}", False, ("truncate", u)
-    version = draw(st.sampled_from([0, 3, 99, -1]))
+    version = draw(st.sampled_from([0, 4, 99, -1]))  # none this reader knows (1-3)
     return f"format_version {version}", False, lambda f: dict(f, format_version=np.array(version))
 
 

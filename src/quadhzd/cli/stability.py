@@ -172,7 +172,7 @@ def register_analyze(subparsers):
                    help="feedback law: io (IO linearization), vc (PD on the file's outputs, "
                         "contact switching), vc+ff (vc plus the designed torques) or pd (eq. 9 "
                         "on the joints, time switching), as "
-                        "playback runs them (default: the file's meta law, else io)")
+                        "playback runs them (default: the law of the file's controller, else io)")
     p.add_argument("--epsilon", type=number(0, MAX_GAIN, above=True),
                    help="IO controller gain (default: the gait's; io only)")
     p.add_argument("--liftoff", choices=["force", "time"], default=None,
