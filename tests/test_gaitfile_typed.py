@@ -307,3 +307,15 @@ def test_info_says_what_the_certificate_holds(capsys):
     out = capsys.readouterr().out
     assert "rate 2.413 -> 0.8742, 2 BMI iteration(s)" in out
     assert "quick scenarios, input 5 of 7: worse than its input" in out
+
+
+def test_info_says_how_far_the_feedback_was_shrunk():
+    """A certificate with the least-feedback stage prints |xi| before and after and the rate it
+    keeps; one without prints no such line."""
+    from quadhzd.io.gaitfile import _certificate_lines
+
+    st = {"rho_before": 1.537, "rho_after": 0.87, "iterations": 2,
+          "least": {"norm_before": 1.4268, "norm_after": 0.85323, "target": 0.9}}
+    lines = _certificate_lines(st)
+    assert "  feedback |xi| 1.427 -> 0.8532: the smallest that keeps the rate below 0.9" in lines
+    assert not any("feedback" in x for x in _certificate_lines({"rho_after": 0.87}))

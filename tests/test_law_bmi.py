@@ -204,6 +204,9 @@ def test_stabilize_vc_ff_trot_over_its_corner_pieces(robot):
     assert rep.rho_before > 1.0 and rep.rho_after < 0.9
     assert len(rep.analysis.pieces) == 3 and rep.analysis.rate > 1.0  # the nominal law's
     assert len(rep.gait.controller.certificate["pieces"]) == 3  # the written controller's
+    least = rep.gait.controller.certificate["least"]  # the BMI's feedback, shrunk at the target
+    assert least["norm_after"] < 0.8 * least["norm_before"] and least["rate_recorded"] < 0.9
+    assert np.linalg.norm(rep.gait.controller.law_xi) == pytest.approx(least["norm_after"])
     assert all(r.converged for r in rep.checks)
 
 

@@ -802,7 +802,8 @@ UNLOADED = 1e-6  # a stance force below this fraction of the largest one is a fo
 
 def _certificate_lines(st: Mapping[str, Any]) -> list[str]:
     """What ``quadhzd info`` says of a controller's certificate: its rate before and after,
-    the pieces at a corner, the l2 gain bound of a robust design and the physics check (each
+    the pieces at a corner, the BMI's feedback shrunk to the least that keeps the rate, the l2
+    gain bound of a robust design and the physics check (each
     only when the certificate holds it)."""
     def num(key: str, where: Mapping[str, Any] = st) -> str | None:
         v = where.get(key)
@@ -816,6 +817,11 @@ def _certificate_lines(st: Mapping[str, Any]) -> list[str]:
         out.append(f"  rate {before or '-'} -> {after}"
                    + (f" over {len(pieces) + 1} pieces at its corners" if pieces else "")
                    + (f", {its} BMI iteration(s)" if isinstance(its, int) else ""))
+    least = st.get("least")
+    if isinstance(least, Mapping) and num("norm_after", least) is not None:
+        out.append(f"  feedback |xi| {num('norm_before', least) or '-'} -> "
+                   f"{num('norm_after', least)}: the smallest that keeps the rate below "
+                   f"{num('target', least) or '-'}")
     rob = st.get("robust")
     if isinstance(rob, Mapping) and num("gain_after", rob) is not None:
         out.append(f"  l2 gain bound from {', '.join(map(str, rob.get('inputs') or []))} at rate "

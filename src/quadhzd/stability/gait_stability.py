@@ -506,6 +506,7 @@ class StabilizeReport:
     workers: int = 1  # processes of the check and region runs
     physics: object = None  # quadhzd.playback.validate.PhysicsCheck (None: not run)
     robust: dict = field(default_factory=dict)  # the l2 gain bound before/after (robust=)
+    least: dict = field(default_factory=dict)  # the BMI's |xi| shrunk at the target (vc+ff)
 
     @property
     def ok(self):
@@ -528,7 +529,7 @@ class StabilizeReport:
                 "output": None if self.output is None else str(self.output),
                 "workers": self.workers,
                 "physics": None if self.physics is None else self.physics.as_dict(),
-                "robust": self.robust or None,
+                "robust": self.robust or None, "least": self.least or None,
                 "times": {k: v for k, v in self.times.items() if not isinstance(v, list)}}
 
 
@@ -1114,6 +1115,11 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
             return rep
         written, an_w = r["gait"], r["analysis"]
         rep.rho_after, rep.eig_after = an_w.contraction, an_w.eig
+        if r.get("least") is not None:
+            lf = r["least"]
+            rep.least = {"norm_before": float(lf.norm_initial), "norm_after": float(lf.norm),
+                         "rate_recorded": float(lf.rate), "target": float(target),
+                         "iterations": int(lf.iterations), "message": lf.message}
         if r["robust"] is not None:
             rob = r["robust"]
             rep.robust = {"inputs": r["inputs"], "rate": float(target),
@@ -1157,6 +1163,8 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     }
     if rep.robust:
         certificate["robust"] = dict(rep.robust)
+    if rep.least:
+        certificate["least"] = dict(rep.least)
     fixed = dict(law=law, certificate=certificate, law_x_star=x_star,
                  eig_after=np.asarray(an_w.eig, complex))
     if written is not None:  # the BMI's controller (law_bmi.law_gait), its record beside it

@@ -37,7 +37,7 @@ import numpy as np
 
 from ..io.parts import RecordedOrbit, StabilizedController
 from .core import hybrid_flow as hf
-from .core.bmi import gain_bound, robust_stabilize
+from .core.bmi import gain_bound, least_feedback, robust_stabilize
 from .core.bmi import stabilize as bmi_stabilize
 from .poincare import LawPoincare, XiStructure
 
@@ -400,16 +400,20 @@ class LawSensitivity:
 
 
 def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0.5,
-                   robust=None, robust_iter=3, bmi_options=None):
+                   robust=None, robust_iter=3, bmi_options=None, least=True):
     """The BMI for ``vc+ff`` from the nominal analysis ``an`` (:func:`analyze` with
     ``law="vc+ff"``): record the orbit, run the BMI on ``xi``, rebuild the file's controller at
     the result and find its own fixed point and spectrum (the certificate is for the file as
     written).  ``robust`` (input families of :data:`ROBUST_INPUTS`): once the rate is below
     ``target``, lower the l2 gain bound from those inputs to the section state at that rate
     (:func:`~quadhzd.stability.core.bmi.robust_stabilize`, ``robust_iter`` iterations), and
-    compute the written controller's gain from its own fixed point.  Returns ``dict(gait,
-    analysis, xi, bmi, rho_recorded, times, robust, gain_written, inputs)``; ``gait`` None
-    when the BMI fails."""
+    compute the written controller's gain from its own fixed point.  Otherwise (``least``, the
+    default) the BMI's parameters are shrunk to the smallest that keep the rate below
+    ``target`` (:func:`~quadhzd.stability.core.bmi.least_feedback`): the BMI descends the rate
+    as far as its steps carry it, and what it overshoots is gain the certificate does not need
+    (on the Vision 60 trot the BMI's |xi| of 1.43 falls in MuJoCo, the least one of 0.85 at
+    rate 0.875 walks).  Returns ``dict(gait, analysis, xi, bmi, rho_recorded, times, robust,
+    gain_written, inputs, least)``; ``gait`` None when the BMI fails."""
     from .gait_stability import LAW_RTOL, LAW_TOL, _add_pieces, _analysis, _fixed_point, _linearize
 
     say = log or (lambda _m: None)
@@ -452,10 +456,17 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     times["sensitivity_each"] = float(np.mean(sens_t)) if sens_t else 0.0
     times["jacobian_each"] = float(np.mean(jac_t)) if jac_t else 0.0
     out = dict(gait=None, analysis=None, xi=res.xi, bmi=res, rho_recorded=res.rho, times=times,
-               residual_recorded=r0, robust=None)
+               residual_recorded=r0, robust=None, least=None)
     if not res.success:
         return out
     xi = res.xi
+    if least and not robust and res.iterations > 0:
+        t = time.perf_counter()
+        lf = least_feedback(evaluate, res.xi, target, evaluate_jacobian=evaluate_jacobian,
+                            solver=opts["solver"], log=say)
+        times["least"] = time.perf_counter() - t
+        out.update(least=lf, xi=lf.xi, rho_recorded=lf.rate)
+        xi = lf.xi
     if robust:
         t = time.perf_counter()
         names = sens.disturbance_names()
