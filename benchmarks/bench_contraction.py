@@ -24,7 +24,7 @@ from quadhzd.errors import QuadhzdError
 from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
 from quadhzd.playback.measure import measure_contraction
-from quadhzd.stability.gait_stability import analyze
+from quadhzd.stability.analysis import analyze
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baseline  # noqa: E402 (next to this script)

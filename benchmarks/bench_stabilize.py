@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from quadhzd.stability.analysis import analyze, format_spectrum
 from quadhzd.stability.core import hybrid_flow as hf
-from quadhzd.stability.gait_stability import analyze, format_spectrum, stabilize
+from quadhzd.stability.gait_stability import stabilize
 from quadhzd.stability.poincare import casadi_field
 
 ROOT = Path(__file__).resolve().parents[1]

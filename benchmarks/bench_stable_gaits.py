@@ -25,7 +25,9 @@ import time
 from pathlib import Path
 
 from quadhzd.model.robot import load_robot
-from quadhzd.stability.gait_stability import load_gait, run_stored, stabilize
+from quadhzd.stability.analysis import load_gait
+from quadhzd.stability.gait_stability import stabilize
+from quadhzd.stability.verification import run_stored
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baseline  # noqa: E402 (next to this script)

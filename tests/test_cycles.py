@@ -246,8 +246,8 @@ def custom_files(tmp_path_factory):
 
 
 def test_renamed_cycle_simulates_like_the_original(robot, custom_files):
-    from quadhzd.stability.gait_stability import run_gait
     from quadhzd.stability.poincare import normalize_state
+    from quadhzd.stability.verification import run_gait
 
     g, files = custom_files
     x0 = normalize_state(np.concatenate([g.q[0], g.dq[0]]))
@@ -261,7 +261,7 @@ def test_renamed_cycle_simulates_like_the_original(robot, custom_files):
 
 
 def test_renamed_cycle_analyzes_like_the_original(robot, custom_files):
-    from quadhzd.stability.gait_stability import analyze
+    from quadhzd.stability.analysis import analyze
 
     g, files = custom_files
     ref = analyze(g, robot=robot)

@@ -164,7 +164,7 @@ def test_vc_ff_fixed_point_resimulated_converges(walk, robot):
 
 @pytest.fixture(scope="module")
 def ff_analysis(walk, robot):
-    from quadhzd.stability.gait_stability import analyze
+    from quadhzd.stability.analysis import analyze
 
     return analyze(walk, law="vc+ff", robot=robot, fd=True)
 

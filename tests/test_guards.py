@@ -60,7 +60,7 @@ def test_liftoff_rate_rows_in_the_nlp(robot):
 
 
 def test_convergence_rule():
-    from quadhzd.stability.gait_stability import converged
+    from quadhzd.stability.verification import converged
 
     falling = list(0.1 * 0.8 ** np.arange(21))
     assert converged(falling, 20)

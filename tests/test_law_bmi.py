@@ -66,7 +66,7 @@ def test_written_controller_on_its_recorded_orbit(walk, robot):
 def test_analyze_starts_from_the_files_own_fixed_point(walk, robot):
     """A vc+ff file stores its law's fixed point as law_x_star (no x_star, the io law's):
     analyze starts Newton there (it raised KeyError 'x_star')."""
-    from quadhzd.stability.gait_stability import _law_guess
+    from quadhzd.stability.analysis import _law_guess
 
     g, x, sens = walk
     gx = lb.law_gait(g, robot, sens.orbit, sens.st, np.zeros(sens.st.size), x_star=x)
@@ -160,7 +160,7 @@ def test_stored_runs_use_the_recorded_law(robot):
     """The check runs and the region estimate of a file certified for a PD law run that law
     with playback's contact switching (ClosedLoopRuns -> run_stored); an io file its IO
     controller with the state guards."""
-    from quadhzd.stability.gait_stability import stored_law_controller
+    from quadhzd.stability.verification import stored_law_controller
 
     g = Gait.load(GAITS / "vision60_walk.npz")
     vcff = dataclasses.replace(g, controller=StabilizedController(law="vc+ff", certificate={"law": "vc+ff"}))

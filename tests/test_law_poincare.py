@@ -36,8 +36,8 @@ from quadhzd.model.section import IZ
 from quadhzd.sim.control import default_gains
 from quadhzd.sim.runs import law_controller
 from quadhzd.sim.simulate import simulate
+from quadhzd.stability.analysis import analyze
 from quadhzd.stability.core import hybrid_flow as hf
-from quadhzd.stability.gait_stability import analyze
 from quadhzd.stability.poincare import LawPoincare, normalize_state
 
 from fdcheck import central_jacobian

@@ -57,9 +57,9 @@ ROBOT_FREE = {"stability.core", "model.section", "model.bezier", "errors", "_ver
               "opt.transcription", "opt.compiled"}
 LEAVES = {"viz": {"api", ROOT, "cli"}, "playback": {"api", ROOT, "cli"}, "library": {"api", ROOT, "cli"},
           "api": {ROOT, "cli"}, "cli": set()}
-# modules whose imports inside functions (of quadhzd modules) are not gone through yet: 147 of
-# the 173 such imports; each is to move to the top or say why (issue 28, item 5), and the
-# list only shrinks (stability's gait_stability, law_bmi and poincare were being changed)
+# modules whose imports inside functions (of quadhzd modules) are not gone through yet: 156 of
+# the 190 such imports; each is to move to the top or say why (issue 28, item 5), and the
+# list only shrinks (stability's modules left it when gait_stability was split, item 3)
 UNREVIEWED = {
     "api.functions",
     "cli.app", "cli.common", "cli.export", "cli.gait", "cli.library", "cli.pictures", "cli.robot",
@@ -67,7 +67,6 @@ UNREVIEWED = {
     "library.build", "library.index", "library.library",
     "playback.laws", "playback.margins", "playback.measure", "playback.reference",
     "playback.robustness", "playback.run", "playback.validate",
-    "stability.gait_stability", "stability.law_bmi", "stability.poincare",
 }
 
 

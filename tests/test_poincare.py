@@ -14,8 +14,9 @@ import pytest
 
 from quadhzd.io.gaitfile import Gait
 from quadhzd.sim.control import BezierOutputs, IOController
+from quadhzd.stability.analysis import analyze
 from quadhzd.stability.core import hybrid_flow as hf
-from quadhzd.stability.gait_stability import analyze, stabilize
+from quadhzd.stability.gait_stability import stabilize
 from quadhzd.stability.poincare import (
     RobotPoincare,
     casadi_field,
@@ -257,7 +258,7 @@ def test_gain_scan_stops_below_the_gentlest_gain_that_meets_the_target(gait, mon
     higher one met it, and keeps the smallest gain that meets it."""
     from types import SimpleNamespace
 
-    from quadhzd.stability import gait_stability as gs
+    from quadhzd.stability import synthesis
 
     class Kept(Exception):
         pass
@@ -284,11 +285,11 @@ def test_gain_scan_stops_below_the_gentlest_gain_that_meets_the_target(gait, mon
         return SimpleNamespace(model=model, x_star=np.zeros(n), rho=radii[epsilon],
                                newton_iterations=0, lines=lines)
 
-    monkeypatch.setattr(gs, "analyze", fake_analyze)
-    monkeypatch.setattr(gs, "RobotPoincare", FakePoincare)
-    monkeypatch.setattr(gs, "_fixed_point", lambda g, ph, x, **kw: SimpleNamespace(
+    monkeypatch.setattr(synthesis, "analyze", fake_analyze)
+    monkeypatch.setattr(synthesis, "RobotPoincare", FakePoincare)
+    monkeypatch.setattr(synthesis, "_fixed_point", lambda g, ph, x, **kw: SimpleNamespace(
         x=np.zeros(n), residual=0.0, iterations=1))
-    monkeypatch.setattr(gs, "_linearize", lambda g, ph, x, rtol: SimpleNamespace(
+    monkeypatch.setattr(synthesis, "_linearize", lambda g, ph, x, rtol: SimpleNamespace(
         A=np.diag([radii[ph]] + [0.0] * (n - 1))))
     lines = []
     with pytest.raises(Kept) as exc:
@@ -405,7 +406,7 @@ SHIPPED = Path(__file__).resolve().parents[1] / "gaits"
 def test_shipped_stable_gaits_converge(name):
     """The shipped stabilized gaits: the stored controller converges over 50 half cycles from
     1 % pushes in three directions, and its spectrum (read back by analyze) is below 0.9."""
-    from quadhzd.stability.gait_stability import run_stored
+    from quadhzd.stability.verification import run_stored
 
     g = Gait.load(SHIPPED / f"vision60_{name}_stable.npz")
     st = g.meta["stability"]

@@ -62,14 +62,14 @@ def test_certify_vc_refuses_a_radius_above_the_target(tmp_path, monkeypatch):
 
     import numpy as np
 
-    from quadhzd.stability import gait_stability as gs
+    from quadhzd.stability import synthesis
 
     def fake(gait, **kw):
         assert kw["law"] == "vc"
         return SimpleNamespace(rho=1.3, eig=np.array([1.3, 0.2]), x_star=None, law="vc",
                                contraction=1.3, pieces=[], rate=None)
 
-    monkeypatch.setattr(gs, "analyze", fake)
+    monkeypatch.setattr(synthesis, "analyze", fake)
     code, out, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "--json",
                           "--validate", "none"], tmp_path)
     assert code == 1, err
@@ -91,7 +91,7 @@ def test_certify_vc_refuses_an_orbit_that_pulls_on_the_ground(tmp_path, monkeypa
 
     from quadhzd.io.gaitfile import Gait
     from quadhzd.model.robot import load_robot
-    from quadhzd.stability import gait_stability as gs
+    from quadhzd.stability import synthesis
     from quadhzd.stability.poincare import LawPoincare
 
     x_star = np.load(Path(__file__).parent / "data" / "vision60_walk_vc_fixed_point.npy")
@@ -102,7 +102,7 @@ def test_certify_vc_refuses_an_orbit_that_pulls_on_the_ground(tmp_path, monkeypa
         return SimpleNamespace(rho=0.8714, eig=np.array([0.8714]), x_star=x_star, law="vc",
                                model=model, contraction=0.8714, pieces=[], rate=None)
 
-    monkeypatch.setattr(gs, "analyze", fake)
+    monkeypatch.setattr(synthesis, "analyze", fake)
     code, out, err = run(["stabilize", GAITS / "vision60_walk.npz", "--law", "vc", "--json",
                           "--validate", "none"], tmp_path)
     assert code == 1, err

@@ -356,7 +356,8 @@ def test_pushed_trot_lift_off_inside_a_step():
     Compared at step ends only, DOP853's 3 ms steps stepped over it and the run stopped later
     with "stance foot FR unloaded in D2".  The lift-off guard now fires."""
     from quadhzd.model.robot import load_robot
-    from quadhzd.stability.gait_stability import find_fixed_point, load_gait, run_stored
+    from quadhzd.stability.analysis import find_fixed_point, load_gait
+    from quadhzd.stability.verification import run_stored
 
     g, _ = load_gait(SHIPPED / "vision60_trot_stable.npz")
     robot = load_robot(g.robot)
@@ -376,7 +377,7 @@ def test_a_diverging_trot_ends_where_a_tight_integration_ends():
     from quadhzd.model.robot import load_robot
     from quadhzd.model.section import normalize_state
     from quadhzd.sim.runs import push_state
-    from quadhzd.stability.gait_stability import load_gait
+    from quadhzd.stability.analysis import load_gait
 
     # the trot shipped until the gaits were re-made (cost 157.6): the case that was found on it
     g, _ = load_gait(Path(__file__).parent / "data" / "vision60_trot_c157.npz")
@@ -397,11 +398,12 @@ def test_the_simulate_runner_is_sims():
     stabilized file starts from its stored ``x_star`` either way; a nominal file without a
     search starts from its first state, and says so."""
     from quadhzd.sim import runs
-    from quadhzd.stability import gait_stability as gs
+    from quadhzd.stability import verification
 
     robot = load_robot("vision60")
     g = Gait.load(SHIPPED / "vision60_walk_stable.npz")
-    mine, theirs = runs.run_gait(robot, g, steps=1, perturb=1e-3), gs.run_gait(robot, g, steps=1, perturb=1e-3)
+    mine = runs.run_gait(robot, g, steps=1, perturb=1e-3)
+    theirs = verification.run_gait(robot, g, steps=1, perturb=1e-3)
     assert mine.start == theirs.start == "fixed_point" and not mine.notes
     np.testing.assert_array_equal(mine.x_star, g.controller.x_star)
     np.testing.assert_array_equal(mine.errors, theirs.errors)

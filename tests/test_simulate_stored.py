@@ -3,7 +3,7 @@
 
 The stabilized file is made quickly without the BMI: the small trot
 (``tests/data/vision60_trot_n6.npz``), its fixed point and orbit, a small random xi, and
-``gait_stability._stable_gait`` (the writer of ``quadhzd stabilize``).
+``synthesis._stable_gait`` (the writer of ``quadhzd stabilize``).
 """
 
 import dataclasses
@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from quadhzd.errors import GaitFileError
+from quadhzd.errors import GaitFileError, OptionsError
 from quadhzd.io.gaitfile import Gait
 from quadhzd.sim.control import BezierOutputs, IOController
 from quadhzd.sim.runs import (
@@ -27,8 +27,9 @@ from quadhzd.sim.runs import (
     section_errors,
 )
 from quadhzd.sim.simulate import simulate
-from quadhzd.stability import gait_stability as gs
-from quadhzd.stability.gait_stability import run_gait
+from quadhzd.stability import synthesis, verification
+from quadhzd.stability.analysis import analyze
+from quadhzd.stability.verification import run_gait
 
 GAIT = Path(__file__).parent / "data" / "vision60_trot_n6.npz"
 
@@ -37,13 +38,13 @@ def _write_stable(g, rp, an, xi):
     res = SimpleNamespace(xi=xi, rho=float("nan"), eig_final=an.eig, iterations=0, log=[],
                           success=True, message="")
     rep = SimpleNamespace(epsilon_scan=[], status="stabilized", rho_before=an.rho, rho_xi0=an.rho)
-    return gs._stable_gait(g, rp, an, xi, res.rho, res.eig_final, res, rep)
+    return synthesis._stable_gait(g, rp, an, xi, res.rho, res.eig_final, res, rep)
 
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     g = Gait.load(GAIT)
-    an = gs.analyze(g, liftoff="force")
+    an = analyze(g, liftoff="force")
     rp = an.model
     rp.set_orbit(an.x_star)
     xi = 1e-2 * np.random.default_rng(0).normal(size=rp.xi_structure.size)
@@ -221,22 +222,22 @@ def test_region_estimate_in_worker_processes_matches_one_process():
     xs = np.asarray(g.controller.x_star, float)
     kw = dict(directions=2, sizes=(0.01, 0.5), steps=4)
     lines = {1: [], 2: []}
-    one = gs.region_estimate(g, xs, workers=1, log=lines[1].append, **kw)
-    two = gs.region_estimate(g, xs, workers=2, log=lines[2].append, **kw)
+    one = verification.region_estimate(g, xs, workers=1, log=lines[1].append, **kw)
+    two = verification.region_estimate(g, xs, workers=2, log=lines[2].append, **kw)
     assert one["per_direction"] == two["per_direction"] == [0.01, 0.01]
     assert one["estimate"] == two["estimate"] == 0.01
     assert sorted(lines[1]) == sorted(lines[2]) and len(lines[1]) == 4
-    with gs.ClosedLoopRuns(g, xs, workers=2) as runs:
+    with verification.ClosedLoopRuns(g, xs, workers=2) as runs:
         far = runs.submit(0.01, seed=100, steps=4).result()
-    near = gs.run_stored(g, xs, 0.01, seed=100, steps=4)
+    near = verification.run_stored(g, xs, 0.01, seed=100, steps=4)
     assert far.errors == near.errors and far.converged
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
 def test_closed_loop_runs_reject_bad_workers(bad):
     g = Gait.load(SHIPPED_WALK)
-    with pytest.raises(gs.OptionsError, match="workers"):
-        gs.ClosedLoopRuns(g, np.zeros(36), workers=bad)
+    with pytest.raises(OptionsError, match="workers"):
+        verification.ClosedLoopRuns(g, np.zeros(36), workers=bad)
 
 
 def test_a_bad_push_in_a_worker_is_the_same_one_line_error():
@@ -244,14 +245,14 @@ def test_a_bad_push_in_a_worker_is_the_same_one_line_error():
     its field), not as a broken pool."""
     import pickle
 
-    e = gs.OptionsError("perturb", "perturb: must be >= 0")
+    e = OptionsError("perturb", "perturb: must be >= 0")
     back = pickle.loads(pickle.dumps(e))
-    assert type(back) is gs.OptionsError and back.field == "perturb" and str(back) == str(e)
+    assert type(back) is OptionsError and back.field == "perturb" and str(back) == str(e)
     g = Gait.load(SHIPPED_WALK)
     xs = np.asarray(g.controller.x_star, float)
     for workers in (1, 2):
-        with gs.ClosedLoopRuns(g, xs, workers=workers) as runs:
-            with pytest.raises(gs.OptionsError) as info:
+        with verification.ClosedLoopRuns(g, xs, workers=workers) as runs:
+            with pytest.raises(OptionsError) as info:
                 runs.submit(-1.0, steps=1).result()
         assert info.value.field == "perturb"
 

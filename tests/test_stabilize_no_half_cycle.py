@@ -10,6 +10,7 @@ import pytest
 
 from quadhzd.errors import ComputationFailed, QuadhzdError
 from quadhzd.stability import gait_stability as gs
+from quadhzd.stability.analysis import EPSILONS
 from quadhzd.stability.core import hybrid_flow as hf
 
 from clicontract import WALK, run, snapshot
@@ -23,12 +24,12 @@ def no_half_cycle(monkeypatch):
         gains.append(phases)
         raise hf.HybridFlowError("flight: no foot on the ground at t = 0.01 s")
 
-    monkeypatch.setattr(gs.hf, "fixed_point", fail)
+    monkeypatch.setattr(hf, "fixed_point", fail)
     return gains
 
 
 CASES = [  # (extra argv, gains the command tries)
-    ([], set(gs.EPSILONS) | {10.0}),  # the scan: EPSILONS and the file's own gain
+    ([], set(EPSILONS) | {10.0}),  # the scan: EPSILONS and the file's own gain
     (["--epsilon", "100"], {100.0}),
     (["--epsilon", "250"], {250.0}),
     (["--epsilon", "10"], {10.0}),

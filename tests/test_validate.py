@@ -9,7 +9,7 @@ from quadhzd.errors import OptionsError
 from quadhzd.io.gaitfile import Gait
 from quadhzd.model.robot import load_robot
 from quadhzd.playback import validate as va
-from quadhzd.stability import gait_stability as gs
+from quadhzd.stability import synthesis, verification
 
 from clicontract import GAITS
 
@@ -63,9 +63,9 @@ def _fake(worse):
                                                   (True, True, "stabilized"),
                                                   (False, False, "stabilized")])
 def test_a_result_measured_worse_is_not_stabilized(robot, walks, monkeypatch, worse, allow, status):
-    rep = gs.StabilizeReport(status="stabilized", analysis=None)
+    rep = synthesis.StabilizeReport(status="stabilized", analysis=None)
     lines, before = [], copy.deepcopy(walks[1].controller.certificate)
-    out = gs._validate(walks[0], walks[1], rep, robot, _fake(worse), allow, lines.append)
+    out = verification._validate(walks[0], walks[1], rep, robot, _fake(worse), allow, lines.append)
     cert = out.controller.certificate
     assert rep.status == status and rep.ok == (status == "stabilized")
     assert cert["physics"]["worse"] is worse

@@ -32,7 +32,9 @@ if TYPE_CHECKING:  # the names of the hints only (the lower layers load Pinocchi
     from ..playback.robustness import SuiteRow
     from ..playback.run import PlaybackResult as Engine
     from ..sim.simulate import Trajectory
-    from ..stability.gait_stability import Analysis, Run, StabilizeReport
+    from ..stability.analysis import Analysis
+    from ..stability.synthesis import StabilizeReport
+    from ..stability.verification import Run
 
 MAX_LINES = 25
 MAX_WIDTH = 100

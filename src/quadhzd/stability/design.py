@@ -39,13 +39,14 @@ from ..opt import Note, ProblemOptions, SolverOptions
 from ..opt.callbacks import emitter
 from . import gait_stability
 from .gait_stability import stabilize
+from .verification import certified
 
 if TYPE_CHECKING:  # the names of the hints only
     from ..hybrid import GaitCycle
     from ..io.gaitfile import Gait
     from ..model.robot import Robot
     from ..opt.solve import OptimizationResult
-    from .gait_stability import StabilizeReport
+    from .synthesis import StabilizeReport
 
 __all__ = ["MARGIN_SCHEDULE", "MARGINS", "StableDesign", "optimize_stable"]
 
@@ -187,7 +188,7 @@ def optimize_stable(robot: Robot, gait: str = "trot", options: ProblemOptions | 
                   else "not computed")  # the gain scan stopped above the gait's own gain
         say(f"[stable] round {k}: {rep.status}, spectral radius {before} -> {rep.rho_after:.4f}")
         if rep.ok:
-            rep.gait = gait_stability.certified(rep.gait, design_round=k,
+            rep.gait = certified(rep.gait, design_round=k,
                                                 design_rounds=[dict(e) for e in log])
             return StableDesign(True, res.gait, rep.gait, rep, res, log)
     if best is None:  # no NLP succeeded: the last round's failed iterate

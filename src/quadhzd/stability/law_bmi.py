@@ -35,7 +35,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..hybrid import edge_guard
 from ..io.parts import RecordedOrbit, StabilizedController
+from ..sim.runs import law_controller
+from .analysis import LAW_RTOL, LAW_TOL, _add_pieces, _analysis, _fixed_point, _linearize
 from .core import hybrid_flow as hf
 from .core.bmi import gain_bound, least_feedback, robust_stabilize
 from .core.bmi import stabilize as bmi_stabilize
@@ -128,8 +131,6 @@ class LawSensitivity:
         """The :class:`LawPoincare` of the file :func:`law_gait` writes for ``xi`` (with the
         rules of the piece ``rules``, by default this object's: that piece as a map of its own,
         for finite differences)."""
-        from ..sim.runs import law_controller
-
         gx = law_gait(self.g, self.robot, self.orbit, self.st, xi)
         return LawPoincare(self.robot, gx.cycle, law_controller(self.robot, gx, LAW),
                            rule_override=self.rules if rules is None else rules)
@@ -176,8 +177,6 @@ class LawSensitivity:
         guard ``g = lam_row - level``: ``Pi = I - f dg^T / (dg . f + g_s)``; on the orbit ``f``
         and the denominator (the force's rate along the orbit) do not depend on ``xi``, and
         ``d(dg)/dH[j, c] = (K^-1 [B e_j; 0])[n + row] [-Kp_j e_c^T, -Kd_j e_c^T]``."""
-        from ..hybrid import edge_guard
-
         n = self.robot.nq
         n2 = 2 * n
         d = lp.cycle.domains[k]
@@ -414,8 +413,6 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     (on the Vision 60 trot the BMI's |xi| of 1.43 falls in MuJoCo, the least one of 0.85 at
     rate 0.875 walks).  Returns ``dict(gait, analysis, xi, bmi, rho_recorded, times, robust,
     gain_written, inputs, least)``; ``gait`` None when the BMI fails."""
-    from .gait_stability import LAW_RTOL, LAW_TOL, _add_pieces, _analysis, _fixed_point, _linearize
-
     say = log or (lambda _m: None)
     times = {}
     t = time.perf_counter()

@@ -113,8 +113,12 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
 from ..hybrid import edge_guard
+from ..model.bezier import bezier_time
 from ..model.contact import ContactModel, casadi_impulse, casadi_io, stance_rows
-from ..model.robot import FOOT_ROWS, LEGS
+from ..model.robot import FOOT_ROWS, LEGS, load_robot
+from ..opt import compiled
+from ..sim.control import CONTACT_MAX_FRAC, CONTACT_MIN_FRAC, LIFT_FORCE_FRAC, G
+from ..sim.runs import law_controller
 from .core import hybrid_flow as hf
 
 __all__ = [
@@ -195,8 +199,6 @@ def contact_residual_gradient(robot, stance):
     per robot and stance.  Its name carries the hash of its content, and it is compiled like the
     NLP's point functions (:mod:`quadhzd.opt.compiled`): the cached library when there is one,
     else CasADi's virtual machine while one is built in the background for the next runs."""
-    from ..opt import compiled
-
     key = tuple(stance)
     cache = robot.__dict__.setdefault("_contact_residual_gradients", {})
     if key in cache:
@@ -223,8 +225,6 @@ def contact_residual_gradient(robot, stance):
 def compile_contact_gradients(robot):
     """Start one background build (:func:`quadhzd.opt.compiled.compile_in_background`) of the
     :func:`contact_residual_gradient` functions of ``robot`` that have no library yet."""
-    from ..opt import compiled
-
     missing = robot.__dict__.pop("_contact_residual_gradients_missing", [])
     if missing:
         compiled.compile_in_background(missing, "background")
@@ -476,16 +476,12 @@ class RobotPoincare(_EdgeMaps):
 
     @classmethod
     def from_gait(cls, gait, robot=None, epsilon=None, **kw):
-        from ..model.robot import load_robot
-
         robot = robot or load_robot(gait.robot)
         eps = gait.epsilon if epsilon is None else float(epsilon)
         return cls(robot, gait.cycle, gait.alpha, np.array(gait.durations, float), eps, **kw)
 
     # ---------------------------------------------------------------- controllers
     def _bezier_desired(self, v):
-        from ..model.bezier import bezier_time
-
         a, T, mask = self.alpha[v], self.durations[v], self.field.masks[v]
 
         def des(s):
@@ -873,9 +869,6 @@ class LawPoincare(_EdgeMaps):
 
     @classmethod
     def from_gait(cls, gait, law, robot=None, nominal=False, **kw):
-        from ..model.robot import load_robot
-        from ..sim.runs import law_controller
-
         robot = robot or load_robot(gait.robot)
         return cls(robot, gait.cycle, law_controller(robot, gait, law, nominal=nominal), **kw)
 
@@ -946,8 +939,6 @@ class LawPoincare(_EdgeMaps):
 
     def rules(self):
         """Per domain ``(kind, min_time, cap)``: kind "strike", "liftoff" or "time"."""
-        from ..sim.control import CONTACT_MAX_FRAC, CONTACT_MIN_FRAC
-
         out = []
         for v, d in enumerate(self.cycle.domains):
             edge, T = self.cycle.edge_from(d.name), float(self.durations[v])
@@ -963,8 +954,6 @@ class LawPoincare(_EdgeMaps):
 
     def _guard(self, v, ev):
         """(g, dg/dx, dg/ds) of domain ``v``'s contact guard (without its time rule)."""
-        from ..sim.control import LIFT_FORCE_FRAC, G
-
         rb, n, d = self.robot, self.n, self.cycle.domains[v]
         guard = edge_guard(self.cycle.edge_from(d.name))
         if guard.kind == "strike":

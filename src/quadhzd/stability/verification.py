@@ -1,0 +1,377 @@
+"""Verification, the last stage of :func:`~quadhzd.stability.gait_stability.stabilize`: the
+controller as it would be written runs in the closed loop, from pushes, and must converge.
+
+- :func:`run_stored`: one run of a gait's stored controller (the law it records) in
+  :func:`quadhzd.sim.simulate` from its fixed point pushed (:func:`quadhzd.sim.runs.push_state`),
+  a :class:`Run`; :func:`converged` is the rule a run must meet.
+- :class:`ClosedLoopRuns`: such runs submitted to a :class:`concurrent.futures.Executor`: by
+  default here (``workers=1``) or in a process pool of ``workers`` processes that keeps the
+  caller's robot (forked) or loads it once per process; any executor a caller passes
+  (``executor=``: a thread pool, a process pool, one that runs each task at once), with the
+  same results.
+- :func:`check_runs`: the check runs of :func:`~quadhzd.stability.gait_stability.stabilize`
+  and, when they converge, :func:`region_estimate` (the largest push that still converges, per
+  seeded direction).
+- :func:`certified`, :func:`record_checks`, :func:`finish`, :func:`validate`: the verdict
+  in the controller's certificate, the physics check against the input, and the file.
+- :func:`run_gait`: ``quadhzd simulate FILE`` (the runner of :mod:`quadhzd.sim.runs` from the
+  fixed point :func:`~quadhzd.stability.analysis.find_fixed_point` finds).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OptionsError, QuadhzdError
+from ..model.robot import load_robot, robot_ref
+from ..sim import runs as sim_runs
+from ..sim.pools import shutdown_pool
+from ..sim.runs import OUTPUT_LAWS, gait_controller, push_state, section_errors
+from ..sim.simulate import SAMPLE_DT, simulate
+from .analysis import find_fixed_point
+from .poincare import _keep, normalize_state
+
+__all__ = [
+    "ClosedLoopRuns",
+    "Run",
+    "certified",
+    "converged",
+    "default_workers",
+    "region_estimate",
+    "run_gait",
+    "run_stored",
+    "stored_law_controller",
+]
+
+
+@dataclass
+class Run:
+    """One closed-loop run of the stored controller in :mod:`quadhzd.sim.simulate` from a push."""
+
+    push: float
+    seed: int
+    status: str
+    reason: str
+    errors: list  # reduced distance to x* at each section crossing (first: the initial one)
+    converged: bool
+    q: np.ndarray | None = None
+    dq: np.ndarray | None = None
+
+    def as_dict(self):
+        return {"push": self.push, "seed": self.seed, "status": self.status,
+                "reason": self.reason, "half_cycles": len(self.errors) - 1,
+                "errors": [float(e) for e in self.errors], "converged": self.converged}
+
+
+def converged(errors, steps):
+    """The convergence rule of the nonlinear checks: all ``steps`` half cycles done, and the
+    last error either at the integration floor (at most 1e-4 of the first) or at most a quarter
+    of the first and below every error of the first half of the run (still falling)."""
+    e = np.asarray(errors, float)
+    if e.size != steps + 1 or not np.all(np.isfinite(e)):
+        return False
+    if e[-1] <= 1e-4 * e[0]:
+        return True
+    return bool(e[-1] <= 0.25 * e[0] and e[-1] < np.min(e[: e.size // 2 + 1]))
+
+
+def stored_law_controller(robot, gait):
+    """``(cycle, controller, switching)`` of the law ``gait`` records: a PD law on the outputs
+    (``vc``, ``vc+ff``) with playback's contact switching, else the stored IO controller with
+    the hybrid model's state guards."""
+    law = getattr(gait, "law", None)
+    if law in OUTPUT_LAWS:
+        cycle, ctl = gait_controller(robot, gait, law)
+        return cycle, ctl, "contact"
+    cycle, ctl = gait_controller(robot, gait)
+    return cycle, ctl, "state"
+
+
+def run_stored(gait, x_star, push, seed=0, steps=20, robot=None, early_stop=None, record=False):
+    """Run ``gait``'s stored controller (:func:`stored_law_controller`: the law it records) in
+    :func:`quadhzd.sim.simulate` for ``steps`` half cycles from ``x_star`` pushed by ``push``
+    (:func:`quadhzd.sim.runs.push_state`); returns a
+    :class:`Run`.  ``early_stop``: stop (as converged) once the error is below ``early_stop``
+    times the initial one, after at least 10 half cycles (used by the region estimate, whose
+    runs are long)."""
+    robot = robot or load_robot(gait.robot)
+    cycle, ctl, switching = stored_law_controller(robot, gait)
+    x = push_state(robot, cycle, np.asarray(x_star, float), push, seed)
+    errors = [float(np.linalg.norm((normalize_state(x) - x_star)[_keep(robot.nq)]))]
+    status, reason, qs, dqs = "completed", "", [], []
+    done = 0
+    while done < steps:
+        # with early_stop: the first 10 half cycles, then one at a time (a run stops at the
+        # first half cycle below the threshold)
+        n = steps - done if early_stop is None else min(10 if done == 0 else 1, steps - done)
+        tr = simulate(robot, cycle, ctl, x, steps=n, switching=switching,
+                      sample_dt=SAMPLE_DT if record else None)
+        if record and len(tr.t):
+            ph_x = tr.physical().x
+            if done % 2:  # odd start: the chunk's labels are mirrored with respect to the gait's
+                ph_x = robot.mirror.x(ph_x)
+            qs.append(ph_x[:, :robot.nq]), dqs.append(ph_x[:, robot.nq:])
+        errors += [float(e) for e in section_errors(tr, x_star, n)[1:]]
+        done += n
+        if not tr.ok:
+            status, reason = tr.status, tr.reason
+            break
+        x = tr.x_final
+        if early_stop is not None and errors[-1] < early_stop * errors[0] and done >= 10:
+            return Run(push, seed, "completed", f"converged to {early_stop:g} of the initial "
+                       f"error after {done} half cycles", errors, True)
+    run = Run(push, seed, status, reason, errors, status == "completed" and converged(errors, steps))
+    if record:
+        run.q = np.concatenate(qs) if qs else np.zeros((0, robot.nq))
+        run.dq = np.concatenate(dqs) if dqs else np.zeros((0, robot.nq))
+    return run
+
+
+def _positive_int(value, option):
+    """``value`` as an int >= 1, else an OptionsError naming ``option``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise OptionsError(option, f"{option}: expected an integer >= 1, got {value!r}")
+    return int(value)
+
+
+class ClosedLoopRuns:
+    """Runs of ``gait``'s stored controller from pushes of ``x_star`` (:func:`run_stored`), done
+    here (``workers=1``) or in ``workers`` processes, with the same results.  On Linux the
+    workers are forked and use this process's robot object itself; elsewhere they are spawned and
+    load the robot again from its URDF, feet and standing height (:func:`_worker_robot`, which
+    checks the URDF's hash).  The gait goes to them pickled.
+    ``submit(push, seed, steps, early_stop, record)`` returns a
+    :class:`concurrent.futures.Future` of the :class:`Run`.  Use it as a context manager."""
+
+    def __init__(self, gait, x_star, robot=None, workers=1):
+        self.workers, self._pool = _positive_int(workers, "workers"), None
+        self.gait, self.x_star = gait, np.asarray(x_star, float)
+        self.robot = robot or load_robot(gait.robot)
+        if self.workers > 1:
+            rb = self.robot
+            self._key = f"{id(self)}"
+            _WORKER_ROBOTS[self._key] = rb  # what a forked worker finds (overwritten, never stale)
+            self._spec = (robot_ref(rb), rb.foot_frame_names, rb.standing_height, rb.urdf_sha256)
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=_worker_context(mp))
+
+    def submit(self, push, seed=0, steps=20, early_stop=None, record=False):
+        if self._pool is not None:
+            return self._pool.submit(_worker_run, self.gait, self._key, self._spec, self.x_star,
+                                     push, seed, steps, early_stop, record)
+        fut = Future()
+        try:
+            fut.set_result(run_stored(self.gait, self.x_star, push, seed=seed, steps=steps,
+                                      robot=self.robot, early_stop=early_stop, record=record))
+        except Exception as exc:  # as a worker's would be: raised by result()
+            fut.set_exception(exc)
+        return fut
+
+    def close(self, abort=False):
+        """End the pool: wait for its runs, or (``abort``: an exception is on its way, e.g.
+        SIGTERM) cancel them and end the worker processes now."""
+        if self._pool is not None:
+            pool, self._pool = self._pool, None
+            try:
+                shutdown_pool(pool, abort=abort)
+            finally:
+                _WORKER_ROBOTS.pop(self._key, None)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, *exc):
+        self.close(abort=exc_type is not None)
+
+
+_WORKER_ROBOTS: dict = {}
+
+
+def _worker_context(mp):
+    """Forked workers on Linux: a spawned worker imports the caller's main module again, which
+    re-runs a script without an ``if __name__ == "__main__"`` guard (and fails).  The workers
+    only simulate (numpy, scipy, Pinocchio: OpenBLAS re-creates its threads after a fork; no
+    OpenMP or CasADi thread pool is used there).  Elsewhere (macOS, where forking a process
+    with system frameworks loaded is unsafe, and Windows) spawned: a script that calls
+    :func:`stabilize` there needs the guard."""
+    return mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+
+
+def _worker_robot(key, spec):
+    """The robot of a worker: the parent's object when forked, else loaded from ``spec`` (its
+    reference, feet, height and URDF hash) once per process."""
+    if key not in _WORKER_ROBOTS:
+        ref, feet, height, sha = spec
+        rb = load_robot(ref, feet=feet, height=height)
+        if rb.urdf_sha256 != sha:
+            raise QuadhzdError(f"worker process: the robot loaded from {ref} is not the caller's "
+                               "(its URDF differs); run with workers=1")
+        _WORKER_ROBOTS[key] = rb
+    return _WORKER_ROBOTS[key]
+
+
+def _worker_run(gait, key, spec, x_star, push, seed, steps, early_stop, record):
+    """One :func:`run_stored` in a worker process of :class:`ClosedLoopRuns`."""
+    return run_stored(gait, x_star, push, seed=seed, steps=steps, robot=_worker_robot(key, spec),
+                      early_stop=early_stop, record=record)
+
+
+def default_workers(tasks):
+    """Processes for ``tasks`` independent runs: one per core this process may use, at most
+    ``tasks``; 1 in a daemonic process (a pool's worker, which may not have children)."""
+    if mp.current_process().daemon:
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(int(tasks), cores or 1))
+
+
+def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
+                    robot=None, log=None, workers=1, runs: ClosedLoopRuns | None = None):
+    """The largest push (relative size, :func:`quadhzd.sim.runs.push_state`) from which ``steps``
+    half cycles converge, for each of ``directions`` seeded random directions (sizes tried in
+    increasing order until one fails; a run stops early, as converged, at 1 % of its initial
+    error).  Returns ``{"sizes_tried", "per_direction", "estimate" (the smallest over the
+    directions), "steps", "rule"}``.
+
+    The directions are independent: with ``workers > 1`` (or ``runs``, a
+    :class:`ClosedLoopRuns` of this gait and ``x_star``) they run side by side in worker
+    processes; each still tries its sizes in order, so the result is the same."""
+    say = log or (lambda _m: None)
+    sizes = list(sizes)
+    directions = _positive_int(directions, "directions")
+    best = [0.0] * directions
+    own = runs is None
+    runs = runs or ClosedLoopRuns(gait, x_star, robot, min(_positive_int(workers, "workers"), directions))
+    try:
+        def submit(d, k):
+            return runs.submit(sizes[k], seed=100 + d, steps=steps, early_stop=0.01)
+        pending = {submit(d, 0): (d, 0) for d in range(directions)}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=lambda f: pending[f]):
+                d, k = pending.pop(fut)
+                r = fut.result()
+                say(f"[region] direction {d}: push {100 * sizes[k]:g} % -> "
+                    f"{'converged' if r.converged else r.status + ' ' + r.reason}"
+                    f" ({len(r.errors) - 1} half cycles)")
+                if r.converged:
+                    best[d] = sizes[k]
+                    if k + 1 < len(sizes):
+                        pending[submit(d, k + 1)] = (d, k + 1)
+    except BaseException:
+        if own:
+            runs.close(abort=True)
+        raise
+    if own:
+        runs.close()
+    return {"sizes_tried": sizes, "per_direction": best, "estimate": float(min(best)),
+            "steps": steps, "directions": directions,
+            "rule": f"largest push converging over {steps} half cycles (stopped early at 1 % of "
+                    "the initial error); 0 means below the smallest size tried"}
+
+
+def _check_runs(out, x_star, robot, rep, *, check_pushes, check_steps, region,
+                region_directions, workers, record, rho, say, law=None):
+    """Steps 4 and 5 of :func:`stabilize` on the file as written (``out``, its recorded law):
+    the check runs from ``check_pushes`` into ``rep.checks`` and, if they all converge and
+    ``region``, the region estimate into ``rep.region``, side by side in worker processes
+    (:class:`ClosedLoopRuns`).  Returns the number of workers used."""
+    n_runs = max(len(check_pushes), region_directions if region else 1)
+    workers = default_workers(n_runs) if workers is None else min(workers, n_runs)
+    tag = f"{law}, " if law else ""
+    with ClosedLoopRuns(out, x_star, robot, workers) as runs:
+        t = time.perf_counter()
+        futures = [runs.submit(push, seed=0, steps=check_steps, record=record)
+                   for push in check_pushes]
+        for push, fut in zip(check_pushes, futures):
+            run = fut.result()
+            rep.checks.append(run)
+            e = run.errors
+            say(f"[check] {tag}push {100 * push:g} %: {run.status} {run.reason}; error at the "
+                f"section {e[0]:.3e} -> {e[-1]:.3e} after {len(e) - 1} half cycles: "
+                f"{'converged' if run.converged else 'NOT converged'}")
+        rep.times["check"] = time.perf_counter() - t
+        if not all(r.converged for r in rep.checks):
+            say(f"FAILED: spectral radius {rho:.5f}, but the {tag[:-2] or 'nonlinear'} closed "
+                "loop did not converge from every push; no stable gait written")
+        elif region:
+            t = time.perf_counter()
+            rep.region = region_estimate(out, x_star, directions=region_directions, log=say,
+                                         runs=runs)
+            rep.times["region"] = time.perf_counter() - t
+            say(f"region of attraction: pushes up to {100 * rep.region['estimate']:g} % converge "
+                f"over {rep.region['steps']} half cycles in all {region_directions} directions "
+                f"(per direction {[f'{100 * v:g} %' for v in rep.region['per_direction']]})")
+    return workers
+
+
+def certified(gait, **entries):
+    """``gait`` with ``entries`` added to its controller's certificate (a new gait: its parts are
+    frozen; the entries go after those it has, a key it has keeps its place)."""
+    c = gait.controller
+    return replace(gait, controller=replace(c, certificate={**(c.certificate or {}), **entries}))
+
+
+def _record_checks(out, rep):
+    """``out`` with the verdict of the check runs in its certificate."""
+    return certified(out, status=rep.status,
+                     stable=rep.ok,  # the linear result AND the nonlinear runs below
+                     checks=[r.as_dict() for r in rep.checks], region=rep.region,
+                     epsilon_scan=[[float(e), float(r)] for e, r in rep.epsilon_scan])
+
+
+def _finish(g, out, rep, robot, physics, allow_worse, save, output, save_failed, say):
+    """The last steps of both stabilize paths: the physics check of a result that held, then
+    ``output`` if it is stabilized, else ``save_failed`` (its metadata says why).  ``rep.gait``
+    is the gait with the physics check in its certificate."""
+    if rep.ok and physics is not None:
+        out = rep.gait = _validate(g, out, rep, robot, physics, allow_worse, say)
+    if rep.ok and save and output is not None:
+        out.save(output)
+        rep.output = Path(output)
+        say(f"wrote {output}")
+    elif not rep.ok and save_failed is not None:
+        out.save(save_failed)
+        what = {"worse_in_physics": "measured worse in MuJoCo than its input",
+                "not_converged": "not converged, not stable"}.get(rep.status,
+                                                                  f"{rep.status}, not stable")
+        say(f"wrote {save_failed} (its metadata says: {what})")
+
+
+def _validate(g, out, rep, robot, physics, allow_worse, say):
+    """Step 6 of :func:`stabilize`: the physics check of ``out`` against its input ``g``;
+    returns ``out`` with the check in its certificate."""
+    law = out.controller.law or "io"
+    before = law  # both under the certified law: did stabilizing it make it worse?
+    chk = physics(g, out, robot, law=law, law_before=before, workers=rep.workers or 1, log=say)
+    for line in chk.lines():
+        say(line)
+    rep.physics = chk
+    entries = {"physics": chk.as_dict()}
+    if chk.worse and not allow_worse:
+        rep.status = entries["status"] = "worse_in_physics"
+        entries["stable"] = False  # not written as stabilized: a --save-failed file certifies nothing
+        say("FAILED: the stabilized controller measures less robust in MuJoCo than its input; "
+            "not written as stabilized (allow_worse writes it)")
+    return certified(out, **entries)
+
+
+
+def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switching="state",
+             epsilon=None, nominal=False, x_star=None):
+    """``steps`` half cycles of ``gait``'s controller from its fixed point pushed by
+    ``perturb``: the closed-loop runner :func:`quadhzd.sim.runs.run_gait` (``quadhzd
+    simulate FILE``), with the fixed point :func:`find_fixed_point` finds when ``x_star`` is not
+    given; returns a :class:`~quadhzd.sim.runs.GaitRun`.  If the fixed point cannot be found,
+    the run starts from the gait's first state (``start="first_state"``, noted) and the errors
+    are distances to that state."""
+    return sim_runs.run_gait(robot, gait, steps=steps, perturb=perturb, controller=controller, seed=seed,
+                             switching=switching, epsilon=epsilon, nominal=nominal, x_star=x_star,
+                             fixed_point=find_fixed_point)
