@@ -63,10 +63,10 @@ from .synthesis import (
 )
 from .verification import (
     ClosedLoopRuns,
-    _check_runs,
     _finish,
     _positive_int,
     _record_checks,
+    check_runs,
     converged,
     default_workers,
     region_estimate,
@@ -148,7 +148,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
               region=True, region_directions=3, analysis: Analysis | None = None,
               bmi_options=None, save=True, save_failed=None, robot=None,
               workers=None, physics=None, allow_worse=False, law="io",
-              x_guess=None, robust=None, robust_iter=3) -> StabilizeReport:
+              x_guess=None, robust=None, robust_iter=3, executor=None) -> StabilizeReport:
     """Stabilize ``gait`` (path or Gait): spectral radius < ``target`` *and* convergence of the
     nonlinear closed loop (see module doc), in stages: analysis (:mod:`.analysis`), synthesis
     (:mod:`.synthesis`), verification (:mod:`.verification`).
@@ -199,7 +199,9 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
 
     The check runs and the region's directions are independent closed-loop runs: they go to
     ``workers`` processes (default: one per usable core, at most one per run; 1 runs them
-    here), with the same results (:class:`ClosedLoopRuns`).
+    here), or to ``executor`` (any :class:`concurrent.futures.Executor`: a thread pool, a
+    process pool of the caller's; ``workers`` is then only what the report says and the physics
+    check gets), with the same results (:class:`ClosedLoopRuns`).
 
     ``record`` keeps the check runs' trajectories (``rep.checks[i].q``, ``.dq``) for pictures
     (:func:`quadhzd.viz.plots.convergence_plots`; ``quadhzd stabilize --plot DIR``).
@@ -222,7 +224,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                             robot=robot, physics=physics, allow_worse=allow_worse, say=say,
                             workers=workers, max_iter=max_iter, bmi_options=bmi_options,
                             x_guess=x_guess, region=region, region_directions=region_directions,
-                            robust=robust, robust_iter=robust_iter)
+                            robust=robust, robust_iter=robust_iter, executor=executor)
     t_all = time.perf_counter()
     # 1-2. analysis and the IO gain: the analysis at the one gain given, or a scan of gains
     if epsilon is not None or not epsilons or analysis is not None:
@@ -244,10 +246,10 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
         return rep
     rep.gait = _stable_gait(g, an.model, an, rep.xi, rep.rho_after, rep.eig_after, rep.bmi, rep)
     # 4-5. verification, on the controller exactly as it would be written
-    rep.workers = _check_runs(rep.gait, an.x_star, an.model.robot, rep, check_pushes=check_pushes,
-                              check_steps=check_steps, region=region,
-                              region_directions=region_directions, workers=workers,
-                              record=record, rho=rep.rho_after, say=say)
+    rep.workers = check_runs(rep.gait, an.x_star, an.model.robot, rep, check_pushes=check_pushes,
+                             check_steps=check_steps, region=region,
+                             region_directions=region_directions, workers=workers,
+                             record=record, rho=rep.rho_after, say=say, executor=executor)
     if not all(r.converged for r in rep.checks):
         rep.status = "not_converged"
     rep.gait = _record_checks(rep.gait, rep)

@@ -38,7 +38,7 @@ from .core.bmi import spectral_radius
 from .core.bmi import stabilize as bmi_stabilize
 from .law_bmi import stabilize_vcff
 from .poincare import RobotPoincare
-from .verification import _check_runs, _finish, certified
+from .verification import _finish, certified, check_runs
 
 __all__ = ["GainChoice", "StabilizeReport", "io_bmi", "io_report", "nominal_map", "one_gain",
            "scan_gains"]
@@ -305,7 +305,8 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
 
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
                  physics, allow_worse, say, workers, max_iter=20, bmi_options=None,
-                 x_guess=None, region=True, region_directions=3, robust=None, robust_iter=3):
+                 x_guess=None, region=True, region_directions=3, robust=None, robust_iter=3,
+                 executor=None):
     """:func:`stabilize` for a deployed PD law (``vc``, ``vc+ff``): analysis, the BMI of
     :mod:`.law_bmi` (``vc+ff`` only, when the law misses ``target``), check runs, physics,
     file."""
@@ -408,10 +409,10 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     out = rep.gait = replace(g, controller=controller)
     # the check runs and the region estimate: the controller as written (its recorded law,
     # contact switching)
-    workers = _check_runs(out, x_star, robot, rep, check_pushes=check_pushes,
-                          check_steps=check_steps, region=region,
-                          region_directions=region_directions, workers=workers, record=False,
-                          rho=an_w.contraction, say=say, law=law)
+    workers = check_runs(out, x_star, robot, rep, check_pushes=check_pushes,
+                         check_steps=check_steps, region=region,
+                         region_directions=region_directions, workers=workers, record=False,
+                         rho=an_w.contraction, say=say, law=law, executor=executor)
     ok = all(r.converged for r in rep.checks)
     rep.workers = workers
     rep.status = ("stabilized" if written is not None else "already_stable") if ok else \

@@ -12,19 +12,22 @@ controller as it would be written runs in the closed loop, from pushes, and must
 - :func:`check_runs`: the check runs of :func:`~quadhzd.stability.gait_stability.stabilize`
   and, when they converge, :func:`region_estimate` (the largest push that still converges, per
   seeded direction).
-- :func:`certified`, :func:`record_checks`, :func:`finish`, :func:`validate`: the verdict
-  in the controller's certificate, the physics check against the input, and the file.
+- :func:`certified` (entries in the controller's certificate), ``_record_checks`` (the verdict
+  of the checks there), ``_validate`` (the physics check against the input) and ``_finish``
+  (that check, then the file), the last steps of both stabilize paths.
 - :func:`run_gait`: ``quadhzd simulate FILE`` (the runner of :mod:`quadhzd.sim.runs` from the
   fixed point :func:`~quadhzd.stability.analysis.find_fixed_point` finds).
 """
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 import os
 import sys
+import threading
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -43,6 +46,7 @@ __all__ = [
     "ClosedLoopRuns",
     "Run",
     "certified",
+    "check_runs",
     "converged",
     "default_workers",
     "region_estimate",
@@ -143,29 +147,50 @@ def _positive_int(value, option):
 
 
 class ClosedLoopRuns:
-    """Runs of ``gait``'s stored controller from pushes of ``x_star`` (:func:`run_stored`), done
-    here (``workers=1``) or in ``workers`` processes, with the same results.  On Linux the
-    workers are forked and use this process's robot object itself; elsewhere they are spawned and
-    load the robot again from its URDF, feet and standing height (:func:`_worker_robot`, which
-    checks the URDF's hash).  The gait goes to them pickled.
-    ``submit(push, seed, steps, early_stop, record)`` returns a
-    :class:`concurrent.futures.Future` of the :class:`Run`.  Use it as a context manager."""
+    """Runs of ``gait``'s stored controller from pushes of ``x_star`` (:func:`run_stored`),
+    submitted to an executor, with the same results wherever they run.
 
-    def __init__(self, gait, x_star, robot=None, workers=1):
+    ``executor`` (any :class:`concurrent.futures.Executor`, or an object with its ``submit``):
+    a caller's thread pool, process pool or one that runs each task at once; it stays the
+    caller's (not shut down here).  Each
+    run needs a robot of its own while it runs: one in the caller's thread or in a worker
+    process forked after this object was made uses this object's robot, any other thread or
+    process loads the robot from its URDF, feet and standing height once (:func:`_worker_robot`,
+    which checks the URDF's hash).  Without one, the runs are done here (``workers=1``) or in a
+    process pool of ``workers`` processes made and ended here: on Linux forked (they use this
+    process's robot object itself), elsewhere spawned (they load the robot).  The gait goes to
+    worker processes pickled.
+
+    ``submit(push, seed, steps, early_stop, record)`` returns a
+    :class:`concurrent.futures.Future` of the :class:`Run`.  Use it as a context manager: on
+    the way out it waits for the runs, or (through an exception) cancels those not started and
+    ends its own pool's workers."""
+
+    def __init__(self, gait, x_star, robot=None, workers=1, executor: Executor | None = None):
         self.workers, self._pool = _positive_int(workers, "workers"), None
+        if executor is not None and not callable(getattr(executor, "submit", None)):
+            raise OptionsError("executor", "executor: expected a concurrent.futures.Executor or "
+                                           f"None, got {executor!r}")
         self.gait, self.x_star = gait, np.asarray(x_star, float)
         self.robot = robot or load_robot(gait.robot)
-        if self.workers > 1:
+        self._executor, self._futures = executor, []
+        if executor is not None or self.workers > 1:
             rb = self.robot
-            self._key = f"{id(self)}"
-            _WORKER_ROBOTS[self._key] = rb  # what a forked worker finds (overwritten, never stale)
+            self._key = f"{os.getpid()}.{next(_KEYS)}"  # never reused (a caller's pool lives on)
+            # what a forked worker or this thread finds (overwritten, never stale)
+            _WORKER_ROBOTS[self._key] = (rb, os.getpid(), threading.get_ident())
             self._spec = (robot_ref(rb), rb.foot_frame_names, rb.standing_height, rb.urdf_sha256)
+        if executor is None and self.workers > 1:
             self._pool = ProcessPoolExecutor(self.workers, mp_context=_worker_context(mp))
 
     def submit(self, push, seed=0, steps=20, early_stop=None, record=False):
-        if self._pool is not None:
-            return self._pool.submit(_worker_run, self.gait, self._key, self._spec, self.x_star,
-                                     push, seed, steps, early_stop, record)
+        runner = self._pool if self._pool is not None else self._executor
+        if runner is not None:
+            fut = runner.submit(_worker_run, self.gait, self._key, self._spec, self.x_star,
+                                push, seed, steps, early_stop, record)
+            if self._executor is not None:
+                self._futures.append(fut)
+            return fut
         fut = Future()
         try:
             fut.set_result(run_stored(self.gait, self.x_star, push, seed=seed, steps=steps,
@@ -175,12 +200,23 @@ class ClosedLoopRuns:
         return fut
 
     def close(self, abort=False):
-        """End the pool: wait for its runs, or (``abort``: an exception is on its way, e.g.
-        SIGTERM) cancel them and end the worker processes now."""
+        """End the runs: wait for them, or (``abort``: an exception is on its way, e.g. SIGTERM)
+        cancel those not started and end this object's own worker processes now (a caller's
+        executor is left to its caller: its running tasks finish there, unwaited for)."""
         if self._pool is not None:
             pool, self._pool = self._pool, None
             try:
                 shutdown_pool(pool, abort=abort)
+            finally:
+                _WORKER_ROBOTS.pop(self._key, None)
+        elif self._executor is not None:
+            futures, self._futures, self._executor = self._futures, [], None
+            try:
+                if abort:  # the runs not started go; the running ones end in the caller's pool
+                    for fut in futures:
+                        fut.cancel()
+                else:
+                    wait(futures)
             finally:
                 _WORKER_ROBOTS.pop(self._key, None)
 
@@ -191,7 +227,9 @@ class ClosedLoopRuns:
         self.close(abort=exc_type is not None)
 
 
-_WORKER_ROBOTS: dict = {}
+_WORKER_ROBOTS: dict = {}  # ClosedLoopRuns key -> (robot, pid, thread id) of its caller
+_KEYS = itertools.count()
+_THREAD_ROBOT = threading.local()  # .robot: (spec, robot) last loaded in this thread
 
 
 def _worker_context(mp):
@@ -205,20 +243,26 @@ def _worker_context(mp):
 
 
 def _worker_robot(key, spec):
-    """The robot of a worker: the parent's object when forked, else loaded from ``spec`` (its
-    reference, feet, height and URDF hash) once per process."""
-    if key not in _WORKER_ROBOTS:
+    """The robot of a run of :class:`ClosedLoopRuns` ``key``: the caller's object in the
+    caller's thread and in a process forked from it (its own copy), else (another thread, whose
+    runs would share the robot's Pinocchio data with the caller's, or a spawned process) loaded
+    from ``spec`` (its reference, feet, height and URDF hash) once per thread."""
+    own = _WORKER_ROBOTS.get(key)
+    if own is not None and (own[1] != os.getpid() or own[2] == threading.get_ident()):
+        return own[0]
+    held = getattr(_THREAD_ROBOT, "robot", None)
+    if held is None or held[0] != spec:
         ref, feet, height, sha = spec
         rb = load_robot(ref, feet=feet, height=height)
         if rb.urdf_sha256 != sha:
             raise QuadhzdError(f"worker process: the robot loaded from {ref} is not the caller's "
                                "(its URDF differs); run with workers=1")
-        _WORKER_ROBOTS[key] = rb
-    return _WORKER_ROBOTS[key]
+        held = _THREAD_ROBOT.robot = (spec, rb)
+    return held[1]
 
 
 def _worker_run(gait, key, spec, x_star, push, seed, steps, early_stop, record):
-    """One :func:`run_stored` in a worker process of :class:`ClosedLoopRuns`."""
+    """One :func:`run_stored` in a worker (process or thread) of :class:`ClosedLoopRuns`."""
     return run_stored(gait, x_star, push, seed=seed, steps=steps, robot=_worker_robot(key, spec),
                       early_stop=early_stop, record=record)
 
@@ -233,22 +277,25 @@ def default_workers(tasks):
 
 
 def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
-                    robot=None, log=None, workers=1, runs: ClosedLoopRuns | None = None):
+                    robot=None, log=None, workers=1, runs: ClosedLoopRuns | None = None,
+                    executor: Executor | None = None):
     """The largest push (relative size, :func:`quadhzd.sim.runs.push_state`) from which ``steps``
     half cycles converge, for each of ``directions`` seeded random directions (sizes tried in
     increasing order until one fails; a run stops early, as converged, at 1 % of its initial
     error).  Returns ``{"sizes_tried", "per_direction", "estimate" (the smallest over the
     directions), "steps", "rule"}``.
 
-    The directions are independent: with ``workers > 1`` (or ``runs``, a
-    :class:`ClosedLoopRuns` of this gait and ``x_star``) they run side by side in worker
-    processes; each still tries its sizes in order, so the result is the same."""
+    The directions are independent: with ``workers > 1`` they run side by side in worker
+    processes, with ``executor`` (any :class:`concurrent.futures.Executor`) wherever it runs
+    them, with ``runs`` (a :class:`ClosedLoopRuns` of this gait and ``x_star``) where it does;
+    each still tries its sizes in order, so the result is the same."""
     say = log or (lambda _m: None)
     sizes = list(sizes)
     directions = _positive_int(directions, "directions")
     best = [0.0] * directions
     own = runs is None
-    runs = runs or ClosedLoopRuns(gait, x_star, robot, min(_positive_int(workers, "workers"), directions))
+    runs = runs or ClosedLoopRuns(gait, x_star, robot, min(_positive_int(workers, "workers"), directions),
+                                  executor=executor)
     try:
         def submit(d, k):
             return runs.submit(sizes[k], seed=100 + d, steps=steps, early_stop=0.01)
@@ -277,16 +324,18 @@ def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0
                     "the initial error); 0 means below the smallest size tried"}
 
 
-def _check_runs(out, x_star, robot, rep, *, check_pushes, check_steps, region,
-                region_directions, workers, record, rho, say, law=None):
+def check_runs(out, x_star, robot, rep, *, check_pushes, check_steps, region,
+               region_directions, workers, record, rho, say, law=None, executor=None):
     """Steps 4 and 5 of :func:`stabilize` on the file as written (``out``, its recorded law):
     the check runs from ``check_pushes`` into ``rep.checks`` and, if they all converge and
-    ``region``, the region estimate into ``rep.region``, side by side in worker processes
-    (:class:`ClosedLoopRuns`).  Returns the number of workers used."""
+    ``region``, the region estimate into ``rep.region``, side by side (:class:`ClosedLoopRuns`:
+    in ``executor``, a :class:`concurrent.futures.Executor`, when given, else in ``workers``
+    processes, by default one per usable core and at most one per run).  Returns ``workers``
+    (as chosen: with an executor, the number the report shows and the physics check gets)."""
     n_runs = max(len(check_pushes), region_directions if region else 1)
     workers = default_workers(n_runs) if workers is None else min(workers, n_runs)
     tag = f"{law}, " if law else ""
-    with ClosedLoopRuns(out, x_star, robot, workers) as runs:
+    with ClosedLoopRuns(out, x_star, robot, workers, executor=executor) as runs:
         t = time.perf_counter()
         futures = [runs.submit(push, seed=0, steps=check_steps, record=record)
                    for push in check_pushes]
