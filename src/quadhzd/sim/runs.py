@@ -22,8 +22,8 @@ velocity change of relative size ``size`` in the null space of the first domain'
 Jacobian, so the pushed state still satisfies the contact constraints.
 
 :func:`run_gait` (``quadhzd simulate FILE``, through
-:func:`quadhzd.stability.gait_stability.run_gait`) starts from the fixed point of the half-cycle
-map (:func:`quadhzd.stability.gait_stability.find_fixed_point`: the stored ``x_star`` or Newton's
+:func:`quadhzd.stability.verification.run_gait`) starts from the fixed point of the half-cycle
+map (:func:`quadhzd.stability.analysis.find_fixed_point`: the stored ``x_star`` or Newton's
 method, the stability layer's, passed in).  ``x_star`` is the section state *just after the relabeling*, normalized to
 x = y = yaw = 0; that is a valid physical start of domain 0 (the first half cycle is in
 physical labels), so the run starts at ``x_star`` itself (pushed if asked), and
@@ -394,8 +394,8 @@ def run_gait(robot, gait, steps=50, perturb=0.0, controller="io", seed=0, switch
     the file stores for it (``law_x_star``, when the file is certified for that law), the other
     controllers from the stabilized file's ``x_star``, else ``fixed_point(gait, robot=robot)``
     (the stability layer's Newton search,
-    :func:`quadhzd.stability.gait_stability.find_fixed_point`, which
-    :func:`quadhzd.stability.gait_stability.run_gait` passes).  Where there is none (no stored
+    :func:`quadhzd.stability.analysis.find_fixed_point`, which
+    :func:`quadhzd.stability.verification.run_gait` passes).  Where there is none (no stored
     one, no ``fixed_point``, or it raises a :class:`~quadhzd.errors.QuadhzdError`), the run
     starts from the gait's first state (``start="first_state"``, noted) and the errors are
     distances to that state."""

@@ -10,7 +10,9 @@ robot-specific Poincare maps are built on top by passing callables (e.g. CasADi 
   trust-region iterative BMI on a parametrized linear map ``A(xi)`` as :func:`bmi_stabilize`
   (``quadhzd.stability.core.bmi.stabilize``; ``stabilize`` here is the same function under its
   old name).  The gait-level stabilizer is :func:`quadhzd.stabilize`
-  (:func:`quadhzd.stability.gait_stability.stabilize`).
+  (:func:`quadhzd.stability.gait_stability.stabilize`), a pipeline of the stages
+  :mod:`.analysis` (fixed point, linearization), :mod:`.synthesis` (IO gain, BMI driver) and
+  :mod:`.verification` (check runs, region estimate, on any ``concurrent.futures.Executor``).
 """
 
 from .core.hybrid_flow import (  # noqa: F401

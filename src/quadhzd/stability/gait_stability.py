@@ -105,6 +105,16 @@ def _check_output(src, out, option="output"):
         check_output(out, option, [src])
 
 
+def _checked_outputs(src, output, save_failed, save):
+    """``output`` (default ``<name>_stable.npz`` in the current folder, for a gait read from a
+    file and saved) and ``save_failed``, checked; returns ``output``."""
+    if output is None and src is not None and save:
+        output = Path.cwd() / default_output(src)
+    _check_output(src, output)
+    _check_output(src, save_failed, "save_failed")
+    return output
+
+
 def _checked_numbers(*, target, max_iter, epsilon, check_steps, workers, physics):
     """The numeric options of :func:`stabilize`, checked before the gait is read; returns
     ``workers`` (None, or an int >= 1)."""
@@ -213,10 +223,7 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     workers = _checked_numbers(target=target, max_iter=max_iter, epsilon=epsilon,
                                check_steps=check_steps, workers=workers, physics=physics)
     g, src = load_gait(gait)
-    if output is None and src is not None and save:
-        output = Path.cwd() / default_output(src)
-    _check_output(src, output)
-    _check_output(src, save_failed, "save_failed")
+    output = _checked_outputs(src, output, save_failed, save)
     robust, robust_iter = _checked_law(law, robust, robust_iter)
     if law != "io":
         return _certify_law(g, law, target=target, output=output, check_steps=check_steps,

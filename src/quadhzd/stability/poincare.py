@@ -69,7 +69,7 @@ own clock ``s`` (the time-based outputs restart at each domain, as in the simula
   ``switching="time"``).  ``"min"`` is the old corner rule ``min(force, T_v - s)``: only
   piecewise smooth, and on an orbit whose lift-off force vanishes at ``T_v`` it sits exactly on
   the corner, where the map is not differentiable (the linearization then holds on one side
-  only); it is kept to show that, and :func:`~quadhzd.stability.gait_stability.analyze`
+  only); it is kept to show that, and :func:`~quadhzd.stability.analysis.analyze`
   refuses it.
   The force guard's gradient depends on xi even on the orbit, so ``dA/dxi`` includes
   ``d Pi / d xi`` for it (:meth:`RobotPoincare._dPi`); the generic
