@@ -173,7 +173,8 @@ class ClosedLoopRuns:
                                            f"None, got {executor!r}")
         self.gait, self.x_star = gait, np.asarray(x_star, float)
         self.robot = robot or load_robot(gait.robot)
-        self._executor, self._futures = executor, []
+        self._executor = executor
+        self._futures: list[Future] = []  # submitted to the caller's executor
         if executor is not None or self.workers > 1:
             rb = self.robot
             self._key = f"{os.getpid()}.{next(_KEYS)}"  # never reused (a caller's pool lives on)
