@@ -935,14 +935,17 @@ class LeastStepResult:
     solve_time: float
 
 
-def least_step(A, dA, xi, P, radius, rate, scale=None, mask=None, margin=1e-6,
+def least_step(A, dA, xi, P, radius, rate, scale=None, mask=None, margin=1e-6, floor=1e-3,
                solver="CLARABEL") -> LeastStepResult:
     """One convex-concave step in ``(P, Delta)`` that shrinks ``||xi + S Delta||`` while the
     linear model ``A + sum Delta_l S_l dA_l`` stays certified at ``rate`` with one Lyapunov
     matrix for every map (module docstring).  In the coordinates of ``P`` (``W = P^(1/2)``,
     ``N = W M W^-1``): ``[[r^2 X, N^T], [N, 2 I - X]] >= margin I``, ``X >= margin I``,
     ``||Delta|| <= radius``.  ``(I, 0)`` is feasible when ``P`` certifies ``rate`` for ``A``
-    (up to ``margin``); when the solver fails, ``Delta = 0``."""
+    (up to ``margin``); when the solver fails, ``Delta = 0``.  ``X >= floor I``: nothing in the
+    objective holds ``X`` away from singular, and a new ``P`` whose smallest eigenvalue is
+    ``1e-16`` of its largest is no Lyapunov matrix in floating point (``X <= 2 I`` follows from
+    the LMI)."""
     As, dAs, n, p, mask, free = _linear_maps(A, dA, mask)
     xi = np.asarray(xi, float).reshape(p)
     scale = np.ones(p) if scale is None else np.broadcast_to(np.asarray(scale, float), (p,))
@@ -954,7 +957,7 @@ def least_step(A, dA, xi, P, radius, rate, scale=None, mask=None, margin=1e-6,
         d = cp.Variable(free.size)
         X = cp.Variable((n, n), symmetric=True)
         eye, eye2 = np.eye(n), np.eye(2 * n)
-        cons = [X - margin * eye >> 0, cp.norm(d, 2) <= radius]
+        cons = [X - max(margin, floor) * eye >> 0, cp.norm(d, 2) <= radius]
         for Ai, dAi in zip(As, dAs):
             Nl = (W @ dAi[free] @ Wi).reshape(free.size, -1).T
             N = W @ Ai @ Wi + cp.reshape(Nl @ d, (n, n), order="C")
@@ -968,6 +971,20 @@ def least_step(A, dA, xi, P, radius, rate, scale=None, mask=None, margin=1e-6,
             Pn /= np.linalg.eigvalsh(Pn).max()
     return LeastStepResult(delta=delta, P=Pn, norm_model=float(np.linalg.norm(xi + scale * delta)),
                            status=status, solver=used, solve_time=time.perf_counter() - t0)
+
+
+def _least_measure(As, P0, solver):
+    """``(rate, P)`` of :func:`least_feedback`: the rate :func:`stabilize` measures (the
+    spectral radius of one map, :func:`common_rate` of several) and a Lyapunov matrix for the
+    next step (:func:`common_rate`'s, from ``P0`` when that is positive definite)."""
+    if P0 is not None:
+        w = np.linalg.eigvalsh(0.5 * (P0 + P0.T))
+        if not w.min() > 1e-9 * w.max():
+            P0 = None
+    rate, P = common_rate(As, P0=P0, solver=solver)
+    if As.shape[0] == 1:
+        rate = spectral_radius(As[0])
+    return rate, P
 
 
 @dataclass
@@ -1014,7 +1031,7 @@ def least_feedback(evaluate: Callable, xi0, target, *, evaluate_jacobian: Callab
     A, dA = full(xi)
     n_eval = 1
     As = A[None] if A.ndim == 2 else A
-    rate, P = common_rate(As, solver=solver)
+    rate, P = _least_measure(As, None, solver)
     norm0 = float(np.linalg.norm(xi / scale))
     norm, hist, entries = norm0, [norm0], []
     radius = float(radius0) if radius0 is not None else max(0.5 * norm0, 1e-3)
@@ -1031,7 +1048,8 @@ def least_feedback(evaluate: Callable, xi0, target, *, evaluate_jacobian: Callab
         it += 1
         t0 = time.perf_counter()
         dAs = (dA.reshape(As.shape[0], p, *As.shape[1:]) * scale[None, :, None, None])
-        r_step = max(goal_factor * target, rate)
+        # (I, 0) must be feasible: the step's rate is at least what P certifies now
+        r_step = max(goal_factor * target, max(certified_rate(Ai, P) for Ai in As) * (1 + 1e-6))
         step = least_step(As, dAs, xi / scale, P, radius, r_step, scale=np.ones(p), mask=mask,
                           solver=_pick(solver, As.shape[-1]))
         step_norm = float(np.linalg.norm(step.delta))
@@ -1053,7 +1071,7 @@ def least_feedback(evaluate: Callable, xi0, target, *, evaluate_jacobian: Callab
                 A_t, dA_t = full(xi_t)
             n_eval += 1
             At = A_t[None] if A_t.ndim == 2 else A_t
-            rate_t, P_t = common_rate(At, P0=step.P, solver=solver)
+            rate_t, P_t = _least_measure(At, step.P, solver)
         except Exception as exc:  # a failed trial is a rejected step
             rate_t, P_t, entry["error"] = float("inf"), None, f"{type(exc).__name__}: {exc}"
         accepted = rate_t < target and norm_t < norm
