@@ -192,9 +192,11 @@ def test_stabilize_vc_ff_amble_by_the_bmi(robot):
 @pytest.mark.slow  # 32 min on a loaded machine
 def test_stabilize_vc_ff_trot_over_its_corner_pieces(robot):
     """The shipped trot under vc+ff: its fixed point is near the corners of D2's and D4's
-    lift-off rules (four pieces, common rate 1.537); the BMI over all four brings the written
-    controller's common rate below the target (measured 0.834, own piece 0.826) and the check
-    runs converge (measured 0.1 %: 5.8e-3 -> 3.4e-6 in 20 half cycles)."""
+    lift-off rules (four pieces, common rate 1.537); the BMI over all four brings the rate below
+    the target (measured 0.830 on the recording, |xi| 1.42), the least-feedback stage shrinks
+    |xi| to the least that keeps it (measured 0.85 at 0.875), the written controller's common
+    rate is below the target (measured 0.874, own piece 0.860) and the check runs converge
+    (measured 0.1 %: 5.8e-3 -> 2.1e-5 in 20 half cycles)."""
     from quadhzd.stability.gait_stability import stabilize
 
     x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
