@@ -319,3 +319,13 @@ def test_info_says_how_far_the_feedback_was_shrunk():
     lines = _certificate_lines(st)
     assert "  feedback |xi| 1.427 -> 0.8532: the smallest that keeps the rate below 0.9" in lines
     assert not any("feedback" in x for x in _certificate_lines({"rho_after": 0.87}))
+
+
+def test_info_says_which_certified_candidate_was_written():
+    from quadhzd.io.gaitfile import _certificate_lines
+
+    st = {"rho_after": 0.87, "choice": {"mode": "quick", "chosen": 0, "candidates": [
+        {"norm": 1.36, "rate": 0.866, "score": 5}, {"norm": 0.81, "rate": 0.867, "score": 3}]}}
+    line = [x for x in _certificate_lines(st) if "written" in x]
+    assert line == ["  written: |xi| 1.36, of the certified candidates the one that survives most "
+                    "in MuJoCo (scenarios survived: |xi| 1.36: 5, |xi| 0.81: 3)"]

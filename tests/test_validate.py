@@ -75,3 +75,47 @@ def test_a_result_measured_worse_is_not_stabilized(robot, walks, monkeypatch, wo
         assert cert["status"] == "worse_in_physics"
         assert cert["stable"] is False and out.law is None  # certifies nothing
         assert any("measures WORSE" in x for x in lines) and rep.exit_code == 1
+
+
+def test_the_input_is_played_once_for_several_results(robot, walks, monkeypatch):
+    """``reuse``: a second result against the same input takes the first check's input
+    measurement (its rows and verdicts) instead of playing the input again; a check of another
+    law or run length is refused."""
+    from quadhzd.playback import robustness
+
+    calls = []
+    real = robustness.run_suite
+
+    def counting(gait, *a, **kw):
+        calls.append(gait)
+        return real(gait, *a, **kw)
+
+    monkeypatch.setattr(robustness, "run_suite", counting)
+    first = va.physics_check(*walks, robot, mode="quick", law="vc", seconds=1.5)
+    assert calls == [walks[0], walks[1]]
+    second = va.physics_check(walks[0], walks[0], robot, mode="quick", law="vc", seconds=1.5,
+                              reuse=first)
+    assert calls == [walks[0], walks[1], walks[0]]  # the result only
+    assert second.before == first.before and second.detail["input"] == first.detail["input"]
+    with pytest.raises(ValueError, match="reuse"):
+        va.physics_check(*walks, robot, mode="quick", law="vc", seconds=2.0, reuse=first)
+
+
+def test_the_certified_candidate_that_survives_most_is_chosen(walks):
+    """choose_by_physics: the most scenarios survived wins, ties to the smallest feedback; the
+    input is measured once (every later check reuses the first); the report records each."""
+    seen = []
+
+    def physics(before, after, robot, *, law, law_before, workers, log, reuse):
+        seen.append(reuse)
+        got = {"a": True, "b": after["score"] > 1, "c": after["score"] > 2}
+        return va.PhysicsCheck("quick", law, 10.0, {"a": True, "b": True, "c": False}, got)
+
+    cands = [dict(norm=1.4, rate=0.83, gait={"score": 2}), dict(norm=0.9, rate=0.86, gait={"score": 3}),
+             dict(norm=0.8, rate=0.87, gait={"score": 3}), dict(norm=0.7, rate=0.88, gait={"score": 1})]
+    rep = synthesis.StabilizeReport(status="failed", analysis=None)
+    k = synthesis.choose_by_physics(walks[0], cands, None, physics, rep, lambda _m: None)
+    assert k == 2  # 3 scenarios, the smaller of the two that have them
+    assert seen[0] is None and all(r is not None for r in seen[1:])
+    assert [c["score"] for c in rep.choice["candidates"]] == [2, 3, 3, 1]
+    assert rep.choice["chosen"] == 2 and rep.as_dict()["choice"]["chosen"] == 2

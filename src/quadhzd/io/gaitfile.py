@@ -822,6 +822,14 @@ def _certificate_lines(st: Mapping[str, Any]) -> list[str]:
         out.append(f"  feedback |xi| {num('norm_before', least) or '-'} -> "
                    f"{num('norm_after', least)}: the smallest that keeps the rate below "
                    f"{num('target', least) or '-'}")
+    choice = st.get("choice")
+    if isinstance(choice, Mapping) and isinstance(choice.get("candidates"), list):
+        cands = [c for c in choice["candidates"] if isinstance(c, Mapping)]
+        k = choice.get("chosen")
+        if cands and isinstance(k, int) and 0 <= k < len(cands):
+            scores = ", ".join(f"|xi| {num('norm', c)}: {c.get('score')}" for c in cands)
+            out.append(f"  written: |xi| {num('norm', cands[k])}, of the certified candidates "
+                       f"the one that survives most in MuJoCo (scenarios survived: {scores})")
     rob = st.get("robust")
     if isinstance(rob, Mapping) and num("gain_after", rob) is not None:
         out.append(f"  l2 gain bound from {', '.join(map(str, rob.get('inputs') or []))} at rate "

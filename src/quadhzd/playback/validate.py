@@ -127,13 +127,15 @@ def _better(family, a, b):
 
 
 def physics_check(before, after, robot, *, mode="quick", law="io", law_before=None,
-                  seconds=None, workers=1, log=None):
+                  seconds=None, workers=1, log=None, reuse=None):
     """Play ``before`` (the input) and ``after`` (the stabilized gait) in MuJoCo, the result
     under ``law`` and the input under ``law_before`` (default the same: the io stabilizer
     changes the controller of one law; a certification of another law compares the law the
     input ran until now); a :class:`PhysicsCheck` (``mode`` of :data:`MODES`).  A quick
     scenario is survived as a margin's run is (:func:`~quadhzd.playback.margins.kept_walking`:
-    no fall, at least half the designed speed)."""
+    no fall, at least half the designed speed).  ``reuse``: an earlier :class:`PhysicsCheck`
+    of the same input, mode, laws and run length, whose input measurement is taken instead of
+    playing the input again (several results against one input)."""
     from .margins import find_margins, kept_walking, parse_scenarios
     from .robustness import run_suite
 
@@ -144,7 +146,13 @@ def physics_check(before, after, robot, *, mode="quick", law="io", law_before=No
     if mode == "none":
         return chk
     t = time.perf_counter()
+    if reuse is not None and (reuse.mode, reuse.law, reuse.law_before, float(reuse.seconds)) != (
+            mode, law, law_before or law, seconds):
+        raise ValueError("reuse: a physics check of another mode, law or run length")
     for name, gait, lw in (("input", before, law_before or law), ("result", after, law)):
+        if name == "input" and reuse is not None:
+            chk.before, chk.detail["input"] = dict(reuse.before), reuse.detail.get("input")
+            continue
         if mode == "quick":
             scen = parse_scenarios(QUICK_SCENARIOS, gait, seconds, option="validate")
             res = run_suite(gait, robot, controllers=(lw,), scenarios=scen, seconds=seconds,

@@ -399,7 +399,7 @@ class LawSensitivity:
 
 
 def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0.5,
-                   robust=None, robust_iter=3, bmi_options=None, least=True):
+                   robust=None, robust_iter=3, bmi_options=None, least=True, choose=None):
     """The BMI for ``vc+ff`` from the nominal analysis ``an`` (:func:`analyze` with
     ``law="vc+ff"``): record the orbit, run the BMI on ``xi``, rebuild the file's controller at
     the result and find its own fixed point and spectrum (the certificate is for the file as
@@ -411,8 +411,12 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     ``target`` (:func:`~quadhzd.stability.core.bmi.least_feedback`): the BMI descends the rate
     as far as its steps carry it, and what it overshoots is gain the certificate does not need
     (on the Vision 60 trot the BMI's |xi| of 1.43 falls in MuJoCo, the least one of 0.85 at
-    rate 0.875 walks).  Returns ``dict(gait, analysis, xi, bmi, rho_recorded, times, robust,
-    gain_written, inputs, least)``; ``gait`` None when the BMI fails."""
+    rate 0.875 walks).  ``choose(candidates) -> index`` (optional): picks the controller to
+    write among the certified ones on that path (the BMI's result and every accepted step of
+    the shrinking, each a ``dict(xi, rate, norm, gait)`` with ``gait`` the file
+    :func:`law_gait` writes for it); without it the least is written.  Returns ``dict(gait,
+    analysis, xi, bmi, rho_recorded, times, robust, gain_written, inputs, least, candidates,
+    chosen)``; ``gait`` None when the BMI fails."""
     say = log or (lambda _m: None)
     times = {}
     t = time.perf_counter()
@@ -464,6 +468,16 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
         times["least"] = time.perf_counter() - t
         out.update(least=lf, xi=lf.xi, rho_recorded=lf.rate)
         xi = lf.xi
+        cands = [dict(xi=x, rate=float(r), norm=float(np.linalg.norm(x)),
+                     gait=law_gait(g, robot, orbit, st, x, x_star=an.x_star))
+                 for x, r in zip(lf.xi_history, lf.rate_history)]
+        if choose is not None and len(cands) > 1:
+            t = time.perf_counter()
+            k = int(choose(cands))
+            times["choose"] = time.perf_counter() - t
+            xi = cands[k]["xi"]
+            out.update(xi=xi, rho_recorded=cands[k]["rate"], chosen=k)
+        out["candidates"] = [{k_: c[k_] for k_ in ("rate", "norm")} for c in cands]
     if robust:
         t = time.perf_counter()
         names = sens.disturbance_names()

@@ -73,6 +73,7 @@ class StabilizeReport:
     physics: object = None  # quadhzd.playback.validate.PhysicsCheck (None: not run)
     robust: dict = field(default_factory=dict)  # the l2 gain bound before/after (robust=)
     least: dict = field(default_factory=dict)  # the BMI's |xi| shrunk at the target (vc+ff)
+    choice: dict = field(default_factory=dict)  # the certified candidates' MuJoCo scores
 
     @property
     def ok(self):
@@ -96,6 +97,7 @@ class StabilizeReport:
                 "workers": self.workers,
                 "physics": None if self.physics is None else self.physics.as_dict(),
                 "robust": self.robust or None, "least": self.least or None,
+                "choice": self.choice or None,
                 "times": {k: v for k, v in self.times.items() if not isinstance(v, list)}}
 
 
@@ -303,6 +305,33 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
     return replace(g, epsilon=rp.eps, controller=controller)
 
 
+def choose_by_physics(g, candidates, robot, physics, rep, say):
+    """The index of the controller to write among ``candidates`` (controllers the rigid model
+    certifies below the target: the BMI's result and each step of the least-feedback stage,
+    :func:`~quadhzd.stability.law_bmi.stabilize_vcff`): the one that survives the most of the
+    physics check's scenarios in MuJoCo (``physics``, the check :func:`stabilize` runs last;
+    the input played once), ties to the smallest feedback.  One rule for every gait: the rate
+    certifies, the engine we did not write chooses among what is certified (on the Vision 60
+    trot the BMI's larger feedback falls where the least walks; on the amble the larger one
+    survives two scenarios more).  ``rep.choice`` records every candidate's score."""
+    law = "vc+ff"
+    first, scored = None, []
+    for k, c in enumerate(candidates):
+        chk = physics(g, c["gait"], robot, law=law, law_before=law, workers=rep.workers or 1,
+                      log=None, reuse=first)
+        first = first or chk
+        a, b = chk.score()
+        scored.append((b, -c["norm"], k))
+        say(f"[choose] candidate {k}: |xi| {c['norm']:.4g}, rate {c['rate']:.5f}: MuJoCo "
+            f"({chk.mode}) {b} against the input's {a}")
+    best = max(scored)[2]
+    rep.choice = {"mode": first.mode if first else None, "chosen": int(best),
+                  "candidates": [{"norm": float(c["norm"]), "rate": float(c["rate"]),
+                                  "score": int(sc[0])} for c, sc in zip(candidates, scored)]}
+    say(f"[choose] writes candidate {best} (|xi| {candidates[best]['norm']:.4g})")
+    return best
+
+
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
                  physics, allow_worse, say, workers, max_iter=20, bmi_options=None,
                  x_guess=None, region=True, region_directions=3, robust=None, robust_iter=3,
@@ -330,8 +359,11 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
             return rep
         robot = an.model.robot
         t = time.perf_counter()
+        choose = None if physics is None else (
+            lambda cands: choose_by_physics(g, cands, robot, physics, rep, say))
         r = stabilize_vcff(g, robot, an, target=target, max_iter=max_iter, log=say,
-                           bmi_options=bmi_options, robust=robust, robust_iter=robust_iter)
+                           bmi_options=bmi_options, robust=robust, robust_iter=robust_iter,
+                           choose=choose)
         rep.times["bmi"] = time.perf_counter() - t
         rep.times.update({f"bmi_{k}": v for k, v in r["times"].items()})
         bmi = rep.bmi = r["bmi"]
@@ -349,7 +381,8 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
             lf = r["least"]
             rep.least = {"norm_before": float(lf.norm_initial), "norm_after": float(lf.norm),
                          "rate_recorded": float(lf.rate), "target": float(target),
-                         "iterations": int(lf.iterations), "message": lf.message}
+                         "iterations": int(lf.iterations), "message": lf.message,
+                         "norm_written": float(np.linalg.norm(r["xi"]))}
         if r["robust"] is not None:
             rob = r["robust"]
             rep.robust = {"inputs": r["inputs"], "rate": float(target),
@@ -395,6 +428,8 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
         certificate["robust"] = dict(rep.robust)
     if rep.least:
         certificate["least"] = dict(rep.least)
+    if rep.choice:
+        certificate["choice"] = dict(rep.choice)
     fixed = dict(law=law, certificate=certificate, law_x_star=x_star,
                  eig_after=np.asarray(an_w.eig, complex))
     if written is not None:  # the BMI's controller (law_bmi.law_gait), its record beside it

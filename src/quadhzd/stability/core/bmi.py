@@ -1000,6 +1000,8 @@ class LeastResult:
     log: list = field(default_factory=list)
     iterations: int = 0
     n_evaluations: int = 0
+    xi_history: list = field(default_factory=list)  # the start and every accepted iterate
+    rate_history: list = field(default_factory=list)  # their true rates (each below target)
 
 
 def least_feedback(evaluate: Callable, xi0, target, *, evaluate_jacobian: Callable | None = None,
@@ -1034,13 +1036,15 @@ def least_feedback(evaluate: Callable, xi0, target, *, evaluate_jacobian: Callab
     rate, P = _least_measure(As, None, solver)
     norm0 = float(np.linalg.norm(xi / scale))
     norm, hist, entries = norm0, [norm0], []
+    xis, rates = [xi.copy()], [rate]
     radius = float(radius0) if radius0 is not None else max(0.5 * norm0, 1e-3)
     it, message = 0, ""
     say(f"[least] start: |xi| = {norm0:.5g} at rate {rate:.5f} (target {target:g})")
     if not rate < target:
         return LeastResult(xi=xi, rate=rate, norm=norm0, norm_initial=norm0, target=target,
                            success=False, message=f"the rate {rate:.5f} is not below the target "
-                           f"{target:g}: nothing to keep", norm_history=hist, n_evaluations=n_eval)
+                           f"{target:g}: nothing to keep", norm_history=hist, n_evaluations=n_eval,
+                           xi_history=xis, rate_history=rates)
     while True:
         if it >= max_iter:
             message = f"max_iter = {max_iter} reached"
@@ -1088,6 +1092,8 @@ def least_feedback(evaluate: Callable, xi0, target, *, evaluate_jacobian: Callab
             xi, A, dA, rate, P, norm = xi_t, A_t, dA_t, rate_t, P_t, norm_t
             As = A[None] if A.ndim == 2 else A
             hist.append(norm)
+            xis.append(xi.copy())
+            rates.append(rate)
             if step_norm > 0.9 * radius:
                 radius *= 2.0
         else:
@@ -1109,4 +1115,4 @@ def least_feedback(evaluate: Callable, xi0, target, *, evaluate_jacobian: Callab
         f"rate {rate:.5f} (target {target:g}); {message}")
     return LeastResult(xi=xi, rate=rate, norm=norm, norm_initial=norm0, target=target,
                        success=success, message=message, norm_history=hist, log=entries,
-                       iterations=it, n_evaluations=n_eval)
+                       iterations=it, n_evaluations=n_eval, xi_history=xis, rate_history=rates)
