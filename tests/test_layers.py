@@ -15,7 +15,9 @@ modules import them), and only the front door and the CLI import the public API 
 An import inside a function defers a heavy import (a third-party package the importing module
 does not load yet: CasADi, Pinocchio, matplotlib, MuJoCo, cvxpy, dask, ...) or breaks a genuine
 cycle (the imported module imports the importing one), and says which on its line or the line
-above.
+above; in ``cli/``, the public API counts as heavy (:data:`STARTUP`: only the commands that call
+it load it, and ``quadhzd --help`` stays fast).  ``from quadhzd import name`` of a lazy name of
+the front door imports the module that defines it.
 """
 
 import ast
@@ -57,13 +59,16 @@ ROBOT_FREE = {"stability.core", "model.section", "model.bezier", "errors", "_ver
               "opt.transcription", "opt.compiled"}
 LEAVES = {"viz": {"api", ROOT, "cli"}, "playback": {"api", ROOT, "cli"}, "library": {"api", ROOT, "cli"},
           "api": {ROOT, "cli"}, "cli": set()}
+# quadhzd modules that cli/ imports only inside the commands that call them, each with its
+# measured cost (python -X importtime, once the parser is built): there, as heavy as a third-party
+# package
+STARTUP = {"api": "the public API (its option and result dataclasses): 50 ms more on `quadhzd --help` "
+                  "and on the commands that do not call it (robots, export, info, library, animate)"}
 # modules whose imports inside functions (of quadhzd modules) are not gone through yet: 156 of
 # the 190 such imports; each is to move to the top or say why (issue 28, item 5), and the
 # list only shrinks (stability's modules left it when gait_stability was split, item 3)
 UNREVIEWED = {
     "api.functions",
-    "cli.app", "cli.common", "cli.export", "cli.gait", "cli.library", "cli.pictures", "cli.robot",
-    "cli.sim", "cli.stability",
     "library.build", "library.index", "library.library",
     "playback.laws", "playback.margins", "playback.measure", "playback.reference",
     "playback.robustness", "playback.run", "playback.validate",
@@ -99,10 +104,21 @@ def _walk(tree):
     yield from visit(tree, False, False)
 
 
-def _targets(mod, tree, node, names):
+def _lazy(trees):
+    """name -> dotted module of the front door's lazy names (its ``_LAZY`` table): ``from
+    quadhzd import load_robot`` loads ``model.robot``, not only the front door."""
+    for node in getattr(trees.get(ROOT), "body", ()):
+        if isinstance(node, ast.Assign) and [ast.unparse(t) for t in node.targets] == ["_LAZY"]:
+            table = eval(compile(ast.Expression(node.value), "_LAZY", "eval"), {})  # literals only
+            return {k: v.removeprefix("quadhzd.") for k, v in table.items()}
+    return {}
+
+
+def _targets(mod, tree, node, names, lazy=None):
     """What one import statement imports: quadhzd modules by dotted name (``from pkg import x``
     is the module ``pkg.x`` when there is one, else ``pkg``; the top-level package is
-    :data:`ROOT`) and third-party roots as ``("ext", root)``."""
+    :data:`ROOT`, a lazy name of it the module that defines the name, :func:`_lazy`) and
+    third-party roots as ``("ext", root)``."""
     if isinstance(node, ast.Import):
         return [a.name.removeprefix("quadhzd").lstrip(".") or ROOT
                 if a.name == "quadhzd" or a.name.startswith("quadhzd.") else ("ext", a.name.split(".")[0])
@@ -117,7 +133,7 @@ def _targets(mod, tree, node, names):
     out = []
     for a in node.names:
         sub = f"{base}.{a.name}" if base else a.name
-        out.append(sub if sub in names else base or ROOT)
+        out.append(sub if sub in names else (lazy or {}).get(a.name, ROOT) if not base else base)
     return out
 
 
@@ -137,6 +153,7 @@ class Graph:
     def __init__(self, src=SRC):
         self.trees = dict(_modules(src))
         names = set(self.trees)
+        lazy = {k: v for k, v in _lazy(self.trees).items() if v in names}
         self.ours, self.other = {}, {}
         self.loads, self.loads_ext = {}, {}  # at import time: quadhzd modules, third-party roots
         self.local = []  # (module, imported module, import statement) inside a function
@@ -146,7 +163,7 @@ class Graph:
             loads = {ROOT, *(".".join(mod.split(".")[:k]) for k in range(1, mod.count(".") + 1))} - {mod}
             loads_ext = set()
             for node, in_function, typing_only in _walk(tree):
-                for t in _targets(mod, tree, node, names):
+                for t in _targets(mod, tree, node, names, lazy):
                     if isinstance(t, tuple):
                         other.add(t[1])
                         if not in_function and not typing_only and t[1] not in std:
@@ -337,11 +354,13 @@ def missing_reasons(graph):
 
 def needless_local_imports(graph):
     """module -> its imports of quadhzd modules inside functions that neither defer a heavy import
-    (the imported module loads no third-party package the importing one does not) nor break a
-    cycle (the imported module does not load the importing one): they belong at the top."""
+    (the imported module loads no third-party package the importing one does not, nor, in
+    ``cli/``, a module of :data:`STARTUP` it does not) nor break a cycle (the imported module
+    does not load the importing one): they belong at the top."""
     out = {}
     for mod, dep, node in graph.local:
-        if not graph.heavy(dep) - graph.heavy(mod) and mod not in graph.closure(dep):
+        startup = set(STARTUP) & graph.closure(dep) - graph.closure(mod) if _package(mod) == "cli" else set()
+        if not graph.heavy(dep) - graph.heavy(mod) and not startup and mod not in graph.closure(dep):
             out.setdefault(mod, set()).add(f"{mod}:{node.lineno} {ast.unparse(node)}")
     return out
 

@@ -14,6 +14,7 @@ import sys
 
 from .. import __version__
 from ..errors import ComputationFailed, OptionsError, QuadhzdError
+from ..io.files import ProtectedInput, WriteFailed, protect
 from . import export, gait, library, pictures, robot, sim, stability
 from .common import (
     BAD_INPUT,
@@ -47,8 +48,6 @@ def build_parser():
 def run(parser, args, saved_err):
     """Run the command of ``args``; its exit code (every error the command may raise is turned
     into one line on stderr)."""
-    from ..io.files import ProtectedInput, WriteFailed, protect
-
     try:
         with Interrupts(), protect():
             code = int(args.func(args) or OK)

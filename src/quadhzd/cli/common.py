@@ -15,8 +15,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from .. import Gait
 from ..errors import QuadhzdError
-from ..io.numbers import strict_dumps
+from ..io.numbers import NumberError, bounds, expectation, parse_number, shown, strict_dumps
+from ..io.paths import check_folder, check_output
 
 OK, FAILED, BAD_INPUT = 0, 1, 2
 INTERRUPTED, PIPE_CLOSED, TERMINATED = 130, 141, 143
@@ -56,8 +58,6 @@ def number(low=None, high=None, *, above=False):
     """An argparse type: a finite number >= ``low`` (> ``low`` with ``above``) and <= ``high``;
     anything else (nan, inf, 1e300, -1, text, 401 digits) is refused by the parser with one line
     naming the flag (the rules of :func:`quadhzd.io.numbers.parse_number`)."""
-    from ..io.numbers import NumberError, bounds, expectation, parse_number, shown
-
     expected = expectation(low, high, above=above)
 
     def parse(text):
@@ -73,8 +73,6 @@ def number(low=None, high=None, *, above=False):
 
 def count(low, high):
     """An argparse type: an integer in ``[low, high]`` (:func:`quadhzd.io.numbers.parse_number`)."""
-    from ..io.numbers import NumberError, expectation, parse_number, shown
-
     def parse(text):
         try:
             return parse_number(text, low, high, integer=True)
@@ -124,16 +122,12 @@ def stem(path):
 def check_out(args, path, option, inputs, *, explicit=True, nameable=True):
     """``path`` as an output file of this command, checked before any work
     (:func:`quadhzd.io.paths.check_output`; ``--force`` replaces an existing default file)."""
-    from ..io.paths import check_output
-
     return check_output(path, option, inputs, explicit=explicit, nameable=nameable,
                         force=bool(getattr(args, "force", False)))
 
 
 def check_dir(args, path, option, inputs, contents=(), *, explicit=True):
     """``path`` as an output folder of this command (:func:`quadhzd.io.paths.check_folder`)."""
-    from ..io.paths import check_folder
-
     return check_folder(path, option, inputs, contents, explicit=explicit,
                         force=bool(getattr(args, "force", False)))
 
@@ -143,7 +137,7 @@ def gait_and_robot(path, *, warn=False):
     name the file or the robot).  ``warn``: say on stderr when the gait was designed on
     another version of the robot's URDF (the public functions say it themselves, through
     their callbacks: only the commands without one warn here)."""
-    from .. import Gait, load_robot
+    from .. import load_robot  # Pinocchio: only when a command loads a robot
 
     gait = Gait.load(path)
     robot = load_robot(gait.robot)
@@ -174,7 +168,7 @@ def note(message):
 def progress(printer=print, *, quiet=False, warn=warning):
     """The callback of a public function (:class:`quadhzd.TextProgress`): its lines with
     ``printer`` (none with ``quiet``), its warnings with ``warn`` (on stderr, however quiet)."""
-    from ..api.progress import TextProgress
+    from ..api.progress import TextProgress  # the public API: loaded by the commands that call it (fast --help)
 
     return TextProgress(printer=(lambda _line: None) if quiet else printer, warn=warn)
 

@@ -6,12 +6,11 @@ Exit codes: 0 written, 2 bad input (output path, gait file, format; one line on 
 
 from __future__ import annotations
 
+from ..io.export import FORMATS, SUFFIX, export_gait
 from .common import OK, check_out, stem
 
 
 def cmd_export(args):
-    from ..io.export import SUFFIX, export_gait
-
     output = check_out(args, args.output or stem(args.file) + SUFFIX[args.format],
                        "-o/--output", [args.file], explicit=args.output is not None)  # before any work
     out, doc = export_gait(args.file, output, fmt=args.format)
@@ -21,8 +20,6 @@ def cmd_export(args):
 
 
 def register(subparsers):
-    from ..io.export import FORMATS
-
     p = subparsers.add_parser("export", help="write what an embedded controller needs from a "
                                              "gait file (JSON, CSV or a C header)")
     p.add_argument("file", help="gait file (.npz)")

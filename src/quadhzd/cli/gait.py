@@ -11,7 +11,9 @@ from __future__ import annotations
 import re
 import sys
 
+from .. import Gait
 from ..errors import QuadhzdError
+from ..io.paths import check_distinct
 from .common import FAILED, OK, check_out, err, group, is_file_input, number, print_json, progress
 from .runtime import check_interrupt
 
@@ -39,7 +41,7 @@ def durations_option(text, cycle):
 def problem_options(args, cycle):
     """``(ProblemOptions, SolverOptions)`` of the flags; bad values fail here, before the robot
     loads (the options validate on construction and main() names the flag of the field)."""
-    from .. import ProblemOptions, SolverOptions
+    from .. import ProblemOptions, SolverOptions  # the optimizer (CasADi): only when optimize runs
 
     kw = {k: getattr(args, k) for k in ("speed", "nodes", "mu", "transcription", "clearance")
           if getattr(args, k) is not None}
@@ -68,7 +70,7 @@ def check_stable_flags(args):
             if value is not None:
                 raise QuadhzdError(f"{flag}: only with --stable")
         return
-    from ..stability.design import MARGIN_SCHEDULE
+    from ..stability.design import MARGIN_SCHEDULE  # the stability layer (cvxpy): only with --stable
 
     n = len(MARGIN_SCHEDULE)
     if args.stable_rounds is not None and not 0 <= args.stable_rounds <= n:
@@ -81,8 +83,6 @@ def optimize_outputs(args, robot_name):
     --save-failed or None).  The default gait file is ``./<robot>_<gait>.npz`` in the current
     folder (never a shipped gait under ``gaits/``); ``robot_name`` None checks only the paths
     named on the command line (before the robot is loaded)."""
-    from ..io.paths import check_distinct
-
     inputs = [args.cycle, is_file_input(args.robot), args.warm_start]
     explicit = args.output is not None
     if not explicit and robot_name is None:
@@ -104,8 +104,6 @@ def optimize_outputs(args, robot_name):
 def warm_start(path, cycle):
     """The gait of ``--warm-start``: a stored gait of the same cycle (its domains in the same
     order), checked before any work."""
-    from .. import Gait
-
     warm = Gait.load(path)
     domains = [d.name for d in warm.cycle.domains]
     if warm.gait != cycle.name or domains != [d.name for d in cycle.domains]:
@@ -130,8 +128,8 @@ def solve(args, robot, cycle, options, solver, warm, echo):
     """``(design or None, result, success)``: :func:`quadhzd.optimize`, or with ``--stable``
     :func:`quadhzd.optimize_stable` (``design``: its :class:`~quadhzd.stability.design.StableDesign`).
     Progress with ``echo``; the stages' summaries are printed once, at the end."""
-    from .. import api
-    from ..opt.callbacks import StageDone, Verbose
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
+    from ..opt.callbacks import StageDone, Verbose  # the optimizer (CasADi): only when optimize runs
 
     if args.stable:  # the design rounds keep optimize_stable's own signature and events
         from ..stability import design as stable_design  # its function as it is at call time
@@ -193,10 +191,11 @@ def optimize_json(args, design, result, ok, written):
 
 
 def cmd_optimize(args):
+    # the robot (Pinocchio), the hybrid layer and the optimizer (CasADi): only when optimize runs
     from .. import load_robot
-    from ..hybrid import builtin_cycle
-    from ..io.cycles import load_cycle
-    from ..opt import summary_lines
+    from ..hybrid import builtin_cycle  # the same
+    from ..io.cycles import load_cycle  # the same
+    from ..opt import summary_lines  # the same
 
     args.gait = args.gait or "trot"
     cycle = load_cycle(args.cycle) if args.cycle else builtin_cycle(args.gait)
@@ -235,14 +234,12 @@ def cmd_optimize(args):
 
 # ------------------------------------------------------------------------------ info, cycle
 def cmd_info(args):
-    from .. import Gait
-
     print(Gait.load(args.file).summary())
     return OK
 
 
 def cmd_cycle_show(args):
-    from ..io.cycles import cycle_from
+    from ..io.cycles import cycle_from  # the hybrid layer (CasADi, Pinocchio): only when a cycle is shown
 
     cycle = cycle_from(args.name)
     if args.json:
@@ -254,7 +251,7 @@ def cmd_cycle_show(args):
 
 # ------------------------------------------------------------------------------ parsers
 def register_optimize(sub):
-    from ..hybrid import GAITS
+    from ..hybrid import GAITS  # the hybrid layer (CasADi, Pinocchio): once the parser is built, not on import
 
     p = sub.add_parser("optimize", help="optimize a periodic HZD gait (walk, amble, trot, pace, bound, "
                                         "gallop, pronk, or a cycle from a JSON file)")
@@ -316,7 +313,7 @@ def register_optimize(sub):
 
 
 def register(sub):
-    from ..hybrid import GAITS
+    from ..hybrid import GAITS  # the hybrid layer (CasADi, Pinocchio): once the parser is built, not on import
 
     register_optimize(sub)
     p = sub.add_parser("info", help="print a readable summary of a gait file")

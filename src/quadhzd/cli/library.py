@@ -39,10 +39,11 @@ def progress_printer():
 
 
 def cmd_build(args):
+    # the library and the optimizer (CasADi, Pinocchio): only in the command that uses them
     from ..library import build, parse_speeds
-    from ..library.build import check_scheduler
-    from ..opt import ProblemOptions, SolverOptions
-    from ..opt.options import MAX
+    from ..library.build import check_scheduler  # the same
+    from ..opt import ProblemOptions, SolverOptions  # the same
+    from ..opt.options import MAX  # the same
 
     speeds = parse_speeds(args.speeds)  # bad ranges: exit 2 before any work
     if args.scheduler is not None:
@@ -72,7 +73,7 @@ def cmd_build(args):
 
 
 def cmd_info(args):
-    from ..library import Library
+    from ..library import Library  # the library (CasADi, Pinocchio): only in the command that uses it
 
     lib = Library(args.directory)
     if args.json:
@@ -92,8 +93,8 @@ def library_inputs(directory, lib=None):
 
 
 def cmd_plot(args):
-    from ..library import Library
-    from ..viz.library import save_library_figure
+    from ..library import Library  # the library (CasADi, Pinocchio): only in the command that uses it
+    from ..viz.library import save_library_figure  # matplotlib: only when a picture is drawn
 
     lib = Library(args.directory)  # a bad folder is named as such first
     path = Path(args.output) if args.output else lib.directory / f"library.{args.format}"
@@ -108,7 +109,7 @@ def cmd_plot(args):
 
 
 def cmd_interpolate(args):
-    from ..library import Library
+    from ..library import Library  # the library (CasADi, Pinocchio): only in the command that uses it
 
     if args.output is not None:
         check_out(args, args.output, "-o/--output", library_inputs(args.directory))
@@ -131,7 +132,7 @@ def cmd_interpolate(args):
 
 
 def register(subparsers):
-    from ..opt.options import MAX
+    from ..opt.options import MAX  # the optimizer (CasADi, Pinocchio): once the parser is built, not on import
 
     lsub = group(subparsers, "library", "gait libraries: speed sweeps on Dask, info, plots, "
                                         "interpolation", "library_command")

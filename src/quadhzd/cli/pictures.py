@@ -7,11 +7,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import QuadhzdError
+from ..viz.viewer import page
 from .common import MAX_SECONDS, OK, check_dir, check_out, gait_and_robot, in_range, number, stem
 
 
 def cmd_plot(args):
-    from .. import api
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
 
     out = check_dir(args, args.output or stem(args.file) + "_plots", "-o/--output", [args.file],
                     explicit=args.output is not None)
@@ -22,7 +23,7 @@ def cmd_plot(args):
 
 
 def cmd_animate(args):
-    from ..viz.animate import animate
+    from ..viz.animate import animate  # matplotlib: only when a picture is drawn
 
     in_range("--half-cycles", args.half_cycles, 1, 1000)
     in_range("--fps", args.fps, 1, 1000)
@@ -37,7 +38,7 @@ def view_source(args):
     file, or a library folder (its index and every gait file it names are inputs)."""
     if not Path(args.file).is_dir():
         return None, None, [args.file], stem(args.file) + "_view.html"
-    from ..library import Library
+    from ..library import Library  # the library (CasADi, Pinocchio): only for a library folder
 
     if args.controller is not None:
         raise QuadhzdError(f"--controller: plays one gait file, not a library folder ({args.file})")
@@ -46,13 +47,12 @@ def view_source(args):
 
 
 def cmd_view(args):
-    from .. import api
-    from ..viz.viewer import page
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
 
     in_range("--half-cycles", args.half_cycles, 1, 1000)
     in_range("--fps", args.fps, 1, 1000)
     if args.controller is not None:
-        from ..playback.run import PLAYBACK_CONTROLLERS
+        from ..playback.run import PLAYBACK_CONTROLLERS  # the playback package (CasADi, Pinocchio, SciPy)
 
         if args.controller not in PLAYBACK_CONTROLLERS:
             raise QuadhzdError(f"--controller: expected one of {', '.join(PLAYBACK_CONTROLLERS)}, "

@@ -21,7 +21,7 @@ def feet_option(text):
 
 
 def cmd_robots(args):
-    from ..model.robot import BUILTINS
+    from ..model.robot import BUILTINS  # Pinocchio: only when the robots are listed
 
     for spec in BUILTINS.values():
         print(f"{spec.name:<10} {spec.description}")
@@ -29,7 +29,7 @@ def cmd_robots(args):
 
 
 def cmd_robot_info(args):
-    from .. import load_robot
+    from .. import load_robot  # Pinocchio: only when a robot is loaded
 
     print(load_robot(args.robot, feet=feet_option(args.feet)).info())
     return OK

@@ -8,6 +8,7 @@ Exit codes: 0 the run completed (playback: survived), 1 it did not, 2 bad input.
 from __future__ import annotations
 
 from ..errors import QuadhzdError
+from ..io.paths import check_distinct
 from .common import (
     FAILED,
     MAX_GAIN,
@@ -45,7 +46,7 @@ def simulate_lines(res):
 
 
 def cmd_simulate(args):
-    from .. import api
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
 
     options = api.SimulateOptions(steps=args.steps, perturb=args.perturb, controller=args.controller,
                                   nominal=args.nominal, switching=args.switching, seed=args.seed)
@@ -70,8 +71,7 @@ def cmd_simulate(args):
 
 # ------------------------------------------------------------------------------ playback
 def cmd_playback(args):
-    from .. import api
-    from ..io.paths import check_distinct
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
 
     name = stem(args.file)
     csv_path = png_path = None
@@ -100,8 +100,9 @@ def cmd_playback(args):
 def robustness_inputs(args):
     """The gait files of ``robustness`` loaded, and its flags checked against them before any
     work: ``(loaded, controllers, scenario names or None)``."""
+    # the playback package (CasADi, Pinocchio, SciPy): only when robustness runs
     from ..playback.margins import check_families, parse_scenarios
-    from ..playback.robustness import check_controllers
+    from ..playback.robustness import check_controllers  # the same
 
     in_range("--workers", args.workers, 1, 256)
     if len(args.file) > 2:
@@ -140,7 +141,7 @@ def robustness_paths(args):
 
 def write_robustness(args, results, paths):
     """The CSV and picture of every result (``--margins``: of all of them together)."""
-    from ..playback.margins import plot_margins, write_margins_csv
+    from ..playback.margins import plot_margins, write_margins_csv  # the playback package (CasADi, SciPy)
 
     paths[0].parent.mkdir(exist_ok=True)
     runs = [res.result for res in results]
@@ -169,7 +170,7 @@ def robustness_json(args, results, paths):
 
 
 def cmd_robustness(args):
-    from .. import api
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
 
     loaded, controllers, scenarios = robustness_inputs(args)
     paths = robustness_paths(args)

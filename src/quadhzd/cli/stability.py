@@ -10,6 +10,7 @@ converge: nothing that claims stability is written), 2 (bad input, raised as
 from __future__ import annotations
 
 from ..errors import QuadhzdError
+from ..io.paths import check_distinct
 from .common import (
     MAX_GAIN,
     OK,
@@ -40,7 +41,7 @@ def measured_line(res):
 
 
 def cmd_analyze(args):
-    from .. import api
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
 
     if args.measure is not None and (args.epsilon is not None or args.nominal):
         raise QuadhzdError("--measure mujoco: measures the file's own controller as playback "
@@ -84,10 +85,9 @@ def check_law_flags(args):
 def stabilize_options(args):
     """The :class:`quadhzd.StabilizeOptions` of the flags, every output checked before any work
     (the default output: ``<stem>_stable.npz`` in the current folder)."""
-    from .. import api
-    from ..io.paths import check_distinct
-    from ..playback.validate import default_mode
-    from ..stability.gait_stability import default_output
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
+    from ..playback.validate import default_mode  # the playback package (CasADi, Pinocchio, SciPy)
+    from ..stability.gait_stability import default_output  # the stability layer (cvxpy)
 
     inputs = [args.gait]
     output = check_out(args, args.output or default_output(args.gait), "-o/--output", inputs,
@@ -141,7 +141,7 @@ def failure_line(args, res):
 
 
 def cmd_stabilize(args):
-    from .. import api
+    from .. import api  # the public API: loaded by the commands that call it (fast --help)
 
     options = stabilize_options(args)
     gait, robot = gait_and_robot(args.gait)  # bad file -> exit 2 before any computation
