@@ -64,15 +64,6 @@ LEAVES = {"viz": {"api", ROOT, "cli"}, "playback": {"api", ROOT, "cli"}, "librar
 # package
 STARTUP = {"api": "the public API (its option and result dataclasses): 50 ms more on `quadhzd --help` "
                   "and on the commands that do not call it (robots, export, info, library, animate)"}
-# modules whose imports inside functions (of quadhzd modules) are not gone through yet: 156 of
-# the 190 such imports; each is to move to the top or say why (issue 28, item 5), and the
-# list only shrinks (stability's modules left it when gait_stability was split, item 3)
-UNREVIEWED = {
-    "api.functions",
-    "library.build", "library.index", "library.library",
-    "playback.laws", "playback.margins", "playback.measure", "playback.reference",
-    "playback.robustness", "playback.run", "playback.validate",
-}
 
 
 # ------------------------------------------------------------------------------ the graph
@@ -366,26 +357,17 @@ def needless_local_imports(graph):
 
 
 def test_imports_inside_functions_give_their_reason(graph):
-    """Every import of a quadhzd module inside a function says why on its line or the line above
-    (the modules of :data:`UNREVIEWED` aside)."""
-    missing = sorted(x for mod, lines in missing_reasons(graph).items() if mod not in UNREVIEWED for x in lines)
+    """Every import of a quadhzd module inside a function says why on its line or the line above."""
+    missing = sorted(x for lines in missing_reasons(graph).values() for x in lines)
     assert not missing, "say why these imports are inside a function:\n" + "\n".join(missing)
 
 
 def test_imports_inside_functions_defer_a_heavy_import_or_break_a_cycle(graph):
     """An import of a quadhzd module inside a function is there because the imported module loads
     a third-party package the importing one does not, or because it loads the importing module (at
-    the top, the import would be a cycle); the modules of :data:`UNREVIEWED` aside."""
-    needless = sorted(x for mod, lines in needless_local_imports(graph).items() if mod not in UNREVIEWED
-                      for x in lines)
+    the top, the import would be a cycle)."""
+    needless = sorted(x for lines in needless_local_imports(graph).values() for x in lines)
     assert not needless, "move these imports to the top of their module:\n" + "\n".join(needless)
-
-
-def test_unreviewed_modules_are_still_unreviewed(graph):
-    """The allow-list only shrinks: each of its modules exists and still fails a check."""
-    assert UNREVIEWED <= set(graph.trees), sorted(UNREVIEWED - set(graph.trees))
-    done = UNREVIEWED - set(missing_reasons(graph)) - set(needless_local_imports(graph))
-    assert not done, f"these modules pass: drop them from UNREVIEWED: {sorted(done)}"
 
 
 def test_the_reason_checks_fail_on_a_needless_local_import(tmp_path):
@@ -401,6 +383,21 @@ def test_the_reason_checks_fail_on_a_needless_local_import(tmp_path):
     assert {(m, d) for m, d, _ in g.local} == {("a.x", "b.light"), ("a.x", "b.heavy"), ("a.x", "b.back")}
     assert missing_reasons(g) == {"a.x": {"a.x:2 from ..b import light"}}
     assert needless_local_imports(g) == {"a.x": {"a.x:2 from ..b import light"}}
+
+
+def test_the_reason_checks_see_lazy_names_and_the_cli_start_up(tmp_path):
+    """``from quadhzd import name`` of a lazy name of the front door imports the module that
+    defines it (here one that loads CasADi); the public API inside a command of ``cli/`` is not
+    needless (:data:`STARTUP`), inside a function of another package it is."""
+    g = Graph(_tree(tmp_path / "pkg", {
+        "__init__.py": '_LAZY = {"load": "quadhzd.m.heavy", **{n: "quadhzd.api" for n in ("run",)}}\n',
+        "m/__init__.py": "", "m/heavy.py": "import casadi\n", "api/__init__.py": "X = 1\n",
+        "cli/__init__.py": "", "b/__init__.py": "",
+        "cli/x.py": "def f():\n    from .. import load  # CasADi\n\n    return load\n\n\n"
+                    "def g():\n    from .. import api  # the public API\n\n    return api\n",
+        "b/y.py": "def g():\n    from .. import api  # the public API\n\n    return api\n"}))
+    assert {(m, d) for m, d, _ in g.local} == {("cli.x", "m.heavy"), ("cli.x", "api"), ("b.y", "api")}
+    assert needless_local_imports(g) == {"b.y": {"b.y:2 from .. import api"}}
 
 
 def test_only_the_model_layer_imports_pinocchio(graph):

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import OptionsError, QuadhzdError
 from ..io.gaitfile import Gait
+from ..io.paths import check_distinct, check_folder, check_output
 from .options import (
     AnalyzeOptions,
     PlaybackOptions,
@@ -93,7 +94,7 @@ def _robot(robot: RobotLike, gait: Gait, hint: Robot | None, emit: Emitter) -> R
         if hint is not None and getattr(hint, "name", None) == gait.robot:
             robot = hint
         else:
-            from ..model.robot import BUILTINS
+            from ..model.robot import BUILTINS  # Pinocchio (as above)
 
             if gait.robot not in BUILTINS:
                 raise QuadhzdError(f"robot: the gait's robot {gait.robot!r} is not a built-in one "
@@ -132,8 +133,6 @@ def _output(path, where, inputs):
     """``path`` (a file to write, or None) checked before any work."""
     if path is None:
         return None
-    from ..io.paths import check_output
-
     return check_output(path, where, [p for p in inputs if p is not None])
 
 
@@ -144,8 +143,6 @@ def _existing_folder(path, where, inputs):
         return None
     if not Path(path).is_dir():
         raise OptionsError(where.rpartition(".")[2], f"{where}: folder {path} does not exist")
-    from ..io.paths import check_folder
-
     return check_folder(path, where, [p for p in inputs if p is not None])
 
 
@@ -174,7 +171,7 @@ def _opt_events(emit):
     """The optimizer's events (:mod:`quadhzd.opt.callbacks`) as Progress (None: no callback)."""
     if not emit.active:
         return None
-    from ..opt.callbacks import Iteration, Note, StageDone
+    from ..opt.callbacks import Iteration, Note, StageDone  # CasADi: only once a gait is optimized
 
     def forward(event):
         if isinstance(event, Iteration):
@@ -200,9 +197,10 @@ def optimize(gait: str | GaitCycle | os.PathLike = "trot", robot: RobotLike = No
     :class:`~quadhzd.hybrid.GaitCycle` or a cycle JSON file; ``robot`` default the Vision 60;
     ``options``: :class:`~quadhzd.opt.ProblemOptions` (what is solved), ``solver``:
     :class:`~quadhzd.opt.SolverOptions` (how).  Nothing is written: ``result.save(path)``."""
+    # Pinocchio and CasADi (the robot, the optimizer): only once a gait is optimized
     from ..model.robot import Robot, load_robot
-    from ..opt import ProblemOptions, SolverOptions
-    from ..opt import optimize as solve
+    from ..opt import ProblemOptions, SolverOptions  # the same
+    from ..opt import optimize as solve  # the same
 
     emit = Emitter("optimize", callbacks)
     options = coerce(ProblemOptions, options, "options")
@@ -225,7 +223,7 @@ def optimize(gait: str | GaitCycle | os.PathLike = "trot", robot: RobotLike = No
                            f"path, got {type(robot).__name__}")
     if warm_gait is not None:
         _robot(rob, warm_gait, None, emit)
-        from ..hybrid import builtin_cycle
+        from ..hybrid import builtin_cycle  # CasADi and Pinocchio (as above)
 
         want = cycle if cycle is not None else builtin_cycle(name)
         domains = [d.name for d in warm_gait.cycle.domains]
@@ -382,7 +380,6 @@ def playback(gait: GaitLike, robot: RobotLike = None, *, options: PlaybackOption
              callbacks: Callbacks = None) -> PlaybackResult:
     """``gait``'s controller (default: the law it is certified for, else pd) in MuJoCo (the
     ``mujoco`` extra); writes ``options.csv`` / ``png`` only when given."""
-    from ..io.paths import check_distinct
     from ..playback import playback as play  # MuJoCo
 
     opts = coerce(PlaybackOptions, options, "options")
@@ -419,8 +416,9 @@ def robustness(gait: GaitLike, robot: RobotLike = None, *, options: RobustnessOp
     """The fixed suite of disturbances in MuJoCo (pushes, ground steps, payload, friction,
     mass mismatch, sensor noise), or with ``options.margins`` the largest disturbance of each
     family survived; writes a CSV and a picture into ``options.output`` only when given."""
+    # the playback package (CasADi, Pinocchio, SciPy; MuJoCo in its runs): only when asked
     from ..playback.margins import check_families, find_margins, parse_scenarios, write_margins_csv
-    from ..playback.robustness import CONTROLLERS, run_suite, select_scenarios
+    from ..playback.robustness import CONTROLLERS, run_suite, select_scenarios  # the same
 
     opts = coerce(RobustnessOptions, options, "options")
     emit = Emitter("robustness", callbacks)
@@ -432,8 +430,6 @@ def robustness(gait: GaitLike, robot: RobotLike = None, *, options: RobustnessOp
              else [f"{stem}_robustness.csv", f"{stem}_robustness.png"])
     folder = None
     if opts.output is not None:
-        from ..io.paths import check_folder
-
         folder = check_folder(opts.output, "RobustnessOptions.output",
                               [p for p in [src] if p is not None], names)
     robot = _robot(robot, g, hint, emit)
@@ -462,7 +458,7 @@ def robustness(gait: GaitLike, robot: RobotLike = None, *, options: RobustnessOp
         folder.mkdir(exist_ok=True)
         paths = [folder / n for n in names]
         if opts.margins:
-            from ..playback.margins import plot_margins
+            from ..playback.margins import plot_margins  # the playback package (as above)
 
             write_margins_csv([res], paths[0])
             plot_margins([res], paths[1])
@@ -491,8 +487,6 @@ def plot(gait: GaitLike, robot: RobotLike = None, *, options: PlotOptions | Mapp
     g, src, _ = _gait(gait)
     folder = None
     if opts.output is not None:
-        from ..io.paths import check_folder
-
         folder = check_folder(opts.output, "PlotOptions.output", [p for p in [src] if p is not None])
     emit.start(f"{g.robot} {g.gait}: drawing {opts.kind}")
     if opts.kind == "all":

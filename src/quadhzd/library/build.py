@@ -37,7 +37,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..errors import OptionsError, QuadhzdError
-from ..opt import ProblemOptions, SolverOptions
+from ..hybrid import GAITS, builtin_cycle, gait_defaults
+from ..io.files import atomic_write
+from ..io.gaitfile import Gait
+from ..io.numbers import NumberError, parse_number, shown
+from ..model.robot import load_robot
+from ..opt import GaitSolver, ProblemOptions, SolverOptions
 from .index import Index, entry_key, gait_file_name, gait_numbers, speed_key, speed_label
 
 QUEUE_POLL = 0.2  # s between looks at the result queue
@@ -52,8 +57,6 @@ def parse_speeds(text) -> list:
     text = str(text).strip()
 
     def number(s):
-        from ..io.numbers import NumberError, parse_number, shown
-
         try:
             return parse_number(s, 0.0)
         except NumberError as exc:
@@ -207,8 +210,6 @@ _ROBOTS: dict = {}
 
 def _robot(spec):
     if spec not in _ROBOTS:
-        from ..model.robot import load_robot
-
         _ROBOTS[spec] = load_robot(spec)
     return _ROBOTS[spec]
 
@@ -222,8 +223,6 @@ def gait_bytes(gait) -> bytes:
 
 
 def gait_from_bytes(data):
-    from ..io.gaitfile import Gait
-
     with tempfile.TemporaryDirectory(prefix="quadhzd-lib-") as tmp:
         path = Path(tmp) / "g.npz"
         path.write_bytes(data)
@@ -280,8 +279,6 @@ def solve_chain(chain: Chain, queue_name: str | None = None, sink=None) -> list:
         _quiet_client_teardown()
         queue = Queue(queue_name)
         sink = queue.put
-    from ..opt import GaitSolver
-
     robot = _robot(chain.robot)
     options = ProblemOptions(**chain.options)
     solver = SolverOptions(**chain.solver)
@@ -359,7 +356,7 @@ def _nodes(options):
 
 
 def _stabilize(gait, robot, chain, msg, speed):
-    from ..stability.gait_stability import stabilize
+    from ..stability.gait_stability import stabilize  # the stability layer (cvxpy): only with --stabilize
 
     try:
         # this already runs in one of the library's worker processes (one per core): its
@@ -384,8 +381,6 @@ def library_digest(options: ProblemOptions) -> str:
 
 def _start_speed(gait, speeds, start):
     if start is None:
-        from ..hybrid import builtin_cycle, gait_defaults
-
         start = gait_defaults(builtin_cycle(gait))[1]
     return min(speeds, key=lambda s: (abs(s - start), -s))
 
@@ -458,9 +453,6 @@ def split_chain(chain) -> list:
 def plan(directory, robots, gaits, speeds, options, solver, start=None, stabilize=None,
          retry_failed=False, continuation=True):
     """(index, chains, total, skipped): what :func:`build` would solve."""
-    from ..hybrid import GAITS
-    from ..model.robot import load_robot
-
     if not speeds:
         raise OptionsError("speeds", "speeds: no speeds to solve")
     for g in gaits:
@@ -686,6 +678,4 @@ def _drain(queue):
 
 
 def _write_bytes(path, data):
-    from ..io.files import atomic_write
-
     atomic_write(path, lambda fh: fh.write(data))

@@ -61,6 +61,8 @@ import numpy as np
 
 from ..errors import LibraryIndexError, QuadhzdError
 from ..io.files import atomic_write
+from ..io.numbers import parse_number
+from ..opt.options import MAX
 
 INDEX_NAME = "index.csv"
 COLUMNS = ("robot", "urdf_sha256", "gait", "speed", "status", "cost", "cost_of_transport",
@@ -143,15 +145,11 @@ def _parse(name, text):
     """The value of the cell ``text`` of column ``name`` (None if empty); a number is checked by
     :func:`quadhzd.io.numbers.parse_number` (finite, in range, bounded digits): a
     :class:`~quadhzd.io.numbers.NumberError` names what was expected."""
-    from ..io.numbers import parse_number
-
     if text == "":
         return None
     if name in FLOATS:
         high = None
         if name == "speed":
-            from ..opt.options import MAX
-
             high = MAX["speed"]
         return parse_number(text, 0.0 if name in NONNEGATIVE else None, high)
     if name in INTS:

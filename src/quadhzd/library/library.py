@@ -18,7 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import opt  # opt.optimize looked up at each call: a caller (or a test) may replace it
 from ..errors import OptionsError, QuadhzdError
+from ..io.gaitfile import Gait, contact_summary
+from ..io.parts import Provenance
+from ..model.robot import load_robot
+from ..opt import ProblemOptions, SolverOptions
+from ..opt.verify import check_gait
 from .index import COLUMNS, Index, cost_of_transport, integral_u2, speed_key, speed_label
 
 
@@ -94,8 +100,6 @@ class Library:
                        and (status is None or r["status"] == status)), key=lambda r: r["speed"])
 
     def load(self, row):
-        from ..io.gaitfile import Gait
-
         return Gait.load(self.index.file(row))
 
     def summary(self) -> dict:
@@ -200,10 +204,6 @@ class Library:
     def feasibility(self, gait, speed, robot=None, direct=True, solver=None) -> FeasibilityReport:
         """Pinocchio re-check residuals of :meth:`gait_at` and, with ``direct``, of a direct
         solve at ``speed`` (the library's problem, warm started from the nearer neighbour)."""
-        from ..model.robot import load_robot
-        from ..opt import ProblemOptions, SolverOptions, optimize
-        from ..opt.verify import check_gait
-
         lo, hi, w = self.neighbours(gait, speed, robot)
         g = self.gait_at(gait, speed, robot)
         robot_obj = load_robot(lo["robot"])
@@ -219,7 +219,7 @@ class Library:
             near = self.load(lo if w <= 0.5 else hi)
             options = replace(ProblemOptions.from_dict(near.solve.options or {}), speed=float(speed))
             t0 = time.perf_counter()
-            res = optimize(robot_obj, gait, options, solver or SolverOptions(), warm=near)
+            res = opt.optimize(robot_obj, gait, options, solver or SolverOptions(), warm=near)
             rep.direct_time = time.perf_counter() - t0
             rep.direct_success = bool(res.success)
             d = res.gait
@@ -234,9 +234,6 @@ class Library:
 def blend(a, b, w, speed, sources=None):
     """``(1 - w) a + w b`` of two gaits of one problem (same cycle, nodes, degree): alpha and
     durations, and the trajectories in normalized time (see the module doc)."""
-    from ..io.gaitfile import Gait, contact_summary
-    from ..io.parts import Provenance
-
     if a.q.shape != b.q.shape or a.alpha.shape != b.alpha.shape or not np.array_equal(a.domain, b.domain):
         raise QuadhzdError("interpolation: the two entries have different grids (nodes or degree)")
     if a.cycle.to_dict() != b.cycle.to_dict():

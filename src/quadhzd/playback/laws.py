@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import QuadhzdError
+from ..hybrid import mirror_feet
 from ..model.contact import ContactModel
 from ..sim.control import CONTACT_MAX_FRAC, CONTACT_MIN_FRAC, LIFT_FORCE_FRAC  # noqa: F401
 from ..sim.runs import OUTPUT_LAWS
@@ -222,8 +223,6 @@ class VCController:
 
     def domain(self, v, half):
         """Physical (stance feet, motor mask) of domain v in half ``half``."""
-        from ..hybrid import mirror_feet
-
         stance, mask = self.out.stance[v], self.out.masks[v]
         if half:
             return mirror_feet(stance), self.mirror.motors(mask)

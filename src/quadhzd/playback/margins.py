@@ -59,8 +59,10 @@ import numpy as np
 
 from ..errors import QuadhzdError
 from ..io.files import atomic_write
+from ..io.gaitfile import Gait
 from ..model.robot import robot_ref
-from .robustness import CONTROLLERS, SCENARIOS, Scenario, check_controllers
+from ..sim.pools import shutdown_pool
+from .robustness import CONTROLLERS, SCENARIOS, Scenario, _task, check_controllers
 
 MARGIN_PUSH_WINDOW = 0.1  # s: a margin push acts over 0.1 s
 MARGIN_PUSH_START = 5.0  # s: the first push phase (at most a quarter of the run)
@@ -462,8 +464,6 @@ def _drive(specs, evaluate, workers, progress):
     wall)}, rows in the order run)."""
     from concurrent.futures import ProcessPoolExecutor
 
-    from ..sim.pools import shutdown_pool
-
     cache, order = {}, []
     gens = {i: _search(sp.family.name, sp.top, sp.survive_at) for i, sp in enumerate(specs)}
     stats = {i: [0, 0.0] for i in gens}
@@ -505,8 +505,6 @@ def _drive(specs, evaluate, workers, progress):
 
 def _evaluate_playback(gait_path, ref, seconds, controller, scenario):
     """One MuJoCo run (:func:`quadhzd.playback.robustness._task`): (SuiteRow, wall seconds)."""
-    from .robustness import _task
-
     t = time.perf_counter()
     row = _task(gait_path, ref, scenario, controller, seconds)
     return row, time.perf_counter() - t
@@ -521,8 +519,6 @@ def find_margins(gait, robot, controllers=CONTROLLERS, families=None, seconds=20
     for the workers); ``workers`` processes run the playbacks of a round side by side, with the
     same answers for every count.  ``progress(line)`` after every run.  ``evaluate(controller,
     scenario) -> (row, wall)`` replaces the MuJoCo run (a picklable function, for tests)."""
-    from ..io.gaitfile import Gait
-
     controllers = check_controllers(controllers)
     families = check_families(families)
     if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):

@@ -23,6 +23,8 @@ import numpy as np
 
 from ..errors import QuadhzdError
 from ..model.section import keep, normalize_state
+from .robustness import Scenario
+from .run import playback
 
 PUSH = 2.0  # N s
 PUSH_TIME = 3.0  # s: after the start's transient
@@ -69,9 +71,6 @@ def measure_contraction(gait, robot, law="vc", *, push=PUSH, push_time=PUSH_TIME
                         half_cycles=HALF_CYCLES, timestep=0.0005) -> Contraction:
     """The per-half-cycle contraction of ``law`` (``pd``, ``vc``, ``vc+ff``, ``io``) in MuJoCo after a
     forward shove of ``push`` N s (see the module docstring)."""
-    from .robustness import Scenario
-    from .run import playback
-
     if not (math.isfinite(push) and push > 0):
         raise QuadhzdError(f"push must be a positive number of N s, got {push!r}")
     if int(half_cycles) != half_cycles or half_cycles < 2:

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import QuadhzdError
-from ..model.bezier import basis_matrix
+from ..model.bezier import basis_matrix, bezier_time
+from ..sim.runs import FeedForward, StoredOrbit, controller_kind
 
 BEZIER_TOL = 0.02  # rad: max |B_v(tau_k) - q_a,k| over the rows for "auto" to use the Bezier
 
@@ -135,8 +136,6 @@ class GaitOutputs:
     """
 
     def __init__(self, gait, robot):
-        from ..sim.runs import FeedForward, StoredOrbit, controller_kind
-
         if list(gait.layout.actuated) != list(robot.actuated_names):
             raise QuadhzdError("vc/io playback needs the gait's actuated joints in the robot's order")
         cycle = gait.cycle
@@ -183,8 +182,6 @@ class GaitOutputs:
             return b + db * (s - tv), db, np.zeros_like(ddb)
         if self.orbit is not None:
             return self.orbit.desired(v, s, self.H[v])
-        from ..model.bezier import bezier_time
-
         return bezier_time(self.alpha[v], s, self.durations[v])
 
     def edge(self, v):

@@ -98,7 +98,12 @@ import numpy as np
 
 from ..errors import QuadhzdError
 from ..io.files import atomic_write
-from ..model.robot import robot_ref
+from ..io.gaitfile import Gait
+from ..model.robot import load_robot, robot_ref
+from ..sim.pools import process_pool
+from .run import playback
+from .scene import DEFAULT_FOOT_RADIUS, _strip_urdf
+from .scene import _mujoco as _scene_mujoco
 
 CONTROLLERS = ("pd", "vc", "io")  # the default set of a suite or a margin search
 KNOWN_CONTROLLERS = ("pd", "vc", "vc+ff", "io")  # every law playback runs
@@ -111,9 +116,7 @@ STEP_BELOW = 0.05  # m: the boxes reach this far below the ground plane
 
 
 def _mujoco():
-    from .scene import _mujoco as load
-
-    return load()
+    return _scene_mujoco()
 
 
 @dataclass(frozen=True)
@@ -192,8 +195,6 @@ class Scenario:
             return None
         start = np.asarray(robot.q_nominal if start is None else start, float)
         if plane_z is None:
-            from .scene import DEFAULT_FOOT_RADIUS, _strip_urdf
-
             plane_z = -float(_strip_urdf(robot)[1] or DEFAULT_FOOT_RADIUS)
         yaw = float(start[3])
         fwd = np.array([math.cos(yaw), math.sin(yaw)])
@@ -535,10 +536,6 @@ _CACHE: dict[tuple, tuple] = {}
 
 def _task(gait_path, robot_ref, scenario, controller, seconds):
     """One run in a worker process (the gait and robot loaded once per process)."""
-    from ..io.gaitfile import Gait
-    from ..model.robot import load_robot
-    from .run import playback
-
     st = os.stat(gait_path)  # a file replaced under the same name is loaded again
     key = (str(gait_path), st.st_mtime_ns, st.st_size, robot_ref)
     if key not in _CACHE:
@@ -567,8 +564,6 @@ def run_suite(gait, robot, controllers=CONTROLLERS, scenarios=None, seconds=20.0
     is saved to a temporary file first; the robot is reloaded by its built-in name or URDF
     path).  ``progress(line)`` is called once per finished run.
     """
-    from ..io.gaitfile import Gait
-
     controllers = check_controllers(controllers)
     scenarios = select_scenarios(scenarios)
     if not seconds > 0:
@@ -583,8 +578,6 @@ def run_suite(gait, robot, controllers=CONTROLLERS, scenarios=None, seconds=20.0
                               controllers, scenarios)
     rows = {}
     if workers == 1 or len(tasks) == 1:
-        from .run import playback
-
         for k, (s, c) in enumerate(tasks, 1):
             row = _row(playback(gait_obj, robot, seconds=seconds, controller=c, scenario=s),
                        s.name, c)
@@ -593,8 +586,6 @@ def run_suite(gait, robot, controllers=CONTROLLERS, scenarios=None, seconds=20.0
                 progress(_progress_line(k, len(tasks), row))
     else:
         from concurrent.futures import as_completed
-
-        from ..sim.pools import process_pool
 
         with tempfile.TemporaryDirectory(prefix="quadhzd_robustness_") as tmp:
             if path is None:

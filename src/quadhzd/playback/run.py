@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import OptionsError, QuadhzdError
+from ..hybrid import mirror_feet
 from ..io.files import atomic_write
 from ..sim.control import G, default_gains
 from ..sim.runs import OUTPUT_LAWS as VC_LAWS  # the PD laws on the outputs (PD in the actuators)
@@ -318,7 +319,6 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
                 elif feet and s >= CONTACT_MIN_FRAC * tv:
                     foot = feet[0]
                     if half:
-                        from ..hybrid import mirror_feet
                         foot = mirror_feet([foot])[0]
                     f = dyn.foot_forces(data)[foot]
                     if (strike and f > STRIKE_FORCE) or (not strike and f < lift_force):

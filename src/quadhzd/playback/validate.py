@@ -21,6 +21,8 @@ import time
 from dataclasses import dataclass, field
 
 from ..errors import OptionsError
+from .margins import find_margins, kept_walking, parse_scenarios
+from .robustness import run_suite
 
 MODES = ("quick", "margins", "none")
 QUICK_SCENARIOS = ("nominal", "push_forward=10", "push_lateral=10", "step_up=0.02",
@@ -134,9 +136,6 @@ def physics_check(before, after, robot, *, mode="quick", law="io", law_before=No
     input ran until now); a :class:`PhysicsCheck` (``mode`` of :data:`MODES`).  A quick
     scenario is survived as a margin's run is (:func:`~quadhzd.playback.margins.kept_walking`:
     no fall, at least half the designed speed)."""
-    from .margins import find_margins, kept_walking, parse_scenarios
-    from .robustness import run_suite
-
     mode = check_mode(mode)
     say = log or (lambda _m: None)
     seconds = float(QUICK_SECONDS if seconds is None else seconds)
