@@ -256,7 +256,7 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
     rp = RobotPoincare.from_gait(gait, robot=robot, epsilon=epsilon, liftoff=liftoff,
                                  structure=structure)
     times = {}
-    if stored is not None:
+    if xi is not None:  # a stored controller (stored_controller gives its xi as an array)
         c = gait.controller
         if xi.size != rp.xi_structure.size or (
                 c.xi_structure is not None
