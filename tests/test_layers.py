@@ -15,7 +15,9 @@ modules import them), and only the front door and the CLI import the public API 
 An import inside a function defers a heavy import (a third-party package the importing module
 does not load yet: CasADi, Pinocchio, matplotlib, MuJoCo, cvxpy, dask, ...) or breaks a genuine
 cycle (the imported module imports the importing one), and says which on its line or the line
-above.
+above; in ``cli/``, the public API counts as heavy (:data:`STARTUP`: only the commands that call
+it load it, and ``quadhzd --help`` stays fast).  ``from quadhzd import name`` of a lazy name of
+the front door imports the module that defines it.
 """
 
 import ast
@@ -57,17 +59,11 @@ ROBOT_FREE = {"stability.core", "model.section", "model.bezier", "errors", "_ver
               "opt.transcription", "opt.compiled"}
 LEAVES = {"viz": {"api", ROOT, "cli"}, "playback": {"api", ROOT, "cli"}, "library": {"api", ROOT, "cli"},
           "api": {ROOT, "cli"}, "cli": set()}
-# modules whose imports inside functions (of quadhzd modules) are not gone through yet: 156 of
-# the 190 such imports; each is to move to the top or say why (issue 28, item 5), and the
-# list only shrinks (stability's modules left it when gait_stability was split, item 3)
-UNREVIEWED = {
-    "api.functions",
-    "cli.app", "cli.common", "cli.export", "cli.gait", "cli.library", "cli.pictures", "cli.robot",
-    "cli.sim", "cli.stability",
-    "library.build", "library.index", "library.library",
-    "playback.laws", "playback.margins", "playback.measure", "playback.reference",
-    "playback.robustness", "playback.run", "playback.validate",
-}
+# quadhzd modules that cli/ imports only inside the commands that call them, each with its
+# measured cost (python -X importtime, once the parser is built): there, as heavy as a third-party
+# package
+STARTUP = {"api": "the public API (its option and result dataclasses): 50 ms more on `quadhzd --help` "
+                  "and on the commands that do not call it (robots, export, info, library, animate)"}
 
 
 # ------------------------------------------------------------------------------ the graph
@@ -99,10 +95,21 @@ def _walk(tree):
     yield from visit(tree, False, False)
 
 
-def _targets(mod, tree, node, names):
+def _lazy(trees):
+    """name -> dotted module of the front door's lazy names (its ``_LAZY`` table): ``from
+    quadhzd import load_robot`` loads ``model.robot``, not only the front door."""
+    for node in getattr(trees.get(ROOT), "body", ()):
+        if isinstance(node, ast.Assign) and [ast.unparse(t) for t in node.targets] == ["_LAZY"]:
+            table = eval(compile(ast.Expression(node.value), "_LAZY", "eval"), {})  # literals only
+            return {k: v.removeprefix("quadhzd.") for k, v in table.items()}
+    return {}
+
+
+def _targets(mod, tree, node, names, lazy=None):
     """What one import statement imports: quadhzd modules by dotted name (``from pkg import x``
     is the module ``pkg.x`` when there is one, else ``pkg``; the top-level package is
-    :data:`ROOT`) and third-party roots as ``("ext", root)``."""
+    :data:`ROOT`, a lazy name of it the module that defines the name, :func:`_lazy`) and
+    third-party roots as ``("ext", root)``."""
     if isinstance(node, ast.Import):
         return [a.name.removeprefix("quadhzd").lstrip(".") or ROOT
                 if a.name == "quadhzd" or a.name.startswith("quadhzd.") else ("ext", a.name.split(".")[0])
@@ -117,7 +124,7 @@ def _targets(mod, tree, node, names):
     out = []
     for a in node.names:
         sub = f"{base}.{a.name}" if base else a.name
-        out.append(sub if sub in names else base or ROOT)
+        out.append(sub if sub in names else (lazy or {}).get(a.name, ROOT) if not base else base)
     return out
 
 
@@ -137,6 +144,7 @@ class Graph:
     def __init__(self, src=SRC):
         self.trees = dict(_modules(src))
         names = set(self.trees)
+        lazy = {k: v for k, v in _lazy(self.trees).items() if v in names}
         self.ours, self.other = {}, {}
         self.loads, self.loads_ext = {}, {}  # at import time: quadhzd modules, third-party roots
         self.local = []  # (module, imported module, import statement) inside a function
@@ -146,7 +154,7 @@ class Graph:
             loads = {ROOT, *(".".join(mod.split(".")[:k]) for k in range(1, mod.count(".") + 1))} - {mod}
             loads_ext = set()
             for node, in_function, typing_only in _walk(tree):
-                for t in _targets(mod, tree, node, names):
+                for t in _targets(mod, tree, node, names, lazy):
                     if isinstance(t, tuple):
                         other.add(t[1])
                         if not in_function and not typing_only and t[1] not in std:
@@ -337,36 +345,29 @@ def missing_reasons(graph):
 
 def needless_local_imports(graph):
     """module -> its imports of quadhzd modules inside functions that neither defer a heavy import
-    (the imported module loads no third-party package the importing one does not) nor break a
-    cycle (the imported module does not load the importing one): they belong at the top."""
+    (the imported module loads no third-party package the importing one does not, nor, in
+    ``cli/``, a module of :data:`STARTUP` it does not) nor break a cycle (the imported module
+    does not load the importing one): they belong at the top."""
     out = {}
     for mod, dep, node in graph.local:
-        if not graph.heavy(dep) - graph.heavy(mod) and mod not in graph.closure(dep):
+        startup = set(STARTUP) & graph.closure(dep) - graph.closure(mod) if _package(mod) == "cli" else set()
+        if not graph.heavy(dep) - graph.heavy(mod) and not startup and mod not in graph.closure(dep):
             out.setdefault(mod, set()).add(f"{mod}:{node.lineno} {ast.unparse(node)}")
     return out
 
 
 def test_imports_inside_functions_give_their_reason(graph):
-    """Every import of a quadhzd module inside a function says why on its line or the line above
-    (the modules of :data:`UNREVIEWED` aside)."""
-    missing = sorted(x for mod, lines in missing_reasons(graph).items() if mod not in UNREVIEWED for x in lines)
+    """Every import of a quadhzd module inside a function says why on its line or the line above."""
+    missing = sorted(x for lines in missing_reasons(graph).values() for x in lines)
     assert not missing, "say why these imports are inside a function:\n" + "\n".join(missing)
 
 
 def test_imports_inside_functions_defer_a_heavy_import_or_break_a_cycle(graph):
     """An import of a quadhzd module inside a function is there because the imported module loads
     a third-party package the importing one does not, or because it loads the importing module (at
-    the top, the import would be a cycle); the modules of :data:`UNREVIEWED` aside."""
-    needless = sorted(x for mod, lines in needless_local_imports(graph).items() if mod not in UNREVIEWED
-                      for x in lines)
+    the top, the import would be a cycle)."""
+    needless = sorted(x for lines in needless_local_imports(graph).values() for x in lines)
     assert not needless, "move these imports to the top of their module:\n" + "\n".join(needless)
-
-
-def test_unreviewed_modules_are_still_unreviewed(graph):
-    """The allow-list only shrinks: each of its modules exists and still fails a check."""
-    assert UNREVIEWED <= set(graph.trees), sorted(UNREVIEWED - set(graph.trees))
-    done = UNREVIEWED - set(missing_reasons(graph)) - set(needless_local_imports(graph))
-    assert not done, f"these modules pass: drop them from UNREVIEWED: {sorted(done)}"
 
 
 def test_the_reason_checks_fail_on_a_needless_local_import(tmp_path):
@@ -382,6 +383,21 @@ def test_the_reason_checks_fail_on_a_needless_local_import(tmp_path):
     assert {(m, d) for m, d, _ in g.local} == {("a.x", "b.light"), ("a.x", "b.heavy"), ("a.x", "b.back")}
     assert missing_reasons(g) == {"a.x": {"a.x:2 from ..b import light"}}
     assert needless_local_imports(g) == {"a.x": {"a.x:2 from ..b import light"}}
+
+
+def test_the_reason_checks_see_lazy_names_and_the_cli_start_up(tmp_path):
+    """``from quadhzd import name`` of a lazy name of the front door imports the module that
+    defines it (here one that loads CasADi); the public API inside a command of ``cli/`` is not
+    needless (:data:`STARTUP`), inside a function of another package it is."""
+    g = Graph(_tree(tmp_path / "pkg", {
+        "__init__.py": '_LAZY = {"load": "quadhzd.m.heavy", **{n: "quadhzd.api" for n in ("run",)}}\n',
+        "m/__init__.py": "", "m/heavy.py": "import casadi\n", "api/__init__.py": "X = 1\n",
+        "cli/__init__.py": "", "b/__init__.py": "",
+        "cli/x.py": "def f():\n    from .. import load  # CasADi\n\n    return load\n\n\n"
+                    "def g():\n    from .. import api  # the public API\n\n    return api\n",
+        "b/y.py": "def g():\n    from .. import api  # the public API\n\n    return api\n"}))
+    assert {(m, d) for m, d, _ in g.local} == {("cli.x", "m.heavy"), ("cli.x", "api"), ("b.y", "api")}
+    assert needless_local_imports(g) == {"b.y": {"b.y:2 from .. import api"}}
 
 
 def test_only_the_model_layer_imports_pinocchio(graph):

@@ -81,16 +81,14 @@ def test_the_input_is_played_once_for_several_results(robot, walks, monkeypatch)
     """``reuse``: a second result against the same input takes the first check's input
     measurement (its rows and verdicts) instead of playing the input again; a check of another
     law or run length is refused."""
-    from quadhzd.playback import robustness
-
     calls = []
-    real = robustness.run_suite
+    real = va.run_suite
 
     def counting(gait, *a, **kw):
         calls.append(gait)
         return real(gait, *a, **kw)
 
-    monkeypatch.setattr(robustness, "run_suite", counting)
+    monkeypatch.setattr(va, "run_suite", counting)
     first = va.physics_check(*walks, robot, mode="quick", law="vc", seconds=1.5)
     assert calls == [walks[0], walks[1]]
     second = va.physics_check(walks[0], walks[0], robot, mode="quick", law="vc", seconds=1.5,
