@@ -288,9 +288,9 @@ def test_gain_scan_stops_below_the_gentlest_gain_that_meets_the_target(gait, mon
     monkeypatch.setattr(synthesis, "analyze", fake_analyze)
     monkeypatch.setattr(synthesis, "RobotPoincare", FakePoincare)
     monkeypatch.setattr(synthesis, "_fixed_point", lambda g, ph, x, **kw: SimpleNamespace(
-        x=np.zeros(n), residual=0.0, iterations=1))
-    monkeypatch.setattr(synthesis, "_linearize", lambda g, ph, x, rtol: SimpleNamespace(
-        A=np.diag([radii[ph]] + [0.0] * (n - 1))))
+        x=np.zeros(n), residual=0.0, iterations=1, orbit=None))
+    monkeypatch.setattr(synthesis, "_linearize", lambda g, ph, x, rtol, orbit=None:
+                        SimpleNamespace(A=np.diag([radii[ph]] + [0.0] * (n - 1))))
     lines = []
     with pytest.raises(Kept) as exc:
         stabilize(gait, target=0.9, epsilons=tuple(float(e) for e in radii), log=lines.append,

@@ -207,9 +207,12 @@ def stored_controller(gait):
     return np.asarray(c.xi, float).reshape(-1), structure
 
 
-def _linearize(gait, phases, x, rtol):
+def _linearize(gait, phases, x, rtol, orbit=None):
+    """The Jacobian of the return map at ``x`` (:func:`hf.linearize` at ``rtol``), along
+    ``orbit`` (a flow from ``x``, e.g. the converged one of a Newton solve) when given, else
+    along a flow at ``rtol``; at 1e-12 on a new flow if that fails."""
     try:
-        return hf.linearize(phases, x, rtol=rtol, atol=rtol)
+        return hf.linearize(phases, x, rtol=rtol, atol=rtol, orbit=orbit)
     except hf.HybridFlowError:  # e.g. a near-grazing event missed at the looser tolerance
         try:
             return hf.linearize(phases, x, rtol=1e-12, atol=1e-12)

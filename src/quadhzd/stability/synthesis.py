@@ -147,7 +147,10 @@ def scan_gains(g, *, target, epsilons, liftoff, structure, robot, say):
                         f"{fp.residual:.1e}); skipped")
                     continue
                 fx, steps = fp.x, fp.iterations
-                rho_e = spectral_radius(rp_e.reduce(_linearize(g, ph, fx, 1e-10).A))
+                # along the Newton solve's last flow (from fx, at 1e-12): no flow of its own
+                # (at 1e-10 the low gains' flows can collapse their step size, 50,000
+                # evaluations before the 1e-12 retry)
+                rho_e = spectral_radius(rp_e.reduce(_linearize(g, ph, fx, 1e-10, fp.orbit).A))
         except QuadhzdError as exc:  # the reason only: the hint comes once, at the end
             say(f"[epsilon] {e:g}: {getattr(exc, 'reason', exc)}")
             if scan:  # lower gains only get worse: stop the scan here

@@ -508,6 +508,7 @@ class FixedPoint:
     iterations: int
     converged: bool
     history: list = field(default_factory=list)
+    orbit: FlowResult | None = None  # the flow from ``x`` (at the fixed point's rtol) when converged
 
 
 def fixed_point(phases: Sequence[Phase], x_guess, tol=1e-10, max_iter=30, rtol=1e-12,
@@ -525,6 +526,8 @@ def fixed_point(phases: Sequence[Phase], x_guess, tol=1e-10, max_iter=30, rtol=1
     variational equations along that flow at ``max(rtol, jacobian_rtol)`` (a step needs the
     Jacobian to a few digits only: Newton stays quadratic until the residual is near the
     Jacobian's error, far below ``tol`` here), and not at all once the residual meets ``tol``.
+    A converged result keeps that last flow from ``x`` (``orbit``): a linearization at the fixed
+    point can run along it (:func:`linearize` ``orbit=``) instead of integrating the cycle again.
     """
     x = np.asarray(x_guess, dtype=float).reshape(-1).copy()
     hist = []
@@ -536,7 +539,7 @@ def fixed_point(phases: Sequence[Phase], x_guess, tol=1e-10, max_iter=30, rtol=1
         res = float(np.linalg.norm(r))
         hist.append(res)
         if res < tol:
-            return FixedPoint(x, res, it, True, hist)
+            return FixedPoint(x, res, it, True, hist, orbit)
         if it == max_iter or not math.isfinite(res):
             break
         lin = linearize(phases, x, rtol=jrtol, atol=jatol, method=method, orbit=orbit)
