@@ -155,7 +155,8 @@ def _checked_law(law, robust, robust_iter):
 def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS, output=None,
               record=False, liftoff="force", structure="body+leg", radius0=0.5, scale=1.0,
               log=print, check_steps=20, check_pushes=(0.001, 0.01),
-              region=True, region_directions=3, analysis: Analysis | None = None,
+              region=True, region_directions=3, region_search="bisect",
+              analysis: Analysis | None = None,
               bmi_options=None, save=True, save_failed=None, robot=None,
               workers=None, physics=None, allow_worse=False, law="io",
               x_guess=None, robust=None, robust_iter=3, executor=None) -> StabilizeReport:
@@ -177,7 +178,9 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
        ``check_pushes`` (:func:`quadhzd.sim.runs.push_state`); every run must converge
        (:func:`converged`).  If one does not, the status is "not_converged" and nothing that
        claims stability is written (``save_failed`` may name a file whose metadata says so).
-    5. ``region``: :func:`region_estimate`, stored in the file.
+    5. ``region``: :func:`region_estimate` (``region_directions`` directions, its sizes by
+       ``region_search``: "bisect", or "sweep" every size up to the first that fails), stored
+       in the file.
     6. ``physics``: a check of the result against its input in an engine we did not write,
        ``physics(input, result, robot, law=, workers=, log=)`` returning an object with
        ``worse``, ``lines()`` and ``as_dict()`` (:func:`quadhzd.playback.validate.physics_for`:
@@ -231,7 +234,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
                             robot=robot, physics=physics, allow_worse=allow_worse, say=say,
                             workers=workers, max_iter=max_iter, bmi_options=bmi_options,
                             x_guess=x_guess, region=region, region_directions=region_directions,
-                            robust=robust, robust_iter=robust_iter, executor=executor)
+                            region_search=region_search, robust=robust,
+                            robust_iter=robust_iter, executor=executor)
     t_all = time.perf_counter()
     # 1-2. analysis and the IO gain: the analysis at the one gain given, or a scan of gains
     if epsilon is not None or not epsilons or analysis is not None:
@@ -256,7 +260,8 @@ def stabilize(gait, *, target=0.9, max_iter=20, epsilon=None, epsilons=EPSILONS,
     rep.workers = check_runs(rep.gait, an.x_star, an.model.robot, rep, check_pushes=check_pushes,
                              check_steps=check_steps, region=region,
                              region_directions=region_directions, workers=workers,
-                             record=record, rho=rep.rho_after, say=say, executor=executor)
+                             record=record, rho=rep.rho_after, say=say, executor=executor,
+                             region_search=region_search)
     if not all(r.converged for r in rep.checks):
         rep.status = "not_converged"
     rep.gait = _record_checks(rep.gait, rep)

@@ -308,8 +308,8 @@ def _stable_gait(g, rp, an, xi, rho, eig, res, rep):
 
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
                  physics, allow_worse, say, workers, max_iter=20, bmi_options=None,
-                 x_guess=None, region=True, region_directions=3, robust=None, robust_iter=3,
-                 executor=None):
+                 x_guess=None, region=True, region_directions=3, region_search="bisect",
+                 robust=None, robust_iter=3, executor=None):
     """:func:`stabilize` for a deployed PD law (``vc``, ``vc+ff``): analysis, the BMI of
     :mod:`.law_bmi` (``vc+ff`` only, when the law misses ``target``), check runs, physics,
     file."""
@@ -415,7 +415,8 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     workers = check_runs(out, x_star, robot, rep, check_pushes=check_pushes,
                          check_steps=check_steps, region=region,
                          region_directions=region_directions, workers=workers, record=False,
-                         rho=an_w.contraction, say=say, law=law, executor=executor)
+                         rho=an_w.contraction, say=say, law=law, executor=executor,
+                         region_search=region_search)
     ok = all(r.converged for r in rep.checks)
     rep.workers = workers
     rep.status = ("stabilized" if written is not None else "already_stable") if ok else \

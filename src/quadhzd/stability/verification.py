@@ -277,30 +277,64 @@ def default_workers(tasks):
     return max(1, min(int(tasks), cores or 1))
 
 
+REGION_SEARCHES = ("bisect", "sweep")
+
+
 def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0.16, 0.32), steps=50,
                     robot=None, log=None, workers=1, runs: ClosedLoopRuns | None = None,
-                    executor: Executor | None = None):
+                    executor: Executor | None = None, search="bisect"):
     """The largest push (relative size, :func:`quadhzd.sim.runs.push_state`) from which ``steps``
-    half cycles converge, for each of ``directions`` seeded random directions (sizes tried in
-    increasing order until one fails; a run stops early, as converged, at 1 % of its initial
-    error).  Returns ``{"sizes_tried", "per_direction", "estimate" (the smallest over the
-    directions), "steps", "rule"}``.
+    half cycles converge, for each of ``directions`` seeded random directions (a run stops
+    early, as converged, at 1 % of its initial error).  Returns ``{"sizes_tried",
+    "per_direction", "estimate" (the smallest over the directions), "steps", "directions",
+    "search", "runs" (per direction the ``[size, converged]`` of each run, in the order run),
+    "rule"}``.
+
+    ``search``: how the sizes of a direction are run.  ``"sweep"`` in increasing order until one
+    fails (every size up to the result is run).  ``"bisect"`` (default) by bisection over the
+    sorted sizes: the size halfway between the largest known to converge and the smallest known
+    not to, until they are neighbours; the same result as the sweep when convergence along a
+    direction has one threshold (every size below one that converges converges, every size above
+    one that fails fails), with about log2 of the runs: 3 instead of up to 7 for the 6 default
+    sizes, and the runs it saves are the slow ones (a converging run lasts until 1 % of its
+    error; most failing runs end in their first half cycle).
 
     The directions are independent: with ``workers > 1`` they run side by side in worker
     processes, with ``executor`` (any :class:`concurrent.futures.Executor`) wherever it runs
     them, with ``runs`` (a :class:`ClosedLoopRuns` of this gait and ``x_star``) where it does;
-    each still tries its sizes in order, so the result is the same."""
+    each still runs its sizes in its own order, so the result is the same."""
     say = log or (lambda _m: None)
+    if search not in REGION_SEARCHES:
+        raise OptionsError("region_search", f"region_search: expected one of "
+                                            f"{', '.join(REGION_SEARCHES)}, got {search!r}")
     sizes = list(sizes)
+    if search == "bisect" and sorted(sizes) != sizes:
+        raise OptionsError("sizes", f"sizes: a bisection needs increasing push sizes, got {sizes}")
     directions = _positive_int(directions, "directions")
-    best = [0.0] * directions
+    # per direction: the index of the largest size known to converge (-1: none) and of the
+    # smallest known not to (len(sizes): none); done when they are neighbours
+    lo, hi = [-1] * directions, [len(sizes)] * directions
+    tried: list[list] = [[] for _ in range(directions)]
+
+    def next_size(d):
+        if hi[d] - lo[d] <= 1:
+            return None
+        return lo[d] + 1 if search == "sweep" else (lo[d] + hi[d]) // 2
+
     own = runs is None
     runs = runs or ClosedLoopRuns(gait, x_star, robot, min(_positive_int(workers, "workers"), directions),
                                   executor=executor)
     try:
-        def submit(d, k):
-            return runs.submit(sizes[k], seed=100 + d, steps=steps, early_stop=0.01)
-        pending = {submit(d, 0): (d, 0) for d in range(directions)}
+        pending = {}
+
+        def submit(d):
+            k = next_size(d)
+            if k is not None:
+                fut = runs.submit(sizes[k], seed=100 + d, steps=steps, early_stop=0.01)
+                pending[fut] = (d, k)
+
+        for d in range(directions):
+            submit(d)
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in sorted(done, key=lambda f: pending[f]):
@@ -309,27 +343,35 @@ def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0
                 say(f"[region] direction {d}: push {100 * sizes[k]:g} % -> "
                     f"{'converged' if r.converged else r.status + ' ' + r.reason}"
                     f" ({len(r.errors) - 1} half cycles)")
+                tried[d].append([sizes[k], bool(r.converged)])
                 if r.converged:
-                    best[d] = sizes[k]
-                    if k + 1 < len(sizes):
-                        pending[submit(d, k + 1)] = (d, k + 1)
+                    lo[d] = k
+                else:
+                    hi[d] = k
+                submit(d)
     except BaseException:
         if own:
             runs.close(abort=True)
         raise
     if own:
         runs.close()
+    best = [sizes[k] if k >= 0 else 0.0 for k in lo]
+    how = ("sizes in increasing order until one fails" if search == "sweep" else
+           "sizes by bisection per direction (taken to have one threshold: a size between two "
+           "that converge, or above one that fails, is not run)")
     return {"sizes_tried": sizes, "per_direction": best, "estimate": float(min(best)),
-            "steps": steps, "directions": directions,
+            "steps": steps, "directions": directions, "search": search, "runs": tried,
             "rule": f"largest push converging over {steps} half cycles (stopped early at 1 % of "
-                    "the initial error); 0 means below the smallest size tried"}
+                    f"the initial error), {how}; 0 means below the smallest size tried"}
 
 
 def check_runs(out, x_star, robot, rep, *, check_pushes, check_steps, region,
-               region_directions, workers, record, rho, say, law=None, executor=None):
+               region_directions, workers, record, rho, say, law=None, executor=None,
+               region_search="bisect"):
     """Steps 4 and 5 of :func:`stabilize` on the file as written (``out``, its recorded law):
     the check runs from ``check_pushes`` into ``rep.checks`` and, if they all converge and
-    ``region``, the region estimate into ``rep.region``, side by side (:class:`ClosedLoopRuns`:
+    ``region``, the region estimate into ``rep.region`` (its sizes searched by
+    ``region_search``, :func:`region_estimate`), side by side (:class:`ClosedLoopRuns`:
     in ``executor``, a :class:`concurrent.futures.Executor`, when given, else in ``workers``
     processes, by default one per usable core and at most one per run).  Returns ``workers``
     (as chosen: with an executor, the number the report shows and the physics check gets)."""
@@ -354,7 +396,7 @@ def check_runs(out, x_star, robot, rep, *, check_pushes, check_steps, region,
         elif region:
             t = time.perf_counter()
             rep.region = region_estimate(out, x_star, directions=region_directions, log=say,
-                                         runs=runs)
+                                         runs=runs, search=region_search)
             rep.times["region"] = time.perf_counter() - t
             say(f"region of attraction: pushes up to {100 * rep.region['estimate']:g} % converge "
                 f"over {rep.region['steps']} half cycles in all {region_directions} directions "
