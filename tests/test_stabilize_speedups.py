@@ -89,7 +89,8 @@ def test_bisection_agrees_with_the_sweep_on_the_shipped_walk():
     assert (n_sweep, n_bisect) == (17, 9)
     # the runs both made have the same verdicts
     for a, b in zip(sweep["runs"], bisect["runs"]):
-        assert dict(map(tuple, b)).items() <= dict(map(tuple, a)).items()
+        a, b = dict(map(tuple, a)), dict(map(tuple, b))
+        assert {s: a[s] for s in a.keys() & b.keys()} == {s: b[s] for s in a.keys() & b.keys()}
 
 
 def test_the_scan_radius_at_each_gain_is_analyze_s():

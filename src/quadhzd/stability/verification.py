@@ -293,11 +293,12 @@ def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0
     ``search``: how the sizes of a direction are run.  ``"sweep"`` in increasing order until one
     fails (every size up to the result is run).  ``"bisect"`` (default) by bisection over the
     sorted sizes: the size halfway between the largest known to converge and the smallest known
-    not to, until they are neighbours; the same result as the sweep when convergence along a
-    direction has one threshold (every size below one that converges converges, every size above
-    one that fails fails), with about log2 of the runs: 3 instead of up to 7 for the 6 default
-    sizes, and the runs it saves are the slow ones (a converging run lasts until 1 % of its
-    error; most failing runs end in their first half cycle).
+    not to (the larger of two middle ones), until they are neighbours; the same result as the
+    sweep when convergence along a direction has one threshold (every size below one that
+    converges converges, every size above one that fails fails), in at most 3 runs instead of
+    up to 6 for the 6 default sizes, and the runs it saves are the slow ones (a converging run
+    lasts until 1 % of its error, at least 10 half cycles; the failing runs of the shipped gaits
+    end in their first half cycle): 8 % first, then 32 % or 2 %.
 
     The directions are independent: with ``workers > 1`` they run side by side in worker
     processes, with ``executor`` (any :class:`concurrent.futures.Executor`) wherever it runs
@@ -319,7 +320,10 @@ def region_estimate(gait, x_star, directions=3, sizes=(0.01, 0.02, 0.04, 0.08, 0
     def next_size(d):
         if hi[d] - lo[d] <= 1:
             return None
-        return lo[d] + 1 if search == "sweep" else (lo[d] + hi[d]) // 2
+        # bisection rounds up: of two middle sizes the larger (a larger push more often fails,
+        # and most failing runs end in their first half cycle while a converging one lasts
+        # until 1 % of its error)
+        return lo[d] + 1 if search == "sweep" else (lo[d] + hi[d] + 1) // 2
 
     own = runs is None
     runs = runs or ClosedLoopRuns(gait, x_star, robot, min(_positive_int(workers, "workers"), directions),
