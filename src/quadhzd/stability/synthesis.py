@@ -149,7 +149,10 @@ def scan_gains(g, *, target, epsilons, liftoff, structure, robot, say):
                         f"{fp.residual:.1e}); skipped")
                     continue
                 fx, steps = fp.x, fp.iterations
-                rho_e = spectral_radius(rp_e.reduce(_linearize(g, ph, fx, 1e-10).A))
+                # along the Newton solve's last flow (from fx, at 1e-12): no flow of its own
+                # (at 1e-10 the low gains' flows can collapse their step size, 50,000
+                # evaluations before the 1e-12 retry)
+                rho_e = spectral_radius(rp_e.reduce(_linearize(g, ph, fx, 1e-10, fp.orbit).A))
         except QuadhzdError as exc:  # the reason only: the hint comes once, at the end
             say(f"[epsilon] {e:g}: {getattr(exc, 'reason', exc)}")
             if scan:  # lower gains only get worse: stop the scan here
@@ -334,8 +337,8 @@ def choose_by_physics(g, candidates, robot, physics, rep, say):
 
 def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, save_failed, robot,
                  physics, allow_worse, say, workers, max_iter=20, bmi_options=None,
-                 x_guess=None, region=True, region_directions=3, robust=None, robust_iter=3,
-                 executor=None):
+                 x_guess=None, region=True, region_directions=3, region_search="bisect",
+                 robust=None, robust_iter=3, executor=None):
     """:func:`stabilize` for a deployed PD law (``vc``, ``vc+ff``): analysis, the BMI of
     :mod:`.law_bmi` (``vc+ff`` only, when the law misses ``target``), check runs, physics,
     file."""
@@ -447,7 +450,8 @@ def _certify_law(g, law, *, target, output, check_steps, check_pushes, save, sav
     workers = check_runs(out, x_star, robot, rep, check_pushes=check_pushes,
                          check_steps=check_steps, region=region,
                          region_directions=region_directions, workers=workers, record=False,
-                         rho=an_w.contraction, say=say, law=law, executor=executor)
+                         rho=an_w.contraction, say=say, law=law, executor=executor,
+                         region_search=region_search)
     ok = all(r.converged for r in rep.checks)
     rep.workers = workers
     rep.status = ("stabilized" if written is not None else "already_stable") if ok else \
