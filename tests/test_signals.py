@@ -157,3 +157,23 @@ def test_a_signal_at_any_moment_of_the_pool_ends_the_tree(tmp_path_factory, dela
     code, err, alive = _terminate_while_working(CASES[0][1], cwd, CASES[0][2], sig=sig,
                                                 at_signal=lambda: time.sleep(delay))
     _assert_terminated(code, err, alive, cwd, before, sig=sig)
+
+
+def test_only_the_closed_scheduler_heartbeat_is_dropped():
+    """The local cluster's worker filter drops the one shutdown record (the heartbeat finding
+    the scheduler's connection closed) and keeps a heartbeat failing otherwise, and all else."""
+    import logging
+
+    from distributed.comm.core import CommClosedError
+
+    from quadhzd.library.quiet import HEARTBEAT_LOST, _ClosedSchedulerHeartbeat
+
+    def record(msg, exc):
+        info = (type(exc), exc, None) if exc is not None else None
+        return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, msg, (), info)
+
+    f = _ClosedSchedulerHeartbeat()
+    assert not f.filter(record(HEARTBEAT_LOST + ".", CommClosedError("in <TCP (closed)>: Stream is closed")))
+    assert f.filter(record(HEARTBEAT_LOST + ".", ConnectionRefusedError("refused")))
+    assert f.filter(record("Compute Failed", CommClosedError("closed")))
+    assert f.filter(record("something else", None))

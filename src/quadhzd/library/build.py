@@ -435,7 +435,10 @@ def _cluster(client, scheduler, workers, scratch=None):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                worker_dashboard_address=":0", silence_logs=logging.ERROR,
                                local_directory=scratch)
+    from .quiet import QuietShutdown  # loads distributed's plugin base, as Client does
+
     c = Client(cluster)
+    c.register_plugin(QuietShutdown())
     return c, [c, cluster], n
 
 
