@@ -193,10 +193,10 @@ def test_stabilize_vc_ff_amble_by_the_bmi(robot):
 def test_stabilize_vc_ff_trot_over_its_corner_pieces(robot):
     """The shipped trot under vc+ff: its fixed point is near the corners of D2's and D4's
     lift-off rules (four pieces, common rate 1.537); the BMI over all four brings the rate below
-    the target (measured 0.830 on the recording, |xi| 1.42), the least-feedback stage shrinks
-    |xi| to the least that keeps it (measured 0.85 at 0.875), the written controller's common
-    rate is below the target (measured 0.874, own piece 0.860) and the check runs converge
-    (measured 0.1 %: 5.8e-3 -> 2.1e-5 in 20 half cycles)."""
+    the target (measured 0.830 on the recording, |xi| 1.42); the written controller's common
+    rate is below the target (measured 0.834, own piece 0.826) and the check runs converge
+    (measured 0.1 %: 5.8e-3 -> 3.4e-6 in 20 half cycles).  Without a physics check no
+    least-feedback stage runs (its MuJoCo choice: the CLI runs of docs/results.md)."""
     from quadhzd.stability.gait_stability import stabilize
 
     x = np.load(DATA / "vision60_trot_vcff_fixed_point.npy", allow_pickle=False)
@@ -206,9 +206,8 @@ def test_stabilize_vc_ff_trot_over_its_corner_pieces(robot):
     assert rep.rho_before > 1.0 and rep.rho_after < 0.9
     assert len(rep.analysis.pieces) == 3 and rep.analysis.rate > 1.0  # the nominal law's
     assert len(rep.gait.controller.certificate["pieces"]) == 3  # the written controller's
-    least = rep.gait.controller.certificate["least"]  # the BMI's feedback, shrunk at the target
-    assert least["norm_after"] < 0.8 * least["norm_before"] and least["rate_recorded"] < 0.9
-    assert np.linalg.norm(rep.gait.controller.law_xi) == pytest.approx(least["norm_after"])
+    # no physics check: the BMI's result is written, no least-feedback stage
+    assert "least" not in rep.gait.controller.certificate
     assert all(r.converged for r in rep.checks)
 
 

@@ -406,15 +406,18 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     written).  ``robust`` (input families of :data:`ROBUST_INPUTS`): once the rate is below
     ``target``, lower the l2 gain bound from those inputs to the section state at that rate
     (:func:`~quadhzd.stability.core.bmi.robust_stabilize`, ``robust_iter`` iterations), and
-    compute the written controller's gain from its own fixed point.  Otherwise (``least``, the
-    default) the BMI's parameters are shrunk to the smallest that keep the rate below
-    ``target`` (:func:`~quadhzd.stability.core.bmi.least_feedback`): the BMI descends the rate
-    as far as its steps carry it, and what it overshoots is gain the certificate does not need
-    (on the Vision 60 trot the BMI's |xi| of 1.43 falls in MuJoCo, the least one of 0.85 at
-    rate 0.875 walks).  ``choose(candidates) -> index`` (optional): picks the controller to
-    write among the certified ones on that path (the BMI's result and every accepted step of
-    the shrinking, each a ``dict(xi, rate, norm, gait)`` with ``gait`` the file
-    :func:`law_gait` writes for it); without it the least is written.  Returns ``dict(gait,
+    compute the written controller's gain from its own fixed point.  Otherwise, with
+    ``choose(candidates) -> index`` (the physics check of :func:`~quadhzd.stability.synthesis.
+    choose_by_physics`) and ``least``, the BMI's parameters are shrunk towards the smallest
+    that keep the rate below ``target`` (:func:`~quadhzd.stability.core.bmi.least_feedback`),
+    and ``choose`` picks the controller to write among the certified ones on that path (the
+    BMI's result and every accepted step, each a ``dict(xi, rate, norm, gait)``, ``gait`` the
+    file :func:`law_gait` writes for it).  The BMI descends the rate as far as its steps carry
+    it, and which of those controllers transfers is for an engine to say: on the Vision 60 trot
+    the BMI's |xi| of 1.42 falls in MuJoCo and the least (0.81) walks, on the amble the BMI's
+    survives more.  Without ``choose`` the BMI's result is written: the least is not safe on
+    the linear rate alone (the amble's least, |xi| 0.81 at rate 0.867, unloads a stance foot in
+    the rigid closed loop after a 0.1 % push).  Returns ``dict(gait,
     analysis, xi, bmi, rho_recorded, times, robust, gain_written, inputs, least, candidates,
     chosen)``; ``gait`` None when the BMI fails."""
     say = log or (lambda _m: None)
@@ -461,22 +464,22 @@ def stabilize_vcff(g, robot, an, *, target=0.9, max_iter=20, log=None, radius0=0
     if not res.success:
         return out
     xi = res.xi
-    if least and not robust and res.iterations > 0:
+    if least and choose is not None and not robust and res.iterations > 0:
         t = time.perf_counter()
         lf = least_feedback(evaluate, res.xi, target, evaluate_jacobian=evaluate_jacobian,
                             solver=opts["solver"], log=say)
         times["least"] = time.perf_counter() - t
-        out.update(least=lf, xi=lf.xi, rho_recorded=lf.rate)
-        xi = lf.xi
+        out["least"] = lf
         cands = [dict(xi=x, rate=float(r), norm=float(np.linalg.norm(x)),
                      gait=law_gait(g, robot, orbit, st, x, x_star=an.x_star))
                  for x, r in zip(lf.xi_history, lf.rate_history)]
-        if choose is not None and len(cands) > 1:
+        k = 0
+        if len(cands) > 1:
             t = time.perf_counter()
             k = int(choose(cands))
             times["choose"] = time.perf_counter() - t
-            xi = cands[k]["xi"]
-            out.update(xi=xi, rho_recorded=cands[k]["rate"], chosen=k)
+        xi = cands[k]["xi"]
+        out.update(xi=xi, rho_recorded=cands[k]["rate"], chosen=k)
         out["candidates"] = [{k_: c[k_] for k_ in ("rate", "norm")} for c in cands]
     if robust:
         t = time.perf_counter()
