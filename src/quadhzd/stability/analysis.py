@@ -275,16 +275,8 @@ def analyze(gait, *, law=None, epsilon=None, liftoff=None, structure="body+leg",
         x0 = (normalize_state(np.concatenate([gait.q[0], gait.dq[0]])) if x_guess is None
               else np.asarray(x_guess, float))
         phases = rp.phases(None)
-    t = time.perf_counter()
-    fp = _fixed_point(gait, phases, x0, tol, max_newton, epsilon=rp.eps)
-    times["fixed_point"] = time.perf_counter() - t
-    say(f"[analyze] fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in {fp.iterations} "
-        f"Newton iteration(s) ({times['fixed_point']:.1f} s)")
-    if not fp.converged:
-        say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
-    t = time.perf_counter()
-    lin = _linearize(gait, phases, fp.x, rtol)
-    times["jacobian_variational"] = time.perf_counter() - t
+    fp, lin = _solve_and_linearize(gait, phases, x0, rtol, times, say, "fixed point",
+                                   tol=tol, max_newton=max_newton, epsilon=rp.eps)
     res = _analysis(rp, x0, fp, lin, times,
                     controller="nominal" if xi is None else "stabilized", xi=xi, law="io")
     if fd:
@@ -309,6 +301,22 @@ def _add_fd(res, phases, rtol):
     res.times["jacobian_fd"] = time.perf_counter() - t
     res.A_fd, res.rho_fd = A_fd, spectral_radius(A_fd)
     res.fd_rel_error = float(np.linalg.norm(res.A - A_fd) / np.linalg.norm(A_fd))
+
+
+def _solve_and_linearize(gait, phases, x0, rtol, times, say, label, **newton):
+    """``analyze``'s two steps at a fixed point, timed into ``times`` and logged: Newton from
+    ``x0`` (:func:`_fixed_point` with ``newton``), then the Jacobian there at ``rtol``."""
+    t = time.perf_counter()
+    fp = _fixed_point(gait, phases, x0, **newton)
+    times["fixed_point"] = time.perf_counter() - t
+    say(f"[analyze] {label}: {fp.history[0]:.3e} -> {fp.residual:.3e} in {fp.iterations} "
+        f"Newton iteration(s) ({times['fixed_point']:.1f} s)")
+    if not fp.converged:
+        say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
+    t = time.perf_counter()
+    lin = _linearize(gait, phases, fp.x, rtol)
+    times["jacobian_variational"] = time.perf_counter() - t
+    return fp, lin
 
 
 def _fixed_point(gait, phases, x0, tol=1e-10, max_newton=20, rtol=1e-12, law="io", epsilon=None):
@@ -368,16 +376,9 @@ def _analyze_law(gait, law, *, fd, tol, max_newton, rtol, log, robot, nominal, x
     phases = lp.phases()
     times = {}
     frtol = min(rtol, LAW_RTOL)
-    t = time.perf_counter()
-    fp = _fixed_point(gait, phases, x0, max(tol, LAW_TOL), max_newton, rtol=frtol, law=law)
-    times["fixed_point"] = time.perf_counter() - t
-    say(f"[analyze] {law} fixed point: {fp.history[0]:.3e} -> {fp.residual:.3e} in "
-        f"{fp.iterations} Newton iteration(s) ({times['fixed_point']:.1f} s)")
-    if not fp.converged:
-        say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
-    t = time.perf_counter()
-    lin = _linearize(gait, phases, fp.x, rtol)
-    times["jacobian_variational"] = time.perf_counter() - t
+    fp, lin = _solve_and_linearize(gait, phases, x0, rtol, times, say, f"{law} fixed point",
+                                   tol=max(tol, LAW_TOL), max_newton=max_newton, rtol=frtol,
+                                   law=law)
     branches = lp.branches(lin.orbit)
     for b in branches:
         if b["margin"] < CORNER_TOL:
