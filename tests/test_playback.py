@@ -14,6 +14,7 @@ from quadhzd.io.gaitfile import Gait
 from quadhzd.model.bezier import bezier, bezier_dtau, fit_bezier
 from quadhzd.model.robot import load_robot
 from quadhzd.playback.reference import _bezier_basis
+from quadhzd.playback.scene import PHYSICS_TIMESTEP
 
 try:
     import mujoco
@@ -113,7 +114,23 @@ def test_mjcf_mass_joints_actuators_match_pinocchio(robot, model):
         assert model.actuator_trnid[i, 0] == i + 1
         np.testing.assert_allclose(model.actuator_forcerange[i], [-50.0, 50.0])
         np.testing.assert_allclose(model.actuator_ctrlrange[i], [-50.0, 50.0])
-    assert model.opt.timestep == 0.0005
+    assert model.opt.timestep == PHYSICS_TIMESTEP
+
+
+@needs_mujoco
+def test_the_default_physics_step_is_converged(robot):
+    """A run at the default physics step stays near the run at half of it: the shipped trot
+    under vc+ff (torque motors, stiff 2 ms contacts), 1 s, base pitch and roll within 0.3 deg
+    (measured 0.04 / 0.14 deg; at 0.5 ms, the step used before, 2.7 / 4.8 deg, and 0.15 / 0.70
+    at 0.25 ms, against 62.5 us)."""
+    gait = Gait.load(Path(__file__).resolve().parents[1] / "gaits" / "vision60_trot.npz")
+    runs = [pb.playback(gait, robot, seconds=1.0, controller="vc+ff", timestep=dt, log_rate=200.0)
+            for dt in (PHYSICS_TIMESTEP, PHYSICS_TIMESTEP / 2)]
+    assert all(r.survived for r in runs)
+    n = min(r.t.size for r in runs)
+    np.testing.assert_allclose(runs[0].t[:n], runs[1].t[:n], atol=1e-9)
+    gap = np.degrees(np.abs(runs[0].q[:n, 4:6] - runs[1].q[:n, 4:6]).max(axis=0))
+    assert np.all(gap < 0.3), gap
 
 
 @needs_mujoco

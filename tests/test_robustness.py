@@ -82,7 +82,7 @@ def test_push_changes_the_momentum_by_the_impulse_in_the_heading_frame(robot, ya
         data.ctrl[:] = pb.default_gains(robot)[0] * q[6:]
         run = s.bind(model, robot, lay, 0.0) if scen else None
         p0 = _momentum(model, data).copy()
-        for i in range(60):  # 30 ms: the window is steps 10..29
+        for i in range(int(round(0.03 / model.opt.timestep))):  # 30 ms: the window is 5-15 ms
             if run:
                 run.apply(data, i * model.opt.timestep)
             mujoco.mj_step(model, data)
@@ -275,18 +275,21 @@ def test_sensor_noise_is_seeded_and_reproducible(robot):
     np.testing.assert_array_equal(a[:, :4], 0.0)  # x, y, z, yaw exact
     assert a[:, 6:].std() == pytest.approx(0.005, rel=0.05)
     assert a[:, 4:6].std() == pytest.approx(0.01, rel=0.05)
-    # pd: ctrl shifted by -kp n, n fresh every physics step, seeded
+    # pd: ctrl shifted by -kp n, n fresh at every 1 kHz sample and held between, seeded
     shifts = []
+    dt = model.opt.timestep
     for _ in range(2):
         run, data = s.bind(model, robot, lay, kp, "pd"), mujoco.MjData(model)
         rows = []
-        for i in range(3):
+        for t in (0.0, dt, 1e-3, 1e-3 + dt, 2e-3):
             data.ctrl[:] = 1.0
-            run.pd_step(data, i * model.opt.timestep)
+            run.pd_step(data, t)
             rows.append((data.ctrl - 1.0) / -kp)
         shifts.append(np.array(rows))
     np.testing.assert_array_equal(shifts[0], shifts[1])
-    assert np.all(shifts[0][0] != shifts[0][1])
+    np.testing.assert_array_equal(shifts[0][0], shifts[0][1])  # within one sample: held
+    np.testing.assert_array_equal(shifts[0][2], shifts[0][3])
+    assert np.all(shifts[0][0] != shifts[0][2]) and np.all(shifts[0][2] != shifts[0][4])
     # nothing when there is no noise
     quiet = S["nominal"].bind(model, robot, lay, kp, "vc")
     assert quiet.sense(q, dq)[0] is q

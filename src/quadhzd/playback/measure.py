@@ -25,6 +25,7 @@ from ..errors import QuadhzdError
 from ..model.section import keep, normalize_state
 from .robustness import Scenario
 from .run import playback
+from .scene import PHYSICS_TIMESTEP
 
 PUSH = 2.0  # N s
 PUSH_TIME = 3.0  # s: after the start's transient
@@ -68,7 +69,7 @@ def _section_states(res, times):
 
 
 def measure_contraction(gait, robot, law="vc", *, push=PUSH, push_time=PUSH_TIME,
-                        half_cycles=HALF_CYCLES, timestep=0.0005) -> Contraction:
+                        half_cycles=HALF_CYCLES, timestep=PHYSICS_TIMESTEP) -> Contraction:
     """The per-half-cycle contraction of ``law`` (``pd``, ``vc``, ``vc+ff``, ``io``) in MuJoCo after a
     forward shove of ``push`` N s (see the module docstring)."""
     if not (math.isfinite(push) and push > 0):

@@ -33,7 +33,7 @@ What each disturbance does in the simulation (:class:`Scenario`, :class:`Scenari
 
 * **Push** (``push = (forward, lateral)`` [N s], at ``push_time`` = 5.0 s): a constant force
   ``impulse / window`` on the root body's centre of mass (``data.xfrc_applied``) during
-  ``push_window`` = 10 ms (20 physics steps of 0.5 ms), horizontal, in the robot's heading
+  ``push_window`` = 10 ms (80 physics steps of 0.125 ms), horizontal, in the robot's heading
   frame at the start of the window (forward = the body's current yaw direction, lateral =
   positive to the robot's left).  The robot's linear momentum changes by the impulse plus what
   gravity and the contacts add over those 10 ms; Vision 60 (26.3 kg): 10 N s = 0.38 m/s.
@@ -74,7 +74,8 @@ What each disturbance does in the simulation (:class:`Scenario`, :class:`Scenari
   actuators' built-in joint PD (which reads MuJoCo's true joints) is shifted by ``-kp n`` so
   that it too acts on the noisy encoders.  ``pd``: the whole law runs inside the actuators on
   the true state, so noisy encoders are emulated by ``ctrl - kp n`` (``u = kp (q_d - q - n)
-  - kd (dq_d - dq)``), ``n`` resampled at every physics step (2 kHz); the attitude does not
+  - kd (dq_d - dq)``), ``n`` resampled at ``NOISE_RATE`` (1 kHz, as the other laws' sensors)
+  and held between samples, whatever the physics step; the attitude does not
   enter the pd law.  Draws: 12 joint values, then (pitch, roll), per sample.
 
 Results (:class:`RobustnessResult`): one row per scenario and controller with ``survived``,
@@ -113,6 +114,7 @@ STEP_AHEAD = 0.3  # m: step line ahead of the foremost foot at t = 0
 STEP_LENGTH = 20.0  # m: the step box beyond the line, or the start platform behind it
 STEP_HALF_WIDTH = 10.0  # m
 STEP_BELOW = 0.05  # m: the boxes reach this far below the ground plane
+NOISE_RATE = 1000.0  # Hz: the pd law's noisy encoders are sampled so (the other laws: at their rate)
 
 
 def _mujoco():
@@ -282,6 +284,7 @@ class ScenarioRun:
         self.rng = np.random.default_rng(scenario.noise_seed)
         self.noisy = scenario.noise_joint > 0 or scenario.noise_attitude > 0
         self.joint_noise = np.zeros(len(lay.joint_qpos))
+        self._noise_sample = -1  # the pd law's last noise sample (see pd_step)
         self.controller_model = (scenario.controller_model(model, mu) if controller == "io"
                                  else model)
 
@@ -323,11 +326,16 @@ class ScenarioRun:
         return ctrl - self.kp * self.joint_noise if self.noisy else ctrl
 
     def pd_step(self, data, t):
-        """pd law, before ``mj_step``: the push, and noisy encoders (``ctrl -= kp n``, fresh n)."""
+        """pd law, before ``mj_step``: the push, and noisy encoders (``ctrl -= kp n``, n drawn
+        afresh at each sample of ``NOISE_RATE`` and held in between)."""
         self.apply(data, t)
         if self.noisy and self.scenario.noise_joint > 0:
-            data.ctrl[:] -= self.kp * self.rng.normal(0.0, self.scenario.noise_joint,
-                                                      size=data.ctrl.size)
+            k = int(math.floor(t * NOISE_RATE + 1e-9))
+            if k != self._noise_sample:
+                self._noise_sample = k
+                self.joint_noise = self.rng.normal(0.0, self.scenario.noise_joint,
+                                                   size=data.ctrl.size)
+            data.ctrl[:] -= self.kp * self.joint_noise
 
 
 SUITE = (

@@ -23,7 +23,7 @@ from .laws import (
     VCController,
 )
 from .reference import GaitOutputs, Reference
-from .scene import MjcfLayout, _mujoco, build_mjcf, static_sink
+from .scene import PHYSICS_TIMESTEP, MjcfLayout, _mujoco, build_mjcf, static_sink
 
 PAPER_MEAN_TORQUE = {"hip_roll": 7.73, "hip_pitch": 9.46, "knee": 16.17}  # N m, amble, Sec. IV
 GROUPS = ("hip_roll", "hip_pitch", "knee")
@@ -375,7 +375,7 @@ def _check_number(name, value, high, zero=False):
 
 
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
-             plot_png=None, feedforward=False, desired="auto", mu=None, timestep=0.0005,
+             plot_png=None, feedforward=False, desired="auto", mu=None, timestep=PHYSICS_TIMESTEP,
              log_rate=200.0, controller="pd", switching=None, rate=1000.0, epsilon=None,
              io_model="qp", scenario=None):
     """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 9).
@@ -397,7 +397,9 @@ def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_c
     gait's ``solve.mu``.  The PD runs inside MuJoCo's actuators (see
     :func:`build_mjcf`), i.e. continuous-time eq. 9 with an implicit damping term; ``u`` is
     the applied (clipped) actuator torque.  Writes the log to ``log_csv`` and the plot to
-    ``plot_png`` when given.  ``scenario``: a :class:`quadhzd.playback.robustness.Scenario` (push,
+    ``plot_png`` when given.  ``timestep``: MuJoCo's physics step (default
+    :data:`~quadhzd.playback.scene.PHYSICS_TIMESTEP`, 0.125 ms, where the runs converge in the
+    step); ``rate`` the controller's [Hz].  ``scenario``: a :class:`quadhzd.playback.robustness.Scenario` (push,
     ground step, payload, friction, mass mismatch, sensor noise; see that module); the result's
     ``mu`` is then the ground's.  Returns a :class:`PlaybackResult`.
     """

@@ -12,6 +12,15 @@ from ..errors import QuadhzdError, RobotModelError
 from ..sim.control import default_gains
 
 DEFAULT_FOOT_RADIUS = 0.02
+# The physics step [s] of every MuJoCo run (the controllers run at their own rate, 1 kHz by
+# default).  0.125 ms is where the runs converge in the step: against 62.5 us, the shipped
+# Vision 60 trot under vc+ff (torque motors, semi-implicit Euler) stays within 0.05 deg pitch and
+# 0.3 deg roll over 3 s at 0.125 ms, but departs by 2.7 / 4.8 deg within 1 s and 11 / 16 deg
+# within 2 s at 0.5 ms (the step used before), and 0.47 / 2.2 deg over 3 s at 0.25 ms.  At 0.5 ms
+# the stiff 2 ms contacts are integrated in 4 steps: the closed loop seen there was partly the
+# integrator's (a trot certified in the rigid model fell there at 3.3 s and walks 10 s at full
+# speed once the step is converged).
+PHYSICS_TIMESTEP = 1.25e-4
 CONTACT_SOLREF = (0.002, 1.0)  # contact time constant [s], damping ratio (see build_mjcf)
 CONTACT_SOLIMP = (0.99, 0.999, 0.001)  # contact impedance d0, d_width, width [m] (see build_mjcf)
 
@@ -65,7 +74,7 @@ def _strip_urdf(robot):
     return ET.tostring(root, encoding="unicode"), radius
 
 
-def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF,
+def build_spec(robot, mu=0.6, timestep=PHYSICS_TIMESTEP, foot_radius=None, solref=CONTACT_SOLREF,
                pd_gains=None, scenario=None, start=None, solimp=CONTACT_SOLIMP):
     """The :class:`mujoco.MjSpec` of :func:`build_mjcf` (before compilation); a
     :class:`quadhzd.playback.robustness.Scenario` edits it last (terrain, friction, masses; ``start``
@@ -116,16 +125,17 @@ def build_spec(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_
     return spec
 
 
-def build_mjcf(robot, mu=0.6, timestep=0.0005, foot_radius=None, solref=CONTACT_SOLREF,
+def build_mjcf(robot, mu=0.6, timestep=PHYSICS_TIMESTEP, foot_radius=None, solref=CONTACT_SOLREF,
                pd_gains=None, scenario=None, start=None, solimp=CONTACT_SOLIMP):
     """A compiled :class:`mujoco.MjModel` of ``robot`` (see the module docstring).
 
     ``mu`` is the ground friction (foot and plane geoms both carry it), ``timestep`` the
-    physics step [s] and ``foot_radius`` the contact-sphere radius (default: the URDF's foot
-    collision sphere, else 0.02 m).  Contacts: ``condim 3`` (point contact with friction, no
-    torsional/rolling friction), elliptic (Coulomb) friction cone, ``solref`` time constant
+    physics step [s] (default :data:`PHYSICS_TIMESTEP`, 0.125 ms) and ``foot_radius`` the
+    contact-sphere radius (default: the URDF's foot collision sphere, else 0.02 m).
+    Contacts: ``condim 3`` (point contact with friction, no torsional/rolling friction),
+    elliptic (Coulomb) friction cone, ``solref`` time constant
     2 ms, damping ratio 1 (``CONTACT_SOLREF``; MuJoCo's default 20 ms lets a standing
-    Vision 60 sink 3 cm into the ground, 2 ms = 4 steps of 0.5 ms keeps it under 1 mm) and
+    Vision 60 sink 3 cm into the ground, 2 ms (16 physics steps) keeps it under 1 mm) and
     ``solimp (0.99, 0.999, 0.001)`` (``CONTACT_SOLIMP``; MuJoCo's default ``(0.9, 0.95,
     0.001)`` lets a loaded contact accelerate by ``R f`` with ``R = (1-d)/d diag(J M^-1 J^T)``,
     about 10 % of what the force resists: a stance foot creeps and, with Vision 60's passive
@@ -253,7 +263,7 @@ def euler_rate_matrix_dot(pitch, roll, dpitch, droll):
 SINK_SETTLE = 0.5  # s: the robot stands this long under the joint PD to measure its sink
 
 
-def static_sink(robot, timestep=0.0005, solref=CONTACT_SOLREF, solimp=CONTACT_SOLIMP):
+def static_sink(robot, timestep=PHYSICS_TIMESTEP, solref=CONTACT_SOLREF, solimp=CONTACT_SOLIMP):
     """How deep [m] the feet of ``robot`` standing still sink into a flat ground of these
     contact parameters: the robot at its nominal pose in :func:`build_mjcf`'s model, held
     0.5 s by the joint PD of :func:`default_gains`, the mean penetration of its foot contacts
