@@ -260,3 +260,40 @@ def test_vc_fixed_point_resimulated(vc_analysis, walk, robot):
     tr = simulate(robot, walk.cycle, law, x, steps=1, switching="contact", rtol=1e-10,
                   atol=1e-10, sample_dt=None)
     assert tr.status == "contact_sequence_broken" and "FR unloaded in D1" in tr.reason
+
+
+@pytest.mark.parametrize("law", ["vc+ff", None])
+def test_analyze_hands_newton_and_the_jacobian_their_own_tolerances(walk, robot, monkeypatch, law):
+    """Both paths of ``analyze`` (a PD law's and the io law's) through their shared
+    Newton-then-Jacobian step: Newton gets its tolerances by keyword (the PD laws' flows at
+    1e-10 or finer, a residual of 1e-8 at best), the Jacobian the caller's ``rtol``.  Stubs stop the
+    run before any flow, so this is fast; the real runs are the slow tests above.  (A refactor
+    once passed ``rtol`` twice here and every ``--law`` analysis raised a TypeError.)"""
+    from types import SimpleNamespace
+
+    from quadhzd.stability import analysis
+
+    class Stop(Exception):
+        pass
+
+    seen = {}
+
+    def fake_newton(gait, phases, x0, **kw):
+        seen["newton"] = kw
+        return SimpleNamespace(x=np.asarray(x0, float), history=[1.0], residual=0.0,
+                               iterations=0, converged=True)
+
+    def fake_jacobian(gait, phases, x, rtol):
+        seen["jacobian"] = rtol
+        raise Stop
+
+    monkeypatch.setattr(analysis, "_fixed_point", fake_newton)
+    monkeypatch.setattr(analysis, "_linearize", fake_jacobian)
+    with pytest.raises(Stop):
+        analyze(walk, law=law, robot=robot, rtol=1e-9, tol=1e-11)
+    assert seen["jacobian"] == 1e-9
+    if law is None:
+        assert seen["newton"]["tol"] == 1e-11 and "rtol" not in seen["newton"]
+    else:
+        assert seen["newton"] == {"tol": analysis.LAW_TOL, "max_newton": 20,
+                                  "rtol": analysis.LAW_RTOL, "law": law}

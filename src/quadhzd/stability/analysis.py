@@ -303,9 +303,10 @@ def _add_fd(res, phases, rtol):
     res.fd_rel_error = float(np.linalg.norm(res.A - A_fd) / np.linalg.norm(A_fd))
 
 
-def _solve_and_linearize(gait, phases, x0, rtol, times, say, label, **newton):
+def _solve_and_linearize(gait, phases, x0, jac_rtol, times, say, label, **newton):
     """``analyze``'s two steps at a fixed point, timed into ``times`` and logged: Newton from
-    ``x0`` (:func:`_fixed_point` with ``newton``), then the Jacobian there at ``rtol``."""
+    ``x0`` (:func:`_fixed_point` with ``newton``, its own ``rtol`` among them), then the
+    Jacobian there at ``jac_rtol``."""
     t = time.perf_counter()
     fp = _fixed_point(gait, phases, x0, **newton)
     times["fixed_point"] = time.perf_counter() - t
@@ -314,7 +315,7 @@ def _solve_and_linearize(gait, phases, x0, rtol, times, say, label, **newton):
     if not fp.converged:
         say(f"[analyze] warning: Newton did not converge (|P(x) - x| = {fp.residual:.3e})")
     t = time.perf_counter()
-    lin = _linearize(gait, phases, fp.x, rtol)
+    lin = _linearize(gait, phases, fp.x, jac_rtol)
     times["jacobian_variational"] = time.perf_counter() - t
     return fp, lin
 
