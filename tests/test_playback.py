@@ -319,7 +319,8 @@ def test_trot_in_place_alternates_diagonals_and_survives(robot):
 
 @needs_mujoco
 def test_pd_does_not_chatter_even_with_high_damping(robot):
-    """The PD's damping is integrated implicitly: no period-2 torque oscillation at 0.5 ms.
+    """The PD's damping is integrated implicitly: no period-2 torque oscillation even at 0.5 ms
+    (4x the default physics step, where an explicit PD would chatter most).
 
     Measured: the same PD applied explicitly (semi-implicit Euler) swings between +-50 N m on
     the swing legs at kd = 16 (p99 of |second difference of u| = 199 N m against 1.1 here):
@@ -327,7 +328,7 @@ def test_pd_does_not_chatter_even_with_high_damping(robot):
     """
     gait = trot_in_place_gait(robot)
     for kd in (None, 16.0):
-        res = pb.playback(gait, robot, seconds=1.0, kd=kd, log_rate=2000.0)
+        res = pb.playback(gait, robot, seconds=1.0, kd=kd, log_rate=2000.0, timestep=0.0005)
         assert res.survived
         second_diff = np.abs(res.u[2:] - 2 * res.u[1:-1] + res.u[:-2])
         assert np.percentile(second_diff, 99) < 5.0

@@ -113,7 +113,7 @@ class PlaybackResult:
                 f"{self.controller}" + (f" (epsilon {self.epsilon:g})" if self.epsilon else "")
                 + f", {self.switching} switching"
                 + (f", control {self.rate:g} Hz" if self.rate else "") + ", MuJoCo, dt "
-                f"{self.timestep * 1e3:.2g} ms, mu {self.mu:g}, Kp {self.kp:.4g}, Kd {self.kd:.4g}, "
+                f"{self.timestep * 1e3:.3g} ms, mu {self.mu:g}, Kp {self.kp:.4g}, Kd {self.kd:.4g}, "
                 f"feed-forward {'on' if self.feedforward else 'off'}, desired from "
                 f"{self.desired_source} (Bezier fit error {self.bezier_error:.2g} rad)")
         if self.survived:
