@@ -169,6 +169,8 @@ def test_cli_margins_json_csv_png(tmp_path):
     doc = json.loads(out)
     assert [(m["controller"], m["family"], m["file"]) for m in doc["margins"]] == \
         [("vc", "friction", str(TROT)), ("vc", "friction", str(second))]
+    for r in doc["results"]:  # the conditions of the runs
+        assert (r["physics_timestep"], r["control_rate"]) == (1.25e-4, 1000.0)
     for m in doc["margins"]:
         assert set(m) >= {"controller", "family", "unit", "value", "resolution"}
         assert math.isfinite(m["value"]) and m["resolution"] == 0.025

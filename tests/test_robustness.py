@@ -316,6 +316,8 @@ def test_run_suite_rows_csv_png(robot, tmp_path):
     assert {"scenario", "controller", "survived", "time", "speed_ratio", "lateral_drift_per_m",
             "yaw_drift_per_m"} <= set(doc["rows"][0])
     assert [s["name"] for s in doc["scenarios"]] == ["nominal", "payload_20pct"]
+    assert (doc["physics_timestep"], doc["control_rate"]) == (1.25e-4, 1000.0)
+    assert "0.125 ms steps, control 1000 Hz" in res.table()
     for r in res.rows:
         assert r.survived and r.time == pytest.approx(0.5)
         assert 0.2 < r.speed_ratio < 2.0

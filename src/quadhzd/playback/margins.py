@@ -63,6 +63,7 @@ from ..io.gaitfile import Gait
 from ..model.robot import robot_ref
 from ..sim.pools import shutdown_pool
 from .robustness import CONTROLLERS, SCENARIOS, Scenario, _task, check_controllers
+from .scene import CONTROL_RATE, PHYSICS_TIMESTEP
 
 MARGIN_PUSH_WINDOW = 0.1  # s: a margin push acts over 0.1 s
 MARGIN_PUSH_START = 5.0  # s: the first push phase (at most a quarter of the run)
@@ -295,6 +296,8 @@ class MarginsResult:
     rows: list = field(default_factory=list)
     wall: float = 0.0
     workers: int = 1
+    timestep: float = PHYSICS_TIMESTEP  # MuJoCo's physics step [s] of every run
+    rate: float = CONTROL_RATE  # the controllers' rate [Hz]
 
     def margin(self, controller, family):
         for m in self.margins:
@@ -310,12 +313,14 @@ class MarginsResult:
                               "description": FAMILIES[f].description} for f in self.families],
                 "margins": [m.as_dict() for m in self.margins],
                 "rows": [r.as_dict() for r in self.rows], "wall": float(self.wall),
-                "workers": int(self.workers)}
+                "workers": int(self.workers), "physics_timestep": float(self.timestep),
+                "control_rate": float(self.rate)}
 
     def table(self):
         w = max(len(f) for f in self.families)
         head = f"{'family':<{w}}  " + "  ".join(f"{c:>18}" for c in self.controllers)
-        lines = [f"margins of gait '{self.gait}' on {self.robot} in MuJoCo ({self.file}), "
+        lines = [f"margins of gait '{self.gait}' on {self.robot} in MuJoCo ({self.file}; "
+                 f"{self.timestep * 1e3:.3g} ms steps, control {self.rate:g} Hz), "
                  f"{self.seconds:g} s per run, {len(self.rows)} runs, {self.wall:.0f} s wall "
                  f"on {self.workers} worker(s)", head]
         for f in self.families:

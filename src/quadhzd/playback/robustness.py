@@ -103,7 +103,7 @@ from ..io.gaitfile import Gait
 from ..model.robot import load_robot, robot_ref
 from ..sim.pools import process_pool
 from .run import playback
-from .scene import DEFAULT_FOOT_RADIUS, _strip_urdf
+from .scene import CONTROL_RATE, DEFAULT_FOOT_RADIUS, PHYSICS_TIMESTEP, _strip_urdf
 from .scene import _mujoco as _scene_mujoco
 
 CONTROLLERS = ("pd", "vc", "io")  # the default set of a suite or a margin search
@@ -446,6 +446,8 @@ class RobustnessResult:
     controllers: tuple
     scenarios: tuple
     rows: list = field(default_factory=list)
+    timestep: float = PHYSICS_TIMESTEP  # MuJoCo's physics step [s] of every run
+    rate: float = CONTROL_RATE  # the controllers' rate [Hz]
 
     def row(self, scenario, controller):
         for r in self.rows:
@@ -456,6 +458,7 @@ class RobustnessResult:
     def as_dict(self):
         """A JSON-able dict (NaN as null)."""
         return {"gait": self.gait, "robot": self.robot, "seconds": float(self.seconds),
+                "physics_timestep": float(self.timestep), "control_rate": float(self.rate),
                 "controllers": list(self.controllers),
                 "scenarios": [asdict(s) for s in self.scenarios],
                 "rows": [r.as_dict() for r in self.rows]}
@@ -466,7 +469,8 @@ class RobustnessResult:
             return "n/a" if x is None or not np.isfinite(x) else format(x * scale, fmt)
 
         w = max([8] + [len(s.name) for s in self.scenarios])
-        lines = [f"robustness of gait '{self.gait}' on {self.robot} in MuJoCo, "
+        lines = [f"robustness of gait '{self.gait}' on {self.robot} in MuJoCo "
+                 f"({self.timestep * 1e3:.3g} ms steps, control {self.rate:g} Hz), "
                  f"{self.seconds:g} s per run",
                  f"{'scenario':<{w}}  {'ctrl':<5}  {'result':<16}  {'speed':>6}  "
                  f"{'lateral':>8}  {'yaw':>8}",

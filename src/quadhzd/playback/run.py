@@ -23,7 +23,7 @@ from .laws import (
     VCController,
 )
 from .reference import GaitOutputs, Reference
-from .scene import PHYSICS_TIMESTEP, MjcfLayout, _mujoco, build_mjcf, static_sink
+from .scene import CONTROL_RATE, PHYSICS_TIMESTEP, MjcfLayout, _mujoco, build_mjcf, static_sink
 
 PAPER_MEAN_TORQUE = {"hip_roll": 7.73, "hip_pitch": 9.46, "knee": 16.17}  # N m, amble, Sec. IV
 GROUPS = ("hip_roll", "hip_pitch", "knee")
@@ -376,7 +376,7 @@ def _check_number(name, value, high, zero=False):
 
 def playback(gait, robot, seconds=20.0, kp=None, kd=None, engine="mujoco", log_csv=None,
              plot_png=None, feedforward=False, desired="auto", mu=None, timestep=PHYSICS_TIMESTEP,
-             log_rate=200.0, controller="pd", switching=None, rate=1000.0, epsilon=None,
+             log_rate=200.0, controller="pd", switching=None, rate=CONTROL_RATE, epsilon=None,
              io_model="qp", scenario=None):
     """Simulate ``gait`` on ``robot`` for ``seconds`` under the time-based PD law (eq. 9).
 

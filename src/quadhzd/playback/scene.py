@@ -21,6 +21,7 @@ DEFAULT_FOOT_RADIUS = 0.02
 # integrator's (a trot certified in the rigid model fell there at 3.3 s and walks 10 s at full
 # speed once the step is converged).
 PHYSICS_TIMESTEP = 1.25e-4
+CONTROL_RATE = 1000.0  # Hz: the rate of the vc, vc+ff and io controllers (the pd law runs in MuJoCo)
 CONTACT_SOLREF = (0.002, 1.0)  # contact time constant [s], damping ratio (see build_mjcf)
 CONTACT_SOLIMP = (0.99, 0.999, 0.001)  # contact impedance d0, d_width, width [m] (see build_mjcf)
 
