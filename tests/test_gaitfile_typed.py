@@ -307,6 +307,19 @@ def test_info_says_what_the_certificate_holds(capsys):
     out = capsys.readouterr().out
     assert "rate 2.413 -> 0.8742, 2 BMI iteration(s)" in out
     assert "quick scenarios, input 5 of 7: worse than its input" in out
+    assert "(io, 10 s, 0.5 ms steps, not recorded)" in out  # a check from before the step was stored
+
+
+def test_info_prints_the_physics_step_of_the_check(tmp_path, capsys):
+    """A physics check records the step its runs used, and `info` prints it."""
+    from quadhzd.io.gaitfile import _certificate_lines as certificate_lines
+    from quadhzd.playback.validate import PhysicsCheck
+
+    chk = PhysicsCheck("quick", "vc+ff", 10.0, before={"nominal": True}, after={"nominal": True})
+    doc = chk.as_dict()
+    assert (doc["physics_timestep"], doc["control_rate"]) == (1.25e-4, 1000.0)
+    lines = certificate_lines({"physics": doc})
+    assert any("(vc+ff, 10 s, 0.125 ms steps): survived 1 of 1" in x for x in lines), lines
 
 
 def test_info_says_how_far_the_feedback_was_shrunk():

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from ..errors import OptionsError
 from .margins import find_margins, kept_walking, parse_scenarios
 from .robustness import run_suite
+from .scene import CONTROL_RATE, PHYSICS_TIMESTEP
 
 MODES = ("quick", "margins", "none")
 QUICK_SCENARIOS = ("nominal", "push_forward=10", "push_lateral=10", "step_up=0.02",
@@ -73,6 +74,8 @@ class PhysicsCheck:
     wall: float = 0.0
     detail: dict = field(default_factory=dict)
     law_before: str = ""  # the input's law, when it is not ``law``
+    timestep: float = PHYSICS_TIMESTEP  # MuJoCo's physics step [s] of the runs
+    rate: float = CONTROL_RATE  # the controllers' rate [Hz]
 
     def score(self):
         """(input, result) as printed: scenarios survived, or families better/worse."""
@@ -112,7 +115,8 @@ class PhysicsCheck:
         return {"mode": self.mode, "law": self.law, "law_before": self.law_before or self.law,
                 "seconds": float(self.seconds),
                 "before": dict(self.before), "after": dict(self.after), "worse": bool(self.worse),
-                "wall": float(self.wall), "detail": self.detail}
+                "wall": float(self.wall), "detail": self.detail,
+                "physics_timestep": float(self.timestep), "control_rate": float(self.rate)}
 
 
 def _txt(v):
@@ -145,9 +149,10 @@ def physics_check(before, after, robot, *, mode="quick", law="io", law_before=No
     if mode == "none":
         return chk
     t = time.perf_counter()
-    if reuse is not None and (reuse.mode, reuse.law, reuse.law_before, float(reuse.seconds)) != (
-            mode, law, law_before or law, seconds):
-        raise ValueError("reuse: a physics check of another mode, law or run length")
+    if reuse is not None and (reuse.mode, reuse.law, reuse.law_before, float(reuse.seconds),
+                              float(reuse.timestep)) != (mode, law, law_before or law, seconds,
+                                                         chk.timestep):
+        raise ValueError("reuse: a physics check of another mode, law, run length or physics step")
     for name, gait, lw in (("input", before, law_before or law), ("result", after, law)):
         if name == "input" and reuse is not None:
             chk.before, chk.detail["input"] = dict(reuse.before), reuse.detail.get("input")
