@@ -125,8 +125,22 @@ def test_cli_names_the_flag_of_a_library_field(capsys, tmp_path):
 
     for argv, head in ((["optimize", "--nodes", "1"], "--nodes: "),
                        (["optimize", "--clearance", "-1"], "--clearance: "),
+                       (["optimize", "--max-tilt", "2"], "--max-tilt: "),
                        (["optimize", "--max-iter", "-3"], "--max-iter: "),
                        (["optimize", "--stable", "--stable-rounds", "7"], "--stable-rounds: ")):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith(f"quadhzd: error: {head}") and "\n" not in err, err
+
+
+def test_cli_design_margins_reach_the_problem_options():
+    """--max-tilt, --min-normal-force and --strike-speed set their ProblemOptions fields (the
+    rest stay at the defaults)."""
+    from quadhzd.cli.app import build_parser
+    from quadhzd.cli.gait import problem_options
+
+    args = build_parser().parse_args(["optimize", "--gait", "trot", "--max-tilt", "0.1",
+                                      "--min-normal-force", "0.1", "--strike-speed", "0.2"])
+    options, _ = problem_options(args, None)
+    assert (options.max_tilt, options.min_normal_force, options.strike_speed) == (0.1, 0.1, 0.2)
+    assert options.clearance == ProblemOptions().clearance

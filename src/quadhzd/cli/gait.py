@@ -43,7 +43,8 @@ def problem_options(args, cycle):
     loads (the options validate on construction and main() names the flag of the field)."""
     from .. import ProblemOptions, SolverOptions  # the optimizer (CasADi): only when optimize runs
 
-    kw = {k: getattr(args, k) for k in ("speed", "nodes", "mu", "transcription", "clearance")
+    kw = {k: getattr(args, k) for k in ("speed", "nodes", "mu", "transcription", "clearance",
+                                        "max_tilt", "min_normal_force", "strike_speed")
           if getattr(args, k) is not None}
     durations = durations_option(args.durations, cycle)
     if durations is not None:
@@ -271,6 +272,14 @@ def register_optimize(sub):
     p.add_argument("--nodes", type=int, help="collocation intervals per domain (default 8)")
     p.add_argument("--mu", type=float, help="friction coefficient (default 0.6)")
     p.add_argument("--clearance", type=float, help="swing-foot apex height [m] (default 0.05)")
+    p.add_argument("--max-tilt", dest="max_tilt", type=float,
+                   help="bound on the body's |roll|, |pitch|, |yaw| [rad] (default 0.35; a Go2 trot "
+                        "presses its pitch against 0.35 and falls in MuJoCo, with 0.1 or 0.2 it walks)")
+    p.add_argument("--min-normal-force", dest="min_normal_force", type=float,
+                   help="stance normal force floor, a fraction of the weight (default 0.02; a lift-off "
+                        "foot's floor ramps to 0)")
+    p.add_argument("--strike-speed", dest="strike_speed", type=float,
+                   help="the striking foot moves down at least this fast [m/s] (default 0.1)")
     p.add_argument("--transcription", choices=["hermite_simpson", "trapezoidal"])
     p.add_argument("--max-iter", dest="max_iter", type=int, help="solver iterations per stage")
     p.add_argument("--solver", choices=["ipopt", "fatrop"],
