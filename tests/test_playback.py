@@ -134,6 +134,30 @@ def test_the_default_physics_step_is_converged(robot):
 
 
 @needs_mujoco
+def test_every_built_in_robot_compiles_in_mujoco_with_pinocchios_mass():
+    """example-robot-data's Go1 has a 1e-6 kg dummy ``base`` link whose inertia has zero
+    principal moments: Pinocchio loads it, MuJoCo refused it ("inertia must have positive
+    eigenvalues").  The scene raises such moments to a floor in their own axes, so every
+    built-in robot compiles with the mass Pinocchio has; the others' inertias are untouched."""
+    import xml.etree.ElementTree as ET
+
+    from quadhzd.model.robot import BUILTINS
+    from quadhzd.playback import scene
+
+    for name in BUILTINS:
+        rb = load_robot(name)
+        m = pb.build_mjcf(rb)
+        assert m.body_mass.sum() == pytest.approx(rb.mass, abs=1e-9), name
+    text, _ = scene._strip_urdf(load_robot("vision60"))  # a valid model: its inertias as written
+    raw = ET.fromstring(load_robot("vision60").urdf_path.read_text())
+    got = {lk.get("name"): lk.find("inertial/inertia").attrib for lk in ET.fromstring(text).iter("link")
+           if lk.find("inertial/inertia") is not None}
+    want = {lk.get("name"): lk.find("inertial/inertia").attrib for lk in raw.iter("link")
+            if lk.find("inertial/inertia") is not None}
+    assert got == want and len(got) == 13
+
+
+@needs_mujoco
 def test_only_foot_spheres_touch_the_ground(robot, model):
     colliding = [i for i in range(model.ngeom) if model.geom_contype[i] or model.geom_conaffinity[i]]
     names = sorted(model.geom(i).name for i in colliding)

@@ -67,12 +67,40 @@ def _strip_urdf(robot):
         for tag in ("visual", "collision"):
             for e in link.findall(tag):
                 link.remove(e)
+        _repair_inertia(link)
     for m in root.findall("mujoco"):
         root.remove(m)
     mj = ET.SubElement(root, "mujoco")
     ET.SubElement(mj, "compiler", {"discardvisual": "true", "fusestatic": "false",
                                    "inertiafromgeom": "false", "balanceinertia": "true"})
     return ET.tostring(root, encoding="unicode"), radius
+
+
+INERTIA_FLOOR = 1e-9  # kg m^2: the smallest principal inertia MuJoCo is given (see _repair_inertia)
+
+
+def _repair_inertia(link):
+    """A link's URDF inertia that MuJoCo refuses (it needs positive principal moments; Pinocchio
+    takes any): principal moments below :data:`INERTIA_FLOOR` are raised to it, in the same
+    principal axes, so the mass and the centre of mass stay as written (the compiler's
+    ``balanceinertia`` then mends the triangle inequality).  Example: the 1e-6 kg dummy ``base``
+    link of example-robot-data's Go1, whose inertia has the moments (~0, ~0, 3e-6)."""
+    el = link.find("inertial/inertia")
+    if el is None:
+        return
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    try:
+        a = {k: float(el.get(k, "0")) for k in keys}
+    except ValueError:
+        return  # Pinocchio loaded it; leave a value MuJoCo will name in its own error
+    inertia = np.array([[a["ixx"], a["ixy"], a["ixz"]], [a["ixy"], a["iyy"], a["iyz"]],
+                        [a["ixz"], a["iyz"], a["izz"]]])
+    moments, axes = np.linalg.eigh(inertia)
+    if moments.min() >= INERTIA_FLOOR:
+        return
+    fixed = axes @ np.diag(np.maximum(moments, INERTIA_FLOOR)) @ axes.T
+    for k, (i, j) in zip(keys, ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+        el.set(k, repr(float(fixed[i, j])))
 
 
 def build_spec(robot, mu=0.6, timestep=PHYSICS_TIMESTEP, foot_radius=None, solref=CONTACT_SOLREF,
