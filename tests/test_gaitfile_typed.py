@@ -66,11 +66,11 @@ def test_the_typed_parts_are_frozen_and_the_arrays_read_only():
 
 @pytest.mark.parametrize("path", TODAY, ids=[f"{p.parent.name}/{p.name}" for p in TODAY])
 def test_todays_files_load_and_round_trip(tmp_path, path):
-    """Every gait of gaits/, tests/data and the package loads (format 1 or 2) into typed parts;
-    written (format 3) and read again it is equal in every field, and writing it again changes
-    nothing."""
+    """Every gait of gaits/, tests/data and the package loads (format 1, 2 or 3) into typed
+    parts; written (format 3) and read again it is equal in every field, and writing it again
+    changes nothing."""
     g = Gait.load(path)
-    assert g.format_version in (1, 2)
+    assert g.format_version in (1, 2, 3)
     assert isinstance(g.layout, Layout) and isinstance(g.cycle, GaitCycle) and isinstance(g.mirror, Mirror)
     assert isinstance(g.solve, SolveInfo) and isinstance(g.provenance, Provenance)
     assert (g.controller is not None) == path.stem.endswith("_stable")
@@ -92,20 +92,24 @@ def test_a_stabilized_file_round_trips_through_the_typed_gait(tmp_path, path):
     g = Gait.load(path)
     c, raw = g.controller, _raw(path)
     V, nu, nq = len(g.cycle.domains), g.layout.nu, g.layout.nq
-    assert c.law == "io" and g.law == "io"
-    assert c.H0.shape == (V, nu, nq) and c.x_star.shape == (2 * nq,) and c.xi.ndim == 1
+    assert c.law in ("io", "vc+ff") and g.law == c.law
+    x_star, xi = (c.x_star, c.xi) if c.law == "io" else (c.law_x_star, c.law_xi)  # vc+ff: the law's
+    assert c.H0.shape == (V, nu, nq) and x_star.shape == (2 * nq,) and xi.ndim == 1
     assert isinstance(c.orbit, RecordedOrbit) and c.orbit.q.shape == (c.orbit.t.size, nq)
     np.testing.assert_array_equal(c.orbit.q, raw["orbit_q"])
-    np.testing.assert_array_equal(c.xi_structure, raw["xi_structure"])
+    structure = "xi_structure" if c.law == "io" else "law_xi_structure"
+    np.testing.assert_array_equal(getattr(c, structure), raw[structure])
     assert c.eig_before.dtype == complex and c.bmi_log_json == str(raw["bmi_log_json"])
-    assert c.certificate == json.loads(str(raw["meta_json"]))["stability"]
+    stored = json.loads(str(raw["meta_json"]))
+    assert c.certificate == (stored["stability"] if g.format_version < 3
+                             else stored["controller"]["certificate"])
     assert c.stable is c.certificate["stable"]
     back = Gait.load(g.save(tmp_path / "stable.npz"))
     for f in dataclasses.fields(StabilizedController):
         assert same(getattr(c, f.name), getattr(back.controller, f.name)), f.name
     _assert_fields_equal(g, back)
     meta = json.loads(str(_raw(tmp_path / "stable.npz")["meta_json"]))
-    assert meta["controller"] == {"law": "io", "certificate": c.certificate}
+    assert meta["controller"] == {"law": c.law, "certificate": c.certificate}
     assert "stability" not in meta and "law" not in meta
 
 
@@ -307,7 +311,7 @@ def test_info_says_what_the_certificate_holds(capsys):
     out = capsys.readouterr().out
     assert "rate 2.413 -> 0.8742, 2 BMI iteration(s)" in out
     assert "quick scenarios, input 5 of 7: worse than its input" in out
-    assert "(io, 10 s, 0.5 ms steps, not recorded)" in out  # a check from before the step was stored
+    assert "(io, 10 s, physics step not recorded)" in out  # a check from before the step was stored
 
 
 def test_info_prints_the_physics_step_of_the_check(tmp_path, capsys):

@@ -3,7 +3,6 @@
 ``ProblemOptions(**meta["options"])`` raised a TypeError (a traceback).  The direct solve is
 stubbed: the command must get to it."""
 
-import json
 
 import pytest
 
@@ -16,18 +15,17 @@ from clicontract import GAITS, run, snapshot, stub_work
 
 @pytest.mark.parametrize("path", sorted(GAITS.glob("*.npz")), ids=lambda p: p.name)
 def test_the_options_of_every_shipped_gait_are_its_problem_again(path):
-    import numpy as np
+    from quadhzd.io.gaitfile import Gait
 
-    with np.load(path) as f:
-        meta = json.loads(str(f["meta_json"]))
-    options = ProblemOptions.from_dict(meta["options"])
-    nodes = meta["options"]["nodes"]  # a count per domain, or one count for all (today's files)
-    assert options.nodes == (tuple(nodes) if isinstance(nodes, list) else nodes)
-    assert options.degree == meta["options"]["degree"]
+    stored = dict(Gait.load(path).solve.options)  # where the file's format keeps them
+    options = ProblemOptions.from_dict(stored)
+    nodes = stored["nodes"]  # a count per domain, or one count for all (today's files)
+    assert options.nodes == (tuple(nodes) if isinstance(nodes, (list, tuple)) else nodes)
+    assert options.degree == stored["degree"]
     with pytest.raises(OptionsError, match="unknown ProblemOptions field 'nodez'"):
-        ProblemOptions.from_dict({**meta["options"], "nodez": 3})
+        ProblemOptions.from_dict({**stored, "nodez": 3})
     with pytest.raises(OptionsError, match="nodes"):
-        ProblemOptions.from_dict({**meta["options"], "nodes": 1})
+        ProblemOptions.from_dict({**stored, "nodes": 1})
 
 
 def test_library_interpolate_over_the_shipped_walk_gets_to_the_direct_solve(tmp_path, monkeypatch):

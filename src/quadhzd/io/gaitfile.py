@@ -841,7 +841,7 @@ def _certificate_lines(st: Mapping[str, Any]) -> list[str]:
         verdict = "worse than its input" if phys.get("worse") else "not worse than its input"
         dt = phys.get("physics_timestep")  # not recorded before the step became 0.125 ms
         step = (f"{1e3 * dt:.3g} ms steps" if isinstance(dt, (int, float)) and dt > 0
-                else "0.5 ms steps, not recorded")
+                else "physics step not recorded")
         if phys.get("mode") == "quick":
             out.append(f"  MuJoCo ({phys.get('law')}, {num('seconds', phys)} s, {step}): survived "
                        f"{sum(bool(v) for v in a.values())} of {len(a)} quick scenarios, input "
