@@ -11,7 +11,8 @@ from quadhzd.model.robot import load_robot
 from quadhzd.opt import ProblemOptions, SolverOptions, compiled, optimize
 from quadhzd.opt.problem import GaitProblem
 
-pytestmark = pytest.mark.skipif(compiled.find_compiler() is None, reason="no C compiler on this machine")
+pytestmark = [pytest.mark.skipif(compiled.find_compiler() is None, reason="no C compiler on this machine"),
+              pytest.mark.xdist_group("compiled-cache")]  # one worker: the later tests reuse the cache
 
 OPEN = dict(nodes=2, closed_loop=False)  # small point functions: a quick compile
 
@@ -82,8 +83,13 @@ def test_background_compilation_serves_the_next_solve_and_never_builds_twice(pro
     import time
 
     partial = tmp_path / "partial"
-    shutil.copytree(cache, partial)
-    monkeypatch.setenv("QUADHZD_CACHE", str(partial))
+    if any(cache.glob("impact_*_jac_*.so")):
+        shutil.copytree(cache, partial)
+        monkeypatch.setenv("QUADHZD_CACHE", str(partial))
+    else:  # run alone, or on another worker than the first test: fill a cache of its own
+        partial.mkdir()
+        monkeypatch.setenv("QUADHZD_CACHE", str(partial))
+        assert len(problem.structured("auto").compiled) == 14
     # an impact's Jacobian: built without optimization, which the job file must carry over
     missing = min(partial.glob("impact_*_jac_*.so"), key=lambda p: p.stat().st_size)
     missing.unlink()
