@@ -307,6 +307,7 @@ def test_cli_json_prints_one_object(robot, capsys, tmp_path, monkeypatch):
     rc = main(["playback", str(STABLE), "--controller", "vc", "--seconds", "0.3", "--json"])
     doc = json.loads(capsys.readouterr().out)
     assert FIELDS <= set(doc) and rc in (0, 1)
+    assert doc["physics_timestep"] == 1.25e-4 and doc["rate"] == 1000.0  # the run's conditions
     assert not list(tmp_path.iterdir())  # --json writes no files unless asked
 
 

@@ -54,5 +54,6 @@ def test_the_certified_vc_ff_trot_is_what_its_certificate_says():
     assert np.linalg.norm(g.controller.law_xi) == pytest.approx(0.8093, abs=1e-3)
     phys = c["physics"]
     assert sum(phys["after"].values()) > sum(phys["before"].values()) and not phys["worse"]
+    assert phys["physics_timestep"] == 1.25e-4  # the converged step
     res = playback(g, load_robot("vision60"), seconds=2.0, controller="vc+ff")
     assert res.survived and abs(res.mean_speed / res.designed_speed - 1.0) < 0.2, res.summary()

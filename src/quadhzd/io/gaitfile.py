@@ -839,7 +839,7 @@ def _certificate_lines(st: Mapping[str, Any]) -> list[str]:
     if isinstance(phys, Mapping) and isinstance(phys.get("after"), Mapping):
         b, a = phys.get("before") or {}, phys["after"]
         verdict = "worse than its input" if phys.get("worse") else "not worse than its input"
-        dt = phys.get("physics_timestep")  # not recorded before the step became 0.125 ms
+        dt = phys.get("physics_timestep")  # a check stored before 2026-12-22 has none
         step = (f"{1e3 * dt:.3g} ms steps" if isinstance(dt, (int, float)) and dt > 0
                 else "physics step not recorded")
         if phys.get("mode") == "quick":

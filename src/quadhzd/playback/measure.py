@@ -45,6 +45,7 @@ class Contraction:
     section_times: list = field(default_factory=list)
     contraction: float = float("nan")
     fell: str = ""
+    timestep: float = PHYSICS_TIMESTEP  # MuJoCo's physics step of both runs [s]
 
     @property
     def ratios(self):
@@ -57,7 +58,8 @@ class Contraction:
                 "errors": [float(x) for x in self.errors],
                 "section_times": [float(x) for x in self.section_times],
                 "ratios": [float(x) for x in self.ratios],
-                "contraction": float(c) if math.isfinite(c) else None, "fell": self.fell}
+                "contraction": float(c) if math.isfinite(c) else None, "fell": self.fell,
+                "physics_timestep": float(self.timestep)}
 
 
 def _section_states(res, times):
@@ -87,7 +89,7 @@ def measure_contraction(gait, robot, law="vc", *, push=PUSH, push_time=PUSH_TIME
     shove = Scenario("shove", f"{push:g} N s forward at {push_time:g} s", push=(push, 0.0),
                      push_time=push_time, push_window=window)
     pushed = playback(gait, robot, scenario=shove, **kw)
-    out = Contraction(law, float(push), float(push_time))
+    out = Contraction(law, float(push), float(push_time), timestep=float(timestep))
     if not base.survived or not pushed.survived:
         out.fell = "undisturbed" if not base.survived else "shoved"
     n = min(len(base.section_times), len(pushed.section_times))

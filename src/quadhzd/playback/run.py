@@ -105,7 +105,8 @@ class PlaybackResult:
                 "controller": self.controller, "switching": self.switching,
                 "rate": self.rate, "epsilon": self.epsilon, "kp": self.kp, "kd": self.kd,
                 "switches": int(self.switches), "timeouts": int(self.timeouts),
-                "gait": self.gait_name, "seconds": float(self.seconds)}
+                "gait": self.gait_name, "seconds": float(self.seconds),
+                "physics_timestep": float(self.timestep)}
 
     def summary(self):
         """A readable table, with the paper's Section IV torques for comparison."""
@@ -290,6 +291,7 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
     sections = []
     yaw = float(q0[3])
     ts, qps, qvs, us, ys = [], [], [], [], []
+    logged = []  # the index in us of each logged row but the last
     fall_time, fall_reason = None, ""
     ctrl = np.zeros(robot.nu)
     y = np.zeros(robot.nu)
@@ -347,11 +349,14 @@ def _playback_vc(gait, robot, seconds, controller, switching, rate, kp, kd, mu, 
         if run is not None:
             run.apply(data, t)  # push
         mujoco.mj_step(model, data)
-        ts.append(t), qps.append(data.qpos.copy()), qvs.append(data.qvel.copy())
+        # the state is kept at the log's rows only (the statistics need u and y at every step)
+        if i % log_every == 0:
+            ts.append(t), qps.append(data.qpos.copy()), qvs.append(data.qvel.copy())
+            logged.append(len(us))
         us.append(data.actuator_force.copy()), ys.append(y)
     ua = np.abs(np.array(us[:-1])) if len(us) > 1 else np.zeros((0, robot.nu))
-    keep = [k for k in range(len(ts)) if k % log_every == 0 or k == len(ts) - 1]
-    logs = [(np.array(ts)[keep], np.array(qps)[keep], np.array(qvs)[keep], np.array(us)[keep])]
+    rows = logged + [len(us) - 1]  # the rows of us that go with ts (the last: the final state)
+    logs = [(np.array(ts), np.array(qps), np.array(qvs), np.array(us)[rows])]
     errors = [np.array(ys[:-1]) if len(ys) > 1 else np.zeros((0, robot.nu))]
     return dict(q0=q0, lay=lay, applied=[ua], errors=errors, logs=logs, fall_time=fall_time,
                 fall_reason=fall_reason, lim=lim, epsilon=ctl.eps if controller == "io" else None,

@@ -96,8 +96,8 @@ def _repair_inertia(link):
     inertia = np.array([[a["ixx"], a["ixy"], a["ixz"]], [a["ixy"], a["iyy"], a["iyz"]],
                         [a["ixz"], a["iyz"], a["izz"]]])
     moments, axes = np.linalg.eigh(inertia)
-    if moments.min() >= INERTIA_FLOOR:
-        return
+    if moments.min() >= INERTIA_FLOOR or not np.any(inertia):
+        return  # valid, or a massless link's zero inertia (MuJoCo takes it as no inertia)
     fixed = axes @ np.diag(np.maximum(moments, INERTIA_FLOOR)) @ axes.T
     for k, (i, j) in zip(keys, ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
         el.set(k, repr(float(fixed[i, j])))
