@@ -114,7 +114,7 @@ STEP_AHEAD = 0.3  # m: step line ahead of the foremost foot at t = 0
 STEP_LENGTH = 20.0  # m: the step box beyond the line, or the start platform behind it
 STEP_HALF_WIDTH = 10.0  # m
 STEP_BELOW = 0.05  # m: the boxes reach this far below the ground plane
-NOISE_RATE = 1000.0  # Hz: the pd law's noisy encoders are sampled so (the other laws: at their rate)
+NOISE_RATE = CONTROL_RATE  # Hz: the pd law's noisy encoders are sampled as the other laws' sensors
 
 
 def _mujoco():

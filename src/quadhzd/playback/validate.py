@@ -149,10 +149,9 @@ def physics_check(before, after, robot, *, mode="quick", law="io", law_before=No
     if mode == "none":
         return chk
     t = time.perf_counter()
-    if reuse is not None and (reuse.mode, reuse.law, reuse.law_before, float(reuse.seconds),
-                              float(reuse.timestep)) != (mode, law, law_before or law, seconds,
-                                                         chk.timestep):
-        raise ValueError("reuse: a physics check of another mode, law, run length or physics step")
+    if reuse is not None and (reuse.mode, reuse.law, reuse.law_before, float(reuse.seconds)) != (
+            mode, law, law_before or law, seconds):
+        raise ValueError("reuse: a physics check of another mode, law or run length")
     for name, gait, lw in (("input", before, law_before or law), ("result", after, law)):
         if name == "input" and reuse is not None:
             chk.before, chk.detail["input"] = dict(reuse.before), reuse.detail.get("input")
